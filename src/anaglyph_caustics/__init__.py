@@ -1,0 +1,7 @@
+"""anaglyph-caustics: prism lenses whose sunlight caustic is a red/cyan 3-D image.
+
+Implements "Anaglyph Caustics with Motion Parallax" (Lancelle, Martin, Solenthaler,
+Gross; Computer Graphics Forum 2016).
+"""
+
+__version__ = "0.1.0"
