@@ -1,0 +1,324 @@
+"""From input images to physical targets on the screen (paper §3, §3.1, §6.1).
+
+:func:`physical_targets` turns an intensity image and a depth cue (a disparity, depth or
+parallax image in any unit) into the per-pixel targets of the lens design: the intensity
+I(u, v) in [0, 1], the disparity D(u, v) in metres on the screen, and the parallax motion
+per unit change of the screen distance (dimensionless).
+
+The mapping
+-----------
+1. **Depth fraction.** Over the *active* pixels (intensity > 0, the pixels that get a
+   prism) the cue is normalised to a depth fraction f in [0, 1], 0 = nearest, 1 =
+   farthest:
+
+   * ``"disparity"`` and ``"parallax"``: larger value = nearer (as Middlebury),
+     ``f = (v_max - v) / (v_max - v_min)``;
+   * ``"depth"``: larger value = farther; depth must be > 0 and is first turned into a
+     disparity ``q = 1/depth`` (stereo disparity is proportional to inverse depth), then
+     ``f = (q_max - q) / (q_max - q_min)``.
+
+   A constant cue has no depth: f = ``screen_depth`` everywhere, i.e. everything lies on
+   the screen plane with zero disparity (not an error). Inactive pixels are mapped the
+   same way and clipped to [0, 1] (they get no prism; their values are informational).
+2. **Disparity.** ``d = k (f - s)`` with ``s = params.screen_depth`` and
+   ``k = D_max / max(s, 1 - s)``, so that the largest |d| over the active pixels is
+   D_max and the point at depth fraction s lies on the screen. Sign (see
+   :mod:`anaglyph_caustics.optics`): nearer than the screen gives d < 0 (crossed
+   disparity; red filter over the left eye), farther gives d > 0.
+3. **D_max**, in this order: ``params.max_disparity`` (metres); else
+   ``params.max_disparity_fraction · d_tm`` with d_tm of Eq. 6 at z_h
+   (:func:`~anaglyph_caustics.optics.max_theoretical_disparity`); else the widest range
+   the maximum angle allows, ``d(α_max)`` of Eqs. 1-4 at facet width 0
+   (:func:`~anaglyph_caustics.optics.disparity`), ≈ 0.13 d_tm in PMMA at 40°. A facet
+   of width w > 0 sits higher (z = z_h + w tan α / 2) and reaches slightly more, so the
+   width-0 value is the conservative reachable maximum. A requested D_max above it is an
+   error (the message lists the reachable range and the offending pixels) unless
+   ``params.rescale``, which shrinks D_max to the reachable value.
+4. **Parallax motion** (§3.1, corrected Eq. 9). ``m = k_m (f - s)`` with
+   ``k_m = M_max / max(s, 1 - s)`` and ``M_max = m(α_D)``, the parallax motion of the
+   angle α_D that gives D_max (:func:`~anaglyph_caustics.optics.alpha_for_disparity`,
+   :func:`~anaglyph_caustics.optics.parallax_motion`). With the default D_max,
+   α_D = ``params.max_angle``, so M_max = m(α_max). Tying M_max to D_max makes the
+   extreme pixels of both targets need the same angle, so that blending the anaglyph
+   and parallax angles (§3.1) stays inside the maximum angle and a smaller requested
+   depth range shrinks both effects alike. In ``parallax`` mode m is the design target,
+   in ``anaglyph`` mode it is informational, in ``blend`` mode both are used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import optics
+from .errors import InputError
+from .parameters import DesignParameters
+
+__all__ = ["CUE_KINDS", "PhysicalTargets", "physical_targets", "depth_fraction"]
+
+CUE_KINDS = ("disparity", "depth", "parallax")
+
+
+@dataclass(frozen=True)
+class PhysicalTargets:
+    """Per-pixel design targets of one image.
+
+    Attributes
+    ----------
+    intensity : ndarray of shape (H, W), float64
+        Target intensity I(u, v) in [0, 1]; 0 = no prism.
+    disparity : ndarray of shape (H, W), float64
+        Target disparity D(u, v) on the screen, metres (d < 0 in front of the screen).
+    parallax : ndarray of shape (H, W), float64
+        Target parallax motion per unit change of screen distance (dimensionless, same
+        sign as the disparity).
+    scale : dict
+        JSON-ready record of the mapping (see :func:`physical_targets`).
+    depth_fraction : ndarray of shape (H, W), float64, optional
+        f in [0, 1] (0 = nearest, 1 = farthest) that both targets are linear in.
+    """
+
+    intensity: np.ndarray
+    disparity: np.ndarray
+    parallax: np.ndarray
+    scale: dict = field(default_factory=dict)
+    depth_fraction: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)``."""
+        return self.intensity.shape
+
+    @property
+    def active(self) -> np.ndarray:
+        """Pixels that get a prism (intensity > 0), bool (H, W)."""
+        return self.intensity > 0
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary: the shape and the mapping (no per-pixel arrays)."""
+        return {"shape": list(self.shape), **self.scale}
+
+
+def _as_image(a, name) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} image is not numeric; give an (H, W) array of numbers") from None
+    if arr.ndim != 2:
+        raise InputError(f"{name} image must be 2-D (H, W), got shape {arr.shape}; convert it to one channel")
+    if arr.size == 0:
+        raise InputError(f"{name} image has no pixels (shape {arr.shape}); give a non-empty image")
+    return arr
+
+
+def _check_finite(arr, name):
+    nan = np.isnan(arr)
+    inf = np.isinf(arr)
+    if nan.any() or inf.any():
+        r, c = np.unravel_index(int(np.argmax(nan | inf)), arr.shape)
+        fix = (
+            "fill invalid pixels first (inputs.fill_invalid)"
+            if name == "cue"
+            else "give finite intensities in [0, 1]"
+        )
+        raise InputError(
+            f"{name} image has {int(nan.sum())} NaN and {int(inf.sum())} infinite values, the first "
+            f"at (row {r}, col {c}); {fix}"
+        )
+
+
+def _pixels(mask, limit=5) -> str:
+    rc = np.argwhere(mask)[:limit]
+    return ", ".join(f"({int(r)}, {int(c)})" for r, c in rc)
+
+
+def depth_fraction(cue, active, *, cue_kind: str = "disparity", screen_depth: float = 0.5):
+    """Normalise a cue to the depth fraction f in [0, 1] (0 nearest, 1 farthest).
+
+    Parameters
+    ----------
+    cue : ndarray of shape (H, W)
+        Finite cue values, any unit.
+    active : ndarray of shape (H, W), bool
+        Pixels whose range defines the normalisation (at least one).
+    cue_kind : {"disparity", "depth", "parallax"}
+        Larger = nearer for disparity and parallax; larger = farther for depth (which
+        must be > 0 on the active pixels and is converted to 1/depth).
+    screen_depth : float
+        f of every pixel when the cue is constant over the active pixels.
+
+    Returns
+    -------
+    f : ndarray of shape (H, W)
+        Depth fraction, clipped to [0, 1] (only inactive pixels can need clipping).
+    info : dict
+        ``input_min``, ``input_max`` (over active pixels, input units) and
+        ``constant_cue``.
+    """
+    if cue_kind not in CUE_KINDS:
+        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(CUE_KINDS)}")
+    vals = cue[active]
+    vmin, vmax = float(vals.min()), float(vals.max())
+    if cue_kind == "depth":
+        bad = active & (cue <= 0)
+        if bad.any():
+            raise InputError(
+                f"depth cue has {int(bad.sum())} values ≤ 0 on lit pixels, the first at "
+                f"{_pixels(bad, 1)}; depth must be > 0 (use cue kind 'disparity' for a disparity map)"
+            )
+        with np.errstate(divide="ignore"):
+            q = np.where(cue > 0, 1.0 / np.where(cue > 0, cue, 1.0), 0.0)
+    else:
+        q = cue
+    qa = q[active]
+    qmin, qmax = float(qa.min()), float(qa.max())
+    constant = not (qmax > qmin)
+    if constant:
+        f = np.full(cue.shape, float(screen_depth))
+    else:
+        f = np.clip((qmax - q) / (qmax - qmin), 0.0, 1.0)
+    return f, {"input_min": vmin, "input_max": vmax, "constant_cue": constant}
+
+
+def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str = "disparity"):
+    """Map an intensity image and a depth cue onto physical targets (see module notes).
+
+    Parameters
+    ----------
+    intensity : array_like of shape (H, W)
+        Target intensity in [0, 1]; pixels at 0 get no prism.
+    cue : array_like of shape (H, W)
+        Disparity, depth or parallax, any unit, finite (fill Middlebury's invalid pixels
+        first, :func:`anaglyph_caustics.inputs.fill_invalid`).
+    params : DesignParameters
+        Uses ``material``, ``glasses``, ``setup.screen_distance`` (z_h), ``max_angle``,
+        ``max_disparity``, ``max_disparity_fraction``, ``screen_depth``, ``rescale``.
+    cue_kind : {"disparity", "depth", "parallax"}
+        How to read the cue: larger = nearer for disparity and parallax, larger =
+        farther for depth.
+
+    Returns
+    -------
+    PhysicalTargets
+        ``disparity`` d = k (f - s), k = D_max / max(s, 1 - s) (metres, Eqs. 1-4 sign
+        convention), ``parallax`` m = k_m (f - s) (§3.1), and ``scale`` with keys
+        ``cue_kind``, ``input_min``, ``input_max``, ``constant_cue``, ``active_pixels``,
+        ``screen_depth``, ``max_disparity_m`` (D_max used), ``max_disparity_fraction_of_dtm``,
+        ``requested_max_disparity_m``, ``max_disparity_source``, ``d_tm_m``,
+        ``reachable_max_disparity_m``, ``reachable_fraction_of_dtm``, ``rescaled``,
+        ``max_parallax`` (M_max), ``alpha_at_max_rad``, ``max_angle_rad``,
+        ``screen_distance_m``, ``mapping``.
+
+    Raises
+    ------
+    InputError
+        Shapes that differ, NaN or infinite values, intensity outside [0, 1], an
+        intensity that is 0 everywhere, an unknown cue kind, depth ≤ 0, or a requested
+        D_max beyond what ``max_angle`` reaches (unless ``params.rescale``).
+    """
+    if not isinstance(params, DesignParameters):
+        raise InputError(
+            f"params must be DesignParameters, got {type(params).__name__}; build one with "
+            "anaglyph_caustics.parameters.DesignParameters(...)"
+        )
+    if cue_kind not in CUE_KINDS:
+        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(CUE_KINDS)}")
+    inten = _as_image(intensity, "intensity")
+    cue = _as_image(cue, "cue")
+    if inten.shape != cue.shape:
+        raise InputError(
+            f"intensity image is {inten.shape[0]} × {inten.shape[1]} (H × W) but the cue is "
+            f"{cue.shape[0]} × {cue.shape[1]}; resize one so that both have the same size"
+        )
+    _check_finite(inten, "intensity")
+    _check_finite(cue, "cue")
+    if inten.min() < 0 or inten.max() > 1:
+        bad = (inten < 0) | (inten > 1)
+        raise InputError(
+            f"intensity has {int(bad.sum())} values outside [0, 1] (range {inten.min():.4g} to "
+            f"{inten.max():.4g}), the first at {_pixels(bad, 1)}; scale it to [0, 1]"
+        )
+    active = inten > 0
+    if not active.any():
+        raise InputError("intensity is 0 everywhere, so no pixel gets a prism; give an image with light in it")
+
+    s = float(params.screen_depth)
+    f, info = depth_fraction(cue, active, cue_kind=cue_kind, screen_depth=s)
+
+    n_c, n_r, _ = params.indices
+    z_h = float(params.setup.screen_distance)
+    a_max = float(params.max_angle)
+    d_tm = float(optics.max_theoretical_disparity(n_c, n_r, z_h))
+    reachable = float(optics.disparity(a_max, n_c, n_r, z_h, 0.0))
+    if params.max_disparity is not None:
+        requested, source = float(params.max_disparity), "max_disparity"
+    elif params.max_disparity_fraction is not None:
+        requested, source = float(params.max_disparity_fraction) * d_tm, "max_disparity_fraction"
+    else:
+        requested, source = reachable, "max_angle"
+
+    half = max(s, 1.0 - s)
+    d_max = requested
+    rescaled = False
+    if requested > reachable * (1.0 + 1e-12):
+        d_try = requested / half * (f - s)
+        over = active & (np.abs(d_try) > reachable * (1.0 + 1e-12))
+        if over.any():
+            if not params.rescale:
+                raise InputError(
+                    f"requested largest disparity {requested * 1e3:.3f} mm "
+                    f"({requested / d_tm:.3f} d_tm) is beyond the {reachable * 1e3:.3f} mm "
+                    f"({reachable / d_tm:.3f} d_tm) that α ≤ {math.degrees(a_max):.1f}° reaches at "
+                    f"z_h = {z_h * 1e3:.0f} mm: {int(over.sum())} pixels exceed it, first "
+                    f"{_pixels(over)}; lower the maximum disparity or allow rescaling"
+                )
+            d_max = reachable
+            rescaled = True
+
+    k = d_max / half
+    disparity = k * (f - s)
+    if d_max >= reachable:
+        alpha_d = a_max
+    else:
+        alpha_d = float(optics.alpha_for_disparity(d_max, n_c, n_r, z_h, 0.0, a_max))
+    m_max = float(optics.parallax_motion(alpha_d, n_c, n_r))
+    parallax = (m_max / half) * (f - s)
+    if info["constant_cue"]:
+        disparity = np.zeros_like(f)
+        parallax = np.zeros_like(f)
+
+    scale = {
+        "cue_kind": cue_kind,
+        "input_min": info["input_min"],
+        "input_max": info["input_max"],
+        "constant_cue": bool(info["constant_cue"]),
+        "active_pixels": int(active.sum()),
+        "screen_depth": s,
+        "max_disparity_m": d_max,
+        "max_disparity_fraction_of_dtm": d_max / d_tm,
+        "requested_max_disparity_m": requested,
+        "max_disparity_source": source,
+        "d_tm_m": d_tm,
+        "reachable_max_disparity_m": reachable,
+        "reachable_fraction_of_dtm": reachable / d_tm,
+        "rescaled": rescaled,
+        "max_parallax": m_max,
+        "alpha_at_max_rad": float(alpha_d),
+        "max_angle_rad": a_max,
+        "screen_distance_m": z_h,
+        "mapping": (
+            "f = depth fraction over lit pixels (0 nearest, 1 farthest; depth cue via 1/depth); "
+            "disparity = max_disparity_m / max(s, 1-s) * (f - s), "
+            "parallax = max_parallax / max(s, 1-s) * (f - s), s = screen_depth; "
+            "negative = in front of the screen"
+        ),
+    }
+    return PhysicalTargets(
+        intensity=np.ascontiguousarray(inten),
+        disparity=np.ascontiguousarray(disparity),
+        parallax=np.ascontiguousarray(parallax),
+        scale=scale,
+        depth_fraction=np.ascontiguousarray(f),
+    )
