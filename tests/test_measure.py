@@ -1,0 +1,162 @@
+"""Measured intensity / disparity / parallax from labelled moments (simulation.measure)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from anaglyph_caustics.errors import InputError
+from anaglyph_caustics.simulation import measure as M
+
+E_PHOTON = 1e-6  # joules per photon in the fake runs
+
+
+def moments_from_points(points):
+    """[Σw, Σwx, Σwy, Σwx²] of weighted points (x, y, w) — the reference computation."""
+    x, y, w = points
+    return np.array([w.sum(), (w * x).sum(), (w * y).sum(), (w * x * x).sum()])
+
+
+def fake_moments(rng, screens, xr, xc, energy, parallax, n_photons=400):
+    """Sample photons per pixel: red and cyan spots (Gaussian) moving with the screen."""
+    S = len(screens)
+    H, W = xr.shape
+    m = np.zeros((S, H, W, 3, 4))
+    pts = {}
+    for r in range(H):
+        for c in range(W):
+            if energy[r, c] == 0:
+                continue
+            e = energy[r, c] / (2 * n_photons)  # n red + n cyan photons
+            ur = rng.normal(0, 1e-4, n_photons)
+            uc = rng.normal(0, 1e-4, n_photons)
+            yy = rng.normal(0, 1e-4, n_photons)
+            for s, z in enumerate(screens):
+                x_red = xr[r, c] + parallax[r, c] * z + ur
+                x_cyan = xc[r, c] + parallax[r, c] * z + uc
+                w = np.full(n_photons, e)
+                # half the photons are red (T_red = 1, T_cyan = 0), half cyan
+                red = moments_from_points((x_red, yy, w))
+                cyan = moments_from_points((x_cyan, yy, w))
+                m[s, r, c, M.WEIGHT_ENERGY] = red + cyan
+                m[s, r, c, M.WEIGHT_RED] = red
+                m[s, r, c, M.WEIGHT_CYAN] = cyan
+                pts[(s, r, c)] = (x_red, x_cyan)
+    return m, pts
+
+
+@pytest.fixture()
+def setup():
+    rng = np.random.default_rng(1)
+    H, W = 3, 4
+    screens = np.array([0.18, 0.2, 0.22])
+    xr = rng.uniform(-0.01, 0.01, (H, W))
+    d = rng.uniform(-0.003, 0.003, (H, W))
+    xc = xr + d
+    energy = rng.uniform(0.5, 2.0, (H, W)) * 1e-3
+    energy[0, 0] = 0.0  # an inactive pixel: no light
+    par = rng.uniform(-0.3, 0.3, (H, W))
+    m, pts = fake_moments(rng, screens, xr, xc, energy, par)
+    return SimpleNamespace(m=m, pts=pts, screens=screens, xr=xr, xc=xc, d=d, energy=energy, par=par)
+
+
+def test_centroids_and_disparity_match_sample_means(setup):
+    patch = 1.7e-3
+    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
+                     patch_energy=patch, energy_per_photon=setup.energy.max() / 800, overall_intensity=2.0)
+    assert meas.design_screen == 1
+    H, W = setup.xr.shape
+    for r in range(H):
+        for c in range(W):
+            if setup.energy[r, c] == 0:
+                assert not meas.valid[r, c] and np.isnan(meas.disparity[r, c])
+                continue
+            x_red, x_cyan = setup.pts[(1, r, c)]
+            np.testing.assert_allclose(meas.disparity[r, c], x_cyan.mean() - x_red.mean(), rtol=0, atol=1e-12)
+            se = np.sqrt(x_cyan.var() / 400 + x_red.var() / 400)
+            # energy per photon is the brightest pixel's, so n is underestimated elsewhere
+            assert meas.disparity_stderr[r, c] >= se * (1 - 1e-9)
+    # the intensity: energy / patch energy / S
+    np.testing.assert_allclose(meas.intensity, setup.energy / patch / 2.0, rtol=1e-12)
+    # the disparity differs from the spot positions' difference only by photon noise
+    ok = meas.valid
+    assert np.all(np.abs(meas.disparity[ok] - setup.d[ok]) < 5 * meas.disparity_stderr[ok])
+
+
+def test_parallax_slope_is_exact_for_linear_motion():
+    z = np.array([0.16, 0.18, 0.2, 0.22, 0.24])
+    p = np.array([[0.1, -0.2], [0.0, 0.35]])
+    x0 = np.array([[1e-3, 2e-3], [-4e-3, 0.0]])
+    cx = x0[None] + p[None] * z[:, None, None]
+    np.testing.assert_allclose(M.parallax_slope(cx, z), p, atol=1e-12)
+    assert np.all(np.isnan(M.parallax_slope(cx[:1], z[:1])))
+
+
+def test_measured_parallax_from_moments(setup):
+    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
+                     patch_energy=1.0, energy_per_photon=E_PHOTON)
+    act = setup.energy > 0
+    # the same photons land on every screen, so the slope is exact
+    np.testing.assert_allclose(meas.parallax[act], setup.par[act], atol=1e-9)
+
+
+def test_too_few_photons_is_invalid(setup):
+    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
+                     patch_energy=1.0, energy_per_photon=setup.energy.max() / 800, min_photons=10_000)
+    assert not meas.valid.any() and np.all(np.isnan(meas.disparity))
+
+
+def test_error_stats_and_pearson_against_numpy():
+    rng = np.random.default_rng(3)
+    e = rng.normal(size=(20, 30))
+    e[0, 0] = np.nan
+    mask = rng.random((20, 30)) > 0.3
+    st = M.error_stats(e, mask)
+    v = np.abs(e[mask & np.isfinite(e)])
+    assert st["count"] == v.size
+    np.testing.assert_allclose([st["mean"], st["p95"], st["max"]], [v.mean(), np.percentile(v, 95), v.max()])
+    a, b = rng.normal(size=100), rng.normal(size=100)
+    np.testing.assert_allclose(M.pearson(a, b), np.corrcoef(a, b)[0, 1], rtol=1e-12)
+    assert np.isnan(M.pearson(np.ones(5), b[:5]))
+
+
+def fake_design(meas_like, d_target, d_design, i_target, i_design, p_design, active):
+    return SimpleNamespace(target_intensity=i_target, designed_intensity=i_design,
+                           target_disparity=d_target, designed_disparity=d_design,
+                           designed_parallax=p_design, active=active)
+
+
+def test_compare_with_design_maps_and_stats(setup):
+    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
+                     patch_energy=setup.energy.max(), energy_per_photon=E_PHOTON)
+    active = setup.energy > 0
+    d_t = np.where(active, setup.d, 0.0)
+    d_o = d_t + 1e-4
+    i_t = np.where(active, 0.8, 0.0)
+    i_o = np.where(active, setup.energy / setup.energy.max(), 0.0)
+    des = fake_design(meas, d_t, d_o, i_t, i_o, setup.par, active)
+    maps, stats = M.compare_with_design(meas, des)
+    rng_ = np.abs(d_t[active]).max()
+    assert stats["disparity_range_m"] == pytest.approx(rng_)
+    np.testing.assert_allclose(maps["disparity_error_design"][active],
+                               (meas.disparity[active] - d_o[active]) / rng_)
+    np.testing.assert_allclose(maps["intensity_error_target"], meas.intensity - i_t)
+    # measured intensity equals the designed one here: correlation 1, error 0
+    assert stats["intensity_correlation"] == pytest.approx(1.0, abs=1e-12)
+    assert stats["intensity_error_design"]["max"] < 1e-12
+    assert stats["valid_fraction"] == 1.0
+    assert stats["parallax_designed_vs_measured_slope"] == pytest.approx(1.0, abs=1e-6)
+    expected = 100 * np.mean(np.abs((meas.disparity[active] - d_o[active]) / rng_))
+    assert stats["disparity_error_mean_percent_of_range"] == pytest.approx(expected)
+
+
+def test_bad_moments_raise_input_error():
+    with pytest.raises(InputError, match="shape"):
+        M.measure(np.zeros((2, 3, 4)), screen_distances=[0.2], design_distance=0.2,
+                  patch_energy=1.0, energy_per_photon=1.0)
+    with pytest.raises(InputError, match="screen distances"):
+        M.measure(np.zeros((2, 3, 4, 3, 4)), screen_distances=[0.2], design_distance=0.2,
+                  patch_energy=1.0, energy_per_photon=1.0)
+    with pytest.raises(InputError, match="patch energy"):
+        M.measure(np.zeros((1, 3, 4, 3, 4)), screen_distances=[0.2], design_distance=0.2,
+                  patch_energy=0.0, energy_per_photon=1.0)
