@@ -1,0 +1,22 @@
+# The two commands of the README:
+#   make demo   design, fabricate, simulate and report the built-in motorcycle example
+#   make test   run the whole test suite (installs what the tests need first)
+.PHONY: demo test bench lint
+
+demo:
+	scripts/setup.sh
+	.venv/bin/anaglyph-caustics demo -o anaglyph-demo --force
+
+test:
+	scripts/setup.sh --test
+	.venv/bin/python -m pytest
+
+bench:
+	scripts/setup.sh --test
+	for b in benchmarks/bench_*.py; do echo "== $$b"; .venv/bin/python $$b || exit 1; done
+
+lint:
+	scripts/setup.sh --test
+	.venv/bin/python -m pip install -q ruff import-linter
+	.venv/bin/ruff check src tests benchmarks
+	.venv/bin/lint-imports
