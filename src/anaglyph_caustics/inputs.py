@@ -89,7 +89,9 @@ def _read_raw(p: Path, ext: str, what: str) -> np.ndarray:
         else:
             import imageio.v3 as iio
 
-            arr = iio.imread(p)
+            # read the bytes ourselves: imageio leaves a file handle open when a plugin
+            # fails on a corrupt file (ResourceWarning)
+            arr = iio.imread(p.read_bytes(), extension=ext)
     except InputError:
         raise
     except Exception as exc:  # imageio/numpy raise many types for a corrupt file
@@ -104,7 +106,9 @@ def _read_raw(p: Path, ext: str, what: str) -> np.ndarray:
             f"{what} file {str(p)!r} holds {arr.dtype} data; give numbers (integers or floats)"
         )
     if arr.size == 0:
-        raise InputError(f"{what} file {str(p)!r} is an image with no pixels; give a non-empty image")
+        raise InputError(
+            f"{what} file {str(p)!r} is an image with no pixels; give a non-empty image"
+        )
     return arr
 
 
@@ -255,7 +259,9 @@ def load_cue(path, *, invalid_zero: bool = False, cue_kind: str = "disparity") -
         c = arr.shape[-1]
         colour = arr[..., :1] if c == 2 else arr[..., :3]
         first = colour[..., 0]
-        same = np.all((colour == first[..., None]) | (np.isnan(colour) & np.isnan(first[..., None])))
+        same = np.all(
+            (colour == first[..., None]) | (np.isnan(colour) & np.isnan(first[..., None]))
+        )
         if not same:
             raise InputError(
                 f"cue file {str(p)!r} is a colour image whose channels differ; save the "
@@ -325,7 +331,9 @@ def read_pfm(path) -> np.ndarray:
     try:
         data = p.read_bytes()
     except OSError as exc:
-        raise InputError(f"PFM file {str(p)!r} cannot be read ({exc.strerror}); check the path") from None
+        raise InputError(
+            f"PFM file {str(p)!r} cannot be read ({exc.strerror}); check the path"
+        ) from None
     m = _PFM_HEADER.match(data[:256])
     if m is None:
         raise InputError(
@@ -344,10 +352,12 @@ def read_pfm(path) -> np.ndarray:
         )
     channels = 3 if kind == b"PF" else 1
     dtype = np.dtype("<f4" if scale < 0 else ">f4")
-    body = data[m.end():]
+    body = data[m.end() :]
     need = w * h * channels * 4
     if w == 0 or h == 0:
-        raise InputError(f"PFM file {str(p)!r} is an image with no pixels ({w} × {h}); give a non-empty image")
+        raise InputError(
+            f"PFM file {str(p)!r} is an image with no pixels ({w} × {h}); give a non-empty image"
+        )
     if len(body) < need:
         raise InputError(
             f"PFM file {str(p)!r} holds {len(body)} bytes of data but {w} × {h} × {channels} "
@@ -396,17 +406,23 @@ def fill_invalid(cue, invalid=None, *, cue_kind: str = "disparity") -> np.ndarra
         raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(_CUE_KINDS)}")
     cue = np.asarray(cue, dtype=np.float64)
     if cue.ndim != 2:
-        raise InputError(f"the cue must be a 2-D image, got shape {cue.shape}; give an (H, W) array")
+        raise InputError(
+            f"the cue must be a 2-D image, got shape {cue.shape}; give an (H, W) array"
+        )
     invalid = ~np.isfinite(cue) if invalid is None else np.asarray(invalid, dtype=bool)
     if invalid.shape != cue.shape:
         raise InputError(
-            f"invalid-pixel mask has shape {invalid.shape} but the cue {cue.shape}; give one of the same shape"
+            f"invalid-pixel mask has shape {invalid.shape} but the cue {cue.shape}; "
+            "give one of the same shape"
         )
     valid = ~invalid
     if not valid.any():
         raise InputError("the cue has no valid pixel to fill from; give at least one valid value")
     if not np.all(np.isfinite(cue[valid])):
-        raise InputError("the cue has non-finite values outside the invalid pixels; mark them invalid or fix them")
+        raise InputError(
+            "the cue has non-finite values outside the invalid pixels; "
+            "mark them invalid or fix them"
+        )
     out = cue.copy()
     if not invalid.any():
         return out

@@ -107,7 +107,9 @@ def _as_image(a, name) -> np.ndarray:
     except (TypeError, ValueError):
         raise InputError(f"{name} image is not numeric; give an (H, W) array of numbers") from None
     if arr.ndim != 2:
-        raise InputError(f"{name} image must be 2-D (H, W), got shape {arr.shape}; convert it to one channel")
+        raise InputError(
+            f"{name} image must be 2-D (H, W), got shape {arr.shape}; convert it to one channel"
+        )
     if arr.size == 0:
         raise InputError(f"{name} image has no pixels (shape {arr.shape}); give a non-empty image")
     return arr
@@ -124,7 +126,8 @@ def _check_finite(arr, name):
             else "give finite intensities in [0, 1]"
         )
         raise InputError(
-            f"{name} image has {int(nan.sum())} NaN and {int(inf.sum())} infinite values, the first "
+            f"{name} image has {int(nan.sum())} NaN and {int(inf.sum())} infinite values, "
+            "the first "
             f"at (row {r}, col {c}); {fix}"
         )
 
@@ -166,7 +169,8 @@ def depth_fraction(cue, active, *, cue_kind: str = "disparity", screen_depth: fl
         if bad.any():
             raise InputError(
                 f"depth cue has {int(bad.sum())} values ≤ 0 on lit pixels, the first at "
-                f"{_pixels(bad, 1)}; depth must be > 0 (use cue kind 'disparity' for a disparity map)"
+                f"{_pixels(bad, 1)}; depth must be > 0 "
+                "(use cue kind 'disparity' for a disparity map)"
             )
         with np.errstate(divide="ignore"):
             q = np.where(cue > 0, 1.0 / np.where(cue > 0, cue, 1.0), 0.0)
@@ -242,7 +246,9 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         )
     active = inten > 0
     if not active.any():
-        raise InputError("intensity is 0 everywhere, so no pixel gets a prism; give an image with light in it")
+        raise InputError(
+            "intensity is 0 everywhere, so no pixel gets a prism; give an image with light in it"
+        )
 
     s = float(params.screen_depth)
     f, info = depth_fraction(cue, active, cue_kind=cue_kind, screen_depth=s)

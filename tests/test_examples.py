@@ -1,0 +1,144 @@
+"""Tests of anaglyph_caustics.examples: the built-in example inputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from anaglyph_caustics.errors import InputError
+from anaglyph_caustics.examples import EXAMPLES, load_example
+from anaglyph_caustics.parameters import DesignParameters
+from anaglyph_caustics.targets import CUE_KINDS, physical_targets
+
+DEFAULT_SHAPES = {"motorcycle": (270, 400), "circle": (48, 48), "planes": (80, 120)}
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    return {name: load_example(name) for name in EXAMPLES}
+
+
+def test_names():
+    assert set(EXAMPLES) == set(DEFAULT_SHAPES)
+    assert all(isinstance(v, str) and v and "\n" not in v for v in EXAMPLES.values())
+
+
+@pytest.mark.parametrize("name", sorted(DEFAULT_SHAPES))
+def test_example_shapes_values_and_info(loaded, name):
+    inten, cue, info = loaded[name]
+    assert inten.shape == cue.shape == DEFAULT_SHAPES[name]
+    assert inten.dtype == cue.dtype == np.float64
+    assert np.isfinite(inten).all() and np.isfinite(cue).all()
+    assert inten.min() >= 0 and inten.max() <= 1
+    assert (inten > 0).mean() > 0.9  # nearly every pixel gets a prism
+    assert np.ptp(cue) > 0
+    info2 = json.loads(json.dumps(info))
+    assert info2["name"] == name and info2["cue_kind"] in CUE_KINDS
+    assert info2["size"] == list(inten.shape)
+    for key in ("source", "credit", "licence", "original_size", "description"):
+        assert info2[key]
+    s = info2["suggested_setup"]
+    assert s["pixel_size_m"] * inten.shape[1] == pytest.approx(s["screen_distance_m"])
+    t = physical_targets(inten, cue, DesignParameters(), cue_kind=info["cue_kind"])
+    assert np.abs(t.disparity).max() == pytest.approx(t.scale["max_disparity_m"])
+
+
+def test_motorcycle_is_the_middlebury_pair_filled_and_resized(loaded):
+    from skimage import data
+
+    left, _, disp = data.stereo_motorcycle()
+    inten, cue, info = loaded["motorcycle"]
+    assert info["original_size"] == [500, 741]
+    assert info["invalid_pixels_filled"] == int(np.isinf(disp).sum()) > 0
+    # mean luminance and the disparity range survive the resizing
+    lum = (left / 255.0) @ np.array([0.2126, 0.7152, 0.0722])
+    assert inten.mean() == pytest.approx(lum.mean(), abs=0.01)
+    finite = disp[np.isfinite(disp)]
+    assert cue.max() <= finite.max() * 400 / 741 * (1 + 1e-9)
+    assert cue.min() >= finite.min() * 400 / 741 * (1 - 1e-9)
+    assert np.median(cue) == pytest.approx(np.median(finite) * 400 / 741, rel=0.1)
+
+
+def test_motorcycle_width_and_full_resolution():
+    inten, cue, info = load_example("motorcycle", width=100)
+    assert inten.shape == cue.shape == (67, 100)
+    assert info["suggested_setup"]["pixel_size_m"] == pytest.approx(0.002)
+    full, cue_full, _ = load_example("motorcycle", width=741)
+    assert full.shape == (500, 741)
+    from skimage import data
+
+    left = data.stereo_motorcycle()[0]
+    np.testing.assert_allclose(
+        full, (left / 255.0) @ np.array([0.2126, 0.7152, 0.0722]), atol=1e-12
+    )
+    assert np.isfinite(cue_full).all()
+
+
+def test_circle_disc_in_front_of_background(loaded):
+    inten, cue, info = loaded["circle"]
+    t = physical_targets(inten, cue, DesignParameters(), cue_kind=info["cue_kind"])
+    c = 24
+    assert inten[c, c] == 1.0 and cue[c, c] == 1.0
+    assert t.disparity[c, c] < 0  # disc in front of the screen
+    assert t.disparity[0, 0] > 0  # background behind
+    # the background is textured (at least two levels), the disc uniform
+    assert len(np.unique(inten[:4, :])) >= 2
+    disc = (
+        np.hypot(np.arange(48)[:, None] + 0.5 - 24, np.arange(48)[None, :] + 0.5 - 24)
+        < 0.3 * 48 - 1
+    )
+    np.testing.assert_array_equal(inten[disc], 1.0)
+
+
+def test_planes_depth_order(loaded):
+    inten, depth, info = loaded["planes"]
+    assert info["cue_kind"] == "depth"
+    h, w = depth.shape
+    # card (1 m) < box (2.5 m) < wall (4 m) at points inside each region
+    card = depth[int(0.8 * h), int(0.42 * w)]
+    box = depth[int(0.3 * h), int(0.2 * w)]
+    wall = depth[int(0.05 * h), int(0.45 * w)]
+    assert card == pytest.approx(1.0) and box == pytest.approx(2.5) and wall == pytest.approx(4.0)
+    # the tilted panel gets nearer to the right
+    row = int(0.3 * h)
+    panel = depth[row, int(0.58 * w) : int(0.9 * w)]
+    assert np.all(np.diff(panel) < 0)
+    # the floor gets nearer towards the bottom of the image
+    col = int(0.95 * w)
+    assert np.all(np.diff(depth[int(0.72 * h) :, col]) < 0)
+
+
+def test_examples_are_deterministic():
+    for name, width in (("circle", 20), ("planes", 30)):
+        a = load_example(name, width=width)
+        b = load_example(name, width=width)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+    assert load_example("planes", width=30)[0].shape == (20, 30)
+    assert load_example("circle", width=20)[0].shape == (20, 20)
+
+
+@pytest.mark.parametrize(
+    "name, width, message",
+    [
+        ("motorcycle", 742, "between 1 and 741"),
+        ("motorcycle", 0, "between 1 and 741"),
+        ("motorcycle", -5, "between 1 and 741"),
+        ("circle", 4, "between 8 and 4000"),
+        ("planes", 2.5, "whole number of pixels"),
+        ("planes", True, "whole number of pixels"),
+        ("circle", "48", "whole number of pixels"),
+    ],
+)
+def test_bad_width(name, width, message):
+    with pytest.raises(InputError, match=message):
+        load_example(name, width=width)
+
+
+def test_unknown_example_lists_names():
+    with pytest.raises(
+        InputError, match="unknown example 'teddy'; choose one of motorcycle, circle, planes"
+    ):
+        load_example("teddy")
