@@ -1,0 +1,601 @@
+"""Numba kernels of the spectral photon tracer (paper §5, issue 4).
+
+Floats and arrays only; the validated interface is
+:func:`anaglyph_caustics.simulation.tracer.trace`, which also documents the model.
+
+Geometry. Every lens row is a counter-clockwise polygon in the (x, z) plane extruded
+over ``[y0, y1]``. Its segments are stored globally (index ``s``): start point
+``(ax, az)``, edge vector ``(ex, ez)``, outward unit normal ``(nx, nz) = (ez, -ex)/|e|``
+(outward for a counter-clockwise outline). A photon's path is a straight 3-D line
+``p + t d`` with ``|d| = 1``; since all normals lie in the x-z plane, the intersection
+with a segment is found in 2-D from ``(x, z)`` and ``(d_x, d_z)`` and the same ``t`` moves
+``y``. Each row has a uniform grid of bins over x; bin ``b`` lists every segment whose
+x-extent overlaps it (CSR arrays ``cell_ptr``/``cell_seg``), and a ray walks the bins it
+crosses (a 1-D DDA), so it tests only nearby segments.
+
+Random numbers. A counter-based generator: photon ``i`` of a run with seed ``S`` has the
+stream ``splitmix64(h(S, i) + k·γ)``, ``k = 1, 2, ...``, so results do not depend on the
+number of threads or on the batch size.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "fresnel_unpolarised",
+    "refract",
+    "reflect",
+    "trace_batch",
+    "deposit",
+    "point_in_row",
+    "STATUS_DIRECT",
+    "STATUS_GHOST",
+    "STATUS_RETURNED",
+    "STATUS_SIDE",
+    "STATUS_STRAY",
+]
+
+#: Photon fates (``status`` array of :func:`trace_batch`).
+STATUS_DIRECT = 0  # to the screens, straight through the top and one facet
+STATUS_GHOST = 1  # to the screens after any other path (internal reflection, re-entry...)
+STATUS_RETURNED = 2  # left upwards (reflected at the top, returned by the zigzag...)
+STATUS_SIDE = 3  # left the glass through a side face (y plane) or flew off horizontally
+STATUS_STRAY = 4  # more than max_bounces interactions (or a numerical leak)
+
+_KIND_TOP = 0
+_KIND_FACET = 1
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S11 = np.uint64(11)
+_INV53 = 1.0 / 9007199254740992.0  # 2^-53
+_T_EPS = 1e-11  # metres: hits closer than this to the ray's origin are ignored
+
+
+@njit(cache=True, inline="always")
+def _mix(z):
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True, inline="always")
+def _next(state):
+    """Advance a splitmix64 state; return (new state, uniform float in [0, 1))."""
+    state = state + _GAMMA
+    return state, float(_mix(state) >> _S11) * _INV53
+
+
+@njit(cache=True)
+def photon_stream(seed, index):
+    """Initial state of photon ``index``'s random stream for ``seed`` (both non-negative)."""
+    return _mix(_mix(np.uint64(seed) ^ _M2) + np.uint64(index) * _GAMMA)
+
+
+@njit(cache=True)
+def fresnel_unpolarised(cos_i, n1, n2):
+    """Unpolarised Fresnel reflectance and the cosine of the refraction angle.
+
+    Exact Fresnel equations (Born & Wolf §1.5.2) for light going from index ``n1`` into
+    ``n2`` at incidence ``θ_i`` (``cos_i = cos θ_i ≥ 0``), with Snell's law
+    ``n1 sin θ_i = n2 sin θ_t``::
+
+        r_s = (n1 cos θ_i − n2 cos θ_t) / (n1 cos θ_i + n2 cos θ_t)
+        r_p = (n2 cos θ_i − n1 cos θ_t) / (n2 cos θ_i + n1 cos θ_t)
+        R   = (r_s² + r_p²) / 2
+
+    Returns
+    -------
+    R : float
+        Reflectance in [0, 1]; 1 under total internal reflection.
+    cos_t : float
+        cos θ_t, or -1.0 under total internal reflection.
+    """
+    eta = n1 / n2
+    sin2_t = eta * eta * (1.0 - cos_i * cos_i)
+    if sin2_t >= 1.0:
+        return 1.0, -1.0
+    cos_t = math.sqrt(1.0 - sin2_t)
+    a = n1 * cos_i
+    b = n2 * cos_t
+    rs = (a - b) / (a + b)
+    c = n2 * cos_i
+    e = n1 * cos_t
+    rp = (c - e) / (c + e)
+    return 0.5 * (rs * rs + rp * rp), cos_t
+
+
+@njit(cache=True, inline="always")
+def refract(dx, dy, dz, fx, fy, fz, cos_i, cos_t, eta):
+    """Refracted unit direction (vector form of Snell's law).
+
+    ``t = η d + (η cos θ_i − cos θ_t) f`` with ``f`` the unit normal facing the incoming
+    ray (``d·f = −cos θ_i``) and ``η = n1/n2``.
+    """
+    k = eta * cos_i - cos_t
+    return eta * dx + k * fx, eta * dy + k * fy, eta * dz + k * fz
+
+
+@njit(cache=True, inline="always")
+def reflect(dx, dy, dz, fx, fy, fz, cos_i):
+    """Mirror reflection ``r = d + 2 cos θ_i f`` (``f`` facing the incoming ray)."""
+    k = 2.0 * cos_i
+    return dx + k * fx, dy + k * fy, dz + k * fz
+
+
+@njit(cache=True, inline="always")
+def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, u):
+    """Fresnel roulette at a surface of unit normal s (cs = d·s ≠ 0), n1 → n2.
+
+    Returns the new direction and whether the photon was reflected (u < R or TIR).
+    """
+    if cs < 0.0:
+        fx, fy, fz, ci = sx, sy, sz, -cs
+    else:
+        fx, fy, fz, ci = -sx, -sy, -sz, cs
+    rr, ct = fresnel_unpolarised(ci, n1, n2)
+    if u < rr:
+        ox, oy, oz = reflect(dx, dy, dz, fx, fy, fz, ci)
+        return ox, oy, oz, True
+    ox, oy, oz = refract(dx, dy, dz, fx, fy, fz, ci, ct, n1 / n2)
+    return ox, oy, oz, False
+
+
+@njit(cache=True)
+def _bin_of(x, x0, bw, nb):
+    b = int(math.floor((x - x0) / bw))
+    if b < 0:
+        b = 0
+    elif b >= nb:
+        b = nb - 1
+    return b
+
+
+@njit(cache=True)
+def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
+              cell_ptr, cell_seg, ax, az, ex, ez):
+    """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
+
+    Returns (segment index or -1, t, u) with u the parameter along the segment.
+    """
+    nb = row_nb[r]
+    x0 = row_x0[r]
+    bw = row_bw[r]
+    b = _bin_of(px, x0, bw, nb)
+    best = -1
+    best_t = tmax
+    best_u = 0.0
+    c0 = row_cell0[r]
+    while True:
+        if dx > 0.0:
+            tb = (x0 + (b + 1) * bw - px) / dx
+        elif dx < 0.0:
+            tb = (x0 + b * bw - px) / dx
+        else:
+            tb = math.inf
+        j0 = cell_ptr[c0 + b]
+        j1 = cell_ptr[c0 + b + 1]
+        for j in range(j0, j1):
+            s = cell_seg[j]
+            if s == last:
+                continue
+            den = dx * ez[s] - dz * ex[s]
+            if den == 0.0:
+                continue
+            qx = ax[s] - px
+            qz = az[s] - pz
+            t = (qx * ez[s] - qz * ex[s]) / den
+            if t <= _T_EPS or t >= best_t:
+                continue
+            u = (qx * dz - qz * dx) / den
+            if u < 0.0 or u > 1.0:
+                continue
+            best = s
+            best_t = t
+            best_u = u
+        if tb >= best_t:
+            return best, best_t, best_u
+        if dx > 0.0:
+            b += 1
+        else:
+            b -= 1
+        if b < 0 or b >= nb:
+            return best, best_t, best_u
+
+
+@njit(cache=True)
+def point_in_row(r, px, pz, row_nb, row_x0, row_bw, row_cell0, row_xmin, row_xmax,
+                 cell_ptr, cell_seg, ax, az, ex, ez):
+    """Whether (px, pz) lies inside row ``r``'s outline (even-odd rule, ray towards +z)."""
+    if px < row_xmin[r] or px > row_xmax[r]:
+        return False
+    b = _bin_of(px, row_x0[r], row_bw[r], row_nb[r])
+    c0 = row_cell0[r]
+    inside = False
+    for j in range(cell_ptr[c0 + b], cell_ptr[c0 + b + 1]):
+        s = cell_seg[j]
+        xa = ax[s]
+        xb = xa + ex[s]
+        if (xa <= px < xb) or (xb <= px < xa):
+            zc = az[s] + ez[s] * (px - xa) / ex[s]
+            if zc > pz:
+                inside = not inside
+    return inside
+
+
+@njit(cache=True)
+def _row_of_y(y, row_y0, row_y1):
+    """Index of the row (sorted by y) whose extrusion contains y, or -1."""
+    lo = 0
+    hi = row_y0.size - 1
+    if hi < 0 or y < row_y0[0] or y > row_y1[hi]:
+        return -1
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if row_y0[mid] <= y:
+            lo = mid
+        else:
+            hi = mid - 1
+    if y <= row_y1[lo]:
+        return lo
+    return -1
+
+
+@njit(cache=True, inline="always")
+def _rotate_xz(nx, nz, phi):
+    c = math.cos(phi)
+    s = math.sin(phi)
+    return nx * c - nz * s, nx * s + nz * c
+
+
+@njit(parallel=True, cache=True)
+def trace_batch(
+    first_index, count, seed,
+    # geometry: segments
+    ax, az, ex, ez, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
+    # geometry: rows (sorted by y)
+    row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
+    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg, row_cdf, z_top, z_low,
+    # source
+    cos_sun, wl_cdf, mono, n_of_k,
+    # model
+    max_bounces, glued, edge_radius, ripple_slope, ripple_k,
+    # outputs, (count,) or (count, 3)
+    out_pos, out_dir, out_k, out_status, out_seg,
+):
+    """Trace ``count`` photons with global indices ``first_index ...``.
+
+    Outputs per photon: the point of its last interaction ``out_pos`` (m) and its final
+    unit direction ``out_dir``, its wavelength index ``out_k``, its fate ``out_status``
+    (``STATUS_*``) and, for direct photons, the facet segment it left through
+    ``out_seg`` (-1 otherwise). See :mod:`anaglyph_caustics.simulation.tracer` for the
+    model; this kernel has no allocation inside the photon loop.
+    """
+    n_rows = row_y0.size
+    max_iter = 4 * max_bounces + 2 * n_rows + 16
+    round_edges = edge_radius > 0.0
+    for i in prange(count):
+        st = photon_stream(seed, first_index + i)
+        # ---- emission: a point of the top area, a direction from the sun disc
+        st, u = _next(st)
+        r = np.searchsorted(row_cdf, u * row_cdf[-1], side="right")
+        if r >= n_rows:
+            r = n_rows - 1
+        st, u = _next(st)
+        x = row_xmin[r] + u * (row_xmax[r] - row_xmin[r])
+        st, u = _next(st)
+        y = row_y0[r] + u * (row_y1[r] - row_y0[r])
+        st, u = _next(st)
+        cz = 1.0 - u * (1.0 - cos_sun)
+        sz = math.sqrt(max(0.0, 1.0 - cz * cz))
+        st, u = _next(st)
+        ph = 2.0 * math.pi * u
+        dx = sz * math.cos(ph)
+        dy = sz * math.sin(ph)
+        dz = -cz
+        if mono:
+            k = (first_index + i) % n_of_k.size
+        else:
+            st, u = _next(st)
+            k = np.searchsorted(wl_cdf, u * wl_cdf[-1], side="right")
+            if k >= n_of_k.size:
+                k = n_of_k.size - 1
+        ng = n_of_k[k]
+        h0 = 1e-7  # start just above the top, aimed at the sampled point
+        x -= dx * h0 / cz
+        y -= dy * h0 / cz
+        z = z_top + h0
+        r = _row_of_y(y, row_y0, row_y1)
+        n_int = 0
+        reflected = False
+        odd = False
+        exit_seg = -1
+        last = -1
+        status = STATUS_STRAY
+        for _ in range(max_iter):
+            # ---- where is the photon?
+            inside = False
+            if r >= 0 and last >= 0:
+                # the medium follows from the last surface: in glass iff we are on its
+                # inner side, i.e. moving against its outward normal... see below
+                inside = dx * nx[last] + dz * nz[last] < 0.0
+            elif r >= 0 and last == -2:
+                inside = True  # entered through a side face or crossed a glued boundary
+            if not inside:
+                if dz < 0.0 and z <= z_low:
+                    status = STATUS_GHOST
+                    break
+                if dz > 0.0 and z >= z_top:
+                    status = STATUS_RETURNED
+                    break
+                if r < 0:
+                    status = STATUS_GHOST if dz < 0.0 else (
+                        STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
+                    break
+            # ---- how far may we go in this row?
+            if dy > 0.0:
+                ty = (row_y1[r] - y) / dy
+            elif dy < 0.0:
+                ty = (row_y0[r] - y) / dy
+            else:
+                ty = math.inf
+            if inside and not glued:
+                tmax = math.inf  # polished side faces: y folds, (x, z) path unchanged
+            else:
+                tmax = ty
+            if not inside:
+                if dz < 0.0:
+                    tz = (row_zmin[r] - z) / dz
+                elif dz > 0.0:
+                    tz = (row_zmax[r] - z) / dz
+                else:
+                    tz = math.inf
+                if tz < tmax:
+                    tmax = tz
+            seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
+                                   row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg,
+                                   ax, az, ex, ez)
+            if seg < 0:
+                # ---- nothing hit before leaving the row's slab
+                if inside and not glued:
+                    status = STATUS_STRAY  # numerical leak out of a closed outline
+                    break
+                if ty == math.inf:
+                    if inside:
+                        status = STATUS_STRAY
+                    elif dz < 0.0:
+                        status = STATUS_GHOST
+                    elif dz > 0.0:
+                        status = STATUS_RETURNED
+                    else:
+                        status = STATUS_SIDE
+                    break
+                zn = z + ty * dz
+                if not inside and ((dz < 0.0 and zn <= z_low) or (dz > 0.0 and zn >= z_top)):
+                    status = STATUS_GHOST if dz < 0.0 else STATUS_RETURNED
+                    break
+                x += ty * dx
+                z = zn
+                y = row_y1[r] if dy > 0.0 else row_y0[r]
+                r2 = row_up[r] if dy > 0.0 else row_down[r]
+                in2 = False
+                if r2 >= 0:
+                    in2 = point_in_row(r2, x, z, row_nb, row_x0, row_bw, row_cell0,
+                                       row_xmin, row_xmax, cell_ptr, cell_seg, ax, az, ex, ez)
+                if inside and in2:
+                    r = r2  # glued: straight on into the neighbouring row
+                    last = -2
+                    continue
+                if not inside and not in2:
+                    r = r2  # air to air (r2 may be -1: beyond the stack)
+                    last = -1
+                    if r < 0:
+                        status = STATUS_GHOST if dz < 0.0 else (
+                            STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
+                        break
+                    continue
+                # a side face (normal ±y) between glass and air
+                n_int += 1
+                odd = True
+                if n_int > max_bounces:
+                    status = STATUS_STRAY
+                    break
+                ci = abs(dy)
+                fy = -1.0 if dy > 0.0 else 1.0
+                if inside:
+                    rr, ct = fresnel_unpolarised(ci, ng, 1.0)
+                    eta = ng
+                else:
+                    rr, ct = fresnel_unpolarised(ci, 1.0, ng)
+                    eta = 1.0 / ng
+                st, u = _next(st)
+                if u < rr:
+                    dy = -dy  # reflected: stay in the same row and medium
+                    last = -2 if inside else -1
+                else:
+                    dx, dy, dz = refract(dx, dy, dz, 0.0, fy, 0.0, ci, ct, eta)
+                    if inside:
+                        status = STATUS_SIDE
+                        break
+                    r = r2
+                    last = -2
+                continue
+            # ---- a surface hit
+            x += t * dx
+            z += t * dz
+            y += t * dy
+            if inside and not glued:
+                hgt = row_y1[r] - row_y0[r]
+                v = (y - row_y0[r]) / hgt
+                fl = math.floor(v)
+                y = row_y0[r] + (v - fl) * hgt
+                if int(fl) & 1:
+                    y = row_y1[r] - (v - fl) * hgt
+                    dy = -dy
+            n_int += 1
+            if n_int > max_bounces:
+                status = STATUS_STRAY
+                break
+            gx = nx[seg]
+            gz = nz[seg]
+            cg = dx * gx + dz * gz
+            entering = cg < 0.0  # coming from outside the outline
+            # shading normal: geometric, bent by rounded edges and ripple
+            sx = gx
+            sy = 0.0
+            sz_ = gz
+            kind = seg_kind[seg]
+            if round_edges and kind != _KIND_TOP:
+                s0 = us * seg_len[seg]
+                s1 = seg_len[seg] - s0
+                phi = 0.0
+                lt = vtx_tlen[seg]
+                if lt > 0.0 and s0 < lt:
+                    phi -= 0.5 * vtx_turn[seg] * (1.0 - s0 / lt)
+                nxt = seg_next[seg]
+                lt = vtx_tlen[nxt]
+                if lt > 0.0 and s1 < lt:
+                    phi += 0.5 * vtx_turn[nxt] * (1.0 - s1 / lt)
+                if phi != 0.0:
+                    sx, sz_ = _rotate_xz(sx, sz_, phi)
+                dlo = y - row_y0[r]
+                dhi = row_y1[r] - y
+                if dlo < edge_radius or dhi < edge_radius:
+                    if dlo < dhi:
+                        psi = -0.5 * math.pi * (1.0 - dlo / edge_radius)
+                    else:
+                        psi = 0.5 * math.pi * (1.0 - dhi / edge_radius)
+                    cp = math.cos(psi)
+                    sx *= cp
+                    sz_ *= cp
+                    sy = math.sin(psi)
+            if ripple_slope > 0.0 and kind == _KIND_FACET:
+                sy += ripple_slope * math.cos(ripple_k * y)
+            nn = math.sqrt(sx * sx + sy * sy + sz_ * sz_)
+            sx /= nn
+            sy /= nn
+            sz_ /= nn
+            cs = dx * sx + dy * sy + dz * sz_
+            if (cs < 0.0) != entering or cs == 0.0:
+                sx = gx  # the bent normal faces the wrong way: use the geometric one
+                sy = 0.0
+                sz_ = gz
+                cs = cg
+            if entering:
+                n1 = 1.0
+                n2 = ng
+            else:
+                n1 = ng
+                n2 = 1.0
+            st, u = _next(st)
+            ox, oy, oz, refl = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, u)
+            if (ox * gx + oz * gz < 0.0) != (entering != refl):
+                # the bent normal sent the ray to the wrong side: use the geometric one
+                ox, oy, oz, refl = _interact(dx, dy, dz, gx, 0.0, gz, cg, n1, n2, u)
+            if refl:
+                reflected = True
+            elif not entering:
+                exit_seg = seg
+            nrm = math.sqrt(ox * ox + oy * oy + oz * oz)
+            dx = ox / nrm
+            dy = oy / nrm
+            dz = oz / nrm
+            last = seg
+        # ---- record
+        out_pos[i, 0] = x
+        out_pos[i, 1] = y
+        out_pos[i, 2] = z
+        out_dir[i, 0] = dx
+        out_dir[i, 1] = dy
+        out_dir[i, 2] = dz
+        out_k[i] = k
+        out_seg[i] = -1
+        if status == STATUS_GHOST:
+            if (n_int == 2 and not reflected and not odd and exit_seg >= 0
+                    and seg_kind[exit_seg] == _KIND_FACET):
+                status = STATUS_DIRECT
+                out_seg[i] = exit_seg
+        out_status[i] = status
+
+
+@njit(parallel=True, cache=True)
+def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx, inv_by,
+            channels, label_w, energy, stripes, images, moments):
+    """Accumulate photons on every screen (race-free: tasks own screens × grid stripes).
+
+    Parameters
+    ----------
+    pos, dirn : ndarray of shape (N, 3)
+        Last interaction point (m) and final unit direction.
+    wl_k, status, lab_row, lab_col : ndarray of shape (N,)
+        Wavelength index, fate, and the label (image row, column; -1 if none).
+    screen_z : ndarray of shape (S,)
+        Heights of the screen planes, metres.
+    x0, y1 : float
+        Left and top edge of the screen grid, metres (grid row 0 is at the top, y = y1).
+    inv_bx, inv_by : float
+        Inverse bin width and height, 1/m.
+    channels : ndarray of shape (C, L)
+        Weight of each channel per wavelength.
+    label_w : ndarray of shape (3, L)
+        Weights of the label moments per wavelength.
+    energy : float
+        Energy per photon, W.
+    stripes : int
+        Number of grid-row stripes per screen (parallel tasks = S × stripes).
+    images : ndarray of shape (S, Hs, Ws, C)
+        Accumulated in place.
+    moments : ndarray of shape (S, H, W, 3, 4)
+        Σw, Σw·x, Σw·y, Σw·x² of direct photons per label, accumulated in place.
+    """
+    n = pos.shape[0]
+    n_s = screen_z.size
+    hs = images.shape[1]
+    ws = images.shape[2]
+    nc = images.shape[3]
+    hl = moments.shape[1]
+    for task in prange(n_s * stripes):
+        s = task // stripes
+        q = task % stripes
+        g0 = (hs * q) // stripes
+        g1 = (hs * (q + 1)) // stripes
+        l0 = (hl * q) // stripes
+        l1 = (hl * (q + 1)) // stripes
+        zs = screen_z[s]
+        for i in range(n):
+            stt = status[i]
+            if stt > STATUS_GHOST:
+                continue
+            dzi = dirn[i, 2]
+            if dzi >= 0.0:
+                continue
+            t = (zs - pos[i, 2]) / dzi
+            xs = pos[i, 0] + t * dirn[i, 0]
+            ys = pos[i, 1] + t * dirn[i, 1]
+            k = wl_k[i]
+            fr = (y1 - ys) * inv_by
+            if fr >= g0 and fr < g1:
+                gi = int(fr)
+                fc = (xs - x0) * inv_bx
+                if fc >= 0.0 and fc < ws:
+                    gj = int(fc)
+                    for c in range(nc):
+                        images[s, gi, gj, c] += energy * channels[c, k]
+            if stt == STATUS_DIRECT:
+                lr = lab_row[i]
+                if lr >= l0 and lr < l1:
+                    lc = lab_col[i]
+                    for w in range(3):
+                        e = energy * label_w[w, k]
+                        moments[s, lr, lc, w, 0] += e
+                        moments[s, lr, lc, w, 1] += e * xs
+                        moments[s, lr, lc, w, 2] += e * ys
+                        moments[s, lr, lc, w, 3] += e * xs * xs

@@ -1,0 +1,217 @@
+"""Parameters of the photon-traced simulation (issue 4), one frozen dataclass.
+
+All lengths in metres, angles in radians, wavelengths in metres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from ..errors import InputError
+from .spectra import SPECTRA, FilterCurve
+
+__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER"]
+
+#: Mean angular diameter of the sun, 0.533° in radians (physical-data.md).
+SUN_DIAMETER = math.radians(0.533)
+#: Models of the rows' side faces (the planes y = y_min, y_max of every row).
+SIDE_FACES = ("sheet", "glued")
+
+
+def _number(name, value, *, low=None, strict=True, unit=""):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{name} must be a finite number{unit}, got {value!r}")
+    if low is not None and (value <= low if strict else value < low):
+        rel = "greater than" if strict else "at least"
+        raise InputError(f"{name} must be {rel} {low}{unit}, got {value!r}")
+    return float(value)
+
+
+def _integer(name, value, low):
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise InputError(f"{name} must be an integer of at least {low}, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class SimulationParameters:
+    """Everything that controls one photon-tracing run.
+
+    Parameters
+    ----------
+    photons : int
+        Number of photons emitted (default 20 000 000).
+    seed : int
+        Seed of the counter-based random streams: the same seed gives identical results
+        whatever the number of threads.
+    sun_diameter : float
+        Angular diameter of the sun disc, radians (default 0.533° = 9.30e-3 rad; 0 gives
+        parallel light along -z).
+    spectrum : {"astm-g173", "d65", "flat"}
+        Spectral power distribution the photons' wavelengths are drawn from.
+    wavelength_range : tuple of float
+        ``(lo, hi)`` of the 1-nm wavelength grid, metres (default 400-700 nm).
+    wavelengths : tuple of float or None
+        Monochromatic passes: photons are split equally among these wavelengths (metres)
+        instead of drawn from ``spectrum``. Used by the Mitsuba cross-check.
+    side_faces : {"sheet", "glued"}
+        ``"sheet"``: every row is a separate laser-cut sheet with polished side faces that
+        reflect totally (a perfect mirror for the y-component). ``"glued"``: the rows form
+        one solid; light in the glass crosses into the neighbouring row.
+    max_bounces : int
+        Most surface interactions of one photon before it counts as stray (default 32).
+    supersample : int
+        Screen bins per pixel along x and y (default 2).
+    screen_distances : tuple of float or None
+        Lens-to-screen distances, metres: every screen is the plane ``z = z_h - s`` below
+        the lens's reference height z_h. ``None``: only the design distance (z = 0).
+    edge_radius : float
+        Radius of the rounded convex corners of the row outlines' bottoms, metres (0 =
+        sharp), modelled by bending the normals (Fig. 12).
+    ripple_amplitude : float
+        Height amplitude A of a sinusoidal ripple along y on the facets, metres (0 = none);
+        the facet normal gets the y-slope ``A 2π/P cos(2π y/P)``.
+    ripple_period : float
+        Period P of the ripple along y, metres.
+    batch_size : int
+        Photons traced per batch (default 2 000 000); memory does not grow with
+        ``photons``.
+    filter_red, filter_cyan : FilterCurve or None
+        Transmittance of the glasses' filters; ``None`` uses the Wratten-shaped defaults
+        of :mod:`~anaglyph_caustics.simulation.spectra`.
+    """
+
+    photons: int = 20_000_000
+    seed: int = 0
+    sun_diameter: float = SUN_DIAMETER
+    spectrum: str = "astm-g173"
+    wavelength_range: tuple = (400e-9, 700e-9)
+    wavelengths: tuple | None = None
+    side_faces: str = "sheet"
+    max_bounces: int = 32
+    supersample: int = 2
+    screen_distances: tuple | None = None
+    edge_radius: float = 0.0
+    ripple_amplitude: float = 0.0
+    ripple_period: float = 1e-3
+    batch_size: int = 2_000_000
+    filter_red: FilterCurve | None = None
+    filter_cyan: FilterCurve | None = None
+
+    def __post_init__(self):
+        _integer("photons", self.photons, 1)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InputError(f"seed must be a non-negative integer, got {self.seed!r}")
+        d = _number("sun diameter", self.sun_diameter, low=0.0, strict=False, unit=" radians")
+        if d > math.radians(10.0):
+            raise InputError(
+                f"sun diameter {d} rad is over 10°; give it in radians (0.533° = 9.3e-3 rad)"
+            )
+        spec = str(self.spectrum).strip().lower()
+        if spec not in SPECTRA:
+            raise InputError(f"unknown spectrum {self.spectrum!r}; use one of {', '.join(SPECTRA)}")
+        object.__setattr__(self, "spectrum", spec)
+        try:
+            lo, hi = (float(v) for v in self.wavelength_range)
+        except (TypeError, ValueError) as exc:
+            raise InputError("wavelength range must be a pair (lo, hi) of metres") from exc
+        if not (0 < lo < hi < 1e-5) or hi - lo < 1e-9:
+            raise InputError(
+                f"wavelength range ({lo}, {hi}) must satisfy 0 < lo < hi, at least 1 nm wide, "
+                "in metres (e.g. (400e-9, 700e-9))"
+            )
+        object.__setattr__(self, "wavelength_range", (lo, hi))
+        if self.wavelengths is not None:
+            try:
+                ws = tuple(float(v) for v in self.wavelengths)
+            except (TypeError, ValueError) as exc:
+                raise InputError("wavelengths must be a sequence of metres or None") from exc
+            if not ws or any(not (math.isfinite(w) and 0 < w < 1e-5) for w in ws):
+                raise InputError(
+                    f"wavelengths {self.wavelengths!r} must be a non-empty list of positive "
+                    "metres (e.g. (486.1e-9, 656.3e-9))"
+                )
+            object.__setattr__(self, "wavelengths", ws)
+        if self.side_faces not in SIDE_FACES:
+            raise InputError(
+                f"side faces {self.side_faces!r} unknown; use one of {', '.join(SIDE_FACES)}"
+            )
+        _integer("max bounces", self.max_bounces, 2)
+        _integer("supersample", self.supersample, 1)
+        if self.screen_distances is not None:
+            try:
+                sd = tuple(float(v) for v in self.screen_distances)
+            except (TypeError, ValueError) as exc:
+                raise InputError("screen distances must be a sequence of metres or None") from exc
+            if not sd or any(not (math.isfinite(s) and s > 0) for s in sd):
+                raise InputError(
+                    f"screen distances {self.screen_distances!r} must be positive metres"
+                )
+            object.__setattr__(self, "screen_distances", sd)
+        _number("edge radius", self.edge_radius, low=0.0, strict=False, unit=" m")
+        _number("ripple amplitude", self.ripple_amplitude, low=0.0, strict=False, unit=" m")
+        _number("ripple period", self.ripple_period, low=0.0, unit=" m")
+        _integer("batch size", self.batch_size, 1)
+        for name in ("filter_red", "filter_cyan"):
+            f = getattr(self, name)
+            if f is not None and not isinstance(f, FilterCurve):
+                raise InputError(f"{name} must be a FilterCurve or None, got {type(f).__name__}")
+
+    def replace(self, **changes) -> "SimulationParameters":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-ready description of every parameter, with units in the keys."""
+        return {
+            "photons": int(self.photons),
+            "seed": int(self.seed),
+            "sun_diameter_rad": self.sun_diameter,
+            "spectrum": self.spectrum,
+            "wavelength_range_m": list(self.wavelength_range),
+            "wavelengths_m": None if self.wavelengths is None else list(self.wavelengths),
+            "side_faces": self.side_faces,
+            "max_bounces": int(self.max_bounces),
+            "supersample": int(self.supersample),
+            "screen_distances_m": (
+                None if self.screen_distances is None else list(self.screen_distances)
+            ),
+            "edge_radius_m": self.edge_radius,
+            "ripple_amplitude_m": self.ripple_amplitude,
+            "ripple_period_m": self.ripple_period,
+            "batch_size": int(self.batch_size),
+            "filter_red": None if self.filter_red is None else self.filter_red.to_dict(),
+            "filter_cyan": None if self.filter_cyan is None else self.filter_cyan.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SimulationParameters":
+        """Inverse of :meth:`to_dict`."""
+
+        def curve(c):
+            if c is None:
+                return None
+            return FilterCurve(tuple(c["wavelengths_m"]), tuple(c["transmittance"]), c["name"])
+
+        return cls(
+            photons=d["photons"],
+            seed=d["seed"],
+            sun_diameter=d["sun_diameter_rad"],
+            spectrum=d["spectrum"],
+            wavelength_range=tuple(d["wavelength_range_m"]),
+            wavelengths=None if d["wavelengths_m"] is None else tuple(d["wavelengths_m"]),
+            side_faces=d["side_faces"],
+            max_bounces=d["max_bounces"],
+            supersample=d["supersample"],
+            screen_distances=(
+                None if d["screen_distances_m"] is None else tuple(d["screen_distances_m"])
+            ),
+            edge_radius=d["edge_radius_m"],
+            ripple_amplitude=d["ripple_amplitude_m"],
+            ripple_period=d["ripple_period_m"],
+            batch_size=d["batch_size"],
+            filter_red=curve(d["filter_red"]),
+            filter_cyan=curve(d["filter_cyan"]),
+        )

@@ -1,0 +1,283 @@
+"""Spectra for the photon tracer: sunlight, the CIE 1931 observer and the anaglyph filters.
+
+Everything takes vacuum wavelengths in metres and returns plain arrays.
+
+* **Sun.** ``"astm-g173"``: the ASTM G173-03 direct + circumsolar spectrum (AM1.5, the
+  sunlight that reaches a lens in the open; ≈ 900 W/m² in total, ≈ 468 W/m² within
+  380-780 nm), as shipped by colour-science
+  (``colour.plotting.datasets.astm_g_173.SD_ASTMG173_DIRECT_CIRCUMSOLAR``, W m⁻² nm⁻¹).
+  ``"d65"``: CIE illuminant D65 (``colour.SDS_ILLUMINANTS['D65']``, relative). ``"flat"``:
+  equal energy per nanometre.
+* **Observer.** CIE 1931 2° colour matching functions x̄, ȳ, z̄
+  (``colour.MSDS_CMFS['CIE 1931 2 Degree Standard Observer']``, 360-830 nm at 1 nm), zero
+  outside that range.
+* **Filters.** No measured spectra of anaglyph glasses are public; the defaults are
+  shaped like Kodak Wratten #25 (red) and #44A (cyan) from the figures collected in
+  ``shared/reference/physical-data.md``: piecewise-linear curves through the listed
+  transmittances, with gently falling tails added where the data end (see
+  :data:`WRATTEN_25_POINTS`, :data:`WRATTEN_44A_POINTS`). Any other curve can be given as a
+  :class:`FilterCurve`.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = [
+    "SPECTRA",
+    "solar_spectrum",
+    "solar_irradiance",
+    "cie_cmfs",
+    "FilterCurve",
+    "filter_red",
+    "filter_cyan",
+    "DEFAULT_FILTER_RED",
+    "DEFAULT_FILTER_CYAN",
+    "WRATTEN_25_POINTS",
+    "WRATTEN_44A_POINTS",
+]
+
+#: Names accepted by :func:`solar_spectrum`.
+SPECTRA = ("astm-g173", "d65", "flat")
+
+#: (nm, transmittance) of the default red filter, shaped like Wratten #25: 0 below 580 nm,
+#: 0.13 at 590, 0.50 at 600, 0.75 at 610, 0.83-0.90 from 620 nm up (physical-data.md).
+WRATTEN_25_POINTS = (
+    (360.0, 0.0),
+    (575.0, 0.0),
+    (580.0, 0.005),
+    (590.0, 0.13),
+    (600.0, 0.50),
+    (610.0, 0.75),
+    (620.0, 0.83),
+    (650.0, 0.87),
+    (700.0, 0.90),
+    (830.0, 0.90),
+)
+
+#: (nm, transmittance) of the default cyan filter, shaped like Wratten #44A: peak ≈ 0.53
+#: at 480 nm, half maximum at ≈ 440 and ≈ 530 nm, below 1 % from 570 nm
+#: (physical-data.md); the blue tail falls gently towards the ultraviolet.
+WRATTEN_44A_POINTS = (
+    (360.0, 0.0),
+    (380.0, 0.02),
+    (400.0, 0.09),
+    (420.0, 0.17),
+    (440.0, 0.265),
+    (460.0, 0.45),
+    (480.0, 0.53),
+    (500.0, 0.48),
+    (515.0, 0.39),
+    (530.0, 0.265),
+    (550.0, 0.09),
+    (570.0, 0.009),
+    (590.0, 0.001),
+    (600.0, 0.0),
+    (830.0, 0.0),
+)
+
+
+def _as_wavelengths(wavelengths, what="wavelengths"):
+    w = np.asarray(wavelengths, dtype=float)
+    if w.size and (not np.all(np.isfinite(w)) or np.any(w <= 0)):
+        raise InputError(f"{what} must be positive finite numbers of metres")
+    if w.size and np.max(w) > 1e-4:
+        raise InputError(
+            f"{what} look like nanometres ({np.max(w):g}); give them in metres (e.g. 550e-9)"
+        )
+    return w
+
+
+@lru_cache(maxsize=None)
+def _table(name):
+    """(nm, values) of a tabulated spectrum, cached."""
+    import colour
+
+    if name == "astm-g173":
+        from colour.plotting.datasets.astm_g_173 import SD_ASTMG173_DIRECT_CIRCUMSOLAR as sd
+    elif name == "d65":
+        sd = colour.SDS_ILLUMINANTS["D65"]
+    elif name == "cmfs":
+        m = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
+        return np.asarray(m.wavelengths, dtype=float), np.asarray(m.values, dtype=float)
+    else:  # pragma: no cover - guarded by the callers
+        raise KeyError(name)
+    return np.asarray(sd.wavelengths, dtype=float), np.asarray(sd.values, dtype=float)
+
+
+def solar_spectrum(name, wavelengths):
+    """Spectral power of the light source at the given wavelengths.
+
+    Parameters
+    ----------
+    name : {"astm-g173", "d65", "flat"}
+        The spectrum (see the module docstring).
+    wavelengths : array_like of shape (L,)
+        Vacuum wavelengths, metres.
+
+    Returns
+    -------
+    ndarray of shape (L,)
+        Spectral power: W m⁻² nm⁻¹ for ``"astm-g173"``; relative units (D65 = 100 at
+        560 nm, flat = 1) otherwise. Linear interpolation between the tabulated points;
+        zero outside the table.
+    """
+    w = _as_wavelengths(wavelengths)
+    key = str(name).strip().lower()
+    if key == "flat":
+        return np.ones_like(w)
+    if key not in SPECTRA:
+        raise InputError(f"unknown spectrum {name!r}; use one of {', '.join(SPECTRA)}")
+    nm, val = _table(key)
+    return np.interp(w * 1e9, nm, val, left=0.0, right=0.0)
+
+
+def solar_irradiance(wavelength_range):
+    """Irradiance of the ASTM G173 direct + circumsolar sun within a wavelength range.
+
+    The integral ``∫ E_λ dλ`` over ``[lo, hi]`` by the trapezoidal rule on a 1-nm grid.
+    About 468 W/m² for 380-780 nm and 376 W/m² for 400-700 nm.
+
+    Parameters
+    ----------
+    wavelength_range : tuple of float
+        ``(lo, hi)``, metres.
+
+    Returns
+    -------
+    float
+        W/m².
+    """
+    lo, hi = (float(v) for v in _as_wavelengths(wavelength_range, "wavelength range"))
+    if not lo < hi:
+        raise InputError(f"wavelength range ({lo}, {hi}) m is empty; give lo < hi")
+    nm = np.linspace(lo * 1e9, hi * 1e9, max(2, int(round((hi - lo) * 1e9)) + 1))
+    e = solar_spectrum("astm-g173", nm * 1e-9)
+    return float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(nm)))
+
+
+def cie_cmfs(wavelengths):
+    """CIE 1931 2° colour matching functions.
+
+    Parameters
+    ----------
+    wavelengths : array_like of shape (L,)
+        Vacuum wavelengths, metres.
+
+    Returns
+    -------
+    ndarray of shape (L, 3)
+        x̄, ȳ, z̄ (dimensionless, ȳ(555 nm) = 1), linearly interpolated, zero outside
+        360-830 nm.
+    """
+    w = _as_wavelengths(wavelengths)
+    nm, val = _table("cmfs")
+    out = np.empty(w.shape + (3,))
+    for j in range(3):
+        out[..., j] = np.interp(w * 1e9, nm, val[:, j], left=0.0, right=0.0)
+    return out
+
+
+@dataclass(frozen=True)
+class FilterCurve:
+    """Spectral transmittance of one filter of the glasses.
+
+    Parameters
+    ----------
+    wavelengths : tuple of float
+        Increasing vacuum wavelengths, metres.
+    transmittance : tuple of float
+        Transmittance in [0, 1] at those wavelengths.
+    name : str
+        A label for reports.
+
+    Notes
+    -----
+    Evaluated by linear interpolation; the end values are held outside the table.
+    """
+
+    wavelengths: tuple
+    transmittance: tuple
+    name: str = "custom"
+
+    def __post_init__(self):
+        w = np.asarray(self.wavelengths, dtype=float)
+        t = np.asarray(self.transmittance, dtype=float)
+        if w.ndim != 1 or w.shape != t.shape or w.size < 2:
+            raise InputError(
+                "a filter curve needs at least two wavelengths and as many transmittances"
+            )
+        _as_wavelengths(w, "filter wavelengths")
+        if np.any(np.diff(w) <= 0):
+            raise InputError("filter wavelengths must increase strictly; sort the table")
+        if not np.all(np.isfinite(t)) or np.any(t < 0) or np.any(t > 1):
+            raise InputError("filter transmittances must lie in [0, 1]; rescale percentages")
+        object.__setattr__(self, "wavelengths", tuple(float(v) for v in w))
+        object.__setattr__(self, "transmittance", tuple(float(v) for v in t))
+
+    def __call__(self, wavelengths):
+        """Transmittance at ``wavelengths`` (metres), same shape."""
+        w = _as_wavelengths(wavelengths)
+        return np.interp(w, np.asarray(self.wavelengths), np.asarray(self.transmittance))
+
+    @classmethod
+    def from_points_nm(cls, points, name="custom") -> "FilterCurve":
+        """From ``(nm, transmittance)`` pairs."""
+        p = np.asarray(points, dtype=float)
+        return cls(tuple(p[:, 0] * 1e-9), tuple(p[:, 1]), name)
+
+    @classmethod
+    def from_csv(cls, path, name=None) -> "FilterCurve":
+        """Read a two-column CSV ``wavelength_nm, transmittance`` (header lines skipped).
+
+        Transmittances above 1 are read as percentages.
+        """
+        rows = []
+        try:
+            with open(path, newline="") as f:
+                for rec in csv.reader(f):
+                    try:
+                        rows.append((float(rec[0]), float(rec[1])))
+                    except (ValueError, IndexError):
+                        continue
+        except OSError as exc:
+            raise InputError(f"cannot read filter file {path} ({exc}); check the path") from exc
+        if len(rows) < 2:
+            raise InputError(
+                f"filter file {path} has fewer than two 'wavelength_nm, transmittance' rows"
+            )
+        p = np.asarray(sorted(rows))
+        if p[:, 1].max() > 1.0:
+            p[:, 1] /= 100.0
+        return cls.from_points_nm(p, name or Path(path).stem)
+
+    def to_dict(self) -> dict:
+        """JSON-ready description."""
+        return {
+            "name": self.name,
+            "wavelengths_m": list(self.wavelengths),
+            "transmittance": list(self.transmittance),
+        }
+
+
+#: Default red filter (Wratten #25 shape).
+DEFAULT_FILTER_RED = FilterCurve.from_points_nm(WRATTEN_25_POINTS, "Wratten #25 (shape)")
+#: Default cyan filter (Wratten #44A shape).
+DEFAULT_FILTER_CYAN = FilterCurve.from_points_nm(WRATTEN_44A_POINTS, "Wratten #44A (shape)")
+
+
+def filter_red(wavelengths):
+    """Transmittance of the default red filter (Wratten #25 shape) at ``wavelengths`` (m)."""
+    return DEFAULT_FILTER_RED(wavelengths)
+
+
+def filter_cyan(wavelengths):
+    """Transmittance of the default cyan filter (Wratten #44A shape) at ``wavelengths`` (m)."""
+    return DEFAULT_FILTER_CYAN(wavelengths)

@@ -1,0 +1,526 @@
+"""Multi-spectral photon tracing of a lens's caustic (paper §5; issue 4, "The tracer").
+
+The model (details and units in ``docs/simulation.md``):
+
+* **Sun.** Photons start just above the flat top, uniformly over the lens's top area (the
+  union of every row's x-extent × y-extent), with directions uniform in solid angle over
+  a disc of angular diameter ``sun_diameter`` around −z (0: parallel light), and a
+  wavelength drawn from the chosen spectrum on a 1-nm grid over ``wavelength_range`` by
+  inverse CDF (photons carry equal energy, so their number per nanometre follows the
+  spectral power), or split equally among monochromatic ``wavelengths``.
+* **Material.** n(λ) = ``material.refractive_index(λ, check=False)`` on that grid; the
+  PMMA formula is valid from 404.7 nm, so 400-404.7 nm is a slight extrapolation of the
+  Sellmeier formula (smooth, ≈ 1e-4 in n).
+* **Geometry.** Each row is its outline extruded along y; the (x, z) path is traced
+  exactly against the outline, the full 3-D direction enters Snell's law and the Fresnel
+  equations (normals lie in the x-z plane). Side faces (y planes): ``"sheet"`` — a
+  perfect mirror for the y-component (total internal reflection at the polished faces of
+  separate sheets; in glass |d_y| ≤ sin(0.27°)/n, far beyond the critical angle), which
+  leaves the (x, z) path unchanged; ``"glued"`` — light in glass passes into the
+  neighbouring row where its outline continues, and meets a glass-air side face with
+  Snell and Fresnel where it does not.
+* **Surfaces.** Snell's law in vector form, the exact unpolarised Fresnel reflectance
+  ``R = (r_s² + r_p²)/2`` (Born & Wolf §1.5.2), total internal reflection; reflect or
+  refract is chosen by Russian roulette (weight stays 1), at most ``max_bounces``
+  interactions. Light in air below the lens may hit it again (re-entry) and is traced.
+* **Screens.** Planes ``z = z_h − s`` for each lens-to-screen distance ``s``; rays are
+  straight after the last interaction, so every photon is intersected with all screens.
+* **Fabrication errors** (Fig. 12, bump mapping as in the paper): rounded convex
+  corners of radius ``edge_radius`` in the outline (within the fillet's tangent length
+  ``r tan(θ/2)`` of a corner of turning angle θ the normal turns linearly towards the
+  neighbouring segment's, reaching the bisector at the corner) and along the edges at the
+  row's side faces (within ``r`` of y = y0, y1 the normal tilts linearly up to 90°
+  towards ±y); a sinusoidal ripple ``h(y) = A sin(2π y/P)`` on facets, whose normal gets
+  the y-slope ``A 2π/P cos(2π y/P)``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._kernels import trace as _k
+from ..errors import InputError
+from ..geometry_types import SEG_TOP, LensGeometry
+from .parameters import SimulationParameters
+from .spectra import (
+    DEFAULT_FILTER_CYAN,
+    DEFAULT_FILTER_RED,
+    cie_cmfs,
+    solar_irradiance,
+    solar_spectrum,
+)
+
+__all__ = [
+    "TraceResult",
+    "trace",
+    "wavelength_grid",
+    "default_channels",
+    "prepare_geometry",
+    "DEFAULT_CHANNEL_NAMES",
+    "LABEL_WEIGHT_NAMES",
+    "MARGIN_PIXELS",
+]
+
+#: Names of the default channels (see :func:`default_channels`).
+DEFAULT_CHANNEL_NAMES = ("energy", "X", "Y", "Z", "red", "cyan")
+#: Weights of the label moments: energy, energy behind the red and the cyan filter.
+LABEL_WEIGHT_NAMES = ("energy", "red", "cyan")
+#: Screen-grid margin around the image on each side, pixels.
+MARGIN_PIXELS = 4
+
+
+@dataclass(frozen=True)
+class TraceResult:
+    """What a trace produced.
+
+    Attributes
+    ----------
+    screen_distances : ndarray of shape (S,)
+        Lens-to-screen distances s, metres.
+    screen_z : ndarray of shape (S,)
+        Height of each screen plane, ``z_h - s``, metres.
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the screen grid, metres: the image area plus
+        :data:`MARGIN_PIXELS` pixels on each side. Grid row 0 is at the top (y1), column 0
+        on the left (x0), as in the image.
+    grid_shape : tuple of int
+        ``(Hs, Ws) = ((H + 2 margin) · supersample, (W + 2 margin) · supersample)``.
+    bin_size : tuple of float
+        ``(dx, dy)`` of one screen bin, metres.
+    images : ndarray of shape (S, Hs, Ws, C)
+        Energy per bin, W, weighted by the channel table: a photon of wavelength grid
+        index k adds ``energy_per_photon · channels[c, k]`` to channel c.
+    channel_names : tuple of str
+        C names (default :data:`DEFAULT_CHANNEL_NAMES`: energy, CIE X, Y, Z, energy
+        behind the red filter, behind the cyan filter).
+    channels : ndarray of shape (C, L)
+        The channel weight table used.
+    wavelength_grid : ndarray of shape (L,)
+        Wavelengths photons carry, metres.
+    refractive_index : ndarray of shape (L,)
+        n of the material at those wavelengths.
+    label_moments : ndarray of shape (S, H, W, 3, 4)
+        Direct photons (top → one facet → screen, no reflection) labelled by the pixel
+        (image row, column) of the facet they left through, for the weights
+        :data:`LABEL_WEIGHT_NAMES`: ``[Σw, Σw·x, Σw·y, Σw·x²]`` (W, W·m, W·m, W·m²) with
+        (x, y) the landing point on each screen.
+    emitted, to_screen_direct, to_screen_ghost, returned_up, lost_side, stray_max_bounces : int
+        Photon counts; ``emitted`` is exactly the sum of the other five.
+    energy_per_photon : float
+        W per photon: ``irradiance · top_area / emitted``.
+    irradiance : float
+        W/m²: the ASTM G173 direct + circumsolar irradiance integrated over
+        ``params.wavelength_range`` (≈ 376 W/m² for 400-700 nm, ≈ 468 W/m² for
+        380-780 nm), used for every spectrum so that runs compare.
+    top_area : float
+        m², the area photons were emitted over.
+    params : SimulationParameters
+    elapsed_s : float
+        Wall time of the trace (tracing + binning), seconds.
+    photons_per_second : float
+    """
+
+    screen_distances: np.ndarray
+    screen_z: np.ndarray
+    extent: tuple
+    grid_shape: tuple
+    bin_size: tuple
+    images: np.ndarray
+    channel_names: tuple
+    channels: np.ndarray
+    wavelength_grid: np.ndarray
+    refractive_index: np.ndarray
+    label_moments: np.ndarray
+    emitted: int
+    to_screen_direct: int
+    to_screen_ghost: int
+    returned_up: int
+    lost_side: int
+    stray_max_bounces: int
+    energy_per_photon: float
+    irradiance: float
+    top_area: float
+    params: SimulationParameters
+    elapsed_s: float
+    photons_per_second: float
+
+    @property
+    def to_screen(self) -> int:
+        """Photons that reached the screens (direct + ghost)."""
+        return self.to_screen_direct + self.to_screen_ghost
+
+    def counts(self) -> dict:
+        """Photon counts and fractions, JSON-ready."""
+        n = self.emitted
+        d = {
+            "emitted": n,
+            "to_screen_direct": self.to_screen_direct,
+            "to_screen_ghost": self.to_screen_ghost,
+            "returned_up": self.returned_up,
+            "lost_side": self.lost_side,
+            "stray_max_bounces": self.stray_max_bounces,
+        }
+        d["throughput"] = self.to_screen / n
+        d["ghost_fraction"] = self.to_screen_ghost / n
+        d["stray_fraction"] = (self.stray_max_bounces + self.lost_side) / n
+        d["energy_per_photon_W"] = self.energy_per_photon
+        d["irradiance_W_m2"] = self.irradiance
+        d["top_area_m2"] = self.top_area
+        d["elapsed_s"] = self.elapsed_s
+        d["photons_per_second"] = self.photons_per_second
+        return d
+
+
+def wavelength_grid(params: SimulationParameters) -> np.ndarray:
+    """The wavelengths photons carry, metres, shape (L,).
+
+    The monochromatic ``params.wavelengths`` if given, else a 1-nm grid from
+    ``wavelength_range[0]`` to ``wavelength_range[1]`` (both included when whole nm).
+    """
+    if params.wavelengths is not None:
+        return np.asarray(params.wavelengths, dtype=float)
+    lo, hi = params.wavelength_range
+    nm0 = math.ceil(lo * 1e9 - 1e-6)
+    nm1 = math.floor(hi * 1e9 + 1e-6)
+    if nm1 < nm0:
+        raise InputError(f"wavelength range {lo}-{hi} m holds no whole nanometre; widen it")
+    return np.arange(nm0, nm1 + 1, dtype=float) * 1e-9
+
+
+def default_channels(params: SimulationParameters, grid) -> tuple[tuple, np.ndarray]:
+    """Default channel table over ``grid``: energy, CIE X, Y, Z, red- and cyan-filtered.
+
+    Returns
+    -------
+    names : tuple of str
+        :data:`DEFAULT_CHANNEL_NAMES`.
+    table : ndarray of shape (6, L)
+        1, x̄, ȳ, z̄ (CIE 1931 2°), T_red, T_cyan at each wavelength.
+    """
+    grid = np.asarray(grid, dtype=float)
+    red = params.filter_red or DEFAULT_FILTER_RED
+    cyan = params.filter_cyan or DEFAULT_FILTER_CYAN
+    cm = cie_cmfs(grid)
+    table = np.stack([np.ones_like(grid), cm[:, 0], cm[:, 1], cm[:, 2], red(grid), cyan(grid)])
+    return DEFAULT_CHANNEL_NAMES, table
+
+
+def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
+    """Arrays of the kernels: segments, rows sorted by y, per-row x-grids.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+    edge_radius : float
+        Fillet radius of convex bottom corners, metres (sets the tangent lengths).
+
+    Returns
+    -------
+    dict
+        Keyword arrays for :func:`anaglyph_caustics._kernels.trace.trace_batch` plus
+        ``seg_row_image`` / ``seg_pixel`` (label of each segment), ``top_area``.
+    """
+    if not isinstance(geometry, LensGeometry) or len(geometry.rows) == 0:
+        raise InputError("trace needs a LensGeometry with at least one row; build the geometry first")
+    rows = sorted(geometry.rows, key=lambda rp: rp.y_min)
+    ax, az, ex, ez, kind, pix, imrow, prev, nxt = ([] for _ in range(9))
+    y0, y1, xmin, xmax, zmin, zmax = ([] for _ in range(6))
+    m = 0
+    for rp in rows:
+        v = np.asarray(rp.vertices, dtype=float)
+        n = len(v)
+        if v.ndim != 2 or v.shape[1] != 2 or n < 3 or not np.all(np.isfinite(v)):
+            raise InputError(f"row {rp.row}: outline needs at least 3 finite (x, z) vertices")
+        if rp.area <= 0:
+            raise InputError(
+                f"row {rp.row}: outline is clockwise or degenerate (area {rp.area:g} m²); "
+                "give its vertices counter-clockwise"
+            )
+        if not rp.y_max > rp.y_min:
+            raise InputError(f"row {rp.row}: y_max must exceed y_min")
+        e = np.roll(v, -1, axis=0) - v
+        if np.any(np.hypot(e[:, 0], e[:, 1]) == 0):
+            raise InputError(f"row {rp.row}: outline has repeated vertices; remove them")
+        ax.append(v[:, 0])
+        az.append(v[:, 1])
+        ex.append(e[:, 0])
+        ez.append(e[:, 1])
+        kind.append(np.asarray(rp.segment_kind, dtype=np.int8))
+        pix.append(np.asarray(rp.segment_pixel, dtype=np.int32))
+        imrow.append(np.full(n, rp.row, dtype=np.int32))
+        idx = np.arange(n)
+        prev.append(m + (idx - 1) % n)
+        nxt.append(m + (idx + 1) % n)
+        m += n
+        y0.append(rp.y_min)
+        y1.append(rp.y_max)
+        xmin.append(v[:, 0].min())
+        xmax.append(v[:, 0].max())
+        zmin.append(v[:, 1].min())
+        zmax.append(v[:, 1].max())
+    ax, az, ex, ez = (np.concatenate(a) for a in (ax, az, ex, ez))
+    kind = np.concatenate(kind)
+    pix = np.concatenate(pix)
+    imrow = np.concatenate(imrow)
+    prev = np.concatenate(prev).astype(np.int64)
+    nxt = np.concatenate(nxt).astype(np.int64)
+    seg_len = np.hypot(ex, ez)
+    nx = ez / seg_len
+    nz = -ex / seg_len
+    y0, y1, xmin, xmax, zmin, zmax = (np.asarray(a, dtype=float) for a in (y0, y1, xmin, xmax, zmin, zmax))
+    if np.any(y0[1:] < y1[:-1] - 1e-12):
+        raise InputError("lens rows overlap in y; each row needs its own [y_min, y_max]")
+    # turning angle at the start vertex of every segment (> 0: convex corner)
+    epx, epz = ex[prev], ez[prev]
+    turn = np.arctan2(epx * ez - epz * ex, epx * ex + epz * ez)
+    tlen = np.zeros_like(turn)
+    if edge_radius > 0:
+        ok = (turn > 0) & (kind != SEG_TOP) & (kind[prev] != SEG_TOP)
+        tl = edge_radius * np.tan(0.5 * np.clip(turn, 0.0, np.pi * 0.999))
+        tl = np.minimum(tl, 0.5 * np.minimum(seg_len, seg_len[prev]))
+        tlen = np.where(ok, tl, 0.0)
+    # per-row uniform x-grids, CSR lists of overlapping segments
+    n_rows = len(rows)
+    counts = np.diff(np.concatenate([[0], np.cumsum([len(r.vertices) for r in rows])]))
+    row_nb = np.maximum(1, counts).astype(np.int64)
+    row_x0 = xmin.copy()
+    row_bw = (xmax - xmin) / row_nb
+    if np.any(row_bw <= 0):
+        raise InputError("a row outline has zero width in x; check the geometry")
+    row_cell0 = np.concatenate([[0], np.cumsum(row_nb)[:-1]]).astype(np.int64)
+    seg_rowidx = np.repeat(np.arange(n_rows), counts)
+    sxa = np.minimum(ax, ax + ex)
+    sxb = np.maximum(ax, ax + ex)
+    bw_s = row_bw[seg_rowidx]
+    x0_s = row_x0[seg_rowidx]
+    nb_s = row_nb[seg_rowidx]
+    lo = np.clip(np.floor((sxa - x0_s) / bw_s - 1e-9).astype(np.int64), 0, nb_s - 1)
+    hi = np.clip(np.floor((sxb - x0_s) / bw_s + 1e-9).astype(np.int64), 0, nb_s - 1)
+    rep = hi - lo + 1
+    seg_ids = np.repeat(np.arange(m), rep)
+    offs = np.arange(rep.sum()) - np.repeat(np.cumsum(rep) - rep, rep)
+    gbin = row_cell0[seg_rowidx][seg_ids] + lo[seg_ids] + offs
+    order = np.argsort(gbin, kind="stable")
+    cell_seg = seg_ids[order].astype(np.int64)
+    cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(gbin, minlength=int(row_nb.sum())))])
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
+    row_up = np.full(n_rows, -1, dtype=np.int64)
+    row_down = np.full(n_rows, -1, dtype=np.int64)
+    touch = np.abs(y0[1:] - y1[:-1]) <= tol
+    row_up[:-1][touch] = np.arange(1, n_rows)[touch]
+    row_down[1:][touch] = np.arange(n_rows - 1)[touch]
+    area = (xmax - xmin) * (y1 - y0)
+    return {
+        "ax": ax, "az": az, "ex": ex, "ez": ez, "nx": nx, "nz": nz, "seg_len": seg_len,
+        "seg_kind": kind, "seg_prev": prev, "seg_next": nxt, "vtx_turn": turn,
+        "vtx_tlen": tlen,
+        "row_y0": y0, "row_y1": y1, "row_xmin": xmin, "row_xmax": xmax, "row_zmin": zmin,
+        "row_zmax": zmax, "row_up": row_up, "row_down": row_down, "row_nb": row_nb,
+        "row_x0": row_x0, "row_bw": row_bw, "row_cell0": row_cell0,
+        "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
+        "row_cdf": np.cumsum(area),
+        "z_top": float(max(geometry.z_top, zmax.max())), "z_low": float(zmin.min()),
+        "seg_row_image": imrow, "seg_pixel": pix, "top_area": float(area.sum()),
+    }
+
+
+_KERNEL_GEOMETRY_KEYS = (
+    "ax", "az", "ex", "ez", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
+    "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
+    "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_cell0", "cell_ptr",
+    "cell_seg", "row_cdf", "z_top", "z_low",
+)
+
+
+def _channel_table(channels, params, grid):
+    if channels is None:
+        return default_channels(params, grid)
+    if isinstance(channels, dict):
+        names = tuple(str(k) for k in channels)
+        table = np.stack([np.asarray(v, dtype=float) for v in channels.values()]) if channels else None
+    else:
+        table = np.asarray(channels, dtype=float)
+        names = tuple(f"c{i}" for i in range(table.shape[0])) if table.ndim == 2 else ()
+    if table is None or table.ndim != 2 or table.shape[1] != grid.size or table.shape[0] < 1:
+        raise InputError(
+            f"channels must be a (C, {grid.size}) weight table over the wavelength grid "
+            "(see tracer.wavelength_grid) or a dict of such rows"
+        )
+    if not np.all(np.isfinite(table)):
+        raise InputError("channel weights must be finite numbers")
+    return names, np.ascontiguousarray(table)
+
+
+def trace(
+    geometry: LensGeometry,
+    params: SimulationParameters | None = None,
+    *,
+    material,
+    pixel_x,
+    pixel_y,
+    pixel_size: float,
+    pixel_height: float,
+    screen_distance: float,
+    channels=None,
+    progress: bool = False,
+) -> TraceResult:
+    """Trace sunlight through a lens and bin it on one or more screens.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+        Row outlines (metres, screen plane z = 0).
+    params : SimulationParameters, optional
+        Run settings (default: ``SimulationParameters()``).
+    material : Material
+        Lens material, for n(λ).
+    pixel_x : ndarray of shape (W,)
+        x of the image's pixel columns on the design screen, metres.
+    pixel_y : ndarray of shape (H,)
+        y of the image's pixel rows, metres (row 0 at the top).
+    pixel_size, pixel_height : float
+        Pixel pitch along x and y, metres.
+    screen_distance : float
+        z_h, the lens's reference height above the design screen (z = 0), metres.
+    channels : ndarray of shape (C, L) or dict of str to (L,), optional
+        Weight table over :func:`wavelength_grid`; default :func:`default_channels`.
+    progress : bool
+        Show a progress bar (tqdm) over the batches.
+
+    Returns
+    -------
+    TraceResult
+    """
+    from ..materials import Material
+
+    params = SimulationParameters() if params is None else params
+    if not isinstance(params, SimulationParameters):
+        raise InputError("params must be a SimulationParameters")
+    if not isinstance(material, Material):
+        raise InputError("material must be a materials.Material (see materials.get_material)")
+    px = np.asarray(pixel_x, dtype=float).ravel()
+    py = np.asarray(pixel_y, dtype=float).ravel()
+    if px.size < 1 or py.size < 1 or not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
+        raise InputError("pixel_x and pixel_y must be non-empty arrays of finite metres")
+    for name, v in (("pixel size", pixel_size), ("pixel height", pixel_height),
+                    ("screen distance", screen_distance)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise InputError(f"{name} must be a positive number of metres, got {v!r}")
+    geo = prepare_geometry(geometry, params.edge_radius)
+    h_img, w_img = py.size, px.size
+    bad = (geo["seg_pixel"] >= w_img) | ((geo["seg_pixel"] >= 0) & (
+        (geo["seg_row_image"] < 0) | (geo["seg_row_image"] >= h_img)))
+    if np.any(bad):
+        raise InputError(
+            f"the geometry labels facets outside the {h_img}×{w_img} image; pass the "
+            "design's pixel_x and pixel_y"
+        )
+    grid = wavelength_grid(params)
+    n_of_k = np.asarray(material.refractive_index(grid, check=False), dtype=float).ravel()
+    if not np.all(n_of_k > 1.0):
+        raise InputError(f"material {material.name} has n ≤ 1 on the wavelength grid")
+    names, table = _channel_table(channels, params, grid)
+    red = params.filter_red or DEFAULT_FILTER_RED
+    cyan = params.filter_cyan or DEFAULT_FILTER_CYAN
+    label_w = np.ascontiguousarray(np.stack([np.ones_like(grid), red(grid), cyan(grid)]))
+    mono = params.wavelengths is not None
+    if mono:
+        wl_cdf = np.ones(grid.size)
+    else:
+        spec = solar_spectrum(params.spectrum, grid)
+        if not np.sum(spec) > 0:
+            raise InputError(f"spectrum {params.spectrum} is zero over the wavelength range")
+        wl_cdf = np.cumsum(spec)
+    irradiance = solar_irradiance(params.wavelength_range)
+    energy = irradiance * geo["top_area"] / params.photons
+
+    # screens and their grid
+    z_h = float(screen_distance)
+    sd = np.asarray(params.screen_distances if params.screen_distances is not None else (z_h,))
+    screen_z = z_h - sd
+    ss = params.supersample
+    mg = MARGIN_PIXELS
+    x0 = float(px.min() - 0.5 * pixel_size - mg * pixel_size)
+    y1 = float(py.max() + 0.5 * pixel_height + mg * pixel_height)
+    ws = (w_img + 2 * mg) * ss
+    hs = (h_img + 2 * mg) * ss
+    bx = pixel_size / ss
+    by = pixel_height / ss
+    extent = (x0, x0 + ws * bx, y1 - hs * by, y1)
+    images = np.zeros((sd.size, hs, ws, table.shape[0]))
+    moments = np.zeros((sd.size, h_img, w_img, 3, 4))
+
+    import numba
+
+    nthreads = numba.get_num_threads()
+    stripes = max(1, -(-2 * nthreads // sd.size))
+    nb = min(params.batch_size, params.photons)
+    out_pos = np.empty((nb, 3))
+    out_dir = np.empty((nb, 3))
+    out_k = np.empty(nb, dtype=np.int64)
+    out_status = np.empty(nb, dtype=np.int8)
+    out_seg = np.empty(nb, dtype=np.int64)
+    tally = np.zeros(5, dtype=np.int64)
+    kargs = [geo[k] for k in _KERNEL_GEOMETRY_KEYS]
+    cos_sun = math.cos(0.5 * params.sun_diameter)
+    ripple_slope = params.ripple_amplitude * 2 * math.pi / params.ripple_period
+    ripple_k = 2 * math.pi / params.ripple_period
+    seg_row_image = geo["seg_row_image"]
+    seg_pixel = geo["seg_pixel"]
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=params.photons, unit="photon", unit_scale=True, desc="tracing")
+    t0 = time.perf_counter()
+    done = 0
+    while done < params.photons:
+        cnt = min(nb, params.photons - done)
+        pos, dirn, kk, stt, seg = (a[:cnt] for a in (out_pos, out_dir, out_k, out_status, out_seg))
+        _k.trace_batch(
+            done, cnt, params.seed, *kargs, cos_sun, wl_cdf, mono, n_of_k,
+            params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
+            ripple_slope, ripple_k, pos, dirn, kk, stt, seg,
+        )
+        has = seg >= 0
+        lab_row = np.where(has, seg_row_image[np.where(has, seg, 0)], -1).astype(np.int64)
+        lab_col = np.where(has, seg_pixel[np.where(has, seg, 0)], -1).astype(np.int64)
+        _k.deposit(pos, dirn, kk, stt, lab_row, lab_col, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
+                   table, label_w, energy, stripes, images, moments)
+        tally += np.bincount(stt, minlength=5)[:5]
+        done += cnt
+        if bar is not None:
+            bar.update(cnt)
+    elapsed = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    return TraceResult(
+        screen_distances=sd.astype(float),
+        screen_z=screen_z.astype(float),
+        extent=extent,
+        grid_shape=(hs, ws),
+        bin_size=(bx, by),
+        images=images,
+        channel_names=tuple(names),
+        channels=table,
+        wavelength_grid=grid,
+        refractive_index=n_of_k,
+        label_moments=moments,
+        emitted=int(params.photons),
+        to_screen_direct=int(tally[_k.STATUS_DIRECT]),
+        to_screen_ghost=int(tally[_k.STATUS_GHOST]),
+        returned_up=int(tally[_k.STATUS_RETURNED]),
+        lost_side=int(tally[_k.STATUS_SIDE]),
+        stray_max_bounces=int(tally[_k.STATUS_STRAY]),
+        energy_per_photon=float(energy),
+        irradiance=float(irradiance),
+        top_area=float(geo["top_area"]),
+        params=params,
+        elapsed_s=float(elapsed),
+        photons_per_second=float(params.photons / elapsed) if elapsed > 0 else math.inf,
+    )
