@@ -326,3 +326,14 @@ def test_fill_matches_loop_reference(h, w, seed, p_invalid, kind):
     ref = fill_reference(cue, invalid, farther=max if kind == "depth" else min)
     np.testing.assert_array_equal(got, ref)
     assert np.isfinite(got).all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    h=st.integers(1, 6), w=st.integers(1, 6), little=st.booleans(), seed=st.integers(0, 2**32 - 1)
+)
+def test_pfm_round_trip_random(h, w, little, seed, tmp_path_factory):
+    rows = np.random.default_rng(seed).normal(0, 100, size=(h, w)).astype(np.float32)
+    p = write_pfm(tmp_path_factory.mktemp("pfm") / "r.pfm", rows, little=little)
+    np.testing.assert_array_equal(read_pfm(p), rows)
+    np.testing.assert_array_equal(load_cue(p), rows.astype(np.float64))
