@@ -1,0 +1,470 @@
+"""The Python API: the same steps as the command line, as functions.
+
+Each function mirrors one command of ``anaglyph-caustics``:
+
+==================  =====================================================================
+:func:`design_lens`  ``design``: inputs → prisms → row outlines → lens folder with
+                     ``lens.json``, ``preview.png``, the relaxation history, every
+                     fabrication file and ``run.json`` (all parameters, command, version)
+:func:`simulate`     ``simulate``: photon-trace a lens folder into ``simulation/``
+:func:`report`       ``report``: write ``report.html`` into a lens folder
+:func:`sweep`        ``sweep``: the S × ω^l parameter study of the paper's Fig. 14
+:func:`demo`         ``demo``: design + fabrication files + simulation + report in one go
+==================  =====================================================================
+
+All lengths are metres and angles radians (the parameter dataclasses); the command line
+converts from the millimetres and degrees that users type. Every folder is written
+atomically (:func:`anaglyph_caustics._atomic.atomic_folder`).
+
+Example
+-------
+>>> from anaglyph_caustics import api
+>>> lens = api.design_lens(example="circle", out="circle-lens")   # doctest: +SKIP
+>>> api.simulate(lens)                                             # doctest: +SKIP
+>>> api.report(lens)                                               # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ._atomic import atomic_folder
+from .errors import InputError
+from .parameters import DesignParameters
+
+__all__ = [
+    "design_lens",
+    "simulate",
+    "report",
+    "sweep",
+    "demo",
+    "list_examples",
+    "Stages",
+    "DEMO_WIDTH",
+    "DEMO_PHOTONS",
+    "RUN_FILE",
+]
+
+#: Default image width of the demo, pixels (chosen so the whole demo fits in 2 minutes on
+#: a 2-core machine; see ``benchmarks/bench_demo.py``).
+DEMO_WIDTH = 200
+#: Default photon count of the demo's simulation.
+DEMO_PHOTONS = 10_000_000
+#: Name of the file, in every lens folder, that records how it was made.
+RUN_FILE = "run.json"
+#: Relaxation history file in the lens folder.
+HISTORY_FILE = "history.json"
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+class Stages:
+    """Times the stages of a run and reports them (the progress display of the CLI).
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        The stages expected, for a progress bar with a known total.
+    echo : callable, optional
+        Called with one line of text at the start of every stage (``None``: silent).
+    bar : bool
+        Show one tqdm bar on stderr over all stages.
+
+    Attributes
+    ----------
+    times : dict
+        Seconds each finished stage took, in order.
+    """
+
+    def __init__(self, names=(), *, echo=None, bar=False):
+        self.names = list(names)
+        self.echo = echo
+        self.times: dict[str, float] = {}
+        self._bar = None
+        if bar:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=len(self.names) or None, file=sys.stderr, unit="stage",
+                             leave=False, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")
+
+    @contextlib.contextmanager
+    def stage(self, name: str):
+        """Context manager timing one stage called ``name``."""
+        if self._bar is not None:
+            self._bar.set_description_str(name)
+        elif self.echo is not None:
+            self.echo(f"{name} ...")
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
+            if self._bar is not None:
+                self._bar.update(1)
+
+    def close(self):
+        """Close the progress bar, if any."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def _stages(stages):
+    return stages if stages is not None else Stages()
+
+
+def list_examples() -> dict:
+    """The built-in examples: name → one-line description."""
+    from . import examples
+
+    return dict(examples.EXAMPLES)
+
+
+def _check_file(path, what):
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{what} file {p} does not exist; check the path")
+    if not p.is_file():
+        raise InputError(f"{what} path {p} is not a file; give an image file")
+    return p
+
+
+def _load_inputs(intensity, disparity, example, width):
+    """Arrays and a description of where they came from."""
+    if example is not None:
+        if intensity is not None or disparity is not None:
+            raise InputError("give either an example or an intensity and a disparity file, not both")
+        from . import examples
+
+        if example not in examples.EXAMPLES:
+            raise InputError(
+                f"unknown example {example!r}; use one of {', '.join(examples.EXAMPLES)}"
+            )
+        if width is not None and (int(width) != width or width < 2):
+            raise InputError(f"example width must be an integer of at least 2 pixels, got {width}")
+        inten, cue, info = examples.load_example(example, width=width)
+        source = {"example": example, "width": width, "info": _jsonable(info)}
+        return np.asarray(inten, float), np.asarray(cue, float), source
+    if intensity is None or disparity is None:
+        raise InputError(
+            "give an intensity and a disparity image (or --example NAME); see --help"
+        )
+    if width is not None:
+        raise InputError("--width only applies to built-in examples; resize your images instead")
+    from . import inputs
+
+    pi = _check_file(intensity, "intensity")
+    pd = _check_file(disparity, "disparity")
+    inten = np.asarray(inputs.load_intensity(pi), float)
+    cue = np.asarray(inputs.load_cue(pd), float)
+    if inten.shape != cue.shape:
+        raise InputError(
+            f"intensity image is {inten.shape[1]}×{inten.shape[0]} px but the disparity image is "
+            f"{cue.shape[1]}×{cue.shape[0]} px; give images of the same size"
+        )
+    source = {"intensity_file": str(pi.absolute()), "disparity_file": str(pd.absolute())}
+    return inten, cue, source
+
+
+def _jsonable(obj):
+    """Best-effort conversion to JSON-ready values (numpy scalars/arrays, Paths, tuples)."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist() if obj.size <= 64 else f"array of shape {obj.shape}"
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    if hasattr(obj, "to_dict"):
+        return _jsonable(obj.to_dict())
+    return str(obj)
+
+
+def _param_dict(p):
+    return None if p is None else _jsonable(p.to_dict() if hasattr(p, "to_dict") else p)
+
+
+def _write_json(path, data):
+    Path(path).write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def _save_input_images(folder: Path, intensity, cue):
+    """Keep the arrays the design used, so the folder reproduces the run on its own."""
+    d = folder / "inputs"
+    d.mkdir()
+    np.save(d / "intensity.npy", np.asarray(intensity, dtype=np.float32))
+    np.save(d / "cue.npy", np.asarray(cue, dtype=np.float32))
+
+
+def _example_params(params, inten, example_pixel_size):
+    """For an example, make the caustic as wide as the screen distance (paper §6.1).
+
+    Applies only when the pixel size was left at its default (``example_pixel_size``).
+    """
+    from .parameters import Setup
+
+    s = params.setup
+    if not example_pixel_size or s.pixel_size != Setup().pixel_size:
+        return params
+    pixel = s.screen_distance / inten.shape[1]
+    return params.replace(setup=Setup(s.screen_distance, pixel, s.row_height))
+
+
+def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, geometry,
+                fabrication, formats, stages, command, example_pixel_size=True):
+    """Design a lens and write its files into the existing (temporary) ``folder``."""
+    folder = Path(folder)
+    params = params if params is not None else DesignParameters()
+    with stages.stage("read inputs"):
+        inten, cue, source = _load_inputs(intensity, disparity, example, width)
+        if example is not None and cue_kind is None:
+            cue_kind = (source.get("info") or {}).get("cue_kind", "disparity")
+        cue_kind = cue_kind or "disparity"
+        if example is not None:
+            params = _example_params(params, inten, example_pixel_size)
+        _save_input_images(folder, inten, cue)
+    with stages.stage("design"):
+        from . import design as design_mod
+
+        des = design_mod.design(inten, cue, params, cue_kind=cue_kind)
+    with stages.stage("geometry"):
+        from . import geometry as geometry_mod
+
+        gparams = geometry if geometry is not None else geometry_mod.GeometryParameters()
+        geom = geometry_mod.build_geometry(des, gparams)
+    with stages.stage("fabrication files"):
+        from .exchange import write_fabrication_files
+
+        fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats)
+    with stages.stage("lens.json and preview"):
+        from .exchange import lens_json, preview
+
+        extra = {
+            "fabrication": _jsonable(fab),
+            "fabrication_parameters": _param_dict(fabrication),
+            "source": source,
+            "cue_kind": cue_kind,
+        }
+        lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra)
+        preview.write_preview(des, folder / "preview.png")
+        lens_json.write_history(des, folder / HISTORY_FILE)
+        run = {
+            "package": "anaglyph-caustics",
+            "version": _version(),
+            "python": platform.python_version(),
+            "command": list(command) if command is not None else None,
+            "source": source,
+            "cue_kind": cue_kind,
+            "parameters": {
+                "design": _param_dict(params),
+                "geometry": _param_dict(gparams),
+                "fabrication": _param_dict(fabrication),
+                "formats": list(formats) if formats is not None else None,
+            },
+            "fabrication": _jsonable(fab),
+            "stage_seconds": dict(stages.times),
+        }
+        _write_json(folder / RUN_FILE, run)
+    return des, geom, fab
+
+
+def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
+                params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
+                overwrite=False, progress=False, stages=None, command=None,
+                example_pixel_size=True) -> Path:
+    """Design a lens and write its folder (the ``design`` command).
+
+    Parameters
+    ----------
+    intensity, disparity : str or Path, optional
+        Input images (PNG/TIFF 8/16 bit, ``.npy``; the disparity also ``.pfm``), same size.
+    example : str, optional
+        A built-in example instead of the two files (see :func:`list_examples`).
+    width : int, optional
+        Width in pixels an example is resized to (examples only).
+    out : str or Path
+        The lens folder to write.
+    params : DesignParameters, optional
+        Design parameters (default :class:`~anaglyph_caustics.parameters.DesignParameters()`).
+    cue_kind : {"disparity", "depth", "parallax"}, optional
+        What the second image holds (default ``"disparity"``, or the example's own kind).
+    geometry : GeometryParameters, optional
+        Row-outline parameters (profile, alignment, fill).
+    fabrication : FabricationParameters, optional
+        Sheet layout, kerf, bolt holes.
+    formats : sequence of str, optional
+        Fabrication files to write (default: all).
+    overwrite : bool
+        Replace an existing folder (only once the new one is complete).
+    progress : bool
+        Print stage lines on stderr.
+    stages : Stages, optional
+        Collects the time of each stage (the CLI passes its progress display).
+    command : sequence of str, optional
+        The command line to record in ``run.json``.
+    example_pixel_size : bool
+        For an example whose pixel size was left at the default (1 mm), use
+        ``screen_distance / width`` instead, so the caustic is as wide as the screen
+        distance (the paper's rule of thumb, §6.1).
+
+    Returns
+    -------
+    Path
+        The lens folder.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable inputs, images of different sizes, invalid values, an
+        unreachable disparity, impossible parameters, an existing folder without
+        ``overwrite``. Nothing is left behind.
+    """
+    if stages is None:
+        stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
+    out = Path(out)
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
+                    fabrication, formats, stages, command, example_pixel_size)
+    return out
+
+
+def _check_lens_dir(lens_dir) -> Path:
+    p = Path(lens_dir)
+    if not p.is_dir():
+        raise InputError(f"lens folder {p} does not exist; run anaglyph-caustics design first")
+    if not (p / "lens.json").is_file():
+        raise InputError(
+            f"{p} holds no lens.json; give a folder written by anaglyph-caustics design"
+        )
+    return p
+
+
+def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
+    """Photon-trace a lens folder (the ``simulate`` command).
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by :func:`design_lens`.
+    params : SimulationParameters, optional
+        Photons, seed, sun, spectrum, screens.
+    progress : bool
+        Show the tracer's progress bar.
+    stages : Stages, optional
+        Collects the stage time.
+
+    Returns
+    -------
+    dict
+        The metrics also written to ``lens_dir/simulation/metrics.json``.
+    """
+    from . import simulation
+
+    p = _check_lens_dir(lens_dir)
+    stages = _stages(stages)
+    with stages.stage("simulation"):
+        return simulation.simulate(p, params, progress=progress)
+
+
+def report(lens_dir, *, stages=None) -> Path:
+    """Write ``report.html`` into a lens folder (the ``report`` command); returns its path."""
+    from .report import write_report
+
+    p = _check_lens_dir(lens_dir)
+    stages = _stages(stages)
+    with stages.stage("report"):
+        return write_report(p)
+
+
+def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
+          params=None, cue_kind=None, out=None, overall_intensities=None,
+          error_balances=None, overwrite=False, stages=None):
+    """The parameter study of Fig. 14: previews over S × ω^l (the ``sweep`` command).
+
+    Parameters
+    ----------
+    lens_dir : str or Path, optional
+        A lens folder whose design is relaxed again; or give the inputs as for
+        :func:`design_lens`.
+    out : str or Path, optional
+        Output folder (default ``lens_dir/sweep``; required without ``lens_dir``).
+    overall_intensities : sequence of float, optional
+        Values of S (default 0.5, 1, 1.5, 2).
+    error_balances : sequence of float, optional
+        Values of ω^l in (0, 1) (default 0.5, 0.8, 0.9, 0.97).
+
+    Returns
+    -------
+    Path
+        The sweep folder with ``sweep.png``, ``sweep_errors.png`` and ``sweep.json``.
+    """
+    from .report.sweep import run_sweep
+
+    return run_sweep(lens_dir, intensity=intensity, disparity=disparity, example=example,
+                     width=width, params=params, cue_kind=cue_kind, out=out,
+                     overall_intensities=overall_intensities, error_balances=error_balances,
+                     overwrite=overwrite, stages=stages)
+
+
+def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
+         width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
+         formats=None, simulation=None, overwrite=False, progress=False, stages=None,
+         command=None, example_pixel_size=True) -> Path:
+    """Design, fabrication files, simulation and report in one atomic folder (``demo``).
+
+    Parameters
+    ----------
+    out : str or Path
+        Folder to write (default ``anaglyph-demo``).
+    example : str
+        Built-in example (default ``motorcycle``); ignored when ``intensity`` and
+        ``disparity`` are given.
+    width : int, optional
+        Example width in pixels (default :data:`DEMO_WIDTH`).
+    simulation : SimulationParameters, optional
+        Tracer parameters (default: :data:`DEMO_PHOTONS` photons).
+    Other parameters
+        As for :func:`design_lens`.
+
+    Returns
+    -------
+    Path
+        The folder; open ``report.html`` in it first.
+    """
+    from . import simulation as sim_mod
+    from .report import write_report
+
+    if intensity is not None or disparity is not None:
+        example = None
+    elif width is None:
+        width = DEMO_WIDTH
+    if simulation is None:
+        simulation = sim_mod.SimulationParameters(photons=DEMO_PHOTONS)
+    if stages is None:
+        stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
+    out = Path(out)
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
+                    fabrication, formats, stages, command, example_pixel_size)
+        with stages.stage("simulation"):
+            sim_mod.simulate(tmp, simulation, progress=False)
+        with stages.stage("report"):
+            write_report(tmp)
+    return out

@@ -1,0 +1,547 @@
+"""``report.html``: one self-contained page that shows a lens folder (issue 5).
+
+Every image is embedded as a base64 data URI and the style sheet is inline, so the file
+can be mailed or opened offline: no network, no external CSS or JavaScript. The report
+reads only the lens folder (``lens.json``, ``run.json``, ``preview.png``, the fabrication
+files and, if present, ``simulation/``), and the same folder always gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_file
+from ..errors import InputError
+from . import plots
+
+__all__ = ["write_report", "build_report_html", "FILE_USES", "REPORT_FILE"]
+
+REPORT_FILE = "report.html"
+
+#: What each file of a lens folder is for (shown in the report's file list).
+FILE_USES = {
+    "lens.json": "the complete design: parameters, set-up, every pixel's prism and errors, the "
+                 "row outlines; read it from your own renderer or script",
+    "run.json": "how this folder was made: command line, package version, every parameter",
+    "preview.png": "ideal caustic of the designed prisms (red view, cyan view, anaglyph) beside "
+                   "the target",
+    "history.json": "overlaps and errors per relaxation iteration",
+    "rows.svg": "laser cutter: every row as one closed cut path on sheets, engraved number and "
+                "orientation mark, bolt holes; true millimetre size (Inkscape, LightBurn, "
+                "RDWorks)",
+    "rows.dxf": "laser cutter or CNC router: the same outlines as closed polylines, cut and "
+                "engrave layers, millimetres",
+    "lens.stl": "3-D printer slicer or CAM for milling: the whole lens as one watertight solid "
+                "(binary STL, millimetres)",
+    "lens.3mf": "3-D printing: the same solid with units in the file (PrusaSlicer, Cura, "
+                "Bambu Studio)",
+    "lens.ply": "renderers (Blender, Mitsuba): the same solid",
+    "lens.obj": "renderers and CAD: the same solid",
+    "report.html": "this report",
+    "simulation/metrics.json": "the simulation's photon counts, throughput and errors",
+}
+
+_CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;color:#222;
+background:#fafafa}
+header{background:#16324f;color:#fff;padding:1.2em 2em}header h1{margin:0 0 .2em 0}
+header p{margin:.2em 0;opacity:.85}
+main{padding:0 2em 3em 2em;max-width:1400px}
+section{background:#fff;border:1px solid #ddd;border-radius:6px;margin:1.2em 0;
+padding:.6em 1.2em 1.2em 1.2em}
+h2{border-bottom:2px solid #16324f;padding-bottom:.2em}
+nav a{margin-right:1em;color:#cde}
+.row{display:flex;flex-wrap:wrap;gap:1em;align-items:flex-start}
+figure{margin:0;max-width:100%}figure img{max-width:100%;border:1px solid #ccc;
+image-rendering:pixelated}
+figure.plot img{image-rendering:auto}
+figcaption{font-size:.85em;color:#555;max-width:40em}
+table{border-collapse:collapse;font-size:.9em;margin:.5em 0}
+td,th{border:1px solid #ddd;padding:.2em .6em;text-align:left;vertical-align:top}
+th{background:#eef2f6}td.num{text-align:right;font-variant-numeric:tabular-nums}
+.missing{background:#fff6e0;border:1px solid #e0c060;padding:.6em 1em;border-radius:4px}
+code{background:#f0f0f0;padding:0 .2em}
+"""
+
+_SECTIONS = [
+    ("inputs", "Inputs"),
+    ("lens", "The lens"),
+    ("parameters", "Parameters"),
+    ("caustic", "Caustic: ideal and simulated"),
+    ("views", "Views through the glasses"),
+    ("errors", "Errors"),
+    ("plots", "Plots"),
+    ("files", "Fabrication files"),
+]
+
+
+# ------------------------------------------------------------------------------------
+# small HTML helpers
+
+
+def _e(x) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def _data_uri(data: bytes, mime: str) -> str:
+    return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+_MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg"}
+
+
+def _img(data: bytes, mime: str, alt: str, caption: str = "", *, plot=False, width=None) -> str:
+    style = f' style="width:{int(width)}px"' if width else ""
+    cls = ' class="plot"' if plot else ""
+    cap = f"<figcaption>{caption}</figcaption>" if caption else ""
+    return (f'<figure{cls}><img src="{_data_uri(data, mime)}" alt="{_e(alt)}"{style}>'
+            f"{cap}</figure>")
+
+
+def _img_file(path: Path, alt: str, caption: str = "", **kw) -> str:
+    return _img(path.read_bytes(), _MIME.get(path.suffix.lower(), "application/octet-stream"),
+                alt, caption, **kw)
+
+
+def _plot(fig_ax, alt, caption="") -> str:
+    fig = fig_ax[0]
+    return _img(plots.fig_to_png(fig), "image/png", alt, caption, plot=True)
+
+
+def _missing(text: str) -> str:
+    return f'<p class="missing">{text}</p>'
+
+
+def _table(rows, header=None) -> str:
+    out = ["<table>"]
+    if header:
+        out.append("<tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>")
+    for r in rows:
+        cells = []
+        for c in r:
+            num = isinstance(c, (int, float)) and not isinstance(c, bool)
+            cells.append(f'<td class="num">{_e(_num(c))}</td>' if num else f"<td>{_e(c)}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "".join(out)
+
+
+def _num(v, digits=6) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, int):
+        return f"{v:,}".replace(",", "\u2009")
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return str(v)
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+# ------------------------------------------------------------------------------------
+# parameters: flatten a nested dict and read the unit from the key's suffix
+
+_UNITS = [
+    ("_kg_m3", "kg/m³", 1.0, ""),
+    ("_um2", "µm²", 1.0, ""),
+    ("_m", "m", 1e3, "mm"),
+    ("_rad", "rad", 180 / math.pi, "°"),
+    ("_mm", "mm", 1.0, ""),
+    ("_nm", "nm", 1.0, ""),
+    ("_deg", "°", 1.0, ""),
+    ("_pixels", "pixels", 1.0, ""),
+    ("_s", "s", 1.0, ""),
+]
+
+
+def _unit_of(key: str):
+    for suffix, unit, scale, shown in _UNITS:
+        if key.endswith(suffix):
+            return unit, scale, shown
+    return "", 1.0, ""
+
+
+def _flatten(d, prefix=""):
+    items = []
+    if isinstance(d, dict):
+        for k, v in d.items():
+            items.extend(_flatten(v, f"{prefix}{k}."))
+    else:
+        items.append((prefix[:-1], d))
+    return items
+
+
+def _param_rows(d, prefix=""):
+    rows = []
+    for key, value in _flatten(d, prefix):
+        leaf = key.rsplit(".", 1)[-1]
+        unit, scale, shown = _unit_of(leaf)
+        if leaf.endswith("wavelength_cyan_m") or leaf.endswith("wavelength_red_m") or \
+                leaf.endswith("wavelength_mean_m"):
+            scale, shown = 1e9, "nm"
+        if isinstance(value, list) and len(value) > 12:
+            value = f"list of {len(value)} values"
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and shown:
+            conv = f"{_num(value * scale)} {shown}"
+        elif isinstance(value, list) and shown and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            conv = ", ".join(_num(v * scale) for v in value) + f" {shown}"
+        else:
+            conv = ""
+        if isinstance(value, list):
+            value = ", ".join(_num(v) for v in value)
+        rows.append((key, _num(value) if not isinstance(value, str) else value, unit, conv))
+    return rows
+
+
+# ------------------------------------------------------------------------------------
+# loading
+
+
+def _load(lens_dir: Path):
+    from ..exchange.lens_json import design_from_dict, read_lens_json
+
+    lens = read_lens_json(lens_dir / "lens.json")
+    design = design_from_dict(lens)
+    geometry = None
+    gd = lens.get("geometry") if isinstance(lens, dict) else None
+    if gd:
+        from ..geometry import geometry_from_dict
+
+        geometry = geometry_from_dict(gd)
+    run = {}
+    if (lens_dir / "run.json").is_file():
+        run = json.loads((lens_dir / "run.json").read_text())
+    sim_dir = lens_dir / "simulation"
+    metrics = None
+    if (sim_dir / "metrics.json").is_file():
+        metrics = json.loads((sim_dir / "metrics.json").read_text())
+    return lens, design, geometry, run, metrics
+
+
+def _stats(err, mask):
+    a = np.abs(np.asarray(err, float)[np.asarray(mask, bool)])
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return (0.0, 0.0, 0.0)
+    return (float(a.mean()), float(np.percentile(a, 95)), float(a.max()))
+
+
+def lens_dimensions(geometry, density) -> dict:
+    """Physical size of a lens from its row outlines.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+        Row outlines, metres.
+    density : float
+        Material density, kg/m³.
+
+    Returns
+    -------
+    dict
+        ``width_m`` (x extent), ``depth_m`` (y extent), ``thickness_m`` (top to the lowest
+        point), ``z_top_m``, ``z_bottom_m``, ``volume_m3`` (Σ row area × row height),
+        ``mass_kg``, ``rows``.
+    """
+    verts = np.concatenate([np.asarray(r.vertices, float) for r in geometry.rows])
+    y0 = min(r.y_min for r in geometry.rows)
+    y1 = max(r.y_max for r in geometry.rows)
+    vol = float(sum(abs(r.area) * r.height for r in geometry.rows))
+    return {
+        "width_m": float(verts[:, 0].max() - verts[:, 0].min()),
+        "depth_m": float(y1 - y0),
+        "thickness_m": float(verts[:, 1].max() - verts[:, 1].min()),
+        "z_top_m": float(verts[:, 1].max()),
+        "z_bottom_m": float(verts[:, 1].min()),
+        "volume_m3": vol,
+        "mass_kg": vol * float(density),
+        "rows": len(geometry.rows),
+    }
+
+
+# ------------------------------------------------------------------------------------
+# sections
+
+
+def _sec_inputs(design):
+    act = design.active
+    parts = [
+        _plot(plots.plot_image(design.target_intensity, title="target intensity I(u, v)",
+                               unit="relative intensity (0..1)", vmin=0, vmax=1),
+              "target intensity"),
+        _plot(plots.plot_image(1e3 * design.target_disparity, title="target disparity D(u, v)",
+                               cmap="coolwarm", unit="mm on the screen (d < 0: in front)",
+                               symmetric=True, mask=act),
+              "target disparity"),
+    ]
+    h, w = design.shape
+    text = (f"<p>{w} × {h} pixels; {int(act.sum())} pixels get a prism "
+            f"({100 * act.mean():.1f} %), the others are black (no light).</p>")
+    return text + '<div class="row">' + "".join(parts) + "</div>"
+
+
+def _sec_lens(design, geometry, run, lens):
+    p = design.params
+    rows = [
+        ("image", f"{design.shape[1]} × {design.shape[0]}", "pixels"),
+        ("pixel pitch on the screen p_s", _num(1e3 * p.setup.pixel_size), "mm"),
+        ("row height (sheet thickness)", _num(1e3 * p.setup.pixel_height), "mm"),
+        ("caustic image size", f"{_num(1e3 * p.setup.pixel_size * design.shape[1])} × "
+         f"{_num(1e3 * p.setup.pixel_height * design.shape[0])}", "mm"),
+        ("screen distance z_h", _num(1e3 * p.setup.screen_distance), "mm"),
+        ("material", p.material.name, p.material.source),
+        ("n at λ_cyan, λ_red, λ_mean", f"{design.n_cyan:.5f}, {design.n_red:.5f}, "
+         f"{design.n_mean:.5f}", ""),
+        ("prisms", int(design.active.sum()), ""),
+    ]
+    if geometry is not None:
+        dims = lens_dimensions(geometry, p.material.density)
+        rows += [
+            ("lens width (x)", _num(1e3 * dims["width_m"]), "mm"),
+            ("lens depth (y, the stacked rows)", _num(1e3 * dims["depth_m"]), "mm"),
+            ("lens thickness (z)", _num(1e3 * dims["thickness_m"]), "mm"),
+            ("height of the flat top above the screen", _num(1e3 * dims["z_top_m"]), "mm"),
+            ("row count", dims["rows"], ""),
+            ("volume", _num(1e6 * dims["volume_m3"]), "cm³"),
+            ("mass", _num(1e3 * dims["mass_kg"]), f"g ({p.material.name}, "
+             f"{p.material.density:g} kg/m³)"),
+        ]
+    else:
+        rows.append(("geometry", "not in lens.json", ""))
+    fab = run.get("fabrication") or (lens.get("extra") or {}).get("fabrication") or {}
+    tri = fab.get("triangles") if isinstance(fab, dict) else None
+    if tri is not None:
+        rows.append(("triangles of the solid", tri, ""))
+    reports = getattr(geometry, "reports", None) or {}
+    for k, v in sorted(reports.items()):
+        if isinstance(v, (int, float, str)) and not isinstance(v, bool):
+            unit, scale, shown = _unit_of(k)
+            rows.append((f"geometry report: {k}", _num(v), unit))
+    return _table(rows, ("quantity", "value", "unit"))
+
+
+def _sec_parameters(design, geometry, run, metrics):
+    out = ["<p>Every parameter of the run, with its SI unit and the value in the units of "
+           "the command line.</p>"]
+    blocks = [("design", design.params.to_dict())]
+    if geometry is not None and geometry.parameters:
+        blocks.append(("geometry", geometry.parameters))
+    fabp = (run.get("parameters") or {}).get("fabrication")
+    if fabp:
+        blocks.append(("fabrication", fabp))
+    if metrics and isinstance(metrics.get("parameters"), dict):
+        blocks.append(("simulation", metrics["parameters"]))
+    for name, d in blocks:
+        out.append(f"<h3>{_e(name)}</h3>")
+        out.append(_table(_param_rows(d), ("parameter", "value", "unit", "in mm / degrees / nm")))
+    if run.get("command"):
+        out.append("<h3>command</h3><p><code>" + _e(" ".join(run["command"])) + "</code></p>")
+    if run.get("version"):
+        out.append(f"<p>anaglyph-caustics {_e(run['version'])}, Python "
+                   f"{_e(run.get('python', '?'))}</p>")
+    if run.get("source"):
+        out.append(_table(_param_rows(run["source"]), ("input", "value", "unit", "")))
+    return "".join(out)
+
+
+def _not_simulated(lens_dir):
+    return _missing(f"not simulated yet: run <code>anaglyph-caustics simulate "
+                    f"{_e(lens_dir.name)}</code>, then <code>anaglyph-caustics report "
+                    f"{_e(lens_dir.name)}</code> again")
+
+
+def _sec_caustic(lens_dir):
+    parts = []
+    prev = lens_dir / "preview.png"
+    if prev.is_file():
+        parts.append(_img_file(prev, "ideal caustic (preview)",
+                               "Ideal caustic: each prism's red and cyan light placed where "
+                               "the optics (Eqs. 1-5) say, beside the target."))
+    else:
+        parts.append(_missing("preview.png is missing"))
+    sim = lens_dir / "simulation" / "caustic.png"
+    if sim.is_file():
+        parts.append(_img_file(sim, "simulated caustic",
+                               "Photon-traced caustic in sRGB, as it appears on a white "
+                               "screen in sunlight."))
+    else:
+        parts.append(_not_simulated(lens_dir))
+    return '<div class="row">' + "".join(parts) + "</div>"
+
+
+def _sec_views(lens_dir):
+    sim = lens_dir / "simulation"
+    if not sim.is_dir():
+        return _not_simulated(lens_dir)
+    items = [
+        ("view_red.png", "view through the red filter (left eye)"),
+        ("view_cyan.png", "view through the cyan filter (right eye)"),
+        ("anaglyph.png", "anaglyph: look at it through red/cyan glasses, red on the left eye"),
+        ("parallax.gif", "parallax: the caustic as the screen moves away from the lens"),
+    ]
+    parts = []
+    for name, caption in items:
+        f = sim / name
+        parts.append(_img_file(f, name, caption) if f.is_file() else _missing(f"{name} missing"))
+    return '<div class="row">' + "".join(parts) + "</div>"
+
+
+def _sec_errors(lens_dir, design, metrics):
+    act = design.active
+    out = ["<h3>design (ideal prisms)</h3>", '<div class="row">']
+    out.append(_plot(plots.plot_image(100 * design.intensity_error, cmap="magma",
+                                      title="intensity error e_i = 1 - I_o/I (Eq. 10)",
+                                      unit="%", mask=act), "design intensity error"))
+    out.append(_plot(plots.plot_image(100 * design.disparity_error, cmap="coolwarm",
+                                      title="disparity error e_d (Eq. 11, rel. to max|D|)",
+                                      unit="% of max |D|", symmetric=True, mask=act),
+                     "design disparity error"))
+    out.append("</div>")
+    si, sd = _stats(design.intensity_error, act), _stats(design.disparity_error, act)
+    out.append(_table([
+        ("|e_i| intensity (Eq. 10)", *[f"{100 * v:.3f} %" for v in si]),
+        ("|e_d| disparity (Eq. 11)", *[f"{100 * v:.3f} %" for v in sd]),
+    ], ("error over the prisms' pixels", "mean", "95th percentile", "maximum")))
+    out.append("<h3>simulation (photon traced)</h3>")
+    sim = lens_dir / "simulation"
+    if not sim.is_dir():
+        out.append(_not_simulated(lens_dir))
+        return "".join(out)
+    maps = sorted(p for p in sim.glob("*.png") if "error" in p.name)
+    if maps:
+        out.append('<div class="row">' + "".join(_img_file(p, p.name, p.name, plot=True)
+                                                 for p in maps) + "</div>")
+    if metrics:
+        m = {k: v for k, v in metrics.items() if k != "parameters"}
+        rows = [(k, v if isinstance(v, str) else _num(v))
+                for k, v in _flatten(m) if not isinstance(v, list) or len(v) <= 12]
+        out.append(_table(rows, ("metric (metrics.json)", "value")))
+    else:
+        out.append(_missing("simulation/metrics.json is missing"))
+    return "".join(out)
+
+
+def _sec_plots(design, geometry):
+    p = design.params
+    out = ['<div class="row">']
+    out.append(_plot(plots.plot_relaxation_history(design.history), "relaxation history",
+                     "Overlapping prism pairs and the mean local errors over the relaxation "
+                     "iterations, as in the paper's Fig. 9."))
+    act = design.active
+    out.append(_plot(plots.plot_parallax_vs_disparity(
+        design.n_cyan, design.n_red, p.setup.screen_distance, p.max_angle,
+        disparity=design.designed_disparity[act], parallax=design.designed_parallax[act]),
+        "parallax vs disparity",
+        "Parallax motion per unit change of screen distance against disparity (Fig. 7 right); "
+        "the design's pixels as dots."))
+    out.append(_plot(plots.plot_disparity_vs_alpha(
+        design.n_cyan, design.n_red, p.setup.screen_distance, p.max_angle,
+        material=p.material.name), "disparity vs alpha",
+        "Disparity against facet angle for this material and these glasses; disparity grows "
+        "steeply towards total internal reflection."))
+    out.append("</div>")
+    if geometry is not None and len(geometry.rows):
+        out.append(_plot(plots.plot_row_profiles(geometry), "row profiles",
+                         "A few row outlines to scale: light enters the flat top and leaves "
+                         "through the facets (blue); the zigzag (red) returns light by total "
+                         "internal reflection."))
+    else:
+        out.append(_missing("no geometry in lens.json: no row profiles to draw"))
+    return "".join(out)
+
+
+def _file_use(rel: str) -> str:
+    if rel in FILE_USES:
+        return FILE_USES[rel]
+    if rel.startswith("inputs/"):
+        return "the input arrays the design used (NumPy .npy), to reproduce the run"
+    if rel.startswith("simulation/"):
+        return "simulation output"
+    if rel.startswith("sweep/"):
+        return "parameter sweep output"
+    return ""
+
+
+def _sec_files(lens_dir):
+    rows = []
+    for f in sorted(lens_dir.rglob("*")):
+        if not f.is_file() or f.name.startswith("."):
+            continue
+        rel = f.relative_to(lens_dir).as_posix()
+        if rel == REPORT_FILE:
+            continue
+        rows.append((rel, f.stat().st_size, _file_use(rel)))
+    return ("<p>All fabrication files are in millimetres. See <code>docs/building-a-lens.md"
+            "</code> for the whole build.</p>" + _table(rows, ("file", "bytes", "use")))
+
+
+def build_report_html(lens_dir) -> str:
+    """The report of a lens folder as one HTML string (deterministic).
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by ``anaglyph-caustics design`` (simulation optional).
+
+    Returns
+    -------
+    str
+        Self-contained HTML5 (inline CSS, images as data URIs, no script).
+    """
+    lens_dir = Path(lens_dir)
+    if not (lens_dir / "lens.json").is_file():
+        raise InputError(f"{lens_dir} holds no lens.json; give a folder written by "
+                         "anaglyph-caustics design")
+    lens, design, geometry, run, metrics = _load(lens_dir)
+    body = {
+        "inputs": _sec_inputs(design),
+        "lens": _sec_lens(design, geometry, run, lens),
+        "parameters": _sec_parameters(design, geometry, run, metrics),
+        "caustic": _sec_caustic(lens_dir),
+        "views": _sec_views(lens_dir),
+        "errors": _sec_errors(lens_dir, design, metrics),
+        "plots": _sec_plots(design, geometry),
+        "files": _sec_files(lens_dir),
+    }
+    nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t in _SECTIONS)
+    secs = "".join(f'<section id="{k}"><h2>{_e(t)}</h2>{body[k]}</section>'
+                   for k, t in _SECTIONS)
+    title = f"Anaglyph caustic lens — {lens_dir.name}"
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>"
+        f"<header><h1>{_e(title)}</h1><p>A lens of prisms whose sunlight caustic is a "
+        "red/cyan stereoscopic image (Lancelle et al., <i>Anaglyph Caustics with Motion "
+        "Parallax</i>, CGF 2016). Look at the anaglyph with red/cyan glasses, red filter on "
+        f"the left eye.</p><nav>{nav}</nav></header><main>{secs}</main></body></html>\n"
+    )
+
+
+def write_report(lens_dir) -> Path:
+    """Write ``report.html`` into a lens folder, atomically.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by ``anaglyph-caustics design``; works without a simulation
+        (those sections then say how to run it).
+
+    Returns
+    -------
+    Path
+        ``lens_dir/report.html``.
+    """
+    lens_dir = Path(lens_dir)
+    text = build_report_html(lens_dir)
+    path = lens_dir / REPORT_FILE
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path

@@ -1,0 +1,318 @@
+"""Plots of the report; every function returns ``(fig, ax)``.
+
+They use :class:`matplotlib.figure.Figure` directly (no pyplot, no global state, no GUI
+backend), so they are safe in tests and servers. Lengths are shown in millimetres and
+angles in degrees, the units users read; the inputs are SI (metres, radians).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .. import optics
+from ..geometry_types import (
+    SEG_FACET,
+    SEG_SIDE,
+    SEG_TOP,
+    SEG_VERTICAL,
+    SEG_ZIGZAG,
+)
+
+__all__ = [
+    "fig_to_png",
+    "plot_image",
+    "plot_relaxation_history",
+    "plot_parallax_vs_disparity",
+    "plot_disparity_vs_alpha",
+    "plot_row_profiles",
+    "plot_sweep_errors",
+]
+
+_KIND_STYLE = {
+    SEG_FACET: ("tab:blue", "prism facet"),
+    SEG_VERTICAL: ("0.45", "vertical step"),
+    SEG_ZIGZAG: ("tab:red", "45° zigzag fill"),
+    SEG_TOP: ("black", "top / sides"),
+    SEG_SIDE: ("black", "top / sides"),
+}
+
+
+def fig_to_png(fig, *, dpi=100) -> bytes:
+    """PNG bytes of a figure, without a software or date stamp (deterministic)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def plot_image(image, *, title="", cmap="gray", unit="", symmetric=False, mask=None,
+               vmin=None, vmax=None):
+    """Show one per-pixel map with a colour bar.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W)
+        Values to show (any unit; ``unit`` labels the colour bar).
+    title : str
+    cmap : str
+        Matplotlib colour map.
+    unit : str
+        Colour-bar label.
+    symmetric : bool
+        Colour range symmetric about 0 (for signed errors and disparities).
+    mask : ndarray of shape (H, W), bool, optional
+        Pixels to show; the others are blank (e.g. pixels without a prism).
+
+    Returns
+    -------
+    fig, ax
+    """
+    img = np.asarray(image, dtype=float).copy()
+    if mask is not None:
+        img[~np.asarray(mask, bool)] = np.nan
+    finite = img[np.isfinite(img)]
+    if symmetric and vmin is None and vmax is None:
+        m = float(np.max(np.abs(finite))) if finite.size else 1.0
+        m = m if m > 0 else 1.0
+        vmin, vmax = -m, m
+    h, w = img.shape
+    fig = Figure(figsize=(5.2, max(2.0, 5.2 * h / max(w, 1)) + 0.6), layout="constrained")
+    ax = fig.subplots()
+    im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+    ax.set_title(title)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    cb = fig.colorbar(im, ax=ax, shrink=0.85)
+    cb.set_label(unit)
+    return fig, ax
+
+
+def plot_relaxation_history(history):
+    """Overlaps and mean errors over the relaxation iterations (paper, Fig. 9).
+
+    Parameters
+    ----------
+    history : RelaxationHistory
+        ``overlaps``, ``intensity_error_mean`` (|e_i^l|, Eq. 10) and
+        ``disparity_error_mean`` (|e_d^l|, Eq. 11), each of shape (K,).
+
+    Returns
+    -------
+    fig, ax
+        ``ax`` holds the overlaps; a twin axis on the right holds the errors.
+    """
+    ov = np.asarray(history.overlaps, dtype=float)
+    ei = np.asarray(history.intensity_error_mean, dtype=float)
+    ed = np.asarray(history.disparity_error_mean, dtype=float)
+    it = np.arange(ov.size)
+    fig = Figure(figsize=(6.4, 3.6), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(it, ov, color="black", label="overlapping pairs")
+    ax.set_xlabel("relaxation iteration")
+    ax.set_ylabel("overlapping prism pairs")
+    ax2 = ax.twinx()
+    ax2.plot(it, 100 * ei, color="tab:orange", label="mean |e_i| (Eq. 10)")
+    ax2.plot(it, 100 * ed, color="tab:blue", label="mean |e_d| (Eq. 11)")
+    ax2.set_ylabel("mean local error, %")
+    lines = ax.get_lines() + ax2.get_lines()
+    ax.legend(lines, [ln.get_label() for ln in lines], loc="center right", fontsize=8)
+    ax.set_title("Relaxation: overlaps resolved, errors introduced (cf. Fig. 9)")
+    return fig, ax
+
+
+def plot_parallax_vs_disparity(n_cyan, n_red, z_h, max_angle, *, disparity=None,
+                               parallax=None, max_points=4000):
+    """Parallax motion against disparity over α (paper, Fig. 7 right).
+
+    The curve is ``optics.parallax_motion(α)`` against ``optics.disparity(α)`` (Eqs. 1-4
+    and the corrected Eq. 9) for |α| up to ``max_angle``; the design's pixels are dots.
+
+    Parameters
+    ----------
+    n_cyan, n_red : float
+        Refractive indices at λ_cyan, λ_red.
+    z_h : float
+        Screen distance, metres.
+    max_angle : float
+        Largest |α|, radians.
+    disparity, parallax : ndarray, optional
+        The designed pixels' disparity (m) and parallax motion per unit Δz.
+    max_points : int
+        At most this many dots (an even subsample, deterministic).
+
+    Returns
+    -------
+    fig, ax
+    """
+    a = np.linspace(-max_angle, max_angle, 401)
+    d = np.asarray(optics.disparity(a, n_cyan, n_red, z_h))
+    m = np.asarray(optics.parallax_motion(a, n_cyan, n_red))
+    fig = Figure(figsize=(5.6, 4.0), layout="constrained")
+    ax = fig.subplots()
+    if disparity is not None and parallax is not None:
+        dd = np.asarray(disparity, float).ravel()
+        mm = np.asarray(parallax, float).ravel()
+        ok = np.isfinite(dd) & np.isfinite(mm)
+        dd, mm = dd[ok], mm[ok]
+        if dd.size > max_points:
+            idx = np.linspace(0, dd.size - 1, max_points).astype(int)
+            dd, mm = dd[idx], mm[idx]
+        ax.plot(1e3 * dd, mm, ".", ms=2, color="tab:orange", alpha=0.6,
+                label="designed pixels")
+    ax.plot(1e3 * d, m, color="black", label=f"prism, |α| ≤ {math.degrees(max_angle):.1f}°")
+    ax.axhline(0, color="0.8", lw=0.8)
+    ax.axvline(0, color="0.8", lw=0.8)
+    ax.set_xlabel(f"disparity d on the screen, mm (z_h = {z_h * 1e3:.0f} mm)")
+    ax.set_ylabel("parallax motion per unit Δz, d_m/Δz")
+    ax.set_title("Parallax motion vs disparity (cf. Fig. 7 right)")
+    ax.legend(fontsize=8)
+    return fig, ax
+
+
+def plot_disparity_vs_alpha(n_cyan, n_red, z_h, max_angle, *, material=""):
+    """Disparity against facet angle α, with the critical and the maximum angle marked.
+
+    Disparity from Eqs. 1-4 at height ``z_h``; the asymptote d_tm of Eq. 6 is drawn too.
+
+    Parameters
+    ----------
+    n_cyan, n_red : float
+        Refractive indices at λ_cyan and λ_red.
+    z_h : float
+        Screen distance, metres.
+    max_angle : float
+        The design's largest |α|, radians.
+    material : str
+        Name for the title.
+
+    Returns
+    -------
+    fig, ax
+    """
+    crit = float(optics.critical_angle(n_cyan))
+    a = np.linspace(0.0, crit * (1 - 1e-4), 500)
+    d = np.asarray(optics.disparity(a, n_cyan, n_red, z_h))
+    dtm = optics.max_theoretical_disparity(n_cyan, n_red, z_h)
+    fig = Figure(figsize=(5.6, 4.0), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(np.degrees(a), 1e3 * d, color="black", label="d(α), Eqs. 1-4")
+    ax.axvline(math.degrees(crit), color="tab:red", ls="--",
+               label=f"critical angle {math.degrees(crit):.2f}°")
+    ax.axvline(math.degrees(max_angle), color="tab:blue", ls=":",
+               label=f"max angle {math.degrees(max_angle):.1f}°")
+    ax.axhline(1e3 * dtm, color="0.5", ls="-.", label=f"d_tm (Eq. 6) = {1e3 * dtm:.1f} mm")
+    d_max = float(optics.disparity(max_angle, n_cyan, n_red, z_h))
+    ax.plot([math.degrees(max_angle)], [1e3 * d_max], "o", color="tab:blue")
+    ax.set_xlabel("facet angle α, degrees")
+    ax.set_ylabel(f"disparity d, mm (z_h = {z_h * 1e3:.0f} mm)")
+    ax.set_ylim(0, 1.08e3 * dtm)
+    ax.set_title(f"Disparity vs α{' for ' + material if material else ''} "
+                 f"(n_c={n_cyan:.4f}, n_r={n_red:.4f})", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
+    return fig, ax
+
+
+def _draw_outline(ax, row, *, x_window=None):
+    v = 1e3 * np.asarray(row.vertices, float)
+    kinds = np.asarray(row.segment_kind)
+    n = len(v)
+    seen = set()
+    for i in range(n):
+        p, q = v[i], v[(i + 1) % n]
+        if x_window is not None and max(p[0], q[0]) < x_window[0] or (
+            x_window is not None and min(p[0], q[0]) > x_window[1]
+        ):
+            continue
+        colour, label = _KIND_STYLE.get(int(kinds[i]), ("0.3", "other"))
+        ax.plot([p[0], q[0]], [p[1], q[1]], color=colour, lw=0.9,
+                label=None if label in seen else label)
+        seen.add(label)
+
+
+def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=20.0):
+    """A few row outlines drawn to scale (equal axes, millimetres).
+
+    Each chosen row gets two panels: the whole row, and a window of ``zoom_mm`` around
+    its middle where the individual facets are visible.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+        Row outlines (metres).
+    rows : sequence of int, optional
+        Indices into ``geometry.rows`` to draw (default ``count`` evenly spaced rows).
+    count : int
+        Number of rows when ``rows`` is not given.
+    zoom_mm : float
+        Width of the zoomed window, mm.
+
+    Returns
+    -------
+    fig, ax
+        ``ax`` is an array of shape (n_rows, 2).
+    """
+    all_rows = list(geometry.rows)
+    if rows is None:
+        k = min(count, len(all_rows))
+        rows = np.unique(np.linspace(0, len(all_rows) - 1, k).round().astype(int)).tolist()
+    chosen = [all_rows[i] for i in rows]
+    fig = Figure(figsize=(10, 1.9 * len(chosen) + 0.6), layout="constrained")
+    ax = np.atleast_2d(fig.subplots(len(chosen), 2, squeeze=False,
+                                    gridspec_kw={"width_ratios": [2.2, 1]}))
+    for k, row in enumerate(chosen):
+        v = 1e3 * np.asarray(row.vertices, float)
+        _draw_outline(ax[k, 0], row)
+        ax[k, 0].set_aspect("equal")
+        ax[k, 0].set_title(f"row {row.row} (y = {1e3 * (row.y_min + row.y_max) / 2:.1f} mm), "
+                           "to scale", fontsize=9)
+        ax[k, 0].set_ylabel("z, mm")
+        xc = 0.5 * (v[:, 0].min() + v[:, 0].max())
+        win = (xc - zoom_mm / 2, xc + zoom_mm / 2)
+        _draw_outline(ax[k, 1], row, x_window=win)
+        ax[k, 1].set_xlim(*win)
+        z_lo, z_hi = v[:, 1].min(), v[:, 1].max()
+        pad = 0.05 * (z_hi - z_lo + 1e-9)
+        ax[k, 1].set_ylim(z_lo - pad, z_hi + pad)
+        ax[k, 1].set_aspect("equal", adjustable="datalim")
+        ax[k, 1].set_title(f"middle {zoom_mm:.0f} mm, to scale", fontsize=9)
+    ax[-1, 0].set_xlabel("x, mm")
+    ax[-1, 1].set_xlabel("x, mm")
+    ax[0, 0].legend(fontsize=7, loc="lower left", ncol=4)
+    return fig, ax
+
+
+def plot_sweep_errors(overall_intensities, error_balances, intensity_error, disparity_error):
+    """Mean intensity and disparity error against S, one line per ω^l (cf. Fig. 14).
+
+    Parameters
+    ----------
+    overall_intensities : sequence of float, length NS
+        S values.
+    error_balances : sequence of float, length NW
+        ω^l values.
+    intensity_error, disparity_error : ndarray of shape (NW, NS)
+        Mean |e_i^l| and |e_d^l| over the active pixels.
+
+    Returns
+    -------
+    fig, ax
+        ``ax`` has two panels.
+    """
+    s = np.asarray(overall_intensities, float)
+    ei = np.asarray(intensity_error, float)
+    ed = np.asarray(disparity_error, float)
+    fig = Figure(figsize=(9, 3.6), layout="constrained")
+    ax = fig.subplots(1, 2)
+    for j, w in enumerate(error_balances):
+        ax[0].plot(s, 100 * ei[j], "o-", label=f"ω^l = {w:g}")
+        ax[1].plot(s, 100 * ed[j], "o-", label=f"ω^l = {w:g}")
+    ax[0].set_title("mean intensity error |e_i| (Eq. 10)")
+    ax[1].set_title("mean disparity error |e_d| (Eq. 11)")
+    for a in ax:
+        a.set_xlabel("overall intensity S")
+        a.set_ylabel("%")
+        a.legend(fontsize=8)
+    return fig, ax

@@ -1,0 +1,219 @@
+"""The parameter study of the paper's Fig. 14: previews over S and ω^l.
+
+A design is relaxed again (:func:`anaglyph_caustics.design.relax_again`, a fraction of a
+second per run) for every pair of the overall intensity S (Eq. 7) and the error balance
+ω^l (§4, relaxation), and the ideal caustic of each is shown in a grid, labelled with its
+mean local intensity error |e_i^l| (Eq. 10) and disparity error |e_d^l| (Eq. 11), so that
+a user can choose a balance by looking. Output folder (written atomically):
+
+* ``sweep.png`` -- the grid of anaglyph previews (rows ω^l, columns S);
+* ``sweep_errors.png`` -- mean errors against S, one line per ω^l;
+* ``sweep.json`` -- the table: S, ω^l, mean/95th percentile/max of both errors, overlaps
+  at the start, iterations.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .._atomic import atomic_folder
+from ..errors import InputError
+from . import plots
+
+__all__ = ["run_sweep", "sweep_table", "DEFAULT_INTENSITIES", "DEFAULT_ERROR_BALANCES"]
+
+#: Default values of S (Fig. 14 left spans dark to over-bright).
+DEFAULT_INTENSITIES = (0.5, 1.0, 1.5, 2.0)
+#: Default values of ω^l (Fig. 14 right).
+DEFAULT_ERROR_BALANCES = (0.5, 0.8, 0.9, 0.97)
+
+
+def _check_values(intensities, balances):
+    s = tuple(float(v) for v in intensities)
+    w = tuple(float(v) for v in balances)
+    if not s or any(not (math.isfinite(v) and v > 0) for v in s):
+        raise InputError(f"sweep intensities S {list(s)} must be positive numbers, e.g. 0.5,1,2")
+    if not w or any(not (0 < v < 1) for v in w):
+        raise InputError(
+            f"sweep error balances ω^l {list(w)} must lie strictly between 0 and 1, e.g. 0.8,0.9"
+        )
+    if len(s) * len(w) > 64:
+        raise InputError(f"a sweep of {len(s)} × {len(w)} runs is too large; give at most 64 pairs")
+    return s, w
+
+
+def _stats(err, mask):
+    a = np.abs(np.asarray(err, float)[np.asarray(mask, bool)])
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return 0.0, 0.0, 0.0
+    return float(a.mean()), float(np.percentile(a, 95)), float(a.max())
+
+
+def _tile(images):
+    """The anaglyph preview (H, W, 3) in [0, 1] from ``ideal_caustic``'s images."""
+    img = images.get("anaglyph") if isinstance(images, dict) else images
+    if img is None:
+        img = next(iter(images.values()))
+    img = np.asarray(img)
+    if img.dtype.kind in "ui":
+        img = img.astype(float) / (255.0 if img.max() <= 255 else 65535.0)
+    return np.clip(np.asarray(img, float), 0.0, 1.0)
+
+
+def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
+                error_balances=DEFAULT_ERROR_BALANCES):
+    """Relax ``design`` again for every (ω^l, S) pair.
+
+    Parameters
+    ----------
+    design : LensDesign
+        A design (its targets are kept; only S and ω^l change).
+    overall_intensities : sequence of float, length NS
+        S values (> 0).
+    error_balances : sequence of float, length NW
+        ω^l values in (0, 1).
+
+    Returns
+    -------
+    entries : list of dict
+        One per pair, row-major over (ω^l, S): ``overall_intensity``, ``error_balance``,
+        ``intensity_error`` and ``disparity_error`` (each ``mean``, ``p95``, ``max`` of
+        the absolute value over the active pixels), ``initial_overlaps``, ``iterations``.
+    tiles : list of ndarray of shape (H, W', 3)
+        The anaglyph previews, same order.
+    """
+    from ..design import relax_again
+    from ..exchange.preview import ideal_caustic
+
+    s_vals, w_vals = _check_values(overall_intensities, error_balances)
+    entries, tiles = [], []
+    for w in w_vals:
+        for s in s_vals:
+            d = relax_again(design, overall_intensity=s, error_balance=w)
+            ei = _stats(d.intensity_error, d.active)
+            ed = _stats(d.disparity_error, d.active)
+            ov = np.asarray(d.history.overlaps)
+            entries.append({
+                "overall_intensity": s,
+                "error_balance": w,
+                "intensity_error": dict(zip(("mean", "p95", "max"), ei)),
+                "disparity_error": dict(zip(("mean", "p95", "max"), ed)),
+                "initial_overlaps": int(ov[0]) if ov.size else 0,
+                "iterations": int(ov.size - 1),
+            })
+            tiles.append(_tile(ideal_caustic(d)))
+    return entries, tiles
+
+
+def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
+    """The grid of previews, rows ω^l and columns S, each labelled with its errors.
+
+    Returns
+    -------
+    fig, ax
+        ``ax`` has shape (NW, NS).
+    """
+    ns, nw = len(overall_intensities), len(error_balances)
+    h, w = tiles[0].shape[:2]
+    tile_w = 3.0
+    fig = Figure(figsize=(tile_w * ns, (tile_w * h / w + 0.55) * nw + 0.4), layout="constrained")
+    ax = np.atleast_2d(fig.subplots(nw, ns, squeeze=False))
+    for k, (e, t) in enumerate(zip(entries, tiles)):
+        a = ax[k // ns, k % ns]
+        a.imshow(t, interpolation="nearest")
+        a.set_xticks([])
+        a.set_yticks([])
+        a.set_title(f"S = {e['overall_intensity']:g}, ω^l = {e['error_balance']:g}\n"
+                    f"|e_i| {100 * e['intensity_error']['mean']:.1f} %  "
+                    f"|e_d| {100 * e['disparity_error']['mean']:.1f} %", fontsize=8)
+    fig.suptitle("Ideal anaglyph caustics over S (columns) and ω^l (rows), cf. Fig. 14; "
+                 "mean local errors (Eqs. 10, 11)", fontsize=9)
+    return fig, ax
+
+
+def _load_design(lens_dir, intensity, disparity, example, width, params, cue_kind, stages):
+    from .. import api
+    from ..parameters import DesignParameters
+
+    if lens_dir is not None:
+        from ..exchange.lens_json import design_from_dict, read_lens_json
+
+        p = api._check_lens_dir(lens_dir)
+        with stages.stage("read inputs"):
+            return design_from_dict(read_lens_json(p / "lens.json"))
+    from .. import design as design_mod
+
+    params = params if params is not None else DesignParameters()
+    with stages.stage("read inputs"):
+        inten, cue, source = api._load_inputs(intensity, disparity, example, width)
+        if example is not None:
+            params = api._example_params(params, inten, True)
+            cue_kind = cue_kind or (source.get("info") or {}).get("cue_kind")
+    with stages.stage("design"):
+        return design_mod.design(inten, cue, params, cue_kind=cue_kind or "disparity")
+
+
+def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
+              params=None, cue_kind=None, out=None, overall_intensities=None,
+              error_balances=None, overwrite=False, stages=None) -> Path:
+    """Run the S × ω^l sweep and write its folder (see the module docstring).
+
+    Parameters
+    ----------
+    lens_dir : str or Path, optional
+        A lens folder whose design is relaxed again; otherwise the inputs (``intensity``
+        and ``disparity`` files, or ``example``) are designed first with ``params``.
+    out : str or Path, optional
+        Output folder; default ``lens_dir/sweep`` (required without ``lens_dir``).
+    overall_intensities, error_balances : sequence of float, optional
+        Grid values (defaults :data:`DEFAULT_INTENSITIES`, :data:`DEFAULT_ERROR_BALANCES`).
+    overwrite : bool
+        Replace an existing output folder.
+
+    Returns
+    -------
+    Path
+        The output folder.
+    """
+    from ..api import Stages
+
+    stages = stages if stages is not None else Stages()
+    s_vals, w_vals = _check_values(overall_intensities or DEFAULT_INTENSITIES,
+                                   error_balances or DEFAULT_ERROR_BALANCES)
+    if lens_dir is not None:
+        from ..api import _check_lens_dir
+
+        _check_lens_dir(lens_dir)
+    if out is None:
+        if lens_dir is None:
+            raise InputError("give an output folder (-o DIR) for the sweep")
+        out = Path(lens_dir) / "sweep"
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        design = _load_design(lens_dir, intensity, disparity, example, width, params,
+                              cue_kind, stages)
+        with stages.stage("sweep"):
+            entries, tiles = sweep_table(design, s_vals, w_vals)
+        with stages.stage("write"):
+            fig, _ = plot_sweep_grid(entries, tiles, s_vals, w_vals)
+            (tmp / "sweep.png").write_bytes(plots.fig_to_png(fig, dpi=110))
+            ns, nw = len(s_vals), len(w_vals)
+            ei = np.array([e["intensity_error"]["mean"] for e in entries]).reshape(nw, ns)
+            ed = np.array([e["disparity_error"]["mean"] for e in entries]).reshape(nw, ns)
+            fig, _ = plots.plot_sweep_errors(s_vals, w_vals, ei, ed)
+            (tmp / "sweep_errors.png").write_bytes(plots.fig_to_png(fig))
+            table = {
+                "overall_intensities_S": list(s_vals),
+                "error_balances_omega_l": list(w_vals),
+                "errors": "absolute local errors over active pixels: intensity Eq. 10, "
+                          "disparity Eq. 11 relative to max|D|",
+                "base_parameters": design.params.to_dict(),
+                "runs": entries,
+            }
+            (tmp / "sweep.json").write_text(json.dumps(table, indent=2) + "\n")
+    return Path(out)
