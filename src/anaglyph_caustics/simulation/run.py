@@ -1,0 +1,439 @@
+"""Simulate a lens folder: trace it, measure it, write ``simulation/`` (issue 4).
+
+:func:`simulate` reads ``lens.json`` of a folder written by the design stage, traces the
+lens with :func:`anaglyph_caustics.simulation.tracer.trace` and writes, atomically (into a
+temporary sibling inside the lens folder, renamed at the end; an old ``simulation/`` is
+replaced only once the new one is complete):
+
+``caustic.png``
+    The caustic on the design screen in sRGB (:mod:`.colour`: CIE 1931 2°, exposure such
+    that the screen lit by the direct sun has Y = 1, the sun adapted to white).
+``view_red.png``, ``view_cyan.png``
+    Grey views through the red and the cyan filter (1 = the direct sun through the same
+    filter).
+``anaglyph.png``
+    R = red view, G = B = cyan view.
+``parallax.gif``
+    The caustic (sRGB, same exposure) on every screen, nearest to farthest and back,
+    0.15 s a frame, looping: the parallax seen without glasses when the lens moves.
+``error_maps.png``
+    Measured intensity and disparity errors against the target and the design, with
+    colour bars.
+``measured_intensity.npy``, ``measured_disparity.npy``, ``measured_parallax.npy``
+    (H, W) float64: :class:`.measure.Measurement` ``intensity`` (comparable with I),
+    ``disparity`` (metres, NaN where invalid), ``parallax`` (dx/dz); and the four error
+    maps as ``intensity_error_target.npy`` etc.
+``screen_image.npy``
+    (Hs, Ws, C) float32: the tracer's binned energies per channel on the design screen
+    (``channel_names`` in ``metrics.json``), joules per bin.
+``metrics.json``
+    Photon counts, throughput, stray light, errors, correlation, parallax, the screens,
+    the tracer's speed and every simulation parameter.
+
+Default screens: 9 lens-to-screen distances from 0.8 z_h to 1.2 z_h in equal steps (the
+fifth is the design distance z_h); user-given screens always get z_h added if missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import colour as col
+from . import measure as meas
+
+__all__ = [
+    "DEFAULT_SCREEN_COUNT",
+    "DEFAULT_SCREEN_SPAN",
+    "GIF_FRAME_S",
+    "default_screen_distances",
+    "with_design_screen",
+    "load_lens",
+    "sun_reference",
+    "analyse",
+    "write_outputs",
+    "write_simulation_folder",
+    "simulate",
+]
+
+#: Screens of the default parallax sequence and their span in units of z_h.
+DEFAULT_SCREEN_COUNT = 9
+DEFAULT_SCREEN_SPAN = (0.8, 1.2)
+#: Display time of one frame of ``parallax.gif``, seconds.
+GIF_FRAME_S = 0.15
+
+#: The tracer's default channels (``tracer.DEFAULT_CHANNEL_NAMES``) that the pictures use.
+_CHANNELS = ("energy", "X", "Y", "Z", "red", "cyan")
+
+
+def default_screen_distances(z_h: float, count: int = DEFAULT_SCREEN_COUNT, span=DEFAULT_SCREEN_SPAN):
+    """``count`` lens-to-screen distances evenly from ``span[0] z_h`` to ``span[1] z_h`` (m)."""
+    if not (math.isfinite(z_h) and z_h > 0):
+        raise InputError(f"screen distance z_h must be positive metres, got {z_h!r}")
+    return tuple(float(v) for v in np.linspace(span[0], span[1], int(count)) * z_h)
+
+
+def with_design_screen(distances, z_h: float) -> tuple:
+    """The screens sorted, with the design distance ``z_h`` added if none is within 1 nm."""
+    d = sorted(float(v) for v in distances)
+    if not any(abs(v - z_h) < 1e-9 for v in d):
+        d = sorted(d + [float(z_h)])
+    return tuple(d)
+
+
+def load_lens(lens_dir):
+    """Read a lens folder: ``(design, geometry, lens_json_dict)``.
+
+    Raises
+    ------
+    InputError
+        Missing folder or ``lens.json``, unreadable JSON, or no geometry in it.
+    """
+    p = Path(lens_dir)
+    if not p.is_dir():
+        raise InputError(f"lens folder {p} does not exist; run anaglyph-caustics design first")
+    if not (p / "lens.json").is_file():
+        raise InputError(f"{p} holds no lens.json; give a folder written by anaglyph-caustics design")
+    try:
+        json.loads((p / "lens.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again") from exc
+    from ..exchange.lens_json import design_from_dict, read_lens_json
+    from ..geometry import geometry_from_dict
+
+    try:
+        d = read_lens_json(p / "lens.json")
+    except InputError:
+        raise
+    except Exception as exc:
+        raise InputError(f"{p / 'lens.json'} cannot be read ({exc}); design the lens again") from exc
+    if not isinstance(d, dict) or not d.get("geometry"):
+        raise InputError(f"{p / 'lens.json'} has no geometry section; design the lens again with geometry")
+    try:
+        design = design_from_dict(d)
+        geometry = geometry_from_dict(d["geometry"])
+    except InputError:
+        raise
+    except Exception as exc:
+        raise InputError(f"{p / 'lens.json'} is broken ({type(exc).__name__}: {exc}); design the lens again") from exc
+    return design, geometry, d
+
+
+def _emission_area(result, geometry) -> float:
+    """Area over which the tracer emitted photons, m² (each row's x-extent × its height)."""
+    a = getattr(result, "top_area", None)
+    if a is not None:
+        return float(a)
+    area = 0.0
+    for row in geometry.rows:
+        x = np.asarray(row.vertices)[:, 0]
+        area += (x.max() - x.min()) * (row.y_max - row.y_min)
+    return float(area)
+
+
+def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) -> dict:
+    """Mean per-photon channel weights of the tracer's source, for the exposure.
+
+    A photon of energy ``e`` and wavelength λ adds ``e · f(λ)`` to channel ``f`` of
+    ``[1, x̄, ȳ, z̄, T_red, T_cyan]``; averaged over the photons' wavelength distribution
+    (the spectrum on the tracer's grid, photons per grid wavelength ∝ spectral power, or
+    equal shares of the monochromatic passes).
+
+    Parameters
+    ----------
+    params : SimulationParameters
+    wavelength_grid : ndarray of shape (L,), optional
+        The tracer's grid (default: 1 nm over ``params.wavelength_range``).
+    channels : ndarray of shape (C, L), optional
+        The tracer's channel table; with ``names``, its rows for the six channels are
+        used instead of the default CMFs and filters.
+    names : sequence of str, optional
+        Names of the rows of ``channels``.
+
+    Returns
+    -------
+    dict
+        ``"mean_weight"``: ndarray of shape (6,), the channels' mean weight per unit energy.
+    """
+    from . import spectra
+
+    if params.wavelengths is not None:
+        wl = np.asarray(params.wavelengths, dtype=float)
+        p = np.ones_like(wl)
+    else:
+        if wavelength_grid is None:
+            lo, hi = params.wavelength_range
+            wavelength_grid = np.arange(lo, hi + 0.5e-9, 1e-9)
+        wl = np.asarray(wavelength_grid, dtype=float)
+        p = spectra.solar_spectrum(params.spectrum, wl)
+    p = p / p.sum()
+    fr = params.filter_red or spectra.DEFAULT_FILTER_RED
+    fc = params.filter_cyan or spectra.DEFAULT_FILTER_CYAN
+    if channels is not None and names is not None:
+        tab = np.asarray(channels, dtype=float)
+        f = np.column_stack([tab[list(names).index(c)] for c in _CHANNELS])
+    else:
+        f = np.column_stack([np.ones_like(wl), spectra.cie_cmfs(wl), fr(wl), fc(wl)])
+    return {"mean_weight": p @ f}
+
+
+def _finite(x):
+    """JSON-ready: NaN/inf → None, numpy scalars → Python, recursively."""
+    if isinstance(x, dict):
+        return {str(k): _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
+    """Pictures, arrays and metrics of a traced lens (no files).
+
+    Parameters
+    ----------
+    result : TraceResult
+        From :func:`~anaglyph_caustics.simulation.tracer.trace` with the default channels.
+    design : LensDesign
+    geometry : LensGeometry
+
+    Returns
+    -------
+    images : dict
+        ``caustic``, ``view_red``, ``view_cyan``, ``anaglyph`` (arrays in [0, 1]) and
+        ``parallax_frames`` (list of (Hs, Ws, 3)).
+    arrays : dict of ndarray
+        Measured maps and error maps, (H, W).
+    metrics : dict
+        JSON-ready (see the module notes).
+    """
+    params = result.params
+    names = tuple(getattr(result, "channel_names", _CHANNELS))
+    missing = [c for c in _CHANNELS if c not in names]
+    if missing:
+        raise InputError(f"trace result lacks channels {missing}; trace with the default channels")
+    ch = {c: names.index(c) for c in _CHANNELS}
+    z = np.asarray(result.screen_distances, dtype=float)
+    z_h = float(design.screen_distance)
+    s_design = int(np.argmin(np.abs(z - z_h)))
+    x0, x1, y0, y1 = (float(v) for v in result.extent)
+    hs, ws = result.grid_shape
+    bin_area = (x1 - x0) / ws * (y1 - y0) / hs
+    e_total = float(result.emitted) * float(result.energy_per_photon)
+    e_per_area = e_total / _emission_area(result, geometry)
+    ref = sun_reference(params, wavelength_grid=getattr(result, "wavelength_grid", None),
+                        channels=getattr(result, "channels", None), names=names)["mean_weight"]
+    sun_bin = e_per_area * bin_area * ref  # what one bin gets from the direct sun, per channel
+    img = np.asarray(result.images, dtype=float)
+
+    def caustic(s):
+        xyz = img[s][..., [ch["X"], ch["Y"], ch["Z"]]]
+        return col.xyz_to_srgb(xyz, sun_bin[1:4])
+
+    view_red = img[s_design][..., ch["red"]] / sun_bin[4]
+    view_cyan = img[s_design][..., ch["cyan"]] / sun_bin[5]
+    frames = [caustic(s) for s in range(len(z))]
+    images = {
+        "caustic": frames[s_design],
+        "view_red": col.grey_to_srgb(view_red),
+        "view_cyan": col.grey_to_srgb(view_cyan),
+        "anaglyph": col.anaglyph(view_red, view_cyan),
+        "parallax_frames": frames + frames[-2:0:-1],
+    }
+
+    sp = design.params.setup
+    m = meas.measure(
+        result.label_moments,
+        screen_distances=z,
+        design_distance=z_h,
+        patch_energy=e_per_area * sp.pixel_size * sp.pixel_height,
+        energy_per_photon=float(result.energy_per_photon),
+        overall_intensity=float(design.params.overall_intensity),
+    )
+    maps, stats = meas.compare_with_design(m, design)
+    arrays = {
+        "measured_intensity": m.intensity,
+        "measured_disparity": m.disparity,
+        "measured_disparity_stderr": m.disparity_stderr,
+        "measured_parallax": m.parallax,
+        **maps,
+    }
+    emitted = int(result.emitted)
+    counts = {k: int(getattr(result, k)) for k in
+              ("emitted", "to_screen_direct", "to_screen_ghost", "returned_up", "lost_side",
+               "stray_max_bounces")}
+    stray = counts["to_screen_ghost"] + counts["lost_side"] + counts["stray_max_bounces"]
+    active = np.asarray(design.active, bool)
+    metrics = {
+        "photons": counts,
+        "light_throughput": (counts["to_screen_direct"] + counts["to_screen_ghost"]) / emitted,
+        "direct_fraction": counts["to_screen_direct"] / emitted,
+        "stray_light_fraction": stray / emitted,
+        "energy_on_design_screen_grid_fraction": float(img[s_design][..., ch["energy"]].sum()) / e_total,
+        "intensity_error_target": stats["intensity_error_target"],
+        "intensity_error_design": stats["intensity_error_design"],
+        "disparity_error_target_fraction_of_range": stats["disparity_error_target"],
+        "disparity_error_design_fraction_of_range": stats["disparity_error_design"],
+        "intensity_correlation": stats["intensity_correlation"],
+        "intensity_correlation_target": stats["intensity_correlation_target"],
+        "disparity_range_m": stats["disparity_range_m"],
+        "disparity_error_mean_percent_of_range": stats["disparity_error_mean_percent_of_range"],
+        "disparity_error_mean_percent_of_range_target": stats["disparity_error_mean_percent_of_range_target"],
+        "disparity_valid_fraction": stats["valid_fraction"],
+        "parallax": {
+            "measured_mean_abs": float(np.nanmean(np.abs(m.parallax[active]))) if active.any() else None,
+            "designed_mean_abs": float(np.nanmean(np.abs(design.designed_parallax[active]))) if active.any() else None,
+            "error_design": stats["parallax_error_design"],
+            "measured_vs_designed_slope": stats["parallax_designed_vs_measured_slope"],
+            "definition": "least-squares slope dx/dz of each pixel's light centroid over the screens",
+        },
+        "screens": {
+            "distances_m": z.tolist(),
+            "design_index": s_design,
+            "design_distance_m": z_h,
+            "grid_extent_m": [x0, x1, y0, y1],
+            "grid_shape": [int(hs), int(ws)],
+        },
+        "exposure": {
+            "caustic": "Y / Y(direct sun on the same area) = 1; sun chromaticity adapted to D65 (CAT02); sRGB",
+            "views": "energy behind the filter / that of the direct sun behind it = 1; grey; sRGB transfer",
+            "sun_bin_channels": dict(zip(_CHANNELS, sun_bin.tolist())),
+        },
+        "intensity_definition": "energy leaving through the pixel's facet / energy of a p_s x h_row patch of direct sun / S",
+        "disparity_definition": "x-centroid behind the cyan filter - x-centroid behind the red filter, direct photons labelled by exit facet",
+        "channel_names": list(names),
+        "tracer": {
+            "elapsed_s": float(result.elapsed_s),
+            "photons_per_second": float(result.photons_per_second),
+        },
+        "parameters": params.to_dict(),
+    }
+    return images, arrays, _finite(metrics)
+
+
+def _error_figure(arrays, path):
+    from matplotlib.figure import Figure
+
+    panels = (
+        ("intensity_error_target", "intensity − target (units of I)", "RdBu_r"),
+        ("intensity_error_design", "intensity − design (units of I)", "RdBu_r"),
+        ("disparity_error_target", "disparity − target (fraction of range)", "PuOr_r"),
+        ("disparity_error_design", "disparity − design (fraction of range)", "PuOr_r"),
+    )
+    fig = Figure(figsize=(10, 7), dpi=100)
+    axes = fig.subplots(2, 2)
+    for ax, (key, title, cmap) in zip(axes.ravel(), panels):
+        v = np.asarray(arrays[key], dtype=float)
+        lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
+        lim = lim if lim > 0 else 1.0
+        im = ax.imshow(v, cmap=cmap, vmin=-lim, vmax=lim, interpolation="nearest")
+        ax.set_title(title, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    fig.savefig(path, format="png", metadata={"Software": None})
+
+
+def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
+    """Write the pictures, arrays and ``metrics.json`` into ``folder`` (must exist).
+
+    Returns
+    -------
+    dict
+        File name → size in bytes.
+    """
+    folder = Path(folder)
+    col.write_png(folder / "caustic.png", images["caustic"])
+    col.write_png(folder / "view_red.png", images["view_red"])
+    col.write_png(folder / "view_cyan.png", images["view_cyan"])
+    col.write_png(folder / "anaglyph.png", images["anaglyph"])
+    col.write_gif(folder / "parallax.gif", images["parallax_frames"], duration_s=GIF_FRAME_S)
+    _error_figure(arrays, folder / "error_maps.png")
+    for name, v in arrays.items():
+        np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
+    if screen_image is not None:
+        np.save(folder / "screen_image.npy", np.asarray(screen_image, dtype=np.float32))
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
+
+
+def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
+    """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by the design stage (``lens.json`` with a geometry section).
+    params : SimulationParameters, optional
+        Defaults: :class:`SimulationParameters` with the 9 default screens
+        (:func:`default_screen_distances`).
+    progress : bool
+        Show the tracer's progress bar.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``, plus ``"files"`` (name → bytes) and
+        ``"folder"``.
+
+    Raises
+    ------
+    InputError
+        Missing or broken lens folder, or bad parameters.
+    """
+    from .parameters import SimulationParameters
+    from .tracer import trace
+
+    design, geometry, _ = load_lens(lens_dir)
+    if params is None:
+        params = SimulationParameters()
+    if not isinstance(params, SimulationParameters):
+        raise InputError(f"params must be SimulationParameters, got {type(params).__name__}")
+    z_h = float(design.screen_distance)
+    screens = params.screen_distances or default_screen_distances(z_h)
+    params = params.replace(screen_distances=with_design_screen(screens, z_h))
+    sp = design.params.setup
+    result = trace(
+        geometry,
+        params,
+        material=design.params.material,
+        pixel_x=design.pixel_x,
+        pixel_y=design.pixel_y,
+        pixel_size=sp.pixel_size,
+        pixel_height=sp.pixel_height,
+        screen_distance=z_h,
+        progress=progress,
+    )
+    images, arrays, metrics = analyse(result, design, geometry)
+    s = int(metrics["screens"]["design_index"])
+    return write_simulation_folder(lens_dir, images, arrays, metrics,
+                                   screen_image=np.asarray(result.images)[s])
+
+
+def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None) -> dict:
+    """Write ``lens_dir/simulation/`` atomically (see the module notes).
+
+    The files go into a temporary folder inside ``lens_dir`` that is renamed to
+    ``simulation`` only when all are written; an existing ``simulation/`` is kept if
+    anything fails and replaced only at the end.
+
+    Returns
+    -------
+    dict
+        ``metrics`` plus ``"files"`` (name → bytes) and ``"folder"``.
+    """
+    from .._atomic import atomic_folder
+
+    out = Path(lens_dir) / "simulation"
+    with atomic_folder(out, overwrite=True) as tmp:
+        files = write_outputs(tmp, images, arrays, metrics, screen_image=screen_image)
+    return {**metrics, "files": files, "folder": str(out)}
