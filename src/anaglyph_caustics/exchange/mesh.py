@@ -1,0 +1,538 @@
+"""The lens as one watertight solid: the union of the row extrusions (paper §4, Fig. 3).
+
+Every row outline (a simple counter-clockwise polygon in the x-z plane, metres) is
+extruded along y over ``[y_min, y_max]``. Neighbouring rows touch at a common y plane, so
+their union is one solid whose surface is
+
+* the **walls**: every outline segment swept over its row's y range (a planar quad, two
+  triangles; a few more where a neighbour's outline crosses or touches the segment on the
+  shared plane, so that no T-junction is left);
+* the **caps**: on the plane between a lower row A and an upper row B, the symmetric
+  difference of the two outlines -- ``A \\ B`` faces +y (the exposed top face of A) and
+  ``B \\ A`` faces -y (the exposed bottom face of B); on the two end planes the whole
+  outline.
+
+The caps are found without a general polygon overlay: both outlines are first *noded*
+(every crossing and every vertex of one lying on a segment of the other is inserted into
+both, with bit-identical coordinates); the points the two noded rings share then split
+them into arcs, and between two consecutive shared points the arc of A and the arc of B
+bound one face of the symmetric difference. The faces are triangulated with GEOS's
+constrained Delaunay triangulation, which adds no Steiner points, so the triangle count
+stays close to the number of distinct planar facets (a cap face with k corners gives k - 2
+triangles, a wall quad 2).
+
+The result is checked (watertight, winding consistent, outward normals, volume equal to
+Σ row area × row height) before anyone may write it; see :func:`check_solid`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from ..errors import GeometryError
+from ..geometry_types import LensGeometry
+
+__all__ = ["lens_solid", "check_solid", "expected_volume", "validate_geometry"]
+
+#: Distance below which a vertex counts as lying on a segment, metres.
+_ON_SEGMENT_TOL = 1e-12
+#: Two rows whose y ranges are closer than this share a plane, metres.
+_PLANE_TOL = 1e-9
+
+
+def expected_volume(geometry: LensGeometry) -> float:
+    """Σ over rows of outline area × row height, m³ (the union's exact volume)."""
+    return float(sum(r.area * r.height for r in geometry.rows))
+
+
+def validate_geometry(geometry: LensGeometry) -> list:
+    """Check the outlines and return the rows sorted by ``y_min``.
+
+    Raises
+    ------
+    GeometryError
+        If an outline is not a simple counter-clockwise polygon with finite coordinates,
+        a row has no positive height, or two rows overlap in y.
+    """
+    if len(geometry.rows) == 0:
+        raise GeometryError("the lens has no rows; build the geometry from a design first")
+    rows = sorted(geometry.rows, key=lambda r: r.y_min)
+    for r in rows:
+        v = np.asarray(r.vertices, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
+            raise GeometryError(f"row {r.row}: outline must be an (N >= 3, 2) finite array")
+        if not (np.isfinite(r.y_min) and np.isfinite(r.y_max) and r.y_max > r.y_min):
+            raise GeometryError(f"row {r.row}: y range [{r.y_min}, {r.y_max}] is empty")
+        if r.area <= 0:
+            raise GeometryError(
+                f"row {r.row}: outline is clockwise or degenerate (area {r.area:.3g} m²); "
+                "outlines must be counter-clockwise in (x, z)"
+            )
+        if np.any(np.all(v == np.roll(v, -1, axis=0), axis=1)):
+            raise GeometryError(f"row {r.row}: outline has repeated consecutive vertices")
+        if not shapely.LinearRing(v).is_simple:
+            raise GeometryError(f"row {r.row}: outline intersects itself")
+    for lo, hi in zip(rows[:-1], rows[1:]):
+        if hi.y_min < lo.y_max - _PLANE_TOL:
+            raise GeometryError(
+                f"rows {lo.row} and {hi.row} overlap in y ([{lo.y_min}, {lo.y_max}] and "
+                f"[{hi.y_min}, {hi.y_max}])"
+            )
+    return rows
+
+
+# --------------------------------------------------------------------------- noding
+def _node_pair(a, b):
+    """Insert the mutual crossings and touching vertices of rings ``a`` and ``b``.
+
+    Parameters
+    ----------
+    a, b : ndarray of shape (N, 2) and (M, 2)
+        Closed rings (last vertex joins the first), metres.
+
+    Returns
+    -------
+    (ring_a, orig_a), (ring_b, orig_b)
+        The noded rings, shapes (N', 2) and (M', 2), and the position of every original
+        vertex in its noded ring, shapes (N,) and (M,). A point inserted into both rings
+        has bit-identical coordinates in both.
+    """
+    a1 = np.roll(a, -1, axis=0)
+    b1 = np.roll(b, -1, axis=0)
+    la = shapely.linestrings(np.stack([a, a1], axis=1))
+    lb = shapely.linestrings(np.stack([b, b1], axis=1))
+    tree = shapely.STRtree(lb)
+    ia, ib = tree.query(la, predicate="dwithin", distance=_ON_SEGMENT_TOL)
+    extra_a_edge, extra_a_t, extra_a_pt = [], [], []
+    extra_b_edge, extra_b_t, extra_b_pt = [], [], []
+    if len(ia):
+        p, r = a[ia], a1[ia] - a[ia]
+        q, s = b[ib], b1[ib] - b[ib]
+        lr = np.hypot(r[:, 0], r[:, 1])
+        ls = np.hypot(s[:, 0], s[:, 1])
+
+        def _cross(u, v):
+            return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+        def _on(pt, start, d, length):
+            # parameter along the segment and distance from it
+            w = pt - start
+            t = (w[:, 0] * d[:, 0] + w[:, 1] * d[:, 1]) / (length * length)
+            dist = np.abs(_cross(d, w)) / length
+            inside = (dist <= _ON_SEGMENT_TOL) & (t * length > _ON_SEGMENT_TOL) & (
+                (1 - t) * length > _ON_SEGMENT_TOL
+            )
+            return t, inside
+
+        # vertices of one ring lying inside a segment of the other (touch or overlap)
+        for pt_b in (q, q + s):
+            t, inside = _on(pt_b, p, r, lr)
+            extra_a_edge.append(ia[inside])
+            extra_a_t.append(t[inside])
+            extra_a_pt.append(pt_b[inside])
+        for pt_a in (p, p + r):
+            u, inside = _on(pt_a, q, s, ls)
+            extra_b_edge.append(ib[inside])
+            extra_b_t.append(u[inside])
+            extra_b_pt.append(pt_a[inside])
+        # proper crossings (interior of both segments)
+        den = _cross(r, s)
+        ok = np.abs(den) > 1e-30
+        qp = q - p
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(ok, _cross(qp, s) / den, -1.0)
+            u = np.where(ok, _cross(qp, r) / den, -1.0)
+        proper = (
+            ok
+            & (t * lr > _ON_SEGMENT_TOL)
+            & ((1 - t) * lr > _ON_SEGMENT_TOL)
+            & (u * ls > _ON_SEGMENT_TOL)
+            & ((1 - u) * ls > _ON_SEGMENT_TOL)
+        )
+        # exclude crossings where an endpoint already touches (handled above)
+        x = p[proper] + t[proper, None] * r[proper]
+        extra_a_edge.append(ia[proper])
+        extra_a_t.append(t[proper])
+        extra_a_pt.append(x)
+        extra_b_edge.append(ib[proper])
+        extra_b_t.append(u[proper])
+        extra_b_pt.append(x)
+    return _insert(a, extra_a_edge, extra_a_t, extra_a_pt), _insert(
+        b, extra_b_edge, extra_b_t, extra_b_pt
+    )
+
+
+def _insert(ring, edges, ts, pts):
+    n = len(ring)
+    if not edges or sum(len(e) for e in edges) == 0:
+        return ring, np.arange(n)
+    e = np.concatenate(edges)
+    t = np.concatenate(ts)
+    pt = np.concatenate(pts)
+    # original vertices get key (i, 0), inserted points (i, t) with 0 < t < 1
+    key_e = np.concatenate([np.arange(n), e])
+    key_t = np.concatenate([np.zeros(n), t])
+    allpt = np.concatenate([ring, pt])
+    order = np.lexsort((key_t, key_e))
+    allpt = allpt[order]
+    # drop duplicates (the same point found from two segment pairs)
+    keep = np.ones(len(allpt), dtype=bool)
+    keep[1:] = np.any(allpt[1:] != allpt[:-1], axis=1)
+    is_orig = order < n
+    keep |= is_orig
+    allpt = allpt[keep]
+    is_orig = is_orig[keep]
+    orig_pos = np.nonzero(is_orig)[0]
+    return allpt, orig_pos
+
+
+# --------------------------------------------------------------------------- caps
+def _ring_area(ring):
+    """Signed shoelace area of a ring (N, 2), relative to its first vertex for accuracy."""
+    d = ring - ring[0]
+    x, z = d[:, 0], d[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(z, -1)) - np.dot(np.roll(x, -1), z))
+
+
+def _as_complex(pts):
+    return pts[:, 0] + 1j * pts[:, 1]
+
+
+def _cap_faces(ra, rb):
+    """Faces of the symmetric difference of two noded rings.
+
+    Returns
+    -------
+    list of (ndarray (k, 2), bool)
+        Each face as a counter-clockwise ring in (x, z) and whether it belongs to A \\ B
+        (True) or B \\ A (False). ``None`` if the shared points of the rings are not in the
+        same cyclic order (the caller then uses a general overlay).
+    """
+    ca, cb = _as_complex(ra), _as_complex(rb)
+    common, pa, pb = np.intersect1d(ca, cb, assume_unique=False, return_indices=True)
+    if len(common) < 2:
+        return None
+    # shared points in the cyclic order of A, and their positions in B
+    o = np.argsort(pa)
+    pa, pb = pa[o], pb[o]
+    # B's positions must increase cyclically
+    k0 = int(np.argmin(pb))
+    pb_rot = np.roll(pb, -k0)
+    if np.any(np.diff(pb_rot) <= 0):
+        return None
+    pa_rot = np.roll(pa, -k0)
+    na, nb = len(ra), len(rb)
+    m = len(pa_rot)
+    da = (np.roll(pa_rot, -1) - pa_rot) % na
+    db = (np.roll(pb_rot, -1) - pb_rot) % nb
+    keep = ~((da == 1) & (db == 1))  # a shared segment bounds no face
+    pa0, pb0, da, db = pa_rot[keep], pb_rot[keep], da[keep], db[keep]
+    if len(da) == 0:
+        return []
+    # face k: A's arc pa0[k] .. pa0[k] + da[k], then B's arc back from pb0[k] + db[k] - 1
+    # to pb0[k] + 1; da[k] + db[k] corners in all
+    length = da + db
+    face_of = np.repeat(np.arange(len(da)), length)
+    start = np.concatenate([[0], np.cumsum(length)[:-1]])
+    local = np.arange(len(face_of)) - start[face_of]
+    on_a = local <= da[face_of]
+    ia = (pa0[face_of] + local) % na
+    ib = (pb0[face_of] + da[face_of] + db[face_of] - local) % nb
+    pts = np.where(on_a[:, None], ra[ia], rb[ib])
+    # signed area of every face, relative to its first corner
+    rel = pts - pts[start][face_of]
+    nxt = np.arange(len(pts)) + 1
+    nxt[start + length - 1] = start
+    cr = rel[:, 0] * rel[nxt, 1] - rel[nxt, 0] * rel[:, 1]
+    area = 0.5 * np.add.reduceat(cr, start)
+    faces = []
+    for k in np.nonzero(area != 0)[0]:
+        face = pts[start[k] : start[k] + length[k]]
+        if area[k] > 0:
+            faces.append((face, True))
+        else:
+            faces.append((face[::-1], False))
+    return faces
+
+
+def _cap_faces_overlay(ra, rb):
+    """General fallback: symmetric difference by GEOS overlay of the noded rings."""
+    pa, pb = shapely.Polygon(ra), shapely.Polygon(rb)
+    out = []
+    for geom, in_a in ((pa.difference(pb), True), (pb.difference(pa), False)):
+        for poly in shapely.get_parts(geom):
+            if poly.is_empty or poly.area == 0:
+                continue
+            if len(poly.interiors):
+                raise GeometryError("a cap face between two rows has a hole; outlines too unlike")
+            c = np.asarray(shapely.get_coordinates(poly.exterior))[:-1]
+            if _ring_area(c) < 0:
+                c = c[::-1]
+            out.append((c, in_a))
+    return out
+
+
+def _triangulate_faces(faces):
+    """Triangulate counter-clockwise rings without Steiner points.
+
+    Parameters
+    ----------
+    faces : list of ndarray (k_i, 2)
+
+    Returns
+    -------
+    ndarray of shape (T, 3, 2)
+        Counter-clockwise triangles (x, z).
+    ndarray of shape (T,), int
+        Index of the face each triangle belongs to.
+    """
+    if not faces:
+        return np.zeros((0, 3, 2)), np.zeros(0, dtype=np.int64)
+    tri_out, owner = [], []
+    small = [i for i, f in enumerate(faces) if len(f) == 3]
+    if small:
+        tri_out.append(np.stack([faces[i] for i in small]))
+        owner.append(np.array(small, dtype=np.int64))
+    big = [i for i, f in enumerate(faces) if len(f) > 3]
+    if big:
+        coords = np.concatenate([np.concatenate([faces[i], faces[i][:1]]) for i in big])
+        idx = np.repeat(np.arange(len(big)), [len(faces[i]) + 1 for i in big])
+        rings = shapely.linearrings(coords, indices=idx)
+        polys = shapely.polygons(rings)
+        tris = shapely.constrained_delaunay_triangles(polys)
+        parts, pidx = shapely.get_parts(tris, return_index=True)
+        c = shapely.get_coordinates(shapely.get_exterior_ring(parts)).reshape(-1, 4, 2)[:, :3]
+        tri_out.append(c)
+        owner.append(np.asarray(big, dtype=np.int64)[pidx])
+    tri = np.concatenate(tri_out)
+    own = np.concatenate(owner)
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    cr = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    flip = cr < 0
+    tri[flip] = tri[flip][:, ::-1]
+    return tri, own
+
+
+# --------------------------------------------------------------------------- solid
+class _Pool:
+    """Vertices of one y plane, indexed by their exact (x, z) coordinates."""
+
+    def __init__(self, y, pts, offset):
+        c = np.unique(_as_complex(pts))
+        self.key = c
+        self.xyz = np.column_stack([c.real, np.full(len(c), y), c.imag])
+        self.offset = offset
+
+    def index(self, pts):
+        c = _as_complex(np.asarray(pts).reshape(-1, 2))
+        i = np.searchsorted(self.key, c)
+        i = np.minimum(i, len(self.key) - 1)
+        if not np.all(self.key[i] == c):
+            raise GeometryError("a cap vertex does not match any outline vertex (T-junction)")
+        return i + self.offset
+
+
+def lens_solid(geometry: LensGeometry, *, check: bool = True):
+    """The union of all row extrusions as one triangle mesh, metres.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+        Row outlines ``(x, z)`` (counter-clockwise) and their y ranges, metres.
+    check : bool
+        Run :func:`check_solid` on the result (default True).
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Vertices (V, 3) in metres ``(x, y, z)``, faces (F, 3) with outward normals.
+
+    Raises
+    ------
+    GeometryError
+        If the outlines are invalid or the solid fails the checks.
+    """
+    import trimesh
+
+    rows = validate_geometry(geometry)
+    verts = [np.asarray(r.vertices, dtype=np.float64) for r in rows]
+    n = len(rows)
+    # neighbours: touching[k] is True when rows k and k+1 share a plane
+    touching = [abs(rows[k + 1].y_min - rows[k].y_max) <= _PLANE_TOL for k in range(n - 1)]
+    # noded rings of every row at its bottom (y_min) and top (y_max) plane
+    ring_lo = [None] * n
+    ring_hi = [None] * n
+    planes = []  # (y, [(row, side)], faces)
+    for k in range(n):
+        if k == 0 or not touching[k - 1]:
+            ring_lo[k] = (verts[k], np.arange(len(verts[k])))
+            planes.append((rows[k].y_min, [(k, "lo")], [(verts[k], False)]))
+        if k == n - 1 or not touching[k]:
+            ring_hi[k] = (verts[k], np.arange(len(verts[k])))
+            planes.append((rows[k].y_max, [(k, "hi")], [(verts[k], True)]))
+        else:
+            (ra, oa), (rb, ob) = _node_pair(verts[k], verts[k + 1])
+            ring_hi[k] = (ra, oa)
+            ring_lo[k + 1] = (rb, ob)
+            faces = _cap_faces(ra, rb)
+            if faces is None:
+                faces = _cap_faces_overlay(ra, rb)
+            planes.append((rows[k].y_max, [(k, "hi"), (k + 1, "lo")], faces))
+
+    pools = {}
+    all_xyz = []
+    offset = 0
+    tri_list = []
+    for y, members, faces in planes:
+        pts = np.concatenate(
+            [(ring_hi if side == "hi" else ring_lo)[k][0] for k, side in members]
+        )
+        pool = _Pool(y, pts, offset)
+        for k, side in members:
+            pools[(k, side)] = pool
+        all_xyz.append(pool.xyz)
+        offset += len(pool.xyz)
+        # caps: faces[i] is CCW in (x, z); CCW means normal -y, so faces that look +y
+        # (True: exposed top of the lower row) are reversed
+        tri, own = _triangulate_faces([f for f, _ in faces])
+        if len(tri):
+            up = np.array([u for _, u in faces])[own]
+            idx = pool.index(tri).reshape(-1, 3)
+            idx[up] = idx[up][:, ::-1]
+            tri_list.append(idx)
+
+    # walls: original segment i of row k, swept from its lo ring to its hi ring
+    for k in range(n):
+        rl, ol = ring_lo[k]
+        rh, oh = ring_hi[k]
+        il = pools[(k, "lo")].index(rl)
+        ih = pools[(k, "hi")].index(rh)
+        m = len(verts[k])
+        sl = np.diff(np.append(ol, len(rl)))  # pieces of each original segment, bottom
+        sh = np.diff(np.append(oh, len(rh)))
+        simple = (sl == 1) & (sh == 1)
+        i_s = np.nonzero(simple)[0]
+        b0 = il[ol[i_s]]
+        b1 = il[ol[(i_s + 1) % m]]
+        t0 = ih[oh[i_s]]
+        t1 = ih[oh[(i_s + 1) % m]]
+        # outward: with the CCW outline the interior is to the left of (v_i -> v_i+1)
+        tri_list.append(np.stack([b0, t0, b1], axis=1))
+        tri_list.append(np.stack([b1, t0, t1], axis=1))
+        i_n = np.nonzero(~simple)[0]
+        if len(i_n):
+            tri_list.append(
+                _zip_strips(verts[k], i_n, (rl, ol, sl, il), (rh, oh, sh, ih))
+            )
+
+    vertices = np.concatenate(all_xyz)
+    faces = np.concatenate(tri_list).astype(np.int64)
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
+    if check:
+        check_solid(mesh, expected_volume(geometry))
+    return mesh
+
+
+def _zip_strips(outline, segs, lo, hi):
+    """Triangulate wall quads that carry extra points on their bottom and/or top edge.
+
+    A wall quad of segment ``i`` is convex with its corners and extra points on two
+    parallel lines; walking both point rows in order along the segment and advancing the
+    one whose next point comes first (bottom on ties) gives ``p + q - 2`` triangles for
+    ``p`` bottom and ``q`` top points, with no Steiner point.
+
+    Parameters
+    ----------
+    outline : ndarray (N, 2)
+        Original outline of the row.
+    segs : ndarray (S,), int
+        Segments to triangulate.
+    lo, hi : tuple
+        ``(ring, orig_pos, pieces, global_index)`` of the noded ring at the bottom and
+        top plane.
+
+    Returns
+    -------
+    ndarray (T, 3), int
+    """
+    m = len(outline)
+    d = outline[(segs + 1) % m] - outline[segs]
+    rows = []
+    for ring, orig, pieces, gidx in (lo, hi):
+        cnt = pieces[segs] + 1
+        w = np.repeat(np.arange(len(segs)), cnt)
+        first = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        local = np.arange(len(w)) - first[w]
+        pos = (orig[segs][w] + local) % len(ring)
+        t = np.einsum("ij,ij->i", ring[pos] - outline[segs][w], d[w])
+        rows.append((w, local, gidx[pos], t, first))
+    (wb, lb, gb, tb, fb), (wt, lt, gt, tt, ft) = rows
+    eb = lb > 0
+    et = lt > 0
+    ev_w = np.concatenate([wb[eb], wt[et]])
+    ev_t = np.concatenate([tb[eb], tt[et]])
+    ev_top = np.concatenate([np.zeros(eb.sum(), bool), np.ones(et.sum(), bool)])
+    order = np.lexsort((ev_top, ev_t, ev_w))
+    ev_w, ev_top = ev_w[order], ev_top[order]
+    # advances of each row before every event, counted within its wall
+    n_ev = np.bincount(ev_w, minlength=len(segs))
+    ev_first = np.concatenate([[0], np.cumsum(n_ev)[:-1]])
+    cb = np.cumsum(~ev_top) - (~ev_top)
+    ct = np.cumsum(ev_top) - ev_top
+    i_b = cb - cb[ev_first][ev_w]
+    j_t = ct - ct[ev_first][ev_w]
+    b_now = gb[fb[ev_w] + i_b]
+    t_now = gt[ft[ev_w] + j_t]
+    nxt = np.where(ev_top, gt[np.minimum(ft[ev_w] + j_t + 1, len(gt) - 1)],
+                   gb[np.minimum(fb[ev_w] + i_b + 1, len(gb) - 1)])
+    return np.stack([b_now, t_now, nxt], axis=1)
+
+
+def check_solid(mesh, volume=None, *, rtol=1e-9):
+    """Refuse a broken solid.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    volume : float or None
+        Expected volume (same unit as the mesh, cubed); checked to ``rtol``.
+    rtol : float
+        Relative tolerance of the volume check.
+
+    Raises
+    ------
+    GeometryError
+        If the mesh has degenerate faces, is not watertight (every edge shared by exactly
+        two faces in opposite directions), has a negative volume (inward normals) or the
+        wrong volume.
+    """
+    f = np.asarray(mesh.faces)
+    v = np.asarray(mesh.vertices)
+    if len(f) == 0:
+        raise GeometryError("the solid has no faces")
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+        raise GeometryError("the solid has degenerate triangles")
+    # every undirected edge must be used exactly twice, once in each direction: code
+    # 2 * (lo * V + hi) + (direction bit) must then come in pairs 2q, 2q + 1 after sorting
+    a = f.ravel()
+    b = f[:, [1, 2, 0]].ravel()
+    nv = np.int64(len(v))
+    lo, hi = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
+    code = np.sort(2 * (lo * nv + hi) + (a < b))
+    ev, od = code[0::2], code[1::2]
+    if len(code) % 2 or np.any(od != ev + 1) or np.any(ev % 2) or np.any(np.diff(ev) <= 1):
+        raise GeometryError(
+            "the solid is not watertight or its winding is inconsistent (an edge is not "
+            "shared by exactly two faces in opposite directions)"
+        )
+    tri = v[f]
+    vol = float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
+    if not vol > 0:
+        raise GeometryError(f"the solid has non-positive volume {vol:.3g} (inward normals)")
+    if volume is not None and abs(vol - volume) > rtol * abs(volume):
+        raise GeometryError(
+            f"the solid's volume {vol:.12g} differs from Σ row area × height {volume:.12g}"
+        )
+    return vol
