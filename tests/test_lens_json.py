@@ -1,0 +1,187 @@
+"""lens.json: schema, determinism, exact round trip, and the rays of the file's prisms."""
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from anaglyph_caustics import design as dz
+from anaglyph_caustics import optics
+from anaglyph_caustics.errors import InputError
+from anaglyph_caustics.exchange import lens_json as lj
+from anaglyph_caustics.parameters import DesignParameters, Setup
+
+
+@dataclass(frozen=True)
+class FakeTargets:
+    intensity: np.ndarray
+    disparity: np.ndarray
+    parallax: np.ndarray
+    scale: dict = field(default_factory=dict)
+
+
+@pytest.fixture(scope="module")
+def lens():
+    params = DesignParameters(setup=Setup(screen_distance=0.15, pixel_size=0.8e-3),
+                              overall_intensity=1.8)
+    n_c, n_r, _ = params.indices
+    rng = np.random.default_rng(1)
+    H, W = 9, 30
+    I = rng.uniform(0.2, 1, (H, W))
+    I[rng.uniform(size=(H, W)) < 0.15] = 0
+    d_max = optics.disparity(params.max_angle, n_c, n_r, 0.15)
+    D = np.clip(np.cumsum(rng.normal(0, 0.3, (H, W)), axis=1), -1, 1) * d_max * 0.9
+    P = D / d_max * optics.parallax_motion(params.max_angle, n_c, n_r)
+    des = dz.design_from_targets(FakeTargets(I, D, P, {"mapping": "test", "rescaled": False}),
+                                 params)
+    assert des.history.overlaps[0] > 0
+    return des
+
+
+def _refract_x(alpha, n):
+    """Sideways slope dx/d(-z) of a vertical ray leaving a facet tilted by alpha (Snell)."""
+    d = np.array([0.0, 0.0, -1.0])
+    normal = np.array([-math.sin(alpha), 0.0, -math.cos(alpha)])
+    cos_i = d @ normal
+    k = 1 - n**2 * (1 - cos_i**2)
+    t = n * d + (math.sqrt(k) - n * cos_i) * normal
+    return t[0] / -t[2]
+
+
+def test_round_trip_is_exact(lens, tmp_path):
+    p = lj.write_lens_json(tmp_path / "lens.json", lens)
+    back = lj.design_from_dict(lj.read_lens_json(p))
+    for name in ("pixel_x", "pixel_y", "target_intensity", "target_disparity", "target_parallax",
+                 "active", "alpha", "prism_x", "prism_width", "designed_intensity",
+                 "designed_disparity", "designed_parallax", "intensity_error", "disparity_error",
+                 "initial_prism_x", "initial_prism_width", "initial_alpha"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(lens, name), err_msg=name)
+    for name in ("overlaps", "intensity_error_mean", "disparity_error_mean", "rows_iterations"):
+        np.testing.assert_array_equal(getattr(back.history, name), getattr(lens.history, name))
+    assert back.history.forced_rows == lens.history.forced_rows
+    assert back.params.to_dict() == lens.params.to_dict()
+    assert (back.n_cyan, back.n_red, back.n_mean) == (lens.n_cyan, lens.n_red, lens.n_mean)
+    assert back.disparity_scale == lens.disparity_scale
+    # and writing the read design again gives the same bytes
+    p2 = lj.write_lens_json(tmp_path / "again.json", back)
+    assert p2.read_bytes() == p.read_bytes()
+
+
+def test_output_is_deterministic_and_valid_json(lens, tmp_path):
+    a = lj.write_lens_json(tmp_path / "a.json", lens, extra={"source": "test"}).read_bytes()
+    b = lj.write_lens_json(tmp_path / "b.json", lens, extra={"source": "test"}).read_bytes()
+    assert a == b
+    d = json.loads(a)  # strict JSON: no NaN literals
+    assert b"NaN" not in a and b"Infinity" not in a
+    assert d["source"] == "test"
+    # inactive pixels: null angle and position
+    px = d["pixels"]
+    inactive = [k for k, v in enumerate(px["active"]) if not v]
+    assert inactive and all(px["alpha"][k] is None and px["prism_x"][k] is None for k in inactive)
+    assert all(px["prism_width"][k] == 0.0 for k in inactive)
+
+
+def test_schema_has_everything_a_renderer_needs(lens, tmp_path):
+    d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens))
+    for key in ("format", "package", "units", "parameters", "material", "wavelengths", "indices",
+                "setup", "disparity_mapping", "statistics", "relaxation_history", "pixels"):
+        assert key in d
+    assert d["format"] == {"name": lj.FORMAT_NAME, "version": lj.FORMAT_VERSION,
+                           "schema": "docs/lens-json.md"}
+    assert d["units"]["length"] == "metres" and d["units"]["angle"] == "radians"
+    assert d["material"]["sellmeier_B"] == list(lens.params.material.sellmeier_b)
+    s = d["setup"]
+    assert s["light_direction"] == [0.0, 0.0, -1.0] and s["screen_plane_z_m"] == 0.0
+    assert s["prism_lowest_point_z_m"] == 0.15 and s["image_shape"] == [9, 30]
+    H, W = lens.shape
+    for name in lj.PIXEL_COLUMNS:
+        assert len(d["pixels"][name]) == H * W, name
+    assert d["pixels"]["row"][W + 3] == 1 and d["pixels"]["col"][W + 3] == 3
+    assert d["pixels"]["x"][W + 3] == lens.pixel_x[3] and d["pixels"]["y"][W + 3] == lens.pixel_y[1]
+    assert set(d["pixel_units"]) == set(lj.PIXEL_COLUMNS)
+    assert d["disparity_mapping"]["mapping"] == "test"
+
+
+def test_statistics_match_the_pixel_columns(lens, tmp_path):
+    d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens))
+    px = d["pixels"]
+    act = np.array(px["active"])
+    for key, col in (("intensity_error_abs", "intensity_error"), ("disparity_error_abs", "disparity_error")):
+        e = np.abs(np.array(px[col], dtype=float)[act])
+        st = d["statistics"][key]
+        assert st["mean"] == pytest.approx(e.mean(), rel=1e-12)
+        assert st["max"] == e.max()
+        assert st["p95"] == pytest.approx(np.sort(e)[int(np.ceil(0.95 * e.size)) - 1], rel=0.2)
+        assert st["mean"] <= st["p95"] <= st["max"]
+    assert d["statistics"]["active_pixels"] == act.sum()
+    assert d["statistics"]["final_overlapping_pairs"] == 0
+    assert d["relaxation_history"]["overlapping_pairs"][0] == d["statistics"]["initial_overlapping_pairs"]
+
+
+def test_each_prism_in_the_file_lights_its_own_pixel_with_its_disparity(lens, tmp_path):
+    """Only the file's numbers and Snell's law: no call into the package."""
+    d = json.loads((lj.write_lens_json(tmp_path / "lens.json", lens)).read_text())
+    n_c, n_r = d["indices"]["cyan"], d["indices"]["red"]
+    z_h = d["setup"]["prism_lowest_point_z_m"]
+    px = d["pixels"]
+    checked = 0
+    for k, active in enumerate(px["active"]):
+        if not active:
+            continue
+        a, x, w = px["alpha"][k], px["prism_x"][k], px["prism_width"][k]
+        z_c = z_h + 0.5 * w * math.tan(abs(a))
+        assert px["facet_centre_z"][k] == pytest.approx(z_c, rel=1e-15)
+        x_red = x + z_c * _refract_x(a, n_r)
+        x_cyan = x + z_c * _refract_x(a, n_c)
+        assert abs(0.5 * (x_red + x_cyan) - px["x"][k]) < 1e-9
+        assert abs((x_cyan - x_red) - px["designed_disparity"][k]) < 1e-9
+        checked += 1
+    assert checked == int(lens.active.sum())
+
+
+def test_extra_keys_must_not_clash(lens, tmp_path):
+    with pytest.raises(InputError, match="clash"):
+        lj.write_lens_json(tmp_path / "x.json", lens, extra={"pixels": 1})
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_geometry_section(lens, tmp_path):
+    geometry = pytest.importorskip("anaglyph_caustics.geometry")
+    geom = geometry.build_geometry(lens, geometry.GeometryParameters())
+    d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens, geom))
+    assert d["geometry"] == json.loads(lj.dumps(geometry.geometry_to_dict(geom)))
+
+
+@pytest.mark.parametrize("suffix", [".json", ".csv"])
+def test_history_file(lens, tmp_path, suffix):
+    p = lj.write_history(lens, tmp_path / f"history{suffix}")
+    h = lens.history
+    if suffix == ".json":
+        d = json.loads(p.read_text())
+        assert d["overlapping_pairs"] == h.overlaps.tolist()
+        assert d["mean_abs_intensity_error"] == h.intensity_error_mean.tolist()
+        assert d["forced_rows"] == h.forced_rows
+        assert len(d["rows_iterations"]) == lens.shape[0]
+    else:
+        lines = p.read_text().splitlines()
+        assert lines[0] == "iteration,overlapping_pairs,mean_abs_intensity_error,mean_abs_disparity_error"
+        assert len(lines) == len(h.overlaps) + 1
+        last = lines[-1].split(",")
+        assert int(last[1]) == h.overlaps[-1] and float(last[2]) == h.intensity_error_mean[-1]
+
+
+def test_bad_files_are_refused(tmp_path):
+    with pytest.raises(InputError, match="cannot read"):
+        lj.read_lens_json(tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        lj.read_lens_json(tmp_path / "bad.json")
+    (tmp_path / "other.json").write_text('{"format": {"name": "something else"}}')
+    with pytest.raises(InputError, match="not an anaglyph-caustics lens.json"):
+        lj.read_lens_json(tmp_path / "other.json")
+    with pytest.raises(InputError, match="lacks the key"):
+        lj.design_from_dict({"format": {"name": lj.FORMAT_NAME}})
+    with pytest.raises(InputError, match="LensDesign"):
+        lj.lens_dict({"not": "a design"})
