@@ -1,0 +1,21 @@
+"""Lens geometry: the designed prisms as row outlines (paper §3 Figs. 5-6, §4 Fig. 10).
+
+Public interface (see ``docs/team-interfaces.md``):
+
+* :class:`GeometryParameters` — profile, alignment, fill and fabrication limits;
+* :func:`build_geometry` — ``LensDesign`` → :class:`~anaglyph_caustics.geometry_types.LensGeometry`;
+* :func:`geometry_to_dict` / :func:`geometry_from_dict` — exact, JSON-ready round trip.
+"""
+
+from .build import build_geometry
+from .parameters import ALIGNMENTS, PROFILES, GeometryParameters
+from .serialize import geometry_from_dict, geometry_to_dict
+
+__all__ = [
+    "GeometryParameters",
+    "PROFILES",
+    "ALIGNMENTS",
+    "build_geometry",
+    "geometry_to_dict",
+    "geometry_from_dict",
+]
