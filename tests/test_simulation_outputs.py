@@ -246,3 +246,36 @@ def test_missing_or_broken_lens_folder_is_input_error(tmp_path):
         run.simulate(tmp_path)
     assert "\n" not in str(e.value)
     assert not (tmp_path / "simulation").exists()
+
+
+# ---------------------------------------------------------------- end to end on a designed lens
+
+
+def test_simulate_a_designed_lens_folder(tmp_path):
+    from anaglyph_caustics import design as D
+    from anaglyph_caustics import examples
+    from anaglyph_caustics import geometry as G
+    from anaglyph_caustics.exchange.lens_json import write_lens_json
+    from anaglyph_caustics.parameters import DesignParameters, Setup
+
+    inten, cue, _ = examples.load_example("circle", width=12)
+    des = D.design(inten, cue, DesignParameters(setup=Setup(screen_distance=0.05)))
+    geo = G.build_geometry(des, G.GeometryParameters())
+    write_lens_json(tmp_path / "lens.json", des, geo)
+    params = SimulationParameters(photons=400_000, seed=5, batch_size=200_000)
+    m = run.simulate(tmp_path, params)
+    sim = tmp_path / "simulation"
+    saved = json.loads((sim / "metrics.json").read_text())
+    assert saved["photons"] == m["photons"]
+    assert saved["parameters"]["screen_distances_m"] == pytest.approx(run.default_screen_distances(0.05))
+    assert saved["screens"]["distances_m"][saved["screens"]["design_index"]] == pytest.approx(0.05)
+    c = saved["photons"]
+    assert sum(v for k, v in c.items() if k != "emitted") == c["emitted"]
+    assert saved["light_throughput"] == pytest.approx((c["to_screen_direct"] + c["to_screen_ghost"]) / c["emitted"])
+    # physics: the traced lens does what it was designed to do
+    assert saved["intensity_correlation"] > 0.9
+    assert saved["parallax"]["measured_vs_designed_slope"] == pytest.approx(1.0, abs=0.05)
+    i = np.load(sim / "measured_intensity.npy")
+    assert i.shape == des.shape
+    assert iio.imread(sim / "caustic.png").shape == (2 * (12 + 8), 2 * (12 + 8), 3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lens.json", "simulation"]
