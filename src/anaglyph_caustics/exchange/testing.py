@@ -33,7 +33,7 @@ def synthetic_row(
     width=0.04,
     margin=0.01,
     z_h=0.2,
-    z_top=0.206,
+    z_top=0.210,
     y_min=0.0,
     y_max=0.004,
     max_depth=0.004,
@@ -148,7 +148,7 @@ def synthetic_geometry(n_rows=5, n_pieces=20, *, seed=0, row_height=0.004, **kwa
     LensGeometry
     """
     rng = np.random.default_rng(seed)
-    z_top = kwargs.pop("z_top", 0.206)
+    z_top = kwargs.pop("z_top", 0.210)
     rows = []
     for r in range(n_rows):
         y_max = (n_rows / 2 - r) * row_height

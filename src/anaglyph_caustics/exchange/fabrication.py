@@ -1,0 +1,125 @@
+"""Write the fabrication files of a lens: the one dispatcher over the pure exporters.
+
+:func:`write_fabrication_files` writes ``rows.svg`` (and ``rows-sheetNN.svg`` per sheet
+when there is more than one), ``rows.dxf``, ``lens.stl``, ``lens.3mf``, ``lens.ply`` and
+``lens.obj`` into a folder the caller owns (the caller makes the folder atomic). See
+``docs/fabrication-files.md`` for what each file holds and how to use it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from ..errors import InputError
+from ..geometry_types import LensGeometry
+from .layout import FORMATS, FabricationParameters, layout_rows
+
+__all__ = ["FabricationParameters", "FORMATS", "write_fabrication_files"]
+
+#: Density of PMMA, kg/m³ (the default lens material).
+PMMA_DENSITY = 1180.0
+
+
+def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats=None, *,
+                            density: float = PMMA_DENSITY) -> dict:
+    """Write the chosen fabrication files into ``folder``.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+        Row outlines (metres).
+    folder : str or Path
+        Existing folder to write into.
+    params : FabricationParameters, optional
+        Layout, kerf, holes, labels; default :class:`FabricationParameters`.
+    formats : iterable of str, optional
+        Subset of :data:`FORMATS`; default ``params.formats`` (all). ``()`` writes none.
+    density : float
+        Material density for the reported mass, kg/m³ (default PMMA, 1180).
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``files`` (name → size in bytes), ``triangles``, ``vertices``,
+        ``volume_m3``, ``mass_kg``, ``density_kg_m3``, ``bounds_m`` ([[x, y, z] min,
+        [x, y, z] max]), ``sheets``, ``seconds`` (time per format), ``notes``.
+
+    Raises
+    ------
+    InputError
+        Bad parameters or formats, a row larger than the sheet, holes that do not fit.
+    GeometryError
+        The solid failed its checks; nothing of the solid is written.
+    """
+    p = params if params is not None else FabricationParameters()
+    if not isinstance(p, FabricationParameters):
+        raise InputError("params must be a FabricationParameters")
+    if formats is None:
+        fm = p.formats
+    else:
+        if isinstance(formats, str):
+            formats = [formats]
+        fm = FabricationParameters(formats=tuple(formats)).formats
+    if not (isinstance(density, (int, float)) and math.isfinite(density) and density > 0):
+        raise InputError(f"density must be a positive number of kg/m³, got {density!r}")
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"fabrication folder {folder} does not exist; create it first")
+    files, seconds, notes = {}, {}, []
+    out = {"files": files, "seconds": seconds, "notes": notes, "formats": list(fm)}
+
+    def _write(name, data):
+        if isinstance(data, str):
+            data = data.encode("utf-8")
+        (folder / name).write_bytes(data)
+        files[name] = len(data)
+
+    if "svg" in fm or "dxf" in fm:
+        t = time.perf_counter()
+        layout = layout_rows(geometry, p)
+        seconds["layout"] = time.perf_counter() - t
+        out["sheets"] = layout.n_sheets
+        notes.extend(layout.notes)
+        if "svg" in fm:
+            from .svg import svg_from_layout
+
+            t = time.perf_counter()
+            _write("rows.svg", svg_from_layout(layout))
+            if layout.n_sheets > 1:
+                for s in range(layout.n_sheets):
+                    _write(f"rows-sheet{s + 1:02d}.svg", svg_from_layout(layout, sheet=s))
+            seconds["svg"] = time.perf_counter() - t
+        if "dxf" in fm:
+            from .dxf import dxf_from_layout
+
+            t = time.perf_counter()
+            _write("rows.dxf", dxf_from_layout(layout))
+            seconds["dxf"] = time.perf_counter() - t
+    mesh_formats = [f for f in fm if f in ("stl", "3mf", "ply", "obj")]
+    t = time.perf_counter()
+    from .mesh import check_solid, expected_volume, lens_solid
+
+    mesh = lens_solid(geometry, check=False)
+    volume = check_solid(mesh, expected_volume(geometry))
+    seconds["solid"] = time.perf_counter() - t
+    if mesh_formats:
+        from .mesh_io import MESH_WRITERS
+
+        for f in mesh_formats:
+            t = time.perf_counter()
+            name, writer = MESH_WRITERS[f]
+            _write(name, writer(mesh))
+            seconds[f] = time.perf_counter() - t
+    v = mesh.vertices
+    out.update(
+        triangles=int(len(mesh.faces)),
+        vertices=int(len(v)),
+        volume_m3=float(volume),
+        mass_kg=float(volume * density),
+        density_kg_m3=float(density),
+        bounds_m=[v.min(axis=0).tolist(), v.max(axis=0).tolist()],
+    )
+    out.setdefault("sheets", None)
+    return out
