@@ -80,6 +80,20 @@ def photon_stream(seed, index):
     return _mix(_mix(np.uint64(seed) ^ _M2) + np.uint64(index) * _GAMMA)
 
 
+@njit(cache=True, inline="always")
+def _search_right(cdf, v):
+    """First index i with cdf[i] > v (numpy's searchsorted, side="right")."""
+    lo = 0
+    hi = cdf.size
+    while lo < hi:
+        m = (lo + hi) >> 1
+        if cdf[m] <= v:
+            lo = m + 1
+        else:
+            hi = m
+    return lo
+
+
 @njit(cache=True)
 def fresnel_unpolarised(cos_i, n1, n2):
     """Unpolarised Fresnel reflectance and the cosine of the refraction angle.
@@ -286,7 +300,7 @@ def trace_batch(
         st = photon_stream(seed, first_index + i)
         # ---- emission: a point of the top area, a direction from the sun disc
         st, u = _next(st)
-        r = np.searchsorted(row_cdf, u * row_cdf[-1], side="right")
+        r = _search_right(row_cdf, u * row_cdf[-1])
         if r >= n_rows:
             r = n_rows - 1
         st, u = _next(st)
@@ -305,7 +319,7 @@ def trace_batch(
             k = (first_index + i) % n_of_k.size
         else:
             st, u = _next(st)
-            k = np.searchsorted(wl_cdf, u * wl_cdf[-1], side="right")
+            k = _search_right(wl_cdf, u * wl_cdf[-1])
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
         ng = n_of_k[k]
@@ -402,12 +416,15 @@ def trace_batch(
                             STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
                         break
                     continue
-                # a side face (normal ±y) between glass and air
-                n_int += 1
-                odd = True
-                if n_int > max_bounces:
-                    status = STATUS_STRAY
-                    break
+                # a side face (normal ±y) between glass and air. From inside, a
+                # reflection (nearly always total, |d_y| is small in glass) leaves the
+                # (x, z) path unchanged, as the sheet model's mirror: not counted.
+                if not inside:
+                    n_int += 1
+                    odd = True
+                    if n_int > max_bounces:
+                        status = STATUS_STRAY
+                        break
                 ci = abs(dy)
                 fy = -1.0 if dy > 0.0 else 1.0
                 if inside:
@@ -497,9 +514,13 @@ def trace_batch(
                 n2 = 1.0
             st, u = _next(st)
             ox, oy, oz, refl = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, u)
-            if (ox * gx + oz * gz < 0.0) != (entering != refl):
-                # the bent normal sent the ray to the wrong side: use the geometric one
-                ox, oy, oz, refl = _interact(dx, dy, dz, gx, 0.0, gz, cg, n1, n2, u)
+            og = ox * gx + oz * gz
+            if (og < 0.0) != (entering != refl):
+                # the bent normal sent the ray to the wrong side of the true surface (a
+                # steep fillet or bump): mirror it back across the geometric surface, as
+                # a second bounce on the fillet would, keeping its sideways deflection
+                ox -= 2.0 * og * gx
+                oz -= 2.0 * og * gz
             if refl:
                 reflected = True
             elif not entering:
