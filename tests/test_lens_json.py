@@ -185,3 +185,76 @@ def test_bad_files_are_refused(tmp_path):
         lj.design_from_dict({"format": {"name": lj.FORMAT_NAME}})
     with pytest.raises(InputError, match="LensDesign"):
         lj.lens_dict({"not": "a design"})
+
+
+# --------------------------------------------------------------------------- preview.png
+# (the preview writer lives in exchange/ beside lens.json; its tests are kept here)
+
+from anaglyph_caustics.exchange import preview  # noqa: E402
+
+
+def test_ideal_caustic_places_red_and_cyan_light_where_snell_says(lens):
+    s = 5
+    im = preview.ideal_caustic(lens, supersample=s)
+    H, W = lens.shape
+    assert im["red"].shape == im["cyan"].shape == im["target"].shape == (H * s, W * s)
+    assert im["anaglyph"].shape == (H * s, W * s, 3)
+    np.testing.assert_array_equal(im["anaglyph"][..., 0], np.clip(im["red"], 0, 1))
+    np.testing.assert_array_equal(im["anaglyph"][..., 1], np.clip(im["cyan"], 0, 1))
+    np.testing.assert_array_equal(im["anaglyph"][..., 2], np.clip(im["cyan"], 0, 1))
+    # energy: each prism's designed intensity over one pixel's area (light landing
+    # outside the image is dropped)
+    p_s = lens.params.setup.pixel_size
+    h = lens.params.setup.pixel_height
+    cell_area = (p_s / s) * (h / s)
+    x_red, x_cyan = preview.landing_positions(lens)
+    inside = lens.active & (np.abs(x_red) < W * p_s / 2 - p_s / 2)
+    expect = lens.designed_intensity[inside].sum() * p_s * h
+    assert im["red"].sum() * cell_area <= lens.designed_intensity.sum() * p_s * h * (1 + 1e-12)
+    assert im["red"].sum() * cell_area >= expect * (1 - 1e-12)
+    # the light of the red/cyan centre rays, traced by Snell's law from the file's numbers
+    z_h = lens.screen_distance
+    for r, c in zip(*np.nonzero(lens.active)):
+        a, x, w = lens.alpha[r, c], lens.prism_x[r, c], lens.prism_width[r, c]
+        z_c = z_h + 0.5 * w * math.tan(abs(a))
+        assert x_red[r, c] == pytest.approx(x + z_c * _refract_x(a, lens.n_red), abs=1e-12)
+        assert x_cyan[r, c] == pytest.approx(x + z_c * _refract_x(a, lens.n_cyan), abs=1e-12)
+
+
+def test_single_prism_spot_is_centred_on_its_ray():
+    params = DesignParameters(setup=Setup(screen_distance=0.2, pixel_size=1e-3))
+    H, W = 2, 21
+    I = np.zeros((H, W))
+    I[0, 10] = 0.7
+    I[1, 4] = 0.4
+    D = np.zeros((H, W))
+    D[0, 10] = 2.5e-3
+    D[1, 4] = -1.7e-3
+    des = dz.design_from_targets(FakeTargets(I, D, np.zeros_like(D)), params)
+    s = 8
+    im = preview.ideal_caustic(des, supersample=s)
+    xs = (np.arange(W * s) + 0.5) * (1e-3 / s) - W * 1e-3 / 2
+    for r, c in ((0, 10), (1, 4)):
+        for view, sign in (("red", -1), ("cyan", 1)):
+            row = im[view][r * s]
+            centroid = (row * xs).sum() / row.sum()
+            assert centroid == pytest.approx(des.pixel_x[c] + sign * D[r, c] / 2, abs=1e-12)
+            assert row.max() == pytest.approx(des.designed_intensity[r, c], rel=1e-12)
+            assert row.sum() / s == pytest.approx(des.designed_intensity[r, c], rel=1e-12)
+
+
+def test_preview_png_is_deterministic(lens, tmp_path):
+    import imageio.v3 as iio
+
+    a = preview.write_preview(lens, tmp_path / "a.png").read_bytes()
+    b = preview.write_preview(lens, tmp_path / "b.png").read_bytes()
+    assert a == b
+    img = iio.imread(tmp_path / "a.png")
+    assert img.ndim == 3 and img.shape[1] > img.shape[0]
+
+
+def test_preview_refuses_bad_input(lens):
+    with pytest.raises(InputError, match="supersample"):
+        preview.ideal_caustic(lens, supersample=0)
+    with pytest.raises(InputError, match="LensDesign"):
+        preview.ideal_caustic({"red": 1})
