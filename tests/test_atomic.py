@@ -97,3 +97,16 @@ def test_atomic_file(tmp_path):
         tmp.write_text("new")
     assert f.read_text() == "new"
     assert _siblings(f) == ["r.html"]
+
+
+def test_permissions_are_the_usual_ones(tmp_path):
+    mask = os.umask(0o022)
+    try:
+        with atomic_folder(tmp_path / "lens") as tmp:
+            pass
+        assert (tmp_path / "lens").stat().st_mode & 0o777 == 0o755
+        with atomic_file(tmp_path / "f.txt") as tmp:
+            tmp.write_text("x")
+        assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(mask)

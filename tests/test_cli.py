@@ -299,11 +299,11 @@ def test_force_replaces(tiny_lens, tmp_path, capsys):
     out = tmp_path / "f"
     assert cli.main(["design", "--example", "circle", "--width", "8", "-o", str(out),
                      "-q", "--formats", "none"]) == 0
-    assert cli.main(["design", "--example", "circle", "--width", "10", "-o", str(out),
+    assert cli.main(["design", "--example", "circle", "--width", "12", "-o", str(out),
                      "-q", "--formats", "none", "--force"]) == 0
     from anaglyph_caustics.exchange.lens_json import design_from_dict, read_lens_json
 
-    assert design_from_dict(read_lens_json(out / "lens.json")).shape[1] == 10
+    assert design_from_dict(read_lens_json(out / "lens.json")).shape[1] == 12
 
 
 def test_examples_lists_names(capsys):

@@ -31,6 +31,12 @@ def _missing_parents(path: Path) -> list[Path]:
     return list(reversed(missing))
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _remove_created(created: list[Path]) -> None:
     """Remove the parent folders this run created, innermost first, if still empty."""
     for p in reversed(created):
@@ -78,6 +84,7 @@ def atomic_folder(final_path, *, overwrite: bool = False):
     created = _missing_parents(final)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private (0700); use the usual mode
     try:
         yield tmp
     except BaseException:
@@ -118,6 +125,7 @@ def atomic_file(final_path):
     fd, name = tempfile.mkstemp(prefix=f".{final.name}.tmp-", dir=final.parent)
     os.close(fd)
     tmp = Path(name)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private (0600)
     try:
         yield tmp
         os.replace(tmp, final)

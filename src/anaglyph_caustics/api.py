@@ -345,6 +345,18 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     return out
 
 
+def _simulate_fn():
+    """``simulation.simulate`` (falls back to ``simulation.run.simulate``)."""
+    from . import simulation
+
+    fn = getattr(simulation, "simulate", None)
+    if fn is None:
+        from .simulation import run
+
+        fn = run.simulate
+    return fn
+
+
 def _check_lens_dir(lens_dir) -> Path:
     p = Path(lens_dir)
     if not p.is_dir():
@@ -375,12 +387,10 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
     dict
         The metrics also written to ``lens_dir/simulation/metrics.json``.
     """
-    from . import simulation
-
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
     with stages.stage("simulation"):
-        return simulation.simulate(p, params, progress=progress)
+        return _simulate_fn()(p, params, progress=progress)
 
 
 def report(lens_dir, *, stages=None) -> Path:
@@ -464,7 +474,7 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
                     fabrication, formats, stages, command, example_pixel_size)
         with stages.stage("simulation"):
-            sim_mod.simulate(tmp, simulation, progress=False)
+            _simulate_fn()(tmp, simulation, progress=False)
         with stages.stage("report"):
             write_report(tmp)
     return out

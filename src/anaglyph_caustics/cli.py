@@ -262,22 +262,32 @@ def _add_design(p):
 def _add_geometry(p):
     g = p.add_argument_group("geometry (paper §4, Figs. 5, 6, 8, 10)")
     g.add_argument("--profile", choices=("planar", "single-curved", "double-curved"),
-                   help="prism shape: planar, single-curved (convex, piecewise planar; the "
-                        "paper's default) or double-curved "
+                   help="prism shape (Fig. 5): planar, single-curved (slightly convex, made of "
+                        "planar pieces; the paper's choice) or double-curved "
                         f"(default {_fmt(_gp('profile'))})")
-    g.add_argument("--alignment", choices=("zh", "threshold", "thick"),
-                   help="zh: every prism at z_h with vertical steps (Fig. 10a); threshold: steps "
-                        "only where a group grows thicker than --thickness-threshold-mm (10b); "
-                        f"thick: no steps (10c) (default {_fmt(_gp('alignment'))})")
+    g.add_argument("--subdivisions", type=_count, metavar="N",
+                   help="planar pieces per curved prism "
+                        f"(default {_fmt(_gp('subdivisions'))})")
+    g.add_argument("--alignment", choices=("common-height", "threshold", "thick"),
+                   help="common-height: every prism's lowest point at z_h, vertical steps "
+                        "between (Fig. 10a); threshold: steps only where a group grows thicker "
+                        "than --thickness-threshold-mm (10b); thick: no steps (10c) "
+                        f"(default {_fmt(_gp('alignment'))})")
     g.add_argument("--thickness-threshold-mm", type=_finite, metavar="MM",
                    help="for --alignment threshold, largest thickness of a group of prisms, mm "
                         f"(default {_fmt(_gp('thickness_threshold'), 1e3, 'mm')})")
     g.add_argument("--tooth-mm", type=_finite, metavar="MM",
-                   help="size of a tooth of the 45° light-blocking zigzag fill, mm "
-                        f"(default {_fmt(_gp('tooth_size'), 1e3, 'mm')})")
+                   help="largest width of a tooth of the 45° light-blocking zigzag fill, mm "
+                        f"(default {_fmt(_gp('zigzag_tooth'), 1e3, 'mm')})")
     g.add_argument("--min-thickness-mm", type=_finite, metavar="MM",
-                   help="material kept above the highest point of every row, mm "
+                   help="solid material kept above the highest point of every row, mm "
                         f"(default {_fmt(_gp('min_thickness'), 1e3, 'mm')})")
+    g.add_argument("--min-feature-mm", type=_finite, metavar="MM",
+                   help="smallest feature the cutter makes (laser beam), mm "
+                        f"(default {_fmt(_gp('min_feature'), 1e3, 'mm')})")
+    g.add_argument("--end-margin-mm", type=_finite, metavar="MM",
+                   help="solid beyond the outermost prisms at both row ends (room for bolt "
+                        f"holes), mm (default {_fmt(_gp('end_margin'), 1e3, 'mm')})")
 
 
 def _add_fabrication(p):
@@ -314,8 +324,9 @@ def _add_simulation(p, *, demo=False):
                         f"(default {_fmt(_sp('spectrum'))})")
     g.add_argument("--screens", type=parse_screens_mm, metavar="MM",
                    help="lens-to-screen distances for the parallax sequence, mm: a list "
-                        "180,200,220 or a range START:STOP:COUNT such as 180:220:9 (default: "
-                        "only the design distance)")
+                        "180,200,220 or a range START:STOP:COUNT such as 180:220:9; the design "
+                        "distance is always added (default: 9 screens from 0.8 to 1.2 times "
+                        "the screen distance)")
     g.add_argument("--side-faces", choices=("sheet", "glued"),
                    help="row side faces: sheet = separate polished sheets (total internal "
                         "reflection), glued = one solid, light crosses into the next row "
@@ -467,9 +478,11 @@ def geometry_parameters(args):
         v = getattr(args, name, None)
         return None if v is None else v * 1e-3
 
-    return _make("geometry:GeometryParameters", profile=args.profile, alignment=args.alignment,
-                 thickness_threshold=mm("thickness_threshold_mm"), tooth_size=mm("tooth_mm"),
-                 min_thickness=mm("min_thickness_mm"))
+    return _make("geometry:GeometryParameters", profile=args.profile,
+                 subdivisions=args.subdivisions, alignment=args.alignment,
+                 thickness_threshold=mm("thickness_threshold_mm"),
+                 zigzag_tooth=mm("tooth_mm"), min_thickness=mm("min_thickness_mm"),
+                 min_feature=mm("min_feature_mm"), end_margin=mm("end_margin_mm"))
 
 
 def fabrication_parameters(args):

@@ -52,32 +52,37 @@ body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0;c
 background:#fafafa}
 header{background:#16324f;color:#fff;padding:1.2em 2em}header h1{margin:0 0 .2em 0}
 header p{margin:.2em 0;opacity:.85}
-main{padding:0 2em 3em 2em;max-width:1400px}
-section{background:#fff;border:1px solid #ddd;border-radius:6px;margin:1.2em 0;
-padding:.6em 1.2em 1.2em 1.2em}
+main{padding:0 1.5em 2em 1.5em;display:grid;gap:0 1em;
+grid-template-columns:repeat(auto-fit,minmax(560px,1fr))}section.wide{grid-column:1/-1}
+section{background:#fff;border:1px solid #ddd;border-radius:6px;margin:.8em 0;
+padding:.2em 1em .8em 1em}h3{margin:.5em 0 .2em 0}
 h2{border-bottom:2px solid #16324f;padding-bottom:.2em}
 nav a{margin-right:1em;color:#cde}
 .row{display:flex;flex-wrap:wrap;gap:1em;align-items:flex-start}
-figure{margin:0;max-width:100%}figure img{max-width:100%;border:1px solid #ccc;
+figure{margin:0;max-width:100%;display:table}figure img{max-width:100%;border:1px solid #ccc;
 image-rendering:pixelated}
-figure.plot img{image-rendering:auto}
-figcaption{font-size:.85em;color:#555;max-width:40em}
-table{border-collapse:collapse;font-size:.9em;margin:.5em 0}
-td,th{border:1px solid #ddd;padding:.2em .6em;text-align:left;vertical-align:top}
+figure.plot img{image-rendering:auto;max-width:385px}
+figure.plot.small img{max-width:290px}figure.plot.wide img{max-width:1000px}
+figure.plot.half img{max-width:520px}
+figcaption{font-size:.8em;color:#555;display:table-caption;caption-side:bottom}
+table{border-collapse:collapse;font-size:.78em;margin:.3em 0}
+td,th{border:1px solid #ddd;padding:.1em .4em;text-align:left;vertical-align:top;
+max-width:19em;overflow-wrap:anywhere}
 th{background:#eef2f6}td.num{text-align:right;font-variant-numeric:tabular-nums}
 .missing{background:#fff6e0;border:1px solid #e0c060;padding:.6em 1em;border-radius:4px}
 code{background:#f0f0f0;padding:0 .2em}
 """
 
+#: (id, title, wide): pictures first, then the numbers; wide sections span both columns.
 _SECTIONS = [
-    ("inputs", "Inputs"),
-    ("lens", "The lens"),
-    ("parameters", "Parameters"),
-    ("caustic", "Caustic: ideal and simulated"),
-    ("views", "Views through the glasses"),
-    ("errors", "Errors"),
-    ("plots", "Plots"),
-    ("files", "Fabrication files"),
+    ("inputs", "Inputs", False),
+    ("caustic", "Caustic: ideal and simulated", False),
+    ("views", "Views through the glasses", True),
+    ("errors", "Errors", True),
+    ("plots", "Plots", True),
+    ("lens", "The lens", True),
+    ("files", "Fabrication files", False),
+    ("parameters", "Parameters", True),
 ]
 
 
@@ -96,22 +101,41 @@ def _data_uri(data: bytes, mime: str) -> str:
 _MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg"}
 
 
-def _img(data: bytes, mime: str, alt: str, caption: str = "", *, plot=False, width=None) -> str:
+def _img(data: bytes, mime: str, alt: str, caption: str = "", *, plot=False, width=None,
+         small=False, wide=False, half=False) -> str:
     style = f' style="width:{int(width)}px"' if width else ""
-    cls = ' class="plot"' if plot else ""
+    kind = ("plot" + (" small" if small else "") + (" wide" if wide else "")
+            + (" half" if half else ""))
+    cls = f' class="{kind}"' if plot else ""
     cap = f"<figcaption>{caption}</figcaption>" if caption else ""
     return (f'<figure{cls}><img src="{_data_uri(data, mime)}" alt="{_e(alt)}"{style}>'
             f"{cap}</figure>")
 
 
-def _img_file(path: Path, alt: str, caption: str = "", **kw) -> str:
-    return _img(path.read_bytes(), _MIME.get(path.suffix.lower(), "application/octet-stream"),
-                alt, caption, **kw)
+def _display_width(data: bytes):
+    """Width to show a small pixel image at: an integer zoom to at least 240 px."""
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as im:
+        w = im.size[0]
+    if w >= 240:
+        return min(w, 560)
+    return w * max(1, -(-240 // w))
 
 
-def _plot(fig_ax, alt, caption="") -> str:
+def _img_file(path: Path, alt: str, caption: str = "", *, plot=False, **kw) -> str:
+    data = path.read_bytes()
+    width = kw.pop("width", None) or (None if plot else _display_width(data))
+    return _img(data, _MIME.get(path.suffix.lower(), "application/octet-stream"), alt, caption,
+                plot=plot, width=width, **kw)
+
+
+def _plot(fig_ax, alt, caption="", *, small=False, wide=False) -> str:
     fig = fig_ax[0]
-    return _img(plots.fig_to_png(fig), "image/png", alt, caption, plot=True)
+    return _img(plots.fig_to_png(fig), "image/png", alt, caption, plot=True,
+                small=small, wide=wide)
 
 
 def _missing(text: str) -> str:
@@ -130,6 +154,16 @@ def _table(rows, header=None) -> str:
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
     return "".join(out)
+
+
+def _columns(rows, header, ncols=2, min_rows=8) -> str:
+    """A long table split into ``ncols`` tables side by side (keeps the page short)."""
+    rows = list(rows)
+    if len(rows) < min_rows * 2:
+        return _table(rows, header)
+    n = -(-len(rows) // ncols)
+    parts = [_table(rows[i:i + n], header) for i in range(0, len(rows), n)]
+    return '<div class="row">' + "".join(f"<div>{p}</div>" for p in parts) + "</div>"
 
 
 def _num(v, digits=6) -> str:
@@ -182,8 +216,7 @@ def _param_rows(d, prefix=""):
     for key, value in _flatten(d, prefix):
         leaf = key.rsplit(".", 1)[-1]
         unit, scale, shown = _unit_of(leaf)
-        if leaf.endswith("wavelength_cyan_m") or leaf.endswith("wavelength_red_m") or \
-                leaf.endswith("wavelength_mean_m"):
+        if "wavelength" in leaf and leaf.endswith("_m"):
             scale, shown = 1e9, "nm"
         if isinstance(value, list) and len(value) > 12:
             value = f"list of {len(value)} values"
@@ -275,11 +308,11 @@ def _sec_inputs(design):
     parts = [
         _plot(plots.plot_image(design.target_intensity, title="target intensity I(u, v)",
                                unit="relative intensity (0..1)", vmin=0, vmax=1),
-              "target intensity"),
+              "target intensity", small=True),
         _plot(plots.plot_image(1e3 * design.target_disparity, title="target disparity D(u, v)",
                                cmap="coolwarm", unit="mm on the screen (d < 0: in front)",
                                symmetric=True, mask=act),
-              "target disparity"),
+              "target disparity", small=True),
     ]
     h, w = design.shape
     text = (f"<p>{w} × {h} pixels; {int(act.sum())} pixels get a prism "
@@ -320,11 +353,16 @@ def _sec_lens(design, geometry, run, lens):
     if tri is not None:
         rows.append(("triangles of the solid", tri, ""))
     reports = getattr(geometry, "reports", None) or {}
-    for k, v in sorted(reports.items()):
+    rep_rows = []
+    for k, v in _flatten(reports):
         if isinstance(v, (int, float, str)) and not isinstance(v, bool):
-            unit, scale, shown = _unit_of(k)
-            rows.append((f"geometry report: {k}", _num(v), unit))
-    return _table(rows, ("quantity", "value", "unit"))
+            unit, scale, shown = _unit_of(k.split(".")[0])
+            conv = f" ({_num(v * scale)} {shown})" if shown and isinstance(v, float) else ""
+            rep_rows.append((k, _num(v) + conv, unit))
+    out = '<div class="row"><div>' + _table(rows, ("quantity", "value", "unit")) + "</div>"
+    if rep_rows:
+        out += "<div>" + _columns(rep_rows, ("geometry report", "value", "unit"), 2) + "</div>"
+    return out + "</div>"
 
 
 def _sec_parameters(design, geometry, run, metrics):
@@ -338,16 +376,24 @@ def _sec_parameters(design, geometry, run, metrics):
         blocks.append(("fabrication", fabp))
     if metrics and isinstance(metrics.get("parameters"), dict):
         blocks.append(("simulation", metrics["parameters"]))
+    out.append('<div class="row">')
     for name, d in blocks:
-        out.append(f"<h3>{_e(name)}</h3>")
-        out.append(_table(_param_rows(d), ("parameter", "value", "unit", "in mm / degrees / nm")))
+        out.append(f"<div><h3>{_e(name)}</h3>")
+        out.append(_columns(_param_rows(d), ("parameter", "value", "unit", "in mm / ° / nm"), 2,
+                            min_rows=12))
+        out.append("</div>")
+    out.append("</div>")
     if run.get("command"):
         out.append("<h3>command</h3><p><code>" + _e(" ".join(run["command"])) + "</code></p>")
     if run.get("version"):
         out.append(f"<p>anaglyph-caustics {_e(run['version'])}, Python "
                    f"{_e(run.get('python', '?'))}</p>")
     if run.get("source"):
-        out.append(_table(_param_rows(run["source"]), ("input", "value", "unit", "")))
+        src = {k: v for k, v in run["source"].items() if k != "info"}
+        info = (run["source"].get("info") or {})
+        src.update({k: info[k] for k in ("description", "credit", "cue_kind", "cue_unit")
+                    if k in info})
+        out.append(_table(_param_rows(src), ("input", "value", "unit", "")))
     return "".join(out)
 
 
@@ -398,11 +444,12 @@ def _sec_errors(lens_dir, design, metrics):
     out = ["<h3>design (ideal prisms)</h3>", '<div class="row">']
     out.append(_plot(plots.plot_image(100 * design.intensity_error, cmap="magma",
                                       title="intensity error e_i = 1 - I_o/I (Eq. 10)",
-                                      unit="%", mask=act), "design intensity error"))
+                                      unit="%", mask=act), "design intensity error",
+                     small=True))
     out.append(_plot(plots.plot_image(100 * design.disparity_error, cmap="coolwarm",
                                       title="disparity error e_d (Eq. 11, rel. to max|D|)",
                                       unit="% of max |D|", symmetric=True, mask=act),
-                     "design disparity error"))
+                     "design disparity error", small=True))
     out.append("</div>")
     si, sd = _stats(design.intensity_error, act), _stats(design.disparity_error, act)
     out.append(_table([
@@ -415,16 +462,17 @@ def _sec_errors(lens_dir, design, metrics):
         out.append(_not_simulated(lens_dir))
         return "".join(out)
     maps = sorted(p for p in sim.glob("*.png") if "error" in p.name)
-    if maps:
-        out.append('<div class="row">' + "".join(_img_file(p, p.name, p.name, plot=True)
-                                                 for p in maps) + "</div>")
+    out.append('<div class="row">')
+    for p in maps:
+        out.append(_img_file(p, p.name, p.name, plot=True, half=True))
     if metrics:
-        m = {k: v for k, v in metrics.items() if k != "parameters"}
-        rows = [(k, v if isinstance(v, str) else _num(v))
-                for k, v in _flatten(m) if not isinstance(v, list) or len(v) <= 12]
-        out.append(_table(rows, ("metric (metrics.json)", "value")))
+        m = {k: v for k, v in metrics.items() if k not in ("parameters", "files", "folder")}
+        rows = [(k, _num(v)) for k, v in _flatten(m)
+                if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        out.append(_columns(rows, ("metric (metrics.json)", "value"), 2))
     else:
         out.append(_missing("simulation/metrics.json is missing"))
+    out.append("</div>")
     return "".join(out)
 
 
@@ -448,7 +496,8 @@ def _sec_plots(design, geometry):
         "steeply towards total internal reflection."))
     out.append("</div>")
     if geometry is not None and len(geometry.rows):
-        out.append(_plot(plots.plot_row_profiles(geometry), "row profiles",
+        out.append(_plot(plots.plot_row_profiles(geometry), "row profiles", wide=True,
+                         caption=
                          "A few row outlines to scale: light enters the flat top and leaves "
                          "through the facets (blue); the zigzag (red) returns light by total "
                          "internal reflection."))
@@ -471,13 +520,24 @@ def _file_use(rel: str) -> str:
 
 def _sec_files(lens_dir):
     rows = []
+    arrays = {}
     for f in sorted(lens_dir.rglob("*")):
         if not f.is_file() or f.name.startswith("."):
             continue
         rel = f.relative_to(lens_dir).as_posix()
         if rel == REPORT_FILE:
             continue
+        if f.suffix == ".npy":  # per-pixel arrays: one line per folder
+            n, size = arrays.get(f.parent, (0, 0))
+            arrays[f.parent] = (n + 1, size + f.stat().st_size)
+            continue
         rows.append((rel, f.stat().st_size, _file_use(rel)))
+    for folder, (n, size) in sorted(arrays.items()):
+        rel = folder.relative_to(lens_dir).as_posix()
+        use = ("the input arrays the design used, to reproduce the run" if rel == "inputs"
+               else "per-pixel arrays (NumPy .npy): measured intensity, disparity, parallax, "
+                    "error maps, the screen image")
+        rows.append((f"{rel}/*.npy ({n} files)", size, use))
     return ("<p>All fabrication files are in millimetres. See <code>docs/building-a-lens.md"
             "</code> for the whole build.</p>" + _table(rows, ("file", "bytes", "use")))
 
@@ -510,9 +570,9 @@ def build_report_html(lens_dir) -> str:
         "plots": _sec_plots(design, geometry),
         "files": _sec_files(lens_dir),
     }
-    nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t in _SECTIONS)
-    secs = "".join(f'<section id="{k}"><h2>{_e(t)}</h2>{body[k]}</section>'
-                   for k, t in _SECTIONS)
+    nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
+    secs = "".join(f'<section id="{k}"{" class=" + chr(34) + "wide" + chr(34) if w else ""}>'
+                   f"<h2>{_e(t)}</h2>{body[k]}</section>" for k, t, w in _SECTIONS)
     title = f"Anaglyph caustic lens — {lens_dir.name}"
     return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"

@@ -269,18 +269,29 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=20.0):
         ax[k, 0].set_title(f"row {row.row} (y = {1e3 * (row.y_min + row.y_max) / 2:.1f} mm), "
                            "to scale", fontsize=9)
         ax[k, 0].set_ylabel("z, mm")
-        xc = 0.5 * (v[:, 0].min() + v[:, 0].max())
+        facet = np.asarray(row.segment_kind) == SEG_FACET
+        if facet.any():  # centre the zoom on the prisms, where the detail is
+            mid = 0.5 * (v[:, 0] + np.roll(v[:, 0], -1))
+            xc = float(np.median(mid[facet]))
+        else:
+            xc = 0.5 * (v[:, 0].min() + v[:, 0].max())
         win = (xc - zoom_mm / 2, xc + zoom_mm / 2)
         _draw_outline(ax[k, 1], row, x_window=win)
         ax[k, 1].set_xlim(*win)
         z_lo, z_hi = v[:, 1].min(), v[:, 1].max()
         pad = 0.05 * (z_hi - z_lo + 1e-9)
         ax[k, 1].set_ylim(z_lo - pad, z_hi + pad)
-        ax[k, 1].set_aspect("equal", adjustable="datalim")
-        ax[k, 1].set_title(f"middle {zoom_mm:.0f} mm, to scale", fontsize=9)
+        ax[k, 1].set_aspect("equal", adjustable="box")
+        ax[k, 1].set_title(f"{zoom_mm:.0f} mm around the prisms, to scale", fontsize=9)
     ax[-1, 0].set_xlabel("x, mm")
     ax[-1, 1].set_xlabel("x, mm")
-    ax[0, 0].legend(fontsize=7, loc="lower left", ncol=4)
+    handles, labels = ax[0, 0].get_legend_handles_labels()
+    for a in ax[1:, 0]:
+        for h, lab in zip(*a.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
     return fig, ax
 
 

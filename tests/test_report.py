@@ -1,0 +1,280 @@
+"""The report (report.html) and its plots, rendered in headless Chromium."""
+
+import base64
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anaglyph_caustics.report import plots
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or "/usr/bin/chromium"
+N_C, N_R = 1.49654, 1.48808  # PMMA (Szczurowski) at 486.1 / 656.3 nm, physical-data.md
+
+
+# ------------------------------------------------------------- independent optics
+
+
+def snell_disparity(alpha, n_c, n_r, z):
+    """Eqs. 1-4 by plain Snell's law (prism of zero width at height z)."""
+    bc = np.arcsin(n_c * np.sin(alpha))
+    br = np.arcsin(n_r * np.sin(alpha))
+    return z * (np.tan(bc - alpha) - np.tan(br - alpha))
+
+
+def snell_parallax(alpha, n_c, n_r):
+    """Parallax motion per unit Δz, the mean of both wavelengths' tan(β - α) (§3.1)."""
+    bc = np.arcsin(n_c * np.sin(alpha))
+    br = np.arcsin(n_r * np.sin(alpha))
+    return 0.5 * (np.tan(bc - alpha) + np.tan(br - alpha))
+
+
+# ------------------------------------------------------------------------ plots
+
+
+def test_disparity_vs_alpha_curve_and_marks():
+    fig, ax = plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, math.radians(40), material="pmma")
+    curve = ax.get_lines()[0]
+    a = np.radians(curve.get_xdata())
+    np.testing.assert_allclose(curve.get_ydata(), 1e3 * snell_disparity(a, N_C, N_R, 0.2),
+                               rtol=1e-9, atol=1e-9)
+    xs = [ln.get_xdata()[0] for ln in ax.get_lines()[1:3]]
+    crit = math.degrees(math.asin(1 / N_C))
+    assert xs[0] == pytest.approx(crit) and crit == pytest.approx(41.9, abs=0.05)
+    assert xs[1] == pytest.approx(40.0)
+    # Eq. 6: d_tm ≈ 0.214 z_p for PMMA Szczurowski at F/C (physical-data.md)
+    dtm = ax.get_lines()[3].get_ydata()[0]
+    assert dtm == pytest.approx(1e3 * 0.214 * 0.2, rel=3e-3)
+    # the dot at the max angle: d(40°) ≈ 0.0278 z_p (physical-data.md table)
+    assert ax.get_lines()[4].get_ydata()[0] == pytest.approx(1e3 * 0.0278 * 0.2, rel=5e-3)
+
+
+def test_parallax_vs_disparity_curve_and_dots():
+    rng = np.random.default_rng(0)
+    d_px = rng.uniform(-3e-3, 3e-3, 50)
+    m_px = rng.uniform(-0.5, 0.5, 50)
+    fig, ax = plots.plot_parallax_vs_disparity(N_C, N_R, 0.2, math.radians(40),
+                                               disparity=d_px, parallax=m_px)
+    dots, curve = ax.get_lines()[0], ax.get_lines()[1]
+    np.testing.assert_allclose(dots.get_xdata(), 1e3 * d_px)
+    np.testing.assert_allclose(dots.get_ydata(), m_px)
+    # recover α along the curve from its parallax, then check its disparity independently
+    d_mm, m = curve.get_xdata(), curve.get_ydata()
+    a = np.linspace(-math.radians(40), math.radians(40), len(d_mm))
+    np.testing.assert_allclose(m, snell_parallax(a, N_C, N_R), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(d_mm, 1e3 * snell_disparity(a, N_C, N_R, 0.2), rtol=1e-9,
+                               atol=1e-9)
+    assert np.all(np.diff(m) > 0) and np.all(np.diff(d_mm) > 0)  # monotone (Fig. 7)
+
+
+def test_relaxation_history_plot_shows_the_arrays():
+    from anaglyph_caustics.design_types import RelaxationHistory
+
+    h = RelaxationHistory(overlaps=np.array([9, 5, 2, 0]),
+                          intensity_error_mean=np.array([0.0, 0.01, 0.02, 0.03]),
+                          disparity_error_mean=np.array([0.0, 0.02, 0.025, 0.026]),
+                          rows_iterations=np.array([3, 1]))
+    fig, ax = plots.plot_relaxation_history(h)
+    np.testing.assert_array_equal(ax.get_lines()[0].get_ydata(), [9, 5, 2, 0])
+    twin = [a for a in fig.axes if a is not ax][0]
+    np.testing.assert_allclose(twin.get_lines()[0].get_ydata(), [0, 1, 2, 3])
+    np.testing.assert_allclose(twin.get_lines()[1].get_ydata(), [0, 2, 2.5, 2.6])
+
+
+def test_row_profiles_drawn_to_scale_in_mm():
+    from anaglyph_caustics.exchange.testing import synthetic_geometry
+
+    geom = synthetic_geometry(n_rows=4, seed=3)
+    fig, ax = plots.plot_row_profiles(geom, rows=[0, 2])
+    assert ax.shape == (2, 2)
+    for k, r in enumerate([0, 2]):
+        row = geom.rows[r]
+        pts = np.concatenate([np.column_stack([ln.get_xdata(), ln.get_ydata()])
+                              for ln in ax[k, 0].get_lines()])
+        # every plotted point is a vertex of the outline, in mm, and all vertices are drawn
+        v = 1e3 * row.vertices
+        dist = np.min(np.linalg.norm(pts[:, None, :] - v[None], axis=2), axis=1)
+        assert dist.max() < 1e-9
+        assert len(np.unique(pts.round(9), axis=0)) == len(v)
+        assert ax[k, 0].get_aspect() == 1.0 and ax[k, 1].get_aspect() == 1.0
+
+
+def test_plot_image_masks_and_is_symmetric():
+    img = np.array([[1.0, -3.0], [2.0, 5.0]])
+    mask = np.array([[True, True], [True, False]])
+    fig, ax = plots.plot_image(img, symmetric=True, mask=mask, cmap="coolwarm")
+    im = ax.get_images()[0]
+    assert im.get_clim() == (-3.0, 3.0)  # 5 is masked out
+    assert np.isnan(im.get_array()[1, 1]) or np.ma.is_masked(im.get_array()[1, 1])
+
+
+def test_fig_to_png_is_deterministic():
+    a = plots.fig_to_png(plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, 0.6)[0])
+    b = plots.fig_to_png(plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, 0.6)[0])
+    assert a == b and a[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ------------------------------------------------------------------- the report
+
+
+@pytest.fixture(scope="module")
+def lens_dir(tmp_path_factory):
+    from anaglyph_caustics import cli
+
+    out = tmp_path_factory.mktemp("report") / "lens"
+    assert cli.main(["design", "--example", "circle", "--width", "12", "-o", str(out),
+                     "-q"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def simulated_lens_dir(lens_dir, tmp_path_factory):
+    from anaglyph_caustics import cli
+
+    out = tmp_path_factory.mktemp("report_sim") / "lens"
+    shutil.copytree(lens_dir, out)
+    assert cli.main(["simulate", str(out), "--photons", "200000", "--screens", "190:210:3",
+                     "-q"]) == 0
+    return out
+
+
+def _img_srcs(text):
+    return re.findall(r'<img src="([^"]*)"', text)
+
+
+def test_report_without_simulation(lens_dir):
+    from anaglyph_caustics.report import write_report
+
+    path = write_report(lens_dir)
+    text = path.read_text()
+    assert path == lens_dir / "report.html"
+    assert "not simulated yet: run <code>anaglyph-caustics simulate" in text
+    for sec in ("inputs", "lens", "parameters", "caustic", "views", "errors", "plots", "files"):
+        assert re.search(f"<section id=\"{sec}\"( class=\"wide\")?>", text)
+    # self-contained: every image is a data URI that decodes to a PNG/GIF, nothing external
+    srcs = _img_srcs(text)
+    assert len(srcs) >= 8
+    for s in srcs:
+        assert s.startswith("data:image/")
+        data = base64.b64decode(s.split(",", 1)[1])
+        assert data[:4] in (b"\x89PNG", b"GIF8")
+    assert "http://" not in text and "https://" not in text and "<script" not in text
+    assert "<link" not in text
+    # the lens's numbers are those of lens.json / run.json
+    lens = json.loads((lens_dir / "lens.json").read_text())
+    assert "rows.svg" in text and "lens.stl" in text
+    assert "row count" in text and "volume" in text and "mass" in text
+    assert lens["geometry"]
+
+
+def test_report_is_deterministic(lens_dir):
+    from anaglyph_caustics.report import build_report_html
+
+    assert build_report_html(lens_dir) == build_report_html(lens_dir)
+
+
+def test_report_lens_size_matches_geometry(lens_dir):
+    from anaglyph_caustics.exchange.lens_json import read_lens_json
+    from anaglyph_caustics.geometry import geometry_from_dict
+    from anaglyph_caustics.report.html import lens_dimensions
+
+    g = geometry_from_dict(read_lens_json(lens_dir / "lens.json")["geometry"])
+    dims = lens_dimensions(g, 1180.0)
+    # independent: shoelace area of each outline × its height
+    vol = 0.0
+    for r in g.rows:
+        x, z = r.vertices[:, 0], r.vertices[:, 1]
+        vol += 0.5 * abs(np.sum(x * np.roll(z, -1) - np.roll(x, -1) * z)) * (r.y_max - r.y_min)
+    assert dims["volume_m3"] == pytest.approx(vol, rel=1e-12)
+    assert dims["mass_kg"] == pytest.approx(vol * 1180.0)
+    assert dims["rows"] == 12
+    allv = np.concatenate([r.vertices for r in g.rows])
+    assert dims["thickness_m"] == pytest.approx(np.ptp(allv[:, 1]))
+
+
+def test_report_with_simulation(simulated_lens_dir):
+    from anaglyph_caustics import cli
+
+    assert cli.main(["report", str(simulated_lens_dir), "-q"]) == 0
+    text = (simulated_lens_dir / "report.html").read_text()
+    assert "not simulated yet" not in text
+    assert 'alt="parallax.gif"' in text and "data:image/gif;base64," in text
+    for name in ("simulated caustic", "view_red.png", "view_cyan.png", "anaglyph.png"):
+        assert f'alt="{name}"' in text
+    assert "metrics.json" in text
+
+
+# --------------------------------------------------------------- headless Chromium
+
+_CHECK_SCRIPT = """
+<script>
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); })
+                   .map(function (i) { return i.alt; });
+  var out = document.createElement('pre');
+  out.id = 'img-check';
+  out.textContent = 'IMGCHECK ' + JSON.stringify({total: imgs.length, broken: broken,
+      height: document.documentElement.scrollHeight});
+  document.body.appendChild(out);
+});
+</script>
+"""
+
+
+def _chromium(args, tmp_path, timeout=120):
+    profile = tmp_path / "chromium-profile"
+    profile.mkdir(exist_ok=True)
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+           "--no-first-run", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", "--disable-extensions", "--mute-audio",
+           f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+def _render_checks(lens_dir, tmp_path, screenshot=None):
+    assert os.path.exists(CHROMIUM), "chromium is required for this test (apt install chromium)"
+    page = tmp_path / "report-check.html"
+    html_text = (lens_dir / "report.html").read_text()
+    page.write_text(html_text.replace("</body>", _CHECK_SCRIPT + "</body>"))
+    res = _chromium(["--virtual-time-budget=10000", "--dump-dom", page.as_uri()], tmp_path)
+    m = re.search(r"IMGCHECK (\{.*?\})", res.stdout)
+    assert m, f"no image check in the DOM; chromium stderr:\n{res.stderr[-2000:]}"
+    check = json.loads(m.group(1))
+    assert check["total"] == len(_img_srcs(html_text)) and check["total"] >= 8
+    assert check["broken"] == []
+    console_errors = [ln for ln in res.stderr.splitlines()
+                      if "CONSOLE" in ln and ("Uncaught" in ln or "Error" in ln)]
+    assert console_errors == []
+    if screenshot is not None:
+        # the whole page, so that the screenshot shows every section
+        height = max(4000, min(int(check["height"]) + 20, 16000))
+        res = _chromium([f"--screenshot={screenshot}", f"--window-size=1280,{height}",
+                         "--hide-scrollbars", (lens_dir / "report.html").as_uri()], tmp_path)
+        assert Path(screenshot).is_file() and Path(screenshot).stat().st_size > 10_000, res.stderr
+    return check
+
+
+@pytest.mark.chromium
+def test_report_renders_in_chromium(simulated_lens_dir, tmp_path):
+    from anaglyph_caustics.report import write_report
+
+    write_report(simulated_lens_dir)
+    keep = os.environ.get("ANAGLYPH_REPORT_SCREENSHOT")
+    shot = Path(keep) if keep else tmp_path / "report.png"
+    shot.parent.mkdir(parents=True, exist_ok=True)
+    _render_checks(simulated_lens_dir, tmp_path, screenshot=shot)
+
+
+@pytest.mark.chromium
+def test_report_without_simulation_renders_in_chromium(lens_dir, tmp_path):
+    from anaglyph_caustics.report import write_report
+
+    write_report(lens_dir)
+    _render_checks(lens_dir, tmp_path)
