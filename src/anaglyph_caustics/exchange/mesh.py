@@ -207,7 +207,8 @@ def _cap_faces(ra, rb):
     list of (ndarray (k, 2), bool)
         Each face as a counter-clockwise ring in (x, z) and whether it belongs to A \\ B
         (True) or B \\ A (False). ``None`` if the shared points of the rings are not in the
-        same cyclic order (the caller then uses a general overlay).
+        same cyclic order: then the two outlines touch along an edge where the union is
+        not a manifold (material in diagonally opposite quadrants).
     """
     ca, cb = _as_complex(ra), _as_complex(rb)
     common, pa, pb = np.intersect1d(ca, cb, assume_unique=False, return_indices=True)
@@ -254,23 +255,6 @@ def _cap_faces(ra, rb):
         else:
             faces.append((face[::-1], False))
     return faces
-
-
-def _cap_faces_overlay(ra, rb):
-    """General fallback: symmetric difference by GEOS overlay of the noded rings."""
-    pa, pb = shapely.Polygon(ra), shapely.Polygon(rb)
-    out = []
-    for geom, in_a in ((pa.difference(pb), True), (pb.difference(pa), False)):
-        for poly in shapely.get_parts(geom):
-            if poly.is_empty or poly.area == 0:
-                continue
-            if len(poly.interiors):
-                raise GeometryError("a cap face between two rows has a hole; outlines too unlike")
-            c = np.asarray(shapely.get_coordinates(poly.exterior))[:-1]
-            if _ring_area(c) < 0:
-                c = c[::-1]
-            out.append((c, in_a))
-    return out
 
 
 def _triangulate_faces(faces):
@@ -378,7 +362,11 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
             ring_lo[k + 1] = (rb, ob)
             faces = _cap_faces(ra, rb)
             if faces is None:
-                faces = _cap_faces_overlay(ra, rb)
+                raise GeometryError(
+                    f"rows {rows[k].row} and {rows[k + 1].row} meet along an edge only (their "
+                    "outlines cross in opposite orders, e.g. opposite vertical steps at the "
+                    "same x): the union is not a manifold solid; shift one of the steps"
+                )
             planes.append((rows[k].y_max, [(k, "hi"), (k + 1, "lo")], faces))
 
     pools = {}

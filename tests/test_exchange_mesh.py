@@ -1,0 +1,163 @@
+"""The lens solid: union of the row extrusions (exchange.mesh)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from anaglyph_caustics.errors import GeometryError
+from anaglyph_caustics.exchange.mesh import check_solid, expected_volume, lens_solid
+from anaglyph_caustics.exchange.testing import synthetic_geometry
+from anaglyph_caustics.geometry_types import SEG_OTHER, SEG_SIDE, SEG_TOP, LensGeometry, RowProfile
+
+REL_VOLUME = 1e-9
+
+
+def _row(verts, row, y0, y1):
+    v = np.asarray(verts, dtype=float)
+    n = len(v)
+    kinds = np.full(n, SEG_OTHER, np.int8)
+    kinds[0] = SEG_SIDE
+    kinds[-2] = SEG_SIDE
+    kinds[-1] = SEG_TOP
+    return RowProfile(row=row, vertices=v, segment_kind=kinds,
+                      segment_pixel=np.full(n, -1, np.int32), y_min=y0, y_max=y1)
+
+
+def _assert_solid(mesh, geometry):
+    # trimesh's own checks, independent of check_solid
+    assert mesh.is_watertight
+    assert mesh.is_winding_consistent
+    assert mesh.volume > 0
+    np.testing.assert_allclose(mesh.volume, expected_volume(geometry), rtol=REL_VOLUME)
+    # no degenerate (zero-area) triangles
+    assert np.all(mesh.area_faces > 0)
+
+
+def _cap_areas(mesh, y):
+    """Areas of the triangles on plane y facing +y and -y (from the mesh)."""
+    v = mesh.vertices[mesh.faces]
+    on = np.all(np.abs(v[:, :, 1] - y) < 1e-12, axis=1)
+    n = mesh.face_normals[on]
+    a = mesh.area_faces[on]
+    return a[n[:, 1] > 0.5].sum(), a[n[:, 1] < -0.5].sum()
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n_rows=st.integers(1, 5), n_pieces=st.integers(1, 25))
+def test_random_solid_is_watertight_with_exact_volume(seed, n_rows, n_pieces):
+    g = synthetic_geometry(n_rows, n_pieces, seed=seed)
+    mesh = lens_solid(g)
+    _assert_solid(mesh, g)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_caps_are_the_symmetric_difference_of_neighbouring_outlines(seed):
+    g = synthetic_geometry(3, 15, seed=seed)
+    mesh = lens_solid(g)
+    rows = sorted(g.rows, key=lambda r: r.y_min)
+    for lo, hi in zip(rows[:-1], rows[1:]):
+        a, b = shapely.Polygon(lo.vertices), shapely.Polygon(hi.vertices)
+        up, down = _cap_areas(mesh, lo.y_max)
+        np.testing.assert_allclose(up, a.difference(b).area, rtol=1e-7, atol=1e-16)
+        np.testing.assert_allclose(down, b.difference(a).area, rtol=1e-7, atol=1e-16)
+    # end caps are the whole outline
+    up, down = _cap_areas(mesh, rows[-1].y_max)
+    np.testing.assert_allclose(up, rows[-1].area, rtol=1e-12)
+    up, down = _cap_areas(mesh, rows[0].y_min)
+    np.testing.assert_allclose(down, rows[0].area, rtol=1e-12)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_no_steiner_points_every_vertex_lies_on_an_outline(seed):
+    g = synthetic_geometry(3, 12, seed=seed)
+    mesh = lens_solid(g)
+    rows = sorted(g.rows, key=lambda r: r.y_min)
+    for v in mesh.vertices:
+        near = [r for r in rows if r.y_min - 1e-12 <= v[1] <= r.y_max + 1e-12]
+        d = min(shapely.Polygon(r.vertices).exterior.distance(shapely.Point(v[0], v[2]))
+                for r in near)
+        assert d < 1e-12
+
+
+def test_triangle_count_close_to_facet_count():
+    # identical rows: the solid is a prism over one outline, 2 triangles per wall and
+    # N - 2 per end cap: 2 N + 2 (N - 2) per row stack with walls split per row
+    g1 = synthetic_geometry(1, 20, seed=3)
+    r = g1.rows[0]
+    n = len(r.vertices)
+    mesh = lens_solid(g1)
+    assert len(mesh.faces) == 2 * n + 2 * (n - 2)
+    rows = tuple(RowProfile(row=k, vertices=r.vertices, segment_kind=r.segment_kind,
+                            segment_pixel=r.segment_pixel, y_min=k * 0.004,
+                            y_max=(k + 1) * 0.004) for k in range(4))
+    g4 = LensGeometry(rows=rows, z_top=g1.z_top)
+    mesh4 = lens_solid(g4)
+    _assert_solid(mesh4, g4)
+    assert len(mesh4.faces) == 4 * 2 * n + 2 * (n - 2)
+
+
+def test_rows_meeting_along_an_edge_only_are_refused():
+    # A steps down at x = 1 while B steps up over the same stretch: along that segment
+    # material fills two diagonally opposite quadrants, which no manifold solid can hold
+    a = _row([(0, 4), (0, 3), (1, 3), (1, 1), (2, 1), (2, 4)], 0, 0.0, 1.0)
+    b = _row([(0, 4), (0, 1.5), (1, 1.5), (1, 2.5), (2, 2.5), (2, 4)], 1, 1.0, 2.0)
+    with pytest.raises(GeometryError, match="along an edge"):
+        lens_solid(LensGeometry(rows=(a, b), z_top=4.0))
+    # the same steps shifted apart give a proper solid
+    b2 = _row([(0, 4), (0, 1.5), (1.2, 1.5), (1.2, 2.5), (2, 2.5), (2, 4)], 1, 1.0, 2.0)
+    g = LensGeometry(rows=(a, b2), z_top=4.0)
+    mesh = lens_solid(g)
+    _assert_solid(mesh, g)
+    assert len(mesh.split(only_watertight=False)) == 1
+
+
+def test_real_geometry_from_the_geometry_stage():
+    from geometry_designs import make_design
+
+    from anaglyph_caustics.geometry import GeometryParameters, build_geometry
+
+    des = make_design((4, 10), seed=2)
+    g = build_geometry(des, GeometryParameters())
+    mesh = lens_solid(g)
+    _assert_solid(mesh, g)
+    np.testing.assert_allclose(mesh.bounds[1, 2], g.z_top)
+
+
+def test_broken_solids_are_refused():
+    g = synthetic_geometry(2, 8, seed=1)
+    mesh = lens_solid(g)
+    check_solid(mesh, expected_volume(g))
+    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)
+    with pytest.raises(GeometryError, match="watertight"):
+        check_solid(holed)
+    flipped = trimesh.Trimesh(mesh.vertices, mesh.faces[:, ::-1], process=False)
+    with pytest.raises(GeometryError, match="volume"):
+        check_solid(flipped)
+    one_flipped = mesh.faces.copy()
+    one_flipped[0] = one_flipped[0, ::-1]
+    with pytest.raises(GeometryError, match="winding"):
+        check_solid(trimesh.Trimesh(mesh.vertices, one_flipped, process=False))
+    with pytest.raises(GeometryError, match="volume"):
+        check_solid(mesh, 1.01 * expected_volume(g))
+
+
+def test_bad_outlines_are_refused():
+    bow = _row([(0, 2), (0, 0), (2, 2), (2, 0)], 0, 0.0, 1.0)
+    with pytest.raises(GeometryError):
+        lens_solid(LensGeometry(rows=(bow,), z_top=2.0))
+    cw = _row([(0, 2), (2, 2), (2, 0), (0, 0)], 0, 0.0, 1.0)
+    with pytest.raises(GeometryError, match="clockwise"):
+        lens_solid(LensGeometry(rows=(cw,), z_top=2.0))
+    sq = [(0, 2), (0, 0), (2, 0), (2, 2)]
+    overlap = (_row(sq, 0, 0.0, 1.0), _row(sq, 1, 0.5, 1.5))
+    with pytest.raises(GeometryError, match="overlap"):
+        lens_solid(LensGeometry(rows=overlap, z_top=2.0))
+    with pytest.raises(GeometryError, match="no rows"):
+        lens_solid(LensGeometry(rows=(), z_top=2.0))
