@@ -69,33 +69,76 @@ def prism(alpha, width=1e-3, z_h=0.2, thickness=3e-3, height=1e-3, x_centre=0.0,
 
 
 def prism_row(shifts, n_c=PMMA_C, n_r=PMMA_R, pixel_size=1e-3, z_h=0.2, thickness=2e-3,
-              height=1e-3, row=0, y_centre=0.0):
+              height=1e-3, row=0, y_centre=0.0, x_offset=0.0, active=None):
     """A row of adjacent prisms, one per pixel, each facet the pixel's width.
 
-    Prism ``c`` sits at the pixel column ``c`` and sends its light ``shifts[c]`` (m, > 0)
-    to the right (Eq. 5 solved with ``optics.alpha_for_shift``); neighbouring prisms are
-    joined by vertical steps, their lowest points all at ``z_h`` (Fig. 10a).
+    Prism ``c`` sits at the pixel column ``c`` moved by ``x_offset`` and sends its light
+    ``shifts[c]`` (m, > 0) to the right (Eq. 5 solved with ``optics.alpha_for_shift``);
+    neighbouring prisms are joined by vertical steps, their lowest points all at ``z_h``
+    (Fig. 10a). Pixels where ``active`` is False get a 45° zigzag tooth instead.
     """
     shifts = np.asarray(shifts, dtype=float)
     w = shifts.size
+    active = np.ones(w, bool) if active is None else np.asarray(active, bool)
     alphas = alpha_for_shift(shifts, n_c, n_r, z_h, width=pixel_size)
-    xs = (np.arange(w + 1) - w / 2) * pixel_size
-    zt = z_h + pixel_size * np.tan(alphas).max() + thickness
+    xs = (np.arange(w + 1) - w / 2) * pixel_size + x_offset
+    zt = z_h + pixel_size * max(np.tan(alphas).max(), 0.5) + thickness
     verts, kinds, pix = [], [], []
-    # bottom, left to right: facet c from (x_c, z_h + p tan a) down to (x_{c+1}, z_h)
+
+    def add(v, k, p=-1):
+        if verts and np.allclose(verts[-1], v, rtol=0, atol=1e-15):
+            kinds[-1] = k  # same point: the previous segment is replaced
+            pix[-1] = p
+            return
+        verts.append(v)
+        kinds.append(k)
+        pix.append(p)
+
+    # bottom, left to right
     for c in range(w):
-        verts.append((xs[c], z_h + pixel_size * math.tan(alphas[c])))
-        kinds.append(SEG_FACET)
-        pix.append(c)
+        if active[c]:
+            add((xs[c], z_h + pixel_size * math.tan(alphas[c])), SEG_FACET, c)
+            end = (xs[c + 1], z_h)
+        else:
+            add((xs[c], z_h + pixel_size / 2), SEG_ZIGZAG)
+            add((xs[c] + pixel_size / 2, z_h), SEG_ZIGZAG)
+            end = (xs[c + 1], z_h + pixel_size / 2)
         if c < w - 1:
-            verts.append((xs[c + 1], z_h))
-            kinds.append(SEG_VERTICAL)
-            pix.append(-1)
-    verts += [(xs[-1], z_h), (xs[-1], zt), (xs[0], zt)]
-    kinds += [SEG_SIDE, SEG_TOP, SEG_SIDE]
-    pix += [-1, -1, -1]
+            add(end, SEG_VERTICAL)
+    add(end, SEG_SIDE)
+    verts += [(xs[-1], zt), (xs[0], zt)]
+    kinds += [SEG_TOP, SEG_SIDE]
+    pix += [-1, -1]
     r = _row(row, verts, kinds, pix, y_centre - height / 2, y_centre + height / 2)
     return r, alphas, float(zt)
+
+
+def synthetic_lens(width_px=40, height_px=4, pixel_size=1e-3, z_h=0.2, seed=1,
+                   mean_shift=0.1, inactive=0.0):
+    """A lens of ``height_px`` rows of prisms that light their own pixels.
+
+    Every row is shifted left by ``mean_shift · z_h`` and its prisms send their light
+    that far right, ± 0.3 pixel (random), so each prism lights (about) its pixel. A
+    fraction ``inactive`` of the pixels (random) gets zigzag teeth instead of a facet.
+    """
+    rng = np.random.default_rng(seed)
+    rows = []
+    zt = 0.0
+    s0 = mean_shift * z_h
+    for r in range(height_px):
+        shifts = s0 + rng.uniform(-0.3, 0.3, width_px) * pixel_size
+        active = rng.uniform(size=width_px) >= inactive
+        row, _, z = prism_row(shifts, pixel_size=pixel_size, z_h=z_h, row=r,
+                              y_centre=(height_px / 2 - r - 0.5) * pixel_size,
+                              height=pixel_size, x_offset=-s0, active=active)
+        rows.append(row)
+        zt = max(zt, z)
+    out = []
+    for row in rows:  # all rows to the same top height
+        v = row.vertices.copy()
+        v[-2:, 1] = zt
+        out.append(RowProfile(row.row, v, row.segment_kind, row.segment_pixel, row.y_min, row.y_max))
+    return LensGeometry(tuple(out), zt)
 
 
 def zigzag_strip(teeth=6, pitch=1e-3, z_valley=0.21, thickness=2e-3, height=1e-3):
@@ -112,26 +155,6 @@ def zigzag_strip(teeth=6, pitch=1e-3, z_valley=0.21, thickness=2e-3, height=1e-3
     kinds += [SEG_SIDE, SEG_TOP, SEG_SIDE]
     r = _row(0, verts, kinds, [-1] * len(verts), -height / 2, height / 2)
     return LensGeometry((r,), zt)
-
-
-def synthetic_lens(width_px=40, height_px=4, pixel_size=1e-3, z_h=0.2, seed=1):
-    """A lens of ``height_px`` rows of prisms (random shifts) with zigzag ends."""
-    rng = np.random.default_rng(seed)
-    rows = []
-    zt = 0.0
-    for r in range(height_px):
-        shifts = rng.uniform(0.05, 0.3, width_px) * z_h
-        row, _, z = prism_row(shifts, pixel_size=pixel_size, z_h=z_h, row=r,
-                              y_centre=(height_px / 2 - r - 0.5) * pixel_size)
-        rows.append(row)
-        zt = max(zt, z)
-    # all rows to the same top height
-    out = []
-    for row in rows:
-        v = row.vertices.copy()
-        v[-2:, 1] = zt
-        out.append(RowProfile(row.row, v, row.segment_kind, row.segment_pixel, row.y_min, row.y_max))
-    return LensGeometry(tuple(out), zt)
 
 
 # ---- the geometries themselves are valid outlines -------------------------------------
@@ -184,7 +207,17 @@ def test_zigzag_strip_is_valid_and_45_degrees():
 
 
 def test_synthetic_lens_is_valid():
-    g = synthetic_lens(width_px=5, height_px=3)
+    g = synthetic_lens(width_px=5, height_px=3, inactive=0.4)
     _check(g)
     assert [r.row for r in g.rows] == [0, 1, 2]
-    assert SEG_OTHER not in np.concatenate([r.segment_kind for r in g.rows])
+    kinds = np.concatenate([r.segment_kind for r in g.rows])
+    assert SEG_OTHER not in kinds and SEG_ZIGZAG in kinds and SEG_FACET in kinds
+    for r in g.rows:
+        v = r.vertices
+        e = np.roll(v, -1, axis=0) - v
+        assert np.all(np.hypot(e[:, 0], e[:, 1]) > 0)
+        z = r.segment_kind == SEG_ZIGZAG
+        assert np.allclose(np.abs(e[z, 1]), np.abs(e[z, 0]))
+        # the facets' pixels are the columns in order
+        f = r.segment_pixel[r.segment_kind == SEG_FACET]
+        assert np.all(np.diff(f) > 0)
