@@ -1,0 +1,127 @@
+"""write_fabrication_files and the solid's file formats (exchange.fabrication, mesh_io)."""
+
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+import trimesh
+
+from anaglyph_caustics.errors import GeometryError, InputError
+from anaglyph_caustics.exchange import FORMATS, FabricationParameters, write_fabrication_files
+from anaglyph_caustics.exchange import mesh as mesh_mod
+from anaglyph_caustics.exchange.mesh import expected_volume, lens_solid
+from anaglyph_caustics.exchange.mesh_io import export_ply, export_stl
+from anaglyph_caustics.exchange.testing import synthetic_geometry
+
+
+@pytest.fixture(scope="module")
+def geometry():
+    return synthetic_geometry(4, 15, seed=11)
+
+
+@pytest.fixture(scope="module")
+def written(geometry, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fab")
+    info = write_fabrication_files(geometry, folder)
+    return folder, info
+
+
+def test_all_files_are_written_and_reported(written, geometry):
+    folder, info = written
+    names = {"rows.svg", "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj"}
+    assert set(info["files"]) == names
+    for name, size in info["files"].items():
+        assert (folder / name).stat().st_size == size > 0
+    vol = expected_volume(geometry)
+    np.testing.assert_allclose(info["volume_m3"], vol, rtol=1e-9)
+    np.testing.assert_allclose(info["mass_kg"], 1180.0 * vol, rtol=1e-9)
+    assert info["sheets"] == 1
+    lo, hi = np.array(info["bounds_m"])
+    allv = np.concatenate([r.vertices for r in geometry.rows])
+    np.testing.assert_allclose(lo[[0, 2]], allv.min(axis=0))
+    np.testing.assert_allclose(hi[[0, 2]], allv.max(axis=0))
+    np.testing.assert_allclose([lo[1], hi[1]], [min(r.y_min for r in geometry.rows),
+                                                max(r.y_max for r in geometry.rows)])
+
+
+@pytest.mark.parametrize("name,rtol", [("lens.stl", 1e-5), ("lens.3mf", 1e-9),
+                                       ("lens.ply", 1e-12), ("lens.obj", 1e-9)])
+def test_files_read_back_as_the_same_solid_in_millimetres(written, geometry, name, rtol):
+    folder, info = written
+    m = trimesh.load(folder / name, force="mesh", process=False)
+    assert len(m.faces) == info["triangles"]
+    np.testing.assert_allclose(m.volume, expected_volume(geometry) * 1e9, rtol=rtol)
+    np.testing.assert_allclose(m.bounds, np.array(info["bounds_m"]) * 1e3, rtol=1e-7)
+    if name != "lens.stl":  # STL has no shared vertices; the others are indexed
+        m = trimesh.load(folder / name, force="mesh")
+        assert m.is_watertight and m.is_winding_consistent
+
+
+def test_3mf_declares_millimetres_and_is_deterministic(written, geometry, tmp_path):
+    folder, _ = written
+    with zipfile.ZipFile(folder / "lens.3mf") as z:
+        model = z.read("3D/3dmodel.model").decode()
+        assert 'unit="millimeter"' in model
+        assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
+    write_fabrication_files(geometry, tmp_path)
+    for name in ("rows.svg", "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj"):
+        assert (tmp_path / name).read_bytes() == (folder / name).read_bytes(), name
+
+
+def test_stl_normals_point_outwards(geometry):
+    mesh = lens_solid(geometry)
+    data = export_stl(mesh)
+    assert len(data) == 84 + 50 * len(mesh.faces)
+    rec = np.frombuffer(data[84:], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    np.testing.assert_allclose(rec["n"], mesh.face_normals, atol=1e-6)
+    ply = export_ply(mesh)
+    assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n")
+
+
+def test_formats_subset_and_none(geometry, tmp_path):
+    a = tmp_path / "a"
+    a.mkdir()
+    info = write_fabrication_files(geometry, a, formats=["svg", "STL"])
+    assert sorted(p.name for p in a.iterdir()) == ["lens.stl", "rows.svg"]
+    assert info["triangles"] > 0
+    b = tmp_path / "b"
+    b.mkdir()
+    info = write_fabrication_files(geometry, b, params=FabricationParameters(formats=()))
+    assert list(b.iterdir()) == [] and info["files"] == {}
+    assert info["volume_m3"] > 0
+    assert set(FORMATS) == {"svg", "dxf", "stl", "3mf", "ply", "obj"}
+
+
+def test_several_sheets_also_get_one_svg_each(tmp_path):
+    g = synthetic_geometry(30, 4, seed=0)
+    p = FabricationParameters(sheet_width_mm=100, sheet_height_mm=60, formats=("svg",))
+    info = write_fabrication_files(g, tmp_path, params=p)
+    assert info["sheets"] > 1
+    assert sorted(info["files"]) == ["rows-sheet%02d.svg" % (s + 1) for s in
+                                     range(info["sheets"])] + ["rows.svg"]
+
+
+def test_bad_arguments_raise_input_error(geometry, tmp_path):
+    with pytest.raises(InputError, match="unknown"):
+        write_fabrication_files(geometry, tmp_path, formats=["step"])
+    with pytest.raises(InputError, match="density"):
+        write_fabrication_files(geometry, tmp_path, density=-1.0)
+    with pytest.raises(InputError, match="does not exist"):
+        write_fabrication_files(geometry, tmp_path / "missing")
+    with pytest.raises(InputError, match="FabricationParameters"):
+        write_fabrication_files(geometry, tmp_path, params={"kerf_mm": 0.1})
+
+
+def test_a_broken_solid_is_not_written(geometry, tmp_path, monkeypatch):
+    real = mesh_mod.lens_solid
+
+    def broken(g, *, check=True):
+        m = real(g, check=False)
+        return trimesh.Trimesh(m.vertices, m.faces[:-1], process=False)
+
+    monkeypatch.setattr(mesh_mod, "lens_solid", broken)
+    with pytest.raises(GeometryError, match="watertight"):
+        write_fabrication_files(geometry, tmp_path, formats=["stl", "obj"])
+    assert list(tmp_path.iterdir()) == []
