@@ -25,7 +25,8 @@ from .._atomic import atomic_folder
 from ..errors import InputError
 from . import plots
 
-__all__ = ["run_sweep", "sweep_table", "DEFAULT_INTENSITIES", "DEFAULT_ERROR_BALANCES"]
+__all__ = ["run_sweep", "sweep_table", "sweep_tile", "plot_sweep_grid", "DEFAULT_INTENSITIES",
+           "DEFAULT_ERROR_BALANCES"]
 
 #: Default values of S (Fig. 14 left spans dark to over-bright).
 DEFAULT_INTENSITIES = (0.5, 1.0, 1.5, 2.0)
@@ -55,15 +56,18 @@ def _stats(err, mask):
     return float(a.mean()), float(np.percentile(a, 95)), float(a.max())
 
 
-def _tile(images):
-    """The anaglyph preview (H, W, 3) in [0, 1] from ``ideal_caustic``'s images."""
-    img = images.get("anaglyph") if isinstance(images, dict) else images
-    if img is None:
-        img = next(iter(images.values()))
-    img = np.asarray(img)
-    if img.dtype.kind in "ui":
-        img = img.astype(float) / (255.0 if img.max() <= 255 else 65535.0)
-    return np.clip(np.asarray(img, float), 0.0, 1.0)
+def sweep_tile(images, overall_intensity):
+    """Anaglyph tile (H, W, 3) in [0, 1] at the caustic's physical brightness.
+
+    ``ideal_caustic`` gives the red and cyan views in designed intensity I_o, on the
+    target's scale; the light on the screen relative to the sunlit screen beside the lens
+    is S·I_o (Eq. 7: at S = 1 the brightest target pixel is as bright as the sunlit
+    screen), so the tiles of a larger S are brighter, as in Fig. 14, and saturate above 1.
+    """
+    s = float(overall_intensity)
+    red = s * np.asarray(images["red"], float)
+    cyan = s * np.asarray(images["cyan"], float)
+    return np.clip(np.stack([red, cyan, cyan], axis=-1), 0.0, 1.0)
 
 
 def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
@@ -85,8 +89,8 @@ def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
         One per pair, row-major over (ω^l, S): ``overall_intensity``, ``error_balance``,
         ``intensity_error`` and ``disparity_error`` (each ``mean``, ``p95``, ``max`` of
         the absolute value over the active pixels), ``initial_overlaps``, ``iterations``.
-    tiles : list of ndarray of shape (H, W', 3)
-        The anaglyph previews, same order.
+    tiles : list of ndarray of shape (H', W', 3)
+        The anaglyph previews at physical brightness (:func:`sweep_tile`), same order.
     """
     from ..design import relax_again
     from ..exchange.preview import ideal_caustic
@@ -107,7 +111,7 @@ def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
                 "initial_overlaps": int(ov[0]) if ov.size else 0,
                 "iterations": int(ov.size - 1),
             })
-            tiles.append(_tile(ideal_caustic(d)))
+            tiles.append(sweep_tile(ideal_caustic(d), s))
     return entries, tiles
 
 
@@ -132,8 +136,9 @@ def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
         a.set_title(f"S = {e['overall_intensity']:g}, ω^l = {e['error_balance']:g}\n"
                     f"|e_i| {100 * e['intensity_error']['mean']:.1f} %  "
                     f"|e_d| {100 * e['disparity_error']['mean']:.1f} %", fontsize=8)
-    fig.suptitle("Ideal anaglyph caustics over S (columns) and ω^l (rows), cf. Fig. 14; "
-                 "mean local errors (Eqs. 10, 11)", fontsize=9)
+    fig.suptitle("Ideal anaglyph caustics over S (columns) and ω^l (rows), cf. Fig. 14,\n"
+                 "at their brightness relative to the sunlit screen; mean local errors "
+                 "(Eqs. 10, 11)", fontsize=9)
     return fig, ax
 
 
