@@ -417,16 +417,33 @@ def test_zigzag_teeth_fit_gaps_and_respect_min_feature():
         a, b = segments(row)
         k = row.segment_kind
         zig = k == SEG_ZIGZAG
+        # a tooth is two flanks, each half the tooth's width wide
         width = np.abs(b[zig, 0] - a[zig, 0])
         assert np.all(width <= 0.5 * params.zigzag_tooth * (1 + 1e-9))
-        flank = np.hypot(*(b - a)[zig].T)
-        assert np.all(flank >= params.min_feature * (1 - 1e-9))
+        assert np.all(width >= 0.5 * params.min_feature * (1 - 1e-9))
         other = k == SEG_OTHER
         flats += int(other.sum())
-        assert np.all(np.abs(b[other, 0] - a[other, 0]) < math.sqrt(2) * params.min_feature)
+        assert np.all(np.abs(b[other, 0] - a[other, 0]) < params.min_feature)
         assert np.all(a[other, 1] == b[other, 1])
+        # every stretch between two facets is either teeth fitted exactly into it or a flat
+        fac = np.nonzero(k == SEG_FACET)[0]
+        for i0, i1 in zip(fac[:-1], fac[1:]):
+            if i1 == i0 + 1:
+                continue
+            mid = k[i0 + 1:i1]
+            gap = a[i1, 0] - b[i0, 0]
+            if gap == 0:
+                assert set(mid) == {SEG_VERTICAL}
+            elif gap < params.min_feature:
+                assert SEG_OTHER in set(mid) and SEG_ZIGZAG not in set(mid)
+            else:
+                n_teeth = np.count_nonzero(mid == SEG_ZIGZAG) // 2
+                assert n_teeth == max(1, math.ceil(gap / params.zigzag_tooth * (1 - 1e-12)))
+                np.testing.assert_allclose(np.abs(b[i0 + 1:i1, 0] - a[i0 + 1:i1, 0]).sum(), gap,
+                                           rtol=1e-12)
     rep = geo.reports
     assert rep["flat_segments"] == flats
+    assert flats > 0  # the design has narrow gaps
     # independent count of short segments
     lengths = np.concatenate([np.hypot(*(segments(r)[1] - segments(r)[0]).T) for r in geo.rows])
     assert rep["short_segments"] == int(np.count_nonzero(lengths < params.min_feature))

@@ -28,7 +28,7 @@ def test_defaults_are_the_papers():
         ({"subdivisions": True}, "subdivisions"),
         ({"zigzag_tooth": 0.0}, "tooth"),
         ({"zigzag_tooth": -1e-3}, "tooth"),
-        ({"zigzag_tooth": 0.1e-3}, "tooth"),  # below √2 × min feature
+        ({"zigzag_tooth": 0.1e-3}, "tooth"),  # below the min feature
         ({"min_thickness": 0.0}, "thickness"),
         ({"min_thickness": math.nan}, "thickness"),
         ({"min_feature": -1e-4}, "feature"),

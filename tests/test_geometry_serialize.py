@@ -68,15 +68,21 @@ def test_dict_has_what_lens_json_needs():
         assert key in d
     assert d["segment_kinds"]["1"] == "facet"
     row = d["rows"][0]
-    assert len(row["vertices_m"]) == len(row["segment_kind"]) == len(row["segment_pixel"])
+    assert len(row["x_m"]) == len(row["z_m"]) == len(row["segment_kind"]) == len(row["segment_pixel"])
+    np.testing.assert_array_equal(np.column_stack([row["x_m"], row["z_m"]]), geo.rows[0].vertices)
     fac = d["reports"]["facets"]
     n_fac = sum(np.count_nonzero(np.array(r["segment_kind"]) == 1) for r in d["rows"])
     assert len(fac["landing_x"]) == len(fac["disparity"]) == n_fac
-    xr = np.array(d["reports"]["pixel_facet_x_range"], dtype=object)
-    assert xr.shape == (2, 6, 2)
-    # inactive pixels are null, active ones numbers
-    assert (xr[~design.active] == None).all()  # noqa: E711
-    assert all(isinstance(x, float) for x in xr[design.active].ravel())
+    xr = d["reports"]["pixel_facet_x_range"]
+    assert xr["shape"] == [2, 6]
+    lo = np.array(xr["x_min_m"], dtype=object).reshape(2, 6)
+    # inactive pixels are null, active ones numbers (row-major)
+    assert (lo[~design.active] == None).all()  # noqa: E711
+    assert all(isinstance(x, float) for x in lo[design.active])
+    hi = np.array(xr["x_max_m"], dtype=float).reshape(2, 6)
+    act = design.active
+    np.testing.assert_allclose(hi[act], (design.prism_x + 0.5 * design.prism_width)[act],
+                               atol=1e-12)
 
 
 def test_bad_dictionaries_are_refused():

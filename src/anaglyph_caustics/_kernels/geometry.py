@@ -271,9 +271,9 @@ def _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature, k_
     """Emit the fill of the empty stretch [xa, xb] (the current point is at x = xa).
 
     A 45° zigzag, teeth pointing down with their tips at ``base`` and the valleys between
-    them at ``base + t/2``, ``t = (xb - xa)/n_teeth`` <= ``tooth``; teeth whose flanks
-    would be shorter than ``min_feature`` are merged (fewer, wider teeth); a stretch too
-    narrow for one tooth becomes a flat piece at ``base``. Vertical steps join the fill to
+    them at ``base + t/2``, ``t = (xb - xa)/n_teeth`` <= ``tooth``; teeth narrower than
+    ``min_feature`` are merged (fewer, wider teeth); a stretch narrower than
+    ``min_feature`` becomes a flat piece at ``base``. Vertical steps join the fill to
     the current point and to ``(xb, zb)`` when ``has_right``.
     """
     g = xb - xa
@@ -281,8 +281,8 @@ def _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature, k_
     if n_teeth < 1:
         n_teeth = 1
     t = g / n_teeth
-    if t < math.sqrt(2.0) * min_feature:
-        n_teeth = int(math.floor(g / (math.sqrt(2.0) * min_feature)))
+    if t < min_feature:
+        n_teeth = int(math.floor(g / (min_feature)))
         if n_teeth > 0:
             t = g / n_teeth
     if n_teeth == 0:
@@ -395,8 +395,8 @@ def _start_fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_featu
     if n_teeth < 1:
         n_teeth = 1
     t = g / n_teeth
-    if t < math.sqrt(2.0) * min_feature:
-        n_teeth = int(math.floor(g / (math.sqrt(2.0) * min_feature)))
+    if t < min_feature:
+        n_teeth = int(math.floor(g / (min_feature)))
         if n_teeth > 0:
             t = g / n_teeth
     zs = base if n_teeth == 0 else base + 0.5 * t

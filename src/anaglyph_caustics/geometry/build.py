@@ -30,6 +30,7 @@ from ..geometry_types import (
     SEG_TOP,
     SEG_VERTICAL,
     SEG_ZIGZAG,
+    SEGMENT_KIND_NAMES,
     LensGeometry,
     RowProfile,
 )
@@ -150,9 +151,8 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
         range), ``disparity_error`` (total), ``focusing_error_m``, ``lens_width_m``,
         ``lens_depth_m``, ``lens_thickness_m``, ``x_range_m``, ``smallest_segment_m``,
         ``short_segments``, ``pixel_facet_x_range`` (H, W, 2) in metres (NaN where no
-        prism), ``pixel_disparity_error`` (H, W), and ``facets``: per facet segment its
-        row, segment index, pixel column, signed angle (rad), landing x of the mean centre
-        ray (m), disparity (m) and centre height (m).
+        prism), and ``facets``: per facet segment (in outline order) its row, segment
+        index, pixel column, landing x of the mean centre ray (m) and disparity (m).
 
     Raises
     ------
@@ -316,15 +316,16 @@ def _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_s
     xrange = np.full((h_img, w_img, 2), np.nan)
     xrange[rows, cols, 0] = xl
     xrange[rows, cols, 1] = xr
-    pix_err = np.full((h_img, w_img), np.nan)
-    pix_err[rows, cols] = tot_err
 
     # facet segments are emitted in the order of the pieces
     facet_idx = np.nonzero(vk == SEG_FACET)[0]
     seg_row = np.searchsorted(v_start, facet_idx, side="right") - 1
     seg_index = facet_idx - v_start[seg_row]
     assert facet_idx.size == pp.size
-    short = int(np.count_nonzero(seg_len < params.min_feature))
+    is_short = seg_len < params.min_feature
+    short = int(np.count_nonzero(is_short))
+    short_by_kind = {name: int(np.count_nonzero(is_short & (vk == code)))
+                     for code, name in SEGMENT_KIND_NAMES.items()}
     clamped = int(np.count_nonzero(np.abs(sol.alpha) >= a_max * (1 - 1e-12)))
     return {
         "disparity_range_m": d_range,
@@ -345,18 +346,18 @@ def _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_s
         "bottom_z_range_m": [float(z_bottom_min), float(z_top - params.min_thickness)],
         "smallest_segment_m": float(seg_len.min()),
         "short_segments": short,
+        "short_segments_by_kind": short_by_kind,
+        "narrow_prisms": int(np.count_nonzero((xr - xl) < params.min_feature)),
         "zigzag_segments": int(np.count_nonzero(vk == SEG_ZIGZAG)),
         "flat_segments": int(np.count_nonzero(vk == SEG_OTHER)),
+        "flat_width_m": float(seg_len[vk == SEG_OTHER].sum()),
         "vertical_segments": int(np.count_nonzero(vk == SEG_VERTICAL)),
         "pixel_facet_x_range": xrange,
-        "pixel_disparity_error": pix_err,
         "facets": {
             "row": seg_row.astype(np.int64),
             "segment": seg_index.astype(np.int64),
             "pixel_column": cols[pp].astype(np.int64),
-            "alpha": sol.alpha.copy(),
             "landing_x": sol.land.copy(),
             "disparity": sol.disp.copy(),
-            "z_centre": sol.zc.copy(),
         },
     }

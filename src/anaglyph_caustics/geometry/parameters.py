@@ -62,8 +62,9 @@ class GeometryParameters:
         Solid material above the highest point of the bottom, metres (default 2 mm).
     min_feature : float
         Smallest feature the cutter makes, metres (default 0.15 mm, the paper's laser).
-        Zigzag teeth are merged so that no flank is shorter; stretches too narrow for one
-        tooth become flat pieces; shorter segments that remain are reported.
+        Zigzag teeth are merged so that none is narrower; empty stretches narrower than
+        this become flat pieces (``SEG_OTHER``, which let light through: their total width
+        is reported); every segment that is still shorter is counted in the reports.
     end_margin : float
         Zigzag-filled solid beyond the outermost prisms at both ends of every row,
         metres (default 5 mm), where bolt holes can go.
@@ -95,16 +96,15 @@ class GeometryParameters:
         _length("minimum thickness", self.min_thickness)
         _length("minimum feature size", self.min_feature, allow_zero=True)
         _length("end margin", self.end_margin)
-        if self.zigzag_tooth < math.sqrt(2.0) * self.min_feature:
+        if self.zigzag_tooth < self.min_feature:
             raise InputError(
-                f"zigzag tooth {self.zigzag_tooth * 1e3:.3f} mm is too small for the minimum "
-                f"feature {self.min_feature * 1e3:.3f} mm: use a tooth of at least "
-                f"{math.sqrt(2) * self.min_feature * 1e3:.3f} mm (√2 × feature)"
+                f"zigzag tooth {self.zigzag_tooth * 1e3:.3f} mm is narrower than the minimum "
+                f"feature {self.min_feature * 1e3:.3f} mm; use a tooth of at least the feature size"
             )
-        if self.end_margin < math.sqrt(2.0) * self.min_feature:
+        if self.end_margin < self.min_feature:
             raise InputError(
-                f"end margin {self.end_margin * 1e3:.3f} mm is narrower than one zigzag tooth "
-                f"of the minimum feature; use at least {math.sqrt(2) * self.min_feature * 1e3:.3f} mm"
+                f"end margin {self.end_margin * 1e3:.3f} mm is narrower than the minimum feature "
+                f"{self.min_feature * 1e3:.3f} mm; use at least the feature size"
             )
 
     def replace(self, **changes) -> "GeometryParameters":

@@ -1,6 +1,6 @@
 """Exact, JSON-ready round trip of a :class:`LensGeometry` (for ``lens.json``).
 
-Everything is in metres. Arrays become (nested) lists; NaN becomes ``None``. Python's
+Everything is in metres. Arrays become flat lists (columns); NaN becomes ``None``. Python's
 ``json`` writes floats with ``repr``, which reads back bit for bit, so
 ``geometry_from_dict(json.loads(json.dumps(geometry_to_dict(g))))`` equals ``g``.
 """
@@ -19,31 +19,29 @@ __all__ = ["geometry_to_dict", "geometry_from_dict", "FORMAT", "VERSION"]
 FORMAT = "anaglyph-caustics lens geometry"
 VERSION = 1
 
-#: Report entries that are arrays, with their dtype.
-_REPORT_ARRAYS = {"pixel_facet_x_range": np.float64, "pixel_disparity_error": np.float64}
-_FACET_ARRAYS = {
+#: Report entries that are per-pixel arrays (H, W) or (H, W, 2): stored as flat columns.
+_PIXEL_ARRAYS = {"pixel_facet_x_range": ("x_min_m", "x_max_m")}
+_FACET_DTYPES = {
     "row": np.int64,
     "segment": np.int64,
     "pixel_column": np.int64,
-    "alpha": np.float64,
     "landing_x": np.float64,
     "disparity": np.float64,
-    "z_centre": np.float64,
 }
 
 
-def _float_list(a):
-    """Nested list of floats with NaN as None."""
-    a = np.asarray(a, dtype=np.float64)
-    obj = a.astype(object)
-    obj[np.isnan(a)] = None
-    return obj.tolist()
+def _float_column(a):
+    """Flat list of floats with NaN as None (fast: one tolist, then the NaN holes)."""
+    a = np.ascontiguousarray(a, dtype=np.float64).ravel()
+    out = a.tolist()
+    for i in np.flatnonzero(np.isnan(a)).tolist():
+        out[i] = None
+    return out
 
 
-def _from_float_list(v, dtype=np.float64):
-    a = np.array(v, dtype=object)
-    a[np.equal(a, None)] = np.nan
-    return a.astype(dtype)
+def _from_float_column(v, shape=None):
+    a = np.array(v, dtype=np.float64)  # None -> NaN
+    return a if shape is None else a.reshape(shape)
 
 
 def _plain(v):
@@ -53,13 +51,47 @@ def _plain(v):
     if isinstance(v, (list, tuple)):
         return [_plain(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _float_list(v) if v.dtype.kind == "f" else v.tolist()
-    if isinstance(v, (np.integer,)):
+        return _float_column(v) if v.dtype.kind == "f" else v.ravel().tolist()
+    if isinstance(v, np.integer):
         return int(v)
     if isinstance(v, (float, np.floating)):
         f = float(v)
         return None if math.isnan(f) else f
     return v
+
+
+def _reports_to_dict(rep):
+    out = {}
+    for key, val in rep.items():
+        if key in _PIXEL_ARRAYS:
+            a = np.asarray(val, np.float64)
+            cols = _PIXEL_ARRAYS[key]
+            entry = {"shape": [int(a.shape[0]), int(a.shape[1])]}
+            if len(cols) == 1:
+                entry[cols[0]] = _float_column(a)
+            else:
+                for j, c in enumerate(cols):
+                    entry[c] = _float_column(a[..., j])
+            out[key] = entry
+        else:
+            out[key] = _plain(val)
+    return out
+
+
+def _reports_from_dict(d):
+    rep = {}
+    for key, val in d.items():
+        if key in _PIXEL_ARRAYS:
+            shape = tuple(val["shape"])
+            cols = [_from_float_column(val[c], shape) for c in _PIXEL_ARRAYS[key]]
+            rep[key] = cols[0] if len(cols) == 1 else np.stack(cols, axis=-1)
+        elif key == "facets":
+            rep[key] = {k: (_from_float_column(v) if _FACET_DTYPES.get(k, np.float64) is np.float64
+                            else np.array(v, dtype=_FACET_DTYPES[k]).reshape(-1))
+                        for k, v in val.items()}
+        else:
+            rep[key] = val
+    return rep
 
 
 def geometry_to_dict(geometry: LensGeometry) -> dict:
@@ -74,10 +106,12 @@ def geometry_to_dict(geometry: LensGeometry) -> dict:
     dict
         ``format``, ``version``, ``units``, ``segment_kinds`` (code → name), ``z_top_m``,
         ``lens_width_m``, ``lens_depth_m``, ``lens_thickness_m``, ``x_range_m``,
-        ``parameters``, ``reports`` (arrays as lists, NaN as ``None``; ``facets`` gives per
-        facet segment its row, segment index, pixel column, angle, landing x, disparity,
-        centre height) and ``rows``: per row ``row``, ``y_min_m``, ``y_max_m``,
-        ``vertices_m`` (N × [x, z]), ``segment_kind`` (N), ``segment_pixel`` (N).
+        ``parameters``, ``reports`` (arrays as flat lists, NaN as ``None``; per-pixel
+        arrays as ``{"shape": [H, W], columns...}`` in row-major order, e.g.
+        ``pixel_facet_x_range`` with ``x_min_m`` and ``x_max_m``; ``facets`` gives per
+        facet segment its row, segment index, pixel column, landing x, disparity) and ``rows``: per row ``row``, ``y_min_m``, ``y_max_m``, the
+        vertices as two flat columns ``x_m`` and ``z_m`` (N), ``segment_kind`` (N) and
+        ``segment_pixel`` (N); segment ``i`` runs from vertex ``i`` to ``(i + 1) % N``.
     """
     if not isinstance(geometry, LensGeometry):
         raise InputError(f"geometry_to_dict needs a LensGeometry, got {type(geometry).__name__}")
@@ -93,13 +127,14 @@ def geometry_to_dict(geometry: LensGeometry) -> dict:
         "lens_thickness_m": _plain(rep.get("lens_thickness_m")),
         "x_range_m": _plain(rep.get("x_range_m")),
         "parameters": _plain(geometry.parameters),
-        "reports": _plain(rep),
+        "reports": _reports_to_dict(rep),
         "rows": [
             {
                 "row": int(r.row),
                 "y_min_m": float(r.y_min),
                 "y_max_m": float(r.y_max),
-                "vertices_m": np.asarray(r.vertices, np.float64).tolist(),
+                "x_m": np.asarray(r.vertices, np.float64)[:, 0].tolist(),
+                "z_m": np.asarray(r.vertices, np.float64)[:, 1].tolist(),
                 "segment_kind": np.asarray(r.segment_kind).astype(int).tolist(),
                 "segment_pixel": np.asarray(r.segment_pixel).astype(int).tolist(),
             }
@@ -122,7 +157,8 @@ def geometry_from_dict(d: dict) -> LensGeometry:
         raise InputError(f"lens geometry version {d.get('version')!r} is not supported; expected {VERSION}")
     rows = []
     for r in d["rows"]:
-        v = np.array(r["vertices_m"], dtype=np.float64).reshape(-1, 2)
+        v = np.column_stack([np.array(r["x_m"], dtype=np.float64),
+                             np.array(r["z_m"], dtype=np.float64)])
         rows.append(
             RowProfile(
                 row=int(r["row"]),
@@ -133,15 +169,6 @@ def geometry_from_dict(d: dict) -> LensGeometry:
                 y_max=float(r["y_max_m"]),
             )
         )
-    reports = dict(d["reports"])
-    for key, dt in _REPORT_ARRAYS.items():
-        if key in reports:
-            reports[key] = _from_float_list(reports[key], dt)
-    if "facets" in reports:
-        reports["facets"] = {
-            key: (_from_float_list(val, _FACET_ARRAYS[key]) if _FACET_ARRAYS.get(key) is np.float64
-                  else np.array(val, dtype=_FACET_ARRAYS.get(key, np.int64)))
-            for key, val in reports["facets"].items()
-        }
+    reports = _reports_from_dict(d["reports"])
     return LensGeometry(rows=tuple(rows), z_top=float(d["z_top_m"]),
                         parameters=dict(d["parameters"]), reports=reports)
