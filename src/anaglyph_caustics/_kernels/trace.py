@@ -272,7 +272,7 @@ def _rotate_xz(nx, nz, phi):
 
 @njit(parallel=True, cache=True)
 def trace_batch(
-    first_index, count, seed,
+    first_index, count, total, seed,
     # geometry: segments
     ax, az, ex, ez, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
     # geometry: rows (sorted by y)
@@ -285,7 +285,7 @@ def trace_batch(
     # outputs, (count,) or (count, 3)
     out_pos, out_dir, out_k, out_status, out_seg,
 ):
-    """Trace ``count`` photons with global indices ``first_index ...``.
+    """Trace ``count`` photons with global indices ``first_index ...`` of ``total``.
 
     Outputs per photon: the point of its last interaction ``out_pos`` (m) and its final
     unit direction ``out_dir``, its wavelength index ``out_k``, its fate ``out_status``
@@ -298,13 +298,21 @@ def trace_batch(
     round_edges = edge_radius > 0.0
     for i in prange(count):
         st = photon_stream(seed, first_index + i)
-        # ---- emission: a point of the top area, a direction from the sun disc
+        # ---- emission: a point of the top area, a direction from the sun disc.
+        # Stratified along the rows' areas laid end to end: photon i of N lands in the
+        # i-th of N equal strips, at a random place in it, so consecutive photons are
+        # neighbours on the lens (cache-friendly) and the sampling is uniform.
         st, u = _next(st)
-        r = _search_right(row_cdf, u * row_cdf[-1])
+        v = (first_index + i + u) / total * row_cdf[-1]
+        r = _search_right(row_cdf, v)
         if r >= n_rows:
             r = n_rows - 1
-        st, u = _next(st)
-        x = row_xmin[r] + u * (row_xmax[r] - row_xmin[r])
+        prev_a = row_cdf[r - 1] if r > 0 else 0.0
+        x = row_xmin[r] + (v - prev_a) / (row_y1[r] - row_y0[r])
+        if x > row_xmax[r]:
+            x = row_xmax[r]
+        elif x < row_xmin[r]:
+            x = row_xmin[r]
         st, u = _next(st)
         y = row_y0[r] + u * (row_y1[r] - row_y0[r])
         st, u = _next(st)

@@ -483,7 +483,7 @@ def trace(
         cnt = min(nb, params.photons - done)
         pos, dirn, kk, stt, seg = (a[:cnt] for a in (out_pos, out_dir, out_k, out_status, out_seg))
         _k.trace_batch(
-            done, cnt, params.seed, *kargs, cos_sun, wl_cdf, mono, n_of_k,
+            done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, mono, n_of_k,
             params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
             ripple_slope, ripple_k, pos, dirn, kk, stt, seg,
         )
