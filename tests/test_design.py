@@ -69,8 +69,8 @@ def _params(**kw):
 def _targets(H=12, W=40, seed=0, spread=0.8, dark=0.1, params=None):
     params = params or _params()
     rng = np.random.default_rng(seed)
-    I = rng.uniform(0.2, 1.0, (H, W))
-    I[rng.uniform(size=(H, W)) < dark] = 0.0
+    inten = rng.uniform(0.2, 1.0, (H, W))
+    inten[rng.uniform(size=(H, W)) < dark] = 0.0
     from anaglyph_caustics import optics
 
     n_c, n_r, _ = params.indices
@@ -78,7 +78,7 @@ def _targets(H=12, W=40, seed=0, spread=0.8, dark=0.1, params=None):
     m_max = optics.parallax_motion(params.max_angle, n_c, n_r)
     f = np.cumsum(rng.normal(0, 0.25, (H, W)), axis=1)
     f = (f - f.min()) / max(np.ptp(f), 1e-12) * 2 - 1
-    return FakeTargets(I, spread * d_max * f, spread * m_max * f, {"note": "fake"})
+    return FakeTargets(inten, spread * d_max * f, spread * m_max * f, {"note": "fake"})
 
 
 def _trace_all(des):
@@ -118,7 +118,7 @@ def test_initial_prisms_meet_the_targets_exactly():
     x = des.initial_prism_x
     act = des.active
     n_c, n_r, n_m = des.n_cyan, des.n_red, des.n_mean
-    for r, c in zip(*np.nonzero(act)):
+    for r, c in zip(*np.nonzero(act), strict=True):
         xr = landing_x(x[r, c], w[r, c], a[r, c], n_r)
         xc = landing_x(x[r, c], w[r, c], a[r, c], n_c)
         assert abs(0.5 * (xr + xc) - des.pixel_x[c]) < 1e-9  # Eq. 5
@@ -136,7 +136,7 @@ def test_designed_image_and_errors_are_consistent():
     des = dz.design_from_targets(t, params)
     act = des.active
     n_m = des.n_mean
-    for r, c in zip(*np.nonzero(act)):
+    for r, c in zip(*np.nonzero(act), strict=True):
         ct = fresnel_ct(des.alpha[r, c], n_m)
         i_o = des.prism_width[r, c] * ct / (2.0 * P_S)
         assert des.designed_intensity[r, c] == pytest.approx(i_o, rel=1e-12, abs=1e-15)
@@ -164,7 +164,7 @@ def test_parallax_mode_moves_the_light_by_the_target_parallax():
     act = des.active
     n_c, n_r = des.n_cyan, des.n_red
     dz_screen = 0.01
-    for r, c in zip(*np.nonzero(act)):
+    for r, c in zip(*np.nonzero(act), strict=True):
         if des.intensity_error[r, c] != 0 or des.disparity_error[r, c] != 0:
             continue  # a relaxed prism
         x, w, a = des.prism_x[r, c], des.prism_width[r, c], des.alpha[r, c]
@@ -188,8 +188,9 @@ def test_blend_mode_averages_the_two_angles():
     des = dz.design_from_targets(t, params)
     act = des.active
     n_c, n_r, _ = params.indices
-    a_an = optics.alpha_for_disparity(t.disparity, n_c, n_r, Z_H, des.initial_prism_width,
-                                      params.max_angle)
+    a_an = optics.alpha_for_disparity(
+        t.disparity, n_c, n_r, Z_H, des.initial_prism_width, params.max_angle
+    )
     a_pa = optics.alpha_for_parallax(t.parallax, n_c, n_r, params.max_angle)
     expect = optics.blend_alpha(a_an, a_pa, 0.3)
     np.testing.assert_allclose(des.initial_alpha[act], expect[act], rtol=0, atol=1e-10)
@@ -200,9 +201,9 @@ def test_blend_mode_averages_the_two_angles():
 def test_a_conflict_free_design_has_no_error():
     params = _params(overall_intensity=0.5)
     H, W = 6, 30
-    I = np.full((H, W), 0.8)
+    inten = np.full((H, W), 0.8)
     D = np.full((H, W), 1e-3)
-    des = dz.design_from_targets(FakeTargets(I, D, np.zeros_like(D)), params)
+    des = dz.design_from_targets(FakeTargets(inten, D, np.zeros_like(D)), params)
     assert des.history.overlaps[0] == 0
     assert np.abs(des.intensity_error).max() < 1e-12
     assert np.abs(des.disparity_error).max() < 1e-12
@@ -215,16 +216,18 @@ def test_unreachable_targets_are_refused_with_pixels_and_range():
     D = t.disparity.copy()
     D[2, 5] = 0.02
     D[3, 7] = -0.03
-    I = t.intensity.copy()
-    I[2, 5] = I[3, 7] = 0.5
-    with pytest.raises(InputError, match=r"2 pixels .*\(2, 5\), \(3, 7\).*reachable range is \|disparity\| <= "):
-        dz.design_from_targets(FakeTargets(I, D, t.parallax), params)
+    inten = t.intensity.copy()
+    inten[2, 5] = inten[3, 7] = 0.5
+    with pytest.raises(
+        InputError, match=r"2 pixels .*\(2, 5\), \(3, 7\).*reachable range is \|disparity\| <= "
+    ):
+        dz.design_from_targets(FakeTargets(inten, D, t.parallax), params)
     pp = _params(mode="parallax")
     P = t.parallax.copy()
     P[0, 0] = 5.0
-    I[0, 0] = 1.0
+    inten[0, 0] = 1.0
     with pytest.raises(InputError, match=r"1 pixels .*\(0, 0\).*\|parallax\| <="):
-        dz.design_from_targets(FakeTargets(I, t.disparity, P), pp)
+        dz.design_from_targets(FakeTargets(inten, t.disparity, P), pp)
 
 
 def test_bad_targets_are_refused():

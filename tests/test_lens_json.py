@@ -24,18 +24,20 @@ class FakeTargets:
 
 @pytest.fixture(scope="module")
 def lens():
-    params = DesignParameters(setup=Setup(screen_distance=0.15, pixel_size=0.8e-3),
-                              overall_intensity=1.8)
+    params = DesignParameters(
+        setup=Setup(screen_distance=0.15, pixel_size=0.8e-3), overall_intensity=1.8
+    )
     n_c, n_r, _ = params.indices
     rng = np.random.default_rng(1)
     H, W = 9, 30
-    I = rng.uniform(0.2, 1, (H, W))
-    I[rng.uniform(size=(H, W)) < 0.15] = 0
+    inten = rng.uniform(0.2, 1, (H, W))
+    inten[rng.uniform(size=(H, W)) < 0.15] = 0
     d_max = optics.disparity(params.max_angle, n_c, n_r, 0.15)
     D = np.clip(np.cumsum(rng.normal(0, 0.3, (H, W)), axis=1), -1, 1) * d_max * 0.9
     P = D / d_max * optics.parallax_motion(params.max_angle, n_c, n_r)
-    des = dz.design_from_targets(FakeTargets(I, D, P, {"mapping": "test", "rescaled": False}),
-                                 params)
+    des = dz.design_from_targets(
+        FakeTargets(inten, D, P, {"mapping": "test", "rescaled": False}), params
+    )
     assert des.history.overlaps[0] > 0
     return des
 
@@ -53,10 +55,25 @@ def _refract_x(alpha, n):
 def test_round_trip_is_exact(lens, tmp_path):
     p = lj.write_lens_json(tmp_path / "lens.json", lens)
     back = lj.design_from_dict(lj.read_lens_json(p))
-    for name in ("pixel_x", "pixel_y", "target_intensity", "target_disparity", "target_parallax",
-                 "active", "alpha", "prism_x", "prism_width", "designed_intensity",
-                 "designed_disparity", "designed_parallax", "intensity_error", "disparity_error",
-                 "initial_prism_x", "initial_prism_width", "initial_alpha"):
+    for name in (
+        "pixel_x",
+        "pixel_y",
+        "target_intensity",
+        "target_disparity",
+        "target_parallax",
+        "active",
+        "alpha",
+        "prism_x",
+        "prism_width",
+        "designed_intensity",
+        "designed_disparity",
+        "designed_parallax",
+        "intensity_error",
+        "disparity_error",
+        "initial_prism_x",
+        "initial_prism_width",
+        "initial_alpha",
+    ):
         np.testing.assert_array_equal(getattr(back, name), getattr(lens, name), err_msg=name)
     for name in ("overlaps", "intensity_error_mean", "disparity_error_mean", "rows_iterations"):
         np.testing.assert_array_equal(getattr(back.history, name), getattr(lens.history, name))
@@ -85,11 +102,26 @@ def test_output_is_deterministic_and_valid_json(lens, tmp_path):
 
 def test_schema_has_everything_a_renderer_needs(lens, tmp_path):
     d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens))
-    for key in ("format", "package", "units", "parameters", "material", "wavelengths", "indices",
-                "setup", "disparity_mapping", "statistics", "relaxation_history", "pixels"):
+    for key in (
+        "format",
+        "package",
+        "units",
+        "parameters",
+        "material",
+        "wavelengths",
+        "indices",
+        "setup",
+        "disparity_mapping",
+        "statistics",
+        "relaxation_history",
+        "pixels",
+    ):
         assert key in d
-    assert d["format"] == {"name": lj.FORMAT_NAME, "version": lj.FORMAT_VERSION,
-                           "schema": "docs/lens-json.md"}
+    assert d["format"] == {
+        "name": lj.FORMAT_NAME,
+        "version": lj.FORMAT_VERSION,
+        "schema": "docs/lens-json.md",
+    }
     assert d["units"]["length"] == "metres" and d["units"]["angle"] == "radians"
     assert d["material"]["sellmeier_B"] == list(lens.params.material.sellmeier_b)
     s = d["setup"]
@@ -108,7 +140,10 @@ def test_statistics_match_the_pixel_columns(lens, tmp_path):
     d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens))
     px = d["pixels"]
     act = np.array(px["active"])
-    for key, col in (("intensity_error_abs", "intensity_error"), ("disparity_error_abs", "disparity_error")):
+    for key, col in (
+        ("intensity_error_abs", "intensity_error"),
+        ("disparity_error_abs", "disparity_error"),
+    ):
         e = np.abs(np.array(px[col], dtype=float)[act])
         st = d["statistics"][key]
         assert st["mean"] == pytest.approx(e.mean(), rel=1e-12)
@@ -117,7 +152,10 @@ def test_statistics_match_the_pixel_columns(lens, tmp_path):
         assert st["mean"] <= st["p95"] <= st["max"]
     assert d["statistics"]["active_pixels"] == act.sum()
     assert d["statistics"]["final_overlapping_pairs"] == 0
-    assert d["relaxation_history"]["overlapping_pairs"][0] == d["statistics"]["initial_overlapping_pairs"]
+    assert (
+        d["relaxation_history"]["overlapping_pairs"][0]
+        == d["statistics"]["initial_overlapping_pairs"]
+    )
 
 
 def test_each_prism_in_the_file_lights_its_own_pixel_with_its_disparity(lens, tmp_path):
@@ -166,7 +204,10 @@ def test_history_file(lens, tmp_path, suffix):
         assert len(d["rows_iterations"]) == lens.shape[0]
     else:
         lines = p.read_text().splitlines()
-        assert lines[0] == "iteration,overlapping_pairs,mean_abs_intensity_error,mean_abs_disparity_error"
+        assert (
+            lines[0]
+            == "iteration,overlapping_pairs,mean_abs_intensity_error,mean_abs_disparity_error"
+        )
         assert len(lines) == len(h.overlaps) + 1
         last = lines[-1].split(",")
         assert int(last[1]) == h.overlaps[-1] and float(last[2]) == h.intensity_error_mean[-1]
@@ -214,7 +255,7 @@ def test_ideal_caustic_places_red_and_cyan_light_where_snell_says(lens):
     assert im["red"].sum() * cell_area >= expect * (1 - 1e-12)
     # the light of the red/cyan centre rays, traced by Snell's law from the file's numbers
     z_h = lens.screen_distance
-    for r, c in zip(*np.nonzero(lens.active)):
+    for r, c in zip(*np.nonzero(lens.active), strict=True):
         a, x, w = lens.alpha[r, c], lens.prism_x[r, c], lens.prism_width[r, c]
         z_c = z_h + 0.5 * w * math.tan(abs(a))
         assert x_red[r, c] == pytest.approx(x + z_c * _refract_x(a, lens.n_red), abs=1e-12)
@@ -224,13 +265,13 @@ def test_ideal_caustic_places_red_and_cyan_light_where_snell_says(lens):
 def test_single_prism_spot_is_centred_on_its_ray():
     params = DesignParameters(setup=Setup(screen_distance=0.2, pixel_size=1e-3))
     H, W = 2, 21
-    I = np.zeros((H, W))
-    I[0, 10] = 0.7
-    I[1, 4] = 0.4
+    inten = np.zeros((H, W))
+    inten[0, 10] = 0.7
+    inten[1, 4] = 0.4
     D = np.zeros((H, W))
     D[0, 10] = 2.5e-3
     D[1, 4] = -1.7e-3
-    des = dz.design_from_targets(FakeTargets(I, D, np.zeros_like(D)), params)
+    des = dz.design_from_targets(FakeTargets(inten, D, np.zeros_like(D)), params)
     s = 8
     im = preview.ideal_caustic(des, supersample=s)
     xs = (np.arange(W * s) + 0.5) * (1e-3 / s) - W * 1e-3 / 2

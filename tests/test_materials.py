@@ -40,7 +40,10 @@ def test_sellmeier_formula_by_hand():
 
 
 def test_wavelength_outside_the_formula_is_refused():
-    with pytest.raises(InputError, match=r"380\.0 nm is outside the range of pmma's dispersion formula \(404\.7-1083\.0 nm\)"):
+    with pytest.raises(
+        InputError,
+        match=r"380\.0 nm is outside the range of pmma's dispersion formula \(404\.7-1083\.0 nm\)",
+    ):
         MATERIALS["pmma"].refractive_index(380e-9)
     with pytest.raises(InputError, match="red design wavelength 1200.0 nm is outside"):
         Glasses(486.1e-9, 1200e-9).indices(MATERIALS["pmma"])
@@ -52,14 +55,17 @@ def test_low_index_material_is_refused():
     # n ≈ sqrt(1 + 0.9) ≈ 1.38 < 1/sin 45° ≈ 1.414
     low = Material("low", "test", (0.4e-6, 1.0e-6), (0.9,), (0.01,))
     assert low.refractive_index(656.3e-9) < ZIGZAG_MIN_INDEX
-    with pytest.raises(InputError, match=r"not above 1/sin45°=1\.4142: the 45° zigzag fill cannot block light"):
+    with pytest.raises(
+        InputError, match=r"not above 1/sin45°=1\.4142: the 45° zigzag fill cannot block light"
+    ):
         Glasses().indices(low)
     assert ZIGZAG_MIN_INDEX == pytest.approx(math.sqrt(2), rel=1e-15)
 
 
 def test_material_without_normal_dispersion_is_refused():
-    flat = Material("flat", "test", (0.4e-6, 0.8e-6), table_wavelength=(0.4e-6, 0.8e-6),
-                    table_index=(1.5, 1.5))
+    flat = Material(
+        "flat", "test", (0.4e-6, 0.8e-6), table_wavelength=(0.4e-6, 0.8e-6), table_index=(1.5, 1.5)
+    )
     with pytest.raises(InputError, match="no normal dispersion"):
         Glasses().indices(flat)
 
@@ -95,8 +101,9 @@ def test_refractiveindex_database_matches_the_preset():
     m = material_from_refractiveindex("organic", "poly_methyl_methacrylate", "Szczurowski")
     assert m.kind == "table"
     lam = np.linspace(420e-9, 840e-9, 43)
-    np.testing.assert_allclose(m.refractive_index(lam), MATERIALS["pmma"].refractive_index(lam),
-                               rtol=0, atol=1e-5)
+    np.testing.assert_allclose(
+        m.refractive_index(lam), MATERIALS["pmma"].refractive_index(lam), rtol=0, atol=1e-5
+    )
     assert get_material("organic/poly_methyl_methacrylate/Szczurowski").name == m.name
     with pytest.raises(InputError, match="not found or unreadable"):
         material_from_refractiveindex("organic", "no_such_book", "nobody")

@@ -46,7 +46,9 @@ def landing(alpha, n, z_h, width, screen=0.0):
     (-sin α, 0, -cos α), i.e. for α > 0 the facet is high on the left.
     """
     z_c = z_h + 0.5 * width * math.tan(abs(alpha))
-    t = refract(np.array([0.0, 0.0, -1.0]), np.array([-math.sin(alpha), 0.0, -math.cos(alpha)]), n, 1.0)
+    t = refract(
+        np.array([0.0, 0.0, -1.0]), np.array([-math.sin(alpha), 0.0, -math.cos(alpha)]), n, 1.0
+    )
     return (z_c - screen) * t[0] / -t[2]
 
 
@@ -69,8 +71,18 @@ def test_max_theoretical_disparity_at_fraunhofer_lines(name, expected):
 
 @pytest.mark.parametrize(
     "cyan, red, expected",
-    [(490e-9, 620e-9, {"pmma": 0.195, "pmma-sultanova": 0.203, "polycarbonate": 0.320, "n-bk7": 0.195}),
-     (470e-9, 630e-9, {"pmma": 0.219, "pmma-sultanova": 0.228, "polycarbonate": 0.358, "n-bk7": 0.219})],
+    [
+        (
+            490e-9,
+            620e-9,
+            {"pmma": 0.195, "pmma-sultanova": 0.203, "polycarbonate": 0.320, "n-bk7": 0.195},
+        ),
+        (
+            470e-9,
+            630e-9,
+            {"pmma": 0.219, "pmma-sultanova": 0.228, "polycarbonate": 0.358, "n-bk7": 0.219},
+        ),
+    ],
 )
 def test_max_theoretical_disparity_other_glasses(cyan, red, expected):
     for name, v in expected.items():
@@ -86,13 +98,21 @@ def test_critical_angle_of_cyan_in_pmma():
     assert crit == pytest.approx(math.degrees(math.asin(1 / N_C)), rel=1e-15)
     # just beyond it the ray is totally reflected: no refracted direction
     a = math.radians(crit + 0.01)
-    assert refract(np.array([0.0, 0.0, -1.0]), np.array([-math.sin(a), 0.0, -math.cos(a)]), N_C, 1.0) is None
+    assert (
+        refract(np.array([0.0, 0.0, -1.0]), np.array([-math.sin(a), 0.0, -math.cos(a)]), N_C, 1.0)
+        is None
+    )
 
 
 @pytest.mark.parametrize(
     "deg, d_zp, d_dtm, dx_zp",
-    [(30, 0.0070, 0.033, 0.330), (35, 0.0112, 0.053, 0.442), (38, 0.0172, 0.080, 0.549),
-     (40, 0.0278, 0.130, 0.664), (41, 0.0431, 0.202, 0.761)],
+    [
+        (30, 0.0070, 0.033, 0.330),
+        (35, 0.0112, 0.053, 0.442),
+        (38, 0.0172, 0.080, 0.549),
+        (40, 0.0278, 0.130, 0.664),
+        (41, 0.0431, 0.202, 0.761),
+    ],
 )
 def test_orders_of_magnitude_table(deg, d_zp, d_dtm, dx_zp):
     z_p = 0.2
@@ -112,8 +132,12 @@ def test_orders_of_magnitude_table(deg, d_zp, d_dtm, dx_zp):
 def test_disparity_and_shift_match_plain_snell(alpha, width, z_h):
     x_red = landing(alpha, N_R, z_h, width)
     x_cyan = landing(alpha, N_C, z_h, width)
-    assert optics.disparity(alpha, N_C, N_R, z_h, width) == pytest.approx(x_cyan - x_red, rel=1e-9, abs=1e-15)
-    assert optics.mean_shift(alpha, N_C, N_R, z_h, width) == pytest.approx(0.5 * (x_red + x_cyan), rel=1e-12, abs=1e-15)
+    assert optics.disparity(alpha, N_C, N_R, z_h, width) == pytest.approx(
+        x_cyan - x_red, rel=1e-9, abs=1e-15
+    )
+    assert optics.mean_shift(alpha, N_C, N_R, z_h, width) == pytest.approx(
+        0.5 * (x_red + x_cyan), rel=1e-12, abs=1e-15
+    )
     # sign convention: α > 0 sends light towards +x, and cyan further than red (d > 0)
     if alpha > 1e-6:
         assert x_cyan > x_red > 0
@@ -123,8 +147,14 @@ def test_disparity_and_shift_match_plain_snell(alpha, width, z_h):
 @given(alpha=st.floats(-A_MAX, A_MAX), dz=st.floats(1e-3, 0.1))
 def test_parallax_motion_matches_moving_the_screen(alpha, dz):
     # Eq. 9 corrected: moving the screen by Δz moves the light by Δz tan(asin(n sin α) - α)
-    m = 0.5 * ((landing(alpha, N_C, 0.2, 0.0, -dz) - landing(alpha, N_C, 0.2, 0.0))
-               + (landing(alpha, N_R, 0.2, 0.0, -dz) - landing(alpha, N_R, 0.2, 0.0))) / dz
+    m = (
+        0.5
+        * (
+            (landing(alpha, N_C, 0.2, 0.0, -dz) - landing(alpha, N_C, 0.2, 0.0))
+            + (landing(alpha, N_R, 0.2, 0.0, -dz) - landing(alpha, N_R, 0.2, 0.0))
+        )
+        / dz
+    )
     assert optics.parallax_motion(alpha, N_C, N_R) == pytest.approx(m, rel=1e-9, abs=1e-14)
 
 
@@ -168,7 +198,9 @@ def test_vectorised_inverse_over_an_image_and_unreachable_targets():
     w = rng.uniform(0, 2e-3, (20, 30))
     d = optics.disparity(a, N_C, N_R, 0.2, w)
     assert d.shape == (20, 30)
-    np.testing.assert_allclose(optics.alpha_for_disparity(d, N_C, N_R, 0.2, w, A_MAX), a, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(
+        optics.alpha_for_disparity(d, N_C, N_R, 0.2, w, A_MAX), a, rtol=0, atol=1e-10
+    )
     too_far = optics.disparity(A_MAX, N_C, N_R, 0.2) * 1.01
     assert math.isnan(optics.alpha_for_disparity(too_far, N_C, N_R, 0.2, 0.0, A_MAX))
     # without max_angle, just below the critical angle: 0.2 d_tm is reachable
@@ -191,11 +223,15 @@ def ct_from_amplitudes(alpha, n):
 @settings(max_examples=60, deadline=None)
 @given(alpha=st.floats(-A_MAX, A_MAX))
 def test_transmission_matches_fresnel_amplitudes(alpha):
-    assert optics.transmission(alpha, N_M) == pytest.approx(ct_from_amplitudes(alpha, N_M), rel=1e-12)
+    assert optics.transmission(alpha, N_M) == pytest.approx(
+        ct_from_amplitudes(alpha, N_M), rel=1e-12
+    )
 
 
 def test_transmission_limits():
-    assert optics.transmission(0.0, N_M) == pytest.approx(1 - ((N_M - 1) / (N_M + 1)) ** 2, rel=1e-14)
+    assert optics.transmission(0.0, N_M) == pytest.approx(
+        1 - ((N_M - 1) / (N_M + 1)) ** 2, rel=1e-14
+    )
     assert optics.transmission(math.radians(42.5), N_M) == 0.0  # beyond total internal reflection
     # falls towards the critical angle
     c = optics.transmission(np.radians([0, 20, 35, 40, 41.5]), N_M)

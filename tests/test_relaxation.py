@@ -20,26 +20,44 @@ A_MAX = math.radians(40.0)
 D_MAX = optics.disparity(A_MAX, N_C, N_R, Z_H)
 
 
-def _initial(I, D, S):
-    H, W = I.shape
+def _initial(inten, D, S):
+    H, W = inten.shape
     pix = (np.arange(W) + 0.5 - W / 2) * P_S
-    a, w, x = kr.init_prisms(I, D, np.zeros_like(D), pix, kr.TARGET_DISPARITY, 0.0, S, P_S, Z_H,
-                             N_C, N_R, N_M, A_MAX)
+    a, w, x = kr.init_prisms(
+        inten, D, np.zeros_like(D), pix, kr.TARGET_DISPARITY, 0.0, S, P_S, Z_H, N_C, N_R, N_M, A_MAX
+    )
     return pix, a, w, x
 
 
-def _relax(I, D, S=1.0, omega=0.9, step_cap=0.48, max_iterations=20000):
-    pix, a, w, x = _initial(I, D, S)
-    res = relax(x, w, a, pix, I > 0, np.where(I > 0, I, 1.0), D, quantity="disparity",
-                target_scale=max(np.abs(D).max(), 1e-30), overall_intensity=S, pixel_size=P_S,
-                screen_distance=Z_H, n_cyan=N_C, n_red=N_R, n_mean=N_M, max_angle=A_MAX,
-                error_balance=omega, step_cap=step_cap, max_iterations=max_iterations)
+def _relax(inten, D, S=1.0, omega=0.9, step_cap=0.48, max_iterations=20000):
+    pix, a, w, x = _initial(inten, D, S)
+    res = relax(
+        x,
+        w,
+        a,
+        pix,
+        inten > 0,
+        np.where(inten > 0, inten, 1.0),
+        D,
+        quantity="disparity",
+        target_scale=max(np.abs(D).max(), 1e-30),
+        overall_intensity=S,
+        pixel_size=P_S,
+        screen_distance=Z_H,
+        n_cyan=N_C,
+        n_red=N_R,
+        n_mean=N_M,
+        max_angle=A_MAX,
+        error_balance=omega,
+        step_cap=step_cap,
+        max_iterations=max_iterations,
+    )
     return pix, (a, w, x), res
 
 
-def _check_row_invariants(pix, init, res, I, r):
+def _check_row_invariants(pix, init, res, inten, r):
     a0, w0, x0 = init
-    act = I[r] > 0
+    act = inten[r] > 0
     cols = np.nonzero(act)[0]
     order = cols[np.argsort(x0[r, cols], kind="stable")]
     x = res.prism_x[r, order]
@@ -70,13 +88,13 @@ def _check_row_invariants(pix, init, res, I, r):
 def test_random_rows_end_without_overlap_and_keep_order(W, seed, S, omega, spread):
     rng = np.random.default_rng(seed)
     H = 3
-    I = rng.uniform(0.05, 1.0, (H, W))
-    I[rng.uniform(size=(H, W)) < 0.1] = 0.0
+    inten = rng.uniform(0.05, 1.0, (H, W))
+    inten[rng.uniform(size=(H, W)) < 0.1] = 0.0
     # disparities up to the maximum angle, both signs: prisms cross and pile up
     D = rng.uniform(-1, 1, (H, W)) * spread * D_MAX * 0.999
-    pix, init, res = _relax(I, D, S=S, omega=omega)
+    pix, init, res = _relax(inten, D, S=S, omega=omega)
     for r in range(H):
-        _check_row_invariants(pix, init, res, I, r)
+        _check_row_invariants(pix, init, res, inten, r)
     h = res.history
     assert h.overlaps[-1] == 0
     assert len(h.overlaps) == len(h.intensity_error_mean) == len(h.disparity_error_mean)
@@ -92,12 +110,28 @@ def test_prisms_at_maximum_angle_of_opposite_sign_are_resolved_by_scaling():
     a0 = sign * A_MAX
     reach = optics.mean_shift(A_MAX, N_C, N_R, Z_H, 0.9e-3)
     x0 = pix[None, :] - sign * reach
-    I = np.full((1, W), 0.9)
+    inten = np.full((1, W), 0.9)
     D = optics.disparity(a0, N_C, N_R, Z_H, w0)
-    res = relax(x0, w0, a0, pix, I > 0, I, D, quantity="disparity", target_scale=np.abs(D).max(),
-                overall_intensity=1.0, pixel_size=P_S, screen_distance=Z_H, n_cyan=N_C,
-                n_red=N_R, n_mean=N_M, max_angle=A_MAX, error_balance=0.9)
-    _check_row_invariants(pix, (a0, w0, x0), res, I, 0)
+    res = relax(
+        x0,
+        w0,
+        a0,
+        pix,
+        inten > 0,
+        inten,
+        D,
+        quantity="disparity",
+        target_scale=np.abs(D).max(),
+        overall_intensity=1.0,
+        pixel_size=P_S,
+        screen_distance=Z_H,
+        n_cyan=N_C,
+        n_red=N_R,
+        n_mean=N_M,
+        max_angle=A_MAX,
+        error_balance=0.9,
+    )
+    _check_row_invariants(pix, (a0, w0, x0), res, inten, 0)
     assert res.history.overlaps[0] > 0 and res.history.overlaps[-1] == 0
     # the prisms were scaled, never moved past the maximum angle
     at_max = np.abs(res.alpha) >= A_MAX * (1 - 1e-12)
@@ -107,22 +141,22 @@ def test_prisms_at_maximum_angle_of_opposite_sign_are_resolved_by_scaling():
 
 def test_max_iterations_forces_scaling():
     rng = np.random.default_rng(3)
-    I = rng.uniform(0.5, 1.0, (4, 30))
+    inten = rng.uniform(0.5, 1.0, (4, 30))
     D = rng.uniform(-1, 1, (4, 30)) * D_MAX * 0.5
-    pix, init, res = _relax(I, D, S=2.5, max_iterations=1)
+    pix, init, res = _relax(inten, D, S=2.5, max_iterations=1)
     assert res.history.forced_rows > 0
     assert len(res.history.overlaps) == 2
     for r in range(4):
-        _check_row_invariants(pix, init, res, I, r)
+        _check_row_invariants(pix, init, res, inten, r)
 
 
 def test_conflict_free_row_is_untouched():
     W = 30
-    I = np.linspace(0.1, 0.9, W)[None, :].repeat(2, axis=0)
+    inten = np.linspace(0.1, 0.9, W)[None, :].repeat(2, axis=0)
     # small smooth disparities: neighbours shift almost alike, no overlap at S = 0.8
     D = np.full((2, W), 0.3e-3)
     D[1] = -np.linspace(0, 0.2e-3, W)
-    pix, (a0, w0, x0), res = _relax(I, D, S=0.8)
+    pix, (a0, w0, x0), res = _relax(inten, D, S=0.8)
     assert res.history.overlaps[0] == 0
     assert len(res.history.overlaps) == 1
     np.testing.assert_array_equal(res.prism_x, x0)
@@ -134,10 +168,10 @@ def test_conflict_free_row_is_untouched():
 
 def test_history_starts_with_the_initial_overlaps_and_decreases_to_zero():
     rng = np.random.default_rng(7)
-    I = rng.uniform(0.6, 1.0, (5, 40))
+    inten = rng.uniform(0.6, 1.0, (5, 40))
     D = np.cumsum(rng.normal(0, 0.3e-3, (5, 40)), axis=1)
     D = np.clip(D, -0.9 * D_MAX, 0.9 * D_MAX)
-    pix, (a0, w0, x0), res = _relax(I, D, S=1.5)
+    pix, (a0, w0, x0), res = _relax(inten, D, S=1.5)
     n0 = 0
     for r in range(5):
         xs = np.sort(x0[r])
@@ -155,35 +189,44 @@ def test_history_starts_with_the_initial_overlaps_and_decreases_to_zero():
 
 def test_step_cap_spreads_the_work_over_more_iterations():
     rng = np.random.default_rng(11)
-    I = rng.uniform(0.6, 1.0, (4, 40))
+    inten = rng.uniform(0.6, 1.0, (4, 40))
     D = np.clip(np.cumsum(rng.normal(0, 0.5e-3, (4, 40)), axis=1), -0.9 * D_MAX, 0.9 * D_MAX)
-    _, _, capped = _relax(I, D, S=2.0, step_cap=0.48)
-    _, _, literal = _relax(I, D, S=2.0, step_cap=1e6)
+    _, _, capped = _relax(inten, D, S=2.0, step_cap=0.48)
+    _, _, literal = _relax(inten, D, S=2.0, step_cap=1e6)
     assert len(capped.history.overlaps) > len(literal.history.overlaps)
 
 
 def test_omega_balances_intensity_against_disparity_error():
     rng = np.random.default_rng(5)
-    I = rng.uniform(0.6, 1.0, (6, 40))
+    inten = rng.uniform(0.6, 1.0, (6, 40))
     D = np.clip(np.cumsum(rng.normal(0, 0.5e-3, (6, 40)), axis=1), -0.9 * D_MAX, 0.9 * D_MAX)
-    _, _, lo = _relax(I, D, S=2.0, omega=0.3)
-    _, _, hi = _relax(I, D, S=2.0, omega=0.97)
+    _, _, lo = _relax(inten, D, S=2.0, omega=0.3)
+    _, _, hi = _relax(inten, D, S=2.0, omega=0.97)
     assert lo.history.intensity_error_mean[-1] > hi.history.intensity_error_mean[-1]
     assert lo.history.disparity_error_mean[-1] < hi.history.disparity_error_mean[-1]
 
 
 def test_bad_input_is_refused():
-    I = np.ones((1, 3))
+    inten = np.ones((1, 3))
     D = np.zeros((1, 3))
-    pix, a, w, x = _initial(I, D, 1.0)
-    kw = dict(quantity="disparity", target_scale=1.0, overall_intensity=1.0, pixel_size=P_S,
-              screen_distance=Z_H, n_cyan=N_C, n_red=N_R, n_mean=N_M, max_angle=A_MAX,
-              error_balance=0.9)
+    pix, a, w, x = _initial(inten, D, 1.0)
+    kw = dict(
+        quantity="disparity",
+        target_scale=1.0,
+        overall_intensity=1.0,
+        pixel_size=P_S,
+        screen_distance=Z_H,
+        n_cyan=N_C,
+        n_red=N_R,
+        n_mean=N_M,
+        max_angle=A_MAX,
+        error_balance=0.9,
+    )
     with pytest.raises(InputError, match="shapes"):
-        relax(x, w, a, pix, I > 0, I, np.zeros((2, 3)), **kw)
+        relax(x, w, a, pix, inten > 0, inten, np.zeros((2, 3)), **kw)
     with pytest.raises(InputError, match="method"):
-        relax(x, w, a, pix, I > 0, I, D, method="nope", **kw)
+        relax(x, w, a, pix, inten > 0, inten, D, method="nope", **kw)
     with pytest.raises(InputError, match="error balance"):
-        relax(x, w, a, pix, I > 0, I, D, **{**kw, "error_balance": 1.0})
+        relax(x, w, a, pix, inten > 0, inten, D, **{**kw, "error_balance": 1.0})
     with pytest.raises(InputError, match="pixel_x"):
-        relax(x, w, a, pix[:2], I > 0, I, D, **kw)
+        relax(x, w, a, pix[:2], inten > 0, inten, D, **kw)

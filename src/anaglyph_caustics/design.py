@@ -46,8 +46,11 @@ from .relaxation import relax
 
 __all__ = ["design", "design_from_targets", "relax_again", "StoredTargets"]
 
-_MODE_CODE = {"anaglyph": _kr.TARGET_DISPARITY, "parallax": _kr.TARGET_PARALLAX,
-              "blend": _kr.TARGET_BLEND}
+_MODE_CODE = {
+    "anaglyph": _kr.TARGET_DISPARITY,
+    "parallax": _kr.TARGET_PARALLAX,
+    "blend": _kr.TARGET_BLEND,
+}
 
 
 @dataclass(frozen=True)
@@ -78,26 +81,31 @@ def _field(targets, name, shape=None):
     try:
         a = np.asarray(getattr(targets, name), dtype=float)
     except AttributeError as exc:
-        raise InputError(f"the targets have no {name!r} field; build them with targets.physical_targets") from exc
+        raise InputError(
+            f"the targets have no {name!r} field; build them with targets.physical_targets"
+        ) from exc
     if a.ndim != 2:
         raise InputError(f"target {name} must be a 2-D image, got shape {a.shape}")
     if shape is not None and a.shape != shape:
         raise InputError(
-            f"target {name} has shape {a.shape} but the intensity has {shape}; give images of one size"
+            f"target {name} has shape {a.shape} but the intensity has {shape}; "
+            "give images of one size"
         )
     return np.ascontiguousarray(a)
 
 
 def _unreachable_message(bad, params, n_c, n_r, widths):
     rows, cols = np.nonzero(bad)
-    first = ", ".join(f"({r}, {c})" for r, c in zip(rows[:5], cols[:5]))
+    first = ", ".join(f"({r}, {c})" for r, c in zip(rows[:5], cols[:5], strict=True))
     a_max = params.max_angle
     z_h = params.setup.screen_distance
     if params.mode == "parallax":
         reach = _kp.parallax_mag(a_max, n_c, n_r)
         rng = f"|parallax| <= {reach:.6g} per unit screen distance"
     else:
-        reach = _kp.disparity_mag(a_max, float(np.max(widths)) if widths.size else 0.0, z_h, n_c, n_r)
+        reach = _kp.disparity_mag(
+            a_max, float(np.max(widths)) if widths.size else 0.0, z_h, n_c, n_r
+        )
         rng = f"|disparity| <= {reach * 1e3:.4g} mm"
     return (
         f"{rows.size} pixels need an angle above the maximum {math.degrees(a_max):.2f}° "
@@ -129,18 +137,20 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
     """
     if not isinstance(params, DesignParameters):
         raise InputError("params must be a DesignParameters; build one with DesignParameters(...)")
-    I = _field(targets, "intensity")
-    shape = I.shape
+    inten = _field(targets, "intensity")
+    shape = inten.shape
     if shape[0] < 1 or shape[1] < 1:
         raise InputError(f"the intensity image is empty (shape {shape}); give at least one pixel")
     D = _field(targets, "disparity", shape)
     P = _field(targets, "parallax", shape)
-    if not np.all(np.isfinite(I)) or I.min() < 0.0 or I.max() > 1.0:
+    if not np.all(np.isfinite(inten)) or inten.min() < 0.0 or inten.max() > 1.0:
         raise InputError("target intensity must be finite and in [0, 1]; normalise the image first")
-    active = I > 0.0
+    active = inten > 0.0
     for name, a in (("disparity", D), ("parallax", P)):
         if not np.all(np.isfinite(a[active])):
-            raise InputError(f"target {name} has NaN or infinite values at lit pixels; fill them first")
+            raise InputError(
+                f"target {name} has NaN or infinite values at lit pixels; fill them first"
+            )
     scale_info = dict(getattr(targets, "scale", {}) or {})
 
     setup = params.setup
@@ -154,8 +164,9 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
     Dz = np.where(active, D, 0.0)
     Pz = np.where(active, P, 0.0)
 
-    alpha0, w0, x0 = _kr.init_prisms(I, Dz, Pz, pixel_x, mode, float(params.blend_weight), S, p_s,
-                                     z_h, n_c, n_r, n_m, a_max)
+    alpha0, w0, x0 = _kr.init_prisms(
+        inten, Dz, Pz, pixel_x, mode, float(params.blend_weight), S, p_s, z_h, n_c, n_r, n_m, a_max
+    )
     bad = active & np.isnan(alpha0)
     if bad.any():
         raise InputError(_unreachable_message(bad, params, n_c, n_r, w0[active]))
@@ -178,16 +189,31 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
         q_scale = fallback
 
     res = relax(
-        x0, w0, alpha0, pixel_x, active, np.where(active, I, 1.0), err_target,
-        quantity=quantity, target_scale=q_scale, overall_intensity=S, pixel_size=p_s,
-        screen_distance=z_h, n_cyan=n_c, n_red=n_r, n_mean=n_m, max_angle=a_max,
-        error_balance=params.error_balance, step_cap=params.step_cap,
+        x0,
+        w0,
+        alpha0,
+        pixel_x,
+        active,
+        np.where(active, inten, 1.0),
+        err_target,
+        quantity=quantity,
+        target_scale=q_scale,
+        overall_intensity=S,
+        pixel_size=p_s,
+        screen_distance=z_h,
+        n_cyan=n_c,
+        n_red=n_r,
+        n_mean=n_m,
+        max_angle=a_max,
+        error_balance=params.error_balance,
+        step_cap=params.step_cap,
         max_iterations=int(params.max_iterations),
     )
-    i_o, d_o, p_o = _kr.evaluate_prisms(res.alpha, res.prism_width, active, S, p_s, z_h, n_c,
-                                        n_r, n_m)
+    i_o, d_o, p_o = _kr.evaluate_prisms(
+        res.alpha, res.prism_width, active, S, p_s, z_h, n_c, n_r, n_m
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
-        e_i = np.where(active, 1.0 - i_o / np.where(active, I, 1.0), 0.0)
+        e_i = np.where(active, 1.0 - i_o / np.where(active, inten, 1.0), 0.0)
     q_o = p_o if quantity == "parallax" else d_o
     e_d = np.where(active, (q_o - err_target) / q_scale, 0.0)
     scale_info.setdefault("mode", params.mode)
@@ -201,7 +227,7 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
         n_mean=n_m,
         pixel_x=pixel_x,
         pixel_y=pixel_y,
-        target_intensity=I,
+        target_intensity=inten,
         target_disparity=t_disp,
         target_parallax=t_par,
         active=active,
@@ -221,8 +247,9 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
     )
 
 
-def design(intensity, cue, params: DesignParameters | None = None, *, cue_kind="disparity",
-           progress=False) -> LensDesign:
+def design(
+    intensity, cue, params: DesignParameters | None = None, *, cue_kind="disparity", progress=False
+) -> LensDesign:
     """Design a lens from an intensity image and a depth cue image.
 
     Parameters
@@ -278,8 +305,12 @@ def relax_again(design: LensDesign, *, overall_intensity=None, error_balance=Non
     if error_balance is not None:
         changes["error_balance"] = error_balance
     params = design.params.replace(**changes) if changes else design.params
-    scale = {k: v for k, v in design.disparity_scale.items()
-             if k not in ("disparity_error_quantity", "disparity_error_normaliser")}
-    t = StoredTargets(design.target_intensity, design.target_disparity, design.target_parallax,
-                      scale)
+    scale = {
+        k: v
+        for k, v in design.disparity_scale.items()
+        if k not in ("disparity_error_quantity", "disparity_error_normaliser")
+    }
+    t = StoredTargets(
+        design.target_intensity, design.target_disparity, design.target_parallax, scale
+    )
     return design_from_targets(t, params)

@@ -75,14 +75,50 @@ class RelaxationResult:
     history: RelaxationHistory
 
 
-def _paper(x0, w0, alpha0, pixel_x, active, intensity, target, *, quantity, target_scale,
-           overall_intensity, pixel_size, screen_distance, n_cyan, n_red, n_mean, max_angle,
-           error_balance, step_cap, max_iterations, tol):
+def _paper(
+    x0,
+    w0,
+    alpha0,
+    pixel_x,
+    active,
+    intensity,
+    target,
+    *,
+    quantity,
+    target_scale,
+    overall_intensity,
+    pixel_size,
+    screen_distance,
+    n_cyan,
+    n_red,
+    n_mean,
+    max_angle,
+    error_balance,
+    step_cap,
+    max_iterations,
+    tol,
+):
     x, w, a, h_o, h_ei, h_ed, rows_iter, forced = _kr.relax_rows(
-        x0, w0, alpha0, pixel_x, active, intensity, target, int(quantity), float(target_scale),
-        float(overall_intensity), float(pixel_size), float(screen_distance), float(n_cyan),
-        float(n_red), float(n_mean), float(max_angle), float(error_balance),
-        float(step_cap) * float(pixel_size), float(tol), int(max_iterations),
+        x0,
+        w0,
+        alpha0,
+        pixel_x,
+        active,
+        intensity,
+        target,
+        int(quantity),
+        float(target_scale),
+        float(overall_intensity),
+        float(pixel_size),
+        float(screen_distance),
+        float(n_cyan),
+        float(n_red),
+        float(n_mean),
+        float(max_angle),
+        float(error_balance),
+        float(step_cap) * float(pixel_size),
+        float(tol),
+        int(max_iterations),
     )
     hist = RelaxationHistory(
         overlaps=h_o,
@@ -98,10 +134,30 @@ def _paper(x0, w0, alpha0, pixel_x, active, intensity, target, *, quantity, targ
 METHODS = {"paper": _paper}
 
 
-def relax(prism_x, prism_width, alpha, pixel_x, active, intensity, target, *, quantity,
-          target_scale, overall_intensity, pixel_size, screen_distance, n_cyan, n_red, n_mean,
-          max_angle, error_balance, step_cap=0.48, max_iterations=20000,
-          tol=OVERLAP_TOLERANCE, method="paper") -> RelaxationResult:
+def relax(
+    prism_x,
+    prism_width,
+    alpha,
+    pixel_x,
+    active,
+    intensity,
+    target,
+    *,
+    quantity,
+    target_scale,
+    overall_intensity,
+    pixel_size,
+    screen_distance,
+    n_cyan,
+    n_red,
+    n_mean,
+    max_angle,
+    error_balance,
+    step_cap=0.48,
+    max_iterations=20000,
+    tol=OVERLAP_TOLERANCE,
+    method="paper",
+) -> RelaxationResult:
     """Relax the prisms of every row until no two overlap (Algorithm A1, lines 5-10).
 
     Parameters
@@ -145,33 +201,59 @@ def relax(prism_x, prism_width, alpha, pixel_x, active, intensity, target, *, qu
     RelaxationResult
     """
     if method not in METHODS:
-        raise InputError(f"relaxation method {method!r} is unknown; use one of {', '.join(METHODS)}")
+        raise InputError(
+            f"relaxation method {method!r} is unknown; use one of {', '.join(METHODS)}"
+        )
     if quantity not in ("disparity", "parallax"):
         raise InputError(f"error quantity {quantity!r} is unknown; use 'disparity' or 'parallax'")
     if not 0.0 < error_balance < 1.0:
-        raise InputError(f"error balance ω^l must lie strictly between 0 and 1, got {error_balance}")
+        raise InputError(
+            f"error balance ω^l must lie strictly between 0 and 1, got {error_balance}"
+        )
     active = np.ascontiguousarray(active, dtype=bool)
-    arrays = [np.ascontiguousarray(a, dtype=float) for a in (prism_x, prism_width, alpha, intensity, target)]
+    arrays = [
+        np.ascontiguousarray(a, dtype=float)
+        for a in (prism_x, prism_width, alpha, intensity, target)
+    ]
     shape = active.shape
     for a in arrays:
         if a.shape != shape:
-            raise InputError(f"relaxation arrays have shapes {a.shape} and {shape}; give equal shapes")
+            raise InputError(
+                f"relaxation arrays have shapes {a.shape} and {shape}; give equal shapes"
+            )
     pixel_x = np.ascontiguousarray(pixel_x, dtype=float)
     if pixel_x.shape != (shape[1],):
         raise InputError(f"pixel_x has shape {pixel_x.shape}, expected ({shape[1]},)")
     x0, w0, a0, it, tq = arrays
     if np.any(~np.isfinite(x0[active])) or np.any(~np.isfinite(a0[active])):
-        raise InputError("an active prism has a non-finite position or angle; check the initial prisms")
+        raise InputError(
+            "an active prism has a non-finite position or angle; check the initial prisms"
+        )
     if np.any(it[active] <= 0):
         raise InputError("an active prism has zero target intensity; mark it inactive")
     q = _kr.TARGET_PARALLAX if quantity == "parallax" else _kr.TARGET_DISPARITY
     scale = float(target_scale) if target_scale > 0 else 1.0
     return METHODS[method](
-        x0, w0, a0, pixel_x, active, it, tq, quantity=q, target_scale=scale,
-        overall_intensity=overall_intensity, pixel_size=pixel_size,
-        screen_distance=screen_distance, n_cyan=n_cyan, n_red=n_red, n_mean=n_mean,
-        max_angle=max_angle, error_balance=error_balance, step_cap=step_cap,
-        max_iterations=max_iterations, tol=tol,
+        x0,
+        w0,
+        a0,
+        pixel_x,
+        active,
+        it,
+        tq,
+        quantity=q,
+        target_scale=scale,
+        overall_intensity=overall_intensity,
+        pixel_size=pixel_size,
+        screen_distance=screen_distance,
+        n_cyan=n_cyan,
+        n_red=n_red,
+        n_mean=n_mean,
+        max_angle=max_angle,
+        error_balance=error_balance,
+        step_cap=step_cap,
+        max_iterations=max_iterations,
+        tol=tol,
     )
 
 

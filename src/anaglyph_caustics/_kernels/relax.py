@@ -56,7 +56,8 @@ def solve_from(target, quantity, w, z_h, n_c, n_r, a_max, a_start):
     quadratically in two or three steps. Stops when the Newton step is below 1e-14 rad (the
     step before it was ~1e-7 rad, so the error is at rounding level, ~1e-15 rad; the
     rounding floor of the disparity, a difference of tangents, keeps steps near 1e-15
-    rad, so a tighter test would only bisect) or the residual is zero. Falls back to ``solve_mag`` if it has not converged after 40 steps.
+    rad, so a tighter test would only bisect) or the residual is zero. Falls back to
+    ``solve_mag`` if it has not converged after 40 steps.
     Returns NaN if ``target`` is beyond the value at ``a_max``.
     """
     if target <= 0.0:
@@ -105,9 +106,19 @@ def alpha_from_offset(dx, w, z_h, n_c, n_r, a_max, a_start=-1.0):
 
 
 @njit(cache=True)
-def _clamp_to_reach(x, xp, w, z_h, n_c, n_r, a_max):
+def _reach_lin(w, z_h, gm, tm):
+    """Return reach(w) from ``gm = g(a_max)`` and ``tm = tan(a_max)``.
+
+    The same floating-point operations as ``prism._value_and_slope`` for the shift at
+    a_max, so the bound agrees bit for bit with the solver's reachability test.
+    """
+    return (z_h + 0.5 * w * tm) * gm
+
+
+@njit(cache=True)
+def _clamp_to_reach(x, xp, w, z_h, gm, tm):
     """Position ``x`` pulled back so that |xp - x| ≤ reach(w)."""
-    r = reach(w, z_h, n_c, n_r, a_max)
+    r = _reach_lin(w, z_h, gm, tm)
     if xp - x > r:
         return xp - r
     if x - xp > r:
@@ -153,8 +164,8 @@ def _start(target, a_tab, f_tab):
 
 
 @njit(cache=True)
-def _init_one(I, t_disp, t_par, mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max, tabs):
-    """Initial (α, w) of one pixel: Eqs. 4/9 for α, Eq. 7 for w, solved together.
+def _init_one(inten, t_disp, t_par, mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max, tabs):
+    """Compute the initial (α, w) of one pixel: Eqs. 4/9 for α, Eq. 7 for w, together.
 
     The width of Eq. 7, ``w = I S p_s / c_t(α)``, and the angle that gives the target
     disparity at the facet centre's height (which depends on w) are solved by one Newton
@@ -167,22 +178,38 @@ def _init_one(I, t_disp, t_par, mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max
     a_tab, fd_tab, fp_tab = tabs
     a_par = 0.0
     if mode != TARGET_DISPARITY:
-        a_par = solve_from(abs(t_par), _k.QUANTITY_PARALLAX, 0.0, 1.0, n_c, n_r, a_max,
-                           _start(abs(t_par), a_tab, fp_tab))
+        a_par = solve_from(
+            abs(t_par),
+            _k.QUANTITY_PARALLAX,
+            0.0,
+            1.0,
+            n_c,
+            n_r,
+            a_max,
+            _start(abs(t_par), a_tab, fp_tab),
+        )
         if math.isnan(a_par):
             return math.nan, 0.0
         if t_par < 0.0:
             a_par = -a_par
     if mode == TARGET_PARALLAX:
-        return a_par, I * S * p_s / _k.transmission(abs(a_par), n_m)
+        return a_par, inten * S * p_s / _k.transmission(abs(a_par), n_m)
     target = abs(t_disp)
     sgn = 1.0 if t_disp >= 0.0 else -1.0
     # reachable iff target <= d(a_max, w(a_max)) (both grow with α); d is linear in w
     g_max = fd_tab[-1] / z_h
     t_max = math.tan(a_max)
-    w_top = I * S * p_s / _k.transmission(a_max if mode == TARGET_DISPARITY else
-                                          max(abs((1.0 - blend_w) * sgn * a_max + blend_w * a_par),
-                                              abs(a_par)), n_m)
+    w_top = (
+        inten
+        * S
+        * p_s
+        / _k.transmission(
+            a_max
+            if mode == TARGET_DISPARITY
+            else max(abs((1.0 - blend_w) * sgn * a_max + blend_w * a_par), abs(a_par)),
+            n_m,
+        )
+    )
     if target > (z_h + 0.5 * w_top * t_max) * g_max * (1.0 + 1e-12):
         return math.nan, w_top
     ad = _start(target, a_tab, fd_tab)
@@ -193,8 +220,10 @@ def _init_one(I, t_disp, t_par, mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max
     if target <= 0.0:
         ad = 0.0
     for _ in range(100):
-        alpha = sgn * ad if mode == TARGET_DISPARITY else (1.0 - blend_w) * sgn * ad + blend_w * a_par
-        w = I * S * p_s / _k.transmission(abs(alpha), n_m)
+        alpha = (
+            sgn * ad if mode == TARGET_DISPARITY else (1.0 - blend_w) * sgn * ad + blend_w * a_par
+        )
+        w = inten * S * p_s / _k.transmission(abs(alpha), n_m)
         if target <= 0.0:
             break
         f, df = _k._value_and_slope(ad, _k.QUANTITY_DISPARITY, w, z_h, n_c, n_r)
@@ -221,7 +250,7 @@ def _init_one(I, t_disp, t_par, mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max
 
 @njit(cache=True, parallel=True)
 def init_prisms(intensity, t_disp, t_par, pix_x, mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max):
-    """Initial prisms of a whole image (Algorithm A1 line 4; Eqs. 4, 5, 7, 8, 9).
+    """Compute the initial prisms of a whole image (Algorithm A1 line 4; Eqs. 4, 5, 7-9).
 
     Parameters
     ----------
@@ -249,11 +278,23 @@ def init_prisms(intensity, t_disp, t_par, pix_x, mode, blend_w, S, p_s, z_h, n_c
     tabs = (a_tab, fd_tab, fp_tab)
     for r in prange(H):
         for c in range(W):
-            I = intensity[r, c]
-            if I <= 0.0:
+            inten = intensity[r, c]
+            if inten <= 0.0:
                 continue
             a, w = _init_one(
-                I, t_disp[r, c], t_par[r, c], mode, blend_w, S, p_s, z_h, n_c, n_r, n_m, a_max, tabs
+                inten,
+                t_disp[r, c],
+                t_par[r, c],
+                mode,
+                blend_w,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+                a_max,
+                tabs,
             )
             alpha[r, c] = a
             width[r, c] = w
@@ -299,28 +340,28 @@ def _overlap(X, Wd, i, j):
 
 
 @njit(cache=True)
-def _pair_overlap_scaled(f, xi, wi, xpi, xj, wj, xpj, z_h, n_c, n_r, a_max):
+def _pair_overlap_scaled(f, xi, wi, xpi, xj, wj, xpj, z_h, gm, tm):
     """Overlap of a pair after scaling both by ``f`` (pulled back into reach)."""
-    xi2 = _clamp_to_reach(xi, xpi, f * wi, z_h, n_c, n_r, a_max)
-    xj2 = _clamp_to_reach(xj, xpj, f * wj, z_h, n_c, n_r, a_max)
+    xi2 = _clamp_to_reach(xi, xpi, f * wi, z_h, gm, tm)
+    xj2 = _clamp_to_reach(xj, xpj, f * wj, z_h, gm, tm)
     return (xi2 + 0.5 * f * wi) - (xj2 - 0.5 * f * wj)
 
 
 @njit(cache=True)
-def _exact_scale_factor(xi, wi, xpi, xj, wj, xpj, z_h, n_c, n_r, a_max):
+def _exact_scale_factor(xi, wi, xpi, xj, wj, xpj, z_h, gm, tm):
     """Largest common scale f in [0, 1] leaving the pair without overlap (bisection).
 
     The overlap after scaling is piecewise linear and increasing in f (see the module
     docstring), so bisection converges; the returned f has overlap ≤ 0. Returns 0 if even
     zero widths overlap (centres pulled past each other).
     """
-    if _pair_overlap_scaled(0.0, xi, wi, xpi, xj, wj, xpj, z_h, n_c, n_r, a_max) > 0.0:
+    if _pair_overlap_scaled(0.0, xi, wi, xpi, xj, wj, xpj, z_h, gm, tm) > 0.0:
         return 0.0
     lo = 0.0
     hi = 1.0
     for _ in range(80):
         mid = 0.5 * (lo + hi)
-        if _pair_overlap_scaled(mid, xi, wi, xpi, xj, wj, xpj, z_h, n_c, n_r, a_max) > 0.0:
+        if _pair_overlap_scaled(mid, xi, wi, xpi, xj, wj, xpj, z_h, gm, tm) > 0.0:
             hi = mid
         else:
             lo = mid
@@ -330,8 +371,9 @@ def _exact_scale_factor(xi, wi, xpi, xj, wj, xpj, z_h, n_c, n_r, a_max):
 
 
 @njit(cache=True)
-def _update(k, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h, n_c, n_r,
-            n_m, a_max):
+def _update(
+    k, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h, n_c, n_r, n_m, a_max
+):
     """Recompute α (Eq. 5 inverted at the facet's height) and the errors of prism k."""
     a = alpha_from_offset(XP[k] - X[k], Wd[k], z_h, n_c, n_r, a_max, abs(A[k]))
     A[k] = a
@@ -342,19 +384,19 @@ def _update(k, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s,
 
 
 @njit(cache=True)
-def _scale_pair(i, j, f, X, Wd, XP, z_h, n_c, n_r, a_max):
+def _scale_pair(i, j, f, X, Wd, XP, z_h, gm, tm):
     """Scale prisms i and j by f about their centres, pulling back those beyond reach."""
     Wd[i] *= f
     Wd[j] *= f
-    X[i] = _clamp_to_reach(X[i], XP[i], Wd[i], z_h, n_c, n_r, a_max)
-    X[j] = _clamp_to_reach(X[j], XP[j], Wd[j], z_h, n_c, n_r, a_max)
+    X[i] = _clamp_to_reach(X[i], XP[i], Wd[i], z_h, gm, tm)
+    X[j] = _clamp_to_reach(X[j], XP[j], Wd[j], z_h, gm, tm)
 
 
 @njit(cache=True)
-def _exact_scale_pair(i, j, X, Wd, XP, z_h, n_c, n_r, a_max):
+def _exact_scale_pair(i, j, X, Wd, XP, z_h, gm, tm):
     """Scale both prisms of the pair exactly enough to remove their overlap."""
-    f = _exact_scale_factor(X[i], Wd[i], XP[i], X[j], Wd[j], XP[j], z_h, n_c, n_r, a_max)
-    _scale_pair(i, j, f, X, Wd, XP, z_h, n_c, n_r, a_max)
+    f = _exact_scale_factor(X[i], Wd[i], XP[i], X[j], Wd[j], XP[j], z_h, gm, tm)
+    _scale_pair(i, j, f, X, Wd, XP, z_h, gm, tm)
     if f == 0.0 and X[i] > X[j]:
         # Degenerate: even zero-width prisms cross. Both carry no light any more; put them
         # at a common point so that the order is kept.
@@ -364,7 +406,7 @@ def _exact_scale_pair(i, j, X, Wd, XP, z_h, n_c, n_r, a_max):
 
 
 @njit(cache=True)
-def _step(i, j, move_right, X, Wd, XP, cap, omega, p_s, tol, z_h, n_c, n_r, a_max):
+def _step(i, j, move_right, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
     """One relaxation step on the overlapping pair i < j (§4).
 
     Moves the right prism to the right (``move_right``) or the left prism to the left by
@@ -377,24 +419,24 @@ def _step(i, j, move_right, X, Wd, XP, cap, omega, p_s, tol, z_h, n_c, n_r, a_ma
         return False
     s = min(cap, d)
     if move_right:
-        lim = XP[j] + reach(Wd[j], z_h, n_c, n_r, a_max)
+        lim = XP[j] + _reach_lin(Wd[j], z_h, gm, tm)
         s_act = min(s, max(0.0, lim - X[j]))
         X[j] += s_act
     else:
-        lim = XP[i] - reach(Wd[i], z_h, n_c, n_r, a_max)
+        lim = XP[i] - _reach_lin(Wd[i], z_h, gm, tm)
         s_act = min(s, max(0.0, X[i] - lim))
         X[i] -= s_act
     changed = False
     if s_act > 0.0:
         f = omega ** (s_act / p_s)
-        _scale_pair(i, j, f, X, Wd, XP, z_h, n_c, n_r, a_max)
+        _scale_pair(i, j, f, X, Wd, XP, z_h, gm, tm)
         changed = True
     if _overlap(X, Wd, i, j) > tol:
         # can either still move apart (in its own pass)?
-        free_j = XP[j] + reach(Wd[j], z_h, n_c, n_r, a_max) - X[j] > tol
-        free_i = X[i] - (XP[i] - reach(Wd[i], z_h, n_c, n_r, a_max)) > tol
+        free_j = XP[j] + _reach_lin(Wd[j], z_h, gm, tm) - X[j] > tol
+        free_i = X[i] - (XP[i] - _reach_lin(Wd[i], z_h, gm, tm)) > tol
         if not (free_i or free_j):
-            _exact_scale_pair(i, j, X, Wd, XP, z_h, n_c, n_r, a_max)
+            _exact_scale_pair(i, j, X, Wd, XP, z_h, gm, tm)
             changed = True
     return changed
 
@@ -409,29 +451,149 @@ def _count_overlaps(X, Wd, n, tol):
 
 
 @njit(cache=True)
-def _row_iteration(X, Wd, XP, A, EI, ED, IT, TQ, touched, n, quantity, q_scale, S, p_s, z_h, n_c,
-                   n_r, n_m, a_max, omega, cap, tol):
+def _row_iteration(
+    X,
+    Wd,
+    XP,
+    A,
+    EI,
+    ED,
+    IT,
+    TQ,
+    touched,
+    n,
+    quantity,
+    q_scale,
+    S,
+    p_s,
+    z_h,
+    n_c,
+    n_r,
+    n_m,
+    a_max,
+    omega,
+    cap,
+    tol,
+    gm,
+    tm,
+):
     """Both passes of one relaxation iteration on one row (sorted by position)."""
     # left to right: move only the right prism of an overlapping pair to the right
     for k in range(n - 1):
-        if _step(k, k + 1, True, X, Wd, XP, cap, omega, p_s, tol, z_h, n_c, n_r, a_max):
-            _update(k, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h,
-                    n_c, n_r, n_m, a_max)
-            _update(k + 1, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h,
-                    n_c, n_r, n_m, a_max)
+        if _step(k, k + 1, True, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
+            _update(
+                k,
+                X,
+                Wd,
+                XP,
+                A,
+                EI,
+                ED,
+                IT,
+                TQ,
+                touched,
+                quantity,
+                q_scale,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+                a_max,
+            )
+            _update(
+                k + 1,
+                X,
+                Wd,
+                XP,
+                A,
+                EI,
+                ED,
+                IT,
+                TQ,
+                touched,
+                quantity,
+                q_scale,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+                a_max,
+            )
     # right to left: move only the left prism of an overlapping pair to the left
     for k in range(n - 2, -1, -1):
-        if _step(k, k + 1, False, X, Wd, XP, cap, omega, p_s, tol, z_h, n_c, n_r, a_max):
-            _update(k, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h,
-                    n_c, n_r, n_m, a_max)
-            _update(k + 1, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h,
-                    n_c, n_r, n_m, a_max)
+        if _step(k, k + 1, False, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
+            _update(
+                k,
+                X,
+                Wd,
+                XP,
+                A,
+                EI,
+                ED,
+                IT,
+                TQ,
+                touched,
+                quantity,
+                q_scale,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+                a_max,
+            )
+            _update(
+                k + 1,
+                X,
+                Wd,
+                XP,
+                A,
+                EI,
+                ED,
+                IT,
+                TQ,
+                touched,
+                quantity,
+                q_scale,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+                a_max,
+            )
     return _count_overlaps(X, Wd, n, tol)
 
 
 @njit(cache=True, parallel=True)
-def relax_rows(x0, w0, alpha0, pix_x, active, intensity, target, quantity, q_scale, S, p_s, z_h,
-               n_c, n_r, n_m, a_max, omega, step_cap, tol, max_iter):
+def relax_rows(
+    x0,
+    w0,
+    alpha0,
+    pix_x,
+    active,
+    intensity,
+    target,
+    quantity,
+    q_scale,
+    S,
+    p_s,
+    z_h,
+    n_c,
+    n_r,
+    n_m,
+    a_max,
+    omega,
+    step_cap,
+    tol,
+    max_iter,
+):
     """Relax every row (Algorithm A1 lines 5-10), rows in parallel.
 
     Parameters
@@ -471,6 +633,8 @@ def relax_rows(x0, w0, alpha0, pix_x, active, intensity, target, quantity, q_sca
         Rows that still overlapped after ``max_iter`` iterations.
     """
     H, W = x0.shape
+    gm, _ = _k._value_and_slope(a_max, _k.QUANTITY_PARALLAX, 0.0, 1.0, n_c, n_r)
+    tm = math.tan(a_max)
     n_row = np.zeros(H, dtype=np.int64)
     order = np.zeros((H, W), dtype=np.int64)
     X = np.zeros((H, W))
@@ -515,8 +679,20 @@ def relax_rows(x0, w0, alpha0, pix_x, active, intensity, target, quantity, q_sca
             A[r, k] = alpha0[r, c]
             IT[r, k] = intensity[r, c]
             TQ[r, k] = target[r, c]
-            ei, ed = _errors_of(alpha0[r, c], w0[r, c], intensity[r, c], target[r, c], quantity,
-                                q_scale, S, p_s, z_h, n_c, n_r, n_m)
+            ei, ed = _errors_of(
+                alpha0[r, c],
+                w0[r, c],
+                intensity[r, c],
+                target[r, c],
+                quantity,
+                q_scale,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+            )
             EI[r, k] = ei
             ED[r, k] = ed
         cnt[r] = _count_overlaps(X[r], Wd[r], m, tol)
@@ -549,9 +725,32 @@ def relax_rows(x0, w0, alpha0, pix_x, active, intensity, target, quantity, q_sca
         for r in prange(H):
             if done[r]:
                 continue
-            cnt[r] = _row_iteration(X[r], Wd[r], XP[r], A[r], EI[r], ED[r], IT[r], TQ[r],
-                                    touched[r], n_row[r], quantity, q_scale, S, p_s, z_h, n_c,
-                                    n_r, n_m, a_max, omega, step_cap, tol)
+            cnt[r] = _row_iteration(
+                X[r],
+                Wd[r],
+                XP[r],
+                A[r],
+                EI[r],
+                ED[r],
+                IT[r],
+                TQ[r],
+                touched[r],
+                n_row[r],
+                quantity,
+                q_scale,
+                S,
+                p_s,
+                z_h,
+                n_c,
+                n_r,
+                n_m,
+                a_max,
+                omega,
+                step_cap,
+                tol,
+                gm,
+                tm,
+            )
             rows_iter[r] = it
             se = 0.0
             sd = 0.0
@@ -579,11 +778,49 @@ def relax_rows(x0, w0, alpha0, pix_x, active, intensity, target, quantity, q_sca
                 continue
             for k in range(n_row[r] - 1):
                 if _overlap(X[r], Wd[r], k, k + 1) > tol:
-                    _exact_scale_pair(k, k + 1, X[r], Wd[r], XP[r], z_h, n_c, n_r, a_max)
-                    _update(k, X[r], Wd[r], XP[r], A[r], EI[r], ED[r], IT[r], TQ[r], touched[r],
-                            quantity, q_scale, S, p_s, z_h, n_c, n_r, n_m, a_max)
-                    _update(k + 1, X[r], Wd[r], XP[r], A[r], EI[r], ED[r], IT[r], TQ[r],
-                            touched[r], quantity, q_scale, S, p_s, z_h, n_c, n_r, n_m, a_max)
+                    _exact_scale_pair(k, k + 1, X[r], Wd[r], XP[r], z_h, gm, tm)
+                    _update(
+                        k,
+                        X[r],
+                        Wd[r],
+                        XP[r],
+                        A[r],
+                        EI[r],
+                        ED[r],
+                        IT[r],
+                        TQ[r],
+                        touched[r],
+                        quantity,
+                        q_scale,
+                        S,
+                        p_s,
+                        z_h,
+                        n_c,
+                        n_r,
+                        n_m,
+                        a_max,
+                    )
+                    _update(
+                        k + 1,
+                        X[r],
+                        Wd[r],
+                        XP[r],
+                        A[r],
+                        EI[r],
+                        ED[r],
+                        IT[r],
+                        TQ[r],
+                        touched[r],
+                        quantity,
+                        q_scale,
+                        S,
+                        p_s,
+                        z_h,
+                        n_c,
+                        n_r,
+                        n_m,
+                        a_max,
+                    )
             cnt[r] = _count_overlaps(X[r], Wd[r], n_row[r], tol)
             se = 0.0
             sd = 0.0
@@ -606,5 +843,13 @@ def relax_rows(x0, w0, alpha0, pix_x, active, intensity, target, quantity, q_sca
                 x_out[r, c] = X[r, k]
                 w_out[r, c] = Wd[r, k]
                 a_out[r, c] = A[r, k]
-    return (x_out, w_out, a_out, hist_o[: it + 1].copy(), hist_ei[: it + 1].copy(),
-            hist_ed[: it + 1].copy(), rows_iter, forced)
+    return (
+        x_out,
+        w_out,
+        a_out,
+        hist_o[: it + 1].copy(),
+        hist_ei[: it + 1].copy(),
+        hist_ed[: it + 1].copy(),
+        rows_iter,
+        forced,
+    )

@@ -121,8 +121,11 @@ def _encode(obj, indent, level, out):
 
 
 def dumps(obj, indent=1) -> str:
-    """Deterministic JSON text: dicts in insertion order, lists of scalars on one line,
-    floats by ``repr`` (exact round trip), NaN/inf as ``null``."""
+    """Encode ``obj`` as deterministic JSON text.
+
+    Dicts keep insertion order, lists of scalars stay on one line, floats are written by
+    ``repr`` (exact round trip), NaN and infinities as ``null``.
+    """
     out = []
     _encode(obj, indent, 0, out)
     out.append("\n")
@@ -145,7 +148,7 @@ def _stats(a):
 
 
 def history_dict(design: LensDesign) -> dict:
-    """The relaxation history as a JSON-ready dict (one entry per iteration, 0 = initial)."""
+    """Return the relaxation history as a JSON-ready dict (one entry per iteration, 0 = initial)."""
     h = design.history
     return {
         "iteration": list(range(len(h.overlaps))),
@@ -158,7 +161,7 @@ def history_dict(design: LensDesign) -> dict:
 
 
 def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
-    """The content of ``lens.json`` as a dict (see ``docs/lens-json.md``).
+    """Return the content of ``lens.json`` as a dict (see ``docs/lens-json.md``).
 
     Parameters
     ----------
@@ -181,9 +184,11 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     x = np.broadcast_to(design.pixel_x[None, :], (H, W))
     y = np.broadcast_to(design.pixel_y[:, None], (H, W))
     with np.errstate(invalid="ignore"):
-        z_c = np.where(design.active,
-                       setup.screen_distance + 0.5 * design.prism_width * np.tan(np.abs(design.alpha)),
-                       np.nan)
+        z_c = np.where(
+            design.active,
+            setup.screen_distance + 0.5 * design.prism_width * np.tan(np.abs(design.alpha)),
+            np.nan,
+        )
     derived = {"row": rows, "col": cols, "x": x, "y": y, "facet_centre_z": z_c}
     pixels = {}
     for name, (attr, _unit) in PIXEL_COLUMNS.items():
@@ -195,13 +200,15 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     act = design.active
     h = design.history
     doc = {
-        "format": {"name": FORMAT_NAME, "version": FORMAT_VERSION,
-                   "schema": "docs/lens-json.md"},
+        "format": {"name": FORMAT_NAME, "version": FORMAT_VERSION, "schema": "docs/lens-json.md"},
         "package": {"name": "anaglyph-caustics", "version": __version__},
-        "units": {"length": "metres", "angle": "radians", "intensity": "1 (fraction of the "
-                  "light on the screen next to the lens at S = 1)", "parallax": "metres of "
-                  "sideways motion per metre of change of the screen distance",
-                  "wavelength": "metres"},
+        "units": {
+            "length": "metres",
+            "angle": "radians",
+            "intensity": "1 (fraction of the light on the screen next to the lens at S = 1)",
+            "parallax": "metres of sideways motion per metre of change of the screen distance",
+            "wavelength": "metres",
+        },
         "parameters": p.to_dict(),
         "material": p.material.to_dict(),
         "wavelengths": {
@@ -240,8 +247,12 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
             "active_pixels": int(act.sum()),
             "intensity_error_abs": _stats(design.intensity_error[act]),
             "disparity_error_abs": _stats(design.disparity_error[act]),
-            "mean_target_intensity": float(design.target_intensity[act].mean()) if act.any() else None,
-            "mean_designed_intensity": float(design.designed_intensity[act].mean()) if act.any() else None,
+            "mean_target_intensity": float(design.target_intensity[act].mean())
+            if act.any()
+            else None,
+            "mean_designed_intensity": float(design.designed_intensity[act].mean())
+            if act.any()
+            else None,
             "relaxation_iterations": int(len(h.overlaps) - 1),
             "initial_overlapping_pairs": int(h.overlaps[0]),
             "final_overlapping_pairs": int(h.overlaps[-1]),
@@ -298,14 +309,18 @@ def read_lens_json(path) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError(f"cannot read {path} ({exc.strerror}); give the lens.json of a lens folder") from exc
+        raise InputError(
+            f"cannot read {path} ({exc.strerror}); give the lens.json of a lens folder"
+        ) from exc
     try:
         d = json.loads(text)
     except ValueError as exc:
         raise InputError(f"{path} is not valid JSON ({exc}); design the lens again") from exc
     fmt = d.get("format", {}) if isinstance(d, dict) else {}
     if not isinstance(fmt, dict) or fmt.get("name") != FORMAT_NAME:
-        raise InputError(f"{path} is not an anaglyph-caustics lens.json; give the lens.json of a lens folder")
+        raise InputError(
+            f"{path} is not an anaglyph-caustics lens.json; give the lens.json of a lens folder"
+        )
     if int(fmt.get("version", 0)) > FORMAT_VERSION:
         raise InputError(
             f"{path} has lens.json format version {fmt.get('version')}, newer than this "
@@ -380,10 +395,17 @@ def write_history(design: LensDesign, path) -> Path:
     else:
         buf = io.StringIO()
         wr = csv.writer(buf, lineterminator="\n")
-        keys = ["iteration", "overlapping_pairs", "mean_abs_intensity_error", "mean_abs_disparity_error"]
+        keys = [
+            "iteration",
+            "overlapping_pairs",
+            "mean_abs_intensity_error",
+            "mean_abs_disparity_error",
+        ]
         wr.writerow(keys)
         for k in range(len(h["iteration"])):
-            wr.writerow([repr(h[key][k]) if isinstance(h[key][k], float) else h[key][k] for key in keys])
+            wr.writerow(
+                [repr(h[key][k]) if isinstance(h[key][k], float) else h[key][k] for key in keys]
+            )
         text = buf.getvalue()
     with atomic_file(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")

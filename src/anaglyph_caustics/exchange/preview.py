@@ -155,13 +155,16 @@ def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
     dmax = dmax if dmax > 0 else 1.0
     panels = [
         ("target intensity", im["target"], dict(cmap="gray", vmin=0, vmax=1)),
-        ("target disparity (mm)\nblue: in front, red: behind", disp,
-         dict(cmap="RdBu_r", vmin=-dmax, vmax=dmax)),
+        (
+            "target disparity (mm)\nblue: in front, red: behind",
+            disp,
+            dict(cmap="RdBu_r", vmin=-dmax, vmax=dmax),
+        ),
         ("red view (left eye)", im["red"], dict(cmap="gray", vmin=0, vmax=1)),
         ("cyan view (right eye)", im["cyan"], dict(cmap="gray", vmin=0, vmax=1)),
         ("anaglyph (ideal caustic)", im["anaglyph"], {}),
     ]
-    for ax, (title, img, kw) in zip(axes, panels):
+    for ax, (title, img, kw) in zip(axes, panels, strict=True):
         h = ax.imshow(img, extent=ext_mm, interpolation="nearest", origin="upper", **kw)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x on the screen (mm)", fontsize=8)
