@@ -43,7 +43,8 @@ def main():
     design = design_mod.design(inten, cue, params, cue_kind=info["cue_kind"])
     t_design = time.perf_counter() - t
     h, w = design.shape
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    cpu = platform.processor() or platform.machine()
+    print(f"machine: {cpu}, python {platform.python_version()}")
     print(f"motorcycle {w}x{h}, z_h={s['screen_distance_m']} m, p_s={s['pixel_size_m'] * 1e3} mm, "
           f"{int(design.active.sum())} prisms; design.design: {t_design:.3f} s")
     print()

@@ -310,7 +310,7 @@ def test_threshold_alignment_lies_between_common_height_and_thick():
     g_inf = build_geometry(design, GeometryParameters(profile="planar", alignment="threshold",
                                                       thickness_threshold=math.inf))
     g_thick = build_geometry(design, GeometryParameters(profile="planar", alignment="thick"))
-    for ra, rb in zip(g_inf.rows, g_thick.rows):
+    for ra, rb in zip(g_inf.rows, g_thick.rows, strict=True):
         np.testing.assert_array_equal(ra.vertices, rb.vertices)
 
 
@@ -427,7 +427,7 @@ def test_zigzag_teeth_fit_gaps_and_respect_min_feature():
         assert np.all(a[other, 1] == b[other, 1])
         # every stretch between two facets is either teeth fitted exactly into it or a flat
         fac = np.nonzero(k == SEG_FACET)[0]
-        for i0, i1 in zip(fac[:-1], fac[1:]):
+        for i0, i1 in zip(fac[:-1], fac[1:], strict=True):
             if i1 == i0 + 1:
                 continue
             mid = k[i0 + 1:i1]

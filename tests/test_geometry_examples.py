@@ -46,7 +46,7 @@ def test_example_outlines_are_valid_and_light_reaches_its_pixel(planes, alignmen
     check_outline(geo, sub, params)
     rows = set(range(0, planes.shape[0], 16))
     few = type(geo)(tuple(r for r in geo.rows if r.row in rows), geo.z_top)
-    for r, c, x_red, x_cyan, blocked in trace_facets(few, planes):
+    for _, c, x_red, x_cyan, blocked in trace_facets(few, planes):
         assert not blocked
         assert abs(0.5 * (x_red + x_cyan) - planes.pixel_x[c]) < LANDING_TOL
     assert np.isfinite(geo.reports["lens_thickness_m"])

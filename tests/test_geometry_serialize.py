@@ -43,7 +43,7 @@ def test_round_trip_through_json_is_exact(alignment):
     back = geometry_from_dict(json.loads(text))
     assert back.z_top == geo.z_top
     assert len(back.rows) == len(geo.rows)
-    for ra, rb in zip(geo.rows, back.rows):
+    for ra, rb in zip(geo.rows, back.rows, strict=True):
         assert ra.row == rb.row and ra.y_min == rb.y_min and ra.y_max == rb.y_max
         np.testing.assert_array_equal(ra.vertices, rb.vertices)
         assert rb.vertices.dtype == np.float64
@@ -68,7 +68,8 @@ def test_dict_has_what_lens_json_needs():
         assert key in d
     assert d["segment_kinds"]["1"] == "facet"
     row = d["rows"][0]
-    assert len(row["x_m"]) == len(row["z_m"]) == len(row["segment_kind"]) == len(row["segment_pixel"])
+    n = len(row["x_m"])
+    assert len(row["z_m"]) == len(row["segment_kind"]) == len(row["segment_pixel"]) == n
     np.testing.assert_array_equal(np.column_stack([row["x_m"], row["z_m"]]), geo.rows[0].vertices)
     fac = d["reports"]["facets"]
     n_fac = sum(np.count_nonzero(np.array(r["segment_kind"]) == 1) for r in d["rows"])

@@ -389,7 +389,7 @@ def emit_rows(row_start, bx, bz, b_start, n_pieces, column, x0, x1, z_empty, z_t
 @njit(cache=True)
 def _start_fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature,
                 k_vert, k_zig, k_other, k_side):
-    """The fill at the left end of a row: like :func:`_fill` but starting on its first valley."""
+    """Emit the fill at the left end of a row: :func:`_fill` starting on its first valley."""
     g = xb - xa
     n_teeth = int(math.ceil(g / tooth * (1.0 - 1e-12)))
     if n_teeth < 1:

@@ -1,8 +1,8 @@
 """Turn a designed lens into row outlines (paper §3 Figs. 5-6; §4, Algorithm A1 lines 11-13).
 
-:func:`build_geometry` takes the relaxed prisms of a :class:`~anaglyph_caustics.design_types.LensDesign`
-(facet x-interval, pixel served) and produces, for every image row, one simple
-counter-clockwise polygon in the x-z plane:
+:func:`build_geometry` takes the relaxed prisms of a
+:class:`~anaglyph_caustics.design_types.LensDesign` (facet x-interval, pixel served) and
+produces, for every image row, one simple counter-clockwise polygon in the x-z plane:
 
 * the bottom carries the prisms, each planar or subdivided into planar pieces
   (single-/double-curved, Fig. 5), whose angles are solved for their real heights so that
@@ -52,7 +52,8 @@ _MAX_ALIGNMENT_ITERATIONS = 60
 def _validate(design):
     if not isinstance(design, LensDesign):
         raise InputError(
-            f"build_geometry needs a LensDesign, got {type(design).__name__}; run design.design first"
+            f"build_geometry needs a LensDesign, got {type(design).__name__}; "
+            "run design.design first"
         )
     h, w = design.shape
     for name in ("alpha", "prism_x", "prism_width", "active", "designed_disparity"):
@@ -88,13 +89,16 @@ def _prisms(design):
     if np.any(bad):
         i = int(np.nonzero(bad)[0][0])
         raise InputError(
-            f"prisms of pixels ({rows[i]}, {cols[i]}) and ({rows[i + 1]}, {cols[i + 1]}) overlap by "
+            f"prisms of pixels ({rows[i]}, {cols[i]}) and ({rows[i + 1]}, {cols[i + 1]}) "
+            f"overlap by "
             f"{overlap[i] * 1e6:.3f} µm; relax the design until no prisms overlap"
         )
     touch = same & (overlap > -GAP_TOLERANCE)
     xl[1:][touch] = xr[:-1][touch]
     if np.any(xr <= xl):
-        raise InputError("a prism became narrower than 1 pm after removing overlaps; relax the design")
+        raise InputError(
+            "a prism became narrower than 1 pm after removing overlaps; relax the design"
+        )
     return rows, cols, xl, xr
 
 

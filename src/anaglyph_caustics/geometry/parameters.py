@@ -108,7 +108,7 @@ class GeometryParameters:
             )
 
     def replace(self, **changes) -> "GeometryParameters":
-        """A copy with some fields changed (validated again)."""
+        """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:

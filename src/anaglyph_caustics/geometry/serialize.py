@@ -109,7 +109,8 @@ def geometry_to_dict(geometry: LensGeometry) -> dict:
         ``parameters``, ``reports`` (arrays as flat lists, NaN as ``None``; per-pixel
         arrays as ``{"shape": [H, W], columns...}`` in row-major order, e.g.
         ``pixel_facet_x_range`` with ``x_min_m`` and ``x_max_m``; ``facets`` gives per
-        facet segment its row, segment index, pixel column, landing x, disparity) and ``rows``: per row ``row``, ``y_min_m``, ``y_max_m``, the
+        facet segment its row, segment index, pixel column, landing x, disparity) and
+        ``rows``: per row ``row``, ``y_min_m``, ``y_max_m``, the
         vertices as two flat columns ``x_m`` and ``z_m`` (N), ``segment_kind`` (N) and
         ``segment_pixel`` (N); segment ``i`` runs from vertex ``i`` to ``(i + 1) % N``.
     """
@@ -152,9 +153,14 @@ def geometry_from_dict(d: dict) -> LensGeometry:
         If ``d`` is not a geometry written by :func:`geometry_to_dict`.
     """
     if not isinstance(d, dict) or d.get("format") != FORMAT:
-        raise InputError("not a lens geometry dictionary (format field missing); pass geometry_to_dict's output")
+        raise InputError(
+            "not a lens geometry dictionary (format field missing); "
+            "pass geometry_to_dict's output"
+        )
     if d.get("version") != VERSION:
-        raise InputError(f"lens geometry version {d.get('version')!r} is not supported; expected {VERSION}")
+        raise InputError(
+            f"lens geometry version {d.get('version')!r} is not supported; expected {VERSION}"
+        )
     rows = []
     for r in d["rows"]:
         v = np.column_stack([np.array(r["x_m"], dtype=np.float64),
