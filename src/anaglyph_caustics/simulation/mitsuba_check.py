@@ -16,8 +16,8 @@ optics:
 3. A ray leaving downwards lands on the screen plane z = 0 at ``o + t d`` with
    ``t = −o_z/d_z`` (exact, the ray is straight in air). Rays leaving upwards are
    "returned"; rays still inside after ``max_bounces`` are "stray".
-4. A photon that was never reflected (refracted in at the top, out at the bottom) is
-   *direct*; it is labelled by the pixel of the facet it left through: the exit point's y
+4. A photon refracted exactly twice and never reflected (in at the top, out at the
+   bottom, no re-entry) is *direct*; it is labelled by the pixel of the facet it left through: the exit point's y
    picks the row, and the nearest segment of that row's outline in (x, z) picks the
    facet (:func:`label_exits`). Ghosts and non-facet exits get label −1.
 
@@ -222,7 +222,8 @@ class MitsubaPhotons:
     exit_point : ndarray of shape (N, 3)
         Where each of them left the solid, metres.
     direct : ndarray of shape (N,), bool
-        Never reflected on the way.
+        In through the top and straight out through one surface: exactly two refractions,
+        no reflection (the tracer's "direct"; light that re-enters the lens is a ghost).
     emitted, returned_up, stray : int
         Photons emitted, leaving upwards, still inside after the last bounce.
     ior : float
@@ -342,6 +343,7 @@ def trace_mitsuba(
     ray = mi.Ray3f(mi.Point3f(o[:, 0], o[:, 1], o[:, 2]), mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]))
     active = np.ones(n, dtype=bool)
     reflected = np.zeros(n, dtype=bool)
+    hits = np.zeros(n, dtype=np.int64)
     done_down = np.zeros(n, dtype=bool)
     last_p = o.copy()
     exit_p = np.zeros((n, 3))
@@ -360,6 +362,7 @@ def trace_mitsuba(
             done_down |= down
             returned += int(np.count_nonzero(leaving & ~(rd[:, 2] < 0)))
         active = hit
+        hits += active
         if not active.any():
             break
         act = mi.Bool(active)
@@ -382,7 +385,7 @@ def trace_mitsuba(
     return MitsubaPhotons(
         landing=land,
         exit_point=exit_p[done_down],
-        direct=~reflected[done_down],
+        direct=(~reflected & (hits == 2))[done_down],
         emitted=n,
         returned_up=returned,
         stray=stray,

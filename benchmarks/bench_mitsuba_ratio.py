@@ -1,0 +1,97 @@
+"""Photons per second: our tracer against Mitsuba 3 (llvm_ad_mono) on the same exported lens.
+
+Both trace the same number of photons of one wavelength (λ_red, Mitsuba needs one index
+per pass) from the same sun disc over the same top area, through the same lens: ours
+through the row outlines (side faces "glued", as the exported union solid), Mitsuba
+through the solid from ``exchange.mesh.lens_solid`` with ``scene.ray_intersect`` and the
+dielectric BSDF's sampling (see ``simulation/mitsuba_check.py``). Each renderer first
+runs a small warm-up pass (numba's cached kernels load, Mitsuba's LLVM kernels compile),
+then the timed pass. Mitsuba's time excludes loading the scene; ours includes binning
+onto the screen grid. Printed, never judged: the target is a ratio of at least 10.
+
+Usage::
+
+    python benchmarks/bench_mitsuba_ratio.py [--example circle] [--width 24]
+        [--photons 2000000] [--screen-distance 0.2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--example", default="circle")
+    ap.add_argument("--width", type=int, default=24)
+    ap.add_argument("--photons", type=int, default=2_000_000)
+    ap.add_argument("--screen-distance", type=float, default=0.2)
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args(argv)
+
+    from anaglyph_caustics import design as D
+    from anaglyph_caustics import examples
+    from anaglyph_caustics import geometry as G
+    from anaglyph_caustics.exchange.mesh import lens_solid
+    from anaglyph_caustics.materials import Glasses
+    from anaglyph_caustics.parameters import DesignParameters, Setup
+    from anaglyph_caustics.simulation import mitsuba_check as mc
+    from anaglyph_caustics.simulation.parameters import SUN_DIAMETER, SimulationParameters
+    from anaglyph_caustics.simulation.tracer import trace
+
+    inten, cue, _ = examples.load_example(a.example, width=a.width)
+    des = D.design(inten, cue, DesignParameters(setup=Setup(screen_distance=a.screen_distance)))
+    geo = G.build_geometry(des, G.GeometryParameters())
+    t0 = time.perf_counter()
+    solid = lens_solid(geo)
+    t_mesh = time.perf_counter() - t0
+    lam = Glasses().wavelength_red
+    mat = des.params.material
+    n = float(mat.refractive_index(lam))
+    sp = des.params.setup
+
+    def ours(photons):
+        p = SimulationParameters(photons=photons, seed=a.seed, sun_diameter=SUN_DIAMETER,
+                                 wavelengths=(lam,), side_faces="glued", supersample=1)
+        return trace(geo, p, material=mat, pixel_x=des.pixel_x, pixel_y=des.pixel_y,
+                     pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
+                     screen_distance=sp.screen_distance)
+
+    def mitsuba(photons):
+        return mc.trace_mitsuba(geo, n, photons=photons, seed=a.seed, sun_diameter=SUN_DIAMETER,
+                                mesh=solid)
+
+    ours(10_000)
+    mitsuba(10_000)
+    r_ours = ours(a.photons)
+    t0 = time.perf_counter()
+    r_mi = mitsuba(a.photons)
+    t_mi_total = time.perf_counter() - t0
+    pps_ours = r_ours.photons_per_second
+    pps_mi = r_mi.photons_per_second
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}")
+    print(f"lens: {a.example} {des.shape[1]}x{des.shape[0]} px, z_h = {a.screen_distance} m, "
+          f"{len(geo.rows)} rows, {len(solid.faces)} triangles (mesh built in {t_mesh:.2f} s)")
+    print(f"photons per run: {a.photons:,}, one wavelength {lam * 1e9:.1f} nm (n = {n:.5f}), "
+          f"sun disc {math.degrees(SUN_DIAMETER):.3f} deg")
+    print(f"our tracer:        {pps_ours / 1e6:8.3f} M photons/s  ({r_ours.elapsed_s:.2f} s; "
+          f"{r_ours.to_screen_direct:,} direct, {r_ours.to_screen_ghost:,} ghost)")
+    print(f"Mitsuba 3 llvm_ad_mono: {pps_mi / 1e6:8.3f} M photons/s  ({r_mi.elapsed_s:.2f} s tracing, "
+          f"{t_mi_total:.2f} s with scene loading; {len(r_mi.landing):,} to the screen)")
+    print(f"ratio (ours / Mitsuba): {pps_ours / pps_mi:.1f}x   (target >= 10x)")
+    to_o = r_ours.to_screen_direct + r_ours.to_screen_ghost
+    print(f"agreement: photons to the screen ours {to_o:,} vs Mitsuba {len(r_mi.landing):,} "
+          f"({(len(r_mi.landing) - to_o) / max(1, to_o) * 100:+.2f} %, "
+          f"±{100 / math.sqrt(max(1, to_o)):.2f} % photon noise)")
+    return 0
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    raise SystemExit(main())
