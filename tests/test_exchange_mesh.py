@@ -118,6 +118,22 @@ def test_rows_meeting_along_an_edge_only_are_refused():
     assert len(mesh.split(only_watertight=False)) == 1
 
 
+def test_corners_a_few_ulps_apart_are_welded():
+    # the same zigzag corner computed separately for two rows differs in the last bit
+    g = synthetic_geometry(2, 12, seed=5)
+    lo, hi = sorted(g.rows, key=lambda r: r.y_min)
+    v = lo.vertices.copy()
+    v[3:-3] = np.nextafter(v[3:-3], np.inf)
+    hi2 = RowProfile(row=hi.row, vertices=v, segment_kind=lo.segment_kind,
+                     segment_pixel=lo.segment_pixel, y_min=hi.y_min, y_max=hi.y_max)
+    g2 = LensGeometry(rows=(lo, hi2), z_top=g.z_top)
+    mesh = lens_solid(g2)
+    _assert_solid(mesh, g2)
+    # nothing but the two end caps: the outlines coincide
+    on_plane = np.all(np.abs(mesh.vertices[mesh.faces][:, :, 1] - lo.y_max) < 1e-12, axis=1)
+    assert not np.any(on_plane)
+
+
 def test_real_geometry_from_the_geometry_stage():
     from geometry_designs import make_design
 

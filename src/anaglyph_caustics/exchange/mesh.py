@@ -163,6 +163,29 @@ def _node_pair(a, b):
     )
 
 
+def _snap(b, a, row):
+    """Move vertices of ring ``b`` within ``_ON_SEGMENT_TOL`` of a vertex of ``a`` onto it.
+
+    Neighbouring outlines computed separately can hold the "same" corner a few ulps
+    apart; without this, the two corners would stay distinct and leave a gap in the
+    solid. The move is at most ``_ON_SEGMENT_TOL`` (1 pm).
+    """
+    from scipy.spatial import cKDTree
+
+    d, i = cKDTree(a).query(b, distance_upper_bound=_ON_SEGMENT_TOL)
+    hit = np.isfinite(d) & (d > 0)
+    if not np.any(hit):
+        return b
+    b = b.copy()
+    b[hit] = a[i[hit]]
+    if np.any(np.all(b == np.roll(b, -1, axis=0), axis=1)):
+        raise GeometryError(
+            f"row {row.row}: two corners closer than {_ON_SEGMENT_TOL:g} m to one corner of "
+            "the neighbouring row; the outline has a feature too small to fabricate"
+        )
+    return b
+
+
 def _insert(ring, edges, ts, pts):
     n = len(ring)
     if not edges or sum(len(e) for e in edges) == 0:
@@ -188,15 +211,38 @@ def _insert(ring, edges, ts, pts):
 
 
 # --------------------------------------------------------------------------- caps
-def _ring_area(ring):
-    """Signed shoelace area of a ring (N, 2), relative to its first vertex for accuracy."""
-    d = ring - ring[0]
-    x, z = d[:, 0], d[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(z, -1)) - np.dot(np.roll(x, -1), z))
-
-
 def _as_complex(pts):
     return pts[:, 0] + 1j * pts[:, 1]
+
+
+class _Faces:
+    """Polygons stored back to back: ``pts[start[k]:start[k] + length[k]]`` is face k."""
+
+    def __init__(self, pts, start, length, up):
+        self.pts, self.start, self.length, self.up = pts, start, length, up
+
+    @classmethod
+    def empty(cls):
+        z = np.zeros(0, dtype=np.int64)
+        return cls(np.zeros((0, 2)), z, z, np.zeros(0, dtype=bool))
+
+    @classmethod
+    def single(cls, ring, up):
+        return cls(ring, np.array([0]), np.array([len(ring)]), np.array([up]))
+
+    def oriented(self, area):
+        """Drop zero-area faces and reverse the clockwise ones (``area`` < 0)."""
+        keep = area != 0
+        face_of = np.repeat(np.arange(len(self.length)), self.length)
+        local = np.arange(len(face_of)) - self.start[face_of]
+        rev = area[face_of] < 0
+        src = np.where(rev, self.start[face_of] + self.length[face_of] - 1 - local,
+                       np.arange(len(face_of)))
+        sel = keep[face_of]
+        pts = self.pts[src][sel]
+        length = self.length[keep]
+        start = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64)
+        return _Faces(pts, start, length, self.up[keep])
 
 
 def _cap_faces(ra, rb):
@@ -204,9 +250,9 @@ def _cap_faces(ra, rb):
 
     Returns
     -------
-    list of (ndarray (k, 2), bool)
-        Each face as a counter-clockwise ring in (x, z) and whether it belongs to A \\ B
-        (True) or B \\ A (False). ``None`` if the shared points of the rings are not in the
+    _Faces or None
+        The faces as counter-clockwise rings in (x, z), each marked as part of A \\ B
+        (``up`` True: the exposed top of the lower row) or B \\ A (False). ``None`` if the shared points of the rings are not in the
         same cyclic order: then the two outlines touch along an edge where the union is
         not a manifold (material in diagonally opposite quadrants).
     """
@@ -230,7 +276,7 @@ def _cap_faces(ra, rb):
     keep = ~((da == 1) & (db == 1))  # a shared segment bounds no face
     pa0, pb0, da, db = pa_rot[keep], pb_rot[keep], da[keep], db[keep]
     if len(da) == 0:
-        return []
+        return _Faces.empty()
     # face k: A's arc pa0[k] .. pa0[k] + da[k], then B's arc back from pb0[k] + db[k] - 1
     # to pb0[k] + 1; da[k] + db[k] corners in all
     length = da + db
@@ -247,22 +293,24 @@ def _cap_faces(ra, rb):
     nxt[start + length - 1] = start
     cr = rel[:, 0] * rel[nxt, 1] - rel[nxt, 0] * rel[:, 1]
     area = 0.5 * np.add.reduceat(cr, start)
-    faces = []
-    for k in np.nonzero(area != 0)[0]:
-        face = pts[start[k] : start[k] + length[k]]
-        if area[k] > 0:
-            faces.append((face, True))
-        else:
-            faces.append((face[::-1], False))
-    return faces
+    return _Faces(pts, start, length, area > 0).oriented(area)
+
+
+def _turn(a, b, c):
+    """Twice the signed area of triangles (a, b, c), arrays (T, 2), relative to a."""
+    u, v = b - a, c - a
+    return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
 
 
 def _triangulate_faces(faces):
     """Triangulate counter-clockwise rings without Steiner points.
 
+    Triangles are kept, simple quads split along a valid diagonal, larger faces go to
+    GEOS's constrained Delaunay triangulation (which uses the polygon's corners only).
+
     Parameters
     ----------
-    faces : list of ndarray (k_i, 2)
+    faces : _Faces
 
     Returns
     -------
@@ -271,30 +319,39 @@ def _triangulate_faces(faces):
     ndarray of shape (T,), int
         Index of the face each triangle belongs to.
     """
-    if not faces:
+    pts, start, size = faces.pts, faces.start, faces.length
+    if len(size) == 0:
         return np.zeros((0, 3, 2)), np.zeros(0, dtype=np.int64)
     tri_out, owner = [], []
-    small = [i for i, f in enumerate(faces) if len(f) == 3]
-    if small:
-        tri_out.append(np.stack([faces[i] for i in small]))
-        owner.append(np.array(small, dtype=np.int64))
-    big = [i for i, f in enumerate(faces) if len(f) > 3]
-    if big:
-        coords = np.concatenate([np.concatenate([faces[i], faces[i][:1]]) for i in big])
-        idx = np.repeat(np.arange(len(big)), [len(faces[i]) + 1 for i in big])
+    small = np.nonzero(size == 3)[0]
+    if len(small):
+        tri_out.append(pts[start[small, None] + np.arange(3)])
+        owner.append(small)
+    quads = np.nonzero(size == 4)[0]
+    if len(quads):
+        # a simple quad splits along a diagonal whose two triangles both turn left
+        q = pts[start[quads, None] + np.arange(4)]
+        d0 = (_turn(q[:, 0], q[:, 1], q[:, 2]) > 0) & (_turn(q[:, 0], q[:, 2], q[:, 3]) > 0)
+        r = np.where(d0[:, None], np.arange(4)[None, :], (np.arange(4)[None, :] + 1) % 4)
+        q = np.take_along_axis(q, r[:, :, None], axis=1)
+        tri_out.append(np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]))
+        owner.append(np.concatenate([quads, quads]))
+    big = np.nonzero(size > 4)[0]
+    if len(big):
+        sel = np.repeat(big, size[big])
+        idx = np.repeat(np.arange(len(big)), size[big])
+        local = np.arange(len(sel)) - np.repeat(np.cumsum(size[big]) - size[big], size[big])
+        coords = pts[start[sel] + local]
         rings = shapely.linearrings(coords, indices=idx)
         polys = shapely.polygons(rings)
         tris = shapely.constrained_delaunay_triangles(polys)
         parts, pidx = shapely.get_parts(tris, return_index=True)
         c = shapely.get_coordinates(shapely.get_exterior_ring(parts)).reshape(-1, 4, 2)[:, :3]
         tri_out.append(c)
-        owner.append(np.asarray(big, dtype=np.int64)[pidx])
+        owner.append(big[pidx])
     tri = np.concatenate(tri_out)
     own = np.concatenate(owner)
-    e1 = tri[:, 1] - tri[:, 0]
-    e2 = tri[:, 2] - tri[:, 0]
-    cr = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    flip = cr < 0
+    flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
     tri[flip] = tri[flip][:, ::-1]
     return tri, own
 
@@ -352,12 +409,12 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
     for k in range(n):
         if k == 0 or not touching[k - 1]:
             ring_lo[k] = (verts[k], np.arange(len(verts[k])))
-            planes.append((rows[k].y_min, [(k, "lo")], [(verts[k], False)]))
+            planes.append((rows[k].y_min, [(k, "lo")], _Faces.single(verts[k], False)))
         if k == n - 1 or not touching[k]:
             ring_hi[k] = (verts[k], np.arange(len(verts[k])))
-            planes.append((rows[k].y_max, [(k, "hi")], [(verts[k], True)]))
+            planes.append((rows[k].y_max, [(k, "hi")], _Faces.single(verts[k], True)))
         else:
-            (ra, oa), (rb, ob) = _node_pair(verts[k], verts[k + 1])
+            (ra, oa), (rb, ob) = _node_pair(verts[k], _snap(verts[k + 1], verts[k], rows[k + 1]))
             ring_hi[k] = (ra, oa)
             ring_lo[k + 1] = (rb, ob)
             faces = _cap_faces(ra, rb)
@@ -384,9 +441,9 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
         offset += len(pool.xyz)
         # caps: faces[i] is CCW in (x, z); CCW means normal -y, so faces that look +y
         # (True: exposed top of the lower row) are reversed
-        tri, own = _triangulate_faces([f for f, _ in faces])
+        tri, own = _triangulate_faces(faces)
         if len(tri):
-            up = np.array([u for _, u in faces])[own]
+            up = faces.up[own]
             idx = pool.index(tri).reshape(-1, 3)
             idx[up] = idx[up][:, ::-1]
             tri_list.append(idx)
