@@ -57,15 +57,29 @@ def main(argv=None):
     sp = des.params.setup
 
     def ours(photons):
-        p = SimulationParameters(photons=photons, seed=a.seed, sun_diameter=SUN_DIAMETER,
-                                 wavelengths=(lam,), side_faces="glued", supersample=1)
-        return trace(geo, p, material=mat, pixel_x=des.pixel_x, pixel_y=des.pixel_y,
-                     pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
-                     screen_distance=sp.screen_distance)
+        p = SimulationParameters(
+            photons=photons,
+            seed=a.seed,
+            sun_diameter=SUN_DIAMETER,
+            wavelengths=(lam,),
+            side_faces="glued",
+            supersample=1,
+        )
+        return trace(
+            geo,
+            p,
+            material=mat,
+            pixel_x=des.pixel_x,
+            pixel_y=des.pixel_y,
+            pixel_size=sp.pixel_size,
+            pixel_height=sp.pixel_height,
+            screen_distance=sp.screen_distance,
+        )
 
     def mitsuba(photons):
-        return mc.trace_mitsuba(geo, n, photons=photons, seed=a.seed, sun_diameter=SUN_DIAMETER,
-                                mesh=solid)
+        return mc.trace_mitsuba(
+            geo, n, photons=photons, seed=a.seed, sun_diameter=SUN_DIAMETER, mesh=solid
+        )
 
     ours(10_000)
     mitsuba(10_000)
@@ -76,19 +90,30 @@ def main(argv=None):
     pps_ours = r_ours.photons_per_second
     pps_mi = r_mi.photons_per_second
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}")
-    print(f"lens: {a.example} {des.shape[1]}x{des.shape[0]} px, z_h = {a.screen_distance} m, "
-          f"{len(geo.rows)} rows, {len(solid.faces)} triangles (mesh built in {t_mesh:.2f} s)")
-    print(f"photons per run: {a.photons:,}, one wavelength {lam * 1e9:.1f} nm (n = {n:.5f}), "
-          f"sun disc {math.degrees(SUN_DIAMETER):.3f} deg")
-    print(f"our tracer:        {pps_ours / 1e6:8.3f} M photons/s  ({r_ours.elapsed_s:.2f} s; "
-          f"{r_ours.to_screen_direct:,} direct, {r_ours.to_screen_ghost:,} ghost)")
-    print(f"Mitsuba 3 llvm_ad_mono: {pps_mi / 1e6:8.3f} M photons/s  ({r_mi.elapsed_s:.2f} s tracing, "
-          f"{t_mi_total:.2f} s with scene loading; {len(r_mi.landing):,} to the screen)")
+    print(
+        f"lens: {a.example} {des.shape[1]}x{des.shape[0]} px, z_h = {a.screen_distance} m, "
+        f"{len(geo.rows)} rows, {len(solid.faces)} triangles (mesh built in {t_mesh:.2f} s)"
+    )
+    print(
+        f"photons per run: {a.photons:,}, one wavelength {lam * 1e9:.1f} nm (n = {n:.5f}), "
+        f"sun disc {math.degrees(SUN_DIAMETER):.3f} deg"
+    )
+    print(
+        f"our tracer:        {pps_ours / 1e6:8.3f} M photons/s  ({r_ours.elapsed_s:.2f} s; "
+        f"{r_ours.to_screen_direct:,} direct, {r_ours.to_screen_ghost:,} ghost)"
+    )
+    print(
+        f"Mitsuba 3 llvm_ad_mono: {pps_mi / 1e6:8.3f} M photons/s  "
+        f"({r_mi.elapsed_s:.2f} s tracing, "
+        f"{t_mi_total:.2f} s with scene loading; {len(r_mi.landing):,} to the screen)"
+    )
     print(f"ratio (ours / Mitsuba): {pps_ours / pps_mi:.1f}x   (target >= 10x)")
     to_o = r_ours.to_screen_direct + r_ours.to_screen_ghost
-    print(f"agreement: photons to the screen ours {to_o:,} vs Mitsuba {len(r_mi.landing):,} "
-          f"({(len(r_mi.landing) - to_o) / max(1, to_o) * 100:+.2f} %, "
-          f"±{100 / math.sqrt(max(1, to_o)):.2f} % photon noise)")
+    print(
+        f"agreement: photons to the screen ours {to_o:,} vs Mitsuba {len(r_mi.landing):,} "
+        f"({(len(r_mi.landing) - to_o) / max(1, to_o) * 100:+.2f} %, "
+        f"±{100 / math.sqrt(max(1, to_o)):.2f} % photon noise)"
+    )
     return 0
 
 

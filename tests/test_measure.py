@@ -62,8 +62,14 @@ def setup():
 
 def test_centroids_and_disparity_match_sample_means(setup):
     patch = 1.7e-3
-    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
-                     patch_energy=patch, energy_per_photon=setup.energy.max() / 800, overall_intensity=2.0)
+    meas = M.measure(
+        setup.m,
+        screen_distances=setup.screens,
+        design_distance=0.2,
+        patch_energy=patch,
+        energy_per_photon=setup.energy.max() / 800,
+        overall_intensity=2.0,
+    )
     assert meas.design_screen == 1
     H, W = setup.xr.shape
     for r in range(H):
@@ -72,7 +78,9 @@ def test_centroids_and_disparity_match_sample_means(setup):
                 assert not meas.valid[r, c] and np.isnan(meas.disparity[r, c])
                 continue
             x_red, x_cyan = setup.pts[(1, r, c)]
-            np.testing.assert_allclose(meas.disparity[r, c], x_cyan.mean() - x_red.mean(), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                meas.disparity[r, c], x_cyan.mean() - x_red.mean(), rtol=0, atol=1e-12
+            )
             se = np.sqrt(x_cyan.var() / 400 + x_red.var() / 400)
             # energy per photon is the brightest pixel's, so n is underestimated elsewhere
             assert meas.disparity_stderr[r, c] >= se * (1 - 1e-9)
@@ -93,16 +101,27 @@ def test_parallax_slope_is_exact_for_linear_motion():
 
 
 def test_measured_parallax_from_moments(setup):
-    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
-                     patch_energy=1.0, energy_per_photon=E_PHOTON)
+    meas = M.measure(
+        setup.m,
+        screen_distances=setup.screens,
+        design_distance=0.2,
+        patch_energy=1.0,
+        energy_per_photon=E_PHOTON,
+    )
     act = setup.energy > 0
     # the same photons land on every screen, so the slope is exact
     np.testing.assert_allclose(meas.parallax[act], setup.par[act], atol=1e-9)
 
 
 def test_too_few_photons_is_invalid(setup):
-    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
-                     patch_energy=1.0, energy_per_photon=setup.energy.max() / 800, min_photons=10_000)
+    meas = M.measure(
+        setup.m,
+        screen_distances=setup.screens,
+        design_distance=0.2,
+        patch_energy=1.0,
+        energy_per_photon=setup.energy.max() / 800,
+        min_photons=10_000,
+    )
     assert not meas.valid.any() and np.all(np.isnan(meas.disparity))
 
 
@@ -114,21 +133,33 @@ def test_error_stats_and_pearson_against_numpy():
     st = M.error_stats(e, mask)
     v = np.abs(e[mask & np.isfinite(e)])
     assert st["count"] == v.size
-    np.testing.assert_allclose([st["mean"], st["p95"], st["max"]], [v.mean(), np.percentile(v, 95), v.max()])
+    np.testing.assert_allclose(
+        [st["mean"], st["p95"], st["max"]], [v.mean(), np.percentile(v, 95), v.max()]
+    )
     a, b = rng.normal(size=100), rng.normal(size=100)
     np.testing.assert_allclose(M.pearson(a, b), np.corrcoef(a, b)[0, 1], rtol=1e-12)
     assert np.isnan(M.pearson(np.ones(5), b[:5]))
 
 
 def fake_design(meas_like, d_target, d_design, i_target, i_design, p_design, active):
-    return SimpleNamespace(target_intensity=i_target, designed_intensity=i_design,
-                           target_disparity=d_target, designed_disparity=d_design,
-                           designed_parallax=p_design, active=active)
+    return SimpleNamespace(
+        target_intensity=i_target,
+        designed_intensity=i_design,
+        target_disparity=d_target,
+        designed_disparity=d_design,
+        designed_parallax=p_design,
+        active=active,
+    )
 
 
 def test_compare_with_design_maps_and_stats(setup):
-    meas = M.measure(setup.m, screen_distances=setup.screens, design_distance=0.2,
-                     patch_energy=setup.energy.max(), energy_per_photon=E_PHOTON)
+    meas = M.measure(
+        setup.m,
+        screen_distances=setup.screens,
+        design_distance=0.2,
+        patch_energy=setup.energy.max(),
+        energy_per_photon=E_PHOTON,
+    )
     active = setup.energy > 0
     d_t = np.where(active, setup.d, 0.0)
     d_o = d_t + 1e-4
@@ -138,8 +169,9 @@ def test_compare_with_design_maps_and_stats(setup):
     maps, stats = M.compare_with_design(meas, des)
     rng_ = np.abs(d_t[active]).max()
     assert stats["disparity_range_m"] == pytest.approx(rng_)
-    np.testing.assert_allclose(maps["disparity_error_design"][active],
-                               (meas.disparity[active] - d_o[active]) / rng_)
+    np.testing.assert_allclose(
+        maps["disparity_error_design"][active], (meas.disparity[active] - d_o[active]) / rng_
+    )
     np.testing.assert_allclose(maps["intensity_error_target"], meas.intensity - i_t)
     # measured intensity equals the designed one here: correlation 1, error 0
     assert stats["intensity_correlation"] == pytest.approx(1.0, abs=1e-12)
@@ -152,11 +184,26 @@ def test_compare_with_design_maps_and_stats(setup):
 
 def test_bad_moments_raise_input_error():
     with pytest.raises(InputError, match="shape"):
-        M.measure(np.zeros((2, 3, 4)), screen_distances=[0.2], design_distance=0.2,
-                  patch_energy=1.0, energy_per_photon=1.0)
+        M.measure(
+            np.zeros((2, 3, 4)),
+            screen_distances=[0.2],
+            design_distance=0.2,
+            patch_energy=1.0,
+            energy_per_photon=1.0,
+        )
     with pytest.raises(InputError, match="screen distances"):
-        M.measure(np.zeros((2, 3, 4, 3, 4)), screen_distances=[0.2], design_distance=0.2,
-                  patch_energy=1.0, energy_per_photon=1.0)
+        M.measure(
+            np.zeros((2, 3, 4, 3, 4)),
+            screen_distances=[0.2],
+            design_distance=0.2,
+            patch_energy=1.0,
+            energy_per_photon=1.0,
+        )
     with pytest.raises(InputError, match="patch energy"):
-        M.measure(np.zeros((1, 3, 4, 3, 4)), screen_distances=[0.2], design_distance=0.2,
-                  patch_energy=0.0, energy_per_photon=1.0)
+        M.measure(
+            np.zeros((1, 3, 4, 3, 4)),
+            screen_distances=[0.2],
+            design_distance=0.2,
+            patch_energy=0.0,
+            energy_per_photon=1.0,
+        )

@@ -21,12 +21,21 @@ PMMA = MATERIALS["pmma"]
 GLASSES = Glasses()
 
 
-def single_prism(alpha=math.radians(30), w=2e-3, z_h=0.2, h=1e-3):
+ALPHA_30 = math.radians(30)
+
+
+def single_prism(alpha=ALPHA_30, w=2e-3, z_h=0.2, h=1e-3):
     """One planar prism (Fig. 3): facet from (-w/2, z_h + w tan α) down to (w/2, z_h)."""
     top = z_h + w * math.tan(alpha) + 2e-3
     v = np.array([[-w / 2, z_h + w * math.tan(alpha)], [w / 2, z_h], [w / 2, top], [-w / 2, top]])
-    row = RowProfile(0, v, np.array([SEG_FACET, SEG_SIDE, SEG_TOP, SEG_SIDE], np.int8),
-                     np.array([0, -1, -1, -1], np.int32), -h / 2, h / 2)
+    row = RowProfile(
+        0,
+        v,
+        np.array([SEG_FACET, SEG_SIDE, SEG_TOP, SEG_SIDE], np.int8),
+        np.array([0, -1, -1, -1], np.int32),
+        -h / 2,
+        h / 2,
+    )
     return LensGeometry((row,), top)
 
 
@@ -68,7 +77,9 @@ def test_mitsuba_single_prism_lands_where_eqs_1_to_5_say():
         assert abs(ph.landing[ok, 0].mean() - x_closed) < 5 * w / math.sqrt(12 * ok.sum())
         cent[lam] = ph.landing[ok, 0].mean()
         # Fresnel: in at the top (normal incidence), out through the facet at incidence α
-        t = (1 - fresnel_unpolarised(1.0, 1.0, idx)) * (1 - fresnel_unpolarised(math.cos(alpha), idx, 1.0))
+        t = (1 - fresnel_unpolarised(1.0, 1.0, idx)) * (
+            1 - fresnel_unpolarised(math.cos(alpha), idx, 1.0)
+        )
         assert abs(ok.sum() / n - t) < 5 * math.sqrt(t * (1 - t) / n)
     n_c, n_r, _ = GLASSES.indices(PMMA)
     d_eq = optics.disparity(alpha, n_c, n_r, z_h, w)  # Eqs. 1-4 at the facet centre's height
@@ -80,11 +91,13 @@ def test_label_exits_picks_the_facet_under_the_point():
     g = single_prism()
     r = g.rows[0]
     a, b = r.vertices[0], r.vertices[1]
-    pts = np.array([
-        [*(0.3 * a + 0.7 * b)[:1], 0.0, (0.3 * a + 0.7 * b)[1]],  # on the facet
-        [a[0] + 1e-4, 0.0, g.z_top],  # on the top
-        [0.0, 5e-3, 0.2],  # outside the row in y
-    ])
+    pts = np.array(
+        [
+            [*(0.3 * a + 0.7 * b)[:1], 0.0, (0.3 * a + 0.7 * b)[1]],  # on the facet
+            [a[0] + 1e-4, 0.0, g.z_top],  # on the top
+            [0.0, 5e-3, 0.2],  # outside the row in y
+        ]
+    )
     rows, cols = mc.label_exits(g, pts)
     assert rows.tolist() == [0, -1, -1] and cols.tolist() == [0, -1, -1]
 
@@ -107,9 +120,17 @@ def test_tracer_agrees_with_mitsuba_on_the_circle_lens(circle_lens):
     des, geo = circle_lens
     sp = des.params.setup
     r = mc.crosscheck(
-        geo, des.params.material, pixel_x=des.pixel_x, pixel_y=des.pixel_y,
-        pixel_size=sp.pixel_size, pixel_height=sp.pixel_height, screen_distance=sp.screen_distance,
-        photons=1_000_000, seed=7, sun_diameter=0.0, side_faces="glued",
+        geo,
+        des.params.material,
+        pixel_x=des.pixel_x,
+        pixel_y=des.pixel_y,
+        pixel_size=sp.pixel_size,
+        pixel_height=sp.pixel_height,
+        screen_distance=sp.screen_distance,
+        photons=1_000_000,
+        seed=7,
+        sun_diameter=0.0,
+        side_faces="glued",
     )
     assert r["mesh_source"] == "exchange.mesh.lens_solid"  # the exported solid
     assert min(r["intensity_correlation"]) >= 0.99
@@ -117,5 +138,6 @@ def test_tracer_agrees_with_mitsuba_on_the_circle_lens(circle_lens):
     assert r["disparity_difference_max"] <= 0.02
     # both see the same disparity field: it is not trivially zero
     assert r["disparity_range_m"] > 1e-4
-    np.testing.assert_allclose(r["disparity_mitsuba"], r["disparity_ours"],
-                               atol=0.02 * r["disparity_range_m"])
+    np.testing.assert_allclose(
+        r["disparity_mitsuba"], r["disparity_ours"], atol=0.02 * r["disparity_range_m"]
+    )

@@ -36,7 +36,9 @@ def test_cmfs_are_the_cie_table():
 
 def test_d65_spectrum_renders_white_and_sunlight_renders_white_when_adapted():
     wl = np.arange(380, 781, 1.0) * 1e-9
-    d65 = np.interp(wl * 1e9, colour.SDS_ILLUMINANTS["D65"].wavelengths, colour.SDS_ILLUMINANTS["D65"].values)
+    d65 = np.interp(
+        wl * 1e9, colour.SDS_ILLUMINANTS["D65"].wavelengths, colour.SDS_ILLUMINANTS["D65"].values
+    )
     xyz = col.spectrum_to_xyz(wl, d65)
     rgb = col.xyz_to_srgb(xyz[None, None], xyz, adapt=False)[0, 0]
     np.testing.assert_allclose(rgb, 1.0, atol=0.01)
@@ -54,7 +56,9 @@ def test_d65_spectrum_renders_white_and_sunlight_renders_white_when_adapted():
 
 def test_grey_transfer_is_srgb_and_anaglyph_layout():
     v = np.linspace(0, 1, 11)
-    np.testing.assert_allclose(col.grey_to_srgb(v), colour.cctf_encoding(v, function="sRGB"), atol=1e-9)
+    np.testing.assert_allclose(
+        col.grey_to_srgb(v), colour.cctf_encoding(v, function="sRGB"), atol=1e-9
+    )
     r = np.array([[0.2, 1.0]])
     c = np.array([[0.0, 0.5]])
     a = col.anaglyph(r, c)
@@ -82,8 +86,9 @@ def test_gif_is_deterministic_and_png_round_trips(tmp_path):
 # ---------------------------------------------------------------- a fake traced lens
 
 
-def one_row_geometry(w=2e-3, alpha=math.radians(30), z_h=0.2):
+def one_row_geometry(w=2e-3, alpha=None, z_h=0.2):
     """Three prisms in one row (pixel columns 0, 1, 2)."""
+    alpha = math.radians(30) if alpha is None else alpha
     top = z_h + w * math.tan(alpha) + 1e-3
     xs = np.array([-1.5, -0.5, 0.5, 1.5]) * w
     v = [(xs[0], z_h + w * math.tan(alpha))]
@@ -99,18 +104,25 @@ def one_row_geometry(w=2e-3, alpha=math.radians(30), z_h=0.2):
     v += [(xs[-1], top), (xs[0], top)]
     kind += [SEG_SIDE, SEG_TOP, SEG_SIDE]
     pix += [-1, -1, -1]
-    row = RowProfile(0, np.array(v), np.array(kind, np.int8), np.array(pix, np.int32), -0.5e-3, 0.5e-3)
+    row = RowProfile(
+        0, np.array(v), np.array(kind, np.int8), np.array(pix, np.int32), -0.5e-3, 0.5e-3
+    )
     return LensGeometry((row,), top)
 
 
 def fake_design(H=1, W=3, z_h=0.2):
     active = np.ones((H, W), bool)
     return SimpleNamespace(
-        params=SimpleNamespace(overall_intensity=1.0, setup=SimpleNamespace(pixel_size=1e-3, pixel_height=1e-3)),
+        params=SimpleNamespace(
+            overall_intensity=1.0, setup=SimpleNamespace(pixel_size=1e-3, pixel_height=1e-3)
+        ),
         screen_distance=z_h,
-        target_intensity=np.full((H, W), 1.0), designed_intensity=np.full((H, W), 0.9),
-        target_disparity=np.array([[1e-3, 2e-3, -1e-3]]), designed_disparity=np.array([[1e-3, 2e-3, -1e-3]]),
-        designed_parallax=np.array([[0.1, 0.2, -0.1]]), active=active,
+        target_intensity=np.full((H, W), 1.0),
+        designed_intensity=np.full((H, W), 0.9),
+        target_disparity=np.array([[1e-3, 2e-3, -1e-3]]),
+        designed_disparity=np.array([[1e-3, 2e-3, -1e-3]]),
+        designed_parallax=np.array([[0.1, 0.2, -0.1]]),
+        active=active,
     )
 
 
@@ -128,7 +140,9 @@ def fake_result(params, sun_lit=True):
     cm = CMFS[[int(round(v * 1e9)) for v in wl]]
     mean = np.array([1.0, *cm.mean(axis=0), T_red.mean(), T_cyan.mean()])
     sun_bin = emitted * e / area * 1e-6 * mean
-    images = np.broadcast_to(sun_bin, (S, hs, ws, 6)).copy() if sun_lit else np.zeros((S, hs, ws, 6))
+    images = (
+        np.broadcast_to(sun_bin, (S, hs, ws, 6)).copy() if sun_lit else np.zeros((S, hs, ws, 6))
+    )
     # labelled moments: every pixel gets 1/3 of the energy; red at x, cyan at x + d
     H, W = 1, 3
     lm = np.zeros((S, H, W, 3, 4))
@@ -146,18 +160,34 @@ def fake_result(params, sun_lit=True):
             lm[s, 0, c, 1] = red
             lm[s, 0, c, 2] = cyan
     return SimpleNamespace(
-        params=params, screen_distances=np.array(params.screen_distances), extent=extent,
-        grid_shape=(hs, ws), images=images, channel_names=("energy", "X", "Y", "Z", "red", "cyan"),
-        label_moments=lm, emitted=emitted, to_screen_direct=900_000, to_screen_ghost=30_000,
-        returned_up=50_000, lost_side=15_000, stray_max_bounces=5_000, energy_per_photon=e,
-        top_area=area, wavelength_grid=wl, elapsed_s=0.5, photons_per_second=2e6,
+        params=params,
+        screen_distances=np.array(params.screen_distances),
+        extent=extent,
+        grid_shape=(hs, ws),
+        images=images,
+        channel_names=("energy", "X", "Y", "Z", "red", "cyan"),
+        label_moments=lm,
+        emitted=emitted,
+        to_screen_direct=900_000,
+        to_screen_ghost=30_000,
+        returned_up=50_000,
+        lost_side=15_000,
+        stray_max_bounces=5_000,
+        energy_per_photon=e,
+        top_area=area,
+        wavelength_grid=wl,
+        elapsed_s=0.5,
+        photons_per_second=2e6,
     )
 
 
 @pytest.fixture()
 def traced():
-    params = SimulationParameters(photons=1_000_000, wavelengths=(500e-9, 650e-9),
-                                  screen_distances=run.default_screen_distances(0.2))
+    params = SimulationParameters(
+        photons=1_000_000,
+        wavelengths=(500e-9, 650e-9),
+        screen_distances=run.default_screen_distances(0.2),
+    )
     return params, fake_result(params), fake_design(), one_row_geometry()
 
 
@@ -208,11 +238,23 @@ def test_simulation_folder_written_and_replaced_atomically(traced, tmp_path, mon
     params, result, design, geometry = traced
     result.images *= np.linspace(0.2, 0.6, 9)[:, None, None, None]  # frames differ
     images, arrays, metrics = run.analyse(result, design, geometry)
-    out = run.write_simulation_folder(tmp_path, images, arrays, metrics, screen_image=result.images[4])
+    out = run.write_simulation_folder(
+        tmp_path, images, arrays, metrics, screen_image=result.images[4]
+    )
     sim = tmp_path / "simulation"
-    expected = {"caustic.png", "view_red.png", "view_cyan.png", "anaglyph.png", "parallax.gif",
-                "error_maps.png", "metrics.json", "measured_intensity.npy", "measured_disparity.npy",
-                "measured_parallax.npy", "screen_image.npy"}
+    expected = {
+        "caustic.png",
+        "view_red.png",
+        "view_cyan.png",
+        "anaglyph.png",
+        "parallax.gif",
+        "error_maps.png",
+        "metrics.json",
+        "measured_intensity.npy",
+        "measured_disparity.npy",
+        "measured_parallax.npy",
+        "screen_image.npy",
+    }
     assert expected <= {p.name for p in sim.iterdir()}
     assert set(out["files"]) == {p.name for p in sim.iterdir()}
     assert json.loads((sim / "metrics.json").read_text())["photons"]["emitted"] == 1_000_000
@@ -267,11 +309,15 @@ def test_simulate_a_designed_lens_folder(tmp_path):
     sim = tmp_path / "simulation"
     saved = json.loads((sim / "metrics.json").read_text())
     assert saved["photons"] == m["photons"]
-    assert saved["parameters"]["screen_distances_m"] == pytest.approx(run.default_screen_distances(0.05))
+    assert saved["parameters"]["screen_distances_m"] == pytest.approx(
+        run.default_screen_distances(0.05)
+    )
     assert saved["screens"]["distances_m"][saved["screens"]["design_index"]] == pytest.approx(0.05)
     c = saved["photons"]
     assert sum(v for k, v in c.items() if k != "emitted") == c["emitted"]
-    assert saved["light_throughput"] == pytest.approx((c["to_screen_direct"] + c["to_screen_ghost"]) / c["emitted"])
+    assert saved["light_throughput"] == pytest.approx(
+        (c["to_screen_direct"] + c["to_screen_ghost"]) / c["emitted"]
+    )
     # physics: the traced lens does what it was designed to do
     assert saved["intensity_correlation"] > 0.9
     assert saved["parallax"]["measured_vs_designed_slope"] == pytest.approx(1.0, abs=0.05)

@@ -96,9 +96,13 @@ def spectrum_to_xyz(wavelengths, power) -> np.ndarray:
     wl = np.asarray(wavelengths, dtype=float)
     s = np.asarray(power, dtype=float)
     if wl.ndim != 1 or wl.size < 2 or np.any(np.diff(wl) <= 0):
-        raise InputError("spectrum wavelengths must be an increasing 1-D array of at least 2 values")
+        raise InputError(
+            "spectrum wavelengths must be an increasing 1-D array of at least 2 values"
+        )
     if s.shape[-1] != wl.size:
-        raise InputError(f"spectrum has {s.shape[-1]} values for {wl.size} wavelengths; give one per wavelength")
+        raise InputError(
+            f"spectrum has {s.shape[-1]} values for {wl.size} wavelengths; give one per wavelength"
+        )
     dw = np.empty_like(wl)
     dw[1:-1] = 0.5 * (wl[2:] - wl[:-2])
     dw[0] = 0.5 * (wl[1] - wl[0])
@@ -134,10 +138,14 @@ def xyz_to_srgb(xyz, white_xyz, *, adapt: bool = True) -> np.ndarray:
 
     white = np.asarray(white_xyz, dtype=float)
     if white.shape != (3,) or not np.all(np.isfinite(white)) or white[1] <= 0:
-        raise InputError("white point XYZ must be 3 finite values with Y > 0 (the direct sun's XYZ)")
+        raise InputError(
+            "white point XYZ must be 3 finite values with Y > 0 (the direct sun's XYZ)"
+        )
     xyz = np.asarray(xyz, dtype=float) / white[1]
     if adapt:
-        rgb = colour.XYZ_to_sRGB(xyz, illuminant=xyz_to_xy(white), chromatic_adaptation_transform="CAT02")
+        rgb = colour.XYZ_to_sRGB(
+            xyz, illuminant=xyz_to_xy(white), chromatic_adaptation_transform="CAT02"
+        )
     else:
         rgb = colour.XYZ_to_sRGB(xyz, chromatic_adaptation_transform=None)
     return np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0)
@@ -167,7 +175,9 @@ def anaglyph(view_red, view_cyan) -> np.ndarray:
     r = grey_to_srgb(view_red)
     c = grey_to_srgb(view_cyan)
     if r.shape != c.shape:
-        raise InputError(f"red view {r.shape} and cyan view {c.shape} differ in shape; trace both on one grid")
+        raise InputError(
+            f"red view {r.shape} and cyan view {c.shape} differ in shape; trace both on one grid"
+        )
     return np.stack([r, c, c], axis=-1)
 
 

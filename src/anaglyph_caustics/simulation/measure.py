@@ -162,12 +162,20 @@ def measure(
     """
     m = np.asarray(label_moments, dtype=float)
     if m.ndim != 5 or m.shape[-2:] != (3, 4):
-        raise InputError(f"label moments must have shape (S, H, W, 3, 4), got {m.shape}; pass TraceResult.label_moments")
+        raise InputError(
+            f"label moments must have shape (S, H, W, 3, 4), got {m.shape}; "
+            "pass TraceResult.label_moments"
+        )
     z = np.asarray(screen_distances, dtype=float).ravel()
     if z.size != m.shape[0]:
-        raise InputError(f"{z.size} screen distances for {m.shape[0]} screens of moments; give one per screen")
-    for name, v in (("patch energy", patch_energy), ("energy per photon", energy_per_photon),
-                    ("overall intensity", overall_intensity)):
+        raise InputError(
+            f"{z.size} screen distances for {m.shape[0]} screens of moments; give one per screen"
+        )
+    for name, v in (
+        ("patch energy", patch_energy),
+        ("energy per photon", energy_per_photon),
+        ("overall intensity", overall_intensity),
+    ):
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"{name} must be a positive number, got {v!r}")
     s = int(np.argmin(np.abs(z - design_distance)))
@@ -220,8 +228,12 @@ def error_stats(error, mask=None) -> dict:
     v = e[sel]
     if v.size == 0:
         return {"mean": float("nan"), "p95": float("nan"), "max": float("nan"), "count": 0}
-    return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max()),
-            "count": int(v.size)}
+    return {
+        "mean": float(v.mean()),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(v.max()),
+        "count": int(v.size),
+    }
 
 
 def pearson(a, b, mask=None) -> float:
@@ -293,7 +305,9 @@ def compare_with_design(measurement: Measurement, design) -> tuple[dict, dict]:
     stats["intensity_correlation_target"] = pearson(meas.intensity, i_t)
     stats["disparity_range_m"] = rng
     stats["disparity_error_mean_percent_of_range"] = 100.0 * stats["disparity_error_design"]["mean"]
-    stats["disparity_error_mean_percent_of_range_target"] = 100.0 * stats["disparity_error_target"]["mean"]
+    stats["disparity_error_mean_percent_of_range_target"] = (
+        100.0 * stats["disparity_error_target"]["mean"]
+    )
     stats["valid_fraction"] = float(ok.sum() / active.sum()) if active.any() else float("nan")
     p_o = np.asarray(design.designed_parallax, float)
     sel = active & np.isfinite(meas.parallax) & np.isfinite(p_o)

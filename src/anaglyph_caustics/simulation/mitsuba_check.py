@@ -17,7 +17,8 @@ optics:
    ``t = −o_z/d_z`` (exact, the ray is straight in air). Rays leaving upwards are
    "returned"; rays still inside after ``max_bounces`` are "stray".
 4. A photon refracted exactly twice and never reflected (in at the top, out at the
-   bottom, no re-entry) is *direct*; it is labelled by the pixel of the facet it left through: the exit point's y
+   bottom, no re-entry) is *direct*; it is labelled by the pixel of the facet it left
+   through: the exit point's y
    picks the row, and the nearest segment of that row's outline in (x, z) picks the
    facet (:func:`label_exits`). Ghosts and non-facet exits get label −1.
 
@@ -96,7 +97,7 @@ def load_mitsuba(variant: str = "llvm_ad_mono"):
 
 
 def extrude_rows(geometry):
-    """A closed triangle mesh of the lens: every row outline extruded over its y range.
+    """Build a closed triangle mesh of the lens: every row outline extruded over its y range.
 
     An independent stand-in for the fabrication exporter (``exchange.mesh.lens_solid``):
     rows are separate closed shells (the separate-sheets model), outward normals.
@@ -122,7 +123,9 @@ def extrude_rows(geometry):
         if n < 3:
             raise InputError(f"row {row.row} has an outline of {n} vertices; rebuild the geometry")
         if row.area <= 0:
-            raise InputError(f"row {row.row} outline is not counter-clockwise; rebuild the geometry")
+            raise InputError(
+                f"row {row.row} outline is not counter-clockwise; rebuild the geometry"
+            )
         tri = np.asarray(manifold3d.triangulate([p]), dtype=np.int64)
         v0 = np.column_stack([p[:, 0], np.full(n, row.y_min), p[:, 1]])
         v1 = np.column_stack([p[:, 0], np.full(n, row.y_max), p[:, 1]])
@@ -252,9 +255,10 @@ _SPAWN_OFFSET = 1e-6
 
 
 def _np3(v):
-    """A Mitsuba 3-vector array as an (N, 3) float64 numpy array."""
-    return np.column_stack([np.asarray(v.x, dtype=float), np.asarray(v.y, dtype=float),
-                            np.asarray(v.z, dtype=float)])
+    """Convert a Mitsuba 3-vector array to an (N, 3) float64 numpy array."""
+    return np.column_stack(
+        [np.asarray(v.x, dtype=float), np.asarray(v.y, dtype=float), np.asarray(v.z, dtype=float)]
+    )
 
 
 def _emit(geometry, photons, seed, sun_diameter):
@@ -325,15 +329,17 @@ def trace_mitsuba(
     with tempfile.TemporaryDirectory() as tmp:
         ply = Path(tmp) / "lens.ply"
         _write_ply(ply, v, f)
-        scene = mi.load_dict({
-            "type": "scene",
-            "lens": {
-                "type": "ply",
-                "filename": str(ply),
-                "face_normals": True,
-                "bsdf": {"type": "dielectric", "int_ior": float(ior), "ext_ior": 1.0},
-            },
-        })
+        scene = mi.load_dict(
+            {
+                "type": "scene",
+                "lens": {
+                    "type": "ply",
+                    "filename": str(ply),
+                    "face_normals": True,
+                    "bsdf": {"type": "dielectric", "int_ior": float(ior), "ext_ior": 1.0},
+                },
+            }
+        )
     n = int(photons)
     o, d = _emit(geometry, n, seed, sun_diameter)
     t0 = time.perf_counter()
@@ -421,7 +427,7 @@ def label_exits(geometry, exit_points, *, chunk: int = 4096):
         ab = b - a
         ab2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
         for s0 in range(0, sel.size, chunk):
-            idx = sel[s0:s0 + chunk]
+            idx = sel[s0 : s0 + chunk]
             q = p[idx][:, [0, 2]]
             t = np.clip(((q[:, None, :] - a[None]) * ab[None]).sum(-1) / ab2[None], 0.0, 1.0)
             c = a[None] + t[..., None] * ab[None]
@@ -483,8 +489,9 @@ def screen_histogram(landing, weight, extent, grid_shape) -> np.ndarray:
     x0, x1, y0, y1 = extent
     hs, ws = grid_shape
     wt = np.broadcast_to(np.asarray(weight, dtype=float), (len(landing),))
-    hist, _, _ = np.histogram2d(landing[:, 1], landing[:, 0], bins=(hs, ws),
-                                range=((y0, y1), (x0, x1)), weights=wt)
+    hist, _, _ = np.histogram2d(
+        landing[:, 1], landing[:, 0], bins=(hs, ws), range=((y0, y1), (x0, x1)), weights=wt
+    )
     return hist[::-1]
 
 
@@ -568,23 +575,50 @@ def crosscheck(
     px = np.asarray(pixel_x, dtype=float)
     py = np.asarray(pixel_y, dtype=float)
     shape = (py.size, px.size)
-    out = {"wavelengths_m": list(wavelengths), "mesh_source": source, "triangles": int(len(f)),
-           "photons": int(photons), "intensity_correlation": [], "label_intensity_correlation": [],
-           "photons_per_second_ours": [], "photons_per_second_mitsuba": [], "counts": []}
+    out = {
+        "wavelengths_m": list(wavelengths),
+        "mesh_source": source,
+        "triangles": int(len(f)),
+        "photons": int(photons),
+        "intensity_correlation": [],
+        "label_intensity_correlation": [],
+        "photons_per_second_ours": [],
+        "photons_per_second_mitsuba": [],
+        "counts": [],
+    }
     cx = {}
     for lam in wavelengths:
         n = float(material.refractive_index(lam))
         params = SimulationParameters(
-            photons=int(photons), seed=int(seed), sun_diameter=float(sun_diameter),
-            wavelengths=(lam,), side_faces=side_faces, max_bounces=int(max_bounces),
-            supersample=1, batch_size=min(int(photons), 2_000_000),
+            photons=int(photons),
+            seed=int(seed),
+            sun_diameter=float(sun_diameter),
+            wavelengths=(lam,),
+            side_faces=side_faces,
+            max_bounces=int(max_bounces),
+            supersample=1,
+            batch_size=min(int(photons), 2_000_000),
         )
-        ours = trace(geometry, params, material=material, pixel_x=px, pixel_y=py,
-                     pixel_size=pixel_size, pixel_height=pixel_height,
-                     screen_distance=screen_distance)
-        mit = trace_mitsuba(geometry, n, photons=int(photons), seed=int(seed),
-                            sun_diameter=float(sun_diameter), max_bounces=int(max_bounces),
-                            mesh=(v, f), variant=variant)
+        ours = trace(
+            geometry,
+            params,
+            material=material,
+            pixel_x=px,
+            pixel_y=py,
+            pixel_size=pixel_size,
+            pixel_height=pixel_height,
+            screen_distance=screen_distance,
+        )
+        mit = trace_mitsuba(
+            geometry,
+            n,
+            photons=int(photons),
+            seed=int(seed),
+            sun_diameter=float(sun_diameter),
+            max_bounces=int(max_bounces),
+            mesh=(v, f),
+            variant=variant,
+        )
         e = float(ours.energy_per_photon)
         img_ours = np.asarray(ours.images)[0, :, :, 0]
         img_mit = screen_histogram(mit.landing, e, ours.extent, ours.grid_shape)
@@ -596,31 +630,53 @@ def crosscheck(
         out["label_intensity_correlation"].append(pearson(m_ours[..., 0], m_mit[..., 0]))
         out["photons_per_second_ours"].append(float(ours.photons_per_second))
         out["photons_per_second_mitsuba"].append(mit.photons_per_second)
-        out["counts"].append({
-            "ours": {"to_screen_direct": int(ours.to_screen_direct),
-                     "to_screen_ghost": int(ours.to_screen_ghost),
-                     "returned_up": int(ours.returned_up)},
-            "mitsuba": {"to_screen": int(len(mit.landing)), "direct": int(np.count_nonzero(d)),
-                        "labelled": int(np.count_nonzero(rows >= 0)),
-                        "returned_up": int(mit.returned_up), "stray": int(mit.stray)},
-        })
+        out["counts"].append(
+            {
+                "ours": {
+                    "to_screen_direct": int(ours.to_screen_direct),
+                    "to_screen_ghost": int(ours.to_screen_ghost),
+                    "returned_up": int(ours.returned_up),
+                },
+                "mitsuba": {
+                    "to_screen": int(len(mit.landing)),
+                    "direct": int(np.count_nonzero(d)),
+                    "labelled": int(np.count_nonzero(rows >= 0)),
+                    "returned_up": int(mit.returned_up),
+                    "stray": int(mit.stray),
+                },
+            }
+        )
         cx[lam] = (_centroid_x(m_ours, e), _centroid_x(m_mit, e))
     (xr_o, nr_o), (xr_m, nr_m) = cx[wavelengths[0]]
     (xc_o, nc_o), (xc_m, nc_m) = cx[wavelengths[-1]]
-    ok = (nr_o >= min_photons) & (nc_o >= min_photons) & (nr_m >= min_photons) & (nc_m >= min_photons)
+    ok = (
+        (nr_o >= min_photons)
+        & (nc_o >= min_photons)
+        & (nr_m >= min_photons)
+        & (nc_m >= min_photons)
+    )
     d_o = np.where(ok, xc_o - xr_o, np.nan)
     d_m = np.where(ok, xc_m - xr_m, np.nan)
-    rng = float(disparity_range) if disparity_range else (
-        float(np.nanmax(np.abs(d_o))) if ok.any() else float("nan"))
+    rng = (
+        float(disparity_range)
+        if disparity_range
+        else (float(np.nanmax(np.abs(d_o))) if ok.any() else float("nan"))
+    )
     diff = (d_m - d_o) / rng
-    out.update({
-        "disparity_ours": d_o,
-        "disparity_mitsuba": d_m,
-        "disparity_range_m": rng,
-        "disparity_difference_fraction": diff,
-        "disparity_difference_mean": float(np.nanmean(np.abs(diff))) if ok.any() else float("nan"),
-        "disparity_difference_max": float(np.nanmax(np.abs(diff))) if ok.any() else float("nan"),
-        "compared_pixels": int(ok.sum()),
-        "labelled_pixels_ours": int(np.count_nonzero(nr_o > 0)),
-    })
+    out.update(
+        {
+            "disparity_ours": d_o,
+            "disparity_mitsuba": d_m,
+            "disparity_range_m": rng,
+            "disparity_difference_fraction": diff,
+            "disparity_difference_mean": float(np.nanmean(np.abs(diff)))
+            if ok.any()
+            else float("nan"),
+            "disparity_difference_max": float(np.nanmax(np.abs(diff)))
+            if ok.any()
+            else float("nan"),
+            "compared_pixels": int(ok.sum()),
+            "labelled_pixels_ours": int(np.count_nonzero(nr_o > 0)),
+        }
+    )
     return out

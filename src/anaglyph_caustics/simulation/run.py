@@ -70,7 +70,9 @@ GIF_FRAME_S = 0.15
 _CHANNELS = ("energy", "X", "Y", "Z", "red", "cyan")
 
 
-def default_screen_distances(z_h: float, count: int = DEFAULT_SCREEN_COUNT, span=DEFAULT_SCREEN_SPAN):
+def default_screen_distances(
+    z_h: float, count: int = DEFAULT_SCREEN_COUNT, span=DEFAULT_SCREEN_SPAN
+):
     """``count`` lens-to-screen distances evenly from ``span[0] z_h`` to ``span[1] z_h`` (m)."""
     if not (math.isfinite(z_h) and z_h > 0):
         raise InputError(f"screen distance z_h must be positive metres, got {z_h!r}")
@@ -78,7 +80,7 @@ def default_screen_distances(z_h: float, count: int = DEFAULT_SCREEN_COUNT, span
 
 
 def with_design_screen(distances, z_h: float) -> tuple:
-    """The screens sorted, with the design distance ``z_h`` added if none is within 1 nm."""
+    """Sort the screens and add the design distance ``z_h`` if none is within 1 nm of it."""
     d = sorted(float(v) for v in distances)
     if not any(abs(v - z_h) < 1e-9 for v in d):
         d = sorted(d + [float(z_h)])
@@ -97,11 +99,15 @@ def load_lens(lens_dir):
     if not p.is_dir():
         raise InputError(f"lens folder {p} does not exist; run anaglyph-caustics design first")
     if not (p / "lens.json").is_file():
-        raise InputError(f"{p} holds no lens.json; give a folder written by anaglyph-caustics design")
+        raise InputError(
+            f"{p} holds no lens.json; give a folder written by anaglyph-caustics design"
+        )
     try:
         json.loads((p / "lens.json").read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again") from exc
+        raise InputError(
+            f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
+        ) from exc
     from ..exchange.lens_json import design_from_dict, read_lens_json
     from ..geometry import geometry_from_dict
 
@@ -110,16 +116,22 @@ def load_lens(lens_dir):
     except InputError:
         raise
     except Exception as exc:
-        raise InputError(f"{p / 'lens.json'} cannot be read ({exc}); design the lens again") from exc
+        raise InputError(
+            f"{p / 'lens.json'} cannot be read ({exc}); design the lens again"
+        ) from exc
     if not isinstance(d, dict) or not d.get("geometry"):
-        raise InputError(f"{p / 'lens.json'} has no geometry section; design the lens again with geometry")
+        raise InputError(
+            f"{p / 'lens.json'} has no geometry section; design the lens again with geometry"
+        )
     try:
         design = design_from_dict(d)
         geometry = geometry_from_dict(d["geometry"])
     except InputError:
         raise
     except Exception as exc:
-        raise InputError(f"{p / 'lens.json'} is broken ({type(exc).__name__}: {exc}); design the lens again") from exc
+        raise InputError(
+            f"{p / 'lens.json'} is broken ({type(exc).__name__}: {exc}); design the lens again"
+        ) from exc
     return design, geometry, d
 
 
@@ -230,8 +242,12 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
     bin_area = (x1 - x0) / ws * (y1 - y0) / hs
     e_total = float(result.emitted) * float(result.energy_per_photon)
     e_per_area = e_total / _emission_area(result, geometry)
-    ref = sun_reference(params, wavelength_grid=getattr(result, "wavelength_grid", None),
-                        channels=getattr(result, "channels", None), names=names)["mean_weight"]
+    ref = sun_reference(
+        params,
+        wavelength_grid=getattr(result, "wavelength_grid", None),
+        channels=getattr(result, "channels", None),
+        names=names,
+    )["mean_weight"]
     sun_bin = e_per_area * bin_area * ref  # what one bin gets from the direct sun, per channel
     img = np.asarray(result.images, dtype=float)
 
@@ -268,9 +284,17 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         **maps,
     }
     emitted = int(result.emitted)
-    counts = {k: int(getattr(result, k)) for k in
-              ("emitted", "to_screen_direct", "to_screen_ghost", "returned_up", "lost_side",
-               "stray_max_bounces")}
+    counts = {
+        k: int(getattr(result, k))
+        for k in (
+            "emitted",
+            "to_screen_direct",
+            "to_screen_ghost",
+            "returned_up",
+            "lost_side",
+            "stray_max_bounces",
+        )
+    }
     stray = counts["to_screen_ghost"] + counts["lost_side"] + counts["stray_max_bounces"]
     active = np.asarray(design.active, bool)
     metrics = {
@@ -278,7 +302,8 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         "light_throughput": (counts["to_screen_direct"] + counts["to_screen_ghost"]) / emitted,
         "direct_fraction": counts["to_screen_direct"] / emitted,
         "stray_light_fraction": stray / emitted,
-        "energy_on_design_screen_grid_fraction": float(img[s_design][..., ch["energy"]].sum()) / e_total,
+        "energy_on_design_screen_grid_fraction": float(img[s_design][..., ch["energy"]].sum())
+        / e_total,
         "intensity_error_target": stats["intensity_error_target"],
         "intensity_error_design": stats["intensity_error_design"],
         "disparity_error_target_fraction_of_range": stats["disparity_error_target"],
@@ -287,14 +312,21 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         "intensity_correlation_target": stats["intensity_correlation_target"],
         "disparity_range_m": stats["disparity_range_m"],
         "disparity_error_mean_percent_of_range": stats["disparity_error_mean_percent_of_range"],
-        "disparity_error_mean_percent_of_range_target": stats["disparity_error_mean_percent_of_range_target"],
+        "disparity_error_mean_percent_of_range_target": stats[
+            "disparity_error_mean_percent_of_range_target"
+        ],
         "disparity_valid_fraction": stats["valid_fraction"],
         "parallax": {
-            "measured_mean_abs": float(np.nanmean(np.abs(m.parallax[active]))) if active.any() else None,
-            "designed_mean_abs": float(np.nanmean(np.abs(design.designed_parallax[active]))) if active.any() else None,
+            "measured_mean_abs": float(np.nanmean(np.abs(m.parallax[active])))
+            if active.any()
+            else None,
+            "designed_mean_abs": float(np.nanmean(np.abs(design.designed_parallax[active])))
+            if active.any()
+            else None,
             "error_design": stats["parallax_error_design"],
             "measured_vs_designed_slope": stats["parallax_designed_vs_measured_slope"],
-            "definition": "least-squares slope dx/dz of each pixel's light centroid over the screens",
+            "definition": "least-squares slope dx/dz of each pixel's light centroid "
+            "over the screens",
         },
         "screens": {
             "distances_m": z.tolist(),
@@ -304,12 +336,16 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
             "grid_shape": [int(hs), int(ws)],
         },
         "exposure": {
-            "caustic": "Y / Y(direct sun on the same area) = 1; sun chromaticity adapted to D65 (CAT02); sRGB",
-            "views": "energy behind the filter / that of the direct sun behind it = 1; grey; sRGB transfer",
-            "sun_bin_channels": dict(zip(_CHANNELS, sun_bin.tolist())),
+            "caustic": "Y / Y(direct sun on the same area) = 1; sun chromaticity adapted "
+            "to D65 (CAT02); sRGB",
+            "views": "energy behind the filter / that of the direct sun behind it = 1; grey; "
+            "sRGB transfer",
+            "sun_bin_channels": dict(zip(_CHANNELS, sun_bin.tolist(), strict=True)),
         },
-        "intensity_definition": "energy leaving through the pixel's facet / energy of a p_s x h_row patch of direct sun / S",
-        "disparity_definition": "x-centroid behind the cyan filter - x-centroid behind the red filter, direct photons labelled by exit facet",
+        "intensity_definition": "energy leaving through the pixel's facet / energy of a "
+        "p_s x h_row patch of direct sun / S",
+        "disparity_definition": "x-centroid behind the cyan filter - x-centroid behind the "
+        "red filter, direct photons labelled by exit facet",
         "channel_names": list(names),
         "tracer": {
             "elapsed_s": float(result.elapsed_s),
@@ -331,7 +367,7 @@ def _error_figure(arrays, path):
     )
     fig = Figure(figsize=(10, 7), dpi=100)
     axes = fig.subplots(2, 2)
-    for ax, (key, title, cmap) in zip(axes.ravel(), panels):
+    for ax, (key, title, cmap) in zip(axes.ravel(), panels, strict=True):
         v = np.asarray(arrays[key], dtype=float)
         lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
         lim = lim if lim > 0 else 1.0
@@ -415,8 +451,9 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
     )
     images, arrays, metrics = analyse(result, design, geometry)
     s = int(metrics["screens"]["design_index"])
-    return write_simulation_folder(lens_dir, images, arrays, metrics,
-                                   screen_image=np.asarray(result.images)[s])
+    return write_simulation_folder(
+        lens_dir, images, arrays, metrics, screen_image=np.asarray(result.images)[s]
+    )
 
 
 def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None) -> dict:
