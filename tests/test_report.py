@@ -95,13 +95,16 @@ def test_row_profiles_drawn_to_scale_in_mm():
     assert ax.shape == (2, 2)
     for k, r in enumerate([0, 2]):
         row = geom.rows[r]
-        pts = np.concatenate([np.column_stack([ln.get_xdata(), ln.get_ydata()])
-                              for ln in ax[k, 0].get_lines()])
+        pts = np.concatenate([np.concatenate(c.get_segments())
+                              for c in ax[k, 0].collections])
         # every plotted point is a vertex of the outline, in mm, and all vertices are drawn
         v = 1e3 * row.vertices
         dist = np.min(np.linalg.norm(pts[:, None, :] - v[None], axis=2), axis=1)
         assert dist.max() < 1e-9
         assert len(np.unique(pts.round(9), axis=0)) == len(v)
+        # every segment of the outline is drawn exactly once, in the colour of its kind
+        n_seg = sum(len(c.get_segments()) for c in ax[k, 0].collections)
+        assert n_seg == len(v)
         assert ax[k, 0].get_aspect() == 1.0 and ax[k, 1].get_aspect() == 1.0
 
 

@@ -159,13 +159,22 @@ def parse_screens_mm(text):
     return [v * 1e-3 for v in vals]
 
 
+#: Fabrication file formats (``exchange.FORMATS``).
+FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
+
+
 def _formats(text):
     t = text.strip().lower()
     if t in ("all", ""):
         return None
     if t == "none":
         return ()
-    return tuple(s.strip() for s in t.split(",") if s.strip())
+    names = tuple(s.strip() for s in t.split(",") if s.strip())
+    bad = [n for n in names if n not in FORMATS]
+    if bad:
+        raise argparse.ArgumentTypeError(
+            f"unknown format(s) {', '.join(bad)}; choose from {','.join(FORMATS)}, all or none")
+    return names
 
 
 # --------------------------------------------------------------------------------------
@@ -181,6 +190,12 @@ def _common(p):
     return g
 
 
+def _demo_const(name):
+    from . import api
+
+    return getattr(api, name)
+
+
 def _add_inputs(p, *, demo=False):
     p.add_argument("images", nargs="*", metavar="IMAGE",
                    help="INTENSITY DISPARITY: the intensity image (PNG/TIFF 8/16 bit or float "
@@ -193,7 +208,8 @@ def _add_inputs(p, *, demo=False):
     p.add_argument("--width", type=_count, metavar="PX",
                    default=None,
                    help="resize the example to this width, pixels (default: "
-                        + ("200 for the demo" if demo else "the example's own width") + ")")
+                        + (f"{_demo_const('DEMO_WIDTH')} for the demo" if demo
+                           else "the example's own width") + ")")
 
 
 def _add_design(p):
@@ -303,8 +319,8 @@ def _add_fabrication(p):
                    help="diameter of the holes for the bolts that hold the stacked rows, mm; 0 "
                         f"for no holes (default {_fmt(_fp('bolt_diameter_mm'), 1, 'mm')})")
     g.add_argument("--formats", type=_formats, metavar="LIST",
-                   help="fabrication files to write, comma-separated from svg,dxf,stl,3mf,ply,"
-                        "obj, or all / none (default all)")
+                   help=f"fabrication files to write, comma-separated from {','.join(FORMATS)}, "
+                        "or all / none (default all)")
 
 
 def _add_simulation(p, *, demo=False):
@@ -312,7 +328,8 @@ def _add_simulation(p, *, demo=False):
     ph = _sp("photons")
     g.add_argument("--photons", type=_count, metavar="N",
                    help="number of photons traced (default "
-                        + ("10000000 for the demo" if demo else _fmt(ph)) + ")")
+                        + (f"{_demo_const('DEMO_PHOTONS')} for the demo" if demo else _fmt(ph))
+                        + ")")
     g.add_argument("--seed", type=_count, metavar="S",
                    help=f"random seed, for a reproducible run (default {_fmt(_sp('seed'))})")
     g.add_argument("--sun-deg", type=_finite, metavar="DEG",

@@ -76,7 +76,7 @@ code{background:#f0f0f0;padding:0 .2em}
 #: (id, title, wide): pictures first, then the numbers; wide sections span both columns.
 _SECTIONS = [
     ("inputs", "Inputs", False),
-    ("caustic", "Caustic: ideal and simulated", False),
+    ("caustic", "Caustic: ideal and simulated", True),
     ("views", "Views through the glasses", True),
     ("errors", "Errors", True),
     ("plots", "Plots", True),
@@ -112,22 +112,24 @@ def _img(data: bytes, mime: str, alt: str, caption: str = "", *, plot=False, wid
             f"{cap}</figure>")
 
 
-def _display_width(data: bytes):
-    """Width to show a small pixel image at: an integer zoom to at least 240 px."""
+def _display_width(data: bytes, max_width=560):
+    """Width to show a pixel image at: an integer zoom of a small one to at least 240 px,
+    at most ``max_width``."""
     import io
 
     from PIL import Image
 
     with Image.open(io.BytesIO(data)) as im:
         w = im.size[0]
-    if w >= 240:
-        return min(w, 560)
-    return w * max(1, -(-240 // w))
+    if w < 240:
+        w = w * max(1, -(-240 // w))
+    return min(w, max_width)
 
 
-def _img_file(path: Path, alt: str, caption: str = "", *, plot=False, **kw) -> str:
+def _img_file(path: Path, alt: str, caption: str = "", *, plot=False, max_width=560,
+              **kw) -> str:
     data = path.read_bytes()
-    width = kw.pop("width", None) or (None if plot else _display_width(data))
+    width = kw.pop("width", None) or (None if plot else _display_width(data, max_width))
     return _img(data, _MIME.get(path.suffix.lower(), "application/octet-stream"), alt, caption,
                 plot=plot, width=width, **kw)
 
@@ -409,14 +411,15 @@ def _sec_caustic(lens_dir):
     if prev.is_file():
         parts.append(_img_file(prev, "ideal caustic (preview)",
                                "Ideal caustic: each prism's red and cyan light placed where "
-                               "the optics (Eqs. 1-5) say, beside the target."))
+                               "the optics (Eqs. 1-5) say, beside the target.",
+                               max_width=820))
     else:
         parts.append(_missing("preview.png is missing"))
     sim = lens_dir / "simulation" / "caustic.png"
     if sim.is_file():
         parts.append(_img_file(sim, "simulated caustic",
                                "Photon-traced caustic in sRGB, as it appears on a white "
-                               "screen in sunlight."))
+                               "screen in sunlight.", max_width=380))
     else:
         parts.append(_not_simulated(lens_dir))
     return '<div class="row">' + "".join(parts) + "</div>"
@@ -435,7 +438,8 @@ def _sec_views(lens_dir):
     parts = []
     for name, caption in items:
         f = sim / name
-        parts.append(_img_file(f, name, caption) if f.is_file() else _missing(f"{name} missing"))
+        parts.append(_img_file(f, name, caption, max_width=290) if f.is_file()
+                     else _missing(f"{name} missing"))
     return '<div class="row">' + "".join(parts) + "</div>"
 
 

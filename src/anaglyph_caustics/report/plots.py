@@ -11,6 +11,7 @@ import io
 import math
 
 import numpy as np
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from .. import optics
@@ -216,23 +217,28 @@ def plot_disparity_vs_alpha(n_cyan, n_red, z_h, max_angle, *, material=""):
 
 
 def _draw_outline(ax, row, *, x_window=None):
+    """Draw one outline (mm) as one LineCollection per segment kind."""
     v = 1e3 * np.asarray(row.vertices, float)
-    kinds = np.asarray(row.segment_kind)
-    n = len(v)
-    seen = set()
-    for i in range(n):
-        p, q = v[i], v[(i + 1) % n]
-        if x_window is not None and max(p[0], q[0]) < x_window[0] or (
-            x_window is not None and min(p[0], q[0]) > x_window[1]
-        ):
-            continue
-        colour, label = _KIND_STYLE.get(int(kinds[i]), ("0.3", "other"))
-        ax.plot([p[0], q[0]], [p[1], q[1]], color=colour, lw=0.9,
-                label=None if label in seen else label)
-        seen.add(label)
+    kinds = np.asarray(row.segment_kind).astype(int)
+    seg = np.stack([v, np.roll(v, -1, axis=0)], axis=1)  # (N, 2, 2): start, end
+    keep = np.ones(len(seg), bool)
+    if x_window is not None:
+        lo = seg[:, :, 0].min(axis=1)
+        hi = seg[:, :, 0].max(axis=1)
+        keep = (hi >= x_window[0]) & (lo <= x_window[1])
+    by_label = {}
+    for k in np.unique(kinds):
+        colour, label = _KIND_STYLE.get(int(k), ("0.3", "other"))
+        m = keep & (kinds == k)
+        if m.any():
+            by_label.setdefault(label, [colour, []])[1].append(seg[m])
+    for label, (colour, parts) in by_label.items():
+        ax.add_collection(LineCollection(np.concatenate(parts), colors=colour, linewidths=0.9,
+                                         label=label))
+    ax.autoscale_view()
 
 
-def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=20.0):
+def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
     """A few row outlines drawn to scale (equal axes, millimetres).
 
     Each chosen row gets two panels: the whole row, and a window of ``zoom_mm`` around
@@ -246,8 +252,9 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=20.0):
         Indices into ``geometry.rows`` to draw (default ``count`` evenly spaced rows).
     count : int
         Number of rows when ``rows`` is not given.
-    zoom_mm : float
-        Width of the zoomed window, mm.
+    zoom_mm : float, optional
+        Width of the zoomed window, mm (default four times the lens's thickness, 5 to
+        30 mm, so that the window is about 4:1).
 
     Returns
     -------
@@ -259,16 +266,22 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=20.0):
         k = min(count, len(all_rows))
         rows = np.unique(np.linspace(0, len(all_rows) - 1, k).round().astype(int)).tolist()
     chosen = [all_rows[i] for i in rows]
-    fig = Figure(figsize=(10, 1.9 * len(chosen) + 0.6), layout="constrained")
+    if zoom_mm is None:
+        allv = np.concatenate([np.asarray(r.vertices, float) for r in chosen])
+        zoom_mm = float(np.clip(4e3 * np.ptp(allv[:, 1]), 5.0, 30.0))
+    fig = Figure(figsize=(10, 1.25 * len(chosen) + 0.7), layout="constrained")
     ax = np.atleast_2d(fig.subplots(len(chosen), 2, squeeze=False,
                                     gridspec_kw={"width_ratios": [2.2, 1]}))
     for k, row in enumerate(chosen):
         v = 1e3 * np.asarray(row.vertices, float)
         _draw_outline(ax[k, 0], row)
+        ax[k, 0].set_xlim(v[:, 0].min() - 2, v[:, 0].max() + 2)
+        ax[k, 0].set_ylim(v[:, 1].min() - 1, v[:, 1].max() + 1)
         ax[k, 0].set_aspect("equal")
         ax[k, 0].set_title(f"row {row.row} (y = {1e3 * (row.y_min + row.y_max) / 2:.1f} mm), "
                            "to scale", fontsize=9)
-        ax[k, 0].set_ylabel("z, mm")
+        ax[k, 0].set_yticks([])  # a thin strip at true scale: heights are in the zoom
+        ax[k, 1].set_ylabel("z, mm")
         facet = np.asarray(row.segment_kind) == SEG_FACET
         if facet.any():  # centre the zoom on the prisms, where the detail is
             mid = 0.5 * (v[:, 0] + np.roll(v[:, 0], -1))
