@@ -178,6 +178,12 @@ def test_compare_with_design_maps_and_stats(setup):
     assert stats["intensity_error_design"]["max"] < 1e-12
     assert stats["valid_fraction"] == 1.0
     assert stats["parallax_designed_vs_measured_slope"] == pytest.approx(1.0, abs=1e-6)
+    ok = active
+    slope = np.sum(d_o[ok] * meas.disparity[ok]) / np.sum(d_o[ok] ** 2)
+    assert stats["disparity_designed_vs_measured_slope"] == pytest.approx(slope)
+    assert stats["disparity_stderr_mean_percent_of_range"] == pytest.approx(
+        100 * np.mean(meas.disparity_stderr[ok]) / rng_
+    )
     expected = 100 * np.mean(np.abs((meas.disparity[active] - d_o[active]) / rng_))
     assert stats["disparity_error_mean_percent_of_range"] == pytest.approx(expected)
 

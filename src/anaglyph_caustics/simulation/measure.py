@@ -274,7 +274,11 @@ def compare_with_design(measurement: Measurement, design) -> tuple[dict, dict]:
         as zeros), ``intensity_correlation_target``; ``disparity_range_m``;
         ``disparity_error_mean_percent_of_range`` (against the design, and
         ``..._target``); ``valid_fraction`` of active pixels with a valid disparity;
-        ``parallax_designed_vs_measured_slope`` (least-squares fit through 0).
+        ``parallax_designed_vs_measured_slope`` (least-squares fit through 0);
+        ``disparity_designed_vs_measured_slope`` (the same for D_meas against D_o: a
+        systematic scale error shows here, photon noise averages out);
+        ``disparity_stderr_mean_percent_of_range`` (mean photon-noise standard error of
+        the valid pixels' disparity: the part of the mean error that noise alone gives).
     """
     meas = measurement
     shape = np.shape(design.target_intensity)
@@ -314,5 +318,12 @@ def compare_with_design(measurement: Measurement, design) -> tuple[dict, dict]:
     den = float(np.sum(p_o[sel] ** 2))
     stats["parallax_designed_vs_measured_slope"] = (
         float(np.sum(p_o[sel] * meas.parallax[sel]) / den) if den > 0 else float("nan")
+    )
+    dd = float(np.sum(d_o[ok] ** 2))
+    stats["disparity_designed_vs_measured_slope"] = (
+        float(np.sum(d_o[ok] * meas.disparity[ok]) / dd) if dd > 0 else float("nan")
+    )
+    stats["disparity_stderr_mean_percent_of_range"] = (
+        100.0 * float(np.mean(meas.disparity_stderr[ok])) * inv if ok.any() else float("nan")
     )
     return maps, stats

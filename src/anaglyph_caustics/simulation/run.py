@@ -316,6 +316,8 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
             "disparity_error_mean_percent_of_range_target"
         ],
         "disparity_valid_fraction": stats["valid_fraction"],
+        "disparity_stderr_mean_percent_of_range": stats["disparity_stderr_mean_percent_of_range"],
+        "disparity_measured_vs_designed_slope": stats["disparity_designed_vs_measured_slope"],
         "parallax": {
             "measured_mean_abs": float(np.nanmean(np.abs(m.parallax[active])))
             if active.any()
