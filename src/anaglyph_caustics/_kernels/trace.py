@@ -32,6 +32,7 @@ __all__ = [
     "trace_batch",
     "deposit",
     "point_in_row",
+    "make_guide",
     "STATUS_DIRECT",
     "STATUS_GHOST",
     "STATUS_RETURNED",
@@ -58,6 +59,8 @@ _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _INV53 = 1.0 / 9007199254740992.0  # 2^-53
 _T_EPS = 1e-11  # metres: hits closer than this to the ray's origin are ignored
+#: Safe fast-math flags: no "nnan"/"ninf" (infinities are used), no reassociation.
+_FASTMATH = {"nsz", "arcp", "contract", "afn"}
 
 
 @njit(cache=True, inline="always")
@@ -92,6 +95,31 @@ def _search_right(cdf, v):
         else:
             hi = m
     return lo
+
+
+@njit(cache=True, inline="always")
+def _guided_search(cdf, guide, v):
+    """``_search_right(cdf, v)`` for 0 ≤ v < cdf[-1] via a guide table (Chen 1974).
+
+    ``guide[g]`` is the answer for ``v = g·cdf[-1]/G``; the answer for v in bucket g is
+    at least that, so a short forward scan finds the same index as the binary search.
+    """
+    g = int(v / cdf[-1] * guide.size)
+    if g >= guide.size:
+        g = guide.size - 1
+    j = guide[g]
+    n = cdf.size
+    while j < n - 1 and cdf[j] <= v:
+        j += 1
+    return j
+
+
+def make_guide(cdf, size=None):
+    """Guide table for :func:`_guided_search` (``size`` defaults to 4·len(cdf))."""
+    cdf = np.asarray(cdf, dtype=np.float64)
+    size = int(size or 4 * cdf.size)
+    v = np.arange(size) * (cdf[-1] / size)
+    return np.minimum(np.searchsorted(cdf, v, side="right"), cdf.size - 1).astype(np.int64)
 
 
 @njit(cache=True)
@@ -173,12 +201,15 @@ def _bin_of(x, x0, bw, nb):
     return b
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
-              cell_ptr, cell_seg, ax, az, ex, ez):
+              cell_ptr, cell_seg, seg4):
     """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
 
-    Returns (segment index or -1, t, u) with u the parameter along the segment.
+    ``seg4[s] = (ax, az, ex, ez)``: start point and edge vector of segment s. Walks the
+    row's x-bins from the ray's origin; the intersection test is division-free until a
+    candidate is accepted. Returns (segment index or -1, t, u) with u the parameter
+    along the segment.
     """
     nb = row_nb[r]
     x0 = row_x0[r]
@@ -188,11 +219,12 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
     best_t = tmax
     best_u = 0.0
     c0 = row_cell0[r]
+    inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     while True:
         if dx > 0.0:
-            tb = (x0 + (b + 1) * bw - px) / dx
+            tb = (x0 + (b + 1) * bw - px) * inv_dx
         elif dx < 0.0:
-            tb = (x0 + b * bw - px) / dx
+            tb = (x0 + b * bw - px) * inv_dx
         else:
             tb = math.inf
         j0 = cell_ptr[c0 + b]
@@ -201,20 +233,26 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
             s = cell_seg[j]
             if s == last:
                 continue
-            den = dx * ez[s] - dz * ex[s]
+            sx = seg4[s, 2]
+            sz = seg4[s, 3]
+            den = dx * sz - dz * sx
             if den == 0.0:
                 continue
-            qx = ax[s] - px
-            qz = az[s] - pz
-            t = (qx * ez[s] - qz * ex[s]) / den
-            if t <= _T_EPS or t >= best_t:
+            qx = seg4[s, 0] - px
+            qz = seg4[s, 1] - pz
+            nt = qx * sz - qz * sx
+            nu = qx * dz - qz * dx
+            if den < 0.0:
+                den = -den
+                nt = -nt
+                nu = -nu
+            if nu < 0.0 or nu > den:
                 continue
-            u = (qx * dz - qz * dx) / den
-            if u < 0.0 or u > 1.0:
+            if nt <= _T_EPS * den or nt >= best_t * den:
                 continue
             best = s
-            best_t = t
-            best_u = u
+            best_t = nt / den
+            best_u = nu / den
         if tb >= best_t:
             return best, best_t, best_u
         if dx > 0.0:
@@ -227,7 +265,7 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
 
 @njit(cache=True)
 def point_in_row(r, px, pz, row_nb, row_x0, row_bw, row_cell0, row_xmin, row_xmax,
-                 cell_ptr, cell_seg, ax, az, ex, ez):
+                 cell_ptr, cell_seg, seg4):
     """Whether (px, pz) lies inside row ``r``'s outline (even-odd rule, ray towards +z)."""
     if px < row_xmin[r] or px > row_xmax[r]:
         return False
@@ -236,10 +274,10 @@ def point_in_row(r, px, pz, row_nb, row_x0, row_bw, row_cell0, row_xmin, row_xma
     inside = False
     for j in range(cell_ptr[c0 + b], cell_ptr[c0 + b + 1]):
         s = cell_seg[j]
-        xa = ax[s]
-        xb = xa + ex[s]
+        xa = seg4[s, 0]
+        xb = xa + seg4[s, 2]
         if (xa <= px < xb) or (xb <= px < xa):
-            zc = az[s] + ez[s] * (px - xa) / ex[s]
+            zc = seg4[s, 1] + seg4[s, 3] * (px - xa) / seg4[s, 2]
             if zc > pz:
                 inside = not inside
     return inside
@@ -270,16 +308,16 @@ def _rotate_xz(nx, nz, phi):
     return nx * c - nz * s, nx * s + nz * c
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def trace_batch(
     first_index, count, total, seed,
-    # geometry: segments
-    ax, az, ex, ez, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
+    # geometry: segments; seg4[s] = (ax, az, ex, ez)
+    seg4, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
     # geometry: rows (sorted by y)
     row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
-    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg, row_cdf, z_top, z_low,
+    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide, z_top, z_low,
     # source
-    cos_sun, wl_cdf, mono, n_of_k,
+    cos_sun, wl_cdf, wl_guide, mono, n_of_k,
     # model
     max_bounces, glued, edge_radius, ripple_slope, ripple_k,
     # outputs, (count,) or (count, 3)
@@ -304,7 +342,7 @@ def trace_batch(
         # neighbours on the lens (cache-friendly) and the sampling is uniform.
         st, u = _next(st)
         v = (first_index + i + u) / total * row_cdf[-1]
-        r = _search_right(row_cdf, v)
+        r = _guided_search(row_cdf, row_guide, v)
         if r >= n_rows:
             r = n_rows - 1
         prev_a = row_cdf[r - 1] if r > 0 else 0.0
@@ -327,7 +365,7 @@ def trace_batch(
             k = (first_index + i) % n_of_k.size
         else:
             st, u = _next(st)
-            k = _search_right(wl_cdf, u * wl_cdf[-1])
+            k = _guided_search(wl_cdf, wl_guide, u * wl_cdf[-1])
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
         ng = n_of_k[k]
@@ -335,7 +373,8 @@ def trace_batch(
         x -= dx * h0 / cz
         y -= dy * h0 / cz
         z = z_top + h0
-        r = _row_of_y(y, row_y0, row_y1)
+        if y < row_y0[r] or y > row_y1[r]:
+            r = _row_of_y(y, row_y0, row_y1)
         n_int = 0
         reflected = False
         odd = False
@@ -384,7 +423,7 @@ def trace_batch(
                     tmax = tz
             seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
                                    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg,
-                                   ax, az, ex, ez)
+                                   seg4)
             if seg < 0:
                 # ---- nothing hit before leaving the row's slab
                 if inside and not glued:
@@ -411,7 +450,7 @@ def trace_batch(
                 in2 = False
                 if r2 >= 0:
                     in2 = point_in_row(r2, x, z, row_nb, row_x0, row_bw, row_cell0,
-                                       row_xmin, row_xmax, cell_ptr, cell_seg, ax, az, ex, ez)
+                                       row_xmin, row_xmax, cell_ptr, cell_seg, seg4)
                 if inside and in2:
                     r = r2  # glued: straight on into the neighbouring row
                     last = -2

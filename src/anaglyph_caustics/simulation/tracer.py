@@ -315,24 +315,24 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
     return {
-        "ax": ax, "az": az, "ex": ex, "ez": ez, "nx": nx, "nz": nz, "seg_len": seg_len,
+        "seg4": np.ascontiguousarray(np.stack([ax, az, ex, ez], axis=1)), "nx": nx, "nz": nz, "seg_len": seg_len,
         "seg_kind": kind, "seg_prev": prev, "seg_next": nxt, "vtx_turn": turn,
         "vtx_tlen": tlen,
         "row_y0": y0, "row_y1": y1, "row_xmin": xmin, "row_xmax": xmax, "row_zmin": zmin,
         "row_zmax": zmax, "row_up": row_up, "row_down": row_down, "row_nb": row_nb,
         "row_x0": row_x0, "row_bw": row_bw, "row_cell0": row_cell0,
         "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
-        "row_cdf": np.cumsum(area),
+        "row_cdf": np.cumsum(area), "row_guide": _k.make_guide(np.cumsum(area)),
         "z_top": float(max(geometry.z_top, zmax.max())), "z_low": float(zmin.min()),
         "seg_row_image": imrow, "seg_pixel": pix, "top_area": float(area.sum()),
     }
 
 
 _KERNEL_GEOMETRY_KEYS = (
-    "ax", "az", "ex", "ez", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
+    "seg4", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
     "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
     "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_cell0", "cell_ptr",
-    "cell_seg", "row_cdf", "z_top", "z_low",
+    "cell_seg", "row_cdf", "row_guide", "z_top", "z_low",
 )
 
 
@@ -435,6 +435,7 @@ def trace(
         if not np.sum(spec) > 0:
             raise InputError(f"spectrum {params.spectrum} is zero over the wavelength range")
         wl_cdf = np.cumsum(spec)
+    wl_guide = _k.make_guide(wl_cdf)
     irradiance = solar_irradiance(params.wavelength_range)
     energy = irradiance * geo["top_area"] / params.photons
 
@@ -483,7 +484,8 @@ def trace(
         cnt = min(nb, params.photons - done)
         pos, dirn, kk, stt, seg = (a[:cnt] for a in (out_pos, out_dir, out_k, out_status, out_seg))
         _k.trace_batch(
-            done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, mono, n_of_k,
+            done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, wl_guide, mono,
+            n_of_k,
             params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
             ripple_slope, ripple_k, pos, dirn, kk, stt, seg,
         )
