@@ -116,6 +116,38 @@ def _reach_lin(w, z_h, gm, tm):
 
 
 @njit(cache=True)
+def _k_newton_shift(dx, w, z_h, n_c, n_r, a_max, a_start):
+    """Signed α for an offset ``dx`` known to be inside the reach (Eq. 5; warm Newton)."""
+    target = abs(dx)
+    if target <= 0.0:
+        return 0.0
+    lo = 0.0
+    hi = a_max
+    a = a_start
+    if not (0.0 < a < a_max):
+        a = 0.5 * a_max
+    for _ in range(40):
+        f, df = _k._value_and_slope(a, _k.QUANTITY_SHIFT, w, z_h, n_c, n_r)
+        r = f - target
+        if r == 0.0:
+            break
+        if r > 0.0:
+            hi = a
+        else:
+            lo = a
+        a_new = a - r / df if df > 0.0 else 0.5 * (lo + hi)
+        if not (lo <= a_new <= hi):
+            a_new = 0.5 * (lo + hi)
+        if abs(a_new - a) <= 1e-14:
+            a = a_new
+            break
+        a = a_new
+    else:
+        a = _k.solve_mag(target, _k.QUANTITY_SHIFT, w, z_h, n_c, n_r, a_max)
+    return a if dx >= 0.0 else -a
+
+
+@njit(cache=True)
 def _clamp_to_reach(x, xp, w, z_h, gm, tm):
     """Position ``x`` pulled back so that |xp - x| ≤ reach(w)."""
     r = _reach_lin(w, z_h, gm, tm)
@@ -372,10 +404,34 @@ def _exact_scale_factor(xi, wi, xpi, xj, wj, xpj, z_h, gm, tm):
 
 @njit(cache=True)
 def _update(
-    k, X, Wd, XP, A, EI, ED, IT, TQ, touched, quantity, q_scale, S, p_s, z_h, n_c, n_r, n_m, a_max
+    k,
+    X,
+    Wd,
+    XP,
+    A,
+    EI,
+    ED,
+    IT,
+    TQ,
+    touched,
+    quantity,
+    q_scale,
+    S,
+    p_s,
+    z_h,
+    n_c,
+    n_r,
+    n_m,
+    a_max,
+    gm,
+    tm,
 ):
     """Recompute α (Eq. 5 inverted at the facet's height) and the errors of prism k."""
-    a = alpha_from_offset(XP[k] - X[k], Wd[k], z_h, n_c, n_r, a_max, abs(A[k]))
+    dx = XP[k] - X[k]
+    if abs(dx) >= _reach_lin(Wd[k], z_h, gm, tm):
+        a = a_max if dx >= 0.0 else -a_max  # clamped at the reach: exactly the maximum
+    else:
+        a = _k_newton_shift(dx, Wd[k], z_h, n_c, n_r, a_max, abs(A[k]))
     A[k] = a
     ei, ed = _errors_of(a, Wd[k], IT[k], TQ[k], quantity, q_scale, S, p_s, z_h, n_c, n_r, n_m)
     EI[k] = ei
@@ -476,56 +532,28 @@ def _row_iteration(
     tol,
     gm,
     tm,
+    dirty,
 ):
-    """Both passes of one relaxation iteration on one row (sorted by position)."""
+    """Both passes of one relaxation iteration on one row (sorted by position).
+
+    The moves and scalings depend only on positions, widths and the (closed-form) reach;
+    α is a function of a prism's position and width (its light lands on its pixel), so it
+    is recomputed once per iteration for every prism that changed, which gives the same
+    α as recomputing it after every move at a fraction of the cost.
+    """
     # left to right: move only the right prism of an overlapping pair to the right
     for k in range(n - 1):
         if _step(k, k + 1, True, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
-            _update(
-                k,
-                X,
-                Wd,
-                XP,
-                A,
-                EI,
-                ED,
-                IT,
-                TQ,
-                touched,
-                quantity,
-                q_scale,
-                S,
-                p_s,
-                z_h,
-                n_c,
-                n_r,
-                n_m,
-                a_max,
-            )
-            _update(
-                k + 1,
-                X,
-                Wd,
-                XP,
-                A,
-                EI,
-                ED,
-                IT,
-                TQ,
-                touched,
-                quantity,
-                q_scale,
-                S,
-                p_s,
-                z_h,
-                n_c,
-                n_r,
-                n_m,
-                a_max,
-            )
+            dirty[k] = True
+            dirty[k + 1] = True
     # right to left: move only the left prism of an overlapping pair to the left
     for k in range(n - 2, -1, -1):
         if _step(k, k + 1, False, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
+            dirty[k] = True
+            dirty[k + 1] = True
+    for k in range(n):
+        if dirty[k]:
+            dirty[k] = False
             _update(
                 k,
                 X,
@@ -546,27 +574,8 @@ def _row_iteration(
                 n_r,
                 n_m,
                 a_max,
-            )
-            _update(
-                k + 1,
-                X,
-                Wd,
-                XP,
-                A,
-                EI,
-                ED,
-                IT,
-                TQ,
-                touched,
-                quantity,
-                q_scale,
-                S,
-                p_s,
-                z_h,
-                n_c,
-                n_r,
-                n_m,
-                a_max,
+                gm,
+                tm,
             )
     return _count_overlaps(X, Wd, n, tol)
 
@@ -646,6 +655,7 @@ def relax_rows(
     IT = np.ones((H, W))
     TQ = np.zeros((H, W))
     touched = np.zeros((H, W), dtype=np.bool_)
+    dirty = np.zeros((H, W), dtype=np.bool_)
     cnt = np.zeros(H, dtype=np.int64)
     done = np.zeros(H, dtype=np.bool_)
     rows_iter = np.zeros(H, dtype=np.int64)
@@ -705,7 +715,7 @@ def relax_rows(
     hist_ed = np.zeros(max_iter + 1)
     row_ei = np.zeros(H)
     row_ed = np.zeros(H)
-    for r in prange(H):
+    for r in range(H):
         se = 0.0
         sd = 0.0
         for k in range(n_row[r]):
@@ -750,6 +760,7 @@ def relax_rows(
                 tol,
                 gm,
                 tm,
+                dirty[r],
             )
             rows_iter[r] = it
             se = 0.0
@@ -773,7 +784,7 @@ def relax_rows(
             forced[r] = True
             any_forced = True
     if any_forced:
-        for r in prange(H):
+        for r in range(H):
             if not forced[r]:
                 continue
             for k in range(n_row[r] - 1):
@@ -799,6 +810,8 @@ def relax_rows(
                         n_r,
                         n_m,
                         a_max,
+                        gm,
+                        tm,
                     )
                     _update(
                         k + 1,
@@ -820,6 +833,8 @@ def relax_rows(
                         n_r,
                         n_m,
                         a_max,
+                        gm,
+                        tm,
                     )
             cnt[r] = _count_overlaps(X[r], Wd[r], n_row[r], tol)
             se = 0.0
@@ -836,7 +851,7 @@ def relax_rows(
     x_out = x0.copy()
     w_out = w0.copy()
     a_out = alpha0.copy()
-    for r in prange(H):
+    for r in range(H):
         for k in range(n_row[r]):
             c = order[r, k]
             if touched[r, k]:
