@@ -141,3 +141,14 @@ def test_tracer_agrees_with_mitsuba_on_the_circle_lens(circle_lens):
     np.testing.assert_allclose(
         r["disparity_mitsuba"], r["disparity_ours"], atol=0.02 * r["disparity_range_m"]
     )
+
+
+def test_missing_mitsuba_is_a_one_line_input_error(monkeypatch):
+    import sys
+
+    from anaglyph_caustics.errors import InputError
+
+    monkeypatch.setitem(sys.modules, "mitsuba", None)  # as if not installed
+    with pytest.raises(InputError, match=r"pip install 'anaglyph-caustics\[mitsuba\]'") as e:
+        mc.load_mitsuba()
+    assert "\n" not in str(e.value)
