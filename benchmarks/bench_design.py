@@ -86,12 +86,15 @@ def bench_compile():
 
 
 def _best(fn, repeat):
+    """Best and median wall time, and the CPU time of the best run (all threads)."""
     ts = []
     for _ in range(repeat):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         out = fn()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), sorted(ts)[len(ts) // 2], out
+        ts.append((time.perf_counter() - t0, time.process_time() - c0))
+    ts.sort()
+    return ts[0][0], ts[len(ts) // 2][0], ts[0][1], out
 
 
 def bench_400(repeat):
@@ -105,13 +108,16 @@ def bench_400(repeat):
         setup=Setup(s["screen_distance_m"], s["pixel_size_m"], s["row_height_m"])
     )
     des = dz.design(inten, cue, params, cue_kind=info["cue_kind"])  # warm-up
-    best, med, des = _best(lambda: dz.design(inten, cue, params, cue_kind=info["cue_kind"]), repeat)
+    best, med, cpu, des = _best(
+        lambda: dz.design(inten, cue, params, cue_kind=info["cue_kind"]), repeat
+    )
     h = des.history
     act = des.active
     print(
         f"(b) full design, motorcycle {inten.shape[1]} × {inten.shape[0]} px (pixel "
         f"{s['pixel_size_m'] * 1e3:.2f} mm, z_h {s['screen_distance_m'] * 1e3:.0f} mm): "
-        f"best {best * 1e3:.0f} ms, median {med * 1e3:.0f} ms of {repeat}  [target <= 1000 ms]"
+        f"best {best * 1e3:.0f} ms (CPU {cpu * 1e3:.0f} ms), median {med * 1e3:.0f} ms of "
+        f"{repeat}  [target <= 1000 ms]"
     )
     print(
         f"    {int(h.overlaps[0])} initial overlaps, {len(h.overlaps) - 1} iterations, "
@@ -119,12 +125,12 @@ def bench_400(repeat):
         f"mean |e_d| {abs(des.disparity_error[act]).mean():.5f}"
     )
     dz.relax_again(des, overall_intensity=1.5, error_balance=0.8)  # warm-up
-    best, med, again = _best(
+    best, med, cpu, again = _best(
         lambda: dz.relax_again(des, overall_intensity=1.5, error_balance=0.8), repeat
     )
     print(
-        f"(c) relax_again (S 1 -> 1.5, omega 0.9 -> 0.8) at 400 px: best {best * 1e3:.0f} ms, "
-        f"median {med * 1e3:.0f} ms of {repeat}  [target <= 200 ms]; "
+        f"(c) relax_again (S 1 -> 1.5, omega 0.9 -> 0.8) at 400 px: best {best * 1e3:.0f} ms "
+        f"(CPU {cpu * 1e3:.0f} ms), median {med * 1e3:.0f} ms of {repeat}  [target <= 200 ms]; "
         f"{len(again.history.overlaps) - 1} iterations"
     )
     # the step rule: the paper's literal max against the cap
@@ -164,7 +170,11 @@ def main(argv=None):
     args = ap.parse_args(argv)
     import numba
 
-    print(f"numba {numba.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} CPUs")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"numba {numba.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} CPUs, "
+        f"load average {load:.1f} (timings are only meaningful on an idle machine)"
+    )
     bench_compile()
     bench_400(args.repeat)
     if not args.quick:
