@@ -10,20 +10,26 @@ two passes (§4):
 2. right to left, moving only the left prism to the left by ``s``;
 
 and each move scales both prisms of the pair by ``(ω^l)^(s/p_s)`` about their facet
-centres. After every move or scaling the prism's angle is recomputed from its new offset
-``Δx = x_pix - x`` (Eq. 5 inverted at the facet centre's height ``z_h + (w/2) tan|α|``),
-so its light still lands on its own pixel, with the disparity its new position gives.
+centres. A prism's angle is a function of its position and width: it is recomputed from
+the new offset ``Δx = x_pix - x`` (Eq. 5 inverted at the facet centre's height
+``z_h + (w/2) tan|α|``), so its light still lands on its own pixel, with the disparity its
+new position gives. The moves themselves need only positions, widths and the closed-form
+reach, so α is evaluated once per iteration for each prism that changed, which is the
+same as re-evaluating it after every move.
 
 The step
 --------
 The paper writes ``s = max(0.48 p_s, δ)``. Read literally, every overlap of more than
-half a pixel is removed in one move, most overlaps vanish in the first iteration and the
-scaling ``(ω^l)^(δ/p_s)`` of deep overlaps is severe: in a trial on the motorcycle example
-this roughly doubled the mean intensity error, while Fig. 9 of the paper shows the
-overlaps and errors evolving over a hundred iterations. We therefore read the "max" as a
-cap, ``s = min(step_cap p_s, δ)`` with ``step_cap = 0.48`` by default
-(:attr:`~anaglyph_caustics.parameters.DesignParameters.step_cap`), which spreads the work
-over many small moves that propagate along the row.
+half a pixel is removed in one move, all overlaps vanish in the first iteration and the
+scaling ``(ω^l)^(δ/p_s)`` of deep overlaps is severe, while Fig. 9 of the paper shows the
+overlaps and errors evolving over a hundred iterations. On the motorcycle example (400 px,
+ω^l = 0.9, ``benchmarks/bench_design.py``) the literal max gives mean |e_i| / mean |e_d|
+of 0.018 / 0.0006 against 0.015 / 0.0002 with the cap at S = 1, and 0.17 / 0.0076
+against 0.084 / 0.0009 at S = 1.5 (0.33 / 0.023 against 0.17 / 0.0012 at S = 2): the
+intensity error roughly doubles. We therefore read the "max" as a cap,
+``s = min(step_cap p_s, δ)`` with ``step_cap = 0.48`` by default
+(:attr:`~anaglyph_caustics.parameters.DesignParameters.step_cap`; a huge cap gives the
+literal reading), which spreads the work over many small moves that propagate along the row.
 
 The maximum angle
 -----------------

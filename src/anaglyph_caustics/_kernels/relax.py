@@ -12,9 +12,11 @@ centre's height ``z_h + (w/2) tan|α|``, Fig. 8a). A prism can reach offsets up 
 ``g(a) = (tan(β_c - a) + tan(β_r - a))/2``; this bound is linear in ``w``.
 
 Scaling a prism that sits at the maximum angle shrinks its reach, so it is pulled back
-towards its pixel by ``(Δw/2) tan(a_max) g(a_max)``. For any maximum angle a little below
-the critical angle (``tan(a_max) g(a_max) ≈ 0.56`` at 40° in PMMA) this is less than
-``Δw/2``: both edges of a scaled prism move inwards, so scaling never creates an overlap.
+towards its pixel by ``(Δw/2) tan(a_max) g(a_max)``. This is less than ``Δw/2`` for every
+angle below the critical angle of λ_cyan: β_λ < 90° gives
+``tan(a) tan(β_λ - a) < tan(a) tan(90° - a) = 1`` for both wavelengths, so
+``tan(a) g(a) < 1`` (0.56 at 40° in PMMA, 0.88 within 0.01° of the critical angle). Both
+edges of a scaled prism therefore move inwards: scaling never creates an overlap.
 """
 
 from __future__ import annotations
