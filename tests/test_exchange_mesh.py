@@ -61,7 +61,7 @@ def test_caps_are_the_symmetric_difference_of_neighbouring_outlines(seed):
     g = synthetic_geometry(3, 15, seed=seed)
     mesh = lens_solid(g)
     rows = sorted(g.rows, key=lambda r: r.y_min)
-    for lo, hi in zip(rows[:-1], rows[1:]):
+    for lo, hi in zip(rows[:-1], rows[1:], strict=True):
         a, b = shapely.Polygon(lo.vertices), shapely.Polygon(hi.vertices)
         up, down = _cap_areas(mesh, lo.y_max)
         np.testing.assert_allclose(up, a.difference(b).area, rtol=1e-7, atol=1e-16)

@@ -75,7 +75,7 @@ def test_svg_and_dxf_give_the_geometry_outlines_within_a_micrometre(seed, n_rows
     doc, dxf = _dxf_outlines(export_dxf(g))
     assert len(dxf) == len(g.rows)
     rows = sorted(g.rows, key=lambda r: r.row)  # the layout keeps row order
-    for r, got in zip(rows, dxf):
+    for r, got in zip(rows, dxf, strict=True):
         np.testing.assert_allclose(got, _expected_mm(r), atol=UM)
 
 
@@ -113,7 +113,7 @@ def test_parts_never_overlap_and_stay_on_their_sheet(seed, n_rows, w, h, spacing
                               sheet_margin_mm=3.0)
     lay = layout_rows(g, p)
     polys = [shapely.Polygon(pt.outline) for pt in lay.parts]
-    for pt, poly in zip(lay.parts, polys):
+    for pt, poly in zip(lay.parts, polys, strict=True):
         u0 = lay.sheet_origin(pt.sheet)
         sheet = shapely.box(u0 + 3.0, 3.0, u0 + w - 3.0, h - 3.0)
         assert sheet.buffer(1e-9).contains(poly)
@@ -126,7 +126,7 @@ def test_bolt_holes_stay_in_material_outside_the_optical_area():
     p = FabricationParameters(bolt_diameter_mm=3.2, bolt_clearance_mm=0.75)
     lay = layout_rows(g, p)
     lo, hi = optical_x_range(g)
-    for pt, r in zip(lay.parts, sorted(g.rows, key=lambda r: r.row)):
+    for pt, r in zip(lay.parts, sorted(g.rows, key=lambda r: r.row), strict=True):
         poly = shapely.Polygon(pt.outline)
         x_min = float(r.vertices[:, 0].min()) * 1e3
         u_shift = pt.bbox[0] - 0.0
@@ -152,7 +152,7 @@ def test_kerf_offsets_outlines_outward_by_half_the_kerf():
     g = synthetic_geometry(2, 10, seed=5)
     plain = layout_rows(g)
     kerf = layout_rows(g, FabricationParameters(kerf_mm=0.2))
-    for a, b in zip(plain.parts, kerf.parts):
+    for a, b in zip(plain.parts, kerf.parts, strict=True):
         pa, pb = shapely.Polygon(a.outline), shapely.Polygon(b.outline)
         # same part frame: align the bounding boxes' corners, shifted by half the kerf
         pa = shapely.affinity.translate(pa, b.bbox[0] - a.bbox[0] + 0.1,
@@ -170,7 +170,7 @@ def test_labels_and_marks_are_engraved_in_the_left_margin():
     g = synthetic_geometry(4, 10, seed=2)
     lay = layout_rows(g)
     lo, _ = optical_x_range(g)
-    for pt, r in zip(lay.parts, sorted(g.rows, key=lambda r: r.row)):
+    for pt, r in zip(lay.parts, sorted(g.rows, key=lambda r: r.row), strict=True):
         assert pt.label is not None and pt.label[3] == str(r.row)
         margin_u = pt.bbox[0] + (lo - r.vertices[:, 0].min()) * 1e3
         assert np.all(pt.mark[:, 0] < margin_u)

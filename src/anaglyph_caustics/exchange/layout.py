@@ -173,7 +173,7 @@ class SheetLayout:
         return self.n_sheets * self.sheet_width_mm + (self.n_sheets - 1) * self.sheet_gap_mm
 
     def sheet_origin(self, s) -> float:
-        """u of sheet ``s``'s left edge in the drawing, mm."""
+        """Return the u of sheet ``s``'s left edge in the drawing, mm."""
         return s * (self.sheet_width_mm + self.sheet_gap_mm)
 
 

@@ -1,4 +1,4 @@
-"""The lens as one watertight solid: the union of the row extrusions (paper §4, Fig. 3).
+r"""The lens as one watertight solid: the union of the row extrusions (paper §4, Fig. 3).
 
 Every row outline (a simple counter-clockwise polygon in the x-z plane, metres) is
 extruded along y over ``[y_min, y_max]``. Neighbouring rows touch at a common y plane, so
@@ -8,16 +8,17 @@ their union is one solid whose surface is
   triangles; a few more where a neighbour's outline crosses or touches the segment on the
   shared plane, so that no T-junction is left);
 * the **caps**: on the plane between a lower row A and an upper row B, the symmetric
-  difference of the two outlines -- ``A \\ B`` faces +y (the exposed top face of A) and
-  ``B \\ A`` faces -y (the exposed bottom face of B); on the two end planes the whole
+  difference of the two outlines -- ``A \ B`` faces +y (the exposed top face of A) and
+  ``B \ A`` faces -y (the exposed bottom face of B); on the two end planes the whole
   outline.
 
 The caps are found without a general polygon overlay: both outlines are first *noded*
 (every crossing and every vertex of one lying on a segment of the other is inserted into
 both, with bit-identical coordinates); the points the two noded rings share then split
 them into arcs, and between two consecutive shared points the arc of A and the arc of B
-bound one face of the symmetric difference. The faces are triangulated with GEOS's
-constrained Delaunay triangulation, which adds no Steiner points, so the triangle count
+bound one face of the symmetric difference. The faces are triangulated on their own
+corners (quads directly, larger faces by manifold3d's ear clipping, which adds no Steiner
+point), so the triangle count
 stays close to the number of distinct planar facets (a cap face with k corners gives k - 2
 triangles, a wall quad 2).
 
@@ -73,7 +74,7 @@ def validate_geometry(geometry: LensGeometry) -> list:
             raise GeometryError(f"row {r.row}: outline has repeated consecutive vertices")
         if not shapely.LinearRing(v).is_simple:
             raise GeometryError(f"row {r.row}: outline intersects itself")
-    for lo, hi in zip(rows[:-1], rows[1:]):
+    for lo, hi in zip(rows[:-1], rows[1:], strict=True):
         if hi.y_min < lo.y_max - _PLANE_TOL:
             raise GeometryError(
                 f"rows {lo.row} and {hi.row} overlap in y ([{lo.y_min}, {lo.y_max}] and "
@@ -103,7 +104,8 @@ def _node_pair(a, b):
     la = shapely.linestrings(np.stack([a, a1], axis=1))
     lb = shapely.linestrings(np.stack([b, b1], axis=1))
     tree = shapely.STRtree(lb)
-    ia, ib = tree.query(la, predicate="dwithin", distance=_ON_SEGMENT_TOL)
+    # candidate pairs: overlapping bounding boxes; the exact tests below pick the pairs
+    ia, ib = tree.query(la)
     extra_a_edge, extra_a_t, extra_a_pt = [], [], []
     extra_b_edge, extra_b_t, extra_b_pt = [], [], []
     if len(ia):
@@ -246,14 +248,15 @@ class _Faces:
 
 
 def _cap_faces(ra, rb):
-    """Faces of the symmetric difference of two noded rings.
+    r"""Faces of the symmetric difference of two noded rings.
 
     Returns
     -------
     _Faces or None
-        The faces as counter-clockwise rings in (x, z), each marked as part of A \\ B
-        (``up`` True: the exposed top of the lower row) or B \\ A (False). ``None`` if the shared points of the rings are not in the
-        same cyclic order: then the two outlines touch along an edge where the union is
+        The faces as counter-clockwise rings in (x, z), each marked as part of A \ B
+        (``up`` True: the exposed top of the lower row) or B \ A (False). ``None`` if
+        the shared points of the rings are not in the same cyclic order: then the two
+        outlines touch along an edge where the union is
         not a manifold (material in diagonally opposite quadrants).
     """
     ca, cb = _as_complex(ra), _as_complex(rb)
@@ -270,7 +273,6 @@ def _cap_faces(ra, rb):
         return None
     pa_rot = np.roll(pa, -k0)
     na, nb = len(ra), len(rb)
-    m = len(pa_rot)
     da = (np.roll(pa_rot, -1) - pa_rot) % na
     db = (np.roll(pb_rot, -1) - pb_rot) % nb
     keep = ~((da == 1) & (db == 1))  # a shared segment bounds no face
@@ -306,7 +308,7 @@ def _triangulate_faces(faces):
     """Triangulate counter-clockwise rings without Steiner points.
 
     Triangles are kept, simple quads split along a valid diagonal, larger faces go to
-    GEOS's constrained Delaunay triangulation (which uses the polygon's corners only).
+    manifold3d's ear-clipping triangulator, which uses every corner and adds none.
 
     Parameters
     ----------
@@ -338,17 +340,15 @@ def _triangulate_faces(faces):
         owner.append(np.concatenate([quads, quads]))
     big = np.nonzero(size > 4)[0]
     if len(big):
-        sel = np.repeat(big, size[big])
-        idx = np.repeat(np.arange(len(big)), size[big])
-        local = np.arange(len(sel)) - np.repeat(np.cumsum(size[big]) - size[big], size[big])
-        coords = pts[start[sel] + local]
-        rings = shapely.linearrings(coords, indices=idx)
-        polys = shapely.polygons(rings)
-        tris = shapely.constrained_delaunay_triangles(polys)
-        parts, pidx = shapely.get_parts(tris, return_index=True)
-        c = shapely.get_coordinates(shapely.get_exterior_ring(parts)).reshape(-1, 4, 2)[:, :3]
-        tri_out.append(c)
-        owner.append(big[pidx])
+        import manifold3d
+
+        for k in big:
+            ring = pts[start[k] : start[k] + size[k]]
+            idx = np.asarray(manifold3d.triangulate([ring]), dtype=np.int64).reshape(-1, 3)
+            if len(idx) != size[k] - 2:  # (a corner left out would fail check_solid)
+                raise GeometryError("a cap face could not be triangulated on its own corners")
+            tri_out.append(ring[idx])
+            owner.append(np.full(len(idx), k, dtype=np.int64))
     tri = np.concatenate(tri_out)
     own = np.concatenate(owner)
     flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
@@ -376,7 +376,7 @@ class _Pool:
 
 
 def lens_solid(geometry: LensGeometry, *, check: bool = True):
-    """The union of all row extrusions as one triangle mesh, metres.
+    """Build the union of all row extrusions as one triangle mesh, metres.
 
     Parameters
     ----------

@@ -130,7 +130,7 @@ def synthetic_row(
 
 
 def synthetic_geometry(n_rows=5, n_pieces=20, *, seed=0, row_height=0.004, **kwargs):
-    """A random lens of ``n_rows`` stacked rows (row 0 on top, largest y).
+    """Make a random lens of ``n_rows`` stacked rows (row 0 on top, largest y).
 
     Parameters
     ----------
