@@ -315,7 +315,8 @@ def trace_batch(
     seg4, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
     # geometry: rows (sorted by y)
     row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
-    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide, z_top, z_low,
+    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide, row_top_seg,
+    z_top, z_low,
     # source
     cos_sun, wl_cdf, wl_guide, mono, n_of_k,
     # model
@@ -353,13 +354,21 @@ def trace_batch(
             x = row_xmin[r]
         st, u = _next(st)
         y = row_y0[r] + u * (row_y1[r] - row_y0[r])
-        st, u = _next(st)
-        cz = 1.0 - u * (1.0 - cos_sun)
-        sz = math.sqrt(max(0.0, 1.0 - cz * cz))
-        st, u = _next(st)
-        ph = 2.0 * math.pi * u
-        dx = sz * math.cos(ph)
-        dy = sz * math.sin(ph)
+        # uniform in solid angle over the cone of half-angle ρ: a point (a, b) uniform
+        # in the unit disc (rejection) gives the azimuth and q = a² + b², uniform in
+        # [0, 1), gives cos θ = 1 - q (1 - cos ρ)
+        while True:
+            st, u = _next(st)
+            a = 2.0 * u - 1.0
+            st, u = _next(st)
+            b = 2.0 * u - 1.0
+            q = a * a + b * b
+            if q < 1.0 and q > 0.0:
+                break
+        cz = 1.0 - q * (1.0 - cos_sun)
+        sz = math.sqrt(max(0.0, 1.0 - cz * cz)) / math.sqrt(q)
+        dx = sz * a
+        dy = sz * b
         dz = -cz
         if mono:
             k = (first_index + i) % n_of_k.size
@@ -369,12 +378,16 @@ def trace_batch(
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
         ng = n_of_k[k]
-        h0 = 1e-7  # start just above the top, aimed at the sampled point
-        x -= dx * h0 / cz
-        y -= dy * h0 / cz
-        z = z_top + h0
-        if y < row_y0[r] or y > row_y1[r]:
-            r = _row_of_y(y, row_y0, row_y1)
+        pending = row_top_seg[r]
+        if pending >= 0:
+            z = z_top  # the first hit is the row's flat top, at the sampled point
+        else:
+            h0 = 1e-7  # start just above the top, aimed at the sampled point
+            x -= dx * h0 / cz
+            y -= dy * h0 / cz
+            z = z_top + h0
+            if y < row_y0[r] or y > row_y1[r]:
+                r = _row_of_y(y, row_y0, row_y1)
         n_int = 0
         reflected = False
         odd = False
@@ -382,116 +395,123 @@ def trace_batch(
         last = -1
         status = STATUS_STRAY
         for _ in range(max_iter):
-            # ---- where is the photon?
-            inside = False
-            if r >= 0 and last >= 0:
-                # the medium follows from the last surface: in glass iff we are on its
-                # inner side, i.e. moving against its outward normal... see below
-                inside = dx * nx[last] + dz * nz[last] < 0.0
-            elif r >= 0 and last == -2:
-                inside = True  # entered through a side face or crossed a glued boundary
-            if not inside:
-                if dz < 0.0 and z <= z_low:
-                    status = STATUS_GHOST
-                    break
-                if dz > 0.0 and z >= z_top:
-                    status = STATUS_RETURNED
-                    break
-                if r < 0:
-                    status = STATUS_GHOST if dz < 0.0 else (
-                        STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
-                    break
-            # ---- how far may we go in this row?
-            if dy > 0.0:
-                ty = (row_y1[r] - y) / dy
-            elif dy < 0.0:
-                ty = (row_y0[r] - y) / dy
+            if pending >= 0:
+                seg = pending
+                pending = -1
+                t = 0.0
+                us = (x - seg4[seg, 0]) / seg4[seg, 2]
+                inside = False
             else:
-                ty = math.inf
-            if inside and not glued:
-                tmax = math.inf  # polished side faces: y folds, (x, z) path unchanged
-            else:
-                tmax = ty
-            if not inside:
-                if dz < 0.0:
-                    tz = (row_zmin[r] - z) / dz
-                elif dz > 0.0:
-                    tz = (row_zmax[r] - z) / dz
-                else:
-                    tz = math.inf
-                if tz < tmax:
-                    tmax = tz
-            seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
-                                   row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg,
-                                   seg4)
-            if seg < 0:
-                # ---- nothing hit before leaving the row's slab
-                if inside and not glued:
-                    status = STATUS_STRAY  # numerical leak out of a closed outline
-                    break
-                if ty == math.inf:
-                    if inside:
-                        status = STATUS_STRAY
-                    elif dz < 0.0:
+                # ---- where is the photon?
+                inside = False
+                if r >= 0 and last >= 0:
+                    # the medium follows from the last surface: in glass iff we are on its
+                    # inner side, i.e. moving against its outward normal... see below
+                    inside = dx * nx[last] + dz * nz[last] < 0.0
+                elif r >= 0 and last == -2:
+                    inside = True  # entered through a side face or crossed a glued boundary
+                if not inside:
+                    if dz < 0.0 and z <= z_low:
                         status = STATUS_GHOST
-                    elif dz > 0.0:
+                        break
+                    if dz > 0.0 and z >= z_top:
                         status = STATUS_RETURNED
-                    else:
-                        status = STATUS_SIDE
-                    break
-                zn = z + ty * dz
-                if not inside and ((dz < 0.0 and zn <= z_low) or (dz > 0.0 and zn >= z_top)):
-                    status = STATUS_GHOST if dz < 0.0 else STATUS_RETURNED
-                    break
-                x += ty * dx
-                z = zn
-                y = row_y1[r] if dy > 0.0 else row_y0[r]
-                r2 = row_up[r] if dy > 0.0 else row_down[r]
-                in2 = False
-                if r2 >= 0:
-                    in2 = point_in_row(r2, x, z, row_nb, row_x0, row_bw, row_cell0,
-                                       row_xmin, row_xmax, cell_ptr, cell_seg, seg4)
-                if inside and in2:
-                    r = r2  # glued: straight on into the neighbouring row
-                    last = -2
-                    continue
-                if not inside and not in2:
-                    r = r2  # air to air (r2 may be -1: beyond the stack)
-                    last = -1
+                        break
                     if r < 0:
                         status = STATUS_GHOST if dz < 0.0 else (
                             STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
                         break
-                    continue
-                # a side face (normal ±y) between glass and air. From inside, a
-                # reflection (nearly always total, |d_y| is small in glass) leaves the
-                # (x, z) path unchanged, as the sheet model's mirror: not counted.
+                # ---- how far may we go in this row?
+                if dy > 0.0:
+                    ty = (row_y1[r] - y) / dy
+                elif dy < 0.0:
+                    ty = (row_y0[r] - y) / dy
+                else:
+                    ty = math.inf
+                if inside and not glued:
+                    tmax = math.inf  # polished side faces: y folds, (x, z) path unchanged
+                else:
+                    tmax = ty
                 if not inside:
-                    n_int += 1
-                    odd = True
-                    if n_int > max_bounces:
-                        status = STATUS_STRAY
+                    if dz < 0.0:
+                        tz = (row_zmin[r] - z) / dz
+                    elif dz > 0.0:
+                        tz = (row_zmax[r] - z) / dz
+                    else:
+                        tz = math.inf
+                    if tz < tmax:
+                        tmax = tz
+                seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
+                                       row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg,
+                                       seg4)
+                if seg < 0:
+                    # ---- nothing hit before leaving the row's slab
+                    if inside and not glued:
+                        status = STATUS_STRAY  # numerical leak out of a closed outline
                         break
-                ci = abs(dy)
-                fy = -1.0 if dy > 0.0 else 1.0
-                if inside:
-                    rr, ct = fresnel_unpolarised(ci, ng, 1.0)
-                    eta = ng
-                else:
-                    rr, ct = fresnel_unpolarised(ci, 1.0, ng)
-                    eta = 1.0 / ng
-                st, u = _next(st)
-                if u < rr:
-                    dy = -dy  # reflected: stay in the same row and medium
-                    last = -2 if inside else -1
-                else:
-                    dx, dy, dz = refract(dx, dy, dz, 0.0, fy, 0.0, ci, ct, eta)
+                    if ty == math.inf:
+                        if inside:
+                            status = STATUS_STRAY
+                        elif dz < 0.0:
+                            status = STATUS_GHOST
+                        elif dz > 0.0:
+                            status = STATUS_RETURNED
+                        else:
+                            status = STATUS_SIDE
+                        break
+                    zn = z + ty * dz
+                    if not inside and ((dz < 0.0 and zn <= z_low) or (dz > 0.0 and zn >= z_top)):
+                        status = STATUS_GHOST if dz < 0.0 else STATUS_RETURNED
+                        break
+                    x += ty * dx
+                    z = zn
+                    y = row_y1[r] if dy > 0.0 else row_y0[r]
+                    r2 = row_up[r] if dy > 0.0 else row_down[r]
+                    in2 = False
+                    if r2 >= 0:
+                        in2 = point_in_row(r2, x, z, row_nb, row_x0, row_bw, row_cell0,
+                                           row_xmin, row_xmax, cell_ptr, cell_seg, seg4)
+                    if inside and in2:
+                        r = r2  # glued: straight on into the neighbouring row
+                        last = -2
+                        continue
+                    if not inside and not in2:
+                        r = r2  # air to air (r2 may be -1: beyond the stack)
+                        last = -1
+                        if r < 0:
+                            status = STATUS_GHOST if dz < 0.0 else (
+                                STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
+                            break
+                        continue
+                    # a side face (normal ±y) between glass and air. From inside, a
+                    # reflection (nearly always total, |d_y| is small in glass) leaves the
+                    # (x, z) path unchanged, as the sheet model's mirror: not counted.
+                    if not inside:
+                        n_int += 1
+                        odd = True
+                        if n_int > max_bounces:
+                            status = STATUS_STRAY
+                            break
+                    ci = abs(dy)
+                    fy = -1.0 if dy > 0.0 else 1.0
                     if inside:
-                        status = STATUS_SIDE
-                        break
-                    r = r2
-                    last = -2
-                continue
+                        rr, ct = fresnel_unpolarised(ci, ng, 1.0)
+                        eta = ng
+                    else:
+                        rr, ct = fresnel_unpolarised(ci, 1.0, ng)
+                        eta = 1.0 / ng
+                    st, u = _next(st)
+                    if u < rr:
+                        dy = -dy  # reflected: stay in the same row and medium
+                        last = -2 if inside else -1
+                    else:
+                        dx, dy, dz = refract(dx, dy, dz, 0.0, fy, 0.0, ci, ct, eta)
+                        if inside:
+                            status = STATUS_SIDE
+                            break
+                        r = r2
+                        last = -2
+                    continue
             # ---- a surface hit
             x += t * dx
             z += t * dz

@@ -314,6 +314,17 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     row_up[:-1][touch] = np.arange(1, n_rows)[touch]
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
+    z_top = float(max(geometry.z_top, zmax.max()))
+    # rows whose flat top spans their whole width at z_top: the first hit is known
+    row_top_seg = np.full(n_rows, -1, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    for r in range(n_rows):
+        tops = np.flatnonzero(kind[starts[r]:starts[r + 1]] == SEG_TOP) + starts[r]
+        if tops.size == 1:
+            s = tops[0]
+            xa, xb = ax[s], ax[s] + ex[s]
+            if (ez[s] == 0.0 and az[s] == z_top and xa == xmax[r] and xb == xmin[r]):
+                row_top_seg[r] = s
     return {
         "seg4": np.ascontiguousarray(np.stack([ax, az, ex, ez], axis=1)), "nx": nx, "nz": nz, "seg_len": seg_len,
         "seg_kind": kind, "seg_prev": prev, "seg_next": nxt, "vtx_turn": turn,
@@ -323,7 +334,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "row_x0": row_x0, "row_bw": row_bw, "row_cell0": row_cell0,
         "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
         "row_cdf": np.cumsum(area), "row_guide": _k.make_guide(np.cumsum(area)),
-        "z_top": float(max(geometry.z_top, zmax.max())), "z_low": float(zmin.min()),
+        "row_top_seg": row_top_seg, "z_top": z_top, "z_low": float(zmin.min()),
         "seg_row_image": imrow, "seg_pixel": pix, "top_area": float(area.sum()),
     }
 
@@ -332,7 +343,7 @@ _KERNEL_GEOMETRY_KEYS = (
     "seg4", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
     "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
     "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_cell0", "cell_ptr",
-    "cell_seg", "row_cdf", "row_guide", "z_top", "z_low",
+    "cell_seg", "row_cdf", "row_guide", "row_top_seg", "z_top", "z_low",
 )
 
 
