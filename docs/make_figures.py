@@ -35,7 +35,7 @@ def _exit_ray(alpha, n):
 
 
 def setup_figure():
-    """The set-up: sun above, lens of prisms at z_h, screen at z = 0, viewer with glasses."""
+    """Draw the set-up: sun above, lens of prisms at z_h, screen at z = 0, viewer."""
     glasses = Glasses()
     n_c, n_r, _ = glasses.indices(MATERIALS["pmma"])
     z_h = 0.2
@@ -120,6 +120,7 @@ def disparity_figure():
 
 
 def main():
+    """Write every figure into docs/img/."""
     IMG.mkdir(exist_ok=True)
     for name, make in (("setup.png", setup_figure), ("disparity-vs-angle.png",
                                                       disparity_figure)):

@@ -313,3 +313,45 @@ def test_examples_lists_names(capsys):
         assert name in out
     rc, out, _ = run(["examples", "--quiet"], capsys)
     assert rc == 0 and out == ""
+
+
+def test_docs_cli_md_documents_every_option():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "cli.md").read_text()
+    for command, sub in _subparsers().items():
+        assert f"## `anaglyph-caustics {command}`" in doc
+        for action in sub._actions:
+            for opt in action.option_strings:
+                if opt.startswith("--") and opt != "--help":
+                    assert f"`{opt}" in doc or f", {opt}" in doc, f"{command} {opt} not in cli.md"
+
+
+def test_demo_writes_design_simulation_and_report(tmp_path, capsys):
+    out = tmp_path / "demo"
+    rc, o, e = run(["demo", "--example", "circle", "--width", "8", "--photons", "20000",
+                    "--screens", "190:210:3", "-o", str(out)], capsys)
+    assert rc == 0, e
+    for name in ("lens.json", "run.json", "preview.png", "lens.stl", "rows.svg",
+                 "simulation/metrics.json", "simulation/anaglyph.png", "report.html"):
+        assert (out / name).is_file(), name
+    assert f"Open first: {out / 'report.html'}" in o
+    for stage in ("design", "fabrication files", "simulation", "report"):
+        assert f"{stage} " in o.split("Time:")[1]
+    assert "not simulated yet" not in (out / "report.html").read_text()
+    metrics = json.loads((out / "simulation" / "metrics.json").read_text())
+    assert metrics["photons"]["emitted"] == 20000  # --photons reached the tracer
+
+
+def test_demo_failure_leaves_no_folder(tmp_path, capsys, monkeypatch):
+    from anaglyph_caustics import api
+
+    def broken(*a, **k):
+        raise RuntimeError("tracer down")
+
+    monkeypatch.setattr(api, "_simulate_fn", lambda: broken)
+    out = tmp_path / "demo"
+    rc, _, err = run(["demo", "--example", "circle", "--width", "8", "-o", str(out), "-q"],
+                     capsys)
+    assert rc == 1 and "tracer down" in err
+    assert list(tmp_path.iterdir()) == []

@@ -97,7 +97,8 @@ class Stages:
             from tqdm import tqdm
 
             self._bar = tqdm(total=len(self.names) or None, file=sys.stderr, unit="stage",
-                             leave=False, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")
+                             leave=False,
+                             bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")
 
     @contextlib.contextmanager
     def stage(self, name: str):
@@ -126,7 +127,7 @@ def _stages(stages):
 
 
 def list_examples() -> dict:
-    """The built-in examples: name → one-line description."""
+    """Return the built-in examples: name → one-line description."""
     from . import examples
 
     return dict(examples.EXAMPLES)
@@ -145,7 +146,8 @@ def _load_inputs(intensity, disparity, example, width):
     """Arrays and a description of where they came from."""
     if example is not None:
         if intensity is not None or disparity is not None:
-            raise InputError("give either an example or an intensity and a disparity file, not both")
+            raise InputError(
+                "give either an example or an intensity and a disparity file, not both")
         from . import examples
 
         if example not in examples.EXAMPLES:
@@ -406,7 +408,7 @@ def report(lens_dir, *, stages=None) -> Path:
 def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
           params=None, cue_kind=None, out=None, overall_intensities=None,
           error_balances=None, overwrite=False, stages=None):
-    """The parameter study of Fig. 14: previews over S × ω^l (the ``sweep`` command).
+    """Run the parameter study of Fig. 14: previews over S × ω^l (``sweep`` command).
 
     Parameters
     ----------
@@ -450,8 +452,10 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         Example width in pixels (default :data:`DEMO_WIDTH`).
     simulation : SimulationParameters, optional
         Tracer parameters (default: :data:`DEMO_PHOTONS` photons).
-    Other parameters
-        As for :func:`design_lens`.
+    **other
+        ``params``, ``cue_kind``, ``geometry``, ``fabrication``, ``formats``,
+        ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``: as
+        for :func:`design_lens`.
 
     Returns
     -------

@@ -358,7 +358,7 @@ def _add_output(p, *, default=None, required=False):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``anaglyph-caustics`` (all commands)."""
+    """Build the argument parser of ``anaglyph-caustics`` (all commands)."""
     parser = _Parser(
         prog=PROG,
         description="Design prism lenses whose sunlight caustic is a red/cyan stereoscopic "
@@ -505,7 +505,8 @@ def geometry_parameters(args):
 def fabrication_parameters(args):
     """``FabricationParameters`` from parsed arguments (in millimetres); None if none given."""
     sheet = args.sheet_mm or (None, None)
-    return _make("exchange.fabrication:FabricationParameters", sheet_width_mm=sheet[0], sheet_height_mm=sheet[1],
+    return _make("exchange.fabrication:FabricationParameters",
+                 sheet_width_mm=sheet[0], sheet_height_mm=sheet[1],
                  kerf_mm=args.kerf_mm, bolt_diameter_mm=args.bolt_diameter_mm)
 
 

@@ -75,12 +75,12 @@ code{background:#f0f0f0;padding:0 .2em}
 
 #: (id, title, wide): pictures first, then the numbers; wide sections span both columns.
 _SECTIONS = [
-    ("inputs", "Inputs", False),
+    ("inputs", "Inputs", True),
     ("caustic", "Caustic: ideal and simulated", True),
     ("views", "Views through the glasses", True),
     ("errors", "Errors", True),
     ("plots", "Plots", True),
-    ("lens", "The lens", True),
+    ("lens", "The lens", False),
     ("files", "Fabrication files", False),
     ("parameters", "Parameters", True),
 ]
@@ -113,8 +113,10 @@ def _img(data: bytes, mime: str, alt: str, caption: str = "", *, plot=False, wid
 
 
 def _display_width(data: bytes, max_width=560):
-    """Width to show a pixel image at: an integer zoom of a small one to at least 240 px,
-    at most ``max_width``."""
+    """Width to show a pixel image at, px.
+
+    A small image is zoomed by an integer factor to at least 240 px; at most ``max_width``.
+    """
     import io
 
     from PIL import Image
@@ -159,7 +161,7 @@ def _table(rows, header=None) -> str:
 
 
 def _columns(rows, header, ncols=2, min_rows=8) -> str:
-    """A long table split into ``ncols`` tables side by side (keeps the page short)."""
+    """Split a long table into ``ncols`` tables side by side (keeps the page short)."""
     rows = list(rows)
     if len(rows) < min_rows * 2:
         return _table(rows, header)
@@ -547,7 +549,7 @@ def _sec_files(lens_dir):
 
 
 def build_report_html(lens_dir) -> str:
-    """The report of a lens folder as one HTML string (deterministic).
+    """Build the report of a lens folder as one HTML string (deterministic).
 
     Parameters
     ----------

@@ -239,7 +239,7 @@ def _draw_outline(ax, row, *, x_window=None):
 
 
 def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
-    """A few row outlines drawn to scale (equal axes, millimetres).
+    """Draw a few row outlines to scale (equal axes, millimetres).
 
     Each chosen row gets two panels: the whole row, and a window of ``zoom_mm`` around
     its middle where the individual facets are visible.

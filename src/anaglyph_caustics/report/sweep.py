@@ -106,8 +106,8 @@ def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
             entries.append({
                 "overall_intensity": s,
                 "error_balance": w,
-                "intensity_error": dict(zip(("mean", "p95", "max"), ei)),
-                "disparity_error": dict(zip(("mean", "p95", "max"), ed)),
+                "intensity_error": dict(zip(("mean", "p95", "max"), ei, strict=True)),
+                "disparity_error": dict(zip(("mean", "p95", "max"), ed, strict=True)),
                 "initial_overlaps": int(ov[0]) if ov.size else 0,
                 "iterations": int(ov.size - 1),
             })
@@ -116,7 +116,7 @@ def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
 
 
 def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
-    """The grid of previews, rows ω^l and columns S, each labelled with its errors.
+    """Plot the grid of previews, rows ω^l and columns S, each labelled with its errors.
 
     Returns
     -------
@@ -128,7 +128,7 @@ def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
     tile_w = 3.0
     fig = Figure(figsize=(tile_w * ns, (tile_w * h / w + 0.55) * nw + 0.4), layout="constrained")
     ax = np.atleast_2d(fig.subplots(nw, ns, squeeze=False))
-    for k, (e, t) in enumerate(zip(entries, tiles)):
+    for k, (e, t) in enumerate(zip(entries, tiles, strict=True)):
         a = ax[k // ns, k % ns]
         a.imshow(t, interpolation="nearest")
         a.set_xticks([])
