@@ -17,24 +17,25 @@ def moments_from_points(points):
     return np.array([w.sum(), (w * x).sum(), (w * y).sum(), (w * x * x).sum()])
 
 
-def fake_moments(rng, screens, xr, xc, energy, parallax, n_photons=400):
-    """Sample photons per pixel: red and cyan spots (Gaussian) moving with the screen."""
+def fake_moments(rng, screens, xr, xc, n_photons, parallax):
+    """Sample photons of energy E_PHOTON per pixel: n red and n cyan photons in Gaussian
+    spots that move with the screen."""
     S = len(screens)
     H, W = xr.shape
     m = np.zeros((S, H, W, 3, 4))
     pts = {}
     for r in range(H):
         for c in range(W):
-            if energy[r, c] == 0:
+            n = int(n_photons[r, c])
+            if n == 0:
                 continue
-            e = energy[r, c] / (2 * n_photons)  # n red + n cyan photons
-            ur = rng.normal(0, 1e-4, n_photons)
-            uc = rng.normal(0, 1e-4, n_photons)
-            yy = rng.normal(0, 1e-4, n_photons)
+            ur = rng.normal(0, 1e-4, n)
+            uc = rng.normal(0, 1e-4, n)
+            yy = rng.normal(0, 1e-4, n)
             for s, z in enumerate(screens):
                 x_red = xr[r, c] + parallax[r, c] * z + ur
                 x_cyan = xc[r, c] + parallax[r, c] * z + uc
-                w = np.full(n_photons, e)
+                w = np.full(n, E_PHOTON)
                 # half the photons are red (T_red = 1, T_cyan = 0), half cyan
                 red = moments_from_points((x_red, yy, w))
                 cyan = moments_from_points((x_cyan, yy, w))
@@ -53,11 +54,14 @@ def setup():
     xr = rng.uniform(-0.01, 0.01, (H, W))
     d = rng.uniform(-0.003, 0.003, (H, W))
     xc = xr + d
-    energy = rng.uniform(0.5, 2.0, (H, W)) * 1e-3
-    energy[0, 0] = 0.0  # an inactive pixel: no light
+    n = rng.integers(200, 800, (H, W))
+    n[0, 0] = 0  # an inactive pixel: no light
+    energy = 2 * n * E_PHOTON
     par = rng.uniform(-0.3, 0.3, (H, W))
-    m, pts = fake_moments(rng, screens, xr, xc, energy, par)
-    return SimpleNamespace(m=m, pts=pts, screens=screens, xr=xr, xc=xc, d=d, energy=energy, par=par)
+    m, pts = fake_moments(rng, screens, xr, xc, n, par)
+    return SimpleNamespace(
+        m=m, pts=pts, screens=screens, xr=xr, xc=xc, d=d, n=n, energy=energy, par=par
+    )
 
 
 def test_centroids_and_disparity_match_sample_means(setup):
@@ -67,7 +71,7 @@ def test_centroids_and_disparity_match_sample_means(setup):
         screen_distances=setup.screens,
         design_distance=0.2,
         patch_energy=patch,
-        energy_per_photon=setup.energy.max() / 800,
+        energy_per_photon=E_PHOTON,
         overall_intensity=2.0,
     )
     assert meas.design_screen == 1
@@ -81,14 +85,25 @@ def test_centroids_and_disparity_match_sample_means(setup):
             np.testing.assert_allclose(
                 meas.disparity[r, c], x_cyan.mean() - x_red.mean(), rtol=0, atol=1e-12
             )
-            se = np.sqrt(x_cyan.var() / 400 + x_red.var() / 400)
-            # energy per photon is the brightest pixel's, so n is underestimated elsewhere
-            assert meas.disparity_stderr[r, c] >= se * (1 - 1e-9)
+            n = setup.n[r, c]
+            se = np.sqrt(x_cyan.var() / n + x_red.var() / n)
+            # T is 0 or 1 here, so the filtered count is the true count of each spot
+            np.testing.assert_allclose(meas.disparity_stderr[r, c], se, rtol=1e-6)
     # the intensity: energy / patch energy / S
     np.testing.assert_allclose(meas.intensity, setup.energy / patch / 2.0, rtol=1e-12)
     # the disparity differs from the spot positions' difference only by photon noise
     ok = meas.valid
     assert np.all(np.abs(meas.disparity[ok] - setup.d[ok]) < 5 * meas.disparity_stderr[ok])
+    # Kish's effective count: half of all photons pass each filter, k = E[T]^2/E[T^2] = 1/2
+    kish = M.measure(
+        setup.m,
+        screen_distances=setup.screens,
+        design_distance=0.2,
+        patch_energy=patch,
+        energy_per_photon=E_PHOTON,
+        filter_sample_fraction=(0.5, 0.5),
+    )
+    np.testing.assert_allclose(kish.disparity_stderr[ok], meas.disparity_stderr[ok], rtol=1e-6)
 
 
 def test_parallax_slope_is_exact_for_linear_motion():
@@ -119,7 +134,7 @@ def test_too_few_photons_is_invalid(setup):
         screen_distances=setup.screens,
         design_distance=0.2,
         patch_energy=1.0,
-        energy_per_photon=setup.energy.max() / 800,
+        energy_per_photon=E_PHOTON,
         min_photons=10_000,
     )
     assert not meas.valid.any() and np.all(np.isnan(meas.disparity))

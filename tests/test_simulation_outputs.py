@@ -208,6 +208,8 @@ def test_direct_sun_renders_white_and_views_one(traced):
     np.testing.assert_allclose(images["view_red"], 1.0, atol=1e-9)
     np.testing.assert_allclose(images["view_cyan"], 1.0, atol=1e-9)
     assert ref[4] == pytest.approx(0.435, abs=0.01)  # T_red: 0 at 500 nm, 0.87 at 650 nm
+    # Kish's fraction E[T]^2/E[T^2] of the red filter over the two lines: 1/2
+    assert run.sun_reference(params)["filter_sample_fraction"][0] == pytest.approx(0.5, abs=1e-3)
     # half the light: a mid grey of the sRGB curve
     result.images *= 0.5
     images, _, _ = run.analyse(result, design, geometry)

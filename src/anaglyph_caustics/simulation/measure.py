@@ -134,6 +134,7 @@ def measure(
     energy_per_photon: float,
     overall_intensity: float = 1.0,
     min_photons: float = 20.0,
+    filter_sample_fraction=None,
 ) -> Measurement:
     """Measured intensity, disparity and parallax from labelled moments.
 
@@ -155,6 +156,12 @@ def measure(
         The design's S (Eq. 7).
     min_photons : float
         Least number of photons' worth of energy behind each filter for a valid disparity.
+    filter_sample_fraction : tuple of float, optional
+        ``(k_red, k_cyan)`` with ``k = E[T]² / E[T²]`` over the photons' wavelength
+        distribution: the effective number of samples of a T-weighted centroid is
+        ``k`` times the pixel's photon count (Kish's effective sample size). Used for the
+        standard error; without it the standard error uses the filtered energy / energy
+        per photon, a lower bound of the effective count, and is an upper bound.
 
     Returns
     -------
@@ -195,7 +202,13 @@ def measure(
     n_c = sw_c / energy_per_photon
     valid = (n_r >= min_photons) & (n_c >= min_photons)
     disparity = np.where(valid, x_c - x_r, np.nan)
-    stderr = np.where(valid, np.sqrt(_ratio(var_c, n_c) + _ratio(var_r, n_r)), np.nan)
+    if filter_sample_fraction is None:
+        ne_r, ne_c = n_r, n_c
+    else:
+        n_all = md[..., WEIGHT_ENERGY, _SW] / energy_per_photon
+        ne_r = n_all * float(filter_sample_fraction[0])
+        ne_c = n_all * float(filter_sample_fraction[1])
+    stderr = np.where(valid, np.sqrt(_ratio(var_c, ne_c) + _ratio(var_r, ne_r)), np.nan)
 
     sw_all = m[..., WEIGHT_ENERGY, _SW]
     cx = _ratio(m[..., WEIGHT_ENERGY, _SWX], sw_all)

@@ -169,7 +169,9 @@ def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) ->
     Returns
     -------
     dict
-        ``"mean_weight"``: ndarray of shape (6,), the channels' mean weight per unit energy.
+        ``"mean_weight"``: ndarray of shape (6,), the channels' mean weight per unit energy;
+        ``"filter_sample_fraction"``: ``(k_red, k_cyan)``, ``E[T]²/E[T²]`` of the two
+        filters (see :func:`.measure.measure`).
     """
     from . import spectra
 
@@ -190,7 +192,10 @@ def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) ->
         f = np.column_stack([tab[list(names).index(c)] for c in _CHANNELS])
     else:
         f = np.column_stack([np.ones_like(wl), spectra.cie_cmfs(wl), fr(wl), fc(wl)])
-    return {"mean_weight": p @ f}
+    mean = p @ f
+    mean_sq = p @ (f * f)
+    k = np.divide(mean**2, mean_sq, out=np.zeros_like(mean), where=mean_sq > 0)
+    return {"mean_weight": mean, "filter_sample_fraction": (float(k[4]), float(k[5]))}
 
 
 def _finite(x):
@@ -242,12 +247,13 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
     bin_area = (x1 - x0) / ws * (y1 - y0) / hs
     e_total = float(result.emitted) * float(result.energy_per_photon)
     e_per_area = e_total / _emission_area(result, geometry)
-    ref = sun_reference(
+    ref_all = sun_reference(
         params,
         wavelength_grid=getattr(result, "wavelength_grid", None),
         channels=getattr(result, "channels", None),
         names=names,
-    )["mean_weight"]
+    )
+    ref = ref_all["mean_weight"]
     sun_bin = e_per_area * bin_area * ref  # what one bin gets from the direct sun, per channel
     img = np.asarray(result.images, dtype=float)
 
@@ -274,6 +280,7 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         patch_energy=e_per_area * sp.pixel_size * sp.pixel_height,
         energy_per_photon=float(result.energy_per_photon),
         overall_intensity=float(design.params.overall_intensity),
+        filter_sample_fraction=ref_all["filter_sample_fraction"],
     )
     maps, stats = meas.compare_with_design(m, design)
     arrays = {
