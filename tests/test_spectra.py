@@ -48,7 +48,8 @@ def test_default_filters_follow_the_wratten_figures():
     assert NM[np.argmax(cyan)] == pytest.approx(480e-9)
     assert cyan.max() == pytest.approx(0.53)
     half = NM[cyan >= 0.265]
-    assert half[0] == pytest.approx(440e-9, abs=1e-9) and half[-1] == pytest.approx(530e-9, abs=1e-9)
+    assert half[0] == pytest.approx(440e-9, abs=1e-9)
+    assert half[-1] == pytest.approx(530e-9, abs=1e-9)
     assert np.all(cyan[NM >= 570e-9] < 0.01)
 
 

@@ -1,11 +1,10 @@
 """The tracer's interface: parameters, conservation, reproducibility, screens, errors."""
 
-import math
 
 import numba
 import numpy as np
 import pytest
-from test_tracer_geometries import PMMA, prism, slab, synthetic_lens
+from test_tracer_geometries import PMMA, slab, synthetic_lens
 
 from anaglyph_caustics.errors import InputError
 from anaglyph_caustics.simulation import SimulationParameters

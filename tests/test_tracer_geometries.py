@@ -18,9 +18,8 @@ from anaglyph_caustics.geometry_types import (
     LensGeometry,
     RowProfile,
 )
-from anaglyph_caustics.optics import alpha_for_shift
-
 from anaglyph_caustics.materials import MATERIALS, Glasses
+from anaglyph_caustics.optics import alpha_for_shift
 
 PMMA = MATERIALS["pmma"]
 LAMBDA_C = Glasses().wavelength_cyan
@@ -137,7 +136,8 @@ def synthetic_lens(width_px=40, height_px=4, pixel_size=1e-3, z_h=0.2, seed=1,
     for row in rows:  # all rows to the same top height
         v = row.vertices.copy()
         v[-2:, 1] = zt
-        out.append(RowProfile(row.row, v, row.segment_kind, row.segment_pixel, row.y_min, row.y_max))
+        out.append(RowProfile(row.row, v, row.segment_kind, row.segment_pixel, row.y_min,
+                              row.y_max))
     return LensGeometry(tuple(out), zt)
 
 

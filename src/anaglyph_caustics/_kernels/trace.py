@@ -79,7 +79,7 @@ def _next(state):
 
 @njit(cache=True)
 def photon_stream(seed, index):
-    """Initial state of photon ``index``'s random stream for ``seed`` (both non-negative)."""
+    """Return the initial random state of photon ``index`` for ``seed`` (both >= 0)."""
     return _mix(_mix(np.uint64(seed) ^ _M2) + np.uint64(index) * _GAMMA)
 
 

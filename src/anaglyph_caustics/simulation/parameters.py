@@ -160,7 +160,7 @@ class SimulationParameters:
                 raise InputError(f"{name} must be a FilterCurve or None, got {type(f).__name__}")
 
     def replace(self, **changes) -> "SimulationParameters":
-        """A copy with some fields changed (validated again)."""
+        """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:

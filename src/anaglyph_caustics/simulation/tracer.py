@@ -176,7 +176,7 @@ class TraceResult:
 
 
 def wavelength_grid(params: SimulationParameters) -> np.ndarray:
-    """The wavelengths photons carry, metres, shape (L,).
+    """Return the wavelengths photons carry, metres, shape (L,).
 
     The monochromatic ``params.wavelengths`` if given, else a 1-nm grid from
     ``wavelength_range[0]`` to ``wavelength_range[1]`` (both included when whole nm).
@@ -225,7 +225,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         ``seg_row_image`` / ``seg_pixel`` (label of each segment), ``top_area``.
     """
     if not isinstance(geometry, LensGeometry) or len(geometry.rows) == 0:
-        raise InputError("trace needs a LensGeometry with at least one row; build the geometry first")
+        raise InputError(
+            "trace needs a LensGeometry with at least one row; build the geometry first"
+        )
     rows = sorted(geometry.rows, key=lambda rp: rp.y_min)
     ax, az, ex, ez, kind, pix, imrow, prev, nxt = ([] for _ in range(9))
     y0, y1, xmin, xmax, zmin, zmax = ([] for _ in range(6))
@@ -271,7 +273,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     seg_len = np.hypot(ex, ez)
     nx = ez / seg_len
     nz = -ex / seg_len
-    y0, y1, xmin, xmax, zmin, zmax = (np.asarray(a, dtype=float) for a in (y0, y1, xmin, xmax, zmin, zmax))
+    y0, y1, xmin, xmax, zmin, zmax = (
+        np.asarray(a, dtype=float) for a in (y0, y1, xmin, xmax, zmin, zmax)
+    )
     if np.any(y0[1:] < y1[:-1] - 1e-12):
         raise InputError("lens rows overlap in y; each row needs its own [y_min, y_max]")
     # turning angle at the start vertex of every segment (> 0: convex corner)
@@ -326,7 +330,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
             if (ez[s] == 0.0 and az[s] == z_top and xa == xmax[r] and xb == xmin[r]):
                 row_top_seg[r] = s
     return {
-        "seg4": np.ascontiguousarray(np.stack([ax, az, ex, ez], axis=1)), "nx": nx, "nz": nz, "seg_len": seg_len,
+        "seg4": np.ascontiguousarray(np.stack([ax, az, ex, ez], axis=1)),
+        "nx": nx, "nz": nz, "seg_len": seg_len,
         "seg_kind": kind, "seg_prev": prev, "seg_next": nxt, "vtx_turn": turn,
         "vtx_tlen": tlen,
         "row_y0": y0, "row_y1": y1, "row_xmin": xmin, "row_xmax": xmax, "row_zmin": zmin,
@@ -352,7 +357,9 @@ def _channel_table(channels, params, grid):
         return default_channels(params, grid)
     if isinstance(channels, dict):
         names = tuple(str(k) for k in channels)
-        table = np.stack([np.asarray(v, dtype=float) for v in channels.values()]) if channels else None
+        table = None
+        if channels:
+            table = np.stack([np.asarray(v, dtype=float) for v in channels.values()])
     else:
         table = np.asarray(channels, dtype=float)
         names = tuple(f"c{i}" for i in range(table.shape[0])) if table.ndim == 2 else ()

@@ -1,0 +1,161 @@
+"""Benchmark of the photon tracer (simulation.tracer.trace) on a 400-pixel-wide lens.
+
+Prints, never passes or fails on time:
+
+1. the numba cold compile (a fresh ``NUMBA_CACHE_DIR`` in a subprocess) and the first
+   call with the cache;
+2. photons per second, warm, on one screen (issue 4 target: ≥ 20 million/s on 2 cores);
+3. the cost of a 9-screen parallax sequence against one screen (target ≤ 1.3×);
+4. peak memory at two photon counts (must not grow with the count: photons go in
+   batches), as the traced Python/numpy peak (tracemalloc) and as the peak resident
+   set of a fresh process.
+
+The lens: the motorcycle example at 400 px through ``design.design`` and
+``geometry.build_geometry`` (``--lens real``, the default when they work), or a
+synthetic 400 × 270 lens of prisms with 20 % zigzag pixels (``--lens synthetic``, built
+by ``tests/test_tracer_geometries.synthetic_lens``).
+
+    python benchmarks/bench_tracer.py [--photons 10000000] [--lens real|synthetic]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def build_lens(kind, width=400):
+    """(geometry, material, pixel_x, pixel_y, pixel_size, pixel_height, z_h, label)."""
+    if kind == "real":
+        from anaglyph_caustics import design as design_mod
+        from anaglyph_caustics import examples
+        from anaglyph_caustics.geometry import GeometryParameters, build_geometry
+        from anaglyph_caustics.parameters import DesignParameters, Setup
+
+        inten, cue, info = examples.load_example("motorcycle", width=width)
+        s = info["suggested_setup"]
+        params = DesignParameters(setup=Setup(s["screen_distance_m"], s["pixel_size_m"],
+                                              s["row_height_m"]))
+        d = design_mod.design(inten, cue, params, cue_kind=info["cue_kind"])
+        g = build_geometry(d, GeometryParameters())
+        st = params.setup
+        return (g, params.material, d.pixel_x, d.pixel_y, st.pixel_size, st.pixel_height,
+                st.screen_distance, f"motorcycle {d.shape[1]}x{d.shape[0]} (design + geometry)")
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_tracer_geometries import PMMA, synthetic_lens
+
+    h, p, z_h = int(round(width * 270 / 400)), 0.5e-3, 0.2
+    g = synthetic_lens(width, h, pixel_size=p, z_h=z_h, mean_shift=0.3, inactive=0.2)
+    px = (np.arange(width) + 0.5 - width / 2) * p
+    py = (h / 2 - np.arange(h) - 0.5) * p
+    return g, PMMA, px, py, p, p, z_h, f"synthetic {width}x{h} (prisms + 20 % zigzag)"
+
+
+def run_trace(lens, **kw):
+    from anaglyph_caustics.simulation import SimulationParameters
+    from anaglyph_caustics.simulation.tracer import trace
+
+    g, mat, px, py, p, ph, z_h, _ = lens
+    t = time.perf_counter()
+    res = trace(g, SimulationParameters(**kw), material=mat, pixel_x=px, pixel_y=py,
+                pixel_size=p, pixel_height=ph, screen_distance=z_h)
+    return res, time.perf_counter() - t
+
+
+_CHILD = """
+import resource, sys, time
+sys.path.insert(0, {bench!r})
+import bench_tracer as b
+lens = b.build_lens({kind!r}, {width})
+t = time.perf_counter()
+b.run_trace(lens, photons={n}, batch_size={batch})
+dt = time.perf_counter() - t
+print(dt, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def child(kind, width, n, batch, env=None):
+    code = _CHILD.format(bench=str(ROOT / "benchmarks"), kind=kind, width=width, n=n, batch=batch)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True)
+    dt, rss = out.stdout.split()[-2:]
+    return float(dt), int(rss) / 1024.0  # s, MiB
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--photons", type=int, default=10_000_000)
+    ap.add_argument("--lens", choices=("real", "synthetic"), default="real")
+    ap.add_argument("--width", type=int, default=400)
+    args = ap.parse_args()
+
+    import numba
+
+    kind = args.lens
+    t = time.perf_counter()
+    try:
+        lens = build_lens(kind, args.width)
+    except Exception as exc:  # the real pipeline may not be there yet
+        print(f"real lens unavailable ({type(exc).__name__}: {exc}); using the synthetic one")
+        kind = "synthetic"
+        lens = build_lens(kind, args.width)
+    t_build = time.perf_counter() - t
+    g = lens[0]
+    n_seg = sum(len(r.vertices) for r in g.rows)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"numba {numba.__version__} with {numba.get_num_threads()} threads, "
+          f"load average {os.getloadavg()[0]:.2f} at start")
+    print(f"lens: {lens[-1]}; {len(g.rows)} rows, {n_seg} segments; built in {t_build:.1f} s")
+
+    # 1. compile
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        cold, _ = child(kind, args.width, 1000, 1000, env)
+    _, first = run_trace(lens, photons=1000)
+    print(f"numba cold compile + first 1000 photons (fresh cache, subprocess): {cold:.1f} s")
+    print(f"first call in this process (numba cache loaded): {first:.2f} s")
+
+    # 2. photons per second, one screen, warm
+    n = args.photons
+    res1, t1 = run_trace(lens, photons=n)
+    print()
+    print(f"photons: {n:,}, batch 2,000,000, sun 0.533°, ASTM G173 400-700 nm")
+    print(f"one screen : {t1:7.2f} s  {n / t1 / 1e6:6.2f} million photons/s "
+          f"(kernel-timed {res1.photons_per_second / 1e6:.2f} M/s; target >= 20)")
+    print(f"  fates: direct {res1.to_screen_direct / n:.3f}, ghost {res1.to_screen_ghost / n:.3f}, "
+          f"returned {res1.returned_up / n:.3f}, side {res1.lost_side / n:.4f}, "
+          f"stray {res1.stray_max_bounces / n:.4f}")
+
+    # 3. nine screens
+    z_h = lens[6]
+    dists = tuple(np.linspace(0.8, 1.2, 9) * z_h)
+    res9, t9 = run_trace(lens, photons=n, screen_distances=dists)
+    print(f"nine screens: {t9:7.2f} s  {n / t9 / 1e6:6.2f} million photons/s; "
+          f"cost ratio 9 screens / 1 screen = {t9 / t1:.2f} (target <= 1.3)")
+
+    # 4. memory
+    print()
+    for m in (max(2_000_000, n // 4), n):  # both at least one full batch
+        tracemalloc.start()
+        run_trace(lens, photons=m)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        _, rss = child(kind, args.width, m, 2_000_000)
+        print(f"peak memory at {m:>12,} photons: traced arrays {peak / 2**20:7.1f} MiB, "
+              f"process peak RSS {rss:7.1f} MiB")
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
