@@ -113,7 +113,7 @@ def _solve_shift(target, h, z0, n_c, n_r, a_max, guess):
             hi = a
         else:
             lo = a
-        if r == 0.0:
+        if abs(r) <= 4e-16 * target:  # converged to rounding (|δa| ~ 1e-16 rad)
             return a
         a_new = a - r / df if df > 0.0 else 0.5 * (lo + hi)
         if not (lo < a_new < hi):
@@ -225,25 +225,30 @@ def solve_prisms(x_left, x_right, pixel_x, disparity, n_pieces, z_low, b_start, 
                 m = j + 1
         bz[b0 + m] = z_low[p]
         # pieces left of the low point, deflecting towards +x, solved leftwards
+        g_prev = guess[p]
         for j in range(m - 1, -1, -1):
             hj = bx[b0 + j + 1] - bx[b0 + j]
             c = 0.5 * (bx[b0 + j] + bx[b0 + j + 1])
             z0 = bz[b0 + j + 1]
-            g0 = abs(p_alpha[q0 + j]) if warm else guess[p]
+            # start from the previous iteration, else from the neighbouring piece
+            g0 = abs(p_alpha[q0 + j]) if warm else g_prev
             a = _solve_piece(mode, P - c, hj, z0, P - c + 0.5 * D, P - c - 0.5 * D, n_c, n_r,
                              a_max, g0)
             bz[b0 + j] = z0 + hj * math.tan(a)
             p_alpha[q0 + j] = a
+            g_prev = a
         # pieces right of the low point, deflecting towards -x, solved rightwards
+        g_prev = guess[p]
         for j in range(m, k):
             hj = bx[b0 + j + 1] - bx[b0 + j]
             c = 0.5 * (bx[b0 + j] + bx[b0 + j + 1])
             z0 = bz[b0 + j]
-            g0 = abs(p_alpha[q0 + j]) if warm else guess[p]
+            g0 = abs(p_alpha[q0 + j]) if warm else g_prev
             a = _solve_piece(mode, c - P, hj, z0, c - P - 0.5 * D, c - P + 0.5 * D, n_c, n_r,
                              a_max, g0)
             bz[b0 + j + 1] = z0 + hj * math.tan(a)
             p_alpha[q0 + j] = -a
+            g_prev = a
         for j in range(k):
             a = abs(p_alpha[q0 + j])
             s = 1.0 if p_alpha[q0 + j] >= 0.0 else -1.0
