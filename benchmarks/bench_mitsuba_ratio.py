@@ -6,13 +6,15 @@ through the row outlines (side faces "glued", as the exported union solid), Mits
 through the solid from ``exchange.mesh.lens_solid`` with ``scene.ray_intersect`` and the
 dielectric BSDF's sampling (see ``simulation/mitsuba_check.py``). Each renderer first
 runs a small warm-up pass (numba's cached kernels load, Mitsuba's LLVM kernels compile),
-then the timed pass. Mitsuba's time excludes loading the scene; ours includes binning
-onto the screen grid. Printed, never judged: the target is a ratio of at least 10.
+then the timed passes, alternating between the two (``--repeat``, default 3); the best
+and the median of each are printed, since other work on the machine slows single runs.
+Mitsuba's time excludes loading the scene; ours includes binning onto the screen grid.
+Printed, never judged: the target is a ratio of at least 10.
 
 Usage::
 
     python benchmarks/bench_mitsuba_ratio.py [--example circle] [--width 24]
-        [--photons 2000000] [--screen-distance 0.2]
+        [--photons 2000000] [--screen-distance 0.2] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def main(argv=None):
     ap.add_argument("--photons", type=int, default=2_000_000)
     ap.add_argument("--screen-distance", type=float, default=0.2)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args(argv)
 
     from anaglyph_caustics import design as D
@@ -83,12 +86,15 @@ def main(argv=None):
 
     ours(10_000)
     mitsuba(10_000)
-    r_ours = ours(a.photons)
-    t0 = time.perf_counter()
-    r_mi = mitsuba(a.photons)
-    t_mi_total = time.perf_counter() - t0
-    pps_ours = r_ours.photons_per_second
-    pps_mi = r_mi.photons_per_second
+    runs_o, runs_m, walls_m = [], [], []
+    for _ in range(a.repeat):  # alternate, so that a load change hits both alike
+        runs_o.append(ours(a.photons))
+        t0 = time.perf_counter()
+        runs_m.append(mitsuba(a.photons))
+        walls_m.append(time.perf_counter() - t0)
+    pps_o = np.array([r.photons_per_second for r in runs_o])
+    pps_m = np.array([r.photons_per_second for r in runs_m])
+    r_ours, r_mi = runs_o[0], runs_m[0]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}")
     print(
         f"lens: {a.example} {des.shape[1]}x{des.shape[0]} px, z_h = {a.screen_distance} m, "
@@ -96,22 +102,26 @@ def main(argv=None):
     )
     print(
         f"photons per run: {a.photons:,}, one wavelength {lam * 1e9:.1f} nm (n = {n:.5f}), "
-        f"sun disc {math.degrees(SUN_DIAMETER):.3f} deg"
+        f"sun disc {math.degrees(SUN_DIAMETER):.3f} deg; {a.repeat} runs each, alternating"
     )
     print(
-        f"our tracer:        {pps_ours / 1e6:8.3f} M photons/s  ({r_ours.elapsed_s:.2f} s; "
-        f"{r_ours.to_screen_direct:,} direct, {r_ours.to_screen_ghost:,} ghost)"
+        f"our tracer:             best {pps_o.max() / 1e6:8.3f}, "
+        f"median {np.median(pps_o) / 1e6:8.3f} M photons/s  "
+        f"({r_ours.to_screen_direct:,} direct, {r_ours.to_screen_ghost:,} ghost)"
     )
     print(
-        f"Mitsuba 3 llvm_ad_mono: {pps_mi / 1e6:8.3f} M photons/s  "
-        f"({r_mi.elapsed_s:.2f} s tracing, "
-        f"{t_mi_total:.2f} s with scene loading; {len(r_mi.landing):,} to the screen)"
+        f"Mitsuba 3 llvm_ad_mono: best {pps_m.max() / 1e6:8.3f}, "
+        f"median {np.median(pps_m) / 1e6:8.3f} M photons/s  "
+        f"(tracing only; with scene loading {min(walls_m):.2f} s a run)"
     )
-    print(f"ratio (ours / Mitsuba): {pps_ours / pps_mi:.1f}x   (target >= 10x)")
+    print(
+        f"ratio (ours / Mitsuba): best/best {pps_o.max() / pps_m.max():.1f}x, "
+        f"median/median {np.median(pps_o) / np.median(pps_m):.1f}x   (target >= 10x)"
+    )
     to_o = r_ours.to_screen_direct + r_ours.to_screen_ghost
     print(
-        f"agreement: photons to the screen ours {to_o:,} vs Mitsuba {len(r_mi.landing):,} "
-        f"({(len(r_mi.landing) - to_o) / max(1, to_o) * 100:+.2f} %, "
+        f"agreement (first run): photons to the screen ours {to_o:,} vs Mitsuba "
+        f"{len(r_mi.landing):,} ({(len(r_mi.landing) - to_o) / max(1, to_o) * 100:+.2f} %, "
         f"±{100 / math.sqrt(max(1, to_o)):.2f} % photon noise)"
     )
     return 0
