@@ -241,20 +241,35 @@ def _chromium(args, tmp_path, timeout=120):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
-def _render_checks(lens_dir, tmp_path, screenshot=None):
+def _inspect(html_text, tmp_path):
+    """Render a page in headless Chromium: (image check dict, console messages)."""
     assert os.path.exists(CHROMIUM), "chromium is required for this test (apt install chromium)"
     page = tmp_path / "report-check.html"
-    html_text = (lens_dir / "report.html").read_text()
     page.write_text(html_text.replace("</body>", _CHECK_SCRIPT + "</body>"))
     res = _chromium(["--virtual-time-budget=10000", "--dump-dom", page.as_uri()], tmp_path)
     m = re.search(r"IMGCHECK (\{.*?\})", res.stdout)
     assert m, f"no image check in the DOM; chromium stderr:\n{res.stderr[-2000:]}"
-    check = json.loads(m.group(1))
+    # the report has no script of its own: any console message is a problem
+    console = [ln for ln in res.stderr.splitlines() if ":CONSOLE" in ln]
+    return json.loads(m.group(1)), console
+
+
+def test_chromium_check_catches_a_broken_page(tmp_path):
+    bad = ('<!DOCTYPE html><html><body><img src="data:image/png;base64,AAAA" alt="bad">'
+           '<img src="data:image/png;base64,' + base64.b64encode(
+               plots.fig_to_png(plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, 0.6)[0])
+           ).decode() + '" alt="good"><script>console.error("boom")</script></body></html>')
+    check, console = _inspect(bad, tmp_path)
+    assert check["total"] == 2 and check["broken"] == ["bad"]
+    assert any("boom" in ln for ln in console)
+
+
+def _render_checks(lens_dir, tmp_path, screenshot=None):
+    html_text = (lens_dir / "report.html").read_text()
+    check, console = _inspect(html_text, tmp_path)
     assert check["total"] == len(_img_srcs(html_text)) and check["total"] >= 8
     assert check["broken"] == []
-    console_errors = [ln for ln in res.stderr.splitlines()
-                      if "CONSOLE" in ln and ("Uncaught" in ln or "Error" in ln)]
-    assert console_errors == []
+    assert console == []
     if screenshot is not None:
         # the whole page, so that the screenshot shows every section
         height = max(4000, min(int(check["height"]) + 20, 16000))

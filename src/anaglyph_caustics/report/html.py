@@ -353,9 +353,17 @@ def _sec_lens(design, geometry, run, lens):
     else:
         rows.append(("geometry", "not in lens.json", ""))
     fab = run.get("fabrication") or (lens.get("extra") or {}).get("fabrication") or {}
-    tri = fab.get("triangles") if isinstance(fab, dict) else None
-    if tri is not None:
-        rows.append(("triangles of the solid", tri, ""))
+    if isinstance(fab, dict):
+        if fab.get("triangles") is not None:
+            rows.append(("triangles of the solid", int(fab["triangles"]), ""))
+        if isinstance(fab.get("volume_m3"), (int, float)):
+            rows.append(("volume of the exported solid (mesh)", _num(1e6 * fab["volume_m3"]),
+                         "cm³"))
+        if fab.get("sheets") is not None:
+            n = fab["sheets"] if isinstance(fab["sheets"], int) else len(fab["sheets"])
+            rows.append(("laser-cutter sheets", n, ""))
+        for note in fab.get("notes") or []:
+            rows.append(("fabrication note", str(note), ""))
     reports = getattr(geometry, "reports", None) or {}
     rep_rows = []
     for k, v in _flatten(reports):
@@ -515,6 +523,8 @@ def _sec_plots(design, geometry):
 def _file_use(rel: str) -> str:
     if rel in FILE_USES:
         return FILE_USES[rel]
+    if rel.startswith("rows-sheet") and rel.endswith(".svg"):
+        return "laser cutter: one sheet of rows.svg on its own, to cut sheet by sheet"
     if rel.startswith("inputs/"):
         return "the input arrays the design used (NumPy .npy), to reproduce the run"
     if rel.startswith("simulation/"):
