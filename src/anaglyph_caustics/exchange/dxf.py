@@ -58,7 +58,7 @@ def _build(doc, layout):
     for pt in layout.parts:
         pts = pt.outline.copy()
         pts[:, 1] = H - pts[:, 1]
-        msp.add_lwpolyline(pts.tolist(), format="xy", close=True, dxfattribs={"layer": "CUT"})
+        _add_closed_polyline(msp, pts, "CUT")
         for u, v, r in pt.holes:
             msp.add_circle((u, H - v), r, dxfattribs={"layer": "CUT"})
         if pt.mark is not None:
@@ -72,6 +72,15 @@ def _build(doc, layout):
     buf = io.StringIO()
     doc.write(buf)
     return buf.getvalue()
+
+
+def _add_closed_polyline(msp, pts, layer):
+    """Closed LWPOLYLINE of (N, 2) points; the vertex array is filled in one step."""
+    import numpy as np
+
+    pl = msp.add_lwpolyline([], close=True, dxfattribs={"layer": layer})
+    pl.lwpoints.values = np.column_stack([pts, np.zeros((len(pts), 3))])
+    return pl
 
 
 def export_dxf(geometry: LensGeometry, params: FabricationParameters | None = None) -> str:

@@ -84,6 +84,53 @@ def validate_geometry(geometry: LensGeometry) -> list:
 
 
 # --------------------------------------------------------------------------- noding
+def _box_pairs(a0, a1, b0, b1, tol):
+    """Index pairs (i, j) of segments whose bounding boxes overlap (grown by ``tol``).
+
+    An interval join on x: B's segments sorted by their left end; a segment of A can
+    only meet those whose left end lies in ``[ax0 - w, ax1]``, w the widest segment of B.
+    Segments much wider than the rest (the flat top) are joined by brute force so that
+    they do not widen every window.
+    """
+    ax0 = np.minimum(a0[:, 0], a1[:, 0]) - tol
+    ax1 = np.maximum(a0[:, 0], a1[:, 0]) + tol
+    az0 = np.minimum(a0[:, 1], a1[:, 1]) - tol
+    az1 = np.maximum(a0[:, 1], a1[:, 1]) + tol
+    bx0 = np.minimum(b0[:, 0], b1[:, 0])
+    bx1 = np.maximum(b0[:, 0], b1[:, 0])
+    bz0 = np.minimum(b0[:, 1], b1[:, 1])
+    bz1 = np.maximum(b0[:, 1], b1[:, 1])
+    wb = bx1 - bx0
+    wa = ax1 - ax0
+    lim_b = 20.0 * np.median(wb) + 1e-300
+    lim_a = 20.0 * np.median(wa) + 1e-300
+    wide_b = wb > lim_b
+    wide_a = wa > lim_a
+    nb = np.nonzero(~wide_b)[0]
+    order = nb[np.argsort(bx0[nb], kind="stable")]
+    sx = bx0[order]
+    w = float(wb[nb].max()) if len(nb) else 0.0
+    na = np.nonzero(~wide_a)[0]
+    lo = np.searchsorted(sx, ax0[na] - w, side="left")
+    hi = np.searchsorted(sx, ax1[na], side="right")
+    cnt = hi - lo
+    ia = np.repeat(na, cnt)
+    pos = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)
+    ib = order[pos]
+    # the wide ones of either ring against everything of the other
+    wa_i, wb_i = np.nonzero(wide_a)[0], np.nonzero(wide_b)[0]
+    ia_w1 = np.repeat(wa_i, len(b0))
+    ib_w1 = np.tile(np.arange(len(b0)), len(wa_i))
+    ia_w2 = np.tile(na, len(wb_i))
+    ib_w2 = np.repeat(wb_i, len(na))
+    ia = np.concatenate([ia, ia_w1, ia_w2])
+    ib = np.concatenate([ib, ib_w1, ib_w2])
+    keep = (ax0[ia] <= bx1[ib]) & (bx0[ib] <= ax1[ia]) & (az0[ia] <= bz1[ib]) & (
+        bz0[ib] <= az1[ia]
+    )
+    return ia[keep], ib[keep]
+
+
 def _node_pair(a, b):
     """Insert the mutual crossings and touching vertices of rings ``a`` and ``b``.
 
@@ -101,11 +148,9 @@ def _node_pair(a, b):
     """
     a1 = np.roll(a, -1, axis=0)
     b1 = np.roll(b, -1, axis=0)
-    la = shapely.linestrings(np.stack([a, a1], axis=1))
-    lb = shapely.linestrings(np.stack([b, b1], axis=1))
-    tree = shapely.STRtree(lb)
-    # candidate pairs: overlapping bounding boxes; the exact tests below pick the pairs
-    ia, ib = tree.query(la)
+    # candidate pairs: bounding boxes overlapping within the tolerance; the exact tests
+    # below pick the pairs that touch or cross
+    ia, ib = _box_pairs(a, a1, b, b1, _ON_SEGMENT_TOL)
     extra_a_edge, extra_a_t, extra_a_pt = [], [], []
     extra_b_edge, extra_b_t, extra_b_pt = [], [], []
     if len(ia):
