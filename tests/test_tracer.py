@@ -238,3 +238,17 @@ def test_bad_trace_input_raises_input_error():
     cw = RowProfile(0, r.vertices[::-1].copy(), r.segment_kind, r.segment_pixel, r.y_min, r.y_max)
     with pytest.raises(InputError, match="counter-clockwise"):
         trace(LensGeometry((cw,), g.z_top), p, **kw)
+
+
+def test_facet_without_pixel_gives_unlabelled_direct_light():
+    from anaglyph_caustics.geometry_types import LensGeometry, RowProfile
+
+    r = slab().rows[0]
+    pix = r.segment_pixel.copy()
+    pix[:] = -1
+    g = LensGeometry((RowProfile(0, r.vertices, r.segment_kind, pix, r.y_min, r.y_max),),
+                     slab().z_top)
+    res = run(g, 2, 1, photons=5_000)
+    assert res.to_screen_direct > 0.9 * res.emitted
+    assert np.all(res.label_moments == 0)  # nothing written anywhere, in particular not
+    # to the last column by a wrapped -1 index

@@ -105,7 +105,8 @@ class TraceResult:
         n of the material at those wavelengths.
     label_moments : ndarray of shape (S, H, W, 3, 4)
         Direct photons (top → one facet → screen, no reflection) labelled by the pixel
-        (image row, column) of the facet they left through, for the weights
+        (image row, column) of the facet they left through (facets whose
+        ``segment_pixel`` is -1 give unlabelled direct photons), for the weights
         :data:`LABEL_WEIGHT_NAMES`: ``[Σw, Σw·x, Σw·y, Σw·x²]`` (W, W·m, W·m, W·m²) with
         (x, y) the landing point on each screen.
     emitted, to_screen_direct, to_screen_ghost, returned_up, lost_side, stray_max_bounces : int
@@ -508,8 +509,10 @@ def trace(
             ripple_slope, ripple_k, pos, dirn, kk, stt, seg,
         )
         has = seg >= 0
-        lab_row = np.where(has, seg_row_image[np.where(has, seg, 0)], -1).astype(np.int64)
         lab_col = np.where(has, seg_pixel[np.where(has, seg, 0)], -1).astype(np.int64)
+        # a facet without a pixel (segment_pixel -1) gives a direct photon without label
+        lab_row = np.where(lab_col >= 0, seg_row_image[np.where(has, seg, 0)], -1)
+        lab_row = lab_row.astype(np.int64)
         _k.deposit(pos, dirn, kk, stt, lab_row, lab_col, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
                    table, label_w, energy, stripes, images, moments)
         tally += np.bincount(stt, minlength=5)[:5]
