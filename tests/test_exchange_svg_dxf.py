@@ -95,6 +95,7 @@ def test_svg_units_are_true_millimetres():
 def test_dxf_header_units_and_layers():
     g = synthetic_geometry(3, 5, seed=1)
     doc, _ = _dxf_outlines(export_dxf(g, FabricationParameters(bolt_diameter_mm=3.2)))
+    assert not doc.audit().has_errors
     assert doc.header["$INSUNITS"] == 4
     assert doc.header["$MEASUREMENT"] == 1
     layers = {e.dxf.layer for e in doc.modelspace()}

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import io
 
+import numpy as np
+
 from ..geometry_types import LensGeometry
 from .layout import FabricationParameters, SheetLayout, layout_rows
 
@@ -48,6 +50,7 @@ def _build(doc, layout):
     doc.layers.add("ENGRAVE", color=5)
     doc.layers.add("SHEETS", color=8)
     msp = doc.modelspace()
+    points_class = _fast_points_class()
     H = layout.sheet_height_mm
     for s in range(layout.n_sheets):
         u0 = layout.sheet_origin(s)
@@ -58,7 +61,7 @@ def _build(doc, layout):
     for pt in layout.parts:
         pts = pt.outline.copy()
         pts[:, 1] = H - pts[:, 1]
-        _add_closed_polyline(msp, pts, "CUT")
+        _add_closed_polyline(msp, pts, "CUT", points_class)
         for u, v, r in pt.holes:
             msp.add_circle((u, H - v), r, dxfattribs={"layer": "CUT"})
         if pt.mark is not None:
@@ -74,12 +77,49 @@ def _build(doc, layout):
     return buf.getvalue()
 
 
-def _add_closed_polyline(msp, pts, layer):
-    """Closed LWPOLYLINE of (N, 2) points; the vertex array is filled in one step."""
-    import numpy as np
+class _RawTags:
+    """Pre-formatted DXF text standing in for a run of tags (text tag writer only)."""
 
+    __slots__ = ("text",)
+
+    def __init__(self, text):
+        self.text = text
+
+    def dxfstr(self) -> str:
+        """Return the DXF text of the whole run."""
+        return self.text
+
+
+def _fast_points_class():
+    """LWPOLYLINE vertex store whose DXF export is formatted in one step.
+
+    ezdxf writes every vertex as two tag objects (about 15 µs each): a lens of 400 rows
+    with ~4,000 vertices per row took 20 s. This subclass of ezdxf's own vertex array
+    gives the writer one pre-formatted string of group codes 10/20 with 6 decimals (1 nm)
+    instead. It relies on ``LWPolyline.export_entity`` writing ``lwpoints.dxftags()``
+    through the text tag writer (ezdxf 1.x); the read-back test catches a change.
+    """
+    from ezdxf.entities.lwpolyline import LWPolylinePoints
+
+    class _PackedPoints(LWPolylinePoints):
+        __slots__ = ()
+
+        def dxftags(self):
+            xy = self.values[:, :2]
+            if len(xy) == 0:
+                return []
+            text = (" 10\n%.6f\n 20\n%.6f\n" * len(xy)) % tuple(xy.ravel().tolist())
+            return [_RawTags(text)]
+
+    return _PackedPoints
+
+
+def _add_closed_polyline(msp, pts, layer, points_class):
+    """Add a closed LWPOLYLINE of (N, 2) points (mm) on ``layer``."""
     pl = msp.add_lwpolyline([], close=True, dxfattribs={"layer": layer})
-    pl.lwpoints.values = np.column_stack([pts, np.zeros((len(pts), 3))])
+    store = points_class()
+    store.values = np.column_stack([pts, np.zeros((len(pts), 3))])
+    pl.lwpoints = store
     return pl
 
 
