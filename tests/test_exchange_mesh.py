@@ -134,6 +134,18 @@ def test_corners_a_few_ulps_apart_are_welded():
     assert not np.any(on_plane)
 
 
+def test_rows_with_a_gap_give_separate_closed_bodies():
+    g = synthetic_geometry(2, 10, seed=8)
+    lo, hi = sorted(g.rows, key=lambda r: r.y_min)
+    hi2 = RowProfile(row=hi.row, vertices=hi.vertices, segment_kind=hi.segment_kind,
+                     segment_pixel=hi.segment_pixel, y_min=hi.y_min + 1e-3,
+                     y_max=hi.y_max + 1e-3)
+    g2 = LensGeometry(rows=(hi2, lo), z_top=g.z_top)
+    mesh = lens_solid(g2)
+    _assert_solid(mesh, g2)
+    assert len(mesh.split(only_watertight=True)) == 2
+
+
 def test_real_geometry_from_the_geometry_stage():
     from geometry_designs import make_design
 
