@@ -3,7 +3,9 @@
 Builds the motorcycle example at 400 px with ``design.design`` (its suggested setup),
 then times ``build_geometry`` for every profile and alignment: the first call (which also
 loads the numba cache, or compiles on a fresh checkout) and the best of ``--repeat``
-warm calls. Prints the figures; never passes or fails on time.
+warm calls, wall clock and CPU time of this process (the latter is less sensitive to
+other jobs on a shared machine), and ``geometry_to_dict`` + ``json.dumps``. Prints the
+figures; never passes or fails on time.
 
     python benchmarks/bench_geometry.py [--width 400] [--repeat 3]
 """
@@ -48,7 +50,8 @@ def main():
     print(f"motorcycle {w}x{h}, z_h={s['screen_distance_m']} m, p_s={s['pixel_size_m'] * 1e3} mm, "
           f"{int(design.active.sum())} prisms; design.design: {t_design:.3f} s")
     print()
-    hdr = (f"{'profile':14s} {'alignment':14s} {'first s':>8s} {'warm s':>7s} {'vertices':>9s} "
+    hdr = (f"{'profile':14s} {'alignment':14s} {'first s':>8s} {'warm s':>7s} {'cpu s':>6s} "
+           f"{'vertices':>9s} "
            f"{'sub.err max %':>13s} {'align max %':>11s} {'thick mm':>9s} {'short':>7s} "
            f"{'flat mm':>8s} {'dict s':>7s}")
     print(hdr)
@@ -59,17 +62,20 @@ def main():
             t = time.perf_counter()
             geo = build_geometry(design, gp)
             first = time.perf_counter() - t
-            warm = []
+            warm, cpu = [], []
             for _ in range(args.repeat):
                 t = time.perf_counter()
+                c = time.process_time()
                 geo = build_geometry(design, gp)
+                cpu.append(time.process_time() - c)
                 warm.append(time.perf_counter() - t)
             t = time.perf_counter()
             json.dumps(geometry_to_dict(geo), allow_nan=False)
             t_dict = time.perf_counter() - t
             r = geo.reports
             n_v = sum(len(row.vertices) for row in geo.rows)
-            print(f"{profile:14s} {alignment:14s} {first:8.3f} {min(warm):7.3f} {n_v:9d} "
+            print(f"{profile:14s} {alignment:14s} {first:8.3f} {min(warm):7.3f} {min(cpu):6.3f} "
+                  f"{n_v:9d} "
                   f"{100 * r['subdivision_disparity_error']['max']:13.3f} "
                   f"{100 * r['alignment_disparity_change']['max']:11.3f} "
                   f"{r['lens_thickness_m'] * 1e3:9.2f} {r['short_segments']:7d} "
