@@ -349,6 +349,39 @@ def _turn(a, b, c):
     return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
 
 
+def _ear_clip_batch(pts, start, size, big):
+    """Ear-clip the faces ``big`` with manifold3d, all in one call when that is clean.
+
+    One call for all faces of a plane is much cheaper than one per face; it is accepted
+    when every triangle's corners come from one face and every face got k - 2 triangles
+    (faces that touch at a corner could otherwise be bridged). Otherwise each face is
+    triangulated alone.
+    """
+    import manifold3d
+
+    rings = [pts[start[k] : start[k] + size[k]] for k in big]
+    face_of = np.repeat(np.arange(len(big)), size[big])
+    allpts = np.concatenate(rings)
+    idx = np.asarray(manifold3d.triangulate(rings), dtype=np.int64).reshape(-1, 3)
+    f = face_of[idx]
+    if (
+        len(idx) == int(np.sum(size[big] - 2))
+        and np.all(f[:, 0] == f[:, 1])
+        and np.all(f[:, 0] == f[:, 2])
+        and np.array_equal(np.bincount(f[:, 0], minlength=len(big)), size[big] - 2)
+    ):
+        return allpts[idx], big[f[:, 0]]
+    tris, owners = [], []
+    for j, k in enumerate(big):
+        ring = rings[j]
+        one = np.asarray(manifold3d.triangulate([ring]), dtype=np.int64).reshape(-1, 3)
+        if len(one) != size[k] - 2:  # (a corner left out would fail check_solid)
+            raise GeometryError("a cap face could not be triangulated on its own corners")
+        tris.append(ring[one])
+        owners.append(np.full(len(one), k, dtype=np.int64))
+    return np.concatenate(tris), np.concatenate(owners)
+
+
 def _triangulate_faces(faces):
     """Triangulate counter-clockwise rings without Steiner points.
 
@@ -385,15 +418,9 @@ def _triangulate_faces(faces):
         owner.append(np.concatenate([quads, quads]))
     big = np.nonzero(size > 4)[0]
     if len(big):
-        import manifold3d
-
-        for k in big:
-            ring = pts[start[k] : start[k] + size[k]]
-            idx = np.asarray(manifold3d.triangulate([ring]), dtype=np.int64).reshape(-1, 3)
-            if len(idx) != size[k] - 2:  # (a corner left out would fail check_solid)
-                raise GeometryError("a cap face could not be triangulated on its own corners")
-            tri_out.append(ring[idx])
-            owner.append(np.full(len(idx), k, dtype=np.int64))
+        t, o = _ear_clip_batch(pts, start, size, big)
+        tri_out.append(t)
+        owner.append(o)
     tri = np.concatenate(tri_out)
     own = np.concatenate(owner)
     flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
