@@ -28,11 +28,11 @@ def _mib(n):
 
 def run_once(example, width, photons, folder):
     stages = api.Stages()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = api.demo(folder, example=example, width=width,
                    simulation=SimulationParameters(photons=photons), stages=stages)
-    total = time.perf_counter() - t0
-    return out, stages.times, total
+    total = time.perf_counter() - t0, time.process_time() - c0
+    return out, stages, total
 
 
 def main(argv=None):
@@ -48,11 +48,12 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
             folder = Path(tmp) / f"demo{k}"
-            out, times, total = run_once(args.example, args.width, args.photons, folder)
-            print(f"\nrun {k + 1}:")
-            for name, sec in times.items():
-                print(f"  {name:<24} {sec:8.2f} s")
-            print(f"  {'total':<24} {total:8.2f} s")
+            out, stages, total = run_once(args.example, args.width, args.photons, folder)
+            print(f"\nrun {k + 1}:            wall clock   CPU (all threads)")
+            for name, sec in stages.times.items():
+                print(f"  {name:<24} {sec:8.2f} s {stages.cpu_times[name]:8.2f} s")
+            print(f"  {'total':<24} {total[0]:8.2f} s {total[1]:8.2f} s")
+            print(f"  load average after the run: {os.getloadavg()[0]:.2f}")
             report = out / "report.html"
             print(f"  report.html              {_mib(report.stat().st_size):8.2f} MiB")
             files = sorted((f for f in out.rglob("*") if f.is_file()),

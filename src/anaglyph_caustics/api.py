@@ -85,13 +85,17 @@ class Stages:
     Attributes
     ----------
     times : dict
-        Seconds each finished stage took, in order.
+        Wall-clock seconds each finished stage took, in order.
+    cpu_times : dict
+        CPU seconds of this process (all threads) in each stage; on a busy machine this is
+        a steadier figure than the wall clock.
     """
 
     def __init__(self, names=(), *, echo=None, bar=False):
         self.names = list(names)
         self.echo = echo
         self.times: dict[str, float] = {}
+        self.cpu_times: dict[str, float] = {}
         self._bar = None
         if bar:
             from tqdm import tqdm
@@ -107,11 +111,12 @@ class Stages:
             self._bar.set_description_str(name)
         elif self.echo is not None:
             self.echo(f"{name} ...")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
+            self.cpu_times[name] = self.cpu_times.get(name, 0.0) + time.process_time() - c0
             if self._bar is not None:
                 self._bar.update(1)
 

@@ -352,7 +352,7 @@ def _sec_lens(design, geometry, run, lens):
         ]
     else:
         rows.append(("geometry", "not in lens.json", ""))
-    fab = run.get("fabrication") or (lens.get("extra") or {}).get("fabrication") or {}
+    fab = run.get("fabrication") or lens.get("fabrication") or {}
     if isinstance(fab, dict):
         if fab.get("triangles") is not None:
             rows.append(("triangles of the solid", int(fab["triangles"]), ""))
