@@ -68,8 +68,10 @@ def run_trace(lens, **kw):
 
     g, mat, px, py, p, ph, z_h, _ = lens
     t = time.perf_counter()
+    c = time.process_time()
     res = trace(g, SimulationParameters(**kw), material=mat, pixel_x=px, pixel_y=py,
                 pixel_size=p, pixel_height=ph, screen_distance=z_h)
+    run_trace.cpu = time.process_time() - c
     return res, time.perf_counter() - t
 
 
@@ -131,8 +133,11 @@ def main():
     res1, t1 = run_trace(lens, photons=n)
     print()
     print(f"photons: {n:,}, batch 2,000,000, sun 0.533°, ASTM G173 400-700 nm")
-    print(f"one screen : {t1:7.2f} s  {n / t1 / 1e6:6.2f} million photons/s "
-          f"(kernel-timed {res1.photons_per_second / 1e6:.2f} M/s; target >= 20)")
+    cpu1 = run_trace.cpu
+    ncpu = os.cpu_count()
+    print(f"one screen : {t1:7.2f} s  {n / t1 / 1e6:6.2f} million photons/s wall clock "
+          f"(target >= 20); {cpu1:.2f} CPU-s, i.e. {ncpu * n / cpu1 / 1e6:.2f} M/s "
+          f"if all {ncpu} cores were free")
     print(f"  fates: direct {res1.to_screen_direct / n:.3f}, ghost {res1.to_screen_ghost / n:.3f}, "
           f"returned {res1.returned_up / n:.3f}, side {res1.lost_side / n:.4f}, "
           f"stray {res1.stray_max_bounces / n:.4f}")
@@ -141,8 +146,9 @@ def main():
     z_h = lens[6]
     dists = tuple(np.linspace(0.8, 1.2, 9) * z_h)
     res9, t9 = run_trace(lens, photons=n, screen_distances=dists)
-    print(f"nine screens: {t9:7.2f} s  {n / t9 / 1e6:6.2f} million photons/s; "
-          f"cost ratio 9 screens / 1 screen = {t9 / t1:.2f} (target <= 1.3)")
+    cpu9 = run_trace.cpu
+    print(f"nine screens: {t9:7.2f} s  {n / t9 / 1e6:6.2f} million photons/s; cost ratio "
+          f"9 screens / 1 screen = {t9 / t1:.2f} wall, {cpu9 / cpu1:.2f} CPU (target <= 1.3)")
 
     # 4. memory
     print()

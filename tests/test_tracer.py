@@ -156,19 +156,20 @@ def test_custom_channel_table_selects_wavelengths():
 
 def test_same_seed_same_bytes_whatever_threads_and_batches():
     g = synthetic_lens(width_px=6, height_px=2)
-    a = run(g, 6, 2, photons=30_000, seed=11, batch_size=30_000)
-    b = run(g, 6, 2, photons=30_000, seed=11, batch_size=7_000)
+    kw = dict(photons=30_000, seed=11, screen_distances=(0.18, 0.2, 0.22))
+    a = run(g, 6, 2, batch_size=30_000, **kw)
+    b = run(g, 6, 2, batch_size=7_000, **kw)
     old = numba.get_num_threads()
-    numba.set_num_threads(1)
+    numba.set_num_threads(1)  # other screen groups and grid stripes in the binning
     try:
-        c = run(g, 6, 2, photons=30_000, seed=11, batch_size=30_000)
+        c = run(g, 6, 2, batch_size=30_000, **kw)
     finally:
         numba.set_num_threads(old)
     for other in (b, c):
         assert a.images.tobytes() == other.images.tobytes()
         assert a.label_moments.tobytes() == other.label_moments.tobytes()
         assert a.to_screen_ghost == other.to_screen_ghost
-    d = run(g, 6, 2, photons=30_000, seed=12, batch_size=30_000)
+    d = run(g, 6, 2, batch_size=30_000, **{**kw, "seed": 12})
     assert a.images.tobytes() != d.images.tobytes()
 
 

@@ -616,8 +616,12 @@ def trace_batch(
 
 @njit(parallel=True, cache=True)
 def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx, inv_by,
-            channels, label_w, energy, stripes, images, moments):
-    """Accumulate photons on every screen (race-free: tasks own screens × grid stripes).
+            channels, label_w, energy, groups, stripes, images, moments):
+    """Accumulate photons on every screen (race-free: tasks own screen groups × stripes).
+
+    Each parallel task owns a group of screens and a stripe of grid rows (and of label
+    rows) and reads every photon once, so each bin is summed by one task, in photon
+    order: the result does not depend on the number of threads.
 
     Parameters
     ----------
@@ -637,8 +641,10 @@ def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx,
         Weights of the label moments per wavelength.
     energy : float
         Energy per photon, W.
+    groups : int
+        Number of screen groups (1 ≤ groups ≤ S).
     stripes : int
-        Number of grid-row stripes per screen (parallel tasks = S × stripes).
+        Number of grid-row stripes (parallel tasks = groups × stripes).
     images : ndarray of shape (S, Hs, Ws, C)
         Accumulated in place.
     moments : ndarray of shape (S, H, W, 3, 4)
@@ -650,14 +656,15 @@ def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx,
     ws = images.shape[2]
     nc = images.shape[3]
     hl = moments.shape[1]
-    for task in prange(n_s * stripes):
-        s = task // stripes
+    for task in prange(groups * stripes):
+        grp = task // stripes
         q = task % stripes
+        s0 = (n_s * grp) // groups
+        s1 = (n_s * (grp + 1)) // groups
         g0 = (hs * q) // stripes
         g1 = (hs * (q + 1)) // stripes
         l0 = (hl * q) // stripes
         l1 = (hl * (q + 1)) // stripes
-        zs = screen_z[s]
         for i in range(n):
             stt = status[i]
             if stt > STATUS_GHOST:
@@ -665,21 +672,28 @@ def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx,
             dzi = dirn[i, 2]
             if dzi >= 0.0:
                 continue
-            t = (zs - pos[i, 2]) / dzi
-            xs = pos[i, 0] + t * dirn[i, 0]
-            ys = pos[i, 1] + t * dirn[i, 1]
+            inv_dz = 1.0 / dzi
+            px = pos[i, 0]
+            py = pos[i, 1]
+            pz = pos[i, 2]
+            ddx = dirn[i, 0]
+            ddy = dirn[i, 1]
             k = wl_k[i]
-            fr = (y1 - ys) * inv_by
-            if fr >= g0 and fr < g1:
-                gi = int(fr)
-                fc = (xs - x0) * inv_bx
-                if fc >= 0.0 and fc < ws:
-                    gj = int(fc)
-                    for c in range(nc):
-                        images[s, gi, gj, c] += energy * channels[c, k]
-            if stt == STATUS_DIRECT:
-                lr = lab_row[i]
-                if lr >= l0 and lr < l1:
+            lr = lab_row[i] if stt == STATUS_DIRECT else -1
+            lab = lr >= l0 and lr < l1
+            for s in range(s0, s1):
+                t = (screen_z[s] - pz) * inv_dz
+                xs = px + t * ddx
+                ys = py + t * ddy
+                fr = (y1 - ys) * inv_by
+                if fr >= g0 and fr < g1:
+                    gi = int(fr)
+                    fc = (xs - x0) * inv_bx
+                    if fc >= 0.0 and fc < ws:
+                        gj = int(fc)
+                        for c in range(nc):
+                            images[s, gi, gj, c] += energy * channels[c, k]
+                if lab:
                     lc = lab_col[i]
                     for w in range(3):
                         e = energy * label_w[w, k]

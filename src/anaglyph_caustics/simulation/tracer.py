@@ -477,7 +477,8 @@ def trace(
     import numba
 
     nthreads = numba.get_num_threads()
-    stripes = max(1, -(-2 * nthreads // sd.size))
+    groups = min(sd.size, 2 * nthreads)  # about 2 tasks per thread for the binning
+    stripes = max(1, -(-2 * nthreads // groups))
     nb = min(params.batch_size, params.photons)
     out_pos = np.empty((nb, 3))
     out_dir = np.empty((nb, 3))
@@ -514,7 +515,7 @@ def trace(
         lab_row = np.where(lab_col >= 0, seg_row_image[np.where(has, seg, 0)], -1)
         lab_row = lab_row.astype(np.int64)
         _k.deposit(pos, dirn, kk, stt, lab_row, lab_col, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
-                   table, label_w, energy, stripes, images, moments)
+                   table, label_w, energy, groups, stripes, images, moments)
         tally += np.bincount(stt, minlength=5)[:5]
         done += cnt
         if bar is not None:
