@@ -306,6 +306,28 @@ def test_threshold_alignment_lies_between_common_height_and_thick():
     assert np.all(spans["threshold"] <= spans["thick"] + 1e-12)
     assert spans["common-height-vert"] >= spans["threshold-vert"] >= spans["thick-vert"]
     assert spans["thick"].max() > spans["threshold"].max()  # the threshold does something
+    # groups: one per prism in (a), one per row with prisms in (c), in between for (b)
+    n_rows = int(np.count_nonzero(design.active.any(axis=1)))
+    groups = {}
+    for alignment in ALIGNMENTS:
+        geo = build_geometry(design, GeometryParameters(profile="planar", alignment=alignment,
+                                                        thickness_threshold=2e-3))
+        groups[alignment] = geo.reports["groups"]
+        # independent: the span of every group is at most the span of its row's bottom
+        assert geo.reports["group_span_m"]["max"] <= max(_bottom_span(r) for r in geo.rows)
+        if alignment == "thick":
+            # one group per row: its span is that of the row's facet end points
+            spans_rows = []
+            for r in geo.rows:
+                f = r.segment_kind == SEG_FACET
+                if np.any(f):
+                    a, b = segments(r)
+                    z = np.concatenate([a[f][:, 1], b[f][:, 1]])
+                    spans_rows.append(np.ptp(z))
+            np.testing.assert_allclose(geo.reports["group_span_m"]["max"], max(spans_rows),
+                                       rtol=1e-9)
+    assert groups["common-height"] == int(design.active.sum())
+    assert groups["common-height"] > groups["threshold"] > groups["thick"] == n_rows
     # an infinite threshold is the thick lens, exactly
     g_inf = build_geometry(design, GeometryParameters(profile="planar", alignment="threshold",
                                                       thickness_threshold=math.inf))

@@ -195,6 +195,8 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     at_zh = _Solved(xl, xr, px, d_for_ls, k, b_start, z_low, mode, n_c, n_r, a_max, guess)
     sol = at_zh
     iterations = 0
+    # group of every prism: one per prism in (a); joined groups in (b) and (c)
+    group_key = np.arange(n_p, dtype=np.int64)
     if params.alignment != "common-height" and n_p:
         threshold = math.inf if params.alignment == "thick" else params.thickness_threshold
         has_gap = np.zeros(n_p, bool)
@@ -219,6 +221,8 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
             iterations = it + 1
             if change <= ALIGNMENT_TOLERANCE:
                 break
+        # a key unique over the whole lens: (row, group within the row)
+        group_key = rows.astype(np.int64) * (n_p + 1) + group
 
     # common x extent of all rows
     if n_p:
@@ -268,8 +272,24 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
 
     reports = _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_start,
                        seg_len, x0, x1, z_top, z_bottom_min, row_h, a_max, iterations)
+    reports.update(_group_report(group_key, b_start, sol.bz))
     return LensGeometry(rows=profiles, z_top=float(z_top), parameters=params.to_dict(),
                         reports=reports)
+
+
+def _group_report(group_key, b_start, bz):
+    """Count the continuously joined groups of prisms and their height spans (Fig. 10)."""
+    if group_key.size == 0:
+        return {"groups": 0, "group_span_m": {"mean": None, "max": None}}
+    owner = np.repeat(np.arange(group_key.size), np.diff(b_start))
+    _, gid = np.unique(group_key, return_inverse=True)
+    gb = gid[owner]
+    n_g = int(gid.max()) + 1
+    hi = np.full(n_g, -np.inf)
+    lo = np.full(n_g, np.inf)
+    np.maximum.at(hi, gb, bz)
+    np.minimum.at(lo, gb, bz)
+    return {"groups": n_g, "group_span_m": _stat(hi - lo)}
 
 
 def _stat(a):
