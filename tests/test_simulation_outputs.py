@@ -135,7 +135,9 @@ def fake_result(params, sun_lit=True):
     area = 6e-3 * 1e-3  # emission area
     # independent per-channel mean weights: equal shares of the two wavelengths
     wl = np.array(params.wavelengths)
-    T_red = np.array([0.0, 0.87])  # Wratten #25 shape at 500 / 650 nm
+    T_red = np.where(
+        wl < 575e-9, 0.0, 0.87
+    )  # Wratten #25 shape at 500 / 650 nm (the only ones used)
     T_cyan = np.interp(wl * 1e9, [480, 500, 515], [0.53, 0.48, 0.39])
     cm = CMFS[[int(round(v * 1e9)) for v in wl]]
     mean = np.array([1.0, *cm.mean(axis=0), T_red.mean(), T_cyan.mean()])
@@ -327,3 +329,12 @@ def test_simulate_a_designed_lens_folder(tmp_path):
     assert i.shape == des.shape
     assert iio.imread(sim / "caustic.png").shape == (2 * (12 + 8), 2 * (12 + 8), 3)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lens.json", "simulation"]
+
+
+def test_a_filter_that_passes_nothing_gives_a_black_view(traced):
+    params, _, design, geometry = traced
+    mono = params.replace(wavelengths=(500e-9,))  # the red filter is 0 at 500 nm
+    result = fake_result(mono)
+    images, _, _ = run.analyse(result, design, geometry)
+    assert np.all(images["view_red"] == 0.0)
+    np.testing.assert_allclose(images["view_cyan"], 1.0, atol=1e-9)

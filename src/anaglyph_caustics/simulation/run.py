@@ -259,10 +259,18 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
 
     def caustic(s):
         xyz = img[s][..., [ch["X"], ch["Y"], ch["Z"]]]
+        if not sun_bin[2] > 0:  # e.g. a monochromatic run outside the visible: black
+            return np.zeros(xyz.shape)
         return col.xyz_to_srgb(xyz, sun_bin[1:4])
 
-    view_red = img[s_design][..., ch["red"]] / sun_bin[4]
-    view_cyan = img[s_design][..., ch["cyan"]] / sun_bin[5]
+    def view(name, k):
+        v = img[s_design][..., ch[name]]
+        if not sun_bin[k] > 0:  # the filter passes none of the source's light
+            return np.zeros(v.shape)
+        return v / sun_bin[k]
+
+    view_red = view("red", 4)
+    view_cyan = view("cyan", 5)
     frames = [caustic(s) for s in range(len(z))]
     images = {
         "caustic": frames[s_design],
