@@ -217,14 +217,23 @@ def _snap(b, a, row):
     apart; without this, the two corners would stay distinct and leave a gap in the
     solid. The move is at most ``_ON_SEGMENT_TOL`` (1 pm).
     """
-    from scipy.spatial import cKDTree
-
-    d, i = cKDTree(a).query(b, distance_upper_bound=_ON_SEGMENT_TOL)
-    hit = np.isfinite(d) & (d > 0)
-    if not np.any(hit):
+    tol = _ON_SEGMENT_TOL
+    order = np.argsort(a[:, 0], kind="stable")
+    ax = a[order, 0]
+    lo = np.searchsorted(ax, b[:, 0] - tol, side="left")
+    hi = np.searchsorted(ax, b[:, 0] + tol, side="right")
+    cnt = hi - lo
+    if not np.any(cnt):
+        return b
+    # candidate pairs (corner of b, corner of a) with x within tol, then the distance
+    jb = np.repeat(np.arange(len(b)), cnt)
+    ja = order[np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)]
+    d = np.hypot(*(b[jb] - a[ja]).T)
+    near = (d <= tol) & (d > 0)
+    if not np.any(near):
         return b
     b = b.copy()
-    b[hit] = a[i[hit]]
+    b[jb[near]] = a[ja[near]]
     if np.any(np.all(b == np.roll(b, -1, axis=0), axis=1)):
         raise GeometryError(
             f"row {row.row}: two corners closer than {_ON_SEGMENT_TOL:g} m to one corner of "
@@ -631,21 +640,28 @@ def check_solid(mesh, volume=None, *, rtol=1e-9):
         raise GeometryError("the solid has no faces")
     if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
         raise GeometryError("the solid has degenerate triangles")
-    # every undirected edge must be used exactly twice, once in each direction: code
-    # 2 * (lo * V + hi) + (direction bit) must then come in pairs 2q, 2q + 1 after sorting
-    a = f.ravel()
-    b = f[:, [1, 2, 0]].ravel()
+    # every undirected edge must be used exactly twice, once in each direction
+    a = f.ravel().astype(np.int64)
+    b = f[:, [1, 2, 0]].ravel().astype(np.int64)
     nv = np.int64(len(v))
-    lo, hi = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
-    code = np.sort(2 * (lo * nv + hi) + (a < b))
-    ev, od = code[0::2], code[1::2]
-    if len(code) % 2 or np.any(od != ev + 1) or np.any(ev % 2) or np.any(np.diff(ev) <= 1):
+    fwd = a < b
+    # forward edges (a < b) as codes a V + b; backward edges (a > b) as b V + a: every
+    # forward edge must appear once and match exactly one backward edge
+    cf = np.sort(a[fwd] * nv + b[fwd])
+    cb = np.sort(b[~fwd] * nv + a[~fwd])
+    if len(cf) != len(cb) or np.any(cf != cb) or np.any(np.diff(cf) == 0):
         raise GeometryError(
             "the solid is not watertight or its winding is inconsistent (an edge is not "
             "shared by exactly two faces in opposite directions)"
         )
-    tri = v[f]
-    vol = float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
+    # signed volume Σ p0 · (p1 × p2) / 6, about the bounding-box centre for accuracy
+    c = v - 0.5 * (v.min(axis=0) + v.max(axis=0))
+    x, y, z = (c[:, 0][f], c[:, 1][f], c[:, 2][f])
+    vol = float(np.sum(
+        x[:, 0] * (y[:, 1] * z[:, 2] - z[:, 1] * y[:, 2])
+        - y[:, 0] * (x[:, 1] * z[:, 2] - z[:, 1] * x[:, 2])
+        + z[:, 0] * (x[:, 1] * y[:, 2] - y[:, 1] * x[:, 2])
+    ) / 6.0)
     if not vol > 0:
         raise GeometryError(f"the solid has non-positive volume {vol:.3g} (inward normals)")
     if volume is not None and abs(vol - volume) > rtol * abs(volume):
