@@ -90,6 +90,38 @@ def _is_scalar(v):
     return v is None or isinstance(v, (bool, int, float, str, np.generic))
 
 
+def _json_default(v):
+    """Numpy scalars for the C encoder."""
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    raise TypeError(f"cannot write {type(v).__name__} to lens.json")
+
+
+_COMPACT = json.JSONEncoder(
+    ensure_ascii=False, separators=(",", ":"), allow_nan=True, default=_json_default
+)
+
+
+def _compact(obj):
+    """One-line JSON of a list by the C encoder (floats by ``repr``), or None.
+
+    Non-finite floats must become ``null``. Where the text has no string at all (no
+    ``"``), the encoder's ``NaN``, ``Infinity`` and ``-Infinity`` tokens can only be
+    numbers and are replaced; otherwise None is returned and the caller writes the list
+    element by element.
+    """
+    text = _COMPACT.encode(obj)
+    if "NaN" in text or "Infinity" in text:
+        if '"' in text:
+            return None
+        text = text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")
+    return text
+
+
 def _encode(obj, indent, level, out):
     pad = " " * (indent * (level + 1))
     end = " " * (indent * level)
@@ -106,8 +138,13 @@ def _encode(obj, indent, level, out):
             out.append(",\n" if k < len(obj) - 1 else "\n")
         out.append(end + "}")
     elif isinstance(obj, (list, tuple)):
+        if len(obj) > 16 or all(_is_scalar(v) for v in obj):
+            # number columns (and long lists) stay on one line
+            text = _compact(list(obj))
+            if text is not None:
+                out.append(text)
+                return
         if all(_is_scalar(v) for v in obj):
-            # number columns stay on one line
             out.append("[" + ",".join(_scalar(v) for v in obj) + "]")
             return
         out.append("[\n")

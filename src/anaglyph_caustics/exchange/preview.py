@@ -146,41 +146,70 @@ def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
     H, W = design.shape
     ext_mm = [v * 1e3 for v in im["extent"]]
     aspect_img = (ext_mm[3] - ext_mm[2]) / (ext_mm[1] - ext_mm[0])
-    panel_w = 3.2
-    fig = Figure(figsize=(5 * panel_w, panel_w * aspect_img + 1.1), dpi=110)
+    # panels about as wide as the views have pixels (one screen pixel per view cell up to
+    # 640 px), two rows: the target above, what the lens makes below
+    dpi = 100
+    panel_w = min(max(W * supersample, 320), 640) / dpi
+    panel_h = panel_w * aspect_img
+    fig = Figure(figsize=(3 * panel_w + 1.2, 2 * panel_h + 1.6), dpi=dpi)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 5)
+    axes = fig.subplots(2, 3)
     disp = im["target_disparity"] * 1e3
     dmax = float(np.nanmax(np.abs(disp))) if np.isfinite(disp).any() else 1.0
     dmax = dmax if dmax > 0 else 1.0
     panels = [
         ("target intensity", im["target"], dict(cmap="gray", vmin=0, vmax=1)),
         (
-            "target disparity (mm)\nblue: in front, red: behind",
+            "target disparity (mm), d = x_cyan - x_red\nblue: in front of the screen, red: behind",
             disp,
             dict(cmap="RdBu_r", vmin=-dmax, vmax=dmax),
         ),
+        None,
         ("red view (left eye)", im["red"], dict(cmap="gray", vmin=0, vmax=1)),
         ("cyan view (right eye)", im["cyan"], dict(cmap="gray", vmin=0, vmax=1)),
-        ("anaglyph (ideal caustic)", im["anaglyph"], {}),
+        ("anaglyph: the ideal caustic through red/cyan glasses", im["anaglyph"], {}),
     ]
-    for ax, (title, img, kw) in zip(axes, panels, strict=True):
+    for ax, panel in zip(axes.ravel(), panels, strict=True):
+        if panel is None:
+            ax.set_axis_off()
+            continue
+        title, img, kw = panel
         h = ax.imshow(img, extent=ext_mm, interpolation="nearest", origin="upper", **kw)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x on the screen (mm)", fontsize=8)
+        ax.set_ylabel("y (mm)", fontsize=8)
         ax.tick_params(labelsize=7)
         if "disparity" in title:
             fig.colorbar(h, ax=ax, fraction=0.046, pad=0.02).ax.tick_params(labelsize=7)
-    axes[0].set_ylabel("y (mm)", fontsize=8)
     st = design.history
     act = design.active
-    fig.suptitle(
-        f"{W} × {H} pixels, S = {design.params.overall_intensity:g}, "
-        f"ω^l = {design.params.error_balance:g}, mode {design.params.mode}: "
-        f"mean |e_i| = {np.abs(design.intensity_error[act]).mean() if act.any() else 0:.3f}, "
-        f"mean |e_d| = {np.abs(design.disparity_error[act]).mean() if act.any() else 0:.3f}, "
-        f"{len(st.overlaps) - 1} relaxation iterations",
-        fontsize=10,
+    p = design.params
+    ei = np.abs(design.intensity_error[act])
+    ed = np.abs(design.disparity_error[act])
+    lines = [
+        f"{W} × {H} pixels of {p.setup.pixel_size * 1e3:.3g} × {p.setup.pixel_height * 1e3:.3g} mm",
+        f"screen distance z_h = {p.setup.screen_distance * 1e3:.4g} mm",
+        f"material {p.material.name}, λ = {p.glasses.wavelength_cyan * 1e9:.1f} / "
+        f"{p.glasses.wavelength_red * 1e9:.1f} nm",
+        f"mode {p.mode}, S = {p.overall_intensity:g}, ω^l = {p.error_balance:g}",
+        f"max angle {np.degrees(p.max_angle):.1f}°, largest |target| "
+        f"{np.abs(design.target_disparity[act]).max() * 1e3 if act.any() else 0:.3g} mm",
+        f"relaxation: {int(st.overlaps[0])} overlaps, {len(st.overlaps) - 1} iterations",
+        f"mean |e_i| = {ei.mean() if ei.size else 0:.4f} (95%: "
+        f"{np.percentile(ei, 95) if ei.size else 0:.4f})",
+        f"mean |e_d| = {ed.mean() if ed.size else 0:.4f} (95%: "
+        f"{np.percentile(ed, 95) if ed.size else 0:.4f})",
+        "views: designed intensity I_o on the target's scale",
+    ]
+    axes[0, 2].text(
+        0.02,
+        0.95,
+        "\n".join(lines),
+        va="top",
+        ha="left",
+        fontsize=9,
+        transform=axes[0, 2].transAxes,
+        family="monospace",
     )
     fig.tight_layout()
     path = Path(path)
