@@ -371,6 +371,10 @@ def test_subdivision_error_on_realistic_designs_is_below_paper_bound():
     e = np.array(list(err.values()))
     assert rep["max"] == pytest.approx(e.max(), abs=1e-9)
     assert rep["mean"] == pytest.approx(e.mean(), abs=1e-9)
+    per_pixel = geo.reports["pixel_subdivision_error"]
+    for (r, c), v in err.items():
+        assert per_pixel[r, c] == pytest.approx(v, abs=1e-9)
+    assert np.all(np.isnan(per_pixel[~design.active]))
     assert 0 < rep["max"] < 0.011
     # finer pieces cannot make the curved prism's error vanish (it is the curvature's),
     # but every subdivision stays below the bound

@@ -155,8 +155,10 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
         range), ``disparity_error`` (total), ``focusing_error_m``, ``lens_width_m``,
         ``lens_depth_m``, ``lens_thickness_m``, ``x_range_m``, ``smallest_segment_m``,
         ``short_segments``, ``pixel_facet_x_range`` (H, W, 2) in metres (NaN where no
-        prism), and ``facets``: per facet segment (in outline order) its row, segment
-        index, pixel column, landing x of the mean centre ray (m) and disparity (m).
+        prism), ``pixel_subdivision_error`` and ``pixel_disparity_error`` (H, W) (the
+        per-pixel values behind the two statistics; NaN where no prism), and ``facets``:
+        per facet segment (in outline order) its row, segment index, pixel column,
+        landing x of the mean centre ray (m) and disparity (m).
 
     Raises
     ------
@@ -337,6 +339,10 @@ def _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_s
     focus_px = _per_prism_max(focus, k, n_p)
     landing = _per_prism_max(np.abs(sol.land - px[pp]), k, n_p)
 
+    pix_err = np.full((h_img, w_img), np.nan)
+    pix_err[rows, cols] = tot_err
+    pix_sub = np.full((h_img, w_img), np.nan)
+    pix_sub[rows, cols] = sub_err
     xrange = np.full((h_img, w_img, 2), np.nan)
     xrange[rows, cols, 0] = xl
     xrange[rows, cols, 1] = xr
@@ -377,6 +383,8 @@ def _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_s
         "flat_width_m": float(seg_len[vk == SEG_OTHER].sum()),
         "vertical_segments": int(np.count_nonzero(vk == SEG_VERTICAL)),
         "pixel_facet_x_range": xrange,
+        "pixel_subdivision_error": pix_sub,
+        "pixel_disparity_error": pix_err,
         "facets": {
             "row": seg_row.astype(np.int64),
             "segment": seg_index.astype(np.int64),

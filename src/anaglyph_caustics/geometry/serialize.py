@@ -20,7 +20,11 @@ FORMAT = "anaglyph-caustics lens geometry"
 VERSION = 1
 
 #: Report entries that are per-pixel arrays (H, W) or (H, W, 2): stored as flat columns.
-_PIXEL_ARRAYS = {"pixel_facet_x_range": ("x_min_m", "x_max_m")}
+_PIXEL_ARRAYS = {
+    "pixel_facet_x_range": ("x_min_m", "x_max_m"),
+    "pixel_subdivision_error": ("values",),
+    "pixel_disparity_error": ("values",),
+}
 _FACET_DTYPES = {
     "row": np.int64,
     "segment": np.int64,
