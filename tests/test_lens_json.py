@@ -299,3 +299,26 @@ def test_preview_refuses_bad_input(lens):
         preview.ideal_caustic(lens, supersample=0)
     with pytest.raises(InputError, match="LensDesign"):
         preview.ideal_caustic({"red": 1})
+
+
+def test_dumps_writes_strict_json_with_null_for_non_finite_numbers():
+    obj = {
+        "long": [1.5, float("nan"), -float("inf"), float("inf"), 0.1] * 10,
+        "short": [float("nan"), 2, True, None],
+        "text": ["NaN is a word", float("nan")] * 12,
+        "nested": [{"a": float("nan"), "b": [1, 2]}] * 20,
+        "np": np.array([np.nan, 1.0, 1e-300]),
+        "scalars": {"i": np.int64(3), "b": np.bool_(True), "f": np.float64(0.1)},
+    }
+    text = lj.dumps(obj)
+    assert "NaN" not in text.replace("NaN is a word", "") and "Infinity" not in text
+    back = json.loads(text)
+    assert back["long"][:5] == [1.5, None, None, None, 0.1]
+    assert back["short"] == [None, 2, True, None]
+    assert back["text"][:2] == ["NaN is a word", None]
+    assert back["nested"][0] == {"a": None, "b": [1, 2]}
+    assert back["np"] == [None, 1.0, 1e-300]
+    assert back["scalars"] == {"i": 3, "b": True, "f": 0.1}
+    # floats round-trip exactly
+    vals = np.random.default_rng(0).normal(size=200) * 10.0 ** np.arange(-100, 100)
+    assert json.loads(lj.dumps({"v": vals}))["v"] == vals.tolist()
