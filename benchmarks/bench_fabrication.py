@@ -31,7 +31,7 @@ def _report(name, geometry, build_s, params):
     folder = tempfile.mkdtemp(prefix="bench-fab-")
     try:
         t = time.perf_counter()
-        info = write_fabrication_files(geometry, folder, params=params)
+        info = write_fabrication_files(geometry, folder, params=params, timings=True)
         total = time.perf_counter() - t
     finally:
         shutil.rmtree(folder)

@@ -38,6 +38,7 @@ def test_all_files_are_written_and_reported(written, geometry):
     np.testing.assert_allclose(info["volume_m3"], vol, rtol=1e-9)
     np.testing.assert_allclose(info["mass_kg"], 1180.0 * vol, rtol=1e-9)
     assert info["sheets"] == 1
+    assert "seconds" not in info  # the result goes into lens.json: no run-dependent data
     lo, hi = np.array(info["bounds_m"])
     allv = np.concatenate([r.vertices for r in geometry.rows])
     np.testing.assert_allclose(lo[[0, 2]], allv.min(axis=0))

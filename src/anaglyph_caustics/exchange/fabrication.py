@@ -23,7 +23,7 @@ PMMA_DENSITY = 1180.0
 
 
 def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats=None, *,
-                            density: float = PMMA_DENSITY) -> dict:
+                            density: float = PMMA_DENSITY, timings: bool = False) -> dict:
     """Write the chosen fabrication files into ``folder``.
 
     Parameters
@@ -38,13 +38,17 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         Subset of :data:`FORMATS`; default ``params.formats`` (all). ``()`` writes none.
     density : float
         Material density for the reported mass, kg/m³ (default PMMA, 1180).
+    timings : bool
+        Add ``seconds`` (wall time of every step) to the result; off by default so that
+        the result, which goes into ``lens.json``, is the same on every run.
 
     Returns
     -------
     dict
         JSON-ready: ``files`` (name → size in bytes), ``triangles``, ``vertices``,
         ``volume_m3``, ``mass_kg``, ``density_kg_m3``, ``bounds_m`` ([[x, y, z] min,
-        [x, y, z] max]), ``sheets``, ``seconds`` (time per format), ``notes``.
+        [x, y, z] max]), ``sheets`` (None when no SVG/DXF was asked for), ``notes``,
+        ``formats``, and ``seconds`` (time per step) when ``timings`` is True.
 
     Raises
     ------
@@ -122,4 +126,6 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         bounds_m=[v.min(axis=0).tolist(), v.max(axis=0).tolist()],
     )
     out.setdefault("sheets", None)
+    if not timings:
+        del out["seconds"]
     return out
