@@ -334,3 +334,18 @@ def test_rounded_corners_widen_a_prism_spot():
     vs = centroid(sharp.label_moments, 0, 0, 0, 0)[2]
     vr = centroid(rnd.label_moments, 0, 0, 0, 0)[2]
     assert vr > 1.2 * vs
+
+
+def test_start_above_a_lower_top_matches_the_direct_start():
+    # when a row's top is below the lens's z_top the photons start in the air above and
+    # are traced down to it (the general path). With parallel light each photon meets
+    # the top at the same point as with the known-first-hit start and draws the same
+    # random numbers, so every fate is the same.
+    g = slab(width=2e-3)
+    raised = LensGeometry(g.rows, g.z_top + 5e-3)
+    kw = dict(photons=50_000, wavelengths=(550e-9,), width_px=2, sun_diameter=0.0)
+    a = run(g, **kw)
+    b = run(raised, **kw)
+    for f in ("to_screen_direct", "to_screen_ghost", "returned_up", "stray_max_bounces"):
+        assert getattr(a, f) == getattr(b, f), f
+    np.testing.assert_allclose(b.label_moments, a.label_moments, rtol=1e-9, atol=0)
