@@ -230,3 +230,104 @@ def test_bad_input_is_refused():
         relax(x, w, a, pix, inten > 0, inten, D, **{**kw, "error_balance": 1.0})
     with pytest.raises(InputError, match="pixel_x"):
         relax(x, w, a, pix[:2], inten > 0, inten, D, **kw)
+
+
+def _relax_direct(x0, w0, a0, pix, inten):
+    D = optics.disparity(a0, N_C, N_R, Z_H, w0)
+    return relax(
+        x0,
+        w0,
+        a0,
+        pix,
+        inten > 0,
+        np.where(inten > 0, inten, 1.0),
+        np.where(inten > 0, D, 0.0),
+        quantity="disparity",
+        target_scale=np.nanmax(np.abs(D)),
+        overall_intensity=1.0,
+        pixel_size=P_S,
+        screen_distance=Z_H,
+        n_cyan=N_C,
+        n_red=N_R,
+        n_mean=N_M,
+        max_angle=A_MAX,
+        error_balance=0.9,
+    )
+
+
+def test_blocked_pair_that_cannot_be_resolved_by_scaling_is_extinguished():
+    # left prism at +max (its pixel to its right), right prism at -max (pixel to its left):
+    # neither may move apart, and shrinking pulls their centres past each other (the
+    # pull-back of a prism at the maximum angle is tan(a) g(a) = 0.56 of its half-width)
+    W = 300
+    pix = (np.arange(W) + 0.5 - W / 2) * P_S
+    w = 0.9e-3
+    reach = optics.mean_shift(A_MAX, N_C, N_R, Z_H, w)
+    cA = 290
+    xA = pix[cA]
+    cB = int(np.argmin(np.abs(pix - (xA - 2 * reach + 0.5 * w))))
+    inten = np.zeros((1, W))
+    inten[0, [cA, cB]] = 0.9
+    a0 = np.full((1, W), np.nan)
+    a0[0, cA], a0[0, cB] = A_MAX, -A_MAX
+    x0 = np.full((1, W), np.nan)
+    x0[0, cA] = xA - reach
+    x0[0, cB] = pix[cB] + reach
+    w0 = np.where(inten > 0, w, 0.0)
+    assert x0[0, cA] < x0[0, cB] < x0[0, cA] + w  # overlapping, + prism on the left
+    res = _relax_direct(x0, w0, a0, pix, inten)
+    assert res.prism_width[0, cA] == 0 and res.prism_width[0, cB] == 0
+    assert res.prism_x[0, cA] <= res.prism_x[0, cB]
+    assert res.history.overlaps[-1] == 0
+
+
+def test_blocked_pair_is_scaled_exactly_enough():
+    # as above but with a small overlap: scaling both by the same factor resolves it and
+    # leaves the two prisms exactly touching
+    W = 300
+    pix = (np.arange(W) + 0.5 - W / 2) * P_S
+    g_max = optics.mean_shift(A_MAX, N_C, N_R, 1.0)  # reach per unit height at w = 0
+    k = math.tan(A_MAX) * g_max
+    cA = 290
+    cB = int(np.nonzero(pix > pix[cA] - 2 * Z_H * g_max)[0][0])
+    gap = pix[cA] - pix[cB] - 2 * Z_H * g_max  # in (-p_s, 0)
+    w = -gap / (1 - k - 0.15)  # then the initial overlap is 0.15 w
+    reach = optics.mean_shift(A_MAX, N_C, N_R, Z_H, w)
+    inten = np.zeros((1, W))
+    inten[0, [cA, cB]] = 0.9
+    a0 = np.full((1, W), np.nan)
+    a0[0, cA], a0[0, cB] = A_MAX, -A_MAX
+    x0 = np.full((1, W), np.nan)
+    x0[0, cA] = pix[cA] - reach
+    x0[0, cB] = pix[cB] + reach
+    w0 = np.where(inten > 0, w, 0.0)
+    delta0 = (x0[0, cA] + w / 2) - (x0[0, cB] - w / 2)
+    assert delta0 == pytest.approx(0.15 * w, rel=1e-6)
+    res = _relax_direct(x0, w0, a0, pix, inten)
+    f = res.prism_width[0, cA] / w
+    # linear in f: overlap(f) = gap + f w (1 - k) = 0
+    assert f == pytest.approx(-gap / (w * (1 - k)), rel=1e-9)
+    assert res.prism_width[0, cB] == pytest.approx(f * w, rel=1e-12)
+    delta = (res.prism_x[0, cA] + res.prism_width[0, cA] / 2) - (
+        res.prism_x[0, cB] - res.prism_width[0, cB] / 2
+    )
+    assert -1e-12 < delta <= OVERLAP_TOLERANCE  # touching: scaled no more than needed
+    np.testing.assert_allclose(np.abs(res.alpha[0, [cA, cB]]), A_MAX, rtol=1e-12)
+    _check_row_invariants(pix, (a0, w0, x0), res, inten, 0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=st.floats(0.0, A_MAX), w=st.floats(0.0, 5e-3), start=st.floats(0.0, A_MAX))
+def test_warm_started_solvers_agree_with_solve_mag(a, w, start):
+    from anaglyph_caustics._kernels import prism as kp
+
+    dx = kp.shift_mean_mag(a, w, Z_H, N_C, N_R)
+    ref = kp.solve_mag(dx, kp.QUANTITY_SHIFT, w, Z_H, N_C, N_R, A_MAX)
+    assert abs(kr.alpha_from_offset(dx, w, Z_H, N_C, N_R, A_MAX, start) - ref) < 1e-12
+    assert abs(kr.alpha_from_offset(-dx, w, Z_H, N_C, N_R, A_MAX, start) + ref) < 1e-12
+    d = kp.disparity_mag(a, w, Z_H, N_C, N_R)
+    ref_d = kp.solve_mag(d, kp.QUANTITY_DISPARITY, w, Z_H, N_C, N_R, A_MAX)
+    assert (
+        abs(kr.solve_from(d, kp.QUANTITY_DISPARITY, w, Z_H, N_C, N_R, A_MAX, start) - ref_d) < 1e-12
+    )
+    assert abs(ref_d - a) < 1e-10
