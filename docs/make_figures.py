@@ -7,6 +7,9 @@
   with Snell's law (Eqs. 1-2) for PMMA at the default design wavelengths.
 * ``disparity-vs-angle.png`` -- the disparity a prism makes against its facet angle, for
   the preset materials (the report's plot for one material).
+* ``demo-result.png`` (only with ``--demo DIR``, a folder written by
+  ``anaglyph-caustics demo``) -- the ideal and the photon-traced anaglyph caustic side by
+  side, for the README.
 
 The numbers come from the package (materials, optics), so the figures stay true to it.
 """
@@ -119,9 +122,43 @@ def disparity_figure():
     return fig, ax
 
 
-def main():
+def demo_figure(folder):
+    """Show the demo's simulated anaglyph beside its target intensity and ideal caustic."""
+    import imageio.v3 as iio
+
+    folder = Path(folder)
+    sim = iio.imread(folder / "simulation" / "anaglyph.png")
+    from anaglyph_caustics.exchange.lens_json import design_from_dict, read_lens_json
+    from anaglyph_caustics.exchange.preview import ideal_caustic
+
+    images = ideal_caustic(design_from_dict(read_lens_json(folder / "lens.json")))
+    h, w = sim.shape[:2]
+    fig = Figure(figsize=(12, 12 * h / w / 3 + 0.5), layout="constrained")
+    ax = fig.subplots(1, 3)
+    ax[0].imshow(images["target"], cmap="gray", vmin=0, vmax=1)
+    ax[0].set_title("target intensity")
+    ax[1].imshow(images["anaglyph"])
+    ax[1].set_title("ideal anaglyph caustic of the designed prisms")
+    ax[2].imshow(sim)
+    ax[2].set_title("photon-traced caustic through the filters")
+    for a in ax:
+        a.set_xticks([])
+        a.set_yticks([])
+    return fig, ax
+
+
+def main(argv=None):
     """Write every figure into docs/img/."""
+    import argparse
+
+    p = argparse.ArgumentParser(description="Make the documentation's figures.")
+    p.add_argument("--demo", metavar="DIR", help="a demo folder, for demo-result.png")
+    args = p.parse_args(argv)
     IMG.mkdir(exist_ok=True)
+    if args.demo:
+        fig, _ = demo_figure(args.demo)
+        (IMG / "demo-result.png").write_bytes(fig_to_png(fig, dpi=100))
+        print(f"wrote {IMG / 'demo-result.png'}")
     for name, make in (("setup.png", setup_figure), ("disparity-vs-angle.png",
                                                       disparity_figure)):
         fig, _ = make()

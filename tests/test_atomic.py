@@ -2,7 +2,7 @@ import os
 
 import pytest
 
-from anaglyph_caustics._atomic import atomic_file, atomic_folder
+from anaglyph_caustics._atomic import atomic_file, atomic_folder, final_name
 from anaglyph_caustics.errors import InputError
 
 
@@ -110,3 +110,9 @@ def test_permissions_are_the_usual_ones(tmp_path):
         assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o644
     finally:
         os.umask(mask)
+
+
+def test_final_name_inside_the_block(tmp_path):
+    with atomic_folder(tmp_path / "my.lens") as tmp:
+        assert tmp.name != "my.lens" and final_name(tmp) == "my.lens"
+    assert final_name(tmp_path / "my.lens") == "my.lens"

@@ -16,7 +16,19 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["atomic_folder", "atomic_file"]
+__all__ = ["atomic_folder", "atomic_file", "final_name"]
+
+
+def final_name(path) -> str:
+    """Return the name a folder will have once :func:`atomic_folder` renames it into place.
+
+    Inside the ``with`` block the folder is a temporary sibling ``.NAME.tmp-XXXX``; this
+    gives ``NAME`` for it (and any other path's own name unchanged).
+    """
+    name = Path(path).name
+    if name.startswith(".") and ".tmp-" in name:
+        return name[1:].rsplit(".tmp-", 1)[0]
+    return name
 
 
 def _missing_parents(path: Path) -> list[Path]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import atomic_file
+from .._atomic import atomic_file, final_name
 from ..errors import InputError
 from . import plots
 
@@ -410,9 +410,9 @@ def _sec_parameters(design, geometry, run, metrics):
 
 
 def _not_simulated(lens_dir):
-    return _missing(f"not simulated yet: run <code>anaglyph-caustics simulate "
-                    f"{_e(lens_dir.name)}</code>, then <code>anaglyph-caustics report "
-                    f"{_e(lens_dir.name)}</code> again")
+    name = _e(final_name(lens_dir))
+    return _missing(f"not simulated yet: run <code>anaglyph-caustics simulate {name}</code>, "
+                    f"then <code>anaglyph-caustics report {name}</code> again")
 
 
 def _sec_caustic(lens_dir):
@@ -422,7 +422,7 @@ def _sec_caustic(lens_dir):
         parts.append(_img_file(prev, "ideal caustic (preview)",
                                "Ideal caustic: each prism's red and cyan light placed where "
                                "the optics (Eqs. 1-5) say, beside the target.",
-                               max_width=820))
+                               max_width=760))
     else:
         parts.append(_missing("preview.png is missing"))
     sim = lens_dir / "simulation" / "caustic.png"
@@ -448,7 +448,7 @@ def _sec_views(lens_dir):
     parts = []
     for name, caption in items:
         f = sim / name
-        parts.append(_img_file(f, name, caption, max_width=290) if f.is_file()
+        parts.append(_img_file(f, name, caption, max_width=275) if f.is_file()
                      else _missing(f"{name} missing"))
     return '<div class="row">' + "".join(parts) + "</div>"
 
@@ -589,7 +589,7 @@ def build_report_html(lens_dir) -> str:
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
     secs = "".join(f'<section id="{k}"{" class=" + chr(34) + "wide" + chr(34) if w else ""}>'
                    f"<h2>{_e(t)}</h2>{body[k]}</section>" for k, t, w in _SECTIONS)
-    title = f"Anaglyph caustic lens — {lens_dir.name}"
+    title = f"Anaglyph caustic lens — {final_name(lens_dir)}"
     return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
