@@ -187,5 +187,8 @@ def test_bad_outlines_are_refused():
     overlap = (_row(sq, 0, 0.0, 1.0), _row(sq, 1, 0.5, 1.5))
     with pytest.raises(GeometryError, match="overlap"):
         lens_solid(LensGeometry(rows=overlap, z_top=2.0))
+    shifted = (_row(sq, 0, 0.0, 1.0), _row([(3, 2), (3, 0), (5, 0), (5, 2)], 1, 1.0, 2.0))
+    with pytest.raises(GeometryError, match="same x extent"):
+        lens_solid(LensGeometry(rows=shifted, z_top=2.0))
     with pytest.raises(GeometryError, match="no rows"):
         lens_solid(LensGeometry(rows=(), z_top=2.0))

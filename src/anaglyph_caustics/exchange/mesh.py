@@ -125,9 +125,7 @@ def _box_pairs(a0, a1, b0, b1, tol):
     ib_w2 = np.repeat(wb_i, len(na))
     ia = np.concatenate([ia, ia_w1, ia_w2])
     ib = np.concatenate([ib, ib_w1, ib_w2])
-    keep = (ax0[ia] <= bx1[ib]) & (bx0[ib] <= ax1[ia]) & (az0[ia] <= bz1[ib]) & (
-        bz0[ib] <= az1[ia]
-    )
+    keep = (ax0[ia] <= bx1[ib]) & (bx0[ib] <= ax1[ia]) & (az0[ia] <= bz1[ib]) & (bz0[ib] <= az1[ia])
     return ia[keep], ib[keep]
 
 
@@ -167,8 +165,10 @@ def _node_pair(a, b):
             w = pt - start
             t = (w[:, 0] * d[:, 0] + w[:, 1] * d[:, 1]) / (length * length)
             dist = np.abs(_cross(d, w)) / length
-            inside = (dist <= _ON_SEGMENT_TOL) & (t * length > _ON_SEGMENT_TOL) & (
-                (1 - t) * length > _ON_SEGMENT_TOL
+            inside = (
+                (dist <= _ON_SEGMENT_TOL)
+                & (t * length > _ON_SEGMENT_TOL)
+                & ((1 - t) * length > _ON_SEGMENT_TOL)
             )
             return t, inside
 
@@ -292,8 +292,9 @@ class _Faces:
         face_of = np.repeat(np.arange(len(self.length)), self.length)
         local = np.arange(len(face_of)) - self.start[face_of]
         rev = area[face_of] < 0
-        src = np.where(rev, self.start[face_of] + self.length[face_of] - 1 - local,
-                       np.arange(len(face_of)))
+        src = np.where(
+            rev, self.start[face_of] + self.length[face_of] - 1 - local, np.arange(len(face_of))
+        )
         sel = keep[face_of]
         pts = self.pts[src][sel]
         length = self.length[keep]
@@ -316,7 +317,10 @@ def _cap_faces(ra, rb):
     ca, cb = _as_complex(ra), _as_complex(rb)
     common, pa, pb = np.intersect1d(ca, cb, assume_unique=False, return_indices=True)
     if len(common) < 2:
-        return None
+        raise GeometryError(
+            "two neighbouring rows share fewer than two outline corners: every row must "
+            "span the same x extent with its flat top at the same z_top"
+        )
     # shared points in the cyclic order of A, and their positions in B
     o = np.argsort(pa)
     pa, pb = pa[o], pb[o]
@@ -512,9 +516,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
     offset = 0
     tri_list = []
     for y, members, faces in planes:
-        pts = np.concatenate(
-            [(ring_hi if side == "hi" else ring_lo)[k][0] for k, side in members]
-        )
+        pts = np.concatenate([(ring_hi if side == "hi" else ring_lo)[k][0] for k, side in members])
         pool = _Pool(y, pts, offset)
         for k, side in members:
             pools[(k, side)] = pool
@@ -549,9 +551,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
         tri_list.append(np.stack([b1, t0, t1], axis=1))
         i_n = np.nonzero(~simple)[0]
         if len(i_n):
-            tri_list.append(
-                _zip_strips(verts[k], i_n, (rl, ol, sl, il), (rh, oh, sh, ih))
-            )
+            tri_list.append(_zip_strips(verts[k], i_n, (rl, ol, sl, il), (rh, oh, sh, ih)))
 
     vertices = np.concatenate(all_xyz)
     faces = np.concatenate(tri_list).astype(np.int64)
@@ -611,8 +611,11 @@ def _zip_strips(outline, segs, lo, hi):
     j_t = ct - ct[ev_first][ev_w]
     b_now = gb[fb[ev_w] + i_b]
     t_now = gt[ft[ev_w] + j_t]
-    nxt = np.where(ev_top, gt[np.minimum(ft[ev_w] + j_t + 1, len(gt) - 1)],
-                   gb[np.minimum(fb[ev_w] + i_b + 1, len(gb) - 1)])
+    nxt = np.where(
+        ev_top,
+        gt[np.minimum(ft[ev_w] + j_t + 1, len(gt) - 1)],
+        gb[np.minimum(fb[ev_w] + i_b + 1, len(gb) - 1)],
+    )
     return np.stack([b_now, t_now, nxt], axis=1)
 
 
@@ -657,11 +660,14 @@ def check_solid(mesh, volume=None, *, rtol=1e-9):
     # signed volume Σ p0 · (p1 × p2) / 6, about the bounding-box centre for accuracy
     c = v - 0.5 * (v.min(axis=0) + v.max(axis=0))
     x, y, z = (c[:, 0][f], c[:, 1][f], c[:, 2][f])
-    vol = float(np.sum(
-        x[:, 0] * (y[:, 1] * z[:, 2] - z[:, 1] * y[:, 2])
-        - y[:, 0] * (x[:, 1] * z[:, 2] - z[:, 1] * x[:, 2])
-        + z[:, 0] * (x[:, 1] * y[:, 2] - y[:, 1] * x[:, 2])
-    ) / 6.0)
+    vol = float(
+        np.sum(
+            x[:, 0] * (y[:, 1] * z[:, 2] - z[:, 1] * y[:, 2])
+            - y[:, 0] * (x[:, 1] * z[:, 2] - z[:, 1] * x[:, 2])
+            + z[:, 0] * (x[:, 1] * y[:, 2] - y[:, 1] * x[:, 2])
+        )
+        / 6.0
+    )
     if not vol > 0:
         raise GeometryError(f"the solid has non-positive volume {vol:.3g} (inward normals)")
     if volume is not None and abs(vol - volume) > rtol * abs(volume):
