@@ -228,6 +228,15 @@ def test_bad_files_are_refused(tmp_path):
         lj.lens_dict({"not": "a design"})
 
 
+def test_missing_output_folder_is_refused(lens, tmp_path):
+    for write in (lj.write_lens_json, lj.write_history, preview.write_preview):
+        with pytest.raises(InputError, match="does not exist; create it"):
+            if write is lj.write_lens_json:
+                write(tmp_path / "no" / "lens.json", lens)
+            else:
+                write(lens, tmp_path / "no" / "file.json")
+
+
 # --------------------------------------------------------------------------- preview.png
 # (the preview writer lives in exchange/ beside lens.json; its tests are kept here)
 

@@ -311,6 +311,13 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     return doc
 
 
+def _check_folder(path: Path) -> Path:
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise InputError(f"folder {path.parent} does not exist; create it or choose another path")
+    return path
+
+
 def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path:
     """Write ``lens.json`` atomically (see :func:`lens_dict` and ``docs/lens-json.md``).
 
@@ -327,8 +334,8 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path
     -------
     Path
     """
+    path = _check_folder(path)
     text = dumps(lens_dict(design, geometry, extra))
-    path = Path(path)
     with atomic_file(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     return path
@@ -425,7 +432,7 @@ def write_history(design: LensDesign, path) -> Path:
     -------
     Path
     """
-    path = Path(path)
+    path = _check_folder(path)
     h = history_dict(design)
     if path.suffix.lower() == ".json":
         text = dumps(h)

@@ -142,6 +142,10 @@ def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise InputError(f"folder {path.parent} does not exist; create it or choose another path")
+
     im = ideal_caustic(design, supersample=supersample)
     H, W = design.shape
     ext_mm = [v * 1e3 for v in im["extent"]]
@@ -212,7 +216,6 @@ def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
         family="monospace",
     )
     fig.tight_layout()
-    path = Path(path)
     with atomic_file(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
     return path
