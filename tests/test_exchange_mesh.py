@@ -146,16 +146,22 @@ def test_rows_with_a_gap_give_separate_closed_bodies():
     assert len(mesh.split(only_watertight=True)) == 2
 
 
-def test_real_geometry_from_the_geometry_stage():
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000),
+       profile=st.sampled_from(["planar", "single-curved", "double-curved"]),
+       alignment=st.sampled_from(["common-height", "threshold", "thick"]),
+       empty=st.booleans())
+def test_random_designs_through_the_geometry_stage(seed, profile, alignment, empty):
     from geometry_designs import make_design
 
     from anaglyph_caustics.geometry import GeometryParameters, build_geometry
 
-    des = make_design((4, 10), seed=2)
-    g = build_geometry(des, GeometryParameters())
+    des = make_design((4, 10), seed=seed, empty_rows=(1,) if empty else ())
+    g = build_geometry(des, GeometryParameters(profile=profile, alignment=alignment))
     mesh = lens_solid(g)
     _assert_solid(mesh, g)
     np.testing.assert_allclose(mesh.bounds[1, 2], g.z_top)
+    assert len(mesh.split(only_watertight=False)) == 1
 
 
 def test_broken_solids_are_refused():
