@@ -253,3 +253,11 @@ def test_facet_without_pixel_gives_unlabelled_direct_light():
     assert res.to_screen_direct > 0.9 * res.emitted
     assert np.all(res.label_moments == 0)  # nothing written anywhere, in particular not
     # to the last column by a wrapped -1 index
+
+
+def test_progress_bar_runs(capsys):
+    p = SimulationParameters(photons=3_000, batch_size=1_000)
+    res = trace(slab(), p, material=PMMA, pixel_x=[0.0], pixel_y=[0.0], pixel_size=PX,
+                pixel_height=PX, screen_distance=0.2, progress=True)
+    assert res.emitted == 3_000
+    assert "3.00k/3.00k" in capsys.readouterr().err
