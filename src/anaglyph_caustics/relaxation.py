@@ -34,10 +34,10 @@ literal reading), which spreads the work over many small moves that propagate al
 The maximum angle
 -----------------
 A move never takes |α| past the maximum angle: it is clamped to the offsets the prism can
-reach, ``|Δx| ≤ shift(a_max, w)``, and the scaling uses the move actually made. A prism at the maximum angle that is scaled is pulled
-back into reach (both its edges still move inwards, see :mod:`._kernels.relax`). Where
-neither prism of an overlapping pair can move apart any more, both are scaled exactly
-enough to remove the overlap.
+reach, ``|Δx| ≤ shift(a_max, w)``, and the scaling uses the move actually made. A prism
+at the maximum angle that is scaled is pulled back into reach (both its edges still move
+inwards, see :mod:`._kernels.relax`). Where neither prism of an overlapping pair can move
+apart any more, both are scaled exactly enough to remove the overlap.
 
 Termination
 -----------
