@@ -173,7 +173,7 @@ def _column(a):
     """Row-major list of an (H, W) array."""
     a = np.asarray(a)
     if a.dtype == bool:
-        return [bool(v) for v in a.ravel()]
+        return a.ravel().tolist()  # Python bools
     return a.astype(float).ravel().tolist()
 
 
@@ -231,7 +231,7 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     for name, (attr, _unit) in PIXEL_COLUMNS.items():
         if attr is None:
             a = derived[name]
-            pixels[name] = [int(v) for v in a.ravel()] if name in ("row", "col") else _column(a)
+            pixels[name] = a.ravel().tolist() if name in ("row", "col") else _column(a)
         else:
             pixels[name] = _column(getattr(design, attr))
     act = design.active
