@@ -405,8 +405,8 @@ def trace_batch(
                 # ---- where is the photon?
                 inside = False
                 if r >= 0 and last >= 0:
-                    # the medium follows from the last surface: in glass iff we are on its
-                    # inner side, i.e. moving against its outward normal... see below
+                    # the medium follows from the last surface: in glass iff the photon
+                    # moves away from it against its outward normal
                     inside = dx * nx[last] + dz * nz[last] < 0.0
                 elif r >= 0 and last == -2:
                     inside = True  # entered through a side face or crossed a glued boundary
