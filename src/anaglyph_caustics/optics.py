@@ -188,8 +188,15 @@ def transmission(alpha, n):
         c_t in [0, 1].
     """
     a = np.abs(np.asarray(alpha, dtype=float))
-    out = np.vectorize(lambda x: _k.transmission(x, float(n)), otypes=[float])(a)
+    out = np.empty_like(a)
+    _transmission_array(np.ascontiguousarray(a).ravel(), float(n), out.ravel())
     return float(out) if out.ndim == 0 else out
+
+
+@njit(cache=True)
+def _transmission_array(a, n, out):
+    for i in range(a.size):
+        out[i] = _k.transmission(a[i], n)
 
 
 def blend_alpha(alpha_anaglyph, alpha_parallax, weight):

@@ -150,7 +150,9 @@ def solve_mag(target, quantity, w, z_h, n_c, n_r, a_max):
         a_new = a - step
         if not (lo < a_new < hi) or df <= 0.0:
             a_new = 0.5 * (lo + hi)
-        if abs(a_new - a) < 1e-15 or hi - lo < 1e-15:
+        # 1e-14 rad is just above the rounding floor of the quantities (~1e-15 relative):
+        # a tighter stop only makes Newton fall back to bisection.
+        if abs(a_new - a) < 1e-14 or hi - lo < 1e-14:
             a = a_new
             break
         a = a_new
