@@ -378,9 +378,11 @@ def trace_mitsuba(
         wo = si.to_world(bs.wo)
         # Mitsuba's spawn_ray offsets the origin by ~1e-4 m (1500 float32 epsilons times
         # the scene scale) along the normal, which would shift the landing points by
-        # a tenth of a pixel; instead start 1 µm off the true hit point, on wo's side.
+        # a tenth of a pixel; instead start 1 µm off the true hit point along the normal,
+        # on wo's side. An offset along wo would let rays that graze a surface near a
+        # corner (TIR in the zigzag's 90° teeth) skip the neighbouring face.
         side = dr.sign(dr.dot(wo, si.n))
-        ray = mi.Ray3f(si.p + (wo + si.n * side) * _SPAWN_OFFSET, wo)
+        ray = mi.Ray3f(si.p + si.n * (side * _SPAWN_OFFSET), wo)
         dr.eval(ray)
         last_p = np.where(active[:, None], _np3(si.p), last_p)
     stray = int(np.count_nonzero(active))
