@@ -176,6 +176,19 @@ def test_report_without_simulation(lens_dir):
     assert lens["geometry"]
 
 
+def test_report_shows_a_sweep_when_there_is_one(lens_dir, tmp_path):
+    from anaglyph_caustics import cli
+    from anaglyph_caustics.report import build_report_html
+
+    lens = tmp_path / "lens"
+    shutil.copytree(lens_dir, lens)
+    assert 'alt="sweep"' not in build_report_html(lens)
+    assert cli.main(["sweep", str(lens), "--intensities", "1", "--error-balances", "0.9",
+                     "-q"]) == 0
+    text = build_report_html(lens)
+    assert 'alt="sweep"' in text and 'alt="sweep errors"' in text
+
+
 def test_report_is_deterministic(lens_dir):
     from anaglyph_caustics.report import build_report_html
 

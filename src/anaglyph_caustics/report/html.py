@@ -490,6 +490,19 @@ def _sec_errors(lens_dir, design, metrics):
     return "".join(out)
 
 
+def _sec_sweep(lens_dir):
+    sw = lens_dir / "sweep"
+    if not (sw / "sweep.png").is_file():
+        return ""
+    parts = ['<h3>parameter sweep (S × ω^l, cf. Fig. 14)</h3><div class="row">',
+             _img_file(sw / "sweep.png", "sweep", "Ideal caustics over S and ω^l, with their "
+                       "mean errors (sweep/sweep.png).", plot=True, half=True)]
+    if (sw / "sweep_errors.png").is_file():
+        parts.append(_img_file(sw / "sweep_errors.png", "sweep errors",
+                               "Mean errors against S for each ω^l.", plot=True, half=True))
+    return "".join(parts) + "</div>"
+
+
 def _sec_plots(design, geometry):
     p = design.params
     out = ['<div class="row">']
@@ -583,7 +596,7 @@ def build_report_html(lens_dir) -> str:
         "caustic": _sec_caustic(lens_dir),
         "views": _sec_views(lens_dir),
         "errors": _sec_errors(lens_dir, design, metrics),
-        "plots": _sec_plots(design, geometry),
+        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir),
         "files": _sec_files(lens_dir),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
