@@ -5,3 +5,7 @@ Gross; Computer Graphics Forum 2016).
 """
 
 __version__ = "0.1.0"
+
+from .api import demo, design_lens, simulate, sweep  # noqa: E402
+
+__all__ = ["design_lens", "simulate", "sweep", "demo", "__version__"]

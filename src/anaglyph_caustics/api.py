@@ -147,7 +147,7 @@ def _check_file(path, what):
     return p
 
 
-def _load_inputs(intensity, disparity, example, width):
+def _load_inputs(intensity, disparity, example, width, cue_kind=None):
     """Arrays and a description of where they came from."""
     if example is not None:
         if intensity is not None or disparity is not None:
@@ -175,7 +175,8 @@ def _load_inputs(intensity, disparity, example, width):
     pi = _check_file(intensity, "intensity")
     pd = _check_file(disparity, "disparity")
     inten = np.asarray(inputs.load_intensity(pi), float)
-    cue = np.asarray(inputs.load_cue(pd), float)
+    # the cue kind decides how invalid pixels are filled (the farther neighbour wins)
+    cue = np.asarray(inputs.load_cue(pd, cue_kind=cue_kind or "disparity"), float)
     if inten.shape != cue.shape:
         raise InputError(
             f"intensity image is {inten.shape[1]}×{inten.shape[0]} px but the disparity image is "
@@ -240,7 +241,7 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
     with stages.stage("read inputs"):
-        inten, cue, source = _load_inputs(intensity, disparity, example, width)
+        inten, cue, source = _load_inputs(intensity, disparity, example, width, cue_kind)
         if example is not None and cue_kind is None:
             cue_kind = (source.get("info") or {}).get("cue_kind", "disparity")
         cue_kind = cue_kind or "disparity"
