@@ -1,7 +1,8 @@
 """Photons per second: our tracer against Mitsuba 3 (llvm_ad_mono) on the same exported lens.
 
 Both trace the same number of photons of one wavelength (λ_red, Mitsuba needs one index
-per pass) from the same sun disc over the same top area, through the same lens: ours
+per pass) from the same sun disc over the same top area, with the same cap of 16
+surface interactions, through the same lens: ours
 through the row outlines (side faces "glued", as the exported union solid), Mitsuba
 through the solid from ``exchange.mesh.lens_solid`` with ``scene.ray_intersect`` and the
 dielectric BSDF's sampling (see ``simulation/mitsuba_check.py``). Each renderer first
@@ -26,6 +27,9 @@ import platform
 import time
 
 import numpy as np
+
+#: Interactions before a photon counts as stray, the same in both renderers.
+MAX_BOUNCES = 16
 
 
 def main(argv=None):
@@ -67,6 +71,7 @@ def main(argv=None):
             wavelengths=(lam,),
             side_faces="glued",
             supersample=1,
+            max_bounces=MAX_BOUNCES,
         )
         return trace(
             geo,
@@ -81,7 +86,13 @@ def main(argv=None):
 
     def mitsuba(photons):
         return mc.trace_mitsuba(
-            geo, n, photons=photons, seed=a.seed, sun_diameter=SUN_DIAMETER, mesh=solid
+            geo,
+            n,
+            photons=photons,
+            seed=a.seed,
+            sun_diameter=SUN_DIAMETER,
+            mesh=solid,
+            max_bounces=MAX_BOUNCES,
         )
 
     ours(10_000)
