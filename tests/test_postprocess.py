@@ -437,3 +437,27 @@ def test_parameters_round_trip():
     p = PostprocessParameters(swap_angle_deg=4.0, min_prism_width=0.2e-3, merge_dark=True)
     assert PostprocessParameters.from_dict(p.to_dict()) == p
     assert p.swap_angle == pytest.approx(math.radians(4.0))
+
+
+def test_report_counts_groups_gaps_and_angle_variation():
+    # row 0: 10°, 30°, 11° touching (one swap); row 1: a 0.1 mm gap (closed) and a 2 mm gap
+    des = row_design([
+        [(0.0, 1e-3, 10.0), (1e-3, 1e-3, 30.0), (2e-3, 1e-3, 11.0)],
+        [(0.0, 1e-3, 10.0), (1.1e-3, 1e-3, 11.0), (4.1e-3, 1e-3, 12.0)],
+    ])
+    out, rep = postprocess(des, PostprocessParameters(min_prism_width=0.3e-3))
+    assert rep["swaps"] == 1 and rep["gaps_closed"] == 1
+    assert rep["before"]["groups"] == 1 + 3 and rep["after"]["groups"] == 1 + 2
+    assert rep["before"]["small_gaps"] == 1 and rep["after"]["small_gaps"] == 0
+
+    def variation(d):
+        total = 0.0
+        for r in range(d.shape[0]):
+            _, a = _angles_in_x_order(d, r)
+            total += np.sum(np.abs(np.diff(np.radians(a))))
+        return total
+
+    assert rep["before"]["angle_variation_rad"] == pytest.approx(variation(des), rel=1e-9)
+    assert rep["after"]["angle_variation_rad"] == pytest.approx(variation(out), rel=1e-9)
+    assert rep["after"]["angle_variation_rad"] < rep["before"]["angle_variation_rad"]
+    assert rep["changed_prisms"] >= 2 + 1

@@ -688,6 +688,38 @@ def _check_rows(design: LensDesign):
     return worst_overlap, worst_miss
 
 
+def _statistics(design: LensDesign, min_width):
+    """Count the groups of touching prisms, small gaps and groups, and the angle variation.
+
+    ``min_width`` (m) is the limit below which gaps and groups count as small.
+    """
+    groups = small_gaps = small_groups = 0
+    variation = 0.0
+    act = np.asarray(design.active, bool) & (np.asarray(design.prism_width) > 0)
+    for r in range(design.shape[0]):
+        cols = np.nonzero(act[r])[0]
+        if cols.size == 0:
+            continue
+        o = np.argsort(design.prism_x[r, cols], kind="stable")
+        c = cols[o]
+        xl = design.prism_x[r, c] - 0.5 * design.prism_width[r, c]
+        xr = design.prism_x[r, c] + 0.5 * design.prism_width[r, c]
+        gap = xl[1:] - xr[:-1]
+        split = np.nonzero(gap > TOUCH_TOLERANCE)[0]
+        starts = np.concatenate([[0], split + 1])
+        stops = np.concatenate([split + 1, [c.size]])
+        groups += starts.size
+        small_gaps += int(np.sum(gap[split] < min_width))
+        small_groups += int(np.sum(xr[stops - 1] - xl[starts] < min_width))
+        variation += float(np.sum(np.abs(np.diff(design.alpha[r, c]))))
+    return {
+        "groups": int(groups),
+        "small_gaps": int(small_gaps),
+        "small_groups": int(small_groups),
+        "angle_variation_rad": variation,
+    }
+
+
 def postprocess(design: LensDesign, params: PostprocessParameters | None = None):
     """Apply the enabled §5 steps: merge dark pixels (and design again), swap, close gaps.
 
@@ -707,7 +739,10 @@ def postprocess(design: LensDesign, params: PostprocessParameters | None = None)
         ``gaps_closed``, ``changed_prisms``, ``max_disparity_error`` (max |e_d| after),
         ``max_disparity_error_introduced`` (max |e_d| of the moved prisms; 0 if none),
         ``max_disparity_error_increase`` (max of |e_d| after - before over moved prisms),
-        ``max_overlap_m``, ``max_landing_miss_m`` and ``parameters``.
+        ``max_overlap_m``, ``max_landing_miss_m``, ``before`` and ``after`` (each a dict
+        of ``groups`` of touching prisms, ``small_gaps`` and ``small_groups`` narrower than
+        ``min_prism_width``, and ``angle_variation_rad`` = Σ over rows of
+        Σ |α_{k+1} - α_k| in x order) and ``parameters``.
     """
     from .design import StoredTargets, design_from_targets
 
@@ -736,6 +771,7 @@ def postprocess(design: LensDesign, params: PostprocessParameters | None = None)
             report["merged_runs"] = len(plan)
             report["merged_pixels"] = int(mask.sum())
     start = design
+    report["before"] = _statistics(design, params.min_prism_width)
     changed = np.zeros(design.shape, bool)
     for enabled, step, key in (
         (params.swap, _swap_row, "swaps"),
@@ -761,5 +797,6 @@ def postprocess(design: LensDesign, params: PostprocessParameters | None = None)
     )
     report["max_overlap_m"] = max(overlap, 0.0)
     report["max_landing_miss_m"] = float(miss)
+    report["after"] = _statistics(design, params.min_prism_width)
     report["parameters"] = params.to_dict()
     return design, report
