@@ -191,7 +191,7 @@ def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, u):
     return ox, oy, oz, False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bin_of(x, x0, bw, nb):
     b = int(math.floor((x - x0) / bw))
     if b < 0:
@@ -201,7 +201,7 @@ def _bin_of(x, x0, bw, nb):
     return b
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
               cell_ptr, cell_seg, seg4):
     """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
@@ -563,11 +563,14 @@ def trace_batch(
                     sy = math.sin(psi)
             if ripple_slope > 0.0 and kind == _KIND_FACET:
                 sy += ripple_slope * math.cos(ripple_k * y)
-            nn = math.sqrt(sx * sx + sy * sy + sz_ * sz_)
-            sx /= nn
-            sy /= nn
-            sz_ /= nn
-            cs = dx * sx + dy * sy + dz * sz_
+            if sy == 0.0 and sx == gx and sz_ == gz:
+                cs = cg  # not bent: the geometric normal, already of unit length
+            else:
+                nn = math.sqrt(sx * sx + sy * sy + sz_ * sz_)
+                sx /= nn
+                sy /= nn
+                sz_ /= nn
+                cs = dx * sx + dy * sy + dz * sz_
             if (cs < 0.0) != entering or cs == 0.0:
                 sx = gx  # the bent normal faces the wrong way: use the geometric one
                 sy = 0.0

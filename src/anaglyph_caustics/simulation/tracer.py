@@ -310,7 +310,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     offs = np.arange(rep.sum()) - np.repeat(np.cumsum(rep) - rep, rep)
     gbin = row_cell0[seg_rowidx][seg_ids] + lo[seg_ids] + offs
     order = np.argsort(gbin, kind="stable")
-    cell_seg = seg_ids[order].astype(np.int64)
+    cell_seg = seg_ids[order].astype(np.int32)  # int32: half the memory traffic
     cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(gbin, minlength=int(row_nb.sum())))])
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
