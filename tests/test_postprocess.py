@@ -75,6 +75,16 @@ def solve_alpha(x, w, xp, n_c, n_r, a_max=A_MAX):
     return s * 0.5 * (lo + hi)
 
 
+def fresnel_ct(alpha, n):
+    """Unpolarised Fresnel power transmission glass → air from the amplitude coefficients."""
+    a = abs(alpha)
+    b = math.asin(n * math.sin(a))
+    ts = 2 * n * math.cos(a) / (n * math.cos(a) + math.cos(b))
+    tp = 2 * n * math.cos(a) / (math.cos(a) + n * math.cos(b))
+    factor = math.cos(b) / (n * math.cos(a))
+    return 0.5 * factor * (ts**2 + tp**2)
+
+
 def traced(des):
     """Per active prism: (r, c, mean landing - pixel centre, traced disparity)."""
     out = []
@@ -120,6 +130,13 @@ def check_invariants(before, after, thr):
         assert after.disparity_error[r, c] == pytest.approx(e, rel=1e-7, abs=1e-9)
         if after.alpha[r, c] != before.alpha[r, c]:
             assert abs(e) <= thr + 1e-9
+            # Eq. 7 with the kept width and the new angle's transmission (Eq. 8)
+            p = after.params
+            i_o = (after.prism_width[r, c] * fresnel_ct(after.alpha[r, c], after.n_mean)
+                   / (p.overall_intensity * p.setup.pixel_size))
+            assert after.designed_intensity[r, c] == pytest.approx(i_o, rel=1e-9)
+            e_i = 1 - i_o / after.target_intensity[r, c]
+            assert after.intensity_error[r, c] == pytest.approx(e_i, rel=1e-7, abs=1e-9)
 
 
 # --------------------------------------------------------------------------- hand-made rows
@@ -317,6 +334,9 @@ def test_driver_on_relaxed_designs(seed):
     moved = out.alpha != des.alpha
     assert report["changed_prisms"] == int(np.sum(moved & des.active))
     assert report["max_overlap_m"] <= TOUCH and report["max_landing_miss_m"] <= LAND
+    dei = np.abs(out.intensity_error) - np.abs(des.intensity_error)
+    assert report["max_intensity_error_increase"] == pytest.approx(
+        float(dei[moved & des.active].max()), abs=1e-15)
     # a looser threshold allows at least as many moves, and here more
     _, loose = postprocess(des, PostprocessParameters(max_disparity_error=0.2))
     _, tight = postprocess(des, PostprocessParameters(max_disparity_error=1e-4))

@@ -739,6 +739,8 @@ def postprocess(design: LensDesign, params: PostprocessParameters | None = None)
         ``gaps_closed``, ``changed_prisms``, ``max_disparity_error`` (max |e_d| after),
         ``max_disparity_error_introduced`` (max |e_d| of the moved prisms; 0 if none),
         ``max_disparity_error_increase`` (max of |e_d| after - before over moved prisms),
+        ``max_intensity_error_increase`` (the same for |e_i| of Eq. 10: widths are kept,
+        but the transmission c_t of Eq. 8 follows the new angle),
         ``max_overlap_m``, ``max_landing_miss_m``, ``before`` and ``after`` (each a dict
         of ``groups`` of touching prisms, ``small_gaps`` and ``small_groups`` narrower than
         ``min_prism_width``, and ``angle_variation_rad`` = Σ over rows of
@@ -794,6 +796,11 @@ def postprocess(design: LensDesign, params: PostprocessParameters | None = None)
     report["max_disparity_error_introduced"] = float(after[changed].max()) if changed.any() else 0.0
     report["max_disparity_error_increase"] = (
         float((after - before)[changed].max()) if changed.any() else 0.0
+    )
+    ei_after = np.abs(design.intensity_error)
+    ei_before = np.abs(start.intensity_error)
+    report["max_intensity_error_increase"] = (
+        float((ei_after - ei_before)[changed].max()) if changed.any() else 0.0
     )
     report["max_overlap_m"] = max(overlap, 0.0)
     report["max_landing_miss_m"] = float(miss)
