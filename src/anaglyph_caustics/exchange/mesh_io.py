@@ -18,9 +18,16 @@ output (the 3MF zip has fixed time stamps).
 from __future__ import annotations
 
 import io
+import os
+import struct
 import zipfile
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+
+from .._kernels import mesh as _k
+from ..errors import GeometryError
 
 __all__ = ["export_stl", "export_3mf", "export_ply", "export_obj", "MESH_WRITERS"]
 
@@ -45,15 +52,8 @@ def export_stl(mesh) -> bytes:
     bytes
     """
     v, f = _mm(mesh)
-    tri = v[f]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
-    rec = np.zeros(len(f), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
-    rec["n"] = n
-    rec["v"] = tri
     head = _HEADER.ljust(80, b" ")
-    return head + np.uint32(len(f)).tobytes() + rec.tobytes()
+    return b"".join([head, np.uint32(len(f)).tobytes(), _k.stl_records(v, f)])
 
 
 def export_ply(mesh) -> bytes:
@@ -80,12 +80,41 @@ def export_ply(mesh) -> bytes:
     return head + v.astype("<f8").tobytes() + fr.tobytes()
 
 
-def _format_rows(fmt, arr):
-    """``fmt`` applied to every row of a 2-D array, one per line (fast %-formatting)."""
-    if len(arr) == 0:
-        return ""
-    flat = arr.ravel().tolist()
-    return ((fmt + "\n") * len(arr)) % tuple(flat)
+#: Decimals of the coordinates in OBJ and 3MF (millimetres): 9, i.e. 1 pm.
+_DECIMALS = 9
+
+
+def _format_rows(pieces, values, decimals=0):
+    """Text lines ``pieces[0] v0 pieces[1] v1 ... pieces[k]`` for every row of ``values``.
+
+    Parameters
+    ----------
+    pieces : sequence of k + 1 str
+        Literal ASCII text around the k numbers of a row (the last one ends the line).
+    values : ndarray of shape (N, k)
+        Integers (``decimals = 0``) or floats, written in fixed point with ``decimals``
+        digits after the point: ``round(value * 10**decimals)`` (half to even) with the
+        point inserted, so the text is exact to half a unit in the last digit.
+    decimals : int
+
+    Returns
+    -------
+    ndarray of shape (B,), uint8
+        The ASCII text (bytes-like: ``b"".join`` takes it without a copy).
+    """
+    if len(values) == 0:
+        return np.zeros(0, dtype=np.uint8)
+    if decimals:
+        scaled = np.rint(np.asarray(values, dtype=np.float64) * 10.0**decimals)
+        if not np.all(np.abs(scaled) < 2.0**62):
+            raise GeometryError("a coordinate is too large for fixed-point text (over 4e6 m)")
+        ints = scaled.astype(np.int64)
+    else:
+        ints = np.ascontiguousarray(values, dtype=np.int64)
+    enc = [p.encode("ascii") for p in pieces]
+    lit = np.frombuffer(b"".join(enc), dtype=np.uint8)
+    start = np.concatenate([[0], np.cumsum([len(e) for e in enc])]).astype(np.int64)
+    return _k.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
 
 
 def export_obj(mesh) -> bytes:
@@ -100,13 +129,15 @@ def export_obj(mesh) -> bytes:
     bytes
     """
     v, f = _mm(mesh)
-    text = (
+    head = (
         "# anaglyph-caustics lens solid, units: millimetres\n"
         f"# {len(v)} vertices, {len(f)} triangles\no lens\n"
-        + _format_rows("v %.9f %.9f %.9f", v)
-        + _format_rows("f %d %d %d", f + 1)
-    )
-    return text.encode("ascii")
+    ).encode("ascii")
+    return b"".join([
+        head,
+        _format_rows(("v ", " ", " ", "\n"), v, _DECIMALS),
+        _format_rows(("f ", " ", " ", "\n"), f + 1),
+    ])
 
 
 _CONTENT_TYPES = (
@@ -137,30 +168,98 @@ def export_3mf(mesh) -> bytes:
     bytes
     """
     v, f = _mm(mesh)
-    model = (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        '<model unit="millimeter" xml:lang="en-US" '
-        'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
-        '<metadata name="Title">anaglyph-caustics lens</metadata>\n'
-        '<resources>\n<object id="1" type="model" name="lens">\n<mesh>\n<vertices>\n'
-        + _format_rows('<vertex x="%.9f" y="%.9f" z="%.9f"/>', v)
-        + "</vertices>\n<triangles>\n"
-        + _format_rows('<triangle v1="%d" v2="%d" v3="%d"/>', f)
-        + "</triangles>\n</mesh>\n</object>\n</resources>\n"
-        '<build>\n<item objectid="1"/>\n</build>\n</model>\n'
-    )
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
-        for name, data, method in (
-            ("[Content_Types].xml", _CONTENT_TYPES, zipfile.ZIP_DEFLATED),
-            ("_rels/.rels", _RELS, zipfile.ZIP_DEFLATED),
-            ("3D/3dmodel.model", model, zipfile.ZIP_DEFLATED),
-        ):
-            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = method
-            info.external_attr = 0o644 << 16
-            z.writestr(info, data.encode("utf-8"), compresslevel=1)
-    return buf.getvalue()
+    model = b"".join([
+        b'<?xml version="1.0" encoding="UTF-8"?>\n'
+        b'<model unit="millimeter" xml:lang="en-US" '
+        b'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
+        b'<metadata name="Title">anaglyph-caustics lens</metadata>\n'
+        b'<resources>\n<object id="1" type="model" name="lens">\n<mesh>\n<vertices>\n',
+        _format_rows(('<vertex x="', '" y="', '" z="', '"/>\n'), v, _DECIMALS),
+        b"</vertices>\n<triangles>\n",
+        _format_rows(('<triangle v1="', '" v2="', '" v3="', '"/>\n'), f),
+        b"</triangles>\n</mesh>\n</object>\n</resources>\n"
+        b'<build>\n<item objectid="1"/>\n</build>\n</model>\n',
+    ])
+    return _zip_deflated([
+        ("[Content_Types].xml", _CONTENT_TYPES.encode("utf-8")),
+        ("_rels/.rels", _RELS.encode("utf-8")),
+        ("3D/3dmodel.model", model),
+    ])
+
+
+#: Deflate level of the 3MF package: 1, the fastest (the XML is very repetitive, so
+#: level 1 already shrinks it about 6x; higher levels gain ~10 % for 2-3x the time).
+ZIP_LEVEL = 1
+#: The 3MF model is deflated in independent pieces of this many bytes, in parallel
+#: threads, and the pieces joined into one deflate stream (as pigz does). The piece size
+#: is fixed, so the bytes do not depend on the number of threads.
+ZIP_CHUNK = 1 << 24
+
+
+def _deflate_backend():
+    """``isal.isal_zlib`` when installed (3-6x faster than zlib at level 1), else zlib."""
+    try:
+        from isal import isal_zlib
+
+        return isal_zlib
+    except ImportError:  # pragma: no cover - depends on the environment
+        return zlib
+
+
+def _deflate(data: bytes) -> bytes:
+    """Raw deflate stream of ``data``: pieces compressed in parallel threads, joined.
+
+    Every piece but the last ends with a sync flush (byte-aligned, no final block), the
+    last with the final block, so the concatenation is one valid deflate stream.
+    """
+    zl = _deflate_backend()
+    view = memoryview(data)
+    pieces = [view[i:i + ZIP_CHUNK] for i in range(0, len(data), ZIP_CHUNK)] or [view]
+
+    def one(k):
+        c = zl.compressobj(ZIP_LEVEL, zl.DEFLATED, -15)
+        out = c.compress(pieces[k])
+        return out + c.flush(zl.Z_FINISH if k == len(pieces) - 1 else zl.Z_SYNC_FLUSH)
+
+    if len(pieces) == 1:
+        return one(0)
+    with ThreadPoolExecutor(max_workers=min(len(pieces), os.cpu_count() or 1)) as ex:
+        return b"".join(ex.map(one, range(len(pieces))))
+
+
+def _zip_deflated(members) -> bytes:
+    """A ZIP archive of ``(name, bytes)`` members, deflated, time stamps 1980-01-01.
+
+    Written by hand (the layout of APPNOTE 4.3.7 / 4.3.12 / 4.3.16) because zipfile
+    cannot take a stream deflated in parallel pieces; members of 4 GiB or more go through
+    zipfile (ZIP64) instead.
+    """
+    if any(len(d) >= 0xFFFFFFFF for _, d in members):
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", allowZip64=True) as z:
+            for name, data in members:
+                info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                z.writestr(info, data, compresslevel=ZIP_LEVEL)
+        return buf.getvalue()
+    dos_time, dos_date = 0, (0 << 9) | (1 << 5) | 1  # 1980-01-01 00:00:00
+    local, central, offset = [], [], 0
+    for name, data in members:
+        fname = name.encode("ascii")
+        comp = _deflate(data)
+        crc = zlib.crc32(data) & 0xFFFFFFFF
+        head = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, dos_time, dos_date,
+                           crc, len(comp), len(data), len(fname), 0) + fname
+        central.append(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", (3 << 8) | 20, 20,
+                                   0, 8, dos_time, dos_date, crc, len(comp), len(data),
+                                   len(fname), 0, 0, 0, 0, 0o644 << 16, offset) + fname)
+        local += [head, comp]
+        offset += len(head) + len(comp)
+    cd = b"".join(central)
+    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(members), len(members), len(cd),
+                      offset, 0)
+    return b"".join(local) + cd + end
 
 
 #: Format name → (file name, writer).
