@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from .._kernels import mesh as _km
 from ..errors import GeometryError
 from ..geometry_types import LensGeometry
 
@@ -637,37 +638,22 @@ def check_solid(mesh, volume=None, *, rtol=1e-9):
         two faces in opposite directions), has a negative volume (inward normals) or the
         wrong volume.
     """
-    f = np.asarray(mesh.faces)
-    v = np.asarray(mesh.vertices)
+    f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     if len(f) == 0:
         raise GeometryError("the solid has no faces")
-    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+    # every directed edge once, and its reverse once: each undirected edge is shared by
+    # exactly two faces in opposite directions (kernel: outgoing-edge lists per vertex)
+    code = _km.edge_check(f, len(v))
+    if code == _km.CHECK_DEGENERATE:
         raise GeometryError("the solid has degenerate triangles")
-    # every undirected edge must be used exactly twice, once in each direction
-    a = f.ravel().astype(np.int64)
-    b = f[:, [1, 2, 0]].ravel().astype(np.int64)
-    nv = np.int64(len(v))
-    fwd = a < b
-    # forward edges (a < b) as codes a V + b; backward edges (a > b) as b V + a: every
-    # forward edge must appear once and match exactly one backward edge
-    cf = np.sort(a[fwd] * nv + b[fwd])
-    cb = np.sort(b[~fwd] * nv + a[~fwd])
-    if len(cf) != len(cb) or np.any(cf != cb) or np.any(np.diff(cf) == 0):
+    if code != _km.CHECK_OK:
         raise GeometryError(
             "the solid is not watertight or its winding is inconsistent (an edge is not "
             "shared by exactly two faces in opposite directions)"
         )
     # signed volume Σ p0 · (p1 × p2) / 6, about the bounding-box centre for accuracy
-    c = v - 0.5 * (v.min(axis=0) + v.max(axis=0))
-    x, y, z = (c[:, 0][f], c[:, 1][f], c[:, 2][f])
-    vol = float(
-        np.sum(
-            x[:, 0] * (y[:, 1] * z[:, 2] - z[:, 1] * y[:, 2])
-            - y[:, 0] * (x[:, 1] * z[:, 2] - z[:, 1] * x[:, 2])
-            + z[:, 0] * (x[:, 1] * y[:, 2] - y[:, 1] * x[:, 2])
-        )
-        / 6.0
-    )
+    vol = float(_km.signed_volume(v, f))
     if not vol > 0:
         raise GeometryError(f"the solid has non-positive volume {vol:.3g} (inward normals)")
     if volume is not None and abs(vol - volume) > rtol * abs(volume):

@@ -1,0 +1,123 @@
+"""Kernels of the solid and its files (_kernels.mesh) against independent numpy/Python."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from anaglyph_caustics._kernels import mesh as km
+
+
+def _reference_closed(f):
+    """The old numpy test: forward edges sorted == reversed backward edges, no repeats."""
+    a = f.ravel()
+    b = f[:, [1, 2, 0]].ravel()
+    nv = int(f.max()) + 1
+    fwd = a < b
+    cf = np.sort(a[fwd] * nv + b[fwd])
+    cb = np.sort(b[~fwd] * nv + a[~fwd])
+    return len(cf) == len(cb) and bool(np.all(cf == cb)) and not np.any(np.diff(cf) == 0)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    m = trimesh.creation.icosphere(subdivisions=2)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def test_edge_check_accepts_closed_and_refuses_broken_meshes(sphere):
+    v, f = sphere
+    assert km.edge_check(f, len(v)) == km.CHECK_OK
+    assert km.edge_check(f[1:], len(v)) == km.CHECK_OPEN  # a hole
+    one = f.copy()
+    one[3] = one[3, ::-1]
+    assert km.edge_check(one, len(v)) == km.CHECK_OPEN  # inconsistent winding
+    assert km.edge_check(np.concatenate([f, f[:1]]), len(v)) == km.CHECK_OPEN  # repeated
+    deg = f.copy()
+    deg[5, 1] = deg[5, 0]
+    assert km.edge_check(deg, len(v)) == km.CHECK_DEGENERATE
+    bad = f.copy()
+    bad[0, 0] = len(v)
+    assert km.edge_check(bad, len(v)) == km.CHECK_OPEN
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_edge_check_agrees_with_sorted_edge_reference(sphere, seed):
+    v, f = sphere
+    rng = np.random.default_rng(seed)
+    g = f.copy()
+    # random damage: swap two corners of some faces, or re-point a corner
+    for i in rng.choice(len(g), size=rng.integers(0, 3), replace=False):
+        if rng.random() < 0.5:
+            g[i] = g[i, [1, 0, 2]]
+        else:
+            g[i, 2] = (g[i, 2] + 1 + rng.integers(len(v) - 1)) % len(v)
+    if np.any((g[:, 0] == g[:, 1]) | (g[:, 1] == g[:, 2]) | (g[:, 0] == g[:, 2])):
+        assert km.edge_check(g, len(v)) == km.CHECK_DEGENERATE
+    else:
+        assert (km.edge_check(g, len(v)) == km.CHECK_OK) == _reference_closed(g)
+
+
+def test_signed_volume_of_boxes_and_spheres(sphere):
+    box = trimesh.creation.box(extents=(0.3, 0.002, 0.004))
+    box.apply_translation((0.25, 1.0, 0.2))
+    vb = km.signed_volume(np.asarray(box.vertices), np.asarray(box.faces, dtype=np.int64))
+    assert vb == pytest.approx(0.3 * 0.002 * 0.004, rel=1e-12)
+    v, f = sphere
+    assert km.signed_volume(v, f) == pytest.approx(trimesh.Trimesh(v, f).volume, rel=1e-12)
+    assert km.signed_volume(v, f[:, ::-1].copy()) == pytest.approx(-km.signed_volume(v, f))
+
+
+@pytest.mark.parametrize("decimals", [0, 1, 9])
+def test_format_fixed_matches_exact_python_formatting(decimals):
+    rng = np.random.default_rng(decimals)
+    vals = np.concatenate([
+        rng.integers(-10**13, 10**13, size=(40, 3)),
+        np.array([[0, -1, 1], [10**decimals, -(10**decimals), 7], [2**62 - 1, -(2**62 - 1), 5]]),
+    ]).astype(np.int64)
+    pieces = ['<v x="', '" y="', '" z="', '"/>\n']
+
+    def fmt(x):
+        s = "-" if x < 0 else ""
+        u = abs(int(x))
+        if decimals == 0:
+            return s + str(u)
+        return s + str(u // 10**decimals) + "." + str(u % 10**decimals).zfill(decimals)
+
+    expect = "".join(
+        pieces[0] + fmt(r[0]) + pieces[1] + fmt(r[1]) + pieces[2] + fmt(r[2]) + pieces[3]
+        for r in vals
+    )
+    enc = [p.encode() for p in pieces]
+    lit = np.frombuffer(b"".join(enc), dtype=np.uint8)
+    start = np.concatenate([[0], np.cumsum([len(e) for e in enc])]).astype(np.int64)
+    got = km.format_fixed(vals, decimals, lit, start).tobytes().decode()
+    assert got == expect
+
+
+def test_format_fixed_of_rounded_floats_reads_back_within_half_a_unit():
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-700.0, 700.0, size=(200, 3))
+    lit = np.frombuffer(b"v   \n", dtype=np.uint8)
+    start = np.array([0, 2, 3, 4, 5], dtype=np.int64)
+    text = km.format_fixed(np.rint(x * 1e9).astype(np.int64), 9, lit, start).tobytes()
+    back = np.array([[float(t) for t in ln.split()[1:]] for ln in text.decode().splitlines()])
+    np.testing.assert_allclose(back, x, rtol=0, atol=0.5e-9 + 1e-12)
+    assert text.decode().splitlines()[0] == "v " + " ".join("%.9f" % t for t in x[0])
+
+
+def test_stl_records_match_numpy(sphere):
+    v, f = sphere
+    v = v * 123.0 + np.array([10.0, -5.0, 2.0])
+    f = np.concatenate([f, np.array([[0, 0, 1]])])  # a zero-area triangle: normal 0
+    rec = np.frombuffer(km.stl_records(v, f).tobytes(),
+                        dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    tri = v[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+    np.testing.assert_allclose(rec["n"], n.astype(np.float32), rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(rec["v"], tri.astype(np.float32))
+    assert np.all(rec["a"] == 0)
+    assert np.all(rec["n"][-1] == 0)
