@@ -321,15 +321,18 @@ def trace_batch(
     cos_sun, wl_cdf, wl_guide, mono, n_of_k,
     # model
     max_bounces, glued, edge_radius, ripple_slope, ripple_k,
+    # labels of the facets: image column (-1: none) and row of each segment
+    seg_pixel, seg_row_image,
     # outputs, (count,) or (count, 3)
-    out_pos, out_dir, out_k, out_status, out_seg,
+    out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col,
 ):
     """Trace ``count`` photons with global indices ``first_index ...`` of ``total``.
 
     Outputs per photon: the point of its last interaction ``out_pos`` (m) and its final
     unit direction ``out_dir``, its wavelength index ``out_k``, its fate ``out_status``
-    (``STATUS_*``) and, for direct photons, the facet segment it left through
-    ``out_seg`` (-1 otherwise). See :mod:`anaglyph_caustics.simulation.tracer` for the
+    (``STATUS_*``) and, for direct photons, the label (image row ``out_lab_row``,
+    column ``out_lab_col``) of the facet segment it left through (-1, -1 otherwise, or
+    when that facet has no pixel). See :mod:`anaglyph_caustics.simulation.tracer` for the
     model; this kernel has no allocation inside the photon loop.
     """
     n_rows = row_y0.size
@@ -608,12 +611,19 @@ def trace_batch(
         out_dir[i, 1] = dy
         out_dir[i, 2] = dz
         out_k[i] = k
-        out_seg[i] = -1
+        lab_r = -1
+        lab_c = -1
         if status == STATUS_GHOST:
             if (n_int == 2 and not reflected and not odd and exit_seg >= 0
                     and seg_kind[exit_seg] == _KIND_FACET):
                 status = STATUS_DIRECT
-                out_seg[i] = exit_seg
+                lab_c = seg_pixel[exit_seg]
+                if lab_c >= 0:
+                    lab_r = seg_row_image[exit_seg]
+                else:
+                    lab_c = -1
+        out_lab_row[i] = lab_r
+        out_lab_col[i] = lab_c
         out_status[i] = status
 
 

@@ -482,9 +482,10 @@ def trace(
     nb = min(params.batch_size, params.photons)
     out_pos = np.empty((nb, 3))
     out_dir = np.empty((nb, 3))
-    out_k = np.empty(nb, dtype=np.int64)
+    out_k = np.empty(nb, dtype=np.int32)
     out_status = np.empty(nb, dtype=np.int8)
-    out_seg = np.empty(nb, dtype=np.int64)
+    out_lab_row = np.empty(nb, dtype=np.int32)
+    out_lab_col = np.empty(nb, dtype=np.int32)
     tally = np.zeros(5, dtype=np.int64)
     kargs = [geo[k] for k in _KERNEL_GEOMETRY_KEYS]
     cos_sun = math.cos(0.5 * params.sun_diameter)
@@ -492,6 +493,7 @@ def trace(
     ripple_k = 2 * math.pi / params.ripple_period
     seg_row_image = geo["seg_row_image"]
     seg_pixel = geo["seg_pixel"]
+    outs = (out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col)
 
     bar = None
     if progress:
@@ -502,18 +504,14 @@ def trace(
     done = 0
     while done < params.photons:
         cnt = min(nb, params.photons - done)
-        pos, dirn, kk, stt, seg = (a[:cnt] for a in (out_pos, out_dir, out_k, out_status, out_seg))
+        pos, dirn, kk, stt, lab_row, lab_col = (a[:cnt] for a in outs)
         _k.trace_batch(
             done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, wl_guide, mono,
             n_of_k,
             params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
-            ripple_slope, ripple_k, pos, dirn, kk, stt, seg,
+            ripple_slope, ripple_k, seg_pixel, seg_row_image, pos, dirn, kk, stt, lab_row,
+            lab_col,
         )
-        has = seg >= 0
-        lab_col = np.where(has, seg_pixel[np.where(has, seg, 0)], -1).astype(np.int64)
-        # a facet without a pixel (segment_pixel -1) gives a direct photon without label
-        lab_row = np.where(lab_col >= 0, seg_row_image[np.where(has, seg, 0)], -1)
-        lab_row = lab_row.astype(np.int64)
         _k.deposit(pos, dirn, kk, stt, lab_row, lab_col, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
                    table, label_w, energy, groups, stripes, images, moments)
         tally += np.bincount(stt, minlength=5)[:5]
