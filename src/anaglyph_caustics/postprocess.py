@@ -499,7 +499,10 @@ def _close_row(row: _Row, params, changed):
             return closed
         cand.sort()
         applied = False
+        touched = set()  # groups moved or merged in this sweep: their gaps wait
         for gap, gi, key in cand:
+            if gi in touched or gi + 1 in touched:
+                continue
             (a0, a1), (b0, b1) = groups[gi], groups[gi + 1]
             best = None
             # (shift of the left group, shift of the right group)
@@ -532,7 +535,7 @@ def _close_row(row: _Row, params, changed):
                 changed[row.r, c] = True
             closed += 1
             applied = True
-            break
+            touched.update((gi, gi + 1))
         if not applied:
             return closed
 
@@ -640,7 +643,8 @@ def close_small_gaps(design: LensDesign, params: PostprocessParameters | None = 
     |α| <= α_max; angles are re-solved from Eq. 5 so the light still lands on each
     prism's pixel. Moving a group towards its neighbour by at most the gap never creates
     an overlap. Repeats until no candidate can be closed (each closure merges two groups,
-    so at most W - 1 closures per row).
+    so at most W - 1 closures per row). Each sweep closes, smallest first, the candidate
+    gaps whose two groups no earlier closure of the sweep has touched.
 
     Parameters
     ----------
