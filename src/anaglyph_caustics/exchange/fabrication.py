@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ..errors import InputError
@@ -20,6 +21,17 @@ __all__ = ["FabricationParameters", "FORMATS", "write_fabrication_files"]
 
 #: Density of PMMA, kg/m³ (the default lens material).
 PMMA_DENSITY = 1180.0
+#: Worker threads for the solid's writers (2: this project's reference machine).
+_WORKERS = 2
+_ORDER = ("rows.svg", "rows-sheet", "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj")
+
+
+def _file_order(name):
+    """Sort key: SVG (all sheets, then per sheet), DXF, STL, 3MF, PLY, OBJ."""
+    for k, prefix in enumerate(_ORDER):
+        if name.startswith(prefix):
+            return (k, name)
+    return (len(_ORDER), name)
 
 
 def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats=None, *,
@@ -75,47 +87,66 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     out = {"files": files, "seconds": seconds, "notes": notes, "formats": list(fm)}
 
     def _write(name, data):
-        if isinstance(data, str):
-            data = data.encode("utf-8")
         (folder / name).write_bytes(data)
-        files[name] = len(data)
+        return len(data)
 
+    # the layout (bad parameters) and the solid (a broken solid) first: either error
+    # stops everything before any file is written
+    layout = None
     if "svg" in fm or "dxf" in fm:
         t = time.perf_counter()
         layout = layout_rows(geometry, p)
         seconds["layout"] = time.perf_counter() - t
         out["sheets"] = layout.n_sheets
         notes.extend(layout.notes)
-        if "svg" in fm:
-            from .svg import svg_from_layout
-
-            t = time.perf_counter()
-            _write("rows.svg", svg_from_layout(layout))
-            if layout.n_sheets > 1:
-                for s in range(layout.n_sheets):
-                    _write(f"rows-sheet{s + 1:02d}.svg", svg_from_layout(layout, sheet=s))
-            seconds["svg"] = time.perf_counter() - t
-        if "dxf" in fm:
-            from .dxf import dxf_from_layout
-
-            t = time.perf_counter()
-            _write("rows.dxf", dxf_from_layout(layout))
-            seconds["dxf"] = time.perf_counter() - t
-    mesh_formats = [f for f in fm if f in ("stl", "3mf", "ply", "obj")]
     t = time.perf_counter()
     from .mesh import check_solid, expected_volume, lens_solid
 
     mesh = lens_solid(geometry, check=False)
     volume = check_solid(mesh, expected_volume(geometry))
     seconds["solid"] = time.perf_counter() - t
-    if mesh_formats:
-        from .mesh_io import MESH_WRITERS
+    mesh_formats = [f for f in fm if f in ("stl", "3mf", "ply", "obj")]
+    sizes = {}
+    # the mesh writers (numba and deflate, without the GIL) run in worker threads while
+    # this thread lays out and writes the SVG/DXF (Python, with the GIL)
+    with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
+        jobs = []
+        if mesh_formats:
+            from .mesh_io import MESH_WRITERS
 
-        for f in mesh_formats:
-            t = time.perf_counter()
-            name, writer = MESH_WRITERS[f]
-            _write(name, writer(mesh))
-            seconds[f] = time.perf_counter() - t
+            def _mesh_job(f):
+                t0 = time.perf_counter()
+                name, writer = MESH_WRITERS[f]
+                n = _write(name, writer(mesh))
+                return f, name, n, time.perf_counter() - t0
+
+            jobs = [pool.submit(_mesh_job, f) for f in mesh_formats]
+        try:
+            if layout is not None:
+                if "svg" in fm:
+                    from .svg import svg_from_layout
+
+                    t = time.perf_counter()
+                    sizes["rows.svg"] = _write("rows.svg", svg_from_layout(layout).encode())
+                    if layout.n_sheets > 1:
+                        for s in range(layout.n_sheets):
+                            name = f"rows-sheet{s + 1:02d}.svg"
+                            sizes[name] = _write(name, svg_from_layout(layout, sheet=s).encode())
+                    seconds["svg"] = time.perf_counter() - t
+                if "dxf" in fm:
+                    from .dxf import dxf_from_layout
+
+                    t = time.perf_counter()
+                    sizes["rows.dxf"] = _write("rows.dxf", dxf_from_layout(layout).encode())
+                    seconds["dxf"] = time.perf_counter() - t
+        finally:
+            done = [j.result() for j in jobs]  # re-raises a writer's error
+    for f, name, n, sec in done:
+        sizes[name] = n
+        seconds[f] = sec
+    # a fixed order of the files, whichever writer finished first
+    for name in sorted(sizes, key=_file_order):
+        files[name] = sizes[name]
     v = mesh.vertices
     out.update(
         triangles=int(len(mesh.faces)),

@@ -555,7 +555,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
             tri_list.append(_zip_strips(verts[k], i_n, (rl, ol, sl, il), (rh, oh, sh, ih)))
 
     vertices = np.concatenate(all_xyz)
-    faces = np.concatenate(tri_list).astype(np.int64)
+    faces = np.concatenate(tri_list).astype(np.int64, copy=False)
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
     if check:
         check_solid(mesh, expected_volume(geometry))
