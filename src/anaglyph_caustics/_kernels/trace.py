@@ -203,8 +203,13 @@ def _bin_of(x, x0, bw, nb):
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
-              cell_ptr, cell_seg, seg4):
+              cell_ptr, cell_seg, seg4, row_top_seg, z_top, row_xmin, row_xmax):
     """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
+
+    A row's full-width flat top (``row_top_seg[r] >= 0``: from (x_max, z_top) to
+    (x_min, z_top)) is not in the bin lists; it is intersected first, in closed form
+    (``t = (z_top − z)/d_z``, hit if x_min ≤ x + t d_x ≤ x_max), which also shortens the
+    walk.
 
     ``seg4[s] = (ax, az, ex, ez)``: start point and edge vector of segment s. Walks the
     row's x-bins from the ray's origin; the intersection test is division-free until a
@@ -219,6 +224,17 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
     best_t = tmax
     best_u = 0.0
     c0 = row_cell0[r]
+    top = row_top_seg[r]
+    if top >= 0 and top != last and dz != 0.0:
+        tt = (z_top - pz) / dz
+        if tt > _T_EPS and tt < best_t:
+            xh = px + tt * dx
+            xa = row_xmax[r]
+            xb = row_xmin[r]
+            if xh >= xb and xh <= xa:
+                best = top
+                best_t = tt
+                best_u = (xa - xh) / (xa - xb)
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     while True:
         if dx > 0.0:
@@ -265,13 +281,19 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
 
 @njit(cache=True)
 def point_in_row(r, px, pz, row_nb, row_x0, row_bw, row_cell0, row_xmin, row_xmax,
-                 cell_ptr, cell_seg, seg4):
-    """Whether (px, pz) lies inside row ``r``'s outline (even-odd rule, ray towards +z)."""
+                 cell_ptr, cell_seg, seg4, row_top_seg, z_top):
+    """Whether (px, pz) lies inside row ``r``'s outline (even-odd rule, ray towards +z).
+
+    The full-width flat top (not in the bin lists) is crossed iff x_min ≤ px < x_max
+    (the half-open rule of the listed segments) and z_top > pz.
+    """
     if px < row_xmin[r] or px > row_xmax[r]:
         return False
     b = _bin_of(px, row_x0[r], row_bw[r], row_nb[r])
     c0 = row_cell0[r]
     inside = False
+    if row_top_seg[r] >= 0 and row_xmin[r] <= px < row_xmax[r] and z_top > pz:
+        inside = True
     for j in range(cell_ptr[c0 + b], cell_ptr[c0 + b + 1]):
         s = cell_seg[j]
         xa = seg4[s, 0]
@@ -446,7 +468,7 @@ def trace_batch(
                         tmax = tz
                 seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
                                        row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg,
-                                       seg4)
+                                       seg4, row_top_seg, z_top, row_xmin, row_xmax)
                 if seg < 0:
                     # ---- nothing hit before leaving the row's slab
                     if inside and not glued:
@@ -473,7 +495,8 @@ def trace_batch(
                     in2 = False
                     if r2 >= 0:
                         in2 = point_in_row(r2, x, z, row_nb, row_x0, row_bw, row_cell0,
-                                           row_xmin, row_xmax, cell_ptr, cell_seg, seg4)
+                                           row_xmin, row_xmax, cell_ptr, cell_seg, seg4,
+                                           row_top_seg, z_top)
                     if inside and in2:
                         r = r2  # glued: straight on into the neighbouring row
                         last = -2

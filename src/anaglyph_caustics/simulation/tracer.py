@@ -291,6 +291,17 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     # per-row uniform x-grids, CSR lists of overlapping segments
     n_rows = len(rows)
     counts = np.diff(np.concatenate([[0], np.cumsum([len(r.vertices) for r in rows])]))
+    z_top = float(max(geometry.z_top, zmax.max()))
+    # rows whose flat top spans their whole width at z_top: the first hit is known
+    row_top_seg = np.full(n_rows, -1, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    for r in range(n_rows):
+        tops = np.flatnonzero(kind[starts[r]:starts[r + 1]] == SEG_TOP) + starts[r]
+        if tops.size == 1:
+            s = tops[0]
+            xa, xb = ax[s], ax[s] + ex[s]
+            if (ez[s] == 0.0 and az[s] == z_top and xa == xmax[r] and xb == xmin[r]):
+                row_top_seg[r] = s
     row_nb = np.maximum(1, counts).astype(np.int64)
     row_x0 = xmin.copy()
     row_bw = (xmax - xmin) / row_nb
@@ -306,6 +317,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     lo = np.clip(np.floor((sxa - x0_s) / bw_s - 1e-9).astype(np.int64), 0, nb_s - 1)
     hi = np.clip(np.floor((sxb - x0_s) / bw_s + 1e-9).astype(np.int64), 0, nb_s - 1)
     rep = hi - lo + 1
+    # a full-width flat top (row_top_seg) spans every bin: the kernels test it
+    # analytically instead, so it stays out of the lists
+    rep[row_top_seg[row_top_seg >= 0]] = 0
     seg_ids = np.repeat(np.arange(m), rep)
     offs = np.arange(rep.sum()) - np.repeat(np.cumsum(rep) - rep, rep)
     gbin = row_cell0[seg_rowidx][seg_ids] + lo[seg_ids] + offs
@@ -319,17 +333,6 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     row_up[:-1][touch] = np.arange(1, n_rows)[touch]
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
-    z_top = float(max(geometry.z_top, zmax.max()))
-    # rows whose flat top spans their whole width at z_top: the first hit is known
-    row_top_seg = np.full(n_rows, -1, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    for r in range(n_rows):
-        tops = np.flatnonzero(kind[starts[r]:starts[r + 1]] == SEG_TOP) + starts[r]
-        if tops.size == 1:
-            s = tops[0]
-            xa, xb = ax[s], ax[s] + ex[s]
-            if (ez[s] == 0.0 and az[s] == z_top and xa == xmax[r] and xb == xmin[r]):
-                row_top_seg[r] = s
     return {
         "seg4": np.ascontiguousarray(np.stack([ax, az, ex, ez], axis=1)),
         "nx": nx, "nz": nz, "seg_len": seg_len,
