@@ -236,7 +236,8 @@ def _example_params(params, inten, example_pixel_size):
 
 
 def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, geometry,
-                fabrication, formats, stages, command, example_pixel_size=True):
+                fabrication, formats, stages, command, example_pixel_size=True,
+                postprocess=None):
     """Design a lens and write its files into the existing (temporary) ``folder``."""
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
@@ -252,6 +253,12 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         from . import design as design_mod
 
         des = design_mod.design(inten, cue, params, cue_kind=cue_kind)
+    pp_report = None
+    if postprocess is not None:
+        with stages.stage("post-processing"):
+            from . import postprocess as pp_mod
+
+            des, pp_report = pp_mod.postprocess(des, postprocess)
     with stages.stage("geometry"):
         from . import geometry as geometry_mod
 
@@ -270,6 +277,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             "source": source,
             "cue_kind": cue_kind,
         }
+        if pp_report is not None:
+            extra["postprocess"] = _jsonable(pp_report)
         lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra)
         preview.write_preview(des, folder / "preview.png")
         lens_json.write_history(des, folder / HISTORY_FILE)
@@ -283,6 +292,7 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             "parameters": {
                 "design": _param_dict(params),
                 "geometry": _param_dict(gparams),
+                "postprocess": _param_dict(postprocess),
                 "fabrication": _param_dict(fabrication),
                 "formats": list(formats) if formats is not None else None,
             },
@@ -296,7 +306,7 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
 def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
                 params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
                 overwrite=False, progress=False, stages=None, command=None,
-                example_pixel_size=True) -> Path:
+                example_pixel_size=True, postprocess=None) -> Path:
     """Design a lens and write its folder (the ``design`` command).
 
     Parameters
@@ -317,6 +327,9 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
         Row-outline parameters (profile, alignment, fill).
     fabrication : FabricationParameters, optional
         Sheet layout, kerf, bolt holes.
+    postprocess : PostprocessParameters, optional
+        Apply the fabrication post-processing of §5 (Fig. 11a/b, dark-pixel merging) to the
+        relaxed design before the geometry; its report goes into ``lens.json``.
     formats : sequence of str, optional
         Fabrication files to write (default: all).
     overwrite : bool
@@ -349,7 +362,7 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess)
     return out
 
 
@@ -444,7 +457,7 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
 def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
          width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
          formats=None, simulation=None, overwrite=False, progress=False, stages=None,
-         command=None, example_pixel_size=True) -> Path:
+         command=None, example_pixel_size=True, postprocess=None) -> Path:
     """Design, fabrication files, simulation and report in one atomic folder (``demo``).
 
     Parameters
@@ -459,7 +472,7 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     simulation : SimulationParameters, optional
         Tracer parameters (default: :data:`DEMO_PHOTONS` photons).
     **other
-        ``params``, ``cue_kind``, ``geometry``, ``fabrication``, ``formats``,
+        ``params``, ``cue_kind``, ``geometry``, ``fabrication``, ``postprocess``, ``formats``,
         ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``: as
         for :func:`design_lens`.
 
@@ -482,7 +495,7 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess)
         with stages.stage("simulation"):
             _simulate_fn()(tmp, simulation, progress=False)
         with stages.stage("report"):

@@ -306,6 +306,65 @@ def _add_geometry(p):
                         f"holes), mm (default {_fmt(_gp('end_margin'), 1e3, 'mm')})")
 
 
+def _pp(name):
+    from .postprocess import PostprocessParameters
+
+    return getattr(PostprocessParameters(), name)
+
+
+def _add_postprocess(p):
+    g = p.add_argument_group("fabrication post-processing (paper §5, Fig. 11; off by default)")
+    g.add_argument("--postprocess", action="store_true",
+                   help="swap prisms between similar neighbours (Fig. 11a) and close small gaps "
+                        "(Fig. 11b) for easier cutting, within a disparity-error limit "
+                        "(default off)")
+    g.add_argument("--no-swap", action="store_true",
+                   help="with --postprocess, do not swap prisms (default: swap)")
+    g.add_argument("--no-close-gaps", action="store_true",
+                   help="with --postprocess, do not close small gaps (default: close)")
+    g.add_argument("--merge-dark", action="store_true",
+                   help="with --postprocess, merge runs of dark pixels of similar depth into one "
+                        "brighter pixel before the design (§5 dithering; default off)")
+    g.add_argument("--swap-angle-deg", type=_finite, metavar="DEG",
+                   help="neighbours within this angle count as similar, degrees "
+                        f"(default {_fmt(_pp('swap_angle_deg'))}°)")
+    g.add_argument("--max-disparity-error", type=_finite, metavar="F",
+                   help="largest disparity error a post-processing step may introduce, as a "
+                        f"fraction of max|D| (default {_fmt(_pp('max_disparity_error'))})")
+    g.add_argument("--min-prism-width-mm", type=_finite, metavar="MM",
+                   help="gaps and prism groups narrower than this are closed, mm "
+                        f"(default {_fmt(_pp('min_prism_width'), 1e3, 'mm')})")
+    g.add_argument("--dark-threshold", type=_finite, metavar="I",
+                   help="with --merge-dark, pixels darker than this intensity (0-1) are merged "
+                        f"(default {_fmt(_pp('dark_threshold'))})")
+
+
+def _with_postprocess(args, names):
+    """Stage names, with the post-processing stage when it is asked for."""
+    if getattr(args, "postprocess", False):
+        names.insert(names.index("design") + 1, "post-processing")
+    return names
+
+
+def postprocess_parameters(args):
+    """``PostprocessParameters`` from parsed arguments, or None without ``--postprocess``."""
+    if not getattr(args, "postprocess", False):
+        for flag in ("no_swap", "no_close_gaps", "merge_dark"):
+            if getattr(args, flag, False):
+                raise InputError(f"--{flag.replace('_', '-')} needs --postprocess")
+        return None
+    from .postprocess import PostprocessParameters
+
+    mm = args.min_prism_width_mm
+    return _make(PostprocessParameters, swap=False if args.no_swap else None,
+                 close_gaps=False if args.no_close_gaps else None,
+                 merge_dark=True if args.merge_dark else None,
+                 swap_angle_deg=args.swap_angle_deg,
+                 max_disparity_error=args.max_disparity_error,
+                 min_prism_width=None if mm is None else mm * 1e-3,
+                 dark_threshold=args.dark_threshold)
+
+
 def _add_fabrication(p):
     g = p.add_argument_group("fabrication files (millimetres)")
     sw, sh = _fp("sheet_width_mm"), _fp("sheet_height_mm")
@@ -380,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output(p, required=True)
     _add_design(p)
     _add_geometry(p)
+    _add_postprocess(p)
     _add_fabrication(p)
     _common(p)
 
@@ -419,6 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output(p, default="anaglyph-demo")
     _add_design(p)
     _add_geometry(p)
+    _add_postprocess(p)
     _add_fabrication(p)
     _add_simulation(p, demo=True)
     _common(p)
@@ -587,13 +648,14 @@ def _run(args, argv) -> None:
     if args.command == "design":
         intensity, disparity = _images(args)
         dp = design_parameters(args)
-        stages = _make_stages(args, ["read inputs", "design", "geometry", "fabrication files",
-                                     "lens.json and preview"])
+        stages = _make_stages(args, _with_postprocess(args, [
+            "read inputs", "design", "geometry", "fabrication files", "lens.json and preview"]))
         try:
             folder = api.design_lens(
                 intensity, disparity, example=args.example, width=args.width,
                 out=args.output, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
+                postprocess=postprocess_parameters(args),
                 formats=args.formats, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None)
         finally:
@@ -654,13 +716,15 @@ def _run(args, argv) -> None:
         intensity, disparity = _images(args)
         dp = design_parameters(args)
         sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS)
-        stages = _make_stages(args, ["read inputs", "design", "geometry", "fabrication files",
-                                     "lens.json and preview", "simulation", "report"])
+        stages = _make_stages(args, _with_postprocess(args, [
+            "read inputs", "design", "geometry", "fabrication files", "lens.json and preview",
+            "simulation", "report"]))
         try:
             folder = api.demo(
                 args.output, example=args.example, intensity=intensity, disparity=disparity,
                 width=args.width, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
+                postprocess=postprocess_parameters(args),
                 formats=args.formats, simulation=sp, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None)
         finally:
