@@ -121,3 +121,51 @@ def test_stl_records_match_numpy(sphere):
     np.testing.assert_array_equal(rec["v"], tri.astype(np.float32))
     assert np.all(rec["a"] == 0)
     assert np.all(rec["n"][-1] == 0)
+
+
+def _star(rng, k):
+    """A random simple counter-clockwise polygon: star-shaped about its centre."""
+    ang = (np.arange(k) + rng.uniform(0, 0.9, size=k)) * (2 * np.pi / k)  # gaps < pi
+    r = rng.uniform(0.2, 1.0, size=k)
+    return np.column_stack([r * np.cos(ang), r * np.sin(ang)]) * 1e-3 + 0.1
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ear_clip_tiles_random_simple_polygons(seed):
+    import shapely
+
+    rng = np.random.default_rng(seed)
+    rings = [_star(rng, k) for k in rng.integers(5, 60, size=25)]
+    assert all(shapely.Polygon(r).is_valid for r in rings)
+    size = np.array([len(r) for r in rings], dtype=np.int64)
+    start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
+    pts = np.concatenate(rings)
+    faces = np.arange(len(rings), dtype=np.int64)
+    tri, owner, ok = km.ear_clip_faces(pts, start, size, faces, 256)
+    assert ok.all()
+    assert np.array_equal(np.bincount(owner, minlength=len(rings)), size - 2)
+    for j, ring in enumerate(rings):
+        t = pts[tri[owner == j]]
+        assert np.all((tri[owner == j] >= start[j]) & (tri[owner == j] < start[j] + size[j]))
+        u, v = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+        area = 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+        assert np.all(area > 0)  # counter-clockwise, not degenerate
+        poly = shapely.Polygon(ring)
+        union = shapely.unary_union([shapely.Polygon(x) for x in t])
+        # the triangles tile the polygon: no overlap (areas add up) and nothing outside
+        assert area.sum() == pytest.approx(poly.area, rel=1e-9)
+        assert union.area == pytest.approx(poly.area, rel=1e-9)
+        assert poly.symmetric_difference(union).area < 1e-9 * poly.area
+
+
+def test_ear_clip_leaves_degenerate_or_large_polygons_to_the_caller():
+    line = np.column_stack([np.arange(6.0), np.zeros(6)])  # all corners collinear
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.5, 1.0], [0.0, 1.0]])
+    pts = np.concatenate([line, sq])
+    start = np.array([0, 6], dtype=np.int64)
+    size = np.array([6, 5], dtype=np.int64)
+    tri, owner, ok = km.ear_clip_faces(pts, start, size, np.array([0, 1]), 256)
+    assert ok.tolist() == [False, True]
+    assert np.all(owner == 1) and len(tri) == 3
+    _, _, ok = km.ear_clip_faces(pts, start, size, np.array([1]), 4)
+    assert ok.tolist() == [False]

@@ -268,3 +268,108 @@ def stl_records(vertices, faces):
         for q in range(48):
             out[o + q] = rec_b[q]
     return out
+
+
+@njit(cache=True)
+def _orient(ax, az, bx, bz, cx, cz):
+    """Twice the signed area of (a, b, c), relative to a (> 0: counter-clockwise)."""
+    return (bx - ax) * (cz - az) - (bz - az) * (cx - ax)
+
+
+@njit(cache=True, nogil=True)
+def ear_clip_faces(pts, start, size, faces, max_size):
+    """Triangulate simple counter-clockwise polygons by ear clipping, no Steiner point.
+
+    A corner is clipped only when it is strictly convex and no other corner of the
+    remaining polygon lies inside or on the triangle it cuts off (a corner at the same
+    place as one of the ear's corners counts as blocking, unless it is that corner);
+    every triangle is therefore counter-clockwise, inside the polygon, and a polygon of
+    k corners gives k - 2 triangles. A polygon without such an ear (collinear runs,
+    corners touching), or one with more than ``max_size`` corners, is marked failed and
+    left to the caller.
+
+    Parameters
+    ----------
+    pts : ndarray of shape (P, 2), float64
+        All polygons' corners back to back.
+    start, size : ndarray of shape (K,), int64
+        Polygon ``j`` is ``pts[start[j]:start[j] + size[j]]``.
+    faces : ndarray of shape (M,), int64
+        The polygons to triangulate.
+    max_size : int
+
+    Returns
+    -------
+    tri : ndarray of shape (T, 3), int64
+        Indices into ``pts``; the triangles of ``faces[m]`` are consecutive.
+    owner : ndarray of shape (T,), int64
+        Position ``m`` (into ``faces``) of every triangle's polygon.
+    ok : ndarray of shape (M,), bool
+        False for the polygons left untriangulated.
+    """
+    m = faces.shape[0]
+    total = 0
+    for j in range(m):
+        total += size[faces[j]] - 2
+    tri = np.empty((total, 3), dtype=np.int64)
+    owner = np.empty(total, dtype=np.int64)
+    ok = np.zeros(m, dtype=np.bool_)
+    nxt = np.empty(max_size, dtype=np.int64)
+    prv = np.empty(max_size, dtype=np.int64)
+    t = 0
+    for j in range(m):
+        f = faces[j]
+        k = size[f]
+        s0 = start[f]
+        if k < 3 or k > max_size:
+            continue
+        for i in range(k):
+            nxt[i] = (i + 1) % k
+            prv[i] = (i - 1 + k) % k
+        t0 = t
+        left = k
+        cur = 0
+        stall = 0
+        while left > 3 and stall < left:
+            a, b, c = prv[cur], cur, nxt[cur]
+            ax, az = pts[s0 + a, 0], pts[s0 + a, 1]
+            bx, bz = pts[s0 + b, 0], pts[s0 + b, 1]
+            cx, cz = pts[s0 + c, 0], pts[s0 + c, 1]
+            ear = _orient(ax, az, bx, bz, cx, cz) > 0
+            if ear:
+                q = nxt[c]
+                while q != a:
+                    px, pz = pts[s0 + q, 0], pts[s0 + q, 1]
+                    if (_orient(ax, az, bx, bz, px, pz) >= 0
+                            and _orient(bx, bz, cx, cz, px, pz) >= 0
+                            and _orient(cx, cz, ax, az, px, pz) >= 0):
+                        ear = False
+                        break
+                    q = nxt[q]
+            if ear:
+                tri[t, 0] = s0 + a
+                tri[t, 1] = s0 + b
+                tri[t, 2] = s0 + c
+                owner[t] = j
+                t += 1
+                nxt[a] = c
+                prv[c] = a
+                left -= 1
+                cur = a
+                stall = 0
+            else:
+                cur = c
+                stall += 1
+        if left == 3:
+            a, b, c = prv[cur], cur, nxt[cur]
+            if _orient(pts[s0 + a, 0], pts[s0 + a, 1], pts[s0 + b, 0], pts[s0 + b, 1],
+                       pts[s0 + c, 0], pts[s0 + c, 1]) > 0:
+                tri[t, 0] = s0 + a
+                tri[t, 1] = s0 + b
+                tri[t, 2] = s0 + c
+                owner[t] = j
+                t += 1
+                ok[j] = True
+                continue
+        t = t0  # failed: drop its triangles
+    return tri[:t], owner[:t], ok

@@ -17,7 +17,8 @@ The caps are found without a general polygon overlay: both outlines are first *n
 both, with bit-identical coordinates); the points the two noded rings share then split
 them into arcs, and between two consecutive shared points the arc of A and the arc of B
 bound one face of the symmetric difference. The faces are triangulated on their own
-corners (quads directly, larger faces by manifold3d's ear clipping, which adds no Steiner
+corners (quads directly, larger faces by ear clipping -- a numba kernel, manifold3d for
+the largest or awkward ones -- which adds no Steiner
 point), so the triangle count
 stays close to the number of distinct planar facets (a cap face with k corners gives k - 2
 triangles, a wall quad 2).
@@ -41,6 +42,9 @@ __all__ = ["lens_solid", "check_solid", "expected_volume", "validate_geometry"]
 _ON_SEGMENT_TOL = 1e-12
 #: Two rows whose y ranges are closer than this share a plane, metres.
 _PLANE_TOL = 1e-9
+#: Cap faces with up to this many corners are ear-clipped by the numba kernel
+#: (quadratic in the corners); larger ones, and any it cannot clip, by manifold3d.
+_EAR_CLIP_MAX = 256
 
 
 def expected_volume(geometry: LensGeometry) -> float:
@@ -399,8 +403,11 @@ def _ear_clip_batch(pts, start, size, big):
 def _triangulate_faces(faces):
     """Triangulate counter-clockwise rings without Steiner points.
 
-    Triangles are kept, simple quads split along a valid diagonal, larger faces go to
-    manifold3d's ear-clipping triangulator, which uses every corner and adds none.
+    Triangles are kept, simple quads split along a valid diagonal, larger faces are
+    ear-clipped (:func:`anaglyph_caustics._kernels.mesh.ear_clip_faces`: only strictly
+    convex ears with no corner inside or on them); faces it cannot clip or with more than
+    ``_EAR_CLIP_MAX`` corners go to manifold3d's ear-clipping triangulator. Both use
+    every corner and add none.
 
     Parameters
     ----------
@@ -432,9 +439,16 @@ def _triangulate_faces(faces):
         owner.append(np.concatenate([quads, quads]))
     big = np.nonzero(size > 4)[0]
     if len(big):
-        t, o = _ear_clip_batch(pts, start, size, big)
-        tri_out.append(t)
-        owner.append(o)
+        # numba ear clipping (clean ears only); what it leaves goes to manifold3d
+        idx, o, ok = _km.ear_clip_faces(pts, start.astype(np.int64), size.astype(np.int64),
+                                        big, _EAR_CLIP_MAX)
+        tri_out.append(pts[idx])
+        owner.append(big[o])
+        rest = big[~ok]
+        if len(rest):
+            t, o = _ear_clip_batch(pts, start, size, rest)
+            tri_out.append(t)
+            owner.append(o)
     tri = np.concatenate(tri_out)
     own = np.concatenate(owner)
     flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
