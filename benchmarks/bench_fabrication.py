@@ -1,21 +1,27 @@
-"""Fabrication files of a 400-pixel-wide lens: time per format, file sizes, triangles.
+"""Fabrication files of a 400-pixel-wide lens: time per step, CPU time, sizes, triangles.
 
-Prints figures; never passes or fails on time. Two lenses:
+Prints figures; never passes or fails on time. The lens is built by the real pipeline,
+as issue 3's performance budget asks (geometry and all files within 1 s of the design):
+the built-in ``motorcycle`` example at 400 px width, designed with 0.5 mm pixels, its
+rows built by :func:`anaglyph_caustics.geometry.build_geometry` with the default
+parameters, then :func:`anaglyph_caustics.exchange.write_fabrication_files` (all
+formats, on 1000 × 600 mm sheets). With ``--synthetic`` a random stress lens
+(:func:`anaglyph_caustics.exchange.testing.synthetic_geometry`, 270 rows of ~2,000 to
+3,000 vertices whose neighbours cross everywhere) is measured too.
 
-* ``synthetic``: :func:`anaglyph_caustics.exchange.testing.synthetic_geometry` with the
-  brief's size, 270 rows of about 2,000-3,000 vertices (random facets, vertical steps and
-  zigzag teeth; neighbouring rows unrelated, so their outlines cross everywhere);
-* ``designed``: the built-in ``circle`` example designed at 400 × 400 pixels and built by
-  :func:`anaglyph_caustics.geometry.build_geometry` (skipped with ``--synthetic-only``).
+The solid's writers run in worker threads while the SVG/DXF are written, so the step
+times overlap: their sum exceeds the wall time. CPU time (all threads) is printed next
+to the wall time because other jobs may share the machine.
 
 Usage::
 
-    python benchmarks/bench_fabrication.py [--rows 270] [--pieces 1000] [--synthetic-only]
+    python benchmarks/bench_fabrication.py [--width 400] [--repeat 2] [--synthetic]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -24,24 +30,47 @@ from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_
 from anaglyph_caustics.exchange.testing import synthetic_geometry
 
 
-def _report(name, geometry, build_s, params):
+def _clock():
+    return time.perf_counter(), time.process_time()
+
+
+def _since(t0):
+    w, c = _clock()
+    return w - t0[0], c - t0[1]
+
+
+def _files(geometry, params, repeat):
+    """Best of ``repeat`` runs of write_fabrication_files: (wall, cpu, info)."""
+    best = None
+    for _ in range(repeat):
+        folder = tempfile.mkdtemp(prefix="bench-fab-")
+        try:
+            t0 = _clock()
+            info = write_fabrication_files(geometry, folder, params=params, timings=True)
+            wall, cpu = _since(t0)
+        finally:
+            shutil.rmtree(folder)
+        if best is None or wall < best[0]:
+            best = (wall, cpu, info)
+    return best
+
+
+def _report(name, geometry, build, params, repeat):
     n_v = sum(len(r.vertices) for r in geometry.rows)
     print(f"\n== {name}: {len(geometry.rows)} rows, {n_v} outline vertices "
-          f"({n_v / len(geometry.rows):.0f} per row); geometry built in {build_s:.2f} s")
-    folder = tempfile.mkdtemp(prefix="bench-fab-")
-    try:
-        t = time.perf_counter()
-        info = write_fabrication_files(geometry, folder, params=params, timings=True)
-        total = time.perf_counter() - t
-    finally:
-        shutil.rmtree(folder)
+          f"({n_v / len(geometry.rows):.0f} per row)")
+    wall, cpu, info = _files(geometry, params, repeat)
     print(f"triangles {info['triangles']}, vertices {info['vertices']}, sheets "
           f"{info['sheets']}, volume {info['volume_m3'] * 1e6:.2f} cm³, mass "
           f"{info['mass_kg'] * 1e3:.1f} g")
-    print(f"{'step':10s} {'seconds':>8s}")
+    print(f"{'step':22s} {'wall s':>8s}")
+    if build is not None:
+        print(f"{'geometry (rows)':22s} {build[0]:8.3f}   (CPU {build[1]:.3f} s)")
     for k, v in info["seconds"].items():
-        print(f"{k:10s} {v:8.3f}")
-    print(f"{'total':10s} {total:8.3f}")
+        print(f"{k:22s} {v:8.3f}")
+    print(f"{'files total':22s} {wall:8.3f}   (CPU {cpu:.3f} s, best of {repeat})")
+    if build is not None:
+        print(f"{'geometry + files':22s} {build[0] + wall:8.3f}   (budget of issue 3: 1 s)")
     print(f"{'file':22s} {'MB':>8s}")
     for k, v in info["files"].items():
         if not k.startswith("rows-sheet"):
@@ -50,35 +79,38 @@ def _report(name, geometry, build_s, params):
     if n_sheet_files:
         mb = sum(v for k, v in info["files"].items() if k.startswith("rows-sheet")) / 1e6
         print(f"{'rows-sheetNN.svg':22s} {mb:8.2f}  ({n_sheet_files} files)")
+    print(f"{'all files':22s} {sum(info['files'].values()) / 1e6:8.2f}")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rows", type=int, default=270)
-    ap.add_argument("--pieces", type=int, default=1000)
-    ap.add_argument("--synthetic-only", action="store_true")
+    ap.add_argument("--width", type=int, default=400, help="image width in pixels")
+    ap.add_argument("--repeat", type=int, default=2, help="runs of the files; best is shown")
+    ap.add_argument("--synthetic", action="store_true", help="also the random stress lens")
     a = ap.parse_args()
-    # warm-up: imports (trimesh, ezdxf, shapely) outside the timings
+    print(f"machine: {os.cpu_count()} cores; load average "
+          + " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    # warm-up: imports and numba caches outside the timings
     write_fabrication_files(synthetic_geometry(2, 5), tempfile.mkdtemp(prefix="bench-fab-"))
 
-    t = time.perf_counter()
-    g = synthetic_geometry(a.rows, a.pieces, seed=1, width=0.4, margin=0.02)
-    _report("synthetic", g, time.perf_counter() - t,
-            FabricationParameters(sheet_width_mm=600, sheet_height_mm=400))
-    if a.synthetic_only:
-        return
     from anaglyph_caustics import design, examples, geometry
-    from anaglyph_caustics.parameters import DesignParameters
+    from anaglyph_caustics.parameters import DesignParameters, Setup
 
-    inten, cue, info = examples.load_example("circle", width=400)
-    des = design.design(inten, cue, DesignParameters(),
-                        cue_kind=info.get("cue_kind", "disparity"))
-    t = time.perf_counter()
+    inten, cue = examples.load_example("motorcycle", width=a.width)[:2]
+    t0 = _clock()
+    des = design.design(inten, cue, DesignParameters(setup=Setup(pixel_size=0.5e-3)))
+    d = _since(t0)
+    print(f"design of 'motorcycle' {inten.shape[1]} × {inten.shape[0]} px: "
+          f"{d[0]:.3f} s (CPU {d[1]:.3f} s)")
+    t0 = _clock()
     g = geometry.build_geometry(des, geometry.GeometryParameters())
-    # its rows are about 600 mm long: a 1000 × 600 mm sheet
-    _report(f"designed 'circle' {inten.shape[1]} × {inten.shape[0]} px", g,
-            time.perf_counter() - t,
-            FabricationParameters(sheet_width_mm=1000, sheet_height_mm=600))
+    build = _since(t0)
+    _report(f"designed 'motorcycle' {inten.shape[1]} × {inten.shape[0]} px", g, build,
+            FabricationParameters(sheet_width_mm=1000, sheet_height_mm=600), a.repeat)
+    if a.synthetic:
+        g = synthetic_geometry(270, 1000, seed=1, width=0.4, margin=0.02)
+        _report("synthetic stress lens", g, None,
+                FabricationParameters(sheet_width_mm=600, sheet_height_mm=400), a.repeat)
 
 
 if __name__ == "__main__":

@@ -169,3 +169,30 @@ def test_ear_clip_leaves_degenerate_or_large_polygons_to_the_caller():
     assert np.all(owner == 1) and len(tri) == 3
     _, _, ok = km.ear_clip_faces(pts, start, size, np.array([1]), 4)
     assert ok.tolist() == [False]
+
+
+def test_zip_walls_cover_each_strip_once():
+    # one wall segment from (0, 0) to (1, 0): bottom row with extra points at t = 0.3,
+    # 0.5, top row with extra points at 0.5 (a tie) and 0.8; a plain segment back
+    outline = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 1.0]])
+    ring_lo = np.array([[0.0, 0.0], [0.3, 0.0], [0.5, 0.0], [1.0, 0.0], [0.5, 1.0]])
+    ring_hi = np.array([[0.0, 0.0], [0.5, 0.0], [0.8, 0.0], [1.0, 0.0], [0.5, 1.0]])
+    orig = np.array([0, 3, 4], dtype=np.int64)
+    pieces = np.array([3, 1, 1], dtype=np.int64)
+    pieces_hi = np.array([3, 1, 1], dtype=np.int64)
+    g_lo = np.arange(5, dtype=np.int64)
+    g_hi = np.arange(5, 10, dtype=np.int64)
+    tri = km.zip_walls(outline, np.array([0], dtype=np.int64), ring_lo, orig, pieces, g_lo,
+                       ring_hi, orig, pieces_hi, g_hi)
+    assert len(tri) == 3 + 3 + 2 - 2  # p + q - 2 with p = q = 4
+    # unfold the strip: bottom points at (t, 0), top points at (t, 1)
+    t = np.concatenate([ring_lo[:, 0], ring_hi[:, 0]])
+    h = np.concatenate([np.zeros(5), np.ones(5)])
+    p = np.stack([t[tri], h[tri]], axis=-1)
+    u, v = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    area = 0.5 * (u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
+    # (bottom, top, next) turns clockwise in (t, h): all the same sign, total = strip
+    assert np.all(area < 0)
+    assert -area.sum() == pytest.approx(1.0, rel=1e-12)
+    used = set(tri.ravel().tolist())
+    assert used == {0, 1, 2, 3, 5, 6, 7, 8}  # every point of the strip, nothing else

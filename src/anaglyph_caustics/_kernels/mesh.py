@@ -373,3 +373,77 @@ def ear_clip_faces(pts, start, size, faces, max_size):
                 continue
         t = t0  # failed: drop its triangles
     return tri[:t], owner[:t], ok
+
+
+@njit(cache=True, nogil=True)
+def zip_walls(outline, segs, ring_lo, orig_lo, pieces_lo, gidx_lo,
+              ring_hi, orig_hi, pieces_hi, gidx_hi):
+    """Triangulate wall quads that carry extra points on their bottom and/or top edge.
+
+    The wall of outline segment ``i`` is a planar strip between the same segment on the
+    bottom plane (``p`` points of the noded bottom ring, ends included) and on the top
+    plane (``q`` points). Walking both point rows along the segment and advancing the one
+    whose next point comes first (the bottom on ties) gives ``p + q - 2`` triangles with
+    no Steiner point; every triangle has the current bottom point, the current top point
+    and the next point of the advanced row, so the strip is covered once.
+
+    Parameters
+    ----------
+    outline : ndarray of shape (N, 2)
+        The row's original outline, metres.
+    segs : ndarray of shape (S,), int64
+        Segments to triangulate.
+    ring_lo, ring_hi : ndarray of shape (B, 2) and (U, 2)
+        Noded rings on the bottom and top plane.
+    orig_lo, orig_hi : ndarray of shape (N,), int64
+        Position of every original corner in its noded ring.
+    pieces_lo, pieces_hi : ndarray of shape (N,), int64
+        Number of noded pieces of every original segment.
+    gidx_lo, gidx_hi : ndarray of shape (B,) and (U,), int64
+        Mesh vertex index of every noded ring point.
+
+    Returns
+    -------
+    ndarray of shape (T, 3), int64
+        Triangles ``(bottom, top, next)`` in mesh vertex indices.
+    """
+    m = outline.shape[0]
+    nb = ring_lo.shape[0]
+    nt = ring_hi.shape[0]
+    total = 0
+    for s in range(segs.shape[0]):
+        total += pieces_lo[segs[s]] + pieces_hi[segs[s]]
+    out = np.empty((total, 3), dtype=np.int64)
+    w = 0
+    for s in range(segs.shape[0]):
+        i = segs[s]
+        x0, z0 = outline[i, 0], outline[i, 1]
+        dx = outline[(i + 1) % m, 0] - x0
+        dz = outline[(i + 1) % m, 1] - z0
+        p = pieces_lo[i] + 1
+        q = pieces_hi[i] + 1
+        b0 = orig_lo[i]
+        u0 = orig_hi[i]
+        ib = 0
+        jt = 0
+        while ib < p - 1 or jt < q - 1:
+            if jt == q - 1:
+                bottom = True
+            elif ib == p - 1:
+                bottom = False
+            else:
+                pb = (b0 + ib + 1) % nb
+                pt = (u0 + jt + 1) % nt
+                tb = (ring_lo[pb, 0] - x0) * dx + (ring_lo[pb, 1] - z0) * dz
+                tt = (ring_hi[pt, 0] - x0) * dx + (ring_hi[pt, 1] - z0) * dz
+                bottom = tb <= tt
+            out[w, 0] = gidx_lo[(b0 + ib) % nb]
+            out[w, 1] = gidx_hi[(u0 + jt) % nt]
+            if bottom:
+                ib += 1
+                out[w, 2] = gidx_lo[(b0 + ib) % nb]
+            else:
+                jt += 1
+                out[w, 2] = gidx_hi[(u0 + jt) % nt]
+            w += 1
+    return out

@@ -566,7 +566,8 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
         tri_list.append(np.stack([b1, t0, t1], axis=1))
         i_n = np.nonzero(~simple)[0]
         if len(i_n):
-            tri_list.append(_zip_strips(verts[k], i_n, (rl, ol, sl, il), (rh, oh, sh, ih)))
+            # walls with extra points from the neighbours' noding: zipped strips
+            tri_list.append(_km.zip_walls(verts[k], i_n, rl, ol, sl, il, rh, oh, sh, ih))
 
     vertices = np.concatenate(all_xyz)
     faces = np.concatenate(tri_list).astype(np.int64, copy=False)
@@ -574,64 +575,6 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
     if check:
         check_solid(mesh, expected_volume(geometry))
     return mesh
-
-
-def _zip_strips(outline, segs, lo, hi):
-    """Triangulate wall quads that carry extra points on their bottom and/or top edge.
-
-    A wall quad of segment ``i`` is convex with its corners and extra points on two
-    parallel lines; walking both point rows in order along the segment and advancing the
-    one whose next point comes first (bottom on ties) gives ``p + q - 2`` triangles for
-    ``p`` bottom and ``q`` top points, with no Steiner point.
-
-    Parameters
-    ----------
-    outline : ndarray (N, 2)
-        Original outline of the row.
-    segs : ndarray (S,), int
-        Segments to triangulate.
-    lo, hi : tuple
-        ``(ring, orig_pos, pieces, global_index)`` of the noded ring at the bottom and
-        top plane.
-
-    Returns
-    -------
-    ndarray (T, 3), int
-    """
-    m = len(outline)
-    d = outline[(segs + 1) % m] - outline[segs]
-    rows = []
-    for ring, orig, pieces, gidx in (lo, hi):
-        cnt = pieces[segs] + 1
-        w = np.repeat(np.arange(len(segs)), cnt)
-        first = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-        local = np.arange(len(w)) - first[w]
-        pos = (orig[segs][w] + local) % len(ring)
-        t = np.einsum("ij,ij->i", ring[pos] - outline[segs][w], d[w])
-        rows.append((w, local, gidx[pos], t, first))
-    (wb, lb, gb, tb, fb), (wt, lt, gt, tt, ft) = rows
-    eb = lb > 0
-    et = lt > 0
-    ev_w = np.concatenate([wb[eb], wt[et]])
-    ev_t = np.concatenate([tb[eb], tt[et]])
-    ev_top = np.concatenate([np.zeros(eb.sum(), bool), np.ones(et.sum(), bool)])
-    order = np.lexsort((ev_top, ev_t, ev_w))
-    ev_w, ev_top = ev_w[order], ev_top[order]
-    # advances of each row before every event, counted within its wall
-    n_ev = np.bincount(ev_w, minlength=len(segs))
-    ev_first = np.concatenate([[0], np.cumsum(n_ev)[:-1]])
-    cb = np.cumsum(~ev_top) - (~ev_top)
-    ct = np.cumsum(ev_top) - ev_top
-    i_b = cb - cb[ev_first][ev_w]
-    j_t = ct - ct[ev_first][ev_w]
-    b_now = gb[fb[ev_w] + i_b]
-    t_now = gt[ft[ev_w] + j_t]
-    nxt = np.where(
-        ev_top,
-        gt[np.minimum(ft[ev_w] + j_t + 1, len(gt) - 1)],
-        gb[np.minimum(fb[ev_w] + i_b + 1, len(gb) - 1)],
-    )
-    return np.stack([b_now, t_now, nxt], axis=1)
 
 
 def check_solid(mesh, volume=None, *, rtol=1e-9):
