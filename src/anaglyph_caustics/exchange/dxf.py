@@ -17,6 +17,7 @@ import numpy as np
 
 from ..geometry_types import LensGeometry
 from .layout import FabricationParameters, SheetLayout, layout_rows
+from .mesh_io import fixed_text
 
 __all__ = ["export_dxf", "dxf_from_layout"]
 
@@ -95,7 +96,8 @@ def _fast_points_class():
 
     ezdxf writes every vertex as two tag objects (about 15 µs each): a lens of 400 rows
     with ~4,000 vertices per row took 20 s. This subclass of ezdxf's own vertex array
-    gives the writer one pre-formatted string of group codes 10/20 with 6 decimals (1 nm)
+    gives the writer one pre-formatted string of group codes 10/20 with 6 decimals (1 nm,
+    fixed-point numba formatter)
     instead. It relies on ``LWPolyline.export_entity`` writing ``lwpoints.dxftags()``
     through the text tag writer (ezdxf 1.x); the read-back test catches a change.
     """
@@ -108,7 +110,7 @@ def _fast_points_class():
             xy = self.values[:, :2]
             if len(xy) == 0:
                 return []
-            text = (" 10\n%.6f\n 20\n%.6f\n" * len(xy)) % tuple(xy.ravel().tolist())
+            text = fixed_text((" 10\n", "\n 20\n", "\n"), xy, 6)
             return [_RawTags(text)]
 
     return _PackedPoints

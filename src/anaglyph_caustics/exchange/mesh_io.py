@@ -117,6 +117,11 @@ def _format_rows(pieces, values, decimals=0):
     return _k.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
 
 
+def fixed_text(pieces, values, decimals) -> str:
+    """:func:`_format_rows` as ``str`` (for the SVG and DXF writers)."""
+    return _format_rows(pieces, values, decimals).tobytes().decode("ascii")
+
+
 def export_obj(mesh) -> bytes:
     """Wavefront OBJ of the solid, millimetres.
 

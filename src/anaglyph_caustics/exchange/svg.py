@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from ..geometry_types import LensGeometry
 from .layout import FabricationParameters, SheetLayout, layout_rows
+from .mesh_io import fixed_text
 
 __all__ = ["export_svg", "svg_from_layout"]
 
@@ -22,9 +23,9 @@ STROKE_MM = 0.01
 
 
 def _path_d(ring) -> str:
-    flat = tuple(ring.ravel().tolist())
-    n = len(ring)
-    return ("M%.4f %.4f" + " L%.4f %.4f" * (n - 1) + " Z") % flat
+    """``M x y L x y ... Z`` of a closed ring (mm, 4 decimals: 0.1 µm)."""
+    text = fixed_text((" L", " ", ""), ring, 4)
+    return "M" + text[2:] + " Z"
 
 
 def svg_from_layout(layout: SheetLayout, *, sheet: int | None = None) -> str:
