@@ -277,19 +277,22 @@ def _as_complex(pts):
 
 
 class _Faces:
-    """Polygons stored back to back: ``pts[start[k]:start[k] + length[k]]`` is face k."""
+    """Polygons stored back to back: ``pts[start[k]:start[k] + length[k]]`` is face k.
 
-    def __init__(self, pts, start, length, up):
-        self.pts, self.start, self.length, self.up = pts, start, length, up
+    ``gid`` holds the mesh vertex index of every corner (same layout as ``pts``).
+    """
+
+    def __init__(self, pts, start, length, up, gid):
+        self.pts, self.start, self.length, self.up, self.gid = pts, start, length, up, gid
 
     @classmethod
     def empty(cls):
         z = np.zeros(0, dtype=np.int64)
-        return cls(np.zeros((0, 2)), z, z, np.zeros(0, dtype=bool))
+        return cls(np.zeros((0, 2)), z, z, np.zeros(0, dtype=bool), z)
 
     @classmethod
-    def single(cls, ring, up):
-        return cls(ring, np.array([0]), np.array([len(ring)]), np.array([up]))
+    def single(cls, ring, up, gid):
+        return cls(ring, np.array([0]), np.array([len(ring)]), np.array([up]), gid)
 
     def oriented(self, area):
         """Drop zero-area faces and reverse the clockwise ones (``area`` < 0)."""
@@ -302,13 +305,21 @@ class _Faces:
         )
         sel = keep[face_of]
         pts = self.pts[src][sel]
+        gid = self.gid[src][sel]
         length = self.length[keep]
         start = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64)
-        return _Faces(pts, start, length, self.up[keep])
+        return _Faces(pts, start, length, self.up[keep], gid)
 
 
-def _cap_faces(ra, rb):
+def _cap_faces(ra, rb, ga, gb):
     r"""Faces of the symmetric difference of two noded rings.
+
+    Parameters
+    ----------
+    ra, rb : ndarray of shape (N, 2) and (M, 2)
+        The noded rings of the lower (A) and upper (B) row on their common plane.
+    ga, gb : ndarray of shape (N,) and (M,), int
+        Mesh vertex index of every ring point.
 
     Returns
     -------
@@ -352,13 +363,14 @@ def _cap_faces(ra, rb):
     ia = (pa0[face_of] + local) % na
     ib = (pb0[face_of] + da[face_of] + db[face_of] - local) % nb
     pts = np.where(on_a[:, None], ra[ia], rb[ib])
+    gid = np.where(on_a, ga[ia], gb[ib])
     # signed area of every face, relative to its first corner
     rel = pts - pts[start][face_of]
     nxt = np.arange(len(pts)) + 1
     nxt[start + length - 1] = start
     cr = rel[:, 0] * rel[nxt, 1] - rel[nxt, 0] * rel[:, 1]
     area = 0.5 * np.add.reduceat(cr, start)
-    return _Faces(pts, start, length, area > 0).oriented(area)
+    return _Faces(pts, start, length, area > 0, gid).oriented(area)
 
 
 def _turn(a, b, c):
@@ -379,7 +391,6 @@ def _ear_clip_batch(pts, start, size, big):
 
     rings = [pts[start[k] : start[k] + size[k]] for k in big]
     face_of = np.repeat(np.arange(len(big)), size[big])
-    allpts = np.concatenate(rings)
     idx = np.asarray(manifold3d.triangulate(rings), dtype=np.int64).reshape(-1, 3)
     f = face_of[idx]
     if (
@@ -388,14 +399,16 @@ def _ear_clip_batch(pts, start, size, big):
         and np.all(f[:, 0] == f[:, 2])
         and np.array_equal(np.bincount(f[:, 0], minlength=len(big)), size[big] - 2)
     ):
-        return allpts[idx], big[f[:, 0]]
+        # position in allpts -> position in pts
+        first = np.concatenate([[0], np.cumsum(size[big])[:-1]])
+        return idx - first[f] + start[big][f], big[f[:, 0]]
     tris, owners = [], []
     for j, k in enumerate(big):
         ring = rings[j]
         one = np.asarray(manifold3d.triangulate([ring]), dtype=np.int64).reshape(-1, 3)
         if len(one) != size[k] - 2:  # (a corner left out would fail check_solid)
             raise GeometryError("a cap face could not be triangulated on its own corners")
-        tris.append(ring[one])
+        tris.append(one + start[k])
         owners.append(np.full(len(one), k, dtype=np.int64))
     return np.concatenate(tris), np.concatenate(owners)
 
@@ -415,64 +428,74 @@ def _triangulate_faces(faces):
 
     Returns
     -------
-    ndarray of shape (T, 3, 2)
-        Counter-clockwise triangles (x, z).
+    ndarray of shape (T, 3), int64
+        Counter-clockwise (in x, z) triangles as mesh vertex indices (``faces.gid``).
     ndarray of shape (T,), int
         Index of the face each triangle belongs to.
     """
     pts, start, size = faces.pts, faces.start, faces.length
     if len(size) == 0:
-        return np.zeros((0, 3, 2)), np.zeros(0, dtype=np.int64)
-    tri_out, owner = [], []
+        return np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
+    tri_out, owner = [], []  # triangles as positions in pts
     small = np.nonzero(size == 3)[0]
     if len(small):
-        tri_out.append(pts[start[small, None] + np.arange(3)])
+        tri_out.append(start[small, None] + np.arange(3))
         owner.append(small)
     quads = np.nonzero(size == 4)[0]
     if len(quads):
         # a simple quad splits along a diagonal whose two triangles both turn left
-        q = pts[start[quads, None] + np.arange(4)]
+        li = start[quads, None] + np.arange(4)
+        q = pts[li]
         d0 = (_turn(q[:, 0], q[:, 1], q[:, 2]) > 0) & (_turn(q[:, 0], q[:, 2], q[:, 3]) > 0)
         r = np.where(d0[:, None], np.arange(4)[None, :], (np.arange(4)[None, :] + 1) % 4)
-        q = np.take_along_axis(q, r[:, :, None], axis=1)
-        tri_out.append(np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]))
+        li = np.take_along_axis(li, r, axis=1)
+        tri_out.append(np.concatenate([li[:, [0, 1, 2]], li[:, [0, 2, 3]]]))
         owner.append(np.concatenate([quads, quads]))
     big = np.nonzero(size > 4)[0]
     if len(big):
         # numba ear clipping (clean ears only); what it leaves goes to manifold3d
         idx, o, ok = _km.ear_clip_faces(pts, start.astype(np.int64), size.astype(np.int64),
                                         big, _EAR_CLIP_MAX)
-        tri_out.append(pts[idx])
+        tri_out.append(idx)
         owner.append(big[o])
         rest = big[~ok]
         if len(rest):
             t, o = _ear_clip_batch(pts, start, size, rest)
             tri_out.append(t)
             owner.append(o)
-    tri = np.concatenate(tri_out)
+    li = np.concatenate(tri_out).astype(np.int64, copy=False)
     own = np.concatenate(owner)
+    tri = pts[li]
     flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
-    tri[flip] = tri[flip][:, ::-1]
-    return tri, own
+    li[flip] = li[flip][:, ::-1]
+    return faces.gid[li], own
 
 
 # --------------------------------------------------------------------------- solid
-class _Pool:
-    """Vertices of one y plane, indexed by their exact (x, z) coordinates."""
+def _plane_vertices(y, rings, offset):
+    """The distinct points of the rings on one y plane, and every ring point's index.
 
-    def __init__(self, y, pts, offset):
-        c = np.unique(_as_complex(pts))
-        self.key = c
-        self.xyz = np.column_stack([c.real, np.full(len(c), y), c.imag])
-        self.offset = offset
+    Points with equal (x, z) (bit-identical after noding and snapping) become one mesh
+    vertex; the vertices are sorted by x, then z.
 
-    def index(self, pts):
-        c = _as_complex(np.asarray(pts).reshape(-1, 2))
-        i = np.searchsorted(self.key, c)
-        i = np.minimum(i, len(self.key) - 1)
-        if not np.all(self.key[i] == c):
-            raise GeometryError("a cap vertex does not match any outline vertex (T-junction)")
-        return i + self.offset
+    Returns
+    -------
+    xyz : ndarray of shape (U, 3)
+        The plane's vertices, metres.
+    ids : list of ndarray of shape (len(ring),), int64
+        Mesh vertex index (``offset`` + position in ``xyz``) of every point of each ring.
+    """
+    pts = np.concatenate(rings)
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    s = pts[order]
+    new = np.ones(len(s), dtype=bool)
+    new[1:] = (s[1:, 0] != s[:-1, 0]) | (s[1:, 1] != s[:-1, 1])
+    inv = np.empty(len(s), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1 + offset
+    u = s[new]
+    xyz = np.column_stack([u[:, 0], np.full(len(u), y), u[:, 1]])
+    ids = np.split(inv, np.cumsum([len(r) for r in rings])[:-1])
+    return xyz, ids
 
 
 def lens_solid(geometry: LensGeometry, *, check: bool = True):
@@ -505,53 +528,58 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
     # noded rings of every row at its bottom (y_min) and top (y_max) plane
     ring_lo = [None] * n
     ring_hi = [None] * n
-    planes = []  # (y, [(row, side)], faces)
+    pools = {}  # (row, side) -> mesh vertex index of every point of its noded ring
+    all_xyz = []
+    offset = 0
+    tri_list = []
+
+    def _plane(y, members, rings):
+        nonlocal offset
+        xyz, ids = _plane_vertices(y, rings, offset)
+        for key, i in zip(members, ids, strict=True):
+            pools[key] = i
+        all_xyz.append(xyz)
+        offset += len(xyz)
+        return ids
+
+    def _caps(faces):
+        # caps: faces[i] is CCW in (x, z); CCW means normal -y, so faces that look +y
+        # (True: exposed top of the lower row) are reversed
+        idx, own = _triangulate_faces(faces)
+        if len(idx):
+            up = faces.up[own]
+            idx[up] = idx[up][:, ::-1]
+            tri_list.append(idx)
+
     for k in range(n):
         if k == 0 or not touching[k - 1]:
             ring_lo[k] = (verts[k], np.arange(len(verts[k])))
-            planes.append((rows[k].y_min, [(k, "lo")], _Faces.single(verts[k], False)))
+            (g,) = _plane(rows[k].y_min, [(k, "lo")], [verts[k]])
+            _caps(_Faces.single(verts[k], False, g))
         if k == n - 1 or not touching[k]:
             ring_hi[k] = (verts[k], np.arange(len(verts[k])))
-            planes.append((rows[k].y_max, [(k, "hi")], _Faces.single(verts[k], True)))
+            (g,) = _plane(rows[k].y_max, [(k, "hi")], [verts[k]])
+            _caps(_Faces.single(verts[k], True, g))
         else:
             (ra, oa), (rb, ob) = _node_pair(verts[k], _snap(verts[k + 1], verts[k], rows[k + 1]))
             ring_hi[k] = (ra, oa)
             ring_lo[k + 1] = (rb, ob)
-            faces = _cap_faces(ra, rb)
+            ga, gb = _plane(rows[k].y_max, [(k, "hi"), (k + 1, "lo")], [ra, rb])
+            faces = _cap_faces(ra, rb, ga, gb)
             if faces is None:
                 raise GeometryError(
                     f"rows {rows[k].row} and {rows[k + 1].row} meet along an edge only (their "
                     "outlines cross in opposite orders, e.g. opposite vertical steps at the "
                     "same x): the union is not a manifold solid; shift one of the steps"
                 )
-            planes.append((rows[k].y_max, [(k, "hi"), (k + 1, "lo")], faces))
-
-    pools = {}
-    all_xyz = []
-    offset = 0
-    tri_list = []
-    for y, members, faces in planes:
-        pts = np.concatenate([(ring_hi if side == "hi" else ring_lo)[k][0] for k, side in members])
-        pool = _Pool(y, pts, offset)
-        for k, side in members:
-            pools[(k, side)] = pool
-        all_xyz.append(pool.xyz)
-        offset += len(pool.xyz)
-        # caps: faces[i] is CCW in (x, z); CCW means normal -y, so faces that look +y
-        # (True: exposed top of the lower row) are reversed
-        tri, own = _triangulate_faces(faces)
-        if len(tri):
-            up = faces.up[own]
-            idx = pool.index(tri).reshape(-1, 3)
-            idx[up] = idx[up][:, ::-1]
-            tri_list.append(idx)
+            _caps(faces)
 
     # walls: original segment i of row k, swept from its lo ring to its hi ring
     for k in range(n):
         rl, ol = ring_lo[k]
         rh, oh = ring_hi[k]
-        il = pools[(k, "lo")].index(rl)
-        ih = pools[(k, "hi")].index(rh)
+        il = pools[(k, "lo")]
+        ih = pools[(k, "hi")]
         m = len(verts[k])
         sl = np.diff(np.append(ol, len(rl)))  # pieces of each original segment, bottom
         sh = np.diff(np.append(oh, len(rh)))
