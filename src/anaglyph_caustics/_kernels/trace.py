@@ -141,7 +141,12 @@ def fresnel_unpolarised(cos_i, n1, n2):
     cos_t : float
         cos θ_t, or -1.0 under total internal reflection.
     """
-    eta = n1 / n2
+    return _fresnel_eta(cos_i, n1, n2, n1 / n2)
+
+
+@njit(cache=True, inline="always")
+def _fresnel_eta(cos_i, n1, n2, eta):
+    """:func:`fresnel_unpolarised` with ``eta = n1/n2`` given (no division for it)."""
     sin2_t = eta * eta * (1.0 - cos_i * cos_i)
     if sin2_t >= 1.0:
         return 1.0, -1.0
@@ -174,8 +179,8 @@ def reflect(dx, dy, dz, fx, fy, fz, cos_i):
 
 
 @njit(cache=True, inline="always")
-def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, u):
-    """Fresnel roulette at a surface of unit normal s (cs = d·s ≠ 0), n1 → n2.
+def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, eta, u):
+    """Fresnel roulette at a surface of unit normal s (cs = d·s ≠ 0), n1 → n2, η = n1/n2.
 
     Returns the new direction and whether the photon was reflected (u < R or TIR).
     """
@@ -183,17 +188,17 @@ def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, u):
         fx, fy, fz, ci = sx, sy, sz, -cs
     else:
         fx, fy, fz, ci = -sx, -sy, -sz, cs
-    rr, ct = fresnel_unpolarised(ci, n1, n2)
+    rr, ct = _fresnel_eta(ci, n1, n2, eta)
     if u < rr:
         ox, oy, oz = reflect(dx, dy, dz, fx, fy, fz, ci)
         return ox, oy, oz, True
-    ox, oy, oz = refract(dx, dy, dz, fx, fy, fz, ci, ct, n1 / n2)
+    ox, oy, oz = refract(dx, dy, dz, fx, fy, fz, ci, ct, eta)
     return ox, oy, oz, False
 
 
 @njit(cache=True, inline="always")
-def _bin_of(x, x0, bw, nb):
-    b = int(math.floor((x - x0) / bw))
+def _bin_of(x, x0, inv_bw, nb):
+    b = int(math.floor((x - x0) * inv_bw))
     if b < 0:
         b = 0
     elif b >= nb:
@@ -202,7 +207,7 @@ def _bin_of(x, x0, bw, nb):
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
+def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw, row_cell0,
               cell_ptr, cell_seg, seg4, row_top_seg, z_top, row_xmin, row_xmax):
     """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
 
@@ -219,13 +224,13 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
     nb = row_nb[r]
     x0 = row_x0[r]
     bw = row_bw[r]
-    b = _bin_of(px, x0, bw, nb)
+    b = _bin_of(px, x0, row_inv_bw[r], nb)
     best = -1
     best_t = tmax
     best_u = 0.0
     c0 = row_cell0[r]
     top = row_top_seg[r]
-    if top >= 0 and top != last and dz != 0.0:
+    if top >= 0 and top != last and ((dz > 0.0 and pz < z_top) or (dz < 0.0 and pz > z_top)):
         tt = (z_top - pz) / dz
         if tt > _T_EPS and tt < best_t:
             xh = px + tt * dx
@@ -280,7 +285,7 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_cell0,
 
 
 @njit(cache=True)
-def point_in_row(r, px, pz, row_nb, row_x0, row_bw, row_cell0, row_xmin, row_xmax,
+def point_in_row(r, px, pz, row_nb, row_x0, row_inv_bw, row_cell0, row_xmin, row_xmax,
                  cell_ptr, cell_seg, seg4, row_top_seg, z_top):
     """Whether (px, pz) lies inside row ``r``'s outline (even-odd rule, ray towards +z).
 
@@ -289,7 +294,7 @@ def point_in_row(r, px, pz, row_nb, row_x0, row_bw, row_cell0, row_xmin, row_xma
     """
     if px < row_xmin[r] or px > row_xmax[r]:
         return False
-    b = _bin_of(px, row_x0[r], row_bw[r], row_nb[r])
+    b = _bin_of(px, row_x0[r], row_inv_bw[r], row_nb[r])
     c0 = row_cell0[r]
     inside = False
     if row_top_seg[r] >= 0 and row_xmin[r] <= px < row_xmax[r] and z_top > pz:
@@ -337,7 +342,8 @@ def trace_batch(
     seg4, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
     # geometry: rows (sorted by y)
     row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
-    row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide, row_top_seg,
+    row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide,
+    row_top_seg,
     z_top, z_low,
     # source
     cos_sun, wl_cdf, wl_guide, mono, n_of_k,
@@ -403,6 +409,7 @@ def trace_batch(
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
         ng = n_of_k[k]
+        inv_ng = 1.0 / ng
         pending = row_top_seg[r]
         if pending >= 0:
             z = z_top  # the first hit is the row's flat top, at the sampled point
@@ -447,15 +454,16 @@ def trace_batch(
                             STATUS_RETURNED if dz > 0.0 else STATUS_SIDE)
                         break
                 # ---- how far may we go in this row?
-                if dy > 0.0:
-                    ty = (row_y1[r] - y) / dy
-                elif dy < 0.0:
-                    ty = (row_y0[r] - y) / dy
-                else:
-                    ty = math.inf
                 if inside and not glued:
+                    ty = math.inf  # not needed: a miss from inside is a leak
                     tmax = math.inf  # polished side faces: y folds, (x, z) path unchanged
                 else:
+                    if dy > 0.0:
+                        ty = (row_y1[r] - y) / dy
+                    elif dy < 0.0:
+                        ty = (row_y0[r] - y) / dy
+                    else:
+                        ty = math.inf
                     tmax = ty
                 if not inside:
                     if dz < 0.0:
@@ -467,7 +475,8 @@ def trace_batch(
                     if tz < tmax:
                         tmax = tz
                 seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
-                                       row_nb, row_x0, row_bw, row_cell0, cell_ptr, cell_seg,
+                                       row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr,
+                                       cell_seg,
                                        seg4, row_top_seg, z_top, row_xmin, row_xmax)
                 if seg < 0:
                     # ---- nothing hit before leaving the row's slab
@@ -494,7 +503,7 @@ def trace_batch(
                     r2 = row_up[r] if dy > 0.0 else row_down[r]
                     in2 = False
                     if r2 >= 0:
-                        in2 = point_in_row(r2, x, z, row_nb, row_x0, row_bw, row_cell0,
+                        in2 = point_in_row(r2, x, z, row_nb, row_x0, row_inv_bw, row_cell0,
                                            row_xmin, row_xmax, cell_ptr, cell_seg, seg4,
                                            row_top_seg, z_top)
                     if inside and in2:
@@ -589,7 +598,8 @@ def trace_batch(
                     sy = math.sin(psi)
             if ripple_slope > 0.0 and kind == _KIND_FACET:
                 sy += ripple_slope * math.cos(ripple_k * y)
-            if sy == 0.0 and sx == gx and sz_ == gz:
+            bent = not (sy == 0.0 and sx == gx and sz_ == gz)
+            if not bent:
                 cs = cg  # not bent: the geometric normal, already of unit length
             else:
                 nn = math.sqrt(sx * sx + sy * sy + sz_ * sz_)
@@ -605,11 +615,13 @@ def trace_batch(
             if entering:
                 n1 = 1.0
                 n2 = ng
+                eta = inv_ng
             else:
                 n1 = ng
                 n2 = 1.0
+                eta = ng
             st, u = _next(st)
-            ox, oy, oz, refl = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, u)
+            ox, oy, oz, refl = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, eta, u)
             og = ox * gx + oz * gz
             if (og < 0.0) != (entering != refl):
                 # the bent normal sent the ray to the wrong side of the true surface (a
@@ -621,18 +633,27 @@ def trace_batch(
                 reflected = True
             elif not entering:
                 exit_seg = seg
-            nrm = math.sqrt(ox * ox + oy * oy + oz * oz)
-            dx = ox / nrm
-            dy = oy / nrm
-            dz = oz / nrm
+            if bent:
+                nrm = math.sqrt(ox * ox + oy * oy + oz * oz)
+                dx = ox / nrm
+                dy = oy / nrm
+                dz = oz / nrm
+            else:
+                # reflection and refraction of a unit vector about a unit normal give a
+                # unit vector (|t|² = η² sin²θ_i + cos²θ_t = 1): only rounding drifts,
+                # ~1e-16 per event, removed when the photon is recorded
+                dx = ox
+                dy = oy
+                dz = oz
             last = seg
         # ---- record
         out_pos[i, 0] = x
         out_pos[i, 1] = y
         out_pos[i, 2] = z
-        out_dir[i, 0] = dx
-        out_dir[i, 1] = dy
-        out_dir[i, 2] = dz
+        nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        out_dir[i, 0] = dx / nrm
+        out_dir[i, 1] = dy / nrm
+        out_dir[i, 2] = dz / nrm
         out_k[i] = k
         lab_r = -1
         lab_c = -1

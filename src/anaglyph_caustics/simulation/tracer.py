@@ -340,7 +340,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "vtx_tlen": tlen,
         "row_y0": y0, "row_y1": y1, "row_xmin": xmin, "row_xmax": xmax, "row_zmin": zmin,
         "row_zmax": zmax, "row_up": row_up, "row_down": row_down, "row_nb": row_nb,
-        "row_x0": row_x0, "row_bw": row_bw, "row_cell0": row_cell0,
+        "row_x0": row_x0, "row_bw": row_bw, "row_inv_bw": 1.0 / row_bw,
+        "row_cell0": row_cell0,
         "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
         "row_cdf": np.cumsum(area), "row_guide": _k.make_guide(np.cumsum(area)),
         "row_top_seg": row_top_seg, "z_top": z_top, "z_low": float(zmin.min()),
@@ -351,7 +352,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
 _KERNEL_GEOMETRY_KEYS = (
     "seg4", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
     "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
-    "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_cell0", "cell_ptr",
+    "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_inv_bw", "row_cell0",
+    "cell_ptr",
     "cell_seg", "row_cdf", "row_guide", "row_top_seg", "z_top", "z_low",
 )
 
