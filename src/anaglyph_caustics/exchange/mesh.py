@@ -272,10 +272,6 @@ def _insert(ring, edges, ts, pts):
 
 
 # --------------------------------------------------------------------------- caps
-def _as_complex(pts):
-    return pts[:, 0] + 1j * pts[:, 1]
-
-
 class _Faces:
     """Polygons stored back to back: ``pts[start[k]:start[k] + length[k]]`` is face k.
 
@@ -330,16 +326,20 @@ def _cap_faces(ra, rb, ga, gb):
         outlines touch along an edge where the union is
         not a manifold (material in diagonally opposite quadrants).
     """
-    ca, cb = _as_complex(ra), _as_complex(rb)
-    common, pa, pb = np.intersect1d(ca, cb, assume_unique=False, return_indices=True)
-    if len(common) < 2:
+    # shared points are the mesh vertices both rings use (bit-identical coordinates;
+    # a simple ring uses every vertex once)
+    base = min(int(ga.min()), int(gb.min()))
+    pos_b = np.full(max(int(ga.max()), int(gb.max())) - base + 1, -1, dtype=np.int64)
+    pos_b[gb - base] = np.arange(len(gb))
+    pb_of_a = pos_b[ga - base]
+    pa = np.nonzero(pb_of_a >= 0)[0]
+    pb = pb_of_a[pa]
+    if len(pa) < 2:
         raise GeometryError(
             "two neighbouring rows share fewer than two outline corners: every row must "
             "span the same x extent with its flat top at the same z_top"
         )
-    # shared points in the cyclic order of A, and their positions in B
-    o = np.argsort(pa)
-    pa, pb = pa[o], pb[o]
+    # (pa is in the cyclic order of A; pb holds their positions in B)
     # B's positions must increase cyclically
     k0 = int(np.argmin(pb))
     pb_rot = np.roll(pb, -k0)
