@@ -196,3 +196,29 @@ def test_zip_walls_cover_each_strip_once():
     assert -area.sum() == pytest.approx(1.0, rel=1e-12)
     used = set(tri.ravel().tolist())
     assert used == {0, 1, 2, 3, 5, 6, 7, 8}  # every point of the strip, nothing else
+
+
+def test_cap_faces_orients_each_face_and_marks_its_side():
+    # A's bottom dips to (2, 0); B's ends at (2, 0.5): A \ B is the triangle
+    # (1, 0), (2, 0), (2, 0.5) of area 1/4, B \ A is empty
+    ra = np.array([[0, 1], [0, 0], [1, 0], [2, 0], [2, 0.5], [2, 1]], dtype=float)
+    rb = np.array([[0, 1], [0, 0], [1, 0], [2, 0.5], [2, 1]], dtype=float)
+    ga = np.array([0, 1, 2, 3, 4, 5])
+    gb = np.array([0, 1, 2, 4, 5])
+    i64 = lambda *x: np.array(x, dtype=np.int64)  # noqa: E731
+    pts, gid, start, length, up = km.cap_faces(ra, rb, ga, gb, i64(2), i64(2), i64(2), i64(1))
+    assert length.tolist() == [3] and up.tolist() == [True]
+    assert gid.tolist() == [2, 3, 4]
+    # the other way round the same region is B \ A: clockwise, reversed, not "up"
+    pts2, gid2, _, length2, up2 = km.cap_faces(rb, ra, gb, ga, i64(2), i64(2), i64(1), i64(2))
+    assert length2.tolist() == [3] and up2.tolist() == [False]
+    x, z = pts2[:, 0], pts2[:, 1]
+    area = 0.5 * np.sum(x * np.roll(z, -1) - np.roll(x, -1) * z)
+    assert area == pytest.approx(0.25, rel=1e-15)  # counter-clockwise after reversal
+    assert sorted(gid2.tolist()) == [2, 3, 4]
+    # a face of zero area (A and B along the same line) is dropped
+    flat_a = np.array([[0, 1], [0, 0], [1, 0], [2, 0], [2, 1]], dtype=float)
+    flat_b = np.array([[0, 1], [0, 0], [2, 0], [2, 1]], dtype=float)
+    out = km.cap_faces(flat_a, flat_b, np.arange(5), np.array([0, 1, 3, 4]),
+                       i64(1), i64(1), i64(2), i64(1))
+    assert len(out[2]) == 0

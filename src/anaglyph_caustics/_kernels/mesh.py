@@ -447,3 +447,77 @@ def zip_walls(outline, segs, ring_lo, orig_lo, pieces_lo, gidx_lo,
                 out[w, 2] = gidx_hi[(u0 + jt) % nt]
             w += 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def cap_faces(ra, rb, ga, gb, pa0, pb0, da, db):
+    r"""Faces of the symmetric difference of two noded rings, from their shared points.
+
+    Face ``k`` runs along A's arc from shared point ``pa0[k]`` for ``da[k]`` steps, then
+    back along B's arc from ``pb0[k] + db[k] - 1`` to ``pb0[k] + 1`` (``da[k] + db[k]``
+    corners). Its signed area (shoelace formula about its first corner) tells which
+    side it is on: positive = counter-clockwise = A \ B ("up"); a clockwise face (B \ A)
+    is reversed so that every face comes out counter-clockwise; zero-area faces are
+    dropped.
+
+    Parameters
+    ----------
+    ra, rb : ndarray of shape (NA, 2) and (NB, 2), float64
+    ga, gb : ndarray of shape (NA,) and (NB,), int64
+        Mesh vertex index of every ring point.
+    pa0, pb0, da, db : ndarray of shape (K,), int64
+
+    Returns
+    -------
+    pts : ndarray of shape (P, 2)
+    gid : ndarray of shape (P,), int64
+    start, length : ndarray of shape (F,), int64
+    up : ndarray of shape (F,), bool
+    """
+    na = ra.shape[0]
+    nb = rb.shape[0]
+    nk = da.shape[0]
+    total = 0
+    for k in range(nk):
+        total += da[k] + db[k]
+    pts = np.empty((total, 2))
+    gid = np.empty(total, dtype=np.int64)
+    start = np.empty(nk, dtype=np.int64)
+    length = np.empty(nk, dtype=np.int64)
+    up = np.empty(nk, dtype=np.bool_)
+    tmp = np.empty((total, 2))
+    tg = np.empty(total, dtype=np.int64)
+    pos = 0
+    nf = 0
+    for k in range(nk):
+        n = da[k] + db[k]
+        for j in range(n):
+            if j <= da[k]:
+                i = (pa0[k] + j) % na
+                tmp[j, 0] = ra[i, 0]
+                tmp[j, 1] = ra[i, 1]
+                tg[j] = ga[i]
+            else:
+                i = (pb0[k] + da[k] + db[k] - j) % nb
+                tmp[j, 0] = rb[i, 0]
+                tmp[j, 1] = rb[i, 1]
+                tg[j] = gb[i]
+        x0 = tmp[0, 0]
+        z0 = tmp[0, 1]
+        cr = 0.0
+        for j in range(n):
+            j1 = j + 1 if j + 1 < n else 0
+            cr += (tmp[j, 0] - x0) * (tmp[j1, 1] - z0) - (tmp[j1, 0] - x0) * (tmp[j, 1] - z0)
+        if cr == 0.0:
+            continue
+        start[nf] = pos
+        length[nf] = n
+        up[nf] = cr > 0
+        for j in range(n):
+            src = j if cr > 0 else n - 1 - j
+            pts[pos + j, 0] = tmp[src, 0]
+            pts[pos + j, 1] = tmp[src, 1]
+            gid[pos + j] = tg[src]
+        pos += n
+        nf += 1
+    return pts[:pos], gid[:pos], start[:nf], length[:nf], up[:nf]

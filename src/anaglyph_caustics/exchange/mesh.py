@@ -290,22 +290,6 @@ class _Faces:
     def single(cls, ring, up, gid):
         return cls(ring, np.array([0]), np.array([len(ring)]), np.array([up]), gid)
 
-    def oriented(self, area):
-        """Drop zero-area faces and reverse the clockwise ones (``area`` < 0)."""
-        keep = area != 0
-        face_of = np.repeat(np.arange(len(self.length)), self.length)
-        local = np.arange(len(face_of)) - self.start[face_of]
-        rev = area[face_of] < 0
-        src = np.where(
-            rev, self.start[face_of] + self.length[face_of] - 1 - local, np.arange(len(face_of))
-        )
-        sel = keep[face_of]
-        pts = self.pts[src][sel]
-        gid = self.gid[src][sel]
-        length = self.length[keep]
-        start = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64)
-        return _Faces(pts, start, length, self.up[keep], gid)
-
 
 def _cap_faces(ra, rb, ga, gb):
     r"""Faces of the symmetric difference of two noded rings.
@@ -354,23 +338,11 @@ def _cap_faces(ra, rb, ga, gb):
     if len(da) == 0:
         return _Faces.empty()
     # face k: A's arc pa0[k] .. pa0[k] + da[k], then B's arc back from pb0[k] + db[k] - 1
-    # to pb0[k] + 1; da[k] + db[k] corners in all
-    length = da + db
-    face_of = np.repeat(np.arange(len(da)), length)
-    start = np.concatenate([[0], np.cumsum(length)[:-1]])
-    local = np.arange(len(face_of)) - start[face_of]
-    on_a = local <= da[face_of]
-    ia = (pa0[face_of] + local) % na
-    ib = (pb0[face_of] + da[face_of] + db[face_of] - local) % nb
-    pts = np.where(on_a[:, None], ra[ia], rb[ib])
-    gid = np.where(on_a, ga[ia], gb[ib])
-    # signed area of every face, relative to its first corner
-    rel = pts - pts[start][face_of]
-    nxt = np.arange(len(pts)) + 1
-    nxt[start + length - 1] = start
-    cr = rel[:, 0] * rel[nxt, 1] - rel[nxt, 0] * rel[:, 1]
-    area = 0.5 * np.add.reduceat(cr, start)
-    return _Faces(pts, start, length, area > 0, gid).oriented(area)
+    # to pb0[k] + 1; oriented counter-clockwise, zero-area faces dropped (kernel)
+    pts, gid, start, length, up = _km.cap_faces(
+        ra, rb, ga.astype(np.int64, copy=False), gb.astype(np.int64, copy=False),
+        pa0.astype(np.int64), pb0.astype(np.int64), da.astype(np.int64), db.astype(np.int64))
+    return _Faces(pts, start, length, up, gid)
 
 
 def _turn(a, b, c):
