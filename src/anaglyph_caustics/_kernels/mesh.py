@@ -144,8 +144,10 @@ def signed_volume(vertices, faces):
 
 @njit(cache=True)
 def _write_number(out, pos, v, decimals, tmp):
-    """Write integer ``v`` at ``out[pos:]`` as a decimal with ``decimals`` digits after
-    the point; return the position after it. ``tmp`` is scratch of at least 40 bytes."""
+    """Write integer ``v`` at ``out[pos:]`` as a fixed-point decimal; return the end.
+
+    ``decimals`` digits after the point; ``tmp`` is scratch of at least 40 bytes.
+    """
     if v < 0:
         out[pos] = 45  # '-'
         pos += 1
@@ -216,7 +218,7 @@ def format_fixed(values, decimals, literals, literal_start):
 
 @njit(cache=True, nogil=True)
 def stl_records(vertices, faces):
-    """The 50-byte records of a binary STL: normal, three corners (float32), attribute 0.
+    """Build the 50-byte records of a binary STL: normal, 3 corners (float32), attribute 0.
 
     The unit normal is computed in float64 from the corners,
     ``n = (p1 - p0) × (p2 - p0) / |…|`` (zero for a zero-area triangle), then rounded to

@@ -445,7 +445,7 @@ def _triangulate_faces(faces):
 
 # --------------------------------------------------------------------------- solid
 def _plane_vertices(y, rings, offset):
-    """The distinct points of the rings on one y plane, and every ring point's index.
+    """Find the distinct points of the rings on one y plane, and every ring point's index.
 
     Points with equal (x, z) (bit-identical after noding and snapping) become one mesh
     vertex; the vertices are sorted by x, then z.

@@ -233,7 +233,7 @@ def _deflate(data: bytes) -> bytes:
 
 
 def _zip_deflated(members) -> bytes:
-    """A ZIP archive of ``(name, bytes)`` members, deflated, time stamps 1980-01-01.
+    """Pack ``(name, bytes)`` members into a ZIP archive, deflated, dated 1980-01-01.
 
     Written by hand (the layout of APPNOTE 4.3.7 / 4.3.12 / 4.3.16) because zipfile
     cannot take a stream deflated in parallel pieces; members of 4 GiB or more go through
