@@ -126,3 +126,36 @@ def test_a_broken_solid_is_not_written(geometry, tmp_path, monkeypatch):
     with pytest.raises(GeometryError, match="watertight"):
         write_fabrication_files(geometry, tmp_path, formats=["stl", "obj"])
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("backend", ["default", "zlib"])
+def test_3mf_deflated_in_many_pieces_reads_back(geometry, monkeypatch, backend):
+    import zlib
+
+    from anaglyph_caustics.exchange import mesh_io
+
+    mesh = lens_solid(geometry)
+    whole = mesh_io.export_3mf(mesh)
+    monkeypatch.setattr(mesh_io, "ZIP_CHUNK", 997)  # many pieces, odd boundaries
+    if backend == "zlib":
+        monkeypatch.setattr(mesh_io, "_deflate_backend", lambda: zlib)
+    data = mesh_io.export_3mf(mesh)
+    import io
+
+    with zipfile.ZipFile(io.BytesIO(data)) as z, zipfile.ZipFile(io.BytesIO(whole)) as w:
+        assert z.testzip() is None  # every member's CRC and sizes check out
+        assert z.namelist() == w.namelist()
+        for name in z.namelist():
+            assert z.read(name) == w.read(name)
+    model = zipfile.ZipFile(io.BytesIO(data)).read("3D/3dmodel.model").decode()
+    assert model.count("<triangle ") == len(mesh.faces)
+    assert model.count("<vertex ") == len(mesh.vertices)
+
+
+def test_files_written_piecewise_equal_the_exporters_bytes(written, geometry):
+    from anaglyph_caustics.exchange.mesh_io import MESH_WRITERS
+
+    folder, _ = written
+    mesh = lens_solid(geometry)
+    for fmt, (name, writer) in MESH_WRITERS.items():
+        assert (folder / name).read_bytes() == writer(mesh), fmt

@@ -112,12 +112,17 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
         jobs = []
         if mesh_formats:
-            from .mesh_io import MESH_WRITERS
+            from .mesh_io import MESH_PARTS
 
             def _mesh_job(f):
+                # the file's pieces are written one after the other, never joined: a
+                # 200 MB copy less per file
                 t0 = time.perf_counter()
-                name, writer = MESH_WRITERS[f]
-                n = _write(name, writer(mesh))
+                name, parts = MESH_PARTS[f]
+                n = 0
+                with open(folder / name, "wb") as fh:
+                    for piece in parts(mesh):
+                        n += fh.write(piece)
                 return f, name, n, time.perf_counter() - t0
 
             jobs = [pool.submit(_mesh_job, f) for f in mesh_formats]

@@ -29,7 +29,7 @@ import numpy as np
 from .._kernels import mesh as _k
 from ..errors import GeometryError
 
-__all__ = ["export_stl", "export_3mf", "export_ply", "export_obj", "MESH_WRITERS"]
+__all__ = ["export_stl", "export_3mf", "export_ply", "export_obj", "MESH_WRITERS", "MESH_PARTS"]
 
 _HEADER = b"anaglyph-caustics lens solid, millimetres"
 
@@ -51,9 +51,14 @@ def export_stl(mesh) -> bytes:
     -------
     bytes
     """
+    return b"".join(stl_parts(mesh))
+
+
+def stl_parts(mesh) -> list:
+    """:func:`export_stl` as a list of bytes-like pieces (written one after the other)."""
     v, f = _mm(mesh)
     head = _HEADER.ljust(80, b" ")
-    return b"".join([head, np.uint32(len(f)).tobytes(), _k.stl_records(v, f)])
+    return [head, np.uint32(len(f)).tobytes(), _k.stl_records(v, f)]
 
 
 def export_ply(mesh) -> bytes:
@@ -67,6 +72,11 @@ def export_ply(mesh) -> bytes:
     -------
     bytes
     """
+    return b"".join(ply_parts(mesh))
+
+
+def ply_parts(mesh) -> list:
+    """:func:`export_ply` as a list of bytes-like pieces."""
     v, f = _mm(mesh)
     head = (
         "ply\nformat binary_little_endian 1.0\n"
@@ -77,7 +87,7 @@ def export_ply(mesh) -> bytes:
     fr = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
     fr["n"] = 3
     fr["i"] = f
-    return head + v.astype("<f8").tobytes() + fr.tobytes()
+    return [head, np.ascontiguousarray(v, dtype="<f8"), fr]
 
 
 #: Decimals of the coordinates in OBJ and 3MF (millimetres): 9, i.e. 1 pm.
@@ -133,16 +143,21 @@ def export_obj(mesh) -> bytes:
     -------
     bytes
     """
+    return b"".join(obj_parts(mesh))
+
+
+def obj_parts(mesh) -> list:
+    """:func:`export_obj` as a list of bytes-like pieces."""
     v, f = _mm(mesh)
     head = (
         "# anaglyph-caustics lens solid, units: millimetres\n"
         f"# {len(v)} vertices, {len(f)} triangles\no lens\n"
     ).encode("ascii")
-    return b"".join([
+    return [
         head,
         _format_rows(("v ", " ", " ", "\n"), v, _DECIMALS),
         _format_rows(("f ", " ", " ", "\n"), f + 1),
-    ])
+    ]
 
 
 _CONTENT_TYPES = (
@@ -172,8 +187,13 @@ def export_3mf(mesh) -> bytes:
     -------
     bytes
     """
+    return b"".join(threemf_parts(mesh))
+
+
+def threemf_parts(mesh) -> list:
+    """:func:`export_3mf` as a list of bytes-like pieces."""
     v, f = _mm(mesh)
-    model = b"".join([
+    model = [
         b'<?xml version="1.0" encoding="UTF-8"?>\n'
         b'<model unit="millimeter" xml:lang="en-US" '
         b'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
@@ -184,10 +204,10 @@ def export_3mf(mesh) -> bytes:
         _format_rows(('<triangle v1="', '" v2="', '" v3="', '"/>\n'), f),
         b"</triangles>\n</mesh>\n</object>\n</resources>\n"
         b'<build>\n<item objectid="1"/>\n</build>\n</model>\n',
-    ])
+    ]
     return _zip_deflated([
-        ("[Content_Types].xml", _CONTENT_TYPES.encode("utf-8")),
-        ("_rels/.rels", _RELS.encode("utf-8")),
+        ("[Content_Types].xml", [_CONTENT_TYPES.encode("utf-8")]),
+        ("_rels/.rels", [_RELS.encode("utf-8")]),
         ("3D/3dmodel.model", model),
     ])
 
@@ -211,15 +231,21 @@ def _deflate_backend():
         return zlib
 
 
-def _deflate(data: bytes) -> bytes:
-    """Raw deflate stream of ``data``: pieces compressed in parallel threads, joined.
+def _deflate(parts) -> list:
+    """Raw deflate stream of the concatenated ``parts``: pieces deflated in threads.
 
-    Every piece but the last ends with a sync flush (byte-aligned, no final block), the
-    last with the final block, so the concatenation is one valid deflate stream.
+    Every part is cut into pieces of at most :data:`ZIP_CHUNK` bytes; every piece but
+    the last ends with a sync flush (byte-aligned, no final block), the last with the
+    final block, so the concatenation of the returned pieces is one valid deflate
+    stream.
     """
     zl = _deflate_backend()
-    view = memoryview(data)
-    pieces = [view[i:i + ZIP_CHUNK] for i in range(0, len(data), ZIP_CHUNK)] or [view]
+    pieces = []
+    for part in parts:
+        view = memoryview(part).cast("B")
+        pieces += [view[i:i + ZIP_CHUNK] for i in range(0, len(view), ZIP_CHUNK)]
+    if not pieces:
+        pieces = [memoryview(b"")]
 
     def one(k):
         c = zl.compressobj(ZIP_LEVEL, zl.DEFLATED, -15)
@@ -227,45 +253,66 @@ def _deflate(data: bytes) -> bytes:
         return out + c.flush(zl.Z_FINISH if k == len(pieces) - 1 else zl.Z_SYNC_FLUSH)
 
     if len(pieces) == 1:
-        return one(0)
+        return [one(0)]
     with ThreadPoolExecutor(max_workers=min(len(pieces), os.cpu_count() or 1)) as ex:
-        return b"".join(ex.map(one, range(len(pieces))))
+        return list(ex.map(one, range(len(pieces))))
 
 
-def _zip_deflated(members) -> bytes:
-    """Pack ``(name, bytes)`` members into a ZIP archive, deflated, dated 1980-01-01.
+def _zip_deflated(members) -> list:
+    """Pack ``(name, [bytes-like, ...])`` members into a ZIP archive, dated 1980-01-01.
+
+    Returns the archive as a list of bytes-like pieces; the members are deflated.
 
     Written by hand (the layout of APPNOTE 4.3.7 / 4.3.12 / 4.3.16) because zipfile
     cannot take a stream deflated in parallel pieces; members of 4 GiB or more go through
     zipfile (ZIP64) instead.
     """
-    if any(len(d) >= 0xFFFFFFFF for _, d in members):
-        buf = io.BytesIO()
-        with zipfile.ZipFile(buf, "w", allowZip64=True) as z:
-            for name, data in members:
-                info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                z.writestr(info, data, compresslevel=ZIP_LEVEL)
-        return buf.getvalue()
+    sizes = [sum(memoryview(p).nbytes for p in parts) for _, parts in members]
+    if any(n >= 0xFFFFFFFF for n in sizes):
+        return _zip_deflated_zip64(members)
     dos_time, dos_date = 0, (0 << 9) | (1 << 5) | 1  # 1980-01-01 00:00:00
     local, central, offset = [], [], 0
-    for name, data in members:
+    for (name, parts), size in zip(members, sizes, strict=True):
         fname = name.encode("ascii")
-        comp = _deflate(data)
-        crc = zlib.crc32(data) & 0xFFFFFFFF
+        comp = _deflate(parts)
+        n_comp = sum(len(c) for c in comp)
+        crc = 0
+        for p in parts:
+            crc = zlib.crc32(p, crc)
         head = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, dos_time, dos_date,
-                           crc, len(comp), len(data), len(fname), 0) + fname
+                           crc, n_comp, size, len(fname), 0) + fname
         central.append(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", (3 << 8) | 20, 20,
-                                   0, 8, dos_time, dos_date, crc, len(comp), len(data),
+                                   0, 8, dos_time, dos_date, crc, n_comp, size,
                                    len(fname), 0, 0, 0, 0, 0o644 << 16, offset) + fname)
-        local += [head, comp]
-        offset += len(head) + len(comp)
+        local += [head, *comp]
+        offset += len(head) + n_comp
     cd = b"".join(central)
     end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(members), len(members), len(cd),
                       offset, 0)
-    return b"".join(local) + cd + end
+    if offset >= 0xFFFFFFFF:  # pragma: no cover - a > 4 GiB package
+        return _zip_deflated_zip64(members)
+    return [*local, cd, end]
 
+
+def _zip_deflated_zip64(members):
+    """Pack the members with zipfile (ZIP64), the path of :func:`_zip_deflated` past 4 GiB."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", allowZip64=True) as z:
+        for name, parts in members:
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            z.writestr(info, b"".join(parts), compresslevel=ZIP_LEVEL)
+    return [buf.getvalue()]
+
+
+#: Format name → (file name, function returning the file as bytes-like pieces).
+MESH_PARTS = {
+    "stl": ("lens.stl", stl_parts),
+    "3mf": ("lens.3mf", threemf_parts),
+    "ply": ("lens.ply", ply_parts),
+    "obj": ("lens.obj", obj_parts),
+}
 
 #: Format name → (file name, writer).
 MESH_WRITERS = {
