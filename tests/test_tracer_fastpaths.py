@@ -166,3 +166,22 @@ def test_recorded_directions_are_unit(edge_radius):
     norm = np.linalg.norm(dirn, axis=1)
     assert np.max(np.abs(norm - 1.0)) < 1e-14
     assert np.count_nonzero(st == K.STATUS_DIRECT) > n // 4
+
+
+def test_guided_search_is_the_binary_search():
+    # inverse-CDF sampling of rows and wavelengths: guide table + short scans must give
+    # numpy's searchsorted(side="right") exactly, at bucket boundaries and cdf values too
+    rng = np.random.default_rng(8)
+    for size in (1, 7, 301):
+        cdf = np.cumsum(rng.uniform(0.0, 2.0, size) ** 3)
+        guide = K.make_guide(cdf)
+        v = np.concatenate([
+            rng.uniform(0.0, cdf[-1], 3000),
+            cdf[:-1],  # exactly at a step
+            np.nextafter(cdf[:-1], 0.0),
+            np.arange(guide.size) * (cdf[-1] / guide.size),  # bucket boundaries
+            np.nextafter(np.arange(1, guide.size) * (cdf[-1] / guide.size), 0.0),
+        ])
+        want = np.minimum(np.searchsorted(cdf, v, side="right"), size - 1)
+        got = np.array([K._guided_search(cdf, guide, x) for x in v])
+        np.testing.assert_array_equal(got, want)

@@ -118,7 +118,10 @@ def make_guide(cdf, size=None):
     """Guide table for :func:`_guided_search` (``size`` defaults to 4·len(cdf))."""
     cdf = np.asarray(cdf, dtype=np.float64)
     size = int(size or 4 * cdf.size)
-    v = np.arange(size) * (cdf[-1] / size)
+    # a hair (1e-12 relative) below each bucket's start: the kernel's rounding of
+    # v/cdf[-1]·size may put a v just below a start into that bucket, and the guide must
+    # not point past the answer (the scan only moves forward)
+    v = np.arange(size) * (cdf[-1] / size) * (1.0 - 1e-12)
     return np.minimum(np.searchsorted(cdf, v, side="right"), cdf.size - 1).astype(np.int64)
 
 
