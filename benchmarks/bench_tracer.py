@@ -4,7 +4,11 @@ Prints, never passes or fails on time:
 
 1. the numba cold compile (a fresh ``NUMBA_CACHE_DIR`` in a subprocess) and the first
    call with the cache;
-2. photons per second, warm, on one screen (issue 4 target: ≥ 20 million/s on 2 cores);
+2. photons per second, warm, on one screen (issue 4 target: ≥ 20 million/s on 2 cores):
+   wall clock of the whole ``trace`` call (geometry preparation included) and of its
+   batch loop alone (``TraceResult.elapsed_s``), both threads; the same from CPU time;
+   and one thread alone (``numba.set_num_threads(1)``), whose CPU time per photon
+   hardly depends on what else the machine runs;
 3. the cost of a 9-screen parallax sequence against one screen (target ≤ 1.3×);
 4. peak memory at two photon counts (must not grow with the count: photons go in
    batches), as the traced Python/numpy peak (tracemalloc) and as the peak resident
@@ -21,6 +25,7 @@ by ``tests/test_tracer_geometries.synthetic_lens``).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import subprocess
@@ -138,6 +143,22 @@ def main():
     print(f"one screen : {t1:7.2f} s  {n / t1 / 1e6:6.2f} million photons/s wall clock "
           f"(target >= 20); {cpu1:.2f} CPU-s, i.e. {ncpu * n / cpu1 / 1e6:.2f} M/s "
           f"if all {ncpu} cores were free")
+    print(f"  batch loop alone (tracing + binning, TraceResult.elapsed_s): {res1.elapsed_s:.2f} s, "
+          f"{n / res1.elapsed_s / 1e6:.2f} million photons/s wall clock; geometry "
+          f"preparation and set-up {t1 - res1.elapsed_s:.2f} s")
+    nthr = numba.get_num_threads()
+    numba.set_num_threads(1)
+    m1 = max(1_000_000, n // 5)
+    best, loop = math.inf, math.inf
+    for _ in range(2):
+        r1, _ = run_trace(lens, photons=m1)
+        best = min(best, run_trace.cpu)
+        loop = min(loop, r1.elapsed_s)
+    numba.set_num_threads(nthr)
+    print(f"  one thread, {m1:,} photons: batch loop {loop / m1 * 1e9:.0f} ns per photon "
+          f"(wall), whole call {best / m1 * 1e9:.0f} ns of CPU per photon; i.e. "
+          f"{ncpu * m1 / loop / 1e6:.2f} (loop) / {ncpu * m1 / best / 1e6:.2f} (call) M/s "
+          f"on {ncpu} free cores")
     print(f"  fates: direct {res1.to_screen_direct / n:.3f}, ghost {res1.to_screen_ghost / n:.3f}, "
           f"returned {res1.returned_up / n:.3f}, side {res1.lost_side / n:.4f}, "
           f"stray {res1.stray_max_bounces / n:.4f}")
