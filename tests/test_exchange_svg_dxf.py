@@ -223,3 +223,26 @@ def test_parameters_to_dict_and_outputs_are_deterministic():
     g = synthetic_geometry(3, 8, seed=9)
     assert export_svg(g) == export_svg(g)
     assert export_dxf(g) == export_dxf(g)
+
+
+def test_dxf_bytes_do_not_depend_on_the_hash_seed():
+    # ezdxf gathers its CLASS entries in a set: without sorting them the order (and so
+    # the bytes) changed with PYTHONHASHSEED from one process to the next
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = ("import hashlib, sys\n"
+            "from anaglyph_caustics.exchange.dxf import export_dxf\n"
+            "from anaglyph_caustics.exchange.testing import synthetic_geometry\n"
+            "sys.stdout.write(hashlib.sha256(export_dxf(synthetic_geometry(2, 4, seed=5))"
+            ".encode()).hexdigest())\n")
+    digests = set()
+    for seed in ("1", "5", "6", "7"):  # 1 and 6 vs 5 and 7 differed before the fix
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, check=True)
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1
+    assert len(next(iter(digests))) == len(hashlib.sha256().hexdigest())

@@ -12,6 +12,7 @@ orientation only; switch the layer off in the laser software).
 from __future__ import annotations
 
 import io
+from collections import OrderedDict
 
 import numpy as np
 
@@ -73,6 +74,11 @@ def _build(doc, layout):
         if pt.label is not None:
             u, v, h, text = pt.label
             msp.add_text(text, height=h, dxfattribs={"layer": "ENGRAVE", "insert": (u, H - v)})
+    # ezdxf collects the required CLASS entries from a set, so their order followed the
+    # string hash seed of the process; register them now, in sorted order, so that the
+    # same lens gives the same bytes in every process
+    doc.classes.add_required_classes(doc.dxfversion)
+    doc.classes.classes = OrderedDict(sorted(doc.classes.classes.items()))
     buf = io.StringIO()
     doc.write(buf)
     return buf.getvalue()

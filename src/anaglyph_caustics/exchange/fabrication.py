@@ -4,6 +4,12 @@
 when there is more than one), ``rows.dxf``, ``lens.stl``, ``lens.3mf``, ``lens.ply`` and
 ``lens.obj`` into a folder the caller owns (the caller makes the folder atomic). See
 ``docs/fabrication-files.md`` for what each file holds and how to use it.
+
+Order of work: the sheet layout (bad parameters raise before anything is written), the
+solid and its check (a broken solid raises before anything is written), then the solid's
+four files in two worker threads (numba kernels and deflate run without the GIL; every
+file is written piece by piece, never joined in memory) while this thread writes the SVG
+and DXF. The files and their bytes do not depend on which thread finishes first.
 """
 
 from __future__ import annotations
