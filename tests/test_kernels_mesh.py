@@ -222,3 +222,13 @@ def test_cap_faces_orients_each_face_and_marks_its_side():
     out = km.cap_faces(flat_a, flat_b, np.arange(5), np.array([0, 1, 3, 4]),
                        i64(1), i64(1), i64(2), i64(1))
     assert len(out[2]) == 0
+
+
+def test_unique_points_matches_numpy_unique():
+    rng = np.random.default_rng(8)
+    base = np.round(rng.uniform(0, 1, size=(300, 2)), 2)  # many repeats, equal-x runs
+    pts = np.concatenate([base, base[::3], np.array([[0.5, -0.0], [0.5, 0.0]])])
+    uniq, inv = km.unique_points(pts, 7)
+    expect, expect_inv = np.unique(pts + 0.0, axis=0, return_inverse=True)  # + 0.0: -0 -> 0
+    np.testing.assert_array_equal(uniq, expect)
+    np.testing.assert_array_equal(inv - 7, expect_inv.ravel())

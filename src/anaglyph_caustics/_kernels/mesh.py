@@ -523,3 +523,52 @@ def cap_faces(ra, rb, ga, gb, pa0, pb0, da, db):
         pos += n
         nf += 1
     return pts[:pos], gid[:pos], start[:nf], length[:nf], up[:nf]
+
+
+@njit(cache=True, nogil=True)
+def unique_points(pts, offset):
+    """Distinct points of a (P, 2) array, sorted by x then z, and every point's index.
+
+    Two points are the same when both coordinates compare equal (bit-identical apart
+    from the sign of zero).
+
+    Parameters
+    ----------
+    pts : ndarray of shape (P, 2), float64
+    offset : int
+        Added to every index.
+
+    Returns
+    -------
+    uniq : ndarray of shape (U, 2)
+        The distinct points in (x, z) order.
+    inverse : ndarray of shape (P,), int64
+        ``uniq[inverse[i] - offset] == pts[i]``.
+    """
+    n = pts.shape[0]
+    order = np.argsort(pts[:, 0], kind="mergesort")
+    # within runs of equal x, order by z (insertion sort: the runs are short)
+    i = 0
+    while i < n:
+        j = i + 1
+        while j < n and pts[order[j], 0] == pts[order[i], 0]:
+            j += 1
+        for a in range(i + 1, j):
+            key = order[a]
+            b = a - 1
+            while b >= i and pts[order[b], 1] > pts[key, 1]:
+                order[b + 1] = order[b]
+                b -= 1
+            order[b + 1] = key
+        i = j
+    uniq = np.empty((n, 2))
+    inverse = np.empty(n, dtype=np.int64)
+    u = -1
+    for a in range(n):
+        p = order[a]
+        if u < 0 or pts[p, 0] != uniq[u, 0] or pts[p, 1] != uniq[u, 1]:
+            u += 1
+            uniq[u, 0] = pts[p, 0]
+            uniq[u, 1] = pts[p, 1]
+        inverse[p] = u + offset
+    return uniq[:u + 1], inverse

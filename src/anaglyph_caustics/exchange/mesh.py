@@ -457,14 +457,7 @@ def _plane_vertices(y, rings, offset):
     ids : list of ndarray of shape (len(ring),), int64
         Mesh vertex index (``offset`` + position in ``xyz``) of every point of each ring.
     """
-    pts = np.concatenate(rings)
-    order = np.lexsort((pts[:, 1], pts[:, 0]))
-    s = pts[order]
-    new = np.ones(len(s), dtype=bool)
-    new[1:] = (s[1:, 0] != s[:-1, 0]) | (s[1:, 1] != s[:-1, 1])
-    inv = np.empty(len(s), dtype=np.int64)
-    inv[order] = np.cumsum(new) - 1 + offset
-    u = s[new]
+    u, inv = _km.unique_points(np.ascontiguousarray(np.concatenate(rings)), offset)
     xyz = np.column_stack([u[:, 0], np.full(len(u), y), u[:, 1]])
     ids = np.split(inv, np.cumsum([len(r) for r in rings])[:-1])
     return xyz, ids
