@@ -388,9 +388,9 @@ def _ear_clip_batch(pts, start, size, big):
 def _triangulate_faces(faces):
     """Triangulate counter-clockwise rings without Steiner points.
 
-    Triangles are kept, simple quads split along a valid diagonal, larger faces are
-    ear-clipped (:func:`anaglyph_caustics._kernels.mesh.ear_clip_faces`: only strictly
-    convex ears with no corner inside or on them); faces it cannot clip or with more than
+    Faces are ear-clipped (:func:`anaglyph_caustics._kernels.mesh.ear_clip_faces`: only
+    strictly convex ears with no corner inside or on them, so every triangle is
+    counter-clockwise and inside its face); faces it cannot clip or with more than
     ``_EAR_CLIP_MAX`` corners go to manifold3d's ear-clipping triangulator. Both use
     every corner and add none.
 
@@ -408,38 +408,19 @@ def _triangulate_faces(faces):
     pts, start, size = faces.pts, faces.start, faces.length
     if len(size) == 0:
         return np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
-    tri_out, owner = [], []  # triangles as positions in pts
-    small = np.nonzero(size == 3)[0]
-    if len(small):
-        tri_out.append(start[small, None] + np.arange(3))
-        owner.append(small)
-    quads = np.nonzero(size == 4)[0]
-    if len(quads):
-        # a simple quad splits along a diagonal whose two triangles both turn left
-        li = start[quads, None] + np.arange(4)
-        q = pts[li]
-        d0 = (_turn(q[:, 0], q[:, 1], q[:, 2]) > 0) & (_turn(q[:, 0], q[:, 2], q[:, 3]) > 0)
-        r = np.where(d0[:, None], np.arange(4)[None, :], (np.arange(4)[None, :] + 1) % 4)
-        li = np.take_along_axis(li, r, axis=1)
-        tri_out.append(np.concatenate([li[:, [0, 1, 2]], li[:, [0, 2, 3]]]))
-        owner.append(np.concatenate([quads, quads]))
-    big = np.nonzero(size > 4)[0]
-    if len(big):
-        # numba ear clipping (clean ears only); what it leaves goes to manifold3d
-        idx, o, ok = _km.ear_clip_faces(pts, start.astype(np.int64), size.astype(np.int64),
-                                        big, _EAR_CLIP_MAX)
-        tri_out.append(idx)
-        owner.append(big[o])
-        rest = big[~ok]
-        if len(rest):
-            t, o = _ear_clip_batch(pts, start, size, rest)
-            tri_out.append(t)
-            owner.append(o)
-    li = np.concatenate(tri_out).astype(np.int64, copy=False)
-    own = np.concatenate(owner)
-    tri = pts[li]
-    flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
-    li[flip] = li[flip][:, ::-1]
+    # numba ear clipping (clean ears only) of every face up to _EAR_CLIP_MAX corners;
+    # what it leaves goes to manifold3d
+    every = np.arange(len(size), dtype=np.int64)
+    li, own, ok = _km.ear_clip_faces(pts, start.astype(np.int64), size.astype(np.int64),
+                                     every, _EAR_CLIP_MAX)
+    rest = every[~ok]
+    if len(rest):
+        t, o = _ear_clip_batch(pts, start, size, rest)
+        tri = pts[t]
+        flip = _turn(tri[:, 0], tri[:, 1], tri[:, 2]) < 0
+        t[flip] = t[flip][:, ::-1]
+        li = np.concatenate([li, t])
+        own = np.concatenate([own, o])
     return faces.gid[li], own
 
 
