@@ -526,22 +526,13 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
         rh, oh = ring_hi[k]
         il = pools[(k, "lo")]
         ih = pools[(k, "hi")]
-        m = len(verts[k])
         sl = np.diff(np.append(ol, len(rl)))  # pieces of each original segment, bottom
         sh = np.diff(np.append(oh, len(rh)))
-        simple = (sl == 1) & (sh == 1)
-        i_s = np.nonzero(simple)[0]
-        b0 = il[ol[i_s]]
-        b1 = il[ol[(i_s + 1) % m]]
-        t0 = ih[oh[i_s]]
-        t1 = ih[oh[(i_s + 1) % m]]
-        # outward: with the CCW outline the interior is to the left of (v_i -> v_i+1)
-        tri_list.append(np.stack([b0, t0, b1], axis=1))
-        tri_list.append(np.stack([b1, t0, t1], axis=1))
-        i_n = np.nonzero(~simple)[0]
-        if len(i_n):
-            # walls with extra points from the neighbours' noding: zipped strips
-            tri_list.append(_km.zip_walls(verts[k], i_n, rl, ol, sl, il, rh, oh, sh, ih))
+        # every wall quad as a zipped strip: 2 triangles (b0, t0, b1), (b1, t0, t1) for a
+        # plain quad, more where the neighbours' noding put extra points on its edges;
+        # outward, since the CCW outline has the interior left of (v_i -> v_i+1)
+        tri_list.append(_km.zip_walls(verts[k], np.arange(len(verts[k]), dtype=np.int64),
+                                      rl, ol, sl, il, rh, oh, sh, ih))
 
     vertices = np.concatenate(all_xyz)
     faces = np.concatenate(tri_list).astype(np.int64, copy=False)
