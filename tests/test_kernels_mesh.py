@@ -232,3 +232,39 @@ def test_unique_points_matches_numpy_unique():
     expect, expect_inv = np.unique(pts + 0.0, axis=0, return_inverse=True)  # + 0.0: -0 -> 0
     np.testing.assert_array_equal(uniq, expect)
     np.testing.assert_array_equal(inv - 7, expect_inv.ravel())
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_node_rings_equals_the_numpy_reference(seed):
+    from anaglyph_caustics.exchange import mesh as mesh_mod
+    from anaglyph_caustics.exchange.testing import synthetic_geometry
+
+    g = synthetic_geometry(4, 30, seed=seed)
+    rows = mesh_mod.validate_geometry(g)
+    n_extra = 0
+    for lo, hi in zip(rows[:-1], rows[1:], strict=True):
+        a = np.asarray(lo.vertices, dtype=np.float64)
+        b = mesh_mod._snap(np.asarray(hi.vertices, dtype=np.float64), a, hi)
+        (ra, oa), (rb, ob) = mesh_mod._node_pair(a, b)
+        ka, koa, kb, kob = km.node_rings(a, np.ascontiguousarray(b), mesh_mod._ON_SEGMENT_TOL)
+        np.testing.assert_array_equal(ka, ra)
+        np.testing.assert_array_equal(koa, oa)
+        np.testing.assert_array_equal(kb, rb)
+        np.testing.assert_array_equal(kob, ob)
+        n_extra += len(ka) - len(a) + len(kb) - len(b)
+    assert n_extra > 0  # the outlines do cross: the test exercises the insertion
+
+
+def test_node_rings_inserts_a_crossing_into_both_and_a_touching_corner():
+    a = np.array([[0.0, 1.0], [0.0, 0.0], [2.0, 0.0], [2.0, 1.0]])  # square-ish, CCW
+    b = np.array([[0.0, 1.0], [0.0, 0.5], [1.0, -0.5], [2.0, 0.5], [2.0, 1.0]])
+    ra, oa, rb, ob = km.node_rings(a, b, 1e-12)
+    # b's corners (0, 0.5) and (2, 0.5) lie on a's sides; b crosses a's bottom twice
+    np.testing.assert_allclose(ra, [[0, 1], [0, 0.5], [0, 0], [0.5, 0], [1.5, 0], [2, 0],
+                                    [2, 0.5], [2, 1]], atol=1e-15)
+    assert oa.tolist() == [0, 2, 5, 7]
+    np.testing.assert_allclose(rb, [[0, 1], [0, 0.5], [0.5, 0], [1, -0.5], [1.5, 0],
+                                    [2, 0.5], [2, 1]], atol=1e-15)
+    assert ob.tolist() == [0, 1, 3, 5, 6]
+    # the crossings are bit-identical in both rings
+    assert {tuple(p) for p in ra} & {tuple(p) for p in rb} >= {tuple(ra[3]), tuple(ra[4])}

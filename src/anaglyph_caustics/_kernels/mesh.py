@@ -572,3 +572,218 @@ def unique_points(pts, offset):
             uniq[u, 1] = pts[p, 1]
         inverse[p] = u + offset
     return uniq[:u + 1], inverse
+
+
+@njit(cache=True)
+def _insert_points(ring, e, t, px, pz, m):
+    """Insert ``m`` points (segment ``e``, parameter ``t``) into a ring, in order.
+
+    Stable sort by (segment, t) with the original corners first on their segment;
+    an inserted point equal to the one before it is dropped (originals always stay).
+    Returns the new ring and the position of every original corner in it.
+    """
+    n = ring.shape[0]
+    tot = n + m
+    ke = np.empty(tot, dtype=np.int64)
+    kt = np.empty(tot)
+    ax = np.empty(tot)
+    az = np.empty(tot)
+    for i in range(n):
+        ke[i] = i
+        kt[i] = 0.0
+        ax[i] = ring[i, 0]
+        az[i] = ring[i, 1]
+    for j in range(m):
+        ke[n + j] = e[j]
+        kt[n + j] = t[j]
+        ax[n + j] = px[j]
+        az[n + j] = pz[j]
+    o1 = np.argsort(kt, kind="mergesort")
+    ke1 = ke[o1]
+    o2 = np.argsort(ke1, kind="mergesort")
+    order = o1[o2]
+    out = np.empty((tot, 2))
+    orig = np.empty(n, dtype=np.int64)
+    c = 0
+    for a in range(tot):
+        s = order[a]
+        is_orig = s < n
+        if not is_orig and c > 0 and ax[s] == out[c - 1, 0] and az[s] == out[c - 1, 1]:
+            continue
+        out[c, 0] = ax[s]
+        out[c, 1] = az[s]
+        if is_orig:
+            orig[s] = c
+        c += 1
+    return out[:c], orig
+
+
+@njit(cache=True, nogil=True)
+def node_rings(a, b, tol):
+    """Insert the mutual crossings and touching corners of two closed rings.
+
+    For every pair of segments (one of each ring) whose bounding boxes overlap within
+    ``tol``: a corner of one ring within ``tol`` of the interior of a segment of the
+    other is inserted into that segment (parameter ``t = (w · d) / |d|²``, distance
+    ``|d × w| / |d|``); a proper crossing of the two interiors, ``x = p + t r`` with
+    ``t = ((q - p) × s) / (r × s)`` and ``u = ((q - p) × r) / (r × s)``, is inserted
+    into both, with the same coordinates. This is ``exchange.mesh._node_pair`` (the
+    numpy reference) as one loop.
+
+    Parameters
+    ----------
+    a, b : ndarray of shape (N, 2) and (M, 2), float64
+        Closed rings (the last corner joins the first), metres.
+    tol : float
+        On-segment distance and end margin, metres.
+
+    Returns
+    -------
+    ring_a : ndarray of shape (N', 2)
+    orig_a : ndarray of shape (N,), int64
+        Position of every original corner of ``a`` in ``ring_a``.
+    ring_b : ndarray of shape (M', 2)
+    orig_b : ndarray of shape (M,), int64
+    """
+    na = a.shape[0]
+    nb = b.shape[0]
+    # segment boxes; B's sorted by their left end
+    bx0 = np.empty(nb)
+    bx1 = np.empty(nb)
+    bz0 = np.empty(nb)
+    bz1 = np.empty(nb)
+    for j in range(nb):
+        j1 = (j + 1) % nb
+        bx0[j] = min(b[j, 0], b[j1, 0])
+        bx1[j] = max(b[j, 0], b[j1, 0])
+        bz0[j] = min(b[j, 1], b[j1, 1])
+        bz1[j] = max(b[j, 1], b[j1, 1])
+    wb = bx1 - bx0
+    lim = 20.0 * np.median(wb) + 1e-300
+    n_wide = 0
+    for j in range(nb):
+        if wb[j] > lim:
+            n_wide += 1
+    wide = np.empty(n_wide, dtype=np.int64)
+    narrow = np.empty(nb - n_wide, dtype=np.int64)
+    iw = 0
+    inn = 0
+    w = 0.0
+    for j in range(nb):
+        if wb[j] > lim:
+            wide[iw] = j
+            iw += 1
+        else:
+            narrow[inn] = j
+            inn += 1
+            if wb[j] > w:
+                w = wb[j]
+    sx_order = narrow[np.argsort(bx0[narrow], kind="mergesort")]
+    sx = bx0[sx_order]
+    # extra points, at most 3 per pair for each ring; grown as needed
+    cap = 4 * (na + nb) + 16
+    ea = np.empty(cap, dtype=np.int64)
+    ta = np.empty(cap)
+    xa = np.empty(cap)
+    za = np.empty(cap)
+    eb = np.empty(cap, dtype=np.int64)
+    tb = np.empty(cap)
+    xb = np.empty(cap)
+    zb = np.empty(cap)
+    ma = 0
+    mb = 0
+    cand = np.empty(nb, dtype=np.int64)
+    for i in range(na):
+        i1 = (i + 1) % na
+        px, pz = a[i, 0], a[i, 1]
+        rx, rz = a[i1, 0] - px, a[i1, 1] - pz
+        ax0 = min(px, a[i1, 0]) - tol
+        ax1 = max(px, a[i1, 0]) + tol
+        az0 = min(pz, a[i1, 1]) - tol
+        az1 = max(pz, a[i1, 1]) + tol
+        # candidates: narrow B segments with left end in [ax0 - w, ax1], all wide ones
+        lo = np.searchsorted(sx, ax0 - w, side="left")
+        hi = np.searchsorted(sx, ax1, side="right")
+        nc = 0
+        for c in range(lo, hi):
+            cand[nc] = sx_order[c]
+            nc += 1
+        for c in range(n_wide):
+            cand[nc] = wide[c]
+            nc += 1
+        lr = math.hypot(rx, rz)
+        for c in range(nc):
+            j = cand[c]
+            if not (ax0 <= bx1[j] and bx0[j] <= ax1 and az0 <= bz1[j] and bz0[j] <= az1):
+                continue
+            if ma + 3 > ea.shape[0] or mb + 3 > eb.shape[0]:
+                k2 = 2 * ea.shape[0]
+                ea2 = np.empty(k2, dtype=np.int64)
+                ta2 = np.empty(k2)
+                xa2 = np.empty(k2)
+                za2 = np.empty(k2)
+                eb2 = np.empty(k2, dtype=np.int64)
+                tb2 = np.empty(k2)
+                xb2 = np.empty(k2)
+                zb2 = np.empty(k2)
+                ea2[:ma] = ea[:ma]
+                ta2[:ma] = ta[:ma]
+                xa2[:ma] = xa[:ma]
+                za2[:ma] = za[:ma]
+                eb2[:mb] = eb[:mb]
+                tb2[:mb] = tb[:mb]
+                xb2[:mb] = xb[:mb]
+                zb2[:mb] = zb[:mb]
+                ea, ta, xa, za, eb, tb, xb, zb = ea2, ta2, xa2, za2, eb2, tb2, xb2, zb2
+            j1 = (j + 1) % nb
+            qx, qz = b[j, 0], b[j, 1]
+            sxv, szv = b[j1, 0] - qx, b[j1, 1] - qz
+            ls = math.hypot(sxv, szv)
+            # corners of B inside segment i of A (q, then q + s)
+            for end in range(2):
+                ptx = qx + sxv if end else qx
+                ptz = qz + szv if end else qz
+                wx, wz = ptx - px, ptz - pz
+                t = (wx * rx + wz * rz) / (lr * lr)
+                dist = abs(rx * wz - rz * wx) / lr
+                if dist <= tol and t * lr > tol and (1 - t) * lr > tol:
+                    ea[ma] = i
+                    ta[ma] = t
+                    xa[ma] = ptx
+                    za[ma] = ptz
+                    ma += 1
+            # corners of A inside segment j of B (p, then p + r)
+            for end in range(2):
+                ptx = px + rx if end else px
+                ptz = pz + rz if end else pz
+                wx, wz = ptx - qx, ptz - qz
+                u = (wx * sxv + wz * szv) / (ls * ls)
+                dist = abs(sxv * wz - szv * wx) / ls
+                if dist <= tol and u * ls > tol and (1 - u) * ls > tol:
+                    eb[mb] = j
+                    tb[mb] = u
+                    xb[mb] = ptx
+                    zb[mb] = ptz
+                    mb += 1
+            # proper crossing of the interiors
+            den = rx * szv - rz * sxv
+            if abs(den) > 1e-30:
+                qpx, qpz = qx - px, qz - pz
+                t = (qpx * szv - qpz * sxv) / den
+                u = (qpx * rz - qpz * rx) / den
+                if t * lr > tol and (1 - t) * lr > tol and u * ls > tol and (1 - u) * ls > tol:
+                    x = px + t * rx
+                    z = pz + t * rz
+                    ea[ma] = i
+                    ta[ma] = t
+                    xa[ma] = x
+                    za[ma] = z
+                    ma += 1
+                    eb[mb] = j
+                    tb[mb] = u
+                    xb[mb] = x
+                    zb[mb] = z
+                    mb += 1
+    ring_a, orig_a = _insert_points(a, ea, ta, xa, za, ma)
+    ring_b, orig_b = _insert_points(b, eb, tb, xb, zb, mb)
+    return ring_a, orig_a, ring_b, orig_b

@@ -137,6 +137,9 @@ def _box_pairs(a0, a1, b0, b1, tol):
 def _node_pair(a, b):
     """Insert the mutual crossings and touching vertices of rings ``a`` and ``b``.
 
+    The numpy reference of :func:`anaglyph_caustics._kernels.mesh.node_rings`, which
+    :func:`lens_solid` uses; the tests compare the two.
+
     Parameters
     ----------
     a, b : ndarray of shape (N, 2) and (M, 2)
@@ -507,7 +510,8 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
             (g,) = _plane(rows[k].y_max, [(k, "hi")], [verts[k]])
             _caps(_Faces.single(verts[k], True, g))
         else:
-            (ra, oa), (rb, ob) = _node_pair(verts[k], _snap(verts[k + 1], verts[k], rows[k + 1]))
+            ra, oa, rb, ob = _km.node_rings(
+                verts[k], _snap(verts[k + 1], verts[k], rows[k + 1]), _ON_SEGMENT_TOL)
             ring_hi[k] = (ra, oa)
             ring_lo[k + 1] = (rb, ob)
             ga, gb = _plane(rows[k].y_max, [(k, "hi"), (k + 1, "lo")], [ra, rb])
