@@ -583,38 +583,42 @@ def _insert_points(ring, e, t, px, pz, m):
     Returns the new ring and the position of every original corner in it.
     """
     n = ring.shape[0]
-    tot = n + m
-    ke = np.empty(tot, dtype=np.int64)
-    kt = np.empty(tot)
-    ax = np.empty(tot)
-    az = np.empty(tot)
-    for i in range(n):
-        ke[i] = i
-        kt[i] = 0.0
-        ax[i] = ring[i, 0]
-        az[i] = ring[i, 1]
+    # the inserted points bucketed by segment (counting sort, stable), each bucket
+    # sorted by t (insertion sort, stable: buckets hold a few points): the order of a
+    # stable sort by (segment, t)
+    start = np.zeros(n + 1, dtype=np.int64)
     for j in range(m):
-        ke[n + j] = e[j]
-        kt[n + j] = t[j]
-        ax[n + j] = px[j]
-        az[n + j] = pz[j]
-    o1 = np.argsort(kt, kind="mergesort")
-    ke1 = ke[o1]
-    o2 = np.argsort(ke1, kind="mergesort")
-    order = o1[o2]
-    out = np.empty((tot, 2))
+        start[e[j] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    order = np.empty(m, dtype=np.int64)
+    for j in range(m):
+        order[fill[e[j]]] = j
+        fill[e[j]] += 1
+    for i in range(n):
+        for q in range(start[i] + 1, start[i + 1]):
+            key = order[q]
+            r = q - 1
+            while r >= start[i] and t[order[r]] > t[key]:
+                order[r + 1] = order[r]
+                r -= 1
+            order[r + 1] = key
+    out = np.empty((n + m, 2))
     orig = np.empty(n, dtype=np.int64)
     c = 0
-    for a in range(tot):
-        s = order[a]
-        is_orig = s < n
-        if not is_orig and c > 0 and ax[s] == out[c - 1, 0] and az[s] == out[c - 1, 1]:
-            continue
-        out[c, 0] = ax[s]
-        out[c, 1] = az[s]
-        if is_orig:
-            orig[s] = c
+    for i in range(n):
+        out[c, 0] = ring[i, 0]
+        out[c, 1] = ring[i, 1]
+        orig[i] = c
         c += 1
+        for q in range(start[i], start[i + 1]):
+            j = order[q]
+            if px[j] == out[c - 1, 0] and pz[j] == out[c - 1, 1]:
+                continue  # the same point found from two segment pairs
+            out[c, 0] = px[j]
+            out[c, 1] = pz[j]
+            c += 1
     return out[:c], orig
 
 
@@ -658,28 +662,32 @@ def node_rings(a, b, tol):
         bx1[j] = max(b[j, 0], b[j1, 0])
         bz0[j] = min(b[j, 1], b[j1, 1])
         bz1[j] = max(b[j, 1], b[j1, 1])
-    wb = bx1 - bx0
-    lim = 20.0 * np.median(wb) + 1e-300
-    n_wide = 0
+    # B's segments in a uniform grid of nb cells over x (a segment is listed in every
+    # cell its x range touches); an A segment is tested against the segments listed in
+    # the cells of its own (grown) x range, each once
+    xmin = bx0.min()
+    xmax = bx1.max()
+    n_cell = max(nb, 1)
+    cell = (xmax - xmin) / n_cell
+    if not cell > 0:
+        cell = 1.0
+    cnt = np.zeros(n_cell + 1, dtype=np.int64)
     for j in range(nb):
-        if wb[j] > lim:
-            n_wide += 1
-    wide = np.empty(n_wide, dtype=np.int64)
-    narrow = np.empty(nb - n_wide, dtype=np.int64)
-    iw = 0
-    inn = 0
-    w = 0.0
+        c0 = min(max(int((bx0[j] - xmin) / cell), 0), n_cell - 1)
+        c1 = min(max(int((bx1[j] - xmin) / cell), 0), n_cell - 1)
+        for c in range(c0, c1 + 1):
+            cnt[c + 1] += 1
+    for c in range(n_cell):
+        cnt[c + 1] += cnt[c]
+    fill = cnt[:-1].copy()
+    members = np.empty(cnt[n_cell], dtype=np.int64)
     for j in range(nb):
-        if wb[j] > lim:
-            wide[iw] = j
-            iw += 1
-        else:
-            narrow[inn] = j
-            inn += 1
-            if wb[j] > w:
-                w = wb[j]
-    sx_order = narrow[np.argsort(bx0[narrow], kind="mergesort")]
-    sx = bx0[sx_order]
+        c0 = min(max(int((bx0[j] - xmin) / cell), 0), n_cell - 1)
+        c1 = min(max(int((bx1[j] - xmin) / cell), 0), n_cell - 1)
+        for c in range(c0, c1 + 1):
+            members[fill[c]] = j
+            fill[c] += 1
+    stamp = np.full(nb, -1, dtype=np.int64)
     # extra points, at most 3 per pair for each ring; grown as needed
     cap = 4 * (na + nb) + 16
     ea = np.empty(cap, dtype=np.int64)
@@ -701,16 +709,18 @@ def node_rings(a, b, tol):
         ax1 = max(px, a[i1, 0]) + tol
         az0 = min(pz, a[i1, 1]) - tol
         az1 = max(pz, a[i1, 1]) + tol
-        # candidates: narrow B segments with left end in [ax0 - w, ax1], all wide ones
-        lo = np.searchsorted(sx, ax0 - w, side="left")
-        hi = np.searchsorted(sx, ax1, side="right")
+        # candidates: the B segments listed in the grid cells of [ax0, ax1]
         nc = 0
-        for c in range(lo, hi):
-            cand[nc] = sx_order[c]
-            nc += 1
-        for c in range(n_wide):
-            cand[nc] = wide[c]
-            nc += 1
+        if ax1 >= xmin and ax0 <= xmax:
+            c0 = min(max(int((ax0 - xmin) / cell), 0), n_cell - 1)
+            c1 = min(max(int((ax1 - xmin) / cell), 0), n_cell - 1)
+            for c in range(c0, c1 + 1):
+                for q in range(cnt[c], cnt[c + 1]):
+                    j = members[q]
+                    if stamp[j] != i:
+                        stamp[j] = i
+                        cand[nc] = j
+                        nc += 1
         lr = math.hypot(rx, rz)
         for c in range(nc):
             j = cand[c]
