@@ -676,7 +676,7 @@ def trace_batch(
 
 @njit(parallel=True, cache=True)
 def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx, inv_by,
-            channels, label_w, energy, groups, stripes, images, moments):
+            chan_e, label_e, groups, stripes, images, moments):
     """Accumulate photons on every screen (race-free: tasks own screen groups × stripes).
 
     Each parallel task owns a group of screens and a stripe of grid rows (and of label
@@ -695,12 +695,12 @@ def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx,
         Left and top edge of the screen grid, metres (grid row 0 is at the top, y = y1).
     inv_bx, inv_by : float
         Inverse bin width and height, 1/m.
-    channels : ndarray of shape (C, L)
-        Weight of each channel per wavelength.
-    label_w : ndarray of shape (3, L)
-        Weights of the label moments per wavelength.
-    energy : float
-        Energy per photon, W.
+    chan_e : ndarray of shape (L, C)
+        Energy a photon of each wavelength adds to each channel, W: the energy per photon
+        times the channel weight (``energy · channels.T``, one contiguous row per
+        wavelength).
+    label_e : ndarray of shape (L, 3)
+        Likewise for the label moments' weights (``energy · label_w.T``), W.
     groups : int
         Number of screen groups (1 ≤ groups ≤ S).
     stripes : int
@@ -752,11 +752,11 @@ def deposit(pos, dirn, wl_k, status, lab_row, lab_col, screen_z, x0, y1, inv_bx,
                     if fc >= 0.0 and fc < ws:
                         gj = int(fc)
                         for c in range(nc):
-                            images[s, gi, gj, c] += energy * channels[c, k]
+                            images[s, gi, gj, c] += chan_e[k, c]
                 if lab:
                     lc = lab_col[i]
                     for w in range(3):
-                        e = energy * label_w[w, k]
+                        e = label_e[k, w]
                         moments[s, lr, lc, w, 0] += e
                         moments[s, lr, lc, w, 1] += e * xs
                         moments[s, lr, lc, w, 2] += e * ys

@@ -499,6 +499,8 @@ def trace(
     seg_row_image = geo["seg_row_image"]
     seg_pixel = geo["seg_pixel"]
     outs = (out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col)
+    chan_e = np.ascontiguousarray(energy * table.T)  # (L, C): W per photon and channel
+    label_e = np.ascontiguousarray(energy * label_w.T)
 
     bar = None
     if progress:
@@ -518,7 +520,7 @@ def trace(
             lab_col,
         )
         _k.deposit(pos, dirn, kk, stt, lab_row, lab_col, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
-                   table, label_w, energy, groups, stripes, images, moments)
+                   chan_e, label_e, groups, stripes, images, moments)
         tally += np.bincount(stt, minlength=5)[:5]
         done += cnt
         if bar is not None:
