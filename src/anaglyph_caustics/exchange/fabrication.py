@@ -131,7 +131,9 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
                         n += fh.write(piece)
                 return f, name, n, time.perf_counter() - t0
 
-            jobs = [pool.submit(_mesh_job, f) for f in mesh_formats]
+            # the longest first, so that the two threads finish close together
+            cost = {"3mf": 0, "obj": 1, "stl": 2, "ply": 3}
+            jobs = [pool.submit(_mesh_job, f) for f in sorted(mesh_formats, key=cost.get)]
         try:
             if layout is not None:
                 if "svg" in fm:
