@@ -1,4 +1,4 @@
-"""Numba kernels of the lens solid and its files: checks and fixed-point text.
+"""Numba kernels of the lens solid and its files: noding, caps, walls, checks, text.
 
 Floats and integer arrays only; no trimesh, no file I/O. The validated public interface
 is :mod:`anaglyph_caustics.exchange.mesh` / :mod:`anaglyph_caustics.exchange.mesh_io`.
@@ -20,6 +20,11 @@ __all__ = [
     "signed_volume",
     "format_fixed",
     "stl_records",
+    "ear_clip_faces",
+    "zip_walls",
+    "cap_faces",
+    "unique_points",
+    "node_rings",
 ]
 
 CHECK_OK = 0
