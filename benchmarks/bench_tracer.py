@@ -10,8 +10,8 @@ Prints, never passes or fails on time:
    and one thread alone (``numba.set_num_threads(1)``), whose CPU time per photon
    hardly depends on what else the machine runs;
 3. the cost of a 9-screen parallax sequence against one screen (target ≤ 1.3×), warm
-   (the second 9-screen run; the first, which also pays for the first touch of its
-   screen arrays' memory, is printed beside it);
+   (the second 9-screen run; the first, whose screen arrays are new memory to the
+   process, is printed beside it);
 4. peak memory at two photon counts (must not grow with the count: photons go in
    batches), as the traced Python/numpy peak (tracemalloc) and as the peak resident
    set of a fresh process.
@@ -175,8 +175,7 @@ def main():
     print(f"nine screens: {t9:7.2f} s  {n / t9 / 1e6:6.2f} million photons/s; cost ratio "
           f"9 screens / 1 screen = {t9 / t1:.2f} wall, {cpu9 / cpu1:.2f} CPU (target <= 1.3)")
     print(f"  the first 9-screen run of the process: {t9c:.2f} s, ratio {t9c / t1:.2f} wall, "
-          f"{cpu9c / cpu1:.2f} CPU (its ~300 MiB of new screen arrays are first touched; "
-          "on this VM that alone costs ~3 s per GiB)")
+          f"{cpu9c / cpu1:.2f} CPU (its ~300 MiB of screen arrays are new to the process)")
 
     # 4. memory
     print()
