@@ -327,7 +327,11 @@ def test_simulate_a_designed_lens_folder(tmp_path):
     assert saved["parallax"]["measured_vs_designed_slope"] == pytest.approx(1.0, abs=0.05)
     i = np.load(sim / "measured_intensity.npy")
     assert i.shape == des.shape
-    assert iio.imread(sim / "caustic.png").shape == (2 * (12 + 8), 2 * (12 + 8), 3)
+    # the screen grid: 4 pixels of margin in y; in x widened so that the farthest screen
+    # of the parallax sequence keeps the whole image (tracer.trace's extent)
+    shape = iio.imread(sim / "caustic.png").shape
+    assert shape[0] == 2 * (12 + 8) and shape[2] == 3
+    assert shape[1] >= 2 * (12 + 8) and (shape[1] // 2 - 12) % 2 == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lens.json", "simulation"]
 
 

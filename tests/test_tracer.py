@@ -1,11 +1,14 @@
 """The tracer's interface: parameters, conservation, reproducibility, screens, errors."""
 
 
+import math
+
 import numba
 import numpy as np
 import pytest
-from test_tracer_geometries import PMMA, slab, synthetic_lens
+from test_tracer_geometries import PMMA, PMMA_C, PMMA_R, prism, slab, synthetic_lens
 
+from anaglyph_caustics import optics
 from anaglyph_caustics.errors import InputError
 from anaglyph_caustics.simulation import SimulationParameters
 from anaglyph_caustics.simulation.spectra import FilterCurve, solar_irradiance
@@ -261,3 +264,18 @@ def test_progress_bar_runs(capsys):
                 pixel_height=PX, screen_distance=0.2, progress=True)
     assert res.emitted == 3_000
     assert "3.00k/3.00k" in capsys.readouterr().err
+
+
+def test_grid_keeps_the_whole_image_on_every_screen_of_a_parallax_sequence():
+    # a 35° prism sends its light ≈ 0.44 z sideways: on a screen 20 % farther the spot
+    # moves by ≈ 18 mm, far beyond the fixed margin; the grid must widen to keep it
+    a = math.radians(35.0)
+    shift = optics.mean_shift(a, PMMA_C, PMMA_R, 0.2, 1e-3)  # lands on pixel 0 at x = 0
+    g = prism(a, width=1e-3, z_h=0.2, x_centre=-shift)
+    res = run(g, 1, 1, photons=20_000, seed=1, sun_diameter=0.0,
+              screen_distances=(0.16, 0.2, 0.24))
+    on_grid = res.images[..., 0].sum(axis=(1, 2))
+    assert on_grid[1] > 0
+    np.testing.assert_allclose(on_grid, on_grid[1], rtol=1e-12)
+    assert res.grid_shape[0] == (1 + 2 * MARGIN_PIXELS) * res.params.supersample
+    assert res.grid_shape[1] > res.grid_shape[0]  # widened in x only

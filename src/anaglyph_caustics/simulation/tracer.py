@@ -44,7 +44,7 @@ import numpy as np
 
 from .._kernels import trace as _k
 from ..errors import InputError
-from ..geometry_types import SEG_TOP, LensGeometry
+from ..geometry_types import SEG_FACET, SEG_TOP, LensGeometry
 from .parameters import SimulationParameters
 from .spectra import (
     DEFAULT_FILTER_CYAN,
@@ -85,10 +85,12 @@ class TraceResult:
         Height of each screen plane, ``z_h - s``, metres.
     extent : tuple of float
         ``(x0, x1, y0, y1)`` of the screen grid, metres: the image area plus
-        :data:`MARGIN_PIXELS` pixels on each side. Grid row 0 is at the top (y1), column 0
-        on the left (x0), as in the image.
+        :data:`MARGIN_PIXELS` pixels on each side, and in x as many more as the image
+        spreads sideways on the screen farthest from the design distance (the largest
+        facet deviation times the largest |s - z_h|), so that every screen's image is
+        whole. Grid row 0 is at the top (y1), column 0 on the left (x0), as in the image.
     grid_shape : tuple of int
-        ``(Hs, Ws) = ((H + 2 margin) · supersample, (W + 2 margin) · supersample)``.
+        ``(Hs, Ws) = ((H + 2 margin) · supersample, (W + 2 margin_x) · supersample)``.
     bin_size : tuple of float
         ``(dx, dy)`` of one screen bin, metres.
     images : ndarray of shape (S, Hs, Ws, C)
@@ -208,6 +210,29 @@ def default_channels(params: SimulationParameters, grid) -> tuple[tuple, np.ndar
     cm = cie_cmfs(grid)
     table = np.stack([np.ones_like(grid), cm[:, 0], cm[:, 1], cm[:, 2], red(grid), cyan(grid)])
     return DEFAULT_CHANNEL_NAMES, table
+
+
+def _max_deviation_tan(geometry: LensGeometry, n_max: float) -> float:
+    """Tan of the largest deviation from the vertical that a facet gives a vertical ray.
+
+    A facet inclined by ``a`` refracts light leaving the glass (index ``n_max``, the
+    highest on the wavelength grid) to ``asin(n sin a)``, a deviation of
+    ``asin(n sin a) - a``; beyond the critical angle no light leaves it.
+    """
+    verts, kind, _pix, start, _rows, _y = geometry.flat_arrays()
+    tan_max = 0.0
+    for k in range(start.size - 1):
+        v = verts[start[k]:start[k + 1]]
+        d = np.roll(v, -1, axis=0) - v
+        sel = kind[start[k]:start[k + 1]] == SEG_FACET
+        if not np.any(sel):
+            continue
+        a = np.arctan2(np.abs(d[sel, 1]), np.abs(d[sel, 0]))
+        s = n_max * np.sin(a)
+        ok = s < 1.0
+        if np.any(ok):
+            tan_max = max(tan_max, float(np.max(np.tan(np.arcsin(s[ok]) - a[ok]))))
+    return tan_max
 
 
 def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
@@ -469,9 +494,13 @@ def trace(
     screen_z = z_h - sd
     ss = params.supersample
     mg = MARGIN_PIXELS
-    x0 = float(px.min() - 0.5 * pixel_size - mg * pixel_size)
+    # on a screen at distance s the image spreads sideways by up to |s - z_h| tan(δ_max),
+    # δ_max the largest deviation any facet gives: widen the grid in x to keep it whole
+    mgx = mg + int(math.ceil(float(np.max(np.abs(sd - z_h))) * _max_deviation_tan(
+        geometry, float(np.max(n_of_k))) / pixel_size))
+    x0 = float(px.min() - 0.5 * pixel_size - mgx * pixel_size)
     y1 = float(py.max() + 0.5 * pixel_height + mg * pixel_height)
-    ws = (w_img + 2 * mg) * ss
+    ws = (w_img + 2 * mgx) * ss
     hs = (h_img + 2 * mg) * ss
     bx = pixel_size / ss
     by = pixel_height / ss
