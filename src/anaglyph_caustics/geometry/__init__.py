@@ -1,6 +1,6 @@
 """Lens geometry: the designed prisms as row outlines (paper §3 Figs. 5-6, §4 Fig. 10).
 
-Public interface (see ``docs/team-interfaces.md``):
+Public interface (see ``docs/modules.md``):
 
 * :class:`GeometryParameters` — profile, alignment, fill and fabrication limits;
 * :func:`build_geometry` — ``LensDesign`` → :class:`~anaglyph_caustics.geometry_types.LensGeometry`;
