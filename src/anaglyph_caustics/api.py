@@ -57,7 +57,7 @@ __all__ = [
 #: a 2-core machine; see ``benchmarks/bench_demo.py``).
 DEMO_WIDTH = 200
 #: Default photon count of the demo's simulation.
-DEMO_PHOTONS = 20_000_000
+DEMO_PHOTONS = 60_000_000
 #: Name of the file, in every lens folder, that records how it was made.
 RUN_FILE = "run.json"
 #: Relaxation history file in the lens folder.
