@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import platform
 import sys
 import time
@@ -37,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_folder
+from ._jsonutil import jsonable
 from .errors import InputError
 from .parameters import DesignParameters
 
@@ -187,22 +187,8 @@ def _load_inputs(intensity, disparity, example, width, cue_kind=None):
 
 
 def _jsonable(obj):
-    """Best-effort conversion to JSON-ready values (numpy scalars/arrays, Paths, tuples)."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist() if obj.size <= 64 else f"array of shape {obj.shape}"
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, (str, int, float, bool)) or obj is None:
-        return obj
-    if hasattr(obj, "to_dict"):
-        return _jsonable(obj.to_dict())
-    return str(obj)
+    """JSON-ready values for run records (arrays above 64 elements summarised by shape)."""
+    return jsonable(obj, max_array_size=64)
 
 
 def _param_dict(p):

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._jsonutil import jsonable
 from ..errors import InputError
 from . import colour as col
 from . import measure as meas
@@ -199,18 +200,8 @@ def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) ->
 
 
 def _finite(x):
-    """JSON-ready: NaN/inf → None, numpy scalars → Python, recursively."""
-    if isinstance(x, dict):
-        return {str(k): _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _finite(x.tolist())
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    return x
+    """JSON-ready: NaN/inf → None, numpy scalars → Python, arrays → lists, recursively."""
+    return jsonable(x)
 
 
 def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
