@@ -57,7 +57,7 @@ def sellmeier_index(wavelength, b, c):
     """
     lam2 = (np.asarray(wavelength, dtype=float) * 1e6) ** 2
     n2 = np.ones_like(lam2)
-    for bi, ci in zip(b, c):
+    for bi, ci in zip(b, c, strict=True):
         n2 = n2 + bi * lam2 / (lam2 - ci)
     return np.sqrt(n2)
 
@@ -236,7 +236,9 @@ def material_from_refractiveindex(shelf: str, book: str, page: str, *, density=1
     try:
         import refractiveindex
     except ImportError as exc:  # pragma: no cover - it is a hard dependency
-        raise InputError("the refractiveindex package is missing; pip install refractiveindex") from exc
+        raise InputError(
+            "the refractiveindex package is missing; pip install refractiveindex"
+        ) from exc
     try:
         mat = refractiveindex.RefractiveIndexMaterial(shelf=shelf, book=book, page=page)
         lo_nm, hi_nm = mat.get_wl_range(unit="nm", quantity="n")
@@ -327,7 +329,8 @@ class Glasses:
         if n_r <= ZIGZAG_MIN_INDEX:
             raise InputError(
                 f"material {material.name} has n={n_r:.4f} at {self.wavelength_red * 1e9:.1f} nm, "
-                f"not above 1/sin45°={ZIGZAG_MIN_INDEX:.4f}: the 45° zigzag fill cannot block light; "
+                f"not above 1/sin45°={ZIGZAG_MIN_INDEX:.4f}: the 45° zigzag fill cannot block "
+                "light; "
                 "choose a material of higher index"
             )
         if n_c <= n_r:

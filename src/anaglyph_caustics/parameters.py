@@ -166,13 +166,18 @@ class DesignParameters:
                 f"{self.glasses.wavelength_cyan * 1e9:.1f} nm; lower it"
             )
         if self.max_disparity is not None and self.max_disparity_fraction is not None:
-            raise InputError("give the maximum disparity either in metres or as a fraction of d_tm, not both")
+            raise InputError(
+                "give the maximum disparity either in metres or as a fraction of d_tm, not both"
+            )
         if self.max_disparity is not None:
             _finite_positive("maximum disparity", self.max_disparity, "metres")
         if self.max_disparity_fraction is not None:
             _finite_positive("maximum disparity fraction", self.max_disparity_fraction, "d_tm")
         if not 0.0 <= self.screen_depth <= 1.0:
-            raise InputError(f"screen depth must lie in [0, 1] (0 = nearest, 1 = farthest), got {self.screen_depth}")
+            raise InputError(
+                "screen depth must lie in [0, 1] (0 = nearest, 1 = farthest), "
+                f"got {self.screen_depth}"
+            )
         if int(self.max_iterations) < 1:
             raise InputError(f"max iterations must be at least 1, got {self.max_iterations}")
 
@@ -182,7 +187,7 @@ class DesignParameters:
         return self.glasses.indices(self.material)
 
     def replace(self, **changes) -> "DesignParameters":
-        """A copy with some fields changed (validated again)."""
+        """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
