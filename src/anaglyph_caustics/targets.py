@@ -278,7 +278,8 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
                     f"({requested / d_tm:.3f} d_tm) is beyond the {reachable * 1e3:.3f} mm "
                     f"({reachable / d_tm:.3f} d_tm) that α ≤ {math.degrees(a_max):.1f}° reaches at "
                     f"z_h = {z_h * 1e3:.0f} mm: {int(over.sum())} pixels exceed it, first "
-                    f"{_pixels(over)}; lower the maximum disparity or allow rescaling (--rescale, DesignParameters(rescale=True))"
+                    f"{_pixels(over)}; lower the maximum disparity or allow rescaling "
+                    "(--rescale, DesignParameters(rescale=True))"
                 )
             d_max = reachable
             rescaled = True
