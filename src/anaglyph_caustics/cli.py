@@ -270,6 +270,11 @@ def _add_design(p):
                         f"(default {_fmt(_dp('blend_weight'))})")
     g.add_argument("--cue-kind", choices=("disparity", "depth", "parallax"),
                    help="what the second image holds (default disparity, or the example's kind)")
+    g.add_argument("--intensity-encoding", choices=("linear", "srgb"),
+                   help="linear: the intensity values are the wanted light on the wall (as in "
+                        "the paper); srgb: they are a photograph's sRGB values, decoded to "
+                        "linear light first so the caustic looks like the photo "
+                        f"(default {_fmt(_dp('intensity_encoding'))})")
     g.add_argument("--rescale", action="store_true",
                    help="shrink an unreachable disparity range to the reachable one instead of "
                         "refusing (default off)")
@@ -546,6 +551,7 @@ def design_parameters(args):
         screen_depth=args.screen_depth,
         rescale=True if args.rescale else None,
         max_iterations=args.max_iterations,
+        intensity_encoding=args.intensity_encoding,
     )
 
 

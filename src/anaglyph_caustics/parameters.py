@@ -128,6 +128,11 @@ class DesignParameters:
     max_iterations : int
         Safeguard on relaxation iterations per row; overlaps left then are resolved by
         scaling alone (reported in the history).
+    intensity_encoding : {"linear", "srgb"}
+        How the intensity image's values map to light on the wall: ``"linear"`` (default,
+        as in the paper: the value is the wanted irradiance relative to the brightest
+        pixel) or ``"srgb"`` (the values are a photograph's sRGB code values, decoded to
+        linear light first, so that the caustic looks like the photograph).
     """
 
     material: str | Material = "pmma"
@@ -144,6 +149,7 @@ class DesignParameters:
     screen_depth: float = 0.5
     rescale: bool = False
     max_iterations: int = 20000
+    intensity_encoding: str = "linear"
 
     def __post_init__(self):
         object.__setattr__(self, "material", get_material(self.material))
@@ -178,6 +184,10 @@ class DesignParameters:
                 "screen depth must lie in [0, 1] (0 = nearest, 1 = farthest), "
                 f"got {self.screen_depth}"
             )
+        if self.intensity_encoding not in ("linear", "srgb"):
+            raise InputError(
+                f"intensity encoding {self.intensity_encoding!r} is unknown; use linear or srgb"
+            )
         if int(self.max_iterations) < 1:
             raise InputError(f"max iterations must be at least 1, got {self.max_iterations}")
 
@@ -207,6 +217,7 @@ class DesignParameters:
             "screen_depth": self.screen_depth,
             "rescale": self.rescale,
             "max_iterations": int(self.max_iterations),
+            "intensity_encoding": self.intensity_encoding,
         }
 
     @classmethod
@@ -229,4 +240,5 @@ class DesignParameters:
             screen_depth=d["screen_depth"],
             rescale=d["rescale"],
             max_iterations=d["max_iterations"],
+            intensity_encoding=d.get("intensity_encoding", "linear"),
         )

@@ -244,6 +244,10 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
             f"intensity has {int(bad.sum())} values outside [0, 1] (range {inten.min():.4g} to "
             f"{inten.max():.4g}), the first at {_pixels(bad, 1)}; scale it to [0, 1]"
         )
+    if params.intensity_encoding == "srgb":
+        # a photograph's sRGB values → linear light (IEC 61966-2-1), so that the caustic's
+        # irradiance looks on the wall as the photograph does on a screen
+        inten = np.where(inten <= 0.04045, inten / 12.92, ((inten + 0.055) / 1.055) ** 2.4)
     active = inten > 0
     if not active.any():
         raise InputError(
