@@ -48,3 +48,13 @@ def test_cli_records_the_encoding_and_designs_for_linear_light(tmp_path):
     target = np.array(d["pixels"]["target_intensity"], dtype=float).reshape(inputs.shape)
     # inputs/intensity.npy is stored in single precision
     np.testing.assert_allclose(target, _srgb_decode(inputs), rtol=1e-6)
+
+
+def test_demo_designs_for_the_photographs_linear_light_unless_told(tmp_path):
+    args = cli.build_parser().parse_args(["demo", "-o", str(tmp_path / "d")])
+    assert cli.design_parameters(args).intensity_encoding == "srgb"
+    args = cli.build_parser().parse_args(["demo", "-o", str(tmp_path / "d"),
+                                          "--intensity-encoding", "linear"])
+    assert cli.design_parameters(args).intensity_encoding == "linear"
+    args = cli.build_parser().parse_args(["design", "--example", "circle", "-o", str(tmp_path)])
+    assert cli.design_parameters(args).intensity_encoding == "linear"

@@ -457,6 +457,9 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         Example width in pixels (default :data:`DEMO_WIDTH`).
     simulation : SimulationParameters, optional
         Tracer parameters (default: :data:`DEMO_PHOTONS` photons).
+    params : DesignParameters, optional
+        Design parameters (default: the defaults with ``intensity_encoding="srgb"``, since
+        the demo's pictures are photographs).
     **other
         ``params``, ``cue_kind``, ``geometry``, ``fabrication``, ``postprocess``, ``formats``,
         ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``: as
@@ -476,6 +479,8 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         width = DEMO_WIDTH
     if simulation is None:
         simulation = sim_mod.SimulationParameters(photons=DEMO_PHOTONS)
+    if params is None:  # the demo's pictures are photographs: design for their linear light
+        params = DesignParameters(intensity_encoding="srgb")
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
     out = Path(out)

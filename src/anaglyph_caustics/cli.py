@@ -212,7 +212,7 @@ def _add_inputs(p, *, demo=False):
                            else "the example's own width") + ")")
 
 
-def _add_design(p):
+def _add_design(p, *, demo=False):
     g = p.add_argument_group("design (paper §3-§4)")
     g.add_argument("--screen-distance-mm", type=_finite, metavar="MM",
                    help="z_h: height of the prisms' lowest points above the screen, mm "
@@ -274,7 +274,8 @@ def _add_design(p):
                    help="linear: the intensity values are the wanted light on the wall (as in "
                         "the paper); srgb: they are a photograph's sRGB values, decoded to "
                         "linear light first so the caustic looks like the photo "
-                        f"(default {_fmt(_dp('intensity_encoding'))})")
+                        + ("(default srgb for the demo, whose pictures are photographs)" if demo
+                           else f"(default {_fmt(_dp('intensity_encoding'))})"))
     g.add_argument("--rescale", action="store_true",
                    help="shrink an unreachable disparity range to the reachable one instead of "
                         "refusing (default off)")
@@ -482,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "fabrication file, simulation, report. Open report.html.")
     _add_inputs(p, demo=True)
     _add_output(p, default="anaglyph-demo")
-    _add_design(p)
+    _add_design(p, demo=True)
     _add_geometry(p)
     _add_postprocess(p)
     _add_fabrication(p)
@@ -551,7 +552,8 @@ def design_parameters(args):
         screen_depth=args.screen_depth,
         rescale=True if args.rescale else None,
         max_iterations=args.max_iterations,
-        intensity_encoding=args.intensity_encoding,
+        intensity_encoding=args.intensity_encoding
+        or ("srgb" if getattr(args, "command", None) == "demo" else None),
     )
 
 
