@@ -129,15 +129,16 @@ def demo_figure(folder):
     folder = Path(folder)
     sim = iio.imread(folder / "simulation" / "anaglyph.png")
     from anaglyph_caustics.exchange.lens_json import design_from_dict, read_lens_json
-    from anaglyph_caustics.exchange.preview import ideal_caustic
+    from anaglyph_caustics.exchange.preview import _srgb_encode, ideal_caustic
 
     images = ideal_caustic(design_from_dict(read_lens_json(folder / "lens.json")))
     h, w = sim.shape[:2]
     fig = Figure(figsize=(12, 12 * h / w / 3 + 0.5), layout="constrained")
     ax = fig.subplots(1, 3)
-    ax[0].imshow(images["target"], cmap="gray", vmin=0, vmax=1)
+    # all three as light on the wall, sRGB-encoded like the simulation's PNG
+    ax[0].imshow(_srgb_encode(images["target"]), cmap="gray", vmin=0, vmax=1)
     ax[0].set_title("target intensity")
-    ax[1].imshow(images["anaglyph"])
+    ax[1].imshow(_srgb_encode(images["anaglyph"]))
     ax[1].set_title("ideal anaglyph caustic of the designed prisms")
     ax[2].imshow(sim)
     ax[2].set_title("photon-traced caustic through the filters")

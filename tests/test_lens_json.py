@@ -331,3 +331,16 @@ def test_dumps_writes_strict_json_with_null_for_non_finite_numbers():
     # floats round-trip exactly
     vals = np.random.default_rng(0).normal(size=200) * 10.0 ** np.arange(-100, 100)
     assert json.loads(lj.dumps({"v": vals}))["v"] == vals.tolist()
+
+
+def test_preview_shows_light_through_the_srgb_transfer_function():
+    from anaglyph_caustics.exchange.preview import _srgb_encode
+
+    x = np.array([0.0, 0.002, 0.0031308, 0.18, 0.5, 1.0, 1.5, np.nan])
+    y = _srgb_encode(x)
+    # IEC 61966-2-1 values, independently: 18 % grey → 0.4614, 50 % → 0.7354
+    np.testing.assert_allclose(y[[0, 5, 6, 7]], [0.0, 1.0, 1.0, 0.0])
+    np.testing.assert_allclose(y[1], 12.92 * 0.002)
+    np.testing.assert_allclose(y[3], 0.46135612950044164, rtol=1e-12)
+    np.testing.assert_allclose(y[4], 0.7353569830524495, rtol=1e-12)
+    assert np.all(np.diff(y[:6]) > 0)

@@ -123,10 +123,18 @@ def ideal_caustic(design: LensDesign, *, supersample: int = 4) -> dict:
     }
 
 
+def _srgb_encode(x):
+    """Linear light in [0, 1] → sRGB display values (IEC 61966-2-1), clipped."""
+    x = np.clip(np.nan_to_num(np.asarray(x, dtype=float)), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+
 def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
     """Write ``preview.png``: target intensity and disparity, red view, cyan view, anaglyph.
 
-    Deterministic byte for byte (matplotlib's Agg backend, no time stamp or software tag).
+    The intensity images are light on the wall and are shown sRGB-encoded, like the
+    simulated caustic. Deterministic byte for byte (matplotlib's Agg backend, no time
+    stamp or software tag).
 
     Parameters
     ----------
@@ -161,17 +169,21 @@ def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
     disp = im["target_disparity"] * 1e3
     dmax = float(np.nanmax(np.abs(disp))) if np.isfinite(disp).any() else 1.0
     dmax = dmax if dmax > 0 else 1.0
+    # the images are light on the wall (linear): shown through the sRGB transfer function,
+    # as the simulated caustic is, so that both look as the wall would
+    show = {k: _srgb_encode(im[k]) for k in ("target", "red", "cyan", "anaglyph")}
     panels = [
-        ("target intensity", im["target"], dict(cmap="gray", vmin=0, vmax=1)),
+        ("target intensity (light, sRGB display)", show["target"],
+         dict(cmap="gray", vmin=0, vmax=1)),
         (
             "target disparity (mm), d = x_cyan - x_red\nblue: in front of the screen, red: behind",
             disp,
             dict(cmap="RdBu_r", vmin=-dmax, vmax=dmax),
         ),
         None,
-        ("red view (left eye)", im["red"], dict(cmap="gray", vmin=0, vmax=1)),
-        ("cyan view (right eye)", im["cyan"], dict(cmap="gray", vmin=0, vmax=1)),
-        ("anaglyph: the ideal caustic through red/cyan glasses", im["anaglyph"], {}),
+        ("red view (left eye)", show["red"], dict(cmap="gray", vmin=0, vmax=1)),
+        ("cyan view (right eye)", show["cyan"], dict(cmap="gray", vmin=0, vmax=1)),
+        ("anaglyph: the ideal caustic through red/cyan glasses", show["anaglyph"], {}),
     ]
     for ax, panel in zip(axes.ravel(), panels, strict=True):
         if panel is None:
