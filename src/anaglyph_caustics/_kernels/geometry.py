@@ -271,6 +271,24 @@ def _push(vx, vz, vk, vp, n, x, z, kind, pix):
 
 
 @njit(cache=True)
+def _teeth(g, tooth, min_feature):
+    """Return the number and width of the zigzag teeth fitted into a gap of width ``g``.
+
+    Teeth are at most ``tooth`` wide; if that makes them narrower than ``min_feature``,
+    fewer, wider teeth are used; 0 teeth where even one would be too narrow.
+    """
+    n_teeth = int(math.ceil(g / tooth * (1.0 - 1e-12)))
+    if n_teeth < 1:
+        n_teeth = 1
+    t = g / n_teeth
+    if t < min_feature:
+        n_teeth = int(math.floor(g / (min_feature)))
+        if n_teeth > 0:
+            t = g / n_teeth
+    return n_teeth, t
+
+
+@njit(cache=True)
 def _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature, k_vert,
           k_zig, k_other):
     """Emit the fill of the empty stretch [xa, xb] (the current point is at x = xa).
@@ -282,14 +300,7 @@ def _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature, k_
     the current point and to ``(xb, zb)`` when ``has_right``.
     """
     g = xb - xa
-    n_teeth = int(math.ceil(g / tooth * (1.0 - 1e-12)))
-    if n_teeth < 1:
-        n_teeth = 1
-    t = g / n_teeth
-    if t < min_feature:
-        n_teeth = int(math.floor(g / (min_feature)))
-        if n_teeth > 0:
-            t = g / n_teeth
+    n_teeth, t = _teeth(g, tooth, min_feature)
     if n_teeth == 0:
         zf = base
         if abs(vz[n - 1] - zf) > 1e-12:
@@ -396,14 +407,7 @@ def _start_fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_featu
                 k_vert, k_zig, k_other, k_side):
     """Emit the fill at the left end of a row: :func:`_fill` starting on its first valley."""
     g = xb - xa
-    n_teeth = int(math.ceil(g / tooth * (1.0 - 1e-12)))
-    if n_teeth < 1:
-        n_teeth = 1
-    t = g / n_teeth
-    if t < min_feature:
-        n_teeth = int(math.floor(g / (min_feature)))
-        if n_teeth > 0:
-            t = g / n_teeth
+    n_teeth, t = _teeth(g, tooth, min_feature)
     zs = base if n_teeth == 0 else base + 0.5 * t
     n = _push(vx, vz, vk, vp, n, xa, zs, k_side, -1)
     return _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature,
