@@ -5,6 +5,9 @@
   against a brute-force scan over every segment of the row, top included.
 * Directions are renormalised only after bent normals and when recorded: the recorded
   directions must still be unit vectors.
+* The binning keeps four numbers of each photon's landing line and one set of label
+  moments for all screens (``landing_lines``, ``deposit``, ``screen_moments``): checked
+  against intersecting every photon with every screen plane in numpy.
 """
 
 import math
@@ -185,3 +188,59 @@ def test_guided_search_is_the_binary_search():
         want = np.minimum(np.searchsorted(cdf, v, side="right"), size - 1)
         got = np.array([K._guided_search(cdf, guide, x) for x in v])
         np.testing.assert_array_equal(got, want)
+
+
+def test_binning_by_landing_lines_is_screen_by_screen_binning():
+    rng = np.random.default_rng(21)
+    n, h, w, n_k = 5000, 3, 4, 7
+    pos = np.column_stack([rng.uniform(-2e-3, 2e-3, n), rng.uniform(-1.5e-3, 1.5e-3, n),
+                           rng.uniform(0.19, 0.2, n)])
+    d = np.column_stack([rng.normal(0, 0.02, n), rng.normal(0, 0.02, n), -np.ones(n)])
+    d[:50, 2] = 0.3  # going up: never on a screen
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    k = rng.integers(0, n_k, n).astype(np.int32)
+    status = rng.choice([K.STATUS_DIRECT, K.STATUS_GHOST, K.STATUS_RETURNED, K.STATUS_SIDE,
+                         K.STATUS_STRAY], n, p=[0.6, 0.2, 0.1, 0.05, 0.05]).astype(np.int8)
+    lab_r = rng.integers(-1, h, n).astype(np.int32)
+    lab_c = np.where(lab_r >= 0, rng.integers(0, w, n), -1).astype(np.int32)
+    screen_z = np.array([0.03, 0.0, -0.04])
+    chan_e = rng.uniform(0.5, 1.0, (n_k, 2))
+    label_e = rng.uniform(0.5, 1.0, (n_k, 3))
+    x0, y1, bx, by = -3e-3, 2.5e-3, 0.5e-3, 0.5e-3
+    hs, ws = 10, 12
+
+    line = np.empty((n, 4))
+    lk, lr, lc = (np.empty(n, np.int32) for _ in range(3))
+    tally = np.zeros(5, np.int64)
+    m = K.landing_lines(pos, d, k, status, lab_r, lab_c, 3, line, lk, lr, lc, tally)
+    np.testing.assert_array_equal(tally, np.bincount(status, minlength=5))
+    images = np.zeros((3, hs, ws, 2))
+    lm = np.zeros((h, w, 3, 8))
+    K.deposit(line, lk, lr, lc, m, screen_z, x0, y1, 1 / bx, 1 / by, chan_e, label_e, 2, 2,
+              images, lm)
+    moments = np.empty((3, h, w, 3, 4))
+    K.screen_moments(lm, screen_z, moments)
+
+    keep = (status <= K.STATUS_GHOST) & (d[:, 2] < 0)
+    assert m == np.count_nonzero(keep)
+    want_img = np.zeros_like(images)
+    want_mom = np.zeros_like(moments)
+    for s, zs in enumerate(screen_z):
+        t = (zs - pos[:, 2]) / d[:, 2]
+        xs = pos[:, 0] + t * d[:, 0]
+        ys = pos[:, 1] + t * d[:, 1]
+        gi = np.floor((y1 - ys) / by).astype(int)
+        gj = np.floor((xs - x0) / bx).astype(int)
+        on = keep & (gi >= 0) & (gi < hs) & (gj >= 0) & (gj < ws)
+        np.add.at(want_img[s], (gi[on], gj[on]), chan_e[k[on]])
+        lab = keep & (status == K.STATUS_DIRECT) & (lab_r >= 0)
+        for wt in range(3):
+            e = label_e[k[lab], wt]
+            at = (s, lab_r[lab], lab_c[lab], wt)
+            np.add.at(want_mom, at + (0,), e)
+            np.add.at(want_mom, at + (1,), e * xs[lab])
+            np.add.at(want_mom, at + (2,), e * ys[lab])
+            np.add.at(want_mom, at + (3,), e * xs[lab] ** 2)
+    assert want_img.sum() > 0 and np.count_nonzero(want_img[0] != want_img[2])
+    np.testing.assert_allclose(images, want_img, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(moments, want_mom, rtol=1e-9, atol=1e-18)

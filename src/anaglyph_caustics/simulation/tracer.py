@@ -383,6 +383,33 @@ _KERNEL_GEOMETRY_KEYS = (
 )
 
 
+def _zeroed(shape, dtype=np.float64) -> np.ndarray:
+    """Return zeros whose memory is already touched, in small pages, by this thread.
+
+    The tracer's screen arrays and batch buffers are hundreds of MiB that the parallel
+    kernels then touch in scattered order. Measured on the 2-core VM of
+    ``docs/benchmarks.md``: first-touching 256 MiB of fresh memory costs 0.8 s in numpy's
+    default transparent huge pages (it advises them for large arrays), 0.09 s in 4-KiB
+    pages, and several times more when two threads fault at once. So the memory is
+    allocated with numpy's huge-page advice off (restored at once) and zeroed here.
+    """
+    try:
+        from numpy._core import multiarray as _ma
+    except ImportError:  # numpy < 2
+        from numpy.core import multiarray as _ma
+    setter = getattr(_ma, "_set_madvise_hugepage", None)
+    if setter is None:
+        a = np.empty(shape, dtype=dtype)
+    else:
+        previous = setter(False)
+        try:
+            a = np.empty(shape, dtype=dtype)
+        finally:
+            setter(previous)
+    a.fill(0)
+    return a
+
+
 def _channel_table(channels, params, grid):
     if channels is None:
         return default_channels(params, grid)
@@ -505,8 +532,10 @@ def trace(
     bx = pixel_size / ss
     by = pixel_height / ss
     extent = (x0, x0 + ws * bx, y1 - hs * by, y1)
-    images = np.zeros((sd.size, hs, ws, table.shape[0]))
-    moments = np.zeros((sd.size, h_img, w_img, 3, 4))
+    # zeroed here, in one thread: the first touch of fresh pages from several threads
+    # at once is many times slower (page faults contend), and these arrays are large
+    images = _zeroed((sd.size, hs, ws, table.shape[0]))
+    line_moments = _zeroed((h_img, w_img, 3, 8))
 
     import numba
 
@@ -514,12 +543,16 @@ def trace(
     groups = min(sd.size, 2 * nthreads)  # about 2 tasks per thread for the binning
     stripes = max(1, -(-2 * nthreads // groups))
     nb = min(params.batch_size, params.photons)
-    out_pos = np.empty((nb, 3))
-    out_dir = np.empty((nb, 3))
-    out_k = np.empty(nb, dtype=np.int32)
-    out_status = np.empty(nb, dtype=np.int8)
-    out_lab_row = np.empty(nb, dtype=np.int32)
-    out_lab_col = np.empty(nb, dtype=np.int32)
+    out_pos = _zeroed((nb, 3))
+    out_dir = _zeroed((nb, 3))
+    out_k = _zeroed(nb, dtype=np.int32)
+    out_status = _zeroed(nb, dtype=np.int8)
+    out_lab_row = _zeroed(nb, dtype=np.int32)
+    out_lab_col = _zeroed(nb, dtype=np.int32)
+    line = _zeroed((nb, 4))
+    line_k = _zeroed(nb, dtype=np.int32)
+    line_row = _zeroed(nb, dtype=np.int32)
+    line_col = _zeroed(nb, dtype=np.int32)
     tally = np.zeros(5, dtype=np.int64)
     kargs = [geo[k] for k in _KERNEL_GEOMETRY_KEYS]
     cos_sun = math.cos(0.5 * params.sun_diameter)
@@ -548,12 +581,15 @@ def trace(
             ripple_slope, ripple_k, seg_pixel, seg_row_image, pos, dirn, kk, stt, lab_row,
             lab_col,
         )
-        _k.deposit(pos, dirn, kk, stt, lab_row, lab_col, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
-                   chan_e, label_e, groups, stripes, images, moments)
-        tally += np.bincount(stt, minlength=5)[:5]
+        m = _k.landing_lines(pos, dirn, kk, stt, lab_row, lab_col, 2 * nthreads, line, line_k,
+                             line_row, line_col, tally)
+        _k.deposit(line, line_k, line_row, line_col, m, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
+                   chan_e, label_e, groups, stripes, images, line_moments)
         done += cnt
         if bar is not None:
             bar.update(cnt)
+    moments = _zeroed((sd.size, h_img, w_img, 3, 4))
+    _k.screen_moments(line_moments, screen_z, moments)
     elapsed = time.perf_counter() - t0
     if bar is not None:
         bar.close()
