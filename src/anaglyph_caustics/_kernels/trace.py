@@ -61,6 +61,10 @@ _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _INV53 = 1.0 / 9007199254740992.0  # 2^-53
 _T_EPS = 1e-11  # metres: hits closer than this to the ray's origin are ignored
+#: Index cast for the hottest array reads: numba adds negative-index wraparound code (a
+#: shift, a mask and a reload of the array's length) to every read with a signed index,
+#: none with an unsigned one. Only for indices known to be ≥ 0 (−5 % of the kernel's time).
+_U = np.uint64
 #: Safe fast-math flags: no "nnan"/"ninf" (infinities are used), no reassociation.
 _FASTMATH = {"nsz", "arcp", "contract", "afn"}
 
@@ -226,21 +230,22 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw,
     candidate is accepted. Returns (segment index or -1, t, u) with u the parameter
     along the segment.
     """
-    nb = row_nb[r]
-    x0 = row_x0[r]
-    bw = row_bw[r]
-    b = _bin_of(px, x0, row_inv_bw[r], nb)
+    ur = _U(r)  # unsigned indices: no negative-index wraparound code (see _U)
+    nb = row_nb[ur]
+    x0 = row_x0[ur]
+    bw = row_bw[ur]
+    b = _bin_of(px, x0, row_inv_bw[ur], nb)
     best = -1
     best_t = tmax
     best_u = 0.0
-    c0 = row_cell0[r]
-    top = row_top_seg[r]
+    c0 = row_cell0[ur]
+    top = row_top_seg[ur]
     if top >= 0 and top != last and ((dz > 0.0 and pz < z_top) or (dz < 0.0 and pz > z_top)):
         tt = (z_top - pz) / dz
         if tt > _T_EPS and tt < best_t:
             xh = px + tt * dx
-            xa = row_xmax[r]
-            xb = row_xmin[r]
+            xa = row_xmax[ur]
+            xb = row_xmin[ur]
             if xh >= xb and xh <= xa:
                 best = top
                 best_t = tt
@@ -253,19 +258,21 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw,
             tb = (x0 + b * bw - px) * inv_dx
         else:
             tb = math.inf
-        j0 = cell_ptr[c0 + b]
-        j1 = cell_ptr[c0 + b + 1]
+        cb = _U(c0 + b)
+        j0 = cell_ptr[cb]
+        j1 = cell_ptr[cb + _U(1)]
         for j in range(j0, j1):
-            s = cell_seg[j]
+            s = cell_seg[_U(j)]
+            us_ = _U(s)
             if s == last:
                 continue
-            sx = seg4[s, 2]
-            sz = seg4[s, 3]
+            sx = seg4[us_, 2]
+            sz = seg4[us_, 3]
             den = dx * sz - dz * sx
             if den == 0.0:
                 continue
-            qx = seg4[s, 0] - px
-            qz = seg4[s, 1] - pz
+            qx = seg4[us_, 0] - px
+            qz = seg4[us_, 1] - pz
             nt = qx * sz - qz * sx
             nu = qx * dz - qz * dx
             if den < 0.0:

@@ -110,7 +110,10 @@ class TraceResult:
         (image row, column) of the facet they left through (facets whose
         ``segment_pixel`` is -1 give unlabelled direct photons), for the weights
         :data:`LABEL_WEIGHT_NAMES`: ``[Σw, Σw·x, Σw·y, Σw·x²]`` (W, W·m, W·m, W·m²) with
-        (x, y) the landing point on each screen.
+        (x, y) the landing point on each screen. Accumulated once for all screens: a
+        photon lands at ``(A + z_s B)`` on the screen at height z_s, so eight sums per
+        label (of A, B and their products, :func:`~anaglyph_caustics._kernels.trace.deposit`)
+        give every screen's moments exactly (up to rounding).
     emitted, to_screen_direct, to_screen_ghost, returned_up, lost_side, stray_max_bounces : int
         Photon counts; ``emitted`` is exactly the sum of the other five.
     energy_per_photon : float
