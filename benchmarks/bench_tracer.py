@@ -9,9 +9,10 @@ Prints, never passes or fails on time:
    batch loop alone (``TraceResult.elapsed_s``), both threads; the same from CPU time;
    and one thread alone (``numba.set_num_threads(1)``), whose CPU time per photon
    hardly depends on what else the machine runs;
-3. the cost of a 9-screen parallax sequence against one screen (target ≤ 1.3×), warm
-   (the second 9-screen run; the first, whose screen arrays are new memory to the
-   process, is printed beside it);
+3. the cost of a 9-screen parallax sequence against one screen (target ≤ 1.3×): the
+   first 9-screen run of the process, then ``--repeat`` runs of each, one screen and nine
+   screens alternating, with the ratio of the fastest and of the median runs (the
+   machine is a shared VM whose speed drifts by ±20 % between runs);
 4. peak memory at two photon counts (must not grow with the count: photons go in
    batches), as the traced Python/numpy peak (tracemalloc) and as the peak resident
    set of a fresh process.
@@ -21,7 +22,7 @@ The lens: the motorcycle example at 400 px through ``design.design`` and
 synthetic 400 × 270 lens of prisms with 20 % zigzag pixels (``--lens synthetic``, built
 by ``tests/test_tracer_geometries.synthetic_lens``).
 
-    python benchmarks/bench_tracer.py [--photons 10000000] [--lens real|synthetic]
+    python benchmarks/bench_tracer.py [--photons 10000000] [--lens real|synthetic] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -107,6 +108,8 @@ def main():
     ap.add_argument("--photons", type=int, default=10_000_000)
     ap.add_argument("--lens", choices=("real", "synthetic"), default="real")
     ap.add_argument("--width", type=int, default=400)
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of one screen and of nine screens for the ratio (default 3)")
     args = ap.parse_args()
 
     import numba
@@ -170,10 +173,22 @@ def main():
     dists = tuple(np.linspace(0.8, 1.2, 9) * z_h)
     _, t9c = run_trace(lens, photons=n, screen_distances=dists)
     cpu9c = run_trace.cpu
-    res9, t9 = run_trace(lens, photons=n, screen_distances=dists)
-    cpu9 = run_trace.cpu
-    print(f"nine screens: {t9:7.2f} s  {n / t9 / 1e6:6.2f} million photons/s; cost ratio "
-          f"9 screens / 1 screen = {t9 / t1:.2f} wall, {cpu9 / cpu1:.2f} CPU (target <= 1.3)")
+    w1, c1, w9, c9 = [t1], [cpu1], [], []
+    for _ in range(max(1, args.repeat)):
+        _, t = run_trace(lens, photons=n, screen_distances=dists)
+        w9.append(t)
+        c9.append(run_trace.cpu)
+        if len(w1) < args.repeat:
+            _, t = run_trace(lens, photons=n)
+            w1.append(t)
+            c1.append(run_trace.cpu)
+    med = lambda v: float(np.median(v))  # noqa: E731
+    print(f"nine screens: {min(w9):7.2f} s  {n / min(w9) / 1e6:6.2f} million photons/s "
+          f"(fastest of {len(w9)}); cost ratio 9 screens / 1 screen (target <= 1.3): "
+          f"fastest {min(w9) / min(w1):.2f} wall, {min(c9) / min(c1):.2f} CPU; median "
+          f"{med(w9) / med(w1):.2f} wall, {med(c9) / med(c1):.2f} CPU")
+    print("  runs, wall s: one screen " + ", ".join(f"{v:.2f}" for v in w1)
+          + "; nine screens " + ", ".join(f"{v:.2f}" for v in w9))
     print(f"  the first 9-screen run of the process: {t9c:.2f} s, ratio {t9c / t1:.2f} wall, "
           f"{cpu9c / cpu1:.2f} CPU (its ~300 MiB of screen arrays are new to the process)")
 
