@@ -244,3 +244,13 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
     assert want_img.sum() > 0 and np.count_nonzero(want_img[0] != want_img[2])
     np.testing.assert_allclose(images, want_img, rtol=1e-12, atol=0)
     np.testing.assert_allclose(moments, want_mom, rtol=1e-9, atol=1e-18)
+
+
+def test_csr_scatter_is_a_stable_sort_by_key():
+    rng = np.random.default_rng(3)
+    keys = rng.integers(0, 50, 4000)
+    values = rng.permutation(4000).astype(np.int32)
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(keys, minlength=53))]).astype(np.int64)
+    got = K.csr_scatter(keys, values, ptr)
+    np.testing.assert_array_equal(got, values[np.argsort(keys, kind="stable")])
+    assert got.dtype == np.int32

@@ -215,27 +215,30 @@ def default_channels(params: SimulationParameters, grid) -> tuple[tuple, np.ndar
     return DEFAULT_CHANNEL_NAMES, table
 
 
-def _max_deviation_tan(geometry: LensGeometry, n_max: float) -> float:
+def _max_deviation_tan(geo: dict, n_max: float) -> float:
     """Tan of the largest deviation from the vertical that a facet gives a vertical ray.
 
     A facet inclined by ``a`` refracts light leaving the glass (index ``n_max``, the
     highest on the wavelength grid) to ``asin(n sin a)``, a deviation of
     ``asin(n sin a) - a``; beyond the critical angle no light leaves it.
+
+    Parameters
+    ----------
+    geo : dict
+        :func:`prepare_geometry`'s arrays (segment edge vectors and kinds).
+    n_max : float
     """
-    verts, kind, _pix, start, _rows, _y = geometry.flat_arrays()
-    tan_max = 0.0
-    for k in range(start.size - 1):
-        v = verts[start[k]:start[k + 1]]
-        d = np.roll(v, -1, axis=0) - v
-        sel = kind[start[k]:start[k + 1]] == SEG_FACET
-        if not np.any(sel):
-            continue
-        a = np.arctan2(np.abs(d[sel, 1]), np.abs(d[sel, 0]))
-        s = n_max * np.sin(a)
-        ok = s < 1.0
-        if np.any(ok):
-            tan_max = max(tan_max, float(np.max(np.tan(np.arcsin(s[ok]) - a[ok]))))
-    return tan_max
+    sel = geo["seg_kind"] == SEG_FACET
+    e = geo["seg4"][sel, 2:4]
+    if e.shape[0] == 0:
+        return 0.0
+    s_a = np.abs(e[:, 1]) / np.hypot(e[:, 0], e[:, 1])  # sin a, a in [0, π/2]
+    s = n_max * s_a
+    ok = s < 1.0
+    if not np.any(ok):
+        return 0.0
+    a = np.arcsin(s_a[ok])
+    return float(max(0.0, np.max(np.tan(np.arcsin(s[ok]) - a))))
 
 
 def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
@@ -307,11 +310,13 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     )
     if np.any(y0[1:] < y1[:-1] - 1e-12):
         raise InputError("lens rows overlap in y; each row needs its own [y_min, y_max]")
-    # turning angle at the start vertex of every segment (> 0: convex corner)
-    epx, epz = ex[prev], ez[prev]
-    turn = np.arctan2(epx * ez - epz * ex, epx * ex + epz * ez)
+    # turning angle at the start vertex of every segment (> 0: convex corner); the kernel
+    # reads it (and the fillets' tangent lengths) only for rounded edges
+    turn = np.zeros_like(seg_len)
     tlen = np.zeros_like(turn)
     if edge_radius > 0:
+        epx, epz = ex[prev], ez[prev]
+        turn = np.arctan2(epx * ez - epz * ex, epx * ex + epz * ez)
         ok = (turn > 0) & (kind != SEG_TOP) & (kind[prev] != SEG_TOP)
         tl = edge_radius * np.tan(0.5 * np.clip(turn, 0.0, np.pi * 0.999))
         tl = np.minimum(tl, 0.5 * np.minimum(seg_len, seg_len[prev]))
@@ -351,9 +356,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     seg_ids = np.repeat(np.arange(m), rep)
     offs = np.arange(rep.sum()) - np.repeat(np.cumsum(rep) - rep, rep)
     gbin = row_cell0[seg_rowidx][seg_ids] + lo[seg_ids] + offs
-    order = np.argsort(gbin, kind="stable")
-    cell_seg = seg_ids[order].astype(np.int32)  # int32: half the memory traffic
     cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(gbin, minlength=int(row_nb.sum())))])
+    # int32: half the memory traffic; grouped by bin in segment order (a counting sort)
+    cell_seg = _k.csr_scatter(gbin, seg_ids.astype(np.int32), cell_ptr.astype(np.int64))
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
     row_down = np.full(n_rows, -1, dtype=np.int64)
@@ -527,7 +532,7 @@ def trace(
     # on a screen at distance s the image spreads sideways by up to |s - z_h| tan(δ_max),
     # δ_max the largest deviation any facet gives: widen the grid in x to keep it whole
     mgx = mg + int(math.ceil(float(np.max(np.abs(sd - z_h))) * _max_deviation_tan(
-        geometry, float(np.max(n_of_k))) / pixel_size))
+        geo, float(np.max(n_of_k))) / pixel_size))
     x0 = float(px.min() - 0.5 * pixel_size - mgx * pixel_size)
     y1 = float(py.max() + 0.5 * pixel_height + mg * pixel_height)
     ws = (w_img + 2 * mgx) * ss
