@@ -18,5 +18,5 @@ bench:
 lint:
 	scripts/setup.sh --test
 	.venv/bin/python -m pip install -q ruff import-linter
-	.venv/bin/ruff check src tests benchmarks
+	.venv/bin/ruff check src tests benchmarks docs scripts
 	.venv/bin/lint-imports

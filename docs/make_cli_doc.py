@@ -37,6 +37,7 @@ def _opt_name(a: argparse.Action) -> str:
 
 
 def section(name: str, p: argparse.ArgumentParser) -> str:
+    """Return the Markdown section of one subcommand: usage and a table per option group."""
     out = [f"## `anaglyph-caustics {name}`", "", p.description or "", "", "```",
            _usage(p), "```", ""]
     for group in p._action_groups:
@@ -45,7 +46,8 @@ def section(name: str, p: argparse.ArgumentParser) -> str:
         if not acts:
             continue
         title = group.title
-        title = {"positional arguments": "Arguments", "options": "Inputs and output"}.get(title, title)
+        title = {"positional arguments": "Arguments",
+                 "options": "Inputs and output"}.get(title, title)
         out += [f"**{title[0].upper() + title[1:]}**", "", "| option | meaning (unit, default) |",
                 "|---|---|"]
         for a in acts:
@@ -56,6 +58,7 @@ def section(name: str, p: argparse.ArgumentParser) -> str:
 
 
 def main():
+    """Write docs/cli.md from the command line parser."""
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     text = DOC.read_text()
