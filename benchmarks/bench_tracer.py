@@ -10,9 +10,10 @@ Prints, never passes or fails on time:
    and one thread alone (``numba.set_num_threads(1)``), whose CPU time per photon
    hardly depends on what else the machine runs;
 3. the cost of a 9-screen parallax sequence against one screen (target ≤ 1.3×): the
-   first 9-screen run of the process, then ``--repeat`` runs of each, one screen and nine
-   screens alternating, with the ratio of the fastest and of the median runs (the
-   machine is a shared VM whose speed drifts by ±20 % between runs);
+   first 9-screen run of the process, then ``--repeat`` (5) runs of each, one screen and
+   nine screens alternating, with the ratio of the median and of the fastest runs (the
+   machine is a shared VM whose speed drifts by ±20 % between runs, so one fast run can
+   move the ratio of the fastest by 0.2);
 4. peak memory at two photon counts (must not grow with the count: photons go in
    batches), as the traced Python/numpy peak (tracemalloc) and as the peak resident
    set of a fresh process.
@@ -108,8 +109,8 @@ def main():
     ap.add_argument("--photons", type=int, default=10_000_000)
     ap.add_argument("--lens", choices=("real", "synthetic"), default="real")
     ap.add_argument("--width", type=int, default=400)
-    ap.add_argument("--repeat", type=int, default=3,
-                    help="runs of one screen and of nine screens for the ratio (default 3)")
+    ap.add_argument("--repeat", type=int, default=5,
+                    help="runs of one screen and of nine screens for the ratio (default 5)")
     args = ap.parse_args()
 
     import numba
@@ -142,7 +143,10 @@ def main():
     n = args.photons
     res1, t1 = run_trace(lens, photons=n)
     print()
-    print(f"photons: {n:,}, batch 2,000,000, sun 0.533°, ASTM G173 400-700 nm")
+    from anaglyph_caustics.simulation import SimulationParameters
+
+    batch = SimulationParameters().batch_size
+    print(f"photons: {n:,}, batch {batch:,} (the default), sun 0.533°, ASTM G173 400-700 nm")
     cpu1 = run_trace.cpu
     ncpu = os.cpu_count()
     print(f"one screen : {t1:7.2f} s  {n / t1 / 1e6:6.2f} million photons/s wall clock "
@@ -183,10 +187,10 @@ def main():
             w1.append(t)
             c1.append(run_trace.cpu)
     med = lambda v: float(np.median(v))  # noqa: E731
-    print(f"nine screens: {min(w9):7.2f} s  {n / min(w9) / 1e6:6.2f} million photons/s "
-          f"(fastest of {len(w9)}); cost ratio 9 screens / 1 screen (target <= 1.3): "
-          f"fastest {min(w9) / min(w1):.2f} wall, {min(c9) / min(c1):.2f} CPU; median "
-          f"{med(w9) / med(w1):.2f} wall, {med(c9) / med(c1):.2f} CPU")
+    print(f"nine screens: {med(w9):7.2f} s  {n / med(w9) / 1e6:6.2f} million photons/s "
+          f"(median of {len(w9)}); cost ratio 9 screens / 1 screen (target <= 1.3): median "
+          f"{med(w9) / med(w1):.2f} wall, {med(c9) / med(c1):.2f} CPU; fastest "
+          f"{min(w9) / min(w1):.2f} wall, {min(c9) / min(c1):.2f} CPU")
     print("  runs, wall s: one screen " + ", ".join(f"{v:.2f}" for v in w1)
           + "; nine screens " + ", ".join(f"{v:.2f}" for v in w9))
     print(f"  the first 9-screen run of the process: {t9c:.2f} s, ratio {t9c / t1:.2f} wall, "
@@ -194,12 +198,12 @@ def main():
 
     # 4. memory
     print()
-    for m in (max(2_000_000, n // 4), n):  # both at least one full batch
+    for m in (max(batch, n // 4), n):  # both at least one full batch
         tracemalloc.start()
         run_trace(lens, photons=m)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        _, rss = child(kind, args.width, m, 2_000_000)
+        _, rss = child(kind, args.width, m, batch)
         print(f"peak memory at {m:>12,} photons: traced arrays {peak / 2**20:7.1f} MiB, "
               f"process peak RSS {rss:7.1f} MiB")
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")

@@ -76,7 +76,7 @@ class SimulationParameters:
     ripple_period : float
         Period P of the ripple along y, metres.
     batch_size : int
-        Photons traced per batch (default 2 000 000); memory does not grow with
+        Photons traced per batch (default 500 000); memory does not grow with
         ``photons``.
     filter_red, filter_cyan : FilterCurve or None
         Transmittance of the glasses' filters; ``None`` uses the Wratten-shaped defaults
@@ -96,7 +96,7 @@ class SimulationParameters:
     edge_radius: float = 0.0
     ripple_amplitude: float = 0.0
     ripple_period: float = 1e-3
-    batch_size: int = 2_000_000
+    batch_size: int = 500_000
     filter_red: FilterCurve | None = None
     filter_cyan: FilterCurve | None = None
 
