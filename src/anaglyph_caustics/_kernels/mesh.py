@@ -627,6 +627,27 @@ def _insert_points(ring, e, t, px, pz, m):
     return out[:c], orig
 
 
+@njit(cache=True, inline="always")
+def _on_segment(ptx, ptz, ox, oz, ux, uz, lu, tol):
+    """Whether a point lies on the segment o + t·u (length lu) away from its ends.
+
+    Returns (hit, t): hit when the point is within ``tol`` of the segment's line and more
+    than ``tol`` from both ends; t is its parameter along the segment.
+    """
+    wx, wz = ptx - ox, ptz - oz
+    t = (wx * ux + wz * uz) / (lu * lu)
+    dist = abs(ux * wz - uz * wx) / lu
+    return dist <= tol and t * lu > tol and (1 - t) * lu > tol, t
+
+
+@njit(cache=True)
+def _grown(arr, n, size):
+    """Return a copy of ``arr`` of length ``size`` whose first n entries are ``arr[:n]``."""
+    out = np.empty(size, dtype=arr.dtype)
+    out[:n] = arr[:n]
+    return out
+
+
 @njit(cache=True, nogil=True)
 def node_rings(a, b, tol):
     """Insert the mutual crossings and touching corners of two closed rings.
@@ -733,23 +754,10 @@ def node_rings(a, b, tol):
                 continue
             if ma + 3 > ea.shape[0] or mb + 3 > eb.shape[0]:
                 k2 = 2 * ea.shape[0]
-                ea2 = np.empty(k2, dtype=np.int64)
-                ta2 = np.empty(k2)
-                xa2 = np.empty(k2)
-                za2 = np.empty(k2)
-                eb2 = np.empty(k2, dtype=np.int64)
-                tb2 = np.empty(k2)
-                xb2 = np.empty(k2)
-                zb2 = np.empty(k2)
-                ea2[:ma] = ea[:ma]
-                ta2[:ma] = ta[:ma]
-                xa2[:ma] = xa[:ma]
-                za2[:ma] = za[:ma]
-                eb2[:mb] = eb[:mb]
-                tb2[:mb] = tb[:mb]
-                xb2[:mb] = xb[:mb]
-                zb2[:mb] = zb[:mb]
-                ea, ta, xa, za, eb, tb, xb, zb = ea2, ta2, xa2, za2, eb2, tb2, xb2, zb2
+                ea, ta, xa, za = (_grown(ea, ma, k2), _grown(ta, ma, k2), _grown(xa, ma, k2),
+                                  _grown(za, ma, k2))
+                eb, tb, xb, zb = (_grown(eb, mb, k2), _grown(tb, mb, k2), _grown(xb, mb, k2),
+                                  _grown(zb, mb, k2))
             j1 = (j + 1) % nb
             qx, qz = b[j, 0], b[j, 1]
             sxv, szv = b[j1, 0] - qx, b[j1, 1] - qz
@@ -758,10 +766,8 @@ def node_rings(a, b, tol):
             for end in range(2):
                 ptx = qx + sxv if end else qx
                 ptz = qz + szv if end else qz
-                wx, wz = ptx - px, ptz - pz
-                t = (wx * rx + wz * rz) / (lr * lr)
-                dist = abs(rx * wz - rz * wx) / lr
-                if dist <= tol and t * lr > tol and (1 - t) * lr > tol:
+                hit, t = _on_segment(ptx, ptz, px, pz, rx, rz, lr, tol)
+                if hit:
                     ea[ma] = i
                     ta[ma] = t
                     xa[ma] = ptx
@@ -771,10 +777,8 @@ def node_rings(a, b, tol):
             for end in range(2):
                 ptx = px + rx if end else px
                 ptz = pz + rz if end else pz
-                wx, wz = ptx - qx, ptz - qz
-                u = (wx * sxv + wz * szv) / (ls * ls)
-                dist = abs(sxv * wz - szv * wx) / ls
-                if dist <= tol and u * ls > tol and (1 - u) * ls > tol:
+                hit, u = _on_segment(ptx, ptz, qx, qz, sxv, szv, ls, tol)
+                if hit:
                     eb[mb] = j
                     tb[mb] = u
                     xb[mb] = ptx
