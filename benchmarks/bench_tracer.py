@@ -23,7 +23,7 @@ The lens: the motorcycle example at 400 px through ``design.design`` and
 synthetic 400 × 270 lens of prisms with 20 % zigzag pixels (``--lens synthetic``, built
 by ``tests/test_tracer_geometries.synthetic_lens``).
 
-    python benchmarks/bench_tracer.py [--photons 10000000] [--lens real|synthetic] [--repeat 3]
+    python benchmarks/bench_tracer.py [--photons 10000000] [--lens real|synthetic] [--repeat 5]
 """
 
 from __future__ import annotations

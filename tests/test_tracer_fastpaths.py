@@ -257,13 +257,9 @@ def test_csr_scatter_is_a_stable_sort_by_key():
 
 
 def test_zeroed_buffers_are_zero_and_leave_numpys_huge_page_setting_alone():
+    from anaglyph_caustics.simulation.tracer import _SET_MADVISE_HUGEPAGE as setter
     from anaglyph_caustics.simulation.tracer import _zeroed
 
-    try:
-        from numpy._core import multiarray as ma
-    except ImportError:  # numpy < 2
-        from numpy.core import multiarray as ma
-    setter = getattr(ma, "_set_madvise_hugepage", None)
     a = _zeroed((300, 1000), dtype=np.int32)
     assert a.dtype == np.int32 and a.shape == (300, 1000) and not a.any()
     if setter is not None:

@@ -391,6 +391,14 @@ _KERNEL_GEOMETRY_KEYS = (
 )
 
 
+try:
+    from numpy._core import multiarray as _np_multiarray
+except ImportError:  # numpy < 2
+    from numpy.core import multiarray as _np_multiarray
+#: numpy's private switch of its huge-page advice for large arrays (None if absent).
+_SET_MADVISE_HUGEPAGE = getattr(_np_multiarray, "_set_madvise_hugepage", None)
+
+
 def _zeroed(shape, dtype=np.float64) -> np.ndarray:
     """Return zeros whose memory is already touched, in small pages, by this thread.
 
@@ -401,11 +409,7 @@ def _zeroed(shape, dtype=np.float64) -> np.ndarray:
     pages, and several times more when two threads fault at once. So the memory is
     allocated with numpy's huge-page advice off (restored at once) and zeroed here.
     """
-    try:
-        from numpy._core import multiarray as _ma
-    except ImportError:  # numpy < 2
-        from numpy.core import multiarray as _ma
-    setter = getattr(_ma, "_set_madvise_hugepage", None)
+    setter = _SET_MADVISE_HUGEPAGE
     if setter is None:
         a = np.empty(shape, dtype=dtype)
     else:
