@@ -3,6 +3,10 @@
 * A row's full-width flat top is not in the bin lists; ``_find_hit`` intersects it in
   closed form and ``point_in_row`` counts its crossing analytically. Both are checked
   against a brute-force scan over every segment of the row, top included.
+* Rows that are height fields (a full-width flat top over a left-to-right chain) are
+  walked along that chain (``_chain_start``, ``_chain_hit``, with whole blocks of it
+  skipped): checked against the brute-force scan, and the kernel's fast path for ideal
+  sheets over such rows against its general loop, photon by photon.
 * Directions are renormalised only after bent normals and when recorded: the recorded
   directions must still be unit vectors.
 * The binning keeps four numbers of each photon's landing line and one set of label
@@ -18,11 +22,17 @@ import numpy as np
 import pytest
 
 from anaglyph_caustics._kernels import trace as K
+from anaglyph_caustics.geometry_types import SEG_FACET, SEG_SIDE, SEG_TOP, LensGeometry
 from anaglyph_caustics.simulation import SimulationParameters
 from anaglyph_caustics.simulation.tracer import _KERNEL_GEOMETRY_KEYS, prepare_geometry
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_tracer_geometries import PMMA, synthetic_lens, zigzag_strip  # noqa: E402
+from test_tracer_geometries import (  # noqa: E402
+    PMMA,
+    _row,
+    synthetic_lens,
+    zigzag_strip,
+)
 
 
 def _row_segments(geo, r):
@@ -148,6 +158,153 @@ def test_point_in_row_matches_brute_force(geo):
         assert got == want
         n_in += got
     assert 200 < n_in < 1800  # both answers exercised
+
+
+def test_rows_become_height_fields_with_their_top_first(geo):
+    # the outlines are stored from their flat top on, the polygon itself unchanged
+    starts = np.concatenate([[0], geo["row_end"][:-1]])
+    assert np.all(geo["row_hf"]), "all these rows are height fields"
+    np.testing.assert_array_equal(geo["row_top_seg"], starts)
+    for r in range(geo["row_y0"].size):
+        chain = np.arange(starts[r] + 1, geo["row_end"][r])
+        assert np.all(geo["seg4"][chain, 2] >= 0.0)
+        # consecutive segments join up, and the chain runs from x_min to x_max
+        ends = geo["seg4"][chain, :2] + geo["seg4"][chain, 2:]
+        np.testing.assert_allclose(ends[:-1], geo["seg4"][chain[1:], :2], atol=1e-15)
+        assert geo["seg4"][chain[0], 0] == geo["row_xmin"][r]
+        assert ends[-1, 0] == pytest.approx(geo["row_xmax"][r], abs=1e-15)
+
+
+def test_rotating_an_outline_to_its_top_keeps_every_segment_and_label():
+    g = zigzag_strip(teeth=4)
+    row = g.rows[0]
+    geo = prepare_geometry(g)
+    v = row.vertices
+    want = {(tuple(v[i]), tuple(v[(i + 1) % len(v)]), int(row.segment_kind[i]),
+             int(row.segment_pixel[i])) for i in range(len(v))}
+    a = geo["seg4"][:, :2]
+    b = a + geo["seg4"][:, 2:]
+    got = {(tuple(a[i]), tuple(np.round(b[i], 15)), int(geo["seg_kind"][i]),
+            int(geo["seg_pixel"][i])) for i in range(len(a))}
+    want = {(p, tuple(np.round(q, 15)), k, px) for p, q, k, px in want}
+    assert got == want
+
+
+def test_a_row_with_an_overhang_is_not_a_height_field():
+    # a bottom that turns back in x (a hook) is left to the general loop and its bins
+    verts = [(0.0, 0.2), (1e-3, 0.2), (0.6e-3, 0.2005), (1.2e-3, 0.2008), (1.2e-3, 0.202),
+             (0.0, 0.202)]
+    kinds = [SEG_FACET, SEG_FACET, SEG_FACET, SEG_SIDE, SEG_TOP, SEG_SIDE]
+    g = LensGeometry((_row(0, verts, kinds, [0, 0, 0, -1, -1, -1], 0.0, 1e-3),), 0.202)
+    geo = prepare_geometry(g)
+    assert not geo["row_hf"][0]
+    assert geo["row_top_seg"][0] == 0  # still rotated to its top, still a full-width top
+
+
+def _chain_hit(geo, r, px, pz, dx, dz, last, tmax):
+    """The kernel's chain walk from where the kernel starts it."""
+    top = int(geo["row_top_seg"][r])
+    k_lo, k_hi = top + 1, int(geo["row_end"][r])
+    if k_lo <= last < k_hi:
+        kg = last
+    else:
+        kg = geo["hf_first"][geo["row_cell0"][r] + K._bin_of(
+            px, geo["row_x0"][r], geo["row_inv_bw"][r], geo["row_nb"][r])]
+    kg = K._chain_start(kg, px, dx, k_lo, k_hi, geo["seg4"])
+    return K._chain_hit(kg, k_lo, k_hi, px, pz, dx, dz, last, tmax, geo["seg4"],
+                        geo["blk_z"], top, geo["z_top"], geo["row_xmin"][r],
+                        geo["row_xmax"][r])
+
+
+@pytest.fixture(scope="module", params=["prisms", "zigzag", "wide"])
+def hf_geo(request):
+    if request.param == "prisms":
+        g = synthetic_lens(10, 3, mean_shift=0.1, inactive=0.3, seed=4)
+    elif request.param == "zigzag":
+        g = zigzag_strip(teeth=5)
+    else:  # rows of ~200 segments: long walks cross many blocks
+        g = synthetic_lens(60, 2, mean_shift=0.1, inactive=0.4, seed=9)
+    return prepare_geometry(g)
+
+
+def test_chain_walk_matches_brute_force(hf_geo):
+    geo = hf_geo
+    rng = np.random.default_rng(17)
+    n_rows = geo["row_y0"].size
+    n_hit = n_top = n_flat = 0
+    for i in range(3000):
+        r = int(rng.integers(n_rows))
+        segs = _row_segments(geo, r)
+        x0, x1 = geo["row_xmin"][r], geo["row_xmax"][r]
+        z0, z1 = geo["row_zmin"][r], geo["z_top"]
+        if i % 3 == 0:  # from a point of a chain segment, as after a hit
+            last = int(rng.choice(segs[1:]))
+            ax, az, ex, ez = geo["seg4"][last]
+            u = rng.uniform()
+            px, pz = ax + u * ex, az + u * ez
+        else:
+            last = -1 if rng.uniform() < 0.8 else int(geo["row_top_seg"][r])
+            px = rng.uniform(x0 - 0.1 * (x1 - x0), x1 + 0.1 * (x1 - x0))
+            pz = rng.uniform(z0 - 0.2 * (z1 - z0), z1 + 0.2 * (z1 - z0))
+            if last >= 0:
+                pz = z1
+        if i % 4 == 0:  # near-horizontal: long walks, block skipping
+            a = rng.choice([0.0, math.pi]) + rng.normal(0.0, 0.02)
+            n_flat += 1
+        else:
+            a = rng.uniform(0, 2 * math.pi)
+        dx, dz = math.cos(a), math.sin(a)
+        tmax = math.inf if rng.uniform() < 0.7 else rng.uniform(0, 2 * (x1 - x0))
+        s, t, _ = _chain_hit(geo, r, px, pz, dx, dz, last, tmax)
+        sb, tb = _brute_hit(geo, segs, px, pz, dx, dz, last, tmax)
+        assert s == sb, (i, r, px, pz, dx, dz, last, tmax)
+        if s >= 0:
+            assert t == pytest.approx(tb, rel=1e-9, abs=1e-15)
+            n_hit += 1
+            n_top += s == geo["row_top_seg"][r]
+    assert n_hit > 1000 and n_top > 100 and n_flat > 500
+
+
+def _trace(geo, n, seed=3, edge_radius=0.0, glued=False):
+    params = SimulationParameters()
+    grid = np.arange(400, 701) * 1e-9
+    n_of_k = np.asarray(PMMA.refractive_index(grid, check=False), float)
+    cdf = np.cumsum(np.ones(grid.size))
+    pos, dirn = np.empty((n, 3)), np.empty((n, 3))
+    kk, st = np.empty(n, np.int32), np.empty(n, np.int8)
+    lr, lc = np.empty(n, np.int32), np.empty(n, np.int32)
+    K.trace_batch(0, n, n, seed, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
+                  math.cos(0.5 * params.sun_diameter), cdf, K.make_guide(cdf), False, n_of_k,
+                  params.max_bounces, glued, edge_radius, 0.0, 1.0, geo["seg_pixel"],
+                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc)
+    return pos, dirn, kk, st, lr, lc
+
+
+@pytest.mark.parametrize("which", ["prisms", "zigzag", "tilted"])
+def test_fast_path_traces_exactly_what_the_general_loop_traces(which):
+    if which == "prisms":
+        g = synthetic_lens(12, 3, mean_shift=0.1, inactive=0.3, seed=4)
+    elif which == "zigzag":
+        g = zigzag_strip(teeth=5)
+    else:  # strong prisms: more ghosts, reflections and photons leaving sideways
+        g = synthetic_lens(8, 3, mean_shift=0.6, inactive=0.1, seed=2)
+    geo = prepare_geometry(g)
+    assert np.all(geo["row_hf"])
+    n = 30_000
+    fast = _trace(geo, n)
+    general = _trace({**geo, "row_hf": np.zeros_like(geo["row_hf"])}, n)
+    for a, b in zip(fast[2:], general[2:], strict=True):  # wavelengths, fates, labels
+        np.testing.assert_array_equal(a, b)
+    st = fast[3]
+    if which == "zigzag":
+        assert np.all(st == K.STATUS_RETURNED)  # the fill sends everything back up
+        return
+    fates = np.bincount(st, minlength=5)
+    assert fates[K.STATUS_DIRECT] > n // 10 and fates[K.STATUS_GHOST] > 0
+    land = st <= K.STATUS_GHOST
+    # positions: y is folded once instead of at every side face (rounding only)
+    np.testing.assert_allclose(fast[0][land], general[0][land], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(fast[1][land], general[1][land], rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("edge_radius", [0.0, 30e-6])

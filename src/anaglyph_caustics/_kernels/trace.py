@@ -13,6 +13,17 @@ with a segment is found in 2-D from ``(x, z)`` and ``(d_x, d_z)`` and the same `
 x-extent overlaps it (CSR arrays ``cell_ptr``/``cell_seg``), and a ray walks the bins it
 crosses (a 1-D DDA), so it tests only nearby segments.
 
+Height-field rows. Most rows are a full-width flat top over a bottom that never goes back
+in x (prisms, vertical steps, zigzag): stored from the top on, the rest of the outline is
+one chain of segments ordered left to right. Along a ray with d_x > 0 the distance grows
+with x, so the first chain segment the ray crosses, in chain order, is the nearest one;
+:func:`_chain_hit` walks the chain from the ray's x (two or three segments for most
+rays) and skips blocks of :data:`BLOCK` segments whose z-range the ray passes above or
+below. For ideal sheets (no fabrication errors, side faces that only fold y) the kernel
+traces photons on such rows by a fast path that makes the same tests and draws the same
+random numbers as its general loop; it hands a photon to the general loop as soon as it
+does anything else (re-enters the glass from the air, crosses into another row's slab).
+
 Random numbers. A counter-based generator: photon ``i`` of a run with seed ``S`` has the
 stream ``splitmix64(h(S, i) + k·γ)``, ``k = 1, 2, ...``, so results do not depend on the
 number of threads or on the batch size.
@@ -61,6 +72,10 @@ _S27 = np.uint64(27)
 _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _INV53 = 1.0 / 9007199254740992.0  # 2^-53
+#: Segments per block of a height-field chain (:func:`_chain_hit` skips whole blocks).
+BLOCK = 16
+_BLK = BLOCK
+_Z_MARGIN = 1e-9  # metres: slack of the block test
 _T_EPS = 1e-11  # metres: hits closer than this to the ray's origin are ignored
 #: Index cast for the hottest array reads: numba adds negative-index wraparound code (a
 #: shift, a mask and a reload of the array's length) to every read with a signed index,
@@ -205,21 +220,26 @@ def reflect(dx, dy, dz, fx, fy, fz, cos_i):
 
 
 @njit(cache=True, inline="always")
-def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, eta, u):
+def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, eta, st):
     """Fresnel roulette at a surface of unit normal s (cs = d·s ≠ 0), n1 → n2, η = n1/n2.
 
-    Returns the new direction and whether the photon was reflected (u < R or TIR).
+    Draws the photon's next random number ``u`` from the stream state ``st`` and
+    reflects if u < R; under total internal reflection (R = 1) it reflects without
+    drawing one. Returns the new direction, whether the photon was reflected, and the
+    new stream state.
     """
     if cs < 0.0:
         fx, fy, fz, ci = sx, sy, sz, -cs
     else:
         fx, fy, fz, ci = -sx, -sy, -sz, cs
     rr, ct = _fresnel_eta(ci, n1, n2, eta)
-    if u < rr:
-        ox, oy, oz = reflect(dx, dy, dz, fx, fy, fz, ci)
-        return ox, oy, oz, True
-    ox, oy, oz = refract(dx, dy, dz, fx, fy, fz, ci, ct, eta)
-    return ox, oy, oz, False
+    if rr < 1.0:
+        st, u = _next(st)
+        if u >= rr:
+            ox, oy, oz = refract(dx, dy, dz, fx, fy, fz, ci, ct, eta)
+            return ox, oy, oz, False, st
+    ox, oy, oz = reflect(dx, dy, dz, fx, fy, fz, ci)
+    return ox, oy, oz, True, st
 
 
 @njit(cache=True, inline="always")
@@ -313,6 +333,119 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw,
             return best, best_t, best_u
 
 
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _chain_start(k, px, dx, k_lo, k_hi, seg4):
+    """First chain segment to test from a point at x = px of a height-field row.
+
+    From a guess ``k``: for dx >= 0 the lowest k whose right end is >= px (candidates
+    lie from there on), for dx < 0 the highest k whose left end is <= px.
+    """
+    while k > k_lo and seg4[_U(k - 1), 0] + seg4[_U(k - 1), 2] >= px:
+        k -= 1
+    while k < k_hi - 1 and seg4[_U(k), 0] + seg4[_U(k), 2] < px:
+        k += 1
+    if dx < 0.0:
+        while k < k_hi - 1 and seg4[_U(k + 1), 0] <= px:
+            k += 1
+    return k
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _chain_hit(k, k_lo, k_hi, px, pz, dx, dz, last, tmax, seg4, blk_z, top, z_top, xmin, xmax):
+    """:func:`_find_hit` for a height-field row, by walking its chain in x.
+
+    The row is its full-width top (segment ``top``) and the chain ``k_lo .. k_hi - 1``
+    of left-to-right segments below it. Along a ray with d_x > 0, t grows with x, so the
+    first chain segment hit in x order is the nearest; the walk stops there, or where
+    the chain passes x(tmax) or the top's hit point. A block of ``_BLK`` segments
+    (``blk_z[b] = (z_min, z_max)`` of segments ``_BLK·b ...``) whose z-range the ray
+    stays above or below over the block's x-range is skipped whole. Same tests and tie
+    rules as :func:`_find_hit`. Starts at ``k`` (see :func:`_chain_start`).
+    """
+    best = -1
+    best_t = tmax
+    best_u = 0.0
+    if top != last and ((dz > 0.0 and pz < z_top) or (dz < 0.0 and pz > z_top)):
+        tt = (z_top - pz) / dz
+        if tt > _T_EPS and tt < best_t:
+            xh = px + tt * dx
+            if xh >= xmin and xh <= xmax:
+                best = top
+                best_t = tt
+                best_u = (xmax - xh) / (xmax - xmin)
+    if dx >= 0.0:
+        if best_t < math.inf:
+            xl = px + best_t * dx
+        elif dx > 0.0:
+            xl = math.inf
+        else:
+            xl = px
+        step = 1
+        edge = 0
+    else:
+        xl = px + best_t * dx if best_t < math.inf else -math.inf
+        step = -1
+        edge = _BLK - 1
+    slope = math.nan  # dz/dx, computed at the first block boundary
+    k_first = k
+    while k >= k_lo and k < k_hi:
+        uk = _U(k)
+        ax = seg4[uk, 0]
+        sx = seg4[uk, 2]
+        if step > 0:
+            if ax > xl:
+                break
+        elif ax + sx < xl:
+            break
+        if (k & (_BLK - 1)) == edge and k != k_first:
+            # entering a block: skip it if the ray passes above or below all of it
+            if step > 0:
+                ke = min(k + _BLK - 1, k_hi - 1)
+                xa = max(ax, px)
+                xb = min(seg4[_U(ke), 0] + seg4[_U(ke), 2], xl)
+                knext = k + _BLK
+            else:
+                ke = max(k - _BLK + 1, k_lo)
+                xb = min(ax + sx, px)
+                xa = max(seg4[_U(ke), 0], xl)
+                knext = k - _BLK
+            if slope != slope:
+                slope = dz / dx
+            za = pz + (xa - px) * slope
+            zb = pz + (xb - px) * slope
+            b = _U(k // _BLK)
+            if (max(za, zb) < blk_z[b, 0] - _Z_MARGIN
+                    or min(za, zb) > blk_z[b, 1] + _Z_MARGIN):
+                k = knext
+                continue
+        if k != last:
+            sz = seg4[uk, 3]
+            den = dx * sz - dz * sx
+            if den != 0.0:
+                qx = ax - px
+                qz = seg4[uk, 1] - pz
+                nt = qx * sz - qz * sx
+                nu = qx * dz - qz * dx
+                if den < 0.0:
+                    den = -den
+                    nt = -nt
+                    nu = -nu
+                if nu >= 0.0 and nu <= den and nt > _T_EPS * den and nt < best_t * den:
+                    return k, nt / den, nu / den
+        k += step
+    return best, best_t, best_u
+
+
+@njit(cache=True, inline="always")
+def _fold(y, dy, y0, hgt):
+    """Fold an unfolded y back into [y0, y0 + hgt] (mirrors at the sheet's side faces)."""
+    v = (y - y0) / hgt
+    fl = math.floor(v)
+    if int(fl) & 1:
+        return y0 + hgt - (v - fl) * hgt, -dy
+    return y0 + (v - fl) * hgt, dy
+
+
 @njit(cache=True)
 def point_in_row(r, px, pz, row_nb, row_x0, row_inv_bw, row_cell0, row_xmin, row_xmax,
                  cell_ptr, cell_seg, seg4, row_top_seg, z_top):
@@ -372,7 +505,7 @@ def trace_batch(
     # geometry: rows (sorted by y)
     row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
     row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide,
-    row_top_seg,
+    row_top_seg, row_hf, row_end, hf_first, blk_z,
     z_top, z_low,
     # source
     cos_sun, wl_cdf, wl_guide, mono, n_of_k,
@@ -395,6 +528,7 @@ def trace_batch(
     n_rows = row_y0.size
     max_iter = 4 * max_bounces + 2 * n_rows + 16
     round_edges = edge_radius > 0.0
+    ideal = not glued and edge_radius == 0.0 and ripple_slope == 0.0
     for i in prange(count):
         st = photon_stream(seed, first_index + i)
         # ---- emission: a point of the top area, a direction from the sun disc.
@@ -455,7 +589,106 @@ def trace_batch(
         exit_seg = -1
         last = -1
         status = STATUS_STRAY
-        for _ in range(max_iter):
+        general = True
+        if ideal and row_hf[r]:
+            # ---- fast path: an ideal sheet (no fillets, no ripple, side faces that only
+            # fold y) and a height-field row (full-width flat top over a chain z_b(x)).
+            # The same events, tests and random numbers as the general loop below,
+            # without its bookkeeping: the photon stays in this row while in the glass,
+            # y is kept unfolded until it leaves, and hits come from the chain walk.
+            general = False
+            top = pending
+            pending = -1
+            ry0 = row_y0[r]
+            hgt = row_y1[r] - ry0
+            k_lo = top + 1
+            k_hi = row_end[r]
+            rxmin = row_xmin[r]
+            rxmax = row_xmax[r]
+            seg = top  # the first hit: the flat top at the sampled point
+            t = 0.0
+            while True:
+                x += t * dx
+                z += t * dz
+                y += t * dy
+                n_int += 1
+                if n_int > max_bounces:
+                    status = STATUS_STRAY
+                    y, dy = _fold(y, dy, ry0, hgt)
+                    break
+                gx = nx[seg]
+                gz = nz[seg]
+                cg = dx * gx + dz * gz
+                entering = cg < 0.0
+                if entering:
+                    n1 = 1.0
+                    n2 = ng
+                    eta = inv_ng
+                else:
+                    n1 = ng
+                    n2 = 1.0
+                    eta = ng
+                ox, oy, oz, refl, st = _interact(dx, dy, dz, gx, 0.0, gz, cg, n1, n2, eta, st)
+                og = ox * gx + oz * gz
+                if (og < 0.0) != (entering != refl):
+                    ox -= 2.0 * og * gx  # as in the general loop (cannot bend here)
+                    oz -= 2.0 * og * gz
+                if refl:
+                    reflected = True
+                elif not entering:
+                    exit_seg = seg
+                dx = ox
+                dy = oy
+                dz = oz
+                last = seg
+                if not (dx * gx + dz * gz < 0.0):
+                    # ---- in the air: what the general loop's next step would find
+                    y, dy = _fold(y, dy, ry0, hgt)
+                    if seg == top:
+                        if dz > 0.0 and z >= z_top:
+                            status = STATUS_RETURNED  # nothing lies above the top
+                        else:
+                            general = True
+                    elif dz < 0.0 and z <= z_low:
+                        status = STATUS_GHOST
+                    elif dz < 0.0:
+                        # below the row: down to the screens unless it meets the row
+                        # again or first leaves the row's slab sideways
+                        if dy > 0.0:
+                            ty = (row_y1[r] - y) / dy
+                        elif dy < 0.0:
+                            ty = (ry0 - y) / dy
+                        else:
+                            ty = math.inf
+                        tmax = ty
+                        tz = (row_zmin[r] - z) / dz
+                        if tz < tmax:
+                            tmax = tz
+                        kg = _chain_start(seg, x, dx, k_lo, k_hi, seg4)
+                        s2, _t, _u = _chain_hit(kg, k_lo, k_hi, x, z, dx, dz, seg, tmax, seg4,
+                                                blk_z, top, z_top, rxmin, rxmax)
+                        if s2 >= 0:
+                            general = True  # back into the glass: a ghost
+                        elif ty == math.inf or z + ty * dz <= z_low:
+                            status = STATUS_GHOST
+                        else:
+                            general = True  # into the neighbouring row's slab
+                    else:
+                        general = True
+                    break
+                # ---- inside the glass: the next hit
+                if seg == top:
+                    kg = hf_first[row_cell0[r] + _bin_of(x, row_x0[r], row_inv_bw[r], row_nb[r])]
+                else:
+                    kg = seg
+                kg = _chain_start(kg, x, dx, k_lo, k_hi, seg4)
+                seg, t, _u = _chain_hit(kg, k_lo, k_hi, x, z, dx, dz, last, math.inf, seg4,
+                                        blk_z, top, z_top, rxmin, rxmax)
+                if seg < 0:
+                    status = STATUS_STRAY  # numerical leak out of a closed outline
+                    y, dy = _fold(y, dy, ry0, hgt)
+                    break
+        for _ in range(max_iter if general else 0):
             if pending >= 0:
                 seg = pending
                 pending = -1
@@ -503,10 +736,23 @@ def trace_batch(
                         tz = math.inf
                     if tz < tmax:
                         tmax = tz
-                seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
-                                       row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr,
-                                       cell_seg,
-                                       seg4, row_top_seg, z_top, row_xmin, row_xmax)
+                if row_hf[r]:
+                    k_lo = row_top_seg[r] + 1
+                    k_hi = row_end[r]
+                    if last >= k_lo and last < k_hi:
+                        kg = last
+                    else:
+                        kg = hf_first[row_cell0[r] + _bin_of(x, row_x0[r], row_inv_bw[r],
+                                                             row_nb[r])]
+                    kg = _chain_start(kg, x, dx, k_lo, k_hi, seg4)
+                    seg, t, us = _chain_hit(kg, k_lo, k_hi, x, z, dx, dz,
+                                            last if last >= 0 else -1, tmax, seg4, blk_z,
+                                            row_top_seg[r], z_top, row_xmin[r], row_xmax[r])
+                else:
+                    seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
+                                           row_nb, row_x0, row_bw, row_inv_bw, row_cell0,
+                                           cell_ptr, cell_seg,
+                                           seg4, row_top_seg, z_top, row_xmin, row_xmax)
                 if seg < 0:
                     # ---- nothing hit before leaving the row's slab
                     if inside and not glued:
@@ -649,8 +895,7 @@ def trace_batch(
                 n1 = ng
                 n2 = 1.0
                 eta = ng
-            st, u = _next(st)
-            ox, oy, oz, refl = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, eta, u)
+            ox, oy, oz, refl, st = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, eta, st)
             og = ox * gx + oz * gz
             if (og < 0.0) != (entering != refl):
                 # the bent normal sent the ray to the wrong side of the true surface (a

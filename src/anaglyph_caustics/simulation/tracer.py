@@ -255,6 +255,13 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     dict
         Keyword arrays for :func:`anaglyph_caustics._kernels.trace.trace_batch` plus
         ``seg_row_image`` / ``seg_pixel`` (label of each segment), ``top_area``.
+        A row with one flat-top segment is stored from that segment on (the same
+        polygon). ``row_hf[r]`` marks a *height-field* row: a full-width top (its
+        segment ``row_top_seg[r]``, the row's first) over a chain of segments
+        ``row_top_seg[r] + 1 ... row_end[r] - 1`` that never go back in x, so the glass
+        below the top is z_b(x) ≤ z ≤ z_top. ``hf_first`` gives, per x-bin, the first
+        chain segment reaching the bin, and ``blk_z`` the z-range of each block of
+        ``BLOCK`` consecutive segments; the kernel walks such rows along the chain.
     """
     if not isinstance(geometry, LensGeometry) or len(geometry.rows) == 0:
         raise InputError(
@@ -279,12 +286,20 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         e = np.roll(v, -1, axis=0) - v
         if np.any(np.hypot(e[:, 0], e[:, 1]) == 0):
             raise InputError(f"row {rp.row}: outline has repeated vertices; remove them")
+        rk = np.asarray(rp.segment_kind, dtype=np.int8)
+        rpix = np.asarray(rp.segment_pixel, dtype=np.int32)
+        tops = np.flatnonzero(rk == SEG_TOP)
+        if tops.size == 1 and tops[0] != 0:
+            # the flat top first: the rest of the outline is then one chain of segments,
+            # from the left end of the top round to its right end (see the height fields)
+            k = int(tops[0])
+            v, e, rk, rpix = (np.roll(a, -k, axis=0) for a in (v, e, rk, rpix))
         ax.append(v[:, 0])
         az.append(v[:, 1])
         ex.append(e[:, 0])
         ez.append(e[:, 1])
-        kind.append(np.asarray(rp.segment_kind, dtype=np.int8))
-        pix.append(np.asarray(rp.segment_pixel, dtype=np.int32))
+        kind.append(rk)
+        pix.append(rpix)
         imrow.append(np.full(n, rp.row, dtype=np.int32))
         idx = np.arange(n)
         prev.append(m + (idx - 1) % n)
@@ -335,6 +350,13 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
             xa, xb = ax[s], ax[s] + ex[s]
             if (ez[s] == 0.0 and az[s] == z_top and xa == xmax[r] and xb == xmin[r]):
                 row_top_seg[r] = s
+    # height-field rows: a full-width top (segment 0 of the row) and, after it, a chain
+    # going left to right (every e_x >= 0), so the outline below the top is z_b(x); the
+    # kernel's fast path walks that chain in x instead of the bins
+    row_hf = np.zeros(n_rows, dtype=np.bool_)
+    for r in range(n_rows):
+        if row_top_seg[r] == starts[r] and np.all(ex[starts[r] + 1:starts[r + 1]] >= 0.0):
+            row_hf[r] = True
     row_nb = np.maximum(1, counts).astype(np.int64)
     row_x0 = xmin.copy()
     row_bw = (xmax - xmin) / row_nb
@@ -359,6 +381,22 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(gbin, minlength=int(row_nb.sum())))])
     # int32: half the memory traffic; grouped by bin in segment order (a counting sort)
     cell_seg = _k.csr_scatter(gbin, seg_ids.astype(np.int32), cell_ptr.astype(np.int64))
+    # for every bin of a height-field row, the first chain segment whose right end is at or
+    # beyond the bin's left edge (the chain's right ends never decrease)
+    hf_first = np.zeros(int(row_nb.sum()), dtype=np.int64)
+    for r in np.flatnonzero(row_hf):
+        k0, k1 = starts[r] + 1, starts[r + 1]
+        xend = np.maximum.accumulate(ax[k0:k1] + ex[k0:k1])
+        edges = row_x0[r] + np.arange(row_nb[r]) * row_bw[r]
+        first = k0 + np.searchsorted(xend, edges, side="left")
+        hf_first[row_cell0[r]:row_cell0[r] + row_nb[r]] = np.minimum(first, k1 - 1)
+    # z-range of every block of _k.BLOCK consecutive segments (the chain walk skips a block
+    # that a ray passes wholly above or below)
+    pad = (-m) % _k.BLOCK
+    zlo = np.concatenate([np.minimum(az, az + ez), np.full(pad, np.inf)])
+    zhi = np.concatenate([np.maximum(az, az + ez), np.full(pad, -np.inf)])
+    blk_z = np.stack([zlo.reshape(-1, _k.BLOCK).min(axis=1),
+                      zhi.reshape(-1, _k.BLOCK).max(axis=1)], axis=1)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
     row_down = np.full(n_rows, -1, dtype=np.int64)
@@ -377,7 +415,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "row_cell0": row_cell0,
         "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
         "row_cdf": np.cumsum(area), "row_guide": _k.make_guide(np.cumsum(area)),
-        "row_top_seg": row_top_seg, "z_top": z_top, "z_low": float(zmin.min()),
+        "row_top_seg": row_top_seg, "row_hf": row_hf, "row_end": starts[1:].astype(np.int64),
+        "hf_first": hf_first, "blk_z": np.ascontiguousarray(blk_z), "z_top": z_top,
+        "z_low": float(zmin.min()),
         "seg_row_image": imrow, "seg_pixel": pix, "top_area": float(area.sum()),
     }
 
@@ -387,7 +427,8 @@ _KERNEL_GEOMETRY_KEYS = (
     "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
     "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_inv_bw", "row_cell0",
     "cell_ptr",
-    "cell_seg", "row_cdf", "row_guide", "row_top_seg", "z_top", "z_low",
+    "cell_seg", "row_cdf", "row_guide", "row_top_seg", "row_hf", "row_end", "hf_first",
+    "blk_z", "z_top", "z_low",
 )
 
 
