@@ -201,6 +201,41 @@ def test_a_row_with_an_overhang_is_not_a_height_field():
     assert geo["row_top_seg"][0] == 0  # still rotated to its top, still a full-width top
 
 
+def test_bin_lists_are_the_segments_overlapping_each_bin(geo):
+    # the CSR lists built by the set-up kernels, against numpy: bin b of row r lists, in
+    # segment order, every segment but the full-width top whose x-extent (with 1e-9 bin
+    # widths of slack) overlaps it
+    starts = np.concatenate([[0], geo["row_end"][:-1]])
+    for r in range(geo["row_y0"].size):
+        segs = np.arange(starts[r], geo["row_end"][r])
+        segs = segs[segs != geo["row_top_seg"][r]]
+        a = geo["seg4"][segs, 0]
+        b = a + geo["seg4"][segs, 2]
+        x0, bw, nb = geo["row_x0"][r], geo["row_bw"][r], geo["row_nb"][r]
+        lo = np.clip(np.floor((np.minimum(a, b) - x0) / bw - 1e-9), 0, nb - 1)
+        hi = np.clip(np.floor((np.maximum(a, b) - x0) / bw + 1e-9), 0, nb - 1)
+        for k in range(nb):
+            c = geo["row_cell0"][r] + k
+            got = geo["cell_seg"][geo["cell_ptr"][c]:geo["cell_ptr"][c + 1]]
+            np.testing.assert_array_equal(got, segs[(lo <= k) & (k <= hi)])
+        if geo["row_hf"][r]:
+            # hf_first: the first chain segment whose right end reaches the bin's left edge
+            chain = segs
+            xend = np.maximum.accumulate(b)
+            edges = x0 + np.arange(nb) * bw
+            want = chain[np.minimum(np.searchsorted(xend, edges), chain.size - 1)]
+            np.testing.assert_array_equal(
+                geo["hf_first"][geo["row_cell0"][r]:geo["row_cell0"][r] + nb], want)
+    # every block's z-range covers its segments
+    z = geo["seg4"][:, 1]
+    z2 = z + geo["seg4"][:, 3]
+    blk = np.arange(z.size) // K.BLOCK
+    assert np.all(geo["blk_z"][blk, 0] == np.minimum.reduceat(np.minimum(z, z2),
+                                                             np.arange(0, z.size, K.BLOCK))[blk])
+    assert np.all(geo["blk_z"][blk, 1] == np.maximum.reduceat(np.maximum(z, z2),
+                                                             np.arange(0, z.size, K.BLOCK))[blk])
+
+
 def _chain_hit(geo, r, px, pz, dx, dz, last, tmax):
     """The kernel's chain walk from where the kernel starts it."""
     top = int(geo["row_top_seg"][r])
@@ -401,16 +436,6 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
     assert want_img.sum() > 0 and np.count_nonzero(want_img[0] != want_img[2])
     np.testing.assert_allclose(images, want_img, rtol=1e-12, atol=0)
     np.testing.assert_allclose(moments, want_mom, rtol=1e-9, atol=1e-18)
-
-
-def test_csr_scatter_is_a_stable_sort_by_key():
-    rng = np.random.default_rng(3)
-    keys = rng.integers(0, 50, 4000)
-    values = rng.permutation(4000).astype(np.int32)
-    ptr = np.concatenate([[0], np.cumsum(np.bincount(keys, minlength=53))]).astype(np.int64)
-    got = K.csr_scatter(keys, values, ptr)
-    np.testing.assert_array_equal(got, values[np.argsort(keys, kind="stable")])
-    assert got.dtype == np.int32
 
 
 def test_zeroed_buffers_are_zero_and_leave_numpys_huge_page_setting_alone():

@@ -46,7 +46,6 @@ __all__ = [
     "screen_moments",
     "point_in_row",
     "make_guide",
-    "csr_scatter",
     "STATUS_DIRECT",
     "STATUS_GHOST",
     "STATUS_RETURNED",
@@ -134,22 +133,6 @@ def _guided_search(cdf, guide, v):
     while j < n - 1 and cdf[j] <= v:
         j += 1
     return j
-
-
-@njit(cache=True)
-def csr_scatter(keys, values, ptr):
-    """Values grouped by key in CSR order, stable: ``values[argsort(keys, stable)]``.
-
-    ``ptr`` (length K + 1) holds the group starts (the cumulative counts of each key);
-    a counting sort, O(N) instead of the sort's O(N log N).
-    """
-    out = np.empty(values.size, dtype=values.dtype)
-    pos = ptr[:-1].copy()
-    for i in range(keys.size):
-        b = keys[i]
-        out[pos[b]] = values[i]
-        pos[b] += 1
-    return out
 
 
 def make_guide(cdf, size=None):

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._kernels import trace as _k
+from .._kernels import trace_setup as _ks
 from ..errors import InputError
 from ..geometry_types import SEG_FACET, SEG_TOP, LensGeometry
 from .parameters import SimulationParameters
@@ -268,61 +269,52 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
             "trace needs a LensGeometry with at least one row; build the geometry first"
         )
     rows = sorted(geometry.rows, key=lambda rp: rp.y_min)
-    ax, az, ex, ez, kind, pix, imrow, prev, nxt = ([] for _ in range(9))
-    y0, y1, xmin, xmax, zmin, zmax = ([] for _ in range(6))
-    m = 0
+    n_rows = len(rows)
+    verts = []
     for rp in rows:
         v = np.asarray(rp.vertices, dtype=float)
-        n = len(v)
-        if v.ndim != 2 or v.shape[1] != 2 or n < 3 or not np.all(np.isfinite(v)):
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
             raise InputError(f"row {rp.row}: outline needs at least 3 finite (x, z) vertices")
-        if rp.area <= 0:
-            raise InputError(
-                f"row {rp.row}: outline is clockwise or degenerate (area {rp.area:g} m²); "
-                "give its vertices counter-clockwise"
-            )
         if not rp.y_max > rp.y_min:
             raise InputError(f"row {rp.row}: y_max must exceed y_min")
-        e = np.roll(v, -1, axis=0) - v
-        if np.any(np.hypot(e[:, 0], e[:, 1]) == 0):
-            raise InputError(f"row {rp.row}: outline has repeated vertices; remove them")
-        rk = np.asarray(rp.segment_kind, dtype=np.int8)
-        rpix = np.asarray(rp.segment_pixel, dtype=np.int32)
-        tops = np.flatnonzero(rk == SEG_TOP)
-        if tops.size == 1 and tops[0] != 0:
-            # the flat top first: the rest of the outline is then one chain of segments,
-            # from the left end of the top round to its right end (see the height fields)
-            k = int(tops[0])
-            v, e, rk, rpix = (np.roll(a, -k, axis=0) for a in (v, e, rk, rpix))
-        ax.append(v[:, 0])
-        az.append(v[:, 1])
-        ex.append(e[:, 0])
-        ez.append(e[:, 1])
-        kind.append(rk)
-        pix.append(rpix)
-        imrow.append(np.full(n, rp.row, dtype=np.int32))
-        idx = np.arange(n)
-        prev.append(m + (idx - 1) % n)
-        nxt.append(m + (idx + 1) % n)
-        m += n
-        y0.append(rp.y_min)
-        y1.append(rp.y_max)
-        xmin.append(v[:, 0].min())
-        xmax.append(v[:, 0].max())
-        zmin.append(v[:, 1].min())
-        zmax.append(v[:, 1].max())
-    ax, az, ex, ez = (np.concatenate(a) for a in (ax, az, ex, ez))
-    kind = np.concatenate(kind)
-    pix = np.concatenate(pix)
-    imrow = np.concatenate(imrow)
-    prev = np.concatenate(prev).astype(np.int64)
-    nxt = np.concatenate(nxt).astype(np.int64)
+        verts.append(v)
+    counts = np.array([len(v) for v in verts], dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    m = int(starts[-1])
+    seg4 = np.empty((m, 4))
+    kind = np.empty(m, dtype=np.int8)
+    pix = np.empty(m, dtype=np.int32)
+    prev = np.empty(m, dtype=np.int64)
+    nxt = np.empty(m, dtype=np.int64)
+    ext = np.empty((n_rows, 4))
+    row_area = np.empty(n_rows)
+    n_top = np.empty(n_rows, dtype=np.int64)
+    err = np.empty(n_rows, dtype=np.int64)
+    # a row with one flat top is stored from it on: the rest of the outline is then one
+    # chain of segments, from the top's left end round to its right end
+    _ks.outline_segments(
+        np.concatenate(verts),
+        np.concatenate([np.asarray(rp.segment_kind, dtype=np.int8) for rp in rows]),
+        np.concatenate([np.asarray(rp.segment_pixel, dtype=np.int32) for rp in rows]),
+        starts, SEG_TOP, seg4, kind, pix, prev, nxt, ext, row_area, n_top, err)
+    for r in np.flatnonzero(err):
+        rp = rows[r]
+        if err[r] == _ks.OUTLINE_NOT_FINITE:
+            raise InputError(f"row {rp.row}: outline needs at least 3 finite (x, z) vertices")
+        if err[r] == _ks.OUTLINE_NOT_CCW:
+            raise InputError(
+                f"row {rp.row}: outline is clockwise or degenerate (area {row_area[r]:g} m²); "
+                "give its vertices counter-clockwise"
+            )
+        raise InputError(f"row {rp.row}: outline has repeated vertices; remove them")
+    imrow = np.repeat(np.array([rp.row for rp in rows], dtype=np.int32), counts)
+    ax, az, ex, ez = seg4.T
     seg_len = np.hypot(ex, ez)
     nx = ez / seg_len
     nz = -ex / seg_len
-    y0, y1, xmin, xmax, zmin, zmax = (
-        np.asarray(a, dtype=float) for a in (y0, y1, xmin, xmax, zmin, zmax)
-    )
+    y0 = np.array([rp.y_min for rp in rows], dtype=float)
+    y1 = np.array([rp.y_max for rp in rows], dtype=float)
+    xmin, xmax, zmin, zmax = (np.ascontiguousarray(ext[:, i]) for i in range(4))
     if np.any(y0[1:] < y1[:-1] - 1e-12):
         raise InputError("lens rows overlap in y; each row needs its own [y_min, y_max]")
     # turning angle at the start vertex of every segment (> 0: convex corner); the kernel
@@ -336,67 +328,38 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         tl = edge_radius * np.tan(0.5 * np.clip(turn, 0.0, np.pi * 0.999))
         tl = np.minimum(tl, 0.5 * np.minimum(seg_len, seg_len[prev]))
         tlen = np.where(ok, tl, 0.0)
-    # per-row uniform x-grids, CSR lists of overlapping segments
-    n_rows = len(rows)
-    counts = np.diff(np.concatenate([[0], np.cumsum([len(r.vertices) for r in rows])]))
     z_top = float(max(geometry.z_top, zmax.max()))
-    # rows whose flat top spans their whole width at z_top: the first hit is known
-    row_top_seg = np.full(n_rows, -1, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    for r in range(n_rows):
-        tops = np.flatnonzero(kind[starts[r]:starts[r + 1]] == SEG_TOP) + starts[r]
-        if tops.size == 1:
-            s = tops[0]
-            xa, xb = ax[s], ax[s] + ex[s]
-            if (ez[s] == 0.0 and az[s] == z_top and xa == xmax[r] and xb == xmin[r]):
-                row_top_seg[r] = s
-    # height-field rows: a full-width top (segment 0 of the row) and, after it, a chain
-    # going left to right (every e_x >= 0), so the outline below the top is z_b(x); the
-    # kernel's fast path walks that chain in x instead of the bins
-    row_hf = np.zeros(n_rows, dtype=np.bool_)
-    for r in range(n_rows):
-        if row_top_seg[r] == starts[r] and np.all(ex[starts[r] + 1:starts[r + 1]] >= 0.0):
-            row_hf[r] = True
+    # rows whose one flat top (now their first segment) spans their whole width at z_top:
+    # the first hit is known, and the kernels intersect it in closed form
+    s_top = starts[:-1]
+    full = ((n_top == 1) & (kind[s_top] == SEG_TOP) & (ez[s_top] == 0.0)
+            & (az[s_top] == z_top) & (ax[s_top] == xmax) & (ax[s_top] + ex[s_top] == xmin))
+    row_top_seg = np.where(full, s_top, -1).astype(np.int64)
+    # per-row uniform x-grids (one bin per segment), CSR lists of overlapping segments;
+    # height-field rows (a full-width top over a chain going left to right, every
+    # e_x >= 0, so the outline below the top is z_b(x)): the kernels walk that chain
     row_nb = np.maximum(1, counts).astype(np.int64)
     row_x0 = xmin.copy()
     row_bw = (xmax - xmin) / row_nb
     if np.any(row_bw <= 0):
         raise InputError("a row outline has zero width in x; check the geometry")
     row_cell0 = np.concatenate([[0], np.cumsum(row_nb)[:-1]]).astype(np.int64)
-    seg_rowidx = np.repeat(np.arange(n_rows), counts)
-    sxa = np.minimum(ax, ax + ex)
-    sxb = np.maximum(ax, ax + ex)
-    bw_s = row_bw[seg_rowidx]
-    x0_s = row_x0[seg_rowidx]
-    nb_s = row_nb[seg_rowidx]
-    lo = np.clip(np.floor((sxa - x0_s) / bw_s - 1e-9).astype(np.int64), 0, nb_s - 1)
-    hi = np.clip(np.floor((sxb - x0_s) / bw_s + 1e-9).astype(np.int64), 0, nb_s - 1)
-    rep = hi - lo + 1
-    # a full-width flat top (row_top_seg) spans every bin: the kernels test it
-    # analytically instead, so it stays out of the lists
-    rep[row_top_seg[row_top_seg >= 0]] = 0
-    seg_ids = np.repeat(np.arange(m), rep)
-    offs = np.arange(rep.sum()) - np.repeat(np.cumsum(rep) - rep, rep)
-    gbin = row_cell0[seg_rowidx][seg_ids] + lo[seg_ids] + offs
-    cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(gbin, minlength=int(row_nb.sum())))])
-    # int32: half the memory traffic; grouped by bin in segment order (a counting sort)
-    cell_seg = _k.csr_scatter(gbin, seg_ids.astype(np.int32), cell_ptr.astype(np.int64))
-    # for every bin of a height-field row, the first chain segment whose right end is at or
-    # beyond the bin's left edge (the chain's right ends never decrease)
-    hf_first = np.zeros(int(row_nb.sum()), dtype=np.int64)
-    for r in np.flatnonzero(row_hf):
-        k0, k1 = starts[r] + 1, starts[r + 1]
-        xend = np.maximum.accumulate(ax[k0:k1] + ex[k0:k1])
-        edges = row_x0[r] + np.arange(row_nb[r]) * row_bw[r]
-        first = k0 + np.searchsorted(xend, edges, side="left")
-        hf_first[row_cell0[r]:row_cell0[r] + row_nb[r]] = np.minimum(first, k1 - 1)
+    n_cells = int(row_nb.sum())
+    cell_count = np.zeros(n_cells, dtype=np.int64)
+    row_hf = np.empty(n_rows, dtype=np.bool_)
+    _ks.count_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cell_count,
+                   row_hf)
+    cell_ptr = np.concatenate([[0], np.cumsum(cell_count)]).astype(np.int64)
+    # int32: half the memory traffic; grouped by bin in segment order
+    cell_seg = np.empty(int(cell_ptr[-1]), dtype=np.int32)
+    _ks.fill_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cell_ptr,
+                  cell_seg)
+    hf_first = np.zeros(n_cells, dtype=np.int64)
+    _ks.chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_first)
     # z-range of every block of _k.BLOCK consecutive segments (the chain walk skips a block
     # that a ray passes wholly above or below)
-    pad = (-m) % _k.BLOCK
-    zlo = np.concatenate([np.minimum(az, az + ez), np.full(pad, np.inf)])
-    zhi = np.concatenate([np.maximum(az, az + ez), np.full(pad, -np.inf)])
-    blk_z = np.stack([zlo.reshape(-1, _k.BLOCK).min(axis=1),
-                      zhi.reshape(-1, _k.BLOCK).max(axis=1)], axis=1)
+    blk_z = np.empty((-(-m // _k.BLOCK), 2))
+    _ks.block_z_range(seg4, _k.BLOCK, blk_z)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
     row_down = np.full(n_rows, -1, dtype=np.int64)
@@ -405,7 +368,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
     return {
-        "seg4": np.ascontiguousarray(np.stack([ax, az, ex, ez], axis=1)),
+        "seg4": seg4,
         "nx": nx, "nz": nz, "seg_len": seg_len,
         "seg_kind": kind, "seg_prev": prev, "seg_next": nxt, "vtx_turn": turn,
         "vtx_tlen": tlen,
@@ -416,7 +379,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
         "row_cdf": np.cumsum(area), "row_guide": _k.make_guide(np.cumsum(area)),
         "row_top_seg": row_top_seg, "row_hf": row_hf, "row_end": starts[1:].astype(np.int64),
-        "hf_first": hf_first, "blk_z": np.ascontiguousarray(blk_z), "z_top": z_top,
+        "hf_first": hf_first, "blk_z": blk_z, "z_top": z_top,
         "z_low": float(zmin.min()),
         "seg_row_image": imrow, "seg_pixel": pix, "top_area": float(area.sum()),
     }

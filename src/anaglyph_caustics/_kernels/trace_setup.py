@@ -1,0 +1,214 @@
+"""Numba kernels that turn lens row outlines into the tracer's tables (issue 4).
+
+Called by :func:`anaglyph_caustics.simulation.tracer.prepare_geometry`, which validates
+the input and documents the tables; see :mod:`anaglyph_caustics._kernels.trace` for how
+the tracer uses them. Rows own disjoint ranges of segments and of bins, so every kernel
+here runs over rows (or blocks) in parallel without races, and fills each row's lists in
+segment order: the results do not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+__all__ = ["outline_segments", "count_bins", "fill_bins", "chain_first", "block_z_range"]
+
+#: Error codes of :func:`outline_segments`, per row (0: valid).
+OUTLINE_NOT_FINITE = 1
+OUTLINE_NOT_CCW = 2
+OUTLINE_REPEATED_VERTEX = 3
+
+
+@njit(parallel=True, cache=True)
+def outline_segments(verts, kind_in, pix_in, starts, top_kind,
+                     seg4, kind, pix, prev, nxt, extent, area, n_top, err):
+    """Segments of every row outline, each row started at its flat top.
+
+    Parameters
+    ----------
+    verts : ndarray of shape (M, 2)
+        All rows' vertices (x, z), m, row r at ``starts[r]:starts[r + 1]``,
+        counter-clockwise; segment i of a row goes from vertex i to vertex i + 1.
+    kind_in, pix_in : ndarray of shape (M,)
+        Kind and pixel label of each segment.
+    starts : ndarray of shape (R + 1,)
+    top_kind : int
+        The kind of a flat-top segment. A row with exactly one is rotated so that its
+        top is the row's segment 0 (the same polygon, its labels carried along).
+    seg4, kind, pix, prev, nxt : ndarray, outputs
+        ``seg4[s] = (a_x, a_z, e_x, e_z)`` (start point, edge vector), kind and label,
+        indices of the previous and next segment of the same row.
+    extent : ndarray of shape (R, 4), output
+        x_min, x_max, z_min, z_max of each row.
+    area : ndarray of shape (R,), output
+        Signed area (shoelace; > 0 counter-clockwise), m².
+    n_top : ndarray of shape (R,), output
+        Number of flat-top segments of each row.
+    err : ndarray of shape (R,), output
+        0, or the first of ``OUTLINE_NOT_FINITE``, ``OUTLINE_NOT_CCW``,
+        ``OUTLINE_REPEATED_VERTEX`` that applies.
+    """
+    n_rows = starts.size - 1
+    for r in prange(n_rows):
+        s0 = starts[r]
+        n = starts[r + 1] - s0
+        finite = True
+        tops = 0
+        rot = 0
+        for i in range(n):
+            if not (math.isfinite(verts[s0 + i, 0]) and math.isfinite(verts[s0 + i, 1])):
+                finite = False
+            if kind_in[s0 + i] == top_kind:
+                if tops == 0:
+                    rot = i
+                tops += 1
+        if tops != 1:
+            rot = 0
+        n_top[r] = tops
+        repeated = False
+        a2 = 0.0
+        xmin = math.inf
+        xmax = -math.inf
+        zmin = math.inf
+        zmax = -math.inf
+        for i in range(n):
+            j = s0 + (i + rot) % n
+            j1 = s0 + (i + rot + 1) % n
+            ax = verts[j, 0]
+            az = verts[j, 1]
+            ex = verts[j1, 0] - ax
+            ez = verts[j1, 1] - az
+            if ex == 0.0 and ez == 0.0:
+                repeated = True
+            s = s0 + i
+            seg4[s, 0] = ax
+            seg4[s, 1] = az
+            seg4[s, 2] = ex
+            seg4[s, 3] = ez
+            kind[s] = kind_in[j]
+            pix[s] = pix_in[j]
+            prev[s] = s0 + (i - 1) % n
+            nxt[s] = s0 + (i + 1) % n
+            a2 += ax * ez - az * ex
+            xmin = min(xmin, ax)
+            xmax = max(xmax, ax)
+            zmin = min(zmin, az)
+            zmax = max(zmax, az)
+        extent[r, 0] = xmin
+        extent[r, 1] = xmax
+        extent[r, 2] = zmin
+        extent[r, 3] = zmax
+        area[r] = 0.5 * a2
+        if not finite:
+            err[r] = OUTLINE_NOT_FINITE
+        elif not a2 > 0.0:
+            err[r] = OUTLINE_NOT_CCW
+        elif repeated:
+            err[r] = OUTLINE_REPEATED_VERTEX
+        else:
+            err[r] = 0
+
+
+@njit(cache=True, inline="always")
+def _bin_range(seg4, s, x0, bw, nb):
+    """First and last x-bin that segment ``s`` overlaps (1e-9 bin widths of slack)."""
+    xa = seg4[s, 0]
+    xb = xa + seg4[s, 2]
+    lo_x = min(xa, xb)
+    hi_x = max(xa, xb)
+    lo = int(math.floor((lo_x - x0) / bw - 1e-9))
+    hi = int(math.floor((hi_x - x0) / bw + 1e-9))
+    lo = min(max(lo, 0), nb - 1)
+    hi = min(max(hi, 0), nb - 1)
+    return lo, hi
+
+
+@njit(parallel=True, cache=True)
+def count_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, counts, row_hf):
+    """How many segments each x-bin lists, and which rows are height fields.
+
+    A row's full-width flat top (``row_top_seg[r] >= 0``) is left out of the lists (the
+    tracer intersects it in closed form). ``row_hf[r]``: that top is the row's first
+    segment and every other segment has e_x >= 0 (the rest of the outline goes left
+    to right, so the glass below the top is z_b(x) <= z <= z_top).
+    """
+    for r in prange(starts.size - 1):
+        x0 = row_x0[r]
+        bw = row_bw[r]
+        nb = row_nb[r]
+        c0 = row_cell0[r]
+        top = row_top_seg[r]
+        hf = top == starts[r]
+        for s in range(starts[r], starts[r + 1]):
+            if s == top:
+                continue
+            if seg4[s, 2] < 0.0:
+                hf = False
+            lo, hi = _bin_range(seg4, s, x0, bw, nb)
+            for b in range(lo, hi + 1):
+                counts[c0 + b] += 1
+        row_hf[r] = hf
+
+
+@njit(parallel=True, cache=True)
+def fill_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cell_ptr,
+              cell_seg):
+    """Fill the CSR lists ``cell_seg[cell_ptr[c]:cell_ptr[c + 1]]``, in segment order."""
+    pos = cell_ptr[:-1].copy()
+    for r in prange(starts.size - 1):
+        x0 = row_x0[r]
+        bw = row_bw[r]
+        nb = row_nb[r]
+        c0 = row_cell0[r]
+        top = row_top_seg[r]
+        for s in range(starts[r], starts[r + 1]):
+            if s == top:
+                continue
+            lo, hi = _bin_range(seg4, s, x0, bw, nb)
+            for b in range(lo, hi + 1):
+                c = c0 + b
+                cell_seg[pos[c]] = s
+                pos[c] += 1
+
+
+@njit(parallel=True, cache=True)
+def chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_first):
+    """Per x-bin of a height-field row: the first chain segment reaching the bin.
+
+    The first k of the chain (segments ``starts[r] + 1 ...``) whose right end, as a
+    running maximum, is at or beyond the bin's left edge ``x0 + b·bw`` (at most the
+    chain's last segment). Other rows' bins are left as they are.
+    """
+    for r in prange(starts.size - 1):
+        if not row_hf[r]:
+            continue
+        k0 = starts[r] + 1
+        k1 = starts[r + 1]
+        k = k0
+        acc = seg4[k, 0] + seg4[k, 2]
+        for b in range(row_nb[r]):
+            edge = row_x0[r] + b * row_bw[r]
+            while k < k1 and acc < edge:
+                k += 1
+                if k < k1:
+                    acc = max(acc, seg4[k, 0] + seg4[k, 2])
+            hf_first[row_cell0[r] + b] = min(k, k1 - 1)
+
+
+@njit(parallel=True, cache=True)
+def block_z_range(seg4, block, blk_z):
+    """``blk_z[b] = (z_min, z_max)`` over segments ``block·b ... block·(b + 1) − 1``."""
+    m = seg4.shape[0]
+    for b in prange(blk_z.shape[0]):
+        lo = math.inf
+        hi = -math.inf
+        for s in range(b * block, min(m, (b + 1) * block)):
+            za = seg4[s, 1]
+            zb = za + seg4[s, 3]
+            lo = min(lo, min(za, zb))
+            hi = max(hi, max(za, zb))
+        blk_z[b, 0] = lo
+        blk_z[b, 1] = hi
+
