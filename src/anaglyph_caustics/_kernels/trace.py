@@ -455,6 +455,14 @@ def point_in_row(r, px, pz, row_nb, row_x0, row_inv_bw, row_cell0, row_xmin, row
     return inside
 
 
+# Called copies (not inlined) for the rarely taken sites: the general loop and the step
+# below a row. Inlining every site made trace_batch take 46 s to compile instead of 25,
+# for no measurable speed.
+_chain_hit_call = njit(cache=True, fastmath=_FASTMATH)(_chain_hit.py_func)
+_chain_start_call = njit(cache=True, fastmath=_FASTMATH)(_chain_start.py_func)
+_find_hit_call = njit(cache=True, fastmath=_FASTMATH)(_find_hit.py_func)
+
+
 @njit(cache=True)
 def _row_of_y(y, row_y0, row_y1):
     """Index of the row (sorted by y) whose extrusion contains y, or -1."""
@@ -647,8 +655,8 @@ def trace_batch(
                         tz = (row_zmin[r] - z) / dz
                         if tz < tmax:
                             tmax = tz
-                        kg = _chain_start(seg, x, dx, k_lo, k_hi, seg4)
-                        s2, _t, _u = _chain_hit(kg, k_lo, k_hi, x, z, dx, dz, seg, tmax, seg4,
+                        kg = _chain_start_call(seg, x, dx, k_lo, k_hi, seg4)
+                        s2, _t, _u = _chain_hit_call(kg, k_lo, k_hi, x, z, dx, dz, seg, tmax, seg4,
                                                 blk_z, top, z_top, rxmin, rxmax)
                         if s2 >= 0:
                             general = True  # back into the glass: a ghost
@@ -727,12 +735,12 @@ def trace_batch(
                     else:
                         kg = hf_first[row_cell0[r] + _bin_of(x, row_x0[r], row_inv_bw[r],
                                                              row_nb[r])]
-                    kg = _chain_start(kg, x, dx, k_lo, k_hi, seg4)
-                    seg, t, us = _chain_hit(kg, k_lo, k_hi, x, z, dx, dz,
+                    kg = _chain_start_call(kg, x, dx, k_lo, k_hi, seg4)
+                    seg, t, us = _chain_hit_call(kg, k_lo, k_hi, x, z, dx, dz,
                                             last if last >= 0 else -1, tmax, seg4, blk_z,
                                             row_top_seg[r], z_top, row_xmin[r], row_xmax[r])
                 else:
-                    seg, t, us = _find_hit(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
+                    seg, t, us = _find_hit_call(r, x, z, dx, dz, last if last >= 0 else -1, tmax,
                                            row_nb, row_x0, row_bw, row_inv_bw, row_cell0,
                                            cell_ptr, cell_seg,
                                            seg4, row_top_seg, z_top, row_xmin, row_xmax)
