@@ -226,6 +226,33 @@ def _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, eta, st):
 
 
 @njit(cache=True, inline="always")
+def _surface_event(dx, dy, dz, sx, sy, sz, cs, gx, gz, entering, ng, inv_ng, st):
+    """Play the Fresnel roulette where a photon meets the glass surface of normal (gx, 0, gz).
+
+    ``entering``: from the air into glass of index ``ng`` (``inv_ng`` = 1/ng), else out
+    of it. The roulette uses the shading normal s (cs = d·s ≠ 0, the geometric normal
+    unless a fabrication error bends it). If the bent normal sends the ray to the wrong
+    side of the true surface (a steep fillet or bump), the ray is mirrored back across
+    the geometric surface, as a second bounce on the fillet would, keeping its sideways
+    deflection. Returns the new direction, whether it was reflected, the stream state.
+    """
+    if entering:
+        n1 = 1.0
+        n2 = ng
+        eta = inv_ng
+    else:
+        n1 = ng
+        n2 = 1.0
+        eta = ng
+    ox, oy, oz, refl, st = _interact(dx, dy, dz, sx, sy, sz, cs, n1, n2, eta, st)
+    og = ox * gx + oz * gz
+    if (og < 0.0) != (entering != refl):
+        ox -= 2.0 * og * gx
+        oz -= 2.0 * og * gz
+    return ox, oy, oz, refl, st
+
+
+@njit(cache=True, inline="always")
 def _bin_of(x, x0, inv_bw, nb):
     b = int(math.floor((x - x0) * inv_bw))
     if b < 0:
@@ -611,19 +638,8 @@ def trace_batch(
                 gz = nz[seg]
                 cg = dx * gx + dz * gz
                 entering = cg < 0.0
-                if entering:
-                    n1 = 1.0
-                    n2 = ng
-                    eta = inv_ng
-                else:
-                    n1 = ng
-                    n2 = 1.0
-                    eta = ng
-                ox, oy, oz, refl, st = _interact(dx, dy, dz, gx, 0.0, gz, cg, n1, n2, eta, st)
-                og = ox * gx + oz * gz
-                if (og < 0.0) != (entering != refl):
-                    ox -= 2.0 * og * gx  # as in the general loop (cannot bend here)
-                    oz -= 2.0 * og * gz
+                ox, oy, oz, refl, st = _surface_event(dx, dy, dz, gx, 0.0, gz, cg, gx, gz,
+                                                      entering, ng, inv_ng, st)
                 if refl:
                     reflected = True
                 elif not entering:
@@ -878,22 +894,8 @@ def trace_batch(
                 sy = 0.0
                 sz_ = gz
                 cs = cg
-            if entering:
-                n1 = 1.0
-                n2 = ng
-                eta = inv_ng
-            else:
-                n1 = ng
-                n2 = 1.0
-                eta = ng
-            ox, oy, oz, refl, st = _interact(dx, dy, dz, sx, sy, sz_, cs, n1, n2, eta, st)
-            og = ox * gx + oz * gz
-            if (og < 0.0) != (entering != refl):
-                # the bent normal sent the ray to the wrong side of the true surface (a
-                # steep fillet or bump): mirror it back across the geometric surface, as
-                # a second bounce on the fillet would, keeping its sideways deflection
-                ox -= 2.0 * og * gx
-                oz -= 2.0 * og * gz
+            ox, oy, oz, refl, st = _surface_event(dx, dy, dz, sx, sy, sz_, cs, gx, gz,
+                                                  entering, ng, inv_ng, st)
             if refl:
                 reflected = True
             elif not entering:
