@@ -13,7 +13,8 @@ Prints, never passes or fails on time:
    first 9-screen run of the process, then ``--repeat`` (5) runs of each, one screen and
    nine screens alternating, with the ratio of the median and of the fastest runs (the
    machine is a shared VM whose speed drifts by ±20 % between runs, so one fast run can
-   move the ratio of the fastest by 0.2);
+   move the ratio of the fastest by 0.2), and the median and fastest photon rate of the
+   one-screen runs;
 4. peak memory at two photon counts (must not grow with the count: photons go in
    batches), as the traced Python/numpy peak (tracemalloc) and as the peak resident
    set of a fresh process.
@@ -193,6 +194,9 @@ def main():
           f"{min(w9) / min(w1):.2f} wall, {min(c9) / min(c1):.2f} CPU")
     print("  runs, wall s: one screen " + ", ".join(f"{v:.2f}" for v in w1)
           + "; nine screens " + ", ".join(f"{v:.2f}" for v in w9))
+    print(f"  one screen over these {len(w1)} runs (the first is the one above): median "
+          f"{n / med(w1) / 1e6:.2f}, fastest {n / min(w1) / 1e6:.2f} million photons/s "
+          "wall clock, whole call")
     print(f"  the first 9-screen run of the process: {t9c:.2f} s, ratio {t9c / t1:.2f} wall, "
           f"{cpu9c / cpu1:.2f} CPU (its ~300 MiB of screen arrays are new to the process)")
 

@@ -444,6 +444,8 @@ def test_zeroed_buffers_are_zero_and_leave_numpys_huge_page_setting_alone():
 
     a = _zeroed((300, 1000), dtype=np.int32)
     assert a.dtype == np.int32 and a.shape == (300, 1000) and not a.any()
+    big = _zeroed((5, 1 << 20))  # 40 MiB: zeroed by the threads, in parts
+    assert big.shape == (5, 1 << 20) and not big.any()
     if setter is not None:
         original = setter(True)
         try:

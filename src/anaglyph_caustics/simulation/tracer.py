@@ -410,8 +410,10 @@ def _zeroed(shape, dtype=np.float64) -> np.ndarray:
     kernels then touch in scattered order. Measured on the 2-core VM of
     ``docs/benchmarks.md``: first-touching 256 MiB of fresh memory costs 0.8 s in numpy's
     default transparent huge pages (it advises them for large arrays), 0.09 s in 4-KiB
-    pages, and several times more when two threads fault at once. So the memory is
-    allocated with numpy's huge-page advice off (restored at once) and zeroed here.
+    pages, and several times more when two threads fault at once in scattered order. So
+    the memory is allocated with numpy's huge-page advice off (restored at once) and
+    zeroed here, front to back: by the threads in consecutive parts for large float
+    arrays (the screens, ≈ 240 MiB for 9 of them), by this thread otherwise.
     """
     setter = _SET_MADVISE_HUGEPAGE
     if setter is None:
@@ -422,8 +424,15 @@ def _zeroed(shape, dtype=np.float64) -> np.ndarray:
             a = np.empty(shape, dtype=dtype)
         finally:
             setter(previous)
-    a.fill(0)
+    if a.dtype == np.float64 and a.nbytes >= _PARALLEL_ZERO_BYTES:
+        _ks.zero_fill(a.reshape(-1))
+    else:
+        a.fill(0)
     return a
+
+
+#: Float arrays of at least this size are zeroed by :func:`_kernels.trace_setup.zero_fill`.
+_PARALLEL_ZERO_BYTES = 32 << 20
 
 
 def _channel_table(channels, params, grid):
