@@ -236,6 +236,16 @@ def test_bin_lists_are_the_segments_overlapping_each_bin(geo):
                                                              np.arange(0, z.size, K.BLOCK))[blk])
 
 
+def test_a_row_whose_labels_do_not_match_its_vertices_is_refused():
+    from anaglyph_caustics.errors import InputError
+
+    verts = [(0.0, 0.2), (1e-3, 0.2), (1e-3, 0.202), (0.0, 0.202)]
+    g = LensGeometry((_row(0, verts, [SEG_FACET, SEG_SIDE, SEG_TOP], [0, -1, -1, -1], 0.0,
+                           1e-3),), 0.202)
+    with pytest.raises(InputError, match="4 vertices but 3 segment kinds"):
+        prepare_geometry(g)
+
+
 def _chain_hit(geo, r, px, pz, dx, dz, last, tmax):
     """The kernel's chain walk from where the kernel starts it."""
     top = int(geo["row_top_seg"][r])

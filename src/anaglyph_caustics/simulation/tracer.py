@@ -277,6 +277,11 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
             raise InputError(f"row {rp.row}: outline needs at least 3 finite (x, z) vertices")
         if not rp.y_max > rp.y_min:
             raise InputError(f"row {rp.row}: y_max must exceed y_min")
+        if not (len(rp.segment_kind) == len(rp.segment_pixel) == len(v)):
+            raise InputError(
+                f"row {rp.row}: {len(v)} vertices but {len(rp.segment_kind)} segment kinds "
+                f"and {len(rp.segment_pixel)} segment pixels; give one of each per vertex"
+            )
         verts.append(v)
     counts = np.array([len(v) for v in verts], dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
