@@ -541,7 +541,10 @@ def trace_batch(
     (``STATUS_*``) and, for direct photons, the label (image row ``out_lab_row``,
     column ``out_lab_col``) of the facet segment it left through (-1, -1 otherwise, or
     when that facet has no pixel). See :mod:`anaglyph_caustics.simulation.tracer` for the
-    model; this kernel has no allocation inside the photon loop.
+    model; this kernel has no allocation inside the photon loop. Photons of an ideal
+    sheet (not ``glued``, no ``edge_radius``, no ripple) on a height-field row
+    (``row_hf``) take the fast path described in the module docstring; every other
+    photon, and any photon the fast path hands over, runs the general loop.
     """
     n_rows = row_y0.size
     max_iter = 4 * max_bounces + 2 * n_rows + 16
