@@ -263,6 +263,46 @@ def _bin_of(x, x0, inv_bw, nb):
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _top_hit(px, pz, dx, dz, z_top, xmin, xmax, tmax):
+    """Closed-form hit of a row's full-width flat top (from (x_max, z_top) to (x_min, z_top)).
+
+    ``t = (z_top − z)/d_z``, a hit if _T_EPS < t < tmax and x_min ≤ x + t d_x ≤ x_max.
+    Returns (hit, t, u) with u the parameter along the top.
+    """
+    if (dz > 0.0 and pz < z_top) or (dz < 0.0 and pz > z_top):
+        tt = (z_top - pz) / dz
+        if tt > _T_EPS and tt < tmax:
+            xh = px + tt * dx
+            if xh >= xmin and xh <= xmax:
+                return True, tt, (xmax - xh) / (xmax - xmin)
+    return False, tmax, 0.0
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _segment_hit(seg4, us, px, pz, dx, dz, tmax):
+    """Whether the 2-D ray meets segment ``us`` at _T_EPS < t < tmax, 0 ≤ u ≤ 1.
+
+    Division-free until the hit is accepted. Returns (hit, t, u).
+    """
+    sx = seg4[us, 2]
+    sz = seg4[us, 3]
+    den = dx * sz - dz * sx
+    if den == 0.0:
+        return False, 0.0, 0.0
+    qx = seg4[us, 0] - px
+    qz = seg4[us, 1] - pz
+    nt = qx * sz - qz * sx
+    nu = qx * dz - qz * dx
+    if den < 0.0:
+        den = -den
+        nt = -nt
+        nu = -nu
+    if nu < 0.0 or nu > den or nt <= _T_EPS * den or nt >= tmax * den:
+        return False, 0.0, 0.0
+    return True, nt / den, nu / den
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw, row_cell0,
               cell_ptr, cell_seg, seg4, row_top_seg, z_top, row_xmin, row_xmax):
     """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
@@ -287,16 +327,12 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw,
     best_u = 0.0
     c0 = row_cell0[ur]
     top = row_top_seg[ur]
-    if top >= 0 and top != last and ((dz > 0.0 and pz < z_top) or (dz < 0.0 and pz > z_top)):
-        tt = (z_top - pz) / dz
-        if tt > _T_EPS and tt < best_t:
-            xh = px + tt * dx
-            xa = row_xmax[ur]
-            xb = row_xmin[ur]
-            if xh >= xb and xh <= xa:
-                best = top
-                best_t = tt
-                best_u = (xa - xh) / (xa - xb)
+    if top >= 0 and top != last:
+        hit, tt, uu = _top_hit(px, pz, dx, dz, z_top, row_xmin[ur], row_xmax[ur], best_t)
+        if hit:
+            best = top
+            best_t = tt
+            best_u = uu
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     while True:
         if dx > 0.0:
@@ -313,26 +349,11 @@ def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw,
             us_ = _U(s)
             if s == last:
                 continue
-            sx = seg4[us_, 2]
-            sz = seg4[us_, 3]
-            den = dx * sz - dz * sx
-            if den == 0.0:
-                continue
-            qx = seg4[us_, 0] - px
-            qz = seg4[us_, 1] - pz
-            nt = qx * sz - qz * sx
-            nu = qx * dz - qz * dx
-            if den < 0.0:
-                den = -den
-                nt = -nt
-                nu = -nu
-            if nu < 0.0 or nu > den:
-                continue
-            if nt <= _T_EPS * den or nt >= best_t * den:
-                continue
-            best = s
-            best_t = nt / den
-            best_u = nu / den
+            hit, tt, uu = _segment_hit(seg4, us_, px, pz, dx, dz, best_t)
+            if hit:
+                best = s
+                best_t = tt
+                best_u = uu
         if tb >= best_t:
             return best, best_t, best_u
         if dx > 0.0:
@@ -375,14 +396,12 @@ def _chain_hit(k, k_lo, k_hi, px, pz, dx, dz, last, tmax, seg4, blk_z, top, z_to
     best = -1
     best_t = tmax
     best_u = 0.0
-    if top != last and ((dz > 0.0 and pz < z_top) or (dz < 0.0 and pz > z_top)):
-        tt = (z_top - pz) / dz
-        if tt > _T_EPS and tt < best_t:
-            xh = px + tt * dx
-            if xh >= xmin and xh <= xmax:
-                best = top
-                best_t = tt
-                best_u = (xmax - xh) / (xmax - xmin)
+    if top != last:
+        hit, tt, uu = _top_hit(px, pz, dx, dz, z_top, xmin, xmax, best_t)
+        if hit:
+            best = top
+            best_t = tt
+            best_u = uu
     if dx >= 0.0:
         if best_t < math.inf:
             xl = px + best_t * dx
@@ -429,19 +448,9 @@ def _chain_hit(k, k_lo, k_hi, px, pz, dx, dz, last, tmax, seg4, blk_z, top, z_to
                 k = knext
                 continue
         if k != last:
-            sz = seg4[uk, 3]
-            den = dx * sz - dz * sx
-            if den != 0.0:
-                qx = ax - px
-                qz = seg4[uk, 1] - pz
-                nt = qx * sz - qz * sx
-                nu = qx * dz - qz * dx
-                if den < 0.0:
-                    den = -den
-                    nt = -nt
-                    nu = -nu
-                if nu >= 0.0 and nu <= den and nt > _T_EPS * den and nt < best_t * den:
-                    return k, nt / den, nu / den
+            hit, tt, uu = _segment_hit(seg4, uk, px, pz, dx, dz, best_t)
+            if hit:
+                return k, tt, uu
         k += step
     return best, best_t, best_u
 
