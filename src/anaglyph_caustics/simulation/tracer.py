@@ -562,8 +562,9 @@ def trace(
     bx = pixel_size / ss
     by = pixel_height / ss
     extent = (x0, x0 + ws * bx, y1 - hs * by, y1)
-    # zeroed here, in one thread: the first touch of fresh pages from several threads
-    # at once is many times slower (page faults contend), and these arrays are large
+    # zeroed here, front to back, before the kernels touch them in scattered order (see
+    # _zeroed): the first touch of fresh pages in scattered order from several threads
+    # at once is many times slower, and these arrays are large
     images = _zeroed((sd.size, hs, ws, table.shape[0]))
     line_moments = _zeroed((h_img, w_img, 3, 8))
 
