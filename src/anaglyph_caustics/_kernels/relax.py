@@ -500,6 +500,17 @@ def _step(i, j, move_right, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
 
 
 @njit(cache=True)
+def _row_error_sums(ei, ed, n):
+    """Σ|EI| and Σ|ED| (intensity and disparity errors) over the first ``n`` prisms of a row."""
+    se = 0.0
+    sd = 0.0
+    for k in range(n):
+        se += abs(ei[k])
+        sd += abs(ed[k])
+    return se, sd
+
+
+@njit(cache=True)
 def _count_overlaps(X, Wd, n, tol):
     cnt = 0
     for k in range(n - 1):
@@ -718,13 +729,7 @@ def relax_rows(
     row_ei = np.zeros(H)
     row_ed = np.zeros(H)
     for r in range(H):
-        se = 0.0
-        sd = 0.0
-        for k in range(n_row[r]):
-            se += abs(EI[r, k])
-            sd += abs(ED[r, k])
-        row_ei[r] = se
-        row_ed[r] = sd
+        row_ei[r], row_ed[r] = _row_error_sums(EI[r], ED[r], n_row[r])
     hist_o[0] = cnt.sum()
     hist_ei[0] = row_ei.sum() / denom
     hist_ed[0] = row_ed.sum() / denom
@@ -765,13 +770,7 @@ def relax_rows(
                 dirty[r],
             )
             rows_iter[r] = it
-            se = 0.0
-            sd = 0.0
-            for k in range(n_row[r]):
-                se += abs(EI[r, k])
-                sd += abs(ED[r, k])
-            row_ei[r] = se
-            row_ed[r] = sd
+            row_ei[r], row_ed[r] = _row_error_sums(EI[r], ED[r], n_row[r])
             if cnt[r] == 0:
                 done[r] = True
         hist_o[it] = cnt.sum()
@@ -817,13 +816,7 @@ def relax_rows(
                             tm,
                         )
             cnt[r] = _count_overlaps(X[r], Wd[r], n_row[r], tol)
-            se = 0.0
-            sd = 0.0
-            for k in range(n_row[r]):
-                se += abs(EI[r, k])
-                sd += abs(ED[r, k])
-            row_ei[r] = se
-            row_ed[r] = sd
+            row_ei[r], row_ed[r] = _row_error_sums(EI[r], ED[r], n_row[r])
         hist_o[it] = cnt.sum()
         hist_ei[it] = row_ei.sum() / denom
         hist_ed[it] = row_ed.sum() / denom
