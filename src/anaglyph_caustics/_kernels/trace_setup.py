@@ -214,7 +214,6 @@ def block_z_range(seg4, block, blk_z):
         blk_z[b, 1] = hi
 
 
-
 @njit(parallel=True, cache=True)
 def zero_fill(flat):
     """Set a 1-D float array to zero, in 16 consecutive parts shared by the threads.

@@ -372,6 +372,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     row_up[:-1][touch] = np.arange(1, n_rows)[touch]
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
+    row_cdf = np.cumsum(area)
     return {
         "seg4": seg4,
         "nx": nx, "nz": nz, "seg_len": seg_len,
@@ -381,8 +382,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "row_zmax": zmax, "row_up": row_up, "row_down": row_down, "row_nb": row_nb,
         "row_x0": row_x0, "row_bw": row_bw, "row_inv_bw": 1.0 / row_bw,
         "row_cell0": row_cell0,
-        "cell_ptr": cell_ptr.astype(np.int64), "cell_seg": cell_seg,
-        "row_cdf": np.cumsum(area), "row_guide": _k.make_guide(np.cumsum(area)),
+        "cell_ptr": cell_ptr, "cell_seg": cell_seg,
+        "row_cdf": row_cdf, "row_guide": _k.make_guide(row_cdf),
         "row_top_seg": row_top_seg, "row_hf": row_hf, "row_end": starts[1:].astype(np.int64),
         "hf_first": hf_first, "blk_z": blk_z, "z_top": z_top,
         "z_low": float(zmin.min()),
@@ -406,6 +407,8 @@ except ImportError:  # numpy < 2
     from numpy.core import multiarray as _np_multiarray
 #: numpy's private switch of its huge-page advice for large arrays (None if absent).
 _SET_MADVISE_HUGEPAGE = getattr(_np_multiarray, "_set_madvise_hugepage", None)
+#: Float arrays of at least this size are zeroed by :func:`_kernels.trace_setup.zero_fill`.
+_PARALLEL_ZERO_BYTES = 32 << 20
 
 
 def _zeroed(shape, dtype=np.float64) -> np.ndarray:
@@ -434,10 +437,6 @@ def _zeroed(shape, dtype=np.float64) -> np.ndarray:
     else:
         a.fill(0)
     return a
-
-
-#: Float arrays of at least this size are zeroed by :func:`_kernels.trace_setup.zero_fill`.
-_PARALLEL_ZERO_BYTES = 32 << 20
 
 
 def _channel_table(channels, params, grid):
