@@ -125,7 +125,16 @@ def _guided_search(cdf, guide, v):
     ``guide[g]`` is the answer for ``v = g·cdf[-1]/G``; the answer for v in bucket g is
     at least that, so a short forward scan finds the same index as the binary search.
     """
-    g = int(v / cdf[-1] * guide.size)
+    return _guided_search_scaled(cdf, guide, v, guide.size / cdf[-1])
+
+
+@njit(cache=True, inline="always")
+def _guided_search_scaled(cdf, guide, v, scale):
+    """:func:`_guided_search` with ``scale = guide.size / cdf[-1]`` given (no division).
+
+    The guide's margin (see :func:`make_guide`) covers the rounding of ``v·scale``.
+    """
+    g = int(v * scale)
     if g >= guide.size:
         g = guide.size - 1
     j = guide[g]
@@ -177,11 +186,13 @@ def _fresnel_eta(cos_i, n1, n2, eta):
     cos_t = math.sqrt(1.0 - sin2_t)
     a = n1 * cos_i
     b = n2 * cos_t
-    rs = (a - b) / (a + b)
     c = n2 * cos_i
     e = n1 * cos_t
-    rp = (c - e) / (c + e)
-    return 0.5 * (rs * rs + rp * rp), cos_t
+    # (r_s² + r_p²)/2 over one common denominator: one division instead of two
+    s_m = (a - b) * (c + e)
+    p_m = (c - e) * (a + b)
+    den = (a + b) * (c + e)
+    return 0.5 * (s_m * s_m + p_m * p_m) / (den * den), cos_t
 
 
 @njit(cache=True, inline="always")
@@ -559,6 +570,13 @@ def trace_batch(
     max_iter = 4 * max_bounces + 2 * n_rows + 16
     round_edges = edge_radius > 0.0
     ideal = not glued and edge_radius == 0.0 and ripple_slope == 0.0
+    # per-run constants and small tables, so that the photon loop divides less
+    v_scale = row_cdf[-1] / total
+    row_gs = row_guide.size / row_cdf[-1]
+    row_inv_h = 1.0 / (row_y1 - row_y0)
+    wl_gs = wl_guide.size / wl_cdf[-1]
+    inv_n = 1.0 / n_of_k
+    sun_c = 1.0 - cos_sun
     for i in prange(count):
         st = photon_stream(seed, first_index + i)
         # ---- emission: a point of the top area, a direction from the sun disc.
@@ -566,12 +584,12 @@ def trace_batch(
         # i-th of N equal strips, at a random place in it, so consecutive photons are
         # neighbours on the lens (cache-friendly) and the sampling is uniform.
         st, u = _next(st)
-        v = (first_index + i + u) / total * row_cdf[-1]
-        r = _guided_search(row_cdf, row_guide, v)
+        v = (first_index + i + u) * v_scale
+        r = _guided_search_scaled(row_cdf, row_guide, v, row_gs)
         if r >= n_rows:
             r = n_rows - 1
         prev_a = row_cdf[r - 1] if r > 0 else 0.0
-        x = row_xmin[r] + (v - prev_a) / (row_y1[r] - row_y0[r])
+        x = row_xmin[r] + (v - prev_a) * row_inv_h[r]
         if x > row_xmax[r]:
             x = row_xmax[r]
         elif x < row_xmin[r]:
@@ -589,8 +607,10 @@ def trace_batch(
             q = a * a + b * b
             if q < 1.0 and q > 0.0:
                 break
-        cz = 1.0 - q * (1.0 - cos_sun)
-        sz = math.sqrt(max(0.0, 1.0 - cz * cz)) / math.sqrt(q)
+        cz = 1.0 - q * sun_c
+        # sin θ / √q, as sqrt(1 − cz²)/√q = sqrt((1 − cos ρ)(1 + cz)): no cancellation,
+        # one square root and no division
+        sz = math.sqrt(sun_c * (1.0 + cz))
         dx = sz * a
         dy = sz * b
         dz = -cz
@@ -598,11 +618,11 @@ def trace_batch(
             k = (first_index + i) % n_of_k.size
         else:
             st, u = _next(st)
-            k = _guided_search(wl_cdf, wl_guide, u * wl_cdf[-1])
+            k = _guided_search_scaled(wl_cdf, wl_guide, u * wl_cdf[-1], wl_gs)
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
         ng = n_of_k[k]
-        inv_ng = 1.0 / ng
+        inv_ng = inv_n[k]
         pending = row_top_seg[r]
         if pending >= 0:
             z = z_top  # the first hit is the row's flat top, at the sampled point
