@@ -24,7 +24,7 @@ OUTLINE_REPEATED_VERTEX = 3
 
 @njit(parallel=True, cache=True)
 def outline_segments(verts, kind_in, pix_in, starts, top_kind,
-                     seg4, kind, pix, prev, nxt, extent, area, n_top, err):
+                     seg4, kind, pix, prev, nxt, seg_len, nx, nz, extent, area, n_top, err):
     """Segments of every row outline, each row started at its flat top.
 
     Parameters
@@ -41,6 +41,9 @@ def outline_segments(verts, kind_in, pix_in, starts, top_kind,
     seg4, kind, pix, prev, nxt : ndarray, outputs
         ``seg4[s] = (a_x, a_z, e_x, e_z)`` (start point, edge vector), kind and label,
         indices of the previous and next segment of the same row.
+    seg_len, nx, nz : ndarray of shape (M,), outputs
+        Length |e| (m) and outward unit normal ``(e_z, −e_x)/|e|`` of each segment (0 and
+        NaN for a zero-length one, which ``err`` reports).
     extent : ndarray of shape (R, 4), output
         x_min, x_max, z_min, z_max of each row.
     area : ndarray of shape (R,), output
@@ -88,6 +91,10 @@ def outline_segments(verts, kind_in, pix_in, starts, top_kind,
             seg4[s, 1] = az
             seg4[s, 2] = ex
             seg4[s, 3] = ez
+            ln = math.sqrt(ex * ex + ez * ez)
+            seg_len[s] = ln
+            nx[s] = ez / ln if ln > 0.0 else math.nan
+            nz[s] = -ex / ln if ln > 0.0 else math.nan
             kind[s] = kind_in[j]
             pix[s] = pix_in[j]
             prev[s] = s0 + (i - 1) % n

@@ -291,6 +291,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     pix = np.empty(m, dtype=np.int32)
     prev = np.empty(m, dtype=np.int64)
     nxt = np.empty(m, dtype=np.int64)
+    seg_len = np.empty(m)
+    nx = np.empty(m)
+    nz = np.empty(m)
     ext = np.empty((n_rows, 4))
     row_area = np.empty(n_rows)
     n_top = np.empty(n_rows, dtype=np.int64)
@@ -301,7 +304,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         np.concatenate(verts),
         np.concatenate([np.asarray(rp.segment_kind, dtype=np.int8) for rp in rows]),
         np.concatenate([np.asarray(rp.segment_pixel, dtype=np.int32) for rp in rows]),
-        starts, SEG_TOP, seg4, kind, pix, prev, nxt, ext, row_area, n_top, err)
+        starts, SEG_TOP, seg4, kind, pix, prev, nxt, seg_len, nx, nz, ext, row_area, n_top,
+        err)
     for r in np.flatnonzero(err):
         rp = rows[r]
         if err[r] == _ks.OUTLINE_NOT_FINITE:
@@ -314,9 +318,6 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         raise InputError(f"row {rp.row}: outline has repeated vertices; remove them")
     imrow = np.repeat(np.array([rp.row for rp in rows], dtype=np.int32), counts)
     ax, az, ex, ez = seg4.T
-    seg_len = np.hypot(ex, ez)
-    nx = ez / seg_len
-    nz = -ex / seg_len
     y0 = np.array([rp.y_min for rp in rows], dtype=float)
     y1 = np.array([rp.y_max for rp in rows], dtype=float)
     xmin, xmax, zmin, zmax = (np.ascontiguousarray(ext[:, i]) for i in range(4))
