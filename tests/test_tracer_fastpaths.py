@@ -7,6 +7,10 @@
   walked along that chain (``_chain_start``, ``_chain_hit``, with whole blocks of it
   skipped): checked against the brute-force scan, and the kernel's fast path for ideal
   sheets over such rows against its general loop, photon by photon.
+* The flanks of a zigzag tooth are traced without the chain walk (the glass over a V
+  is convex): the pairing of the flanks, and the fast path against the general loop on
+  teeth that return everything, that leak (no total reflection) and that send the ray
+  out of the tooth's span.
 * Directions are renormalised only after bent normals and when recorded: the recorded
   directions must still be unit vectors.
 * The binning keeps four numbers of each photon's landing line and one set of label
@@ -22,7 +26,13 @@ import numpy as np
 import pytest
 
 from anaglyph_caustics._kernels import trace as K
-from anaglyph_caustics.geometry_types import SEG_FACET, SEG_SIDE, SEG_TOP, LensGeometry
+from anaglyph_caustics.geometry_types import (
+    SEG_FACET,
+    SEG_SIDE,
+    SEG_TOP,
+    SEG_ZIGZAG,
+    LensGeometry,
+)
 from anaglyph_caustics.simulation import SimulationParameters
 from anaglyph_caustics.simulation.tracer import _KERNEL_GEOMETRY_KEYS, prepare_geometry
 
@@ -350,6 +360,67 @@ def test_fast_path_traces_exactly_what_the_general_loop_traces(which):
     # positions: y is folded once instead of at every side face (rounding only)
     np.testing.assert_allclose(fast[0][land], general[0][land], rtol=0, atol=1e-13)
     np.testing.assert_allclose(fast[1][land], general[1][land], rtol=0, atol=1e-13)
+
+
+def v_strip(teeth, left_deg, right_deg, pitch=1e-3, z_valley=0.21, thickness=2e-3,
+            height=1e-3):
+    """A strip whose bottom is V teeth (kind SEG_ZIGZAG) with flanks at the given angles.
+
+    The descending flank of each tooth makes ``left_deg`` with the horizontal and the
+    ascending one ``right_deg`` (45°/45°: the light-blocking fill).
+    """
+    tl, tr = math.tan(math.radians(left_deg)), math.tan(math.radians(right_deg))
+    depth = pitch / (1.0 / tl + 1.0 / tr)
+    x0 = -teeth * pitch / 2
+    verts, kinds = [], []
+    for t in range(teeth):
+        verts.append((x0 + t * pitch, z_valley))
+        verts.append((x0 + t * pitch + depth / tl, z_valley - depth))
+        kinds += [SEG_ZIGZAG, SEG_ZIGZAG]
+    zt = z_valley + thickness
+    verts += [(-x0, z_valley), (-x0, zt), (x0, zt)]
+    kinds += [SEG_SIDE, SEG_TOP, SEG_SIDE]
+    return LensGeometry((_row(0, verts, kinds, [-1] * len(verts), -height / 2, height / 2),),
+                        zt)
+
+
+def test_tooth_flanks_are_paired():
+    geo = prepare_geometry(zigzag_strip(teeth=5))
+    pair = geo["seg_tooth"]
+    kind = geo["seg_kind"]
+    ez = geo["seg4"][:, 3]
+    teeth = np.flatnonzero(kind == SEG_ZIGZAG)
+    assert teeth.size == 10
+    assert np.all(pair[teeth] >= 0) and np.all(pair[kind != SEG_ZIGZAG] == -1)
+    np.testing.assert_array_equal(pair[pair[teeth]], teeth)  # a partner's partner
+    down = teeth[ez[teeth] < 0]
+    np.testing.assert_array_equal(pair[down], down + 1)  # down flank, then its up flank
+    assert np.all(ez[pair[down]] > 0)
+    # prism facets and steps never pair, even where they form a V
+    geo = prepare_geometry(synthetic_lens(12, 3, mean_shift=0.1, inactive=0.0, seed=4))
+    assert np.all(geo["seg_tooth"] == -1)
+
+
+@pytest.mark.parametrize("shape", [(45.0, 45.0), (15.0, 15.0), (70.0, 25.0), (30.0, 60.0)])
+def test_tooth_shortcut_traces_exactly_what_the_general_loop_traces(shape):
+    # 45°/45°: two total reflections and back up (the shortcut taken whole); 15°: no
+    # total reflection, light leaks through the teeth (the shortcut hands over at once);
+    # asymmetric teeth: after the two reflections the ray leaves the tooth's span or
+    # goes down (handed over to the chain walk)
+    geo = prepare_geometry(v_strip(7, *shape))
+    assert np.count_nonzero(geo["seg_tooth"] >= 0) == 14
+    n = 20_000
+    fast = _trace(geo, n, seed=11)
+    general = _trace({**geo, "row_hf": np.zeros_like(geo["row_hf"])}, n, seed=11)
+    for a, b in zip(fast[2:], general[2:], strict=True):  # wavelengths, fates, labels
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(fast[0], general[0], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(fast[1], general[1], rtol=0, atol=1e-13)
+    fates = np.bincount(fast[3], minlength=5)
+    if shape == (45.0, 45.0):
+        assert fates[K.STATUS_RETURNED] == n
+    if shape == (15.0, 15.0):
+        assert fates[K.STATUS_GHOST] + fates[K.STATUS_DIRECT] > n // 2
 
 
 @pytest.mark.parametrize("edge_radius", [0.0, 30e-6])

@@ -24,6 +24,17 @@ traces photons on such rows by a fast path that makes the same tests and draws t
 random numbers as its general loop; it hands a photon to the general loop as soon as it
 does anything else (re-enters the glass from the air, crosses into another row's slab).
 
+Zigzag teeth. The two flanks of a tooth of the light-blocking fill (a chain segment going
+down to the right, then one going up: ``seg_tooth`` pairs them) bound, with the top and
+the two verticals through the tooth's ends, a convex piece of glass. A straight path
+between two points of its boundary crosses nothing else, so three hits need no chain
+walk: from the top (a ray entering over the tooth meets the flank below it, if it meets
+it at all), from one flank to the other (after a total reflection), and from there to the
+top (if it reaches the top within the tooth's span). Each is checked by one segment or
+top test, and the photon goes back to the walk when a check fails; the shortcut takes
+total reflections only, so it draws no random number. Most of a lens's area is fill, and
+most photons take this path (14–17 % off the kernel's time on the motorcycle lens).
+
 Random numbers. A counter-based generator: photon ``i`` of a run with seed ``S`` has the
 stream ``splitmix64(h(S, i) + k·γ)``, ``k = 1, 2, ...``, so results do not depend on the
 number of threads or on the batch size.
@@ -76,6 +87,7 @@ BLOCK = 16
 _BLK = BLOCK
 _Z_MARGIN = 1e-9  # metres: slack of the block test
 _T_EPS = 1e-11  # metres: hits closer than this to the ray's origin are ignored
+_TOOTH_MARGIN = 1e-12  # metres: a zigzag shortcut's top hit must be this far inside the span
 #: Index cast for the hottest array reads: numba adds negative-index wraparound code (a
 #: shift, a mask and a reload of the array's length) to every read with a signed index,
 #: none with an unsigned one. Only for indices known to be ≥ 0 (−5 % of the kernel's time).
@@ -543,7 +555,7 @@ def trace_batch(
     # geometry: rows (sorted by y)
     row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
     row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide,
-    row_top_seg, row_hf, row_end, hf_first, blk_z,
+    row_top_seg, row_hf, row_end, hf_first, blk_z, seg_tooth,
     z_top, z_low,
     # source
     cos_sun, wl_cdf, wl_guide, mono, n_of_k,
@@ -716,8 +728,66 @@ def trace_batch(
                         general = True
                     break
                 # ---- inside the glass: the next hit
+                p = seg_tooth[seg]
+                if p >= 0 and n_int < max_bounces:
+                    # a flank of a zigzag tooth (a V of two chain segments): the glass over
+                    # the tooth's span is convex (the V's epigraph under the top), so a ray
+                    # from this flank that meets the other flank meets it first, and a ray
+                    # from there that reaches the top inside the span meets nothing else:
+                    # two hits without a chain walk. Total reflection, the only case
+                    # taken here, draws no random number.
+                    up_ = _U(p)
+                    hit, tb, _u = _segment_hit(seg4, up_, x, z, dx, dz, math.inf)
+                    if hit:
+                        gx = nx[up_]
+                        gz = nz[up_]
+                        cg = dx * gx + dz * gz
+                        if not cg > 0.0 or ng * ng * (1.0 - cg * cg) < 1.0:
+                            seg = p  # no total reflection there: the loop's event
+                            t = tb
+                            continue
+                        x += tb * dx
+                        z += tb * dz
+                        y += tb * dy
+                        n_int += 1
+                        kr = 2.0 * cg
+                        dx = dx - kr * gx
+                        dz = dz - kr * gz
+                        reflected = True
+                        last = p
+                        seg = p
+                        if dz > 0.0:
+                            tt = (z_top - z) / dz
+                            xh = x + tt * dx
+                            # span of the tooth: its descending flank's start to its
+                            # ascending flank's end
+                            pd = _U(min(p, seg_tooth[p]))
+                            pa = _U(max(p, seg_tooth[p]))
+                            if (tt > _T_EPS and xh > seg4[pd, 0] + _TOOTH_MARGIN
+                                    and xh < seg4[pa, 0] + seg4[pa, 2] - _TOOTH_MARGIN):
+                                seg = top
+                                t = tt
+                                continue
                 if seg == top:
                     kg = hf_first[row_cell0[r] + _bin_of(x, row_x0[r], row_inv_bw[r], row_nb[r])]
+                    p = seg_tooth[kg]
+                    if p >= 0 and dz < 0.0:
+                        # just in from the top over a zigzag tooth (the bin's first
+                        # segment's, or the next one's): the flank under x, if the ray
+                        # meets it, is the first hit (the same convexity)
+                        d = min(kg, p)
+                        if (x >= seg4[_U(d + 1), 0] + seg4[_U(d + 1), 2] and d + 3 < k_hi
+                                and seg_tooth[d + 2] == d + 3):
+                            d += 2
+                        ud = _U(d)
+                        apex = seg4[ud, 0] + seg4[ud, 2]
+                        if x > seg4[ud, 0] and x < apex + seg4[ud + _U(1), 2]:
+                            f = d if x < apex else d + 1
+                            hit, tb, _u = _segment_hit(seg4, _U(f), x, z, dx, dz, math.inf)
+                            if hit:
+                                seg = f
+                                t = tb
+                                continue
                 else:
                     kg = seg
                 kg = _chain_start(kg, x, dx, k_lo, k_hi, seg4)

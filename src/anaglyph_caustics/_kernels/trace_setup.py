@@ -13,8 +13,8 @@ import math
 
 from numba import njit, prange
 
-__all__ = ["outline_segments", "count_bins", "fill_bins", "chain_first", "block_z_range",
-           "zero_fill"]
+__all__ = ["outline_segments", "count_bins", "fill_bins", "chain_first", "tooth_pairs",
+           "block_z_range", "zero_fill"]
 
 #: Error codes of :func:`outline_segments`, per row (0: valid).
 OUTLINE_NOT_FINITE = 1
@@ -203,6 +203,32 @@ def chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_firs
                 if k < k1:
                     acc = max(acc, seg4[k, 0] + seg4[k, 2])
             hf_first[row_cell0[r] + b] = min(k, k1 - 1)
+
+
+@njit(parallel=True, cache=True)
+def tooth_pairs(seg4, kind, starts, row_hf, tooth_kind, seg_tooth):
+    """Pair the flanks of the zigzag teeth of height-field rows.
+
+    In a row's chain (segments ``starts[r] + 1 ... starts[r + 1] − 1``), a segment of
+    kind ``tooth_kind`` going down to the right followed by one going up to the right (a
+    V, glass above it) are each other's partner: ``seg_tooth[d] = d + 1`` and
+    ``seg_tooth[d + 1] = d``. Every other entry is set to −1.
+    """
+    for r in prange(starts.size - 1):
+        for s in range(starts[r], starts[r + 1]):
+            seg_tooth[s] = -1
+        if not row_hf[r]:
+            continue
+        s = starts[r] + 1
+        while s < starts[r + 1] - 1:
+            if (kind[s] == tooth_kind and kind[s + 1] == tooth_kind
+                    and seg4[s, 2] > 0.0 and seg4[s, 3] < 0.0
+                    and seg4[s + 1, 2] > 0.0 and seg4[s + 1, 3] > 0.0):
+                seg_tooth[s] = s + 1
+                seg_tooth[s + 1] = s
+                s += 2
+            else:
+                s += 1
 
 
 @njit(parallel=True, cache=True)

@@ -45,7 +45,7 @@ import numpy as np
 from .._kernels import trace as _k
 from .._kernels import trace_setup as _ks
 from ..errors import InputError
-from ..geometry_types import SEG_FACET, SEG_TOP, LensGeometry
+from ..geometry_types import SEG_FACET, SEG_TOP, SEG_ZIGZAG, LensGeometry
 from .parameters import SimulationParameters
 from .spectra import (
     DEFAULT_FILTER_CYAN,
@@ -366,6 +366,10 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     # that a ray passes wholly above or below)
     blk_z = np.empty((-(-m // _k.BLOCK), 2))
     _ks.block_z_range(seg4, _k.BLOCK, blk_z)
+    # zigzag teeth of height-field rows: a descending flank followed by an ascending one
+    # (a V, glass above) are each other's partner (the kernel's two-reflection shortcut)
+    seg_tooth = np.empty(m, dtype=np.int64)
+    _ks.tooth_pairs(seg4, kind, starts, row_hf, SEG_ZIGZAG, seg_tooth)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
     row_down = np.full(n_rows, -1, dtype=np.int64)
@@ -386,7 +390,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "cell_ptr": cell_ptr, "cell_seg": cell_seg,
         "row_cdf": row_cdf, "row_guide": _k.make_guide(row_cdf),
         "row_top_seg": row_top_seg, "row_hf": row_hf, "row_end": starts[1:].astype(np.int64),
-        "hf_first": hf_first, "blk_z": blk_z, "z_top": z_top,
+        "hf_first": hf_first, "blk_z": blk_z, "seg_tooth": seg_tooth, "z_top": z_top,
         "z_low": float(zmin.min()),
         "seg_row_image": imrow, "seg_pixel": pix, "top_area": float(area.sum()),
     }
@@ -398,7 +402,7 @@ _KERNEL_GEOMETRY_KEYS = (
     "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_inv_bw", "row_cell0",
     "cell_ptr",
     "cell_seg", "row_cdf", "row_guide", "row_top_seg", "row_hf", "row_end", "hf_first",
-    "blk_z", "z_top", "z_low",
+    "blk_z", "seg_tooth", "z_top", "z_low",
 )
 
 
