@@ -21,8 +21,10 @@ with x, so the first chain segment the ray crosses, in chain order, is the neare
 rays) and skips blocks of :data:`BLOCK` segments whose z-range the ray passes above or
 below. For ideal sheets (no fabrication errors, side faces that only fold y) the kernel
 traces photons on such rows by a fast path that makes the same tests and draws the same
-random numbers as its general loop; it hands a photon to the general loop as soon as it
-does anything else (re-enters the glass from the air, crosses into another row's slab).
+random numbers as its general loop, including a photon that leaves the row's glass
+downwards or sideways and meets the same row again from below; it hands a photon to the
+general loop as soon as it does anything else (crosses into another row's slab, comes
+back down through the top).
 
 Zigzag teeth. The two flanks of a tooth of the light-blocking fill (a chain segment going
 down to the right, then one going up: ``seg_tooth`` pairs them) bound, with the top and
@@ -702,9 +704,11 @@ def trace_batch(
                             general = True
                     elif dz < 0.0 and z <= z_low:
                         status = STATUS_GHOST
-                    elif dz < 0.0:
-                        # below the row: down to the screens unless it meets the row
-                        # again or first leaves the row's slab sideways
+                    else:
+                        # under the row: down to the screens unless it meets the row
+                        # again or first leaves the row's slab sideways; going up or
+                        # sideways (out through a step or a steep facet), it meets the
+                        # row again or leaves the slab
                         if dy > 0.0:
                             ty = (row_y1[r] - y) / dy
                         elif dy < 0.0:
@@ -712,20 +716,25 @@ def trace_batch(
                         else:
                             ty = math.inf
                         tmax = ty
-                        tz = (row_zmin[r] - z) / dz
+                        if dz < 0.0:
+                            tz = (row_zmin[r] - z) / dz
+                        elif dz > 0.0:
+                            tz = (row_zmax[r] - z) / dz
+                        else:
+                            tz = math.inf
                         if tz < tmax:
                             tmax = tz
                         kg = _chain_start_call(seg, x, dx, k_lo, k_hi, seg4)
                         s2, _t, _u = _chain_hit_call(kg, k_lo, k_hi, x, z, dx, dz, seg, tmax, seg4,
                                                 blk_z, top, z_top, rxmin, rxmax)
                         if s2 >= 0:
-                            general = True  # back into the glass: a ghost
-                        elif ty == math.inf or z + ty * dz <= z_low:
+                            seg = s2  # back into the glass (a ghost): the loop's event
+                            t = _t
+                            continue
+                        if dz < 0.0 and (ty == math.inf or z + ty * dz <= z_low):
                             status = STATUS_GHOST
                         else:
                             general = True  # into the neighbouring row's slab
-                    else:
-                        general = True
                     break
                 # ---- inside the glass: the next hit
                 p = seg_tooth[seg]
