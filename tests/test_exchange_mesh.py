@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from anaglyph_caustics.errors import GeometryError
@@ -49,6 +49,9 @@ def _cap_areas(mesh, y):
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), n_rows=st.integers(1, 5), n_pieces=st.integers(1, 25))
+# found by a random search: a corner of one row on a vertical of the next, reached from
+# two segments, was inserted twice an ulp apart (a zero-area cap triangle)
+@example(seed=303, n_rows=3, n_pieces=2)
 def test_random_solid_is_watertight_with_exact_volume(seed, n_rows, n_pieces):
     g = synthetic_geometry(n_rows, n_pieces, seed=seed)
     mesh = lens_solid(g)

@@ -762,10 +762,12 @@ def node_rings(a, b, tol):
             qx, qz = b[j, 0], b[j, 1]
             sxv, szv = b[j1, 0] - qx, b[j1, 1] - qz
             ls = math.hypot(sxv, szv)
-            # corners of B inside segment i of A (q, then q + s)
+            # corners of B inside segment i of A (q, then the next corner, read from the
+            # ring: q + s may differ from it in the last bit, and the same corner found
+            # from the next segment would then be inserted twice)
             for end in range(2):
-                ptx = qx + sxv if end else qx
-                ptz = qz + szv if end else qz
+                ptx = b[j1, 0] if end else qx
+                ptz = b[j1, 1] if end else qz
                 hit, t = _on_segment(ptx, ptz, px, pz, rx, rz, lr, tol)
                 if hit:
                     ea[ma] = i
@@ -773,10 +775,10 @@ def node_rings(a, b, tol):
                     xa[ma] = ptx
                     za[ma] = ptz
                     ma += 1
-            # corners of A inside segment j of B (p, then p + r)
+            # corners of A inside segment j of B (p, then the next corner)
             for end in range(2):
-                ptx = px + rx if end else px
-                ptz = pz + rz if end else pz
+                ptx = a[i1, 0] if end else px
+                ptz = a[i1, 1] if end else pz
                 hit, u = _on_segment(ptx, ptz, qx, qz, sxv, szv, ls, tol)
                 if hit:
                     eb[mb] = j

@@ -180,13 +180,15 @@ def _node_pair(a, b):
             )
             return t, inside
 
-        # vertices of one ring lying inside a segment of the other (touch or overlap)
-        for pt_b in (q, q + s):
+        # vertices of one ring lying inside a segment of the other (touch or overlap);
+        # the end corners as stored (q + s can differ from b1 in the last bit, and one
+        # corner found from two segments must be inserted once)
+        for pt_b in (q, b1[ib]):
             t, inside = _on(pt_b, p, r, lr)
             extra_a_edge.append(ia[inside])
             extra_a_t.append(t[inside])
             extra_a_pt.append(pt_b[inside])
-        for pt_a in (p, p + r):
+        for pt_a in (p, a1[ia]):
             u, inside = _on(pt_a, q, s, ls)
             extra_b_edge.append(ib[inside])
             extra_b_t.append(u[inside])
