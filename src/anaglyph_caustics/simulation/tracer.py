@@ -368,7 +368,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     _ks.block_z_range(seg4, _k.BLOCK, blk_z)
     # zigzag teeth of height-field rows: a descending flank followed by an ascending one
     # (a V, glass above) are each other's partner (the kernel's two-reflection shortcut)
-    seg_tooth = np.empty(m, dtype=np.int64)
+    seg_tooth = np.empty(m, dtype=np.int32)  # int32: less memory traffic, as cell_seg
     _ks.tooth_pairs(seg4, kind, starts, row_hf, SEG_ZIGZAG, seg_tooth)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
