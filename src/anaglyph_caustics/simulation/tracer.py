@@ -263,6 +263,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         below the top is z_b(x) ≤ z ≤ z_top. ``hf_first`` gives, per x-bin, the first
         chain segment reaching the bin, and ``blk_z`` the z-range of each block of
         ``BLOCK`` consecutive segments; the kernel walks such rows along the chain.
+        ``seg_tooth[s]`` is the other flank of the zigzag tooth whose flank is chain
+        segment ``s`` (a V: down to the right, then up), or −1; the kernel traces the
+        total reflections inside such a tooth without the walk.
     """
     if not isinstance(geometry, LensGeometry) or len(geometry.rows) == 0:
         raise InputError(
