@@ -256,6 +256,29 @@ def test_a_row_whose_labels_do_not_match_its_vertices_is_refused():
         prepare_geometry(g)
 
 
+@pytest.mark.parametrize("case", ["nan", "two vertices", "repeated", "clockwise"])
+def test_a_bad_outline_is_refused_with_its_own_reason(case):
+    from anaglyph_caustics.errors import InputError
+
+    verts = [(0.0, 0.2), (1e-3, 0.2), (1e-3, 0.202), (0.0, 0.202)]
+    kinds, pix = [SEG_FACET, SEG_SIDE, SEG_TOP, SEG_SIDE], [0, -1, -1, -1]
+    want = {"nan": "NaN or infinite", "two vertices": "N ≥ 3",
+            "repeated": "repeated vertices", "clockwise": "counter-clockwise"}[case]
+    if case == "nan":
+        verts[1] = (math.nan, 0.2)
+    elif case == "two vertices":
+        verts, kinds, pix = verts[:2], kinds[:2], pix[:2]
+    elif case == "repeated":
+        verts.insert(1, verts[0])
+        kinds.insert(1, SEG_FACET)
+        pix.insert(1, 0)
+    else:
+        verts = verts[::-1]
+    g = LensGeometry((_row(0, verts, kinds, pix, 0.0, 1e-3),), 0.202)
+    with pytest.raises(InputError, match=want):
+        prepare_geometry(g)
+
+
 def _chain_hit(geo, r, px, pz, dx, dz, last, tmax):
     """The kernel's chain walk from where the kernel starts it."""
     top = int(geo["row_top_seg"][r])

@@ -277,7 +277,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     for rp in rows:
         v = np.asarray(rp.vertices, dtype=float)
         if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
-            raise InputError(f"row {rp.row}: outline needs at least 3 finite (x, z) vertices")
+            raise InputError(
+                f"row {rp.row}: outline needs an (N, 2) array of (x, z) vertices, N ≥ 3"
+            )
         if not rp.y_max > rp.y_min:
             raise InputError(f"row {rp.row}: y_max must exceed y_min")
         if not (len(rp.segment_kind) == len(rp.segment_pixel) == len(v)):
@@ -312,7 +314,10 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     for r in np.flatnonzero(err):
         rp = rows[r]
         if err[r] == _ks.OUTLINE_NOT_FINITE:
-            raise InputError(f"row {rp.row}: outline needs at least 3 finite (x, z) vertices")
+            raise InputError(
+                f"row {rp.row}: outline has a vertex that is NaN or infinite; give finite "
+                "(x, z) metres"
+            )
         if err[r] == _ks.OUTLINE_NOT_CCW:
             raise InputError(
                 f"row {rp.row}: outline is clockwise or degenerate (area {row_area[r]:g} m²); "
