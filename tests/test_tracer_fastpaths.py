@@ -482,7 +482,7 @@ def test_guided_search_is_the_binary_search():
             np.nextafter(np.arange(1, guide.size) * (cdf[-1] / guide.size), 0.0),
         ])
         want = np.minimum(np.searchsorted(cdf, v, side="right"), size - 1)
-        got = np.array([K._guided_search(cdf, guide, x) for x in v])
+        got = np.array([K._guided_search(cdf, guide, x, guide.size / cdf[-1]) for x in v])
         np.testing.assert_array_equal(got, want)
 
 

@@ -133,20 +133,13 @@ def _search_right(cdf, v):
 
 
 @njit(cache=True, inline="always")
-def _guided_search(cdf, guide, v):
+def _guided_search(cdf, guide, v, scale):
     """``_search_right(cdf, v)`` for 0 ≤ v < cdf[-1] via a guide table (Chen 1974).
 
     ``guide[g]`` is the answer for ``v = g·cdf[-1]/G``; the answer for v in bucket g is
     at least that, so a short forward scan finds the same index as the binary search.
-    """
-    return _guided_search_scaled(cdf, guide, v, guide.size / cdf[-1])
-
-
-@njit(cache=True, inline="always")
-def _guided_search_scaled(cdf, guide, v, scale):
-    """:func:`_guided_search` with ``scale = guide.size / cdf[-1]`` given (no division).
-
-    The guide's margin (see :func:`make_guide`) covers the rounding of ``v·scale``.
+    ``scale = G / cdf[-1]`` is given by the caller (computed once per run, no division
+    here); the guide's margin (see :func:`make_guide`) covers the rounding of ``v·scale``.
     """
     g = int(v * scale)
     if g >= guide.size:
@@ -599,7 +592,7 @@ def trace_batch(
         # neighbours on the lens (cache-friendly) and the sampling is uniform.
         st, u = _next(st)
         v = (first_index + i + u) * v_scale
-        r = _guided_search_scaled(row_cdf, row_guide, v, row_gs)
+        r = _guided_search(row_cdf, row_guide, v, row_gs)
         if r >= n_rows:
             r = n_rows - 1
         prev_a = row_cdf[r - 1] if r > 0 else 0.0
@@ -632,7 +625,7 @@ def trace_batch(
             k = (first_index + i) % n_of_k.size
         else:
             st, u = _next(st)
-            k = _guided_search_scaled(wl_cdf, wl_guide, u * wl_cdf[-1], wl_gs)
+            k = _guided_search(wl_cdf, wl_guide, u * wl_cdf[-1], wl_gs)
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
         ng = n_of_k[k]
