@@ -321,6 +321,14 @@ def _segment_hit(seg4, us, px, pz, dx, dz, tmax):
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _tooth_span(seg4, d):
+    """Left end, apex and right end (x, m) of a zigzag tooth; ``d`` is its descending flank."""
+    ud = _U(d)
+    apex = seg4[ud, 0] + seg4[ud, 2]
+    return seg4[ud, 0], apex, apex + seg4[ud + _U(1), 2]
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _find_hit(r, px, pz, dx, dz, last, tmax, row_nb, row_x0, row_bw, row_inv_bw, row_cell0,
               cell_ptr, cell_seg, seg4, row_top_seg, z_top, row_xmin, row_xmax):
     """Nearest segment of row ``r`` hit by the 2-D ray, with 0 < t < tmax.
@@ -756,17 +764,15 @@ def trace_batch(
                         dx = dx - kr * gx
                         dz = dz - kr * gz
                         reflected = True
+                        d = min(seg, p)  # the tooth's descending flank
                         last = p
                         seg = p
                         if dz > 0.0:
                             tt = (z_top - z) / dz
                             xh = x + tt * dx
-                            # span of the tooth: its descending flank's start to its
-                            # ascending flank's end
-                            pd = _U(min(p, seg_tooth[p]))
-                            pa = _U(max(p, seg_tooth[p]))
-                            if (tt > _T_EPS and xh > seg4[pd, 0] + _TOOTH_MARGIN
-                                    and xh < seg4[pa, 0] + seg4[pa, 2] - _TOOTH_MARGIN):
+                            lo_, _apex, hi_ = _tooth_span(seg4, d)
+                            if (tt > _T_EPS and xh > lo_ + _TOOTH_MARGIN
+                                    and xh < hi_ - _TOOTH_MARGIN):
                                 seg = top
                                 t = tt
                                 continue
@@ -778,12 +784,11 @@ def trace_batch(
                         # segment's, or the next one's): the flank under x, if the ray
                         # meets it, is the first hit (the same convexity)
                         d = min(kg, p)
-                        if (x >= seg4[_U(d + 1), 0] + seg4[_U(d + 1), 2] and d + 3 < k_hi
-                                and seg_tooth[d + 2] == d + 3):
+                        lo_, apex, hi_ = _tooth_span(seg4, d)
+                        if x >= hi_ and d + 3 < k_hi and seg_tooth[d + 2] == d + 3:
                             d += 2
-                        ud = _U(d)
-                        apex = seg4[ud, 0] + seg4[ud, 2]
-                        if x > seg4[ud, 0] and x < apex + seg4[ud + _U(1), 2]:
+                            lo_, apex, hi_ = _tooth_span(seg4, d)
+                        if x > lo_ and x < hi_:
                             f = d if x < apex else d + 1
                             hit, tb, _u = _segment_hit(seg4, _U(f), x, z, dx, dz, math.inf)
                             if hit:
