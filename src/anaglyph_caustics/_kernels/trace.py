@@ -320,6 +320,20 @@ def _segment_hit(seg4, us, px, pz, dx, dz, tmax):
     return True, nt / den, nu / den
 
 
+@njit(cache=True, inline="always")
+def _exit_t(p, d, lo, hi):
+    """Distance along a ray (coordinate ``p``, direction component ``d``) to leave [lo, hi].
+
+    The slab of a row in y or in z: ``(hi − p)/d`` going up, ``(lo − p)/d`` going down,
+    infinite when the ray runs parallel to it.
+    """
+    if d > 0.0:
+        return (hi - p) / d
+    if d < 0.0:
+        return (lo - p) / d
+    return math.inf
+
+
 @njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _tooth_span(seg4, d):
     """Left end, apex and right end (x, m) of a zigzag tooth; ``d`` is its descending flank."""
@@ -710,21 +724,8 @@ def trace_batch(
                         # again or first leaves the row's slab sideways; going up or
                         # sideways (out through a step or a steep facet), it meets the
                         # row again or leaves the slab
-                        if dy > 0.0:
-                            ty = (row_y1[r] - y) / dy
-                        elif dy < 0.0:
-                            ty = (ry0 - y) / dy
-                        else:
-                            ty = math.inf
-                        tmax = ty
-                        if dz < 0.0:
-                            tz = (row_zmin[r] - z) / dz
-                        elif dz > 0.0:
-                            tz = (row_zmax[r] - z) / dz
-                        else:
-                            tz = math.inf
-                        if tz < tmax:
-                            tmax = tz
+                        ty = _exit_t(y, dy, ry0, row_y1[r])
+                        tmax = min(ty, _exit_t(z, dz, row_zmin[r], row_zmax[r]))
                         kg = _chain_start_call(seg, x, dx, k_lo, k_hi, seg4)
                         s2, _t, _u = _chain_hit_call(kg, k_lo, k_hi, x, z, dx, dz, seg, tmax, seg4,
                                                 blk_z, top, z_top, rxmin, rxmax)
@@ -836,22 +837,10 @@ def trace_batch(
                     ty = math.inf  # not needed: a miss from inside is a leak
                     tmax = math.inf  # polished side faces: y folds, (x, z) path unchanged
                 else:
-                    if dy > 0.0:
-                        ty = (row_y1[r] - y) / dy
-                    elif dy < 0.0:
-                        ty = (row_y0[r] - y) / dy
-                    else:
-                        ty = math.inf
+                    ty = _exit_t(y, dy, row_y0[r], row_y1[r])
                     tmax = ty
                 if not inside:
-                    if dz < 0.0:
-                        tz = (row_zmin[r] - z) / dz
-                    elif dz > 0.0:
-                        tz = (row_zmax[r] - z) / dz
-                    else:
-                        tz = math.inf
-                    if tz < tmax:
-                        tmax = tz
+                    tmax = min(tmax, _exit_t(z, dz, row_zmin[r], row_zmax[r]))
                 if row_hf[r]:
                     k_lo = row_top_seg[r] + 1
                     k_hi = row_end[r]
