@@ -386,8 +386,8 @@ def test_fast_path_traces_exactly_what_the_general_loop_traces(which):
 
 
 def v_strip(teeth, left_deg, right_deg, pitch=1e-3, z_valley=0.21, thickness=2e-3,
-            height=1e-3):
-    """A strip whose bottom is V teeth (kind SEG_ZIGZAG) with flanks at the given angles.
+            height=1e-3, kind=SEG_ZIGZAG):
+    """A strip whose bottom is V teeth (segments of ``kind``) with flanks at the given angles.
 
     The descending flank of each tooth makes ``left_deg`` with the horizontal and the
     ascending one ``right_deg`` (45°/45°: the light-blocking fill).
@@ -399,7 +399,7 @@ def v_strip(teeth, left_deg, right_deg, pitch=1e-3, z_valley=0.21, thickness=2e-
     for t in range(teeth):
         verts.append((x0 + t * pitch, z_valley))
         verts.append((x0 + t * pitch + depth / tl, z_valley - depth))
-        kinds += [SEG_ZIGZAG, SEG_ZIGZAG]
+        kinds += [kind, kind]
     zt = z_valley + thickness
     verts += [(-x0, z_valley), (-x0, zt), (x0, zt)]
     kinds += [SEG_SIDE, SEG_TOP, SEG_SIDE]
@@ -419,7 +419,10 @@ def test_tooth_flanks_are_paired():
     down = teeth[ez[teeth] < 0]
     np.testing.assert_array_equal(pair[down], down + 1)  # down flank, then its up flank
     assert np.all(ez[pair[down]] > 0)
-    # prism facets and steps never pair, even where they form a V
+    # prism facets never pair, even where they form a V; nor do a lens's facets and steps
+    geo = prepare_geometry(v_strip(5, 45.0, 45.0, kind=SEG_FACET))
+    assert np.count_nonzero(geo["seg_kind"] == SEG_FACET) == 10
+    assert np.all(geo["seg_tooth"] == -1)
     geo = prepare_geometry(synthetic_lens(12, 3, mean_shift=0.1, inactive=0.0, seed=4))
     assert np.all(geo["seg_tooth"] == -1)
 
