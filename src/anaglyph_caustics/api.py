@@ -221,9 +221,22 @@ def _example_params(params, inten, example_pixel_size):
     return params.replace(setup=Setup(s.screen_distance, pixel, s.row_height))
 
 
+def _process_grid(params, inten, cue, process, caustic_width):
+    """Resample the inputs to the rows a process allows; the design parameters to match."""
+    from .constrained import process_grid, resample_to_grid
+    from .parameters import Setup
+
+    s = params.setup
+    if caustic_width is None:
+        caustic_width = s.pixel_size * inten.shape[1]
+    rows, cols, p_s, row_h = process_grid(inten.shape, process, caustic_width=caustic_width)
+    inten, cue = resample_to_grid(inten, cue, rows, cols)
+    return params.replace(setup=Setup(s.screen_distance, p_s, row_h)), inten, cue
+
+
 def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, geometry,
                 fabrication, formats, stages, command, example_pixel_size=True,
-                postprocess=None):
+                postprocess=None, process=None, caustic_width=None):
     """Design a lens and write its files into the existing (temporary) ``folder``."""
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
@@ -234,6 +247,10 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         cue_kind = cue_kind or "disparity"
         if example is not None:
             params = _example_params(params, inten, example_pixel_size)
+        if process is not None:
+            params, inten, cue = _process_grid(params, inten, cue, process, caustic_width)
+        elif caustic_width is not None:
+            raise InputError("--caustic-width-mm needs a fabrication process; add --process")
         _save_input_images(folder, inten, cue)
     with stages.stage("design"):
         from . import design as design_mod
@@ -245,15 +262,23 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             from . import postprocess as pp_mod
 
             des, pp_report = pp_mod.postprocess(des, postprocess)
-    with stages.stage("geometry"):
-        from . import geometry as geometry_mod
+    from . import geometry as geometry_mod
 
-        gparams = geometry if geometry is not None else geometry_mod.GeometryParameters()
+    gparams = geometry if geometry is not None else geometry_mod.GeometryParameters()
+    constrained_report = None
+    if process is not None:
+        with stages.stage("constrained design"):
+            from .constrained import constrain
+
+            gparams = gparams.for_process(process)
+            des, constrained_report = constrain(des, process, alignment=gparams.alignment)
+    with stages.stage("geometry"):
         geom = geometry_mod.build_geometry(des, gparams)
     with stages.stage("fabrication files"):
         from .exchange import write_fabrication_files
 
-        fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats)
+        fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats,
+                                      density=des.params.material.density)
     with stages.stage("lens.json and preview"):
         from .exchange import lens_json, preview
 
@@ -265,6 +290,9 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         }
         if pp_report is not None:
             extra["postprocess"] = _jsonable(pp_report)
+        if process is not None:
+            extra["process"] = process.to_dict()
+            extra["constrained_design"] = _jsonable(constrained_report)
         lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra)
         preview.write_preview(des, folder / "preview.png")
         lens_json.write_history(des, folder / HISTORY_FILE)
@@ -279,6 +307,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
                 "design": _param_dict(params),
                 "geometry": _param_dict(gparams),
                 "postprocess": _param_dict(postprocess),
+                "process": _param_dict(process),
+                "caustic_width_m": caustic_width,
                 "fabrication": _param_dict(fabrication),
                 "formats": list(formats) if formats is not None else None,
             },
@@ -292,7 +322,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
 def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
                 params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
                 overwrite=False, progress=False, stages=None, command=None,
-                example_pixel_size=True, postprocess=None) -> Path:
+                example_pixel_size=True, postprocess=None, process=None,
+                caustic_width=None) -> Path:
     """Design a lens and write its folder (the ``design`` command).
 
     Parameters
@@ -330,6 +361,14 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
         For an example whose pixel size was left at the default (1 mm), use
         ``screen_distance / width`` instead, so the caustic is as wide as the screen
         distance (the paper's rule of thumb, §6.1).
+    process : FabricationProcess, optional
+        Design for this process (:mod:`anaglyph_caustics.process`): the image is
+        resampled to rows as high as the process's sheet, the design is constrained
+        (:func:`anaglyph_caustics.constrained.constrain`) and the geometry fitted to the
+        tool (:meth:`GeometryParameters.for_process`). ``None``: the ideal lens.
+    caustic_width : float, optional
+        Width of the caustic on the wall with a process, metres (default: the pixel size
+        times the image width).
 
     Returns
     -------
@@ -348,7 +387,8 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size, postprocess)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess,
+                    process, caustic_width)
     return out
 
 
@@ -443,7 +483,8 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
 def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
          width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
          formats=None, simulation=None, overwrite=False, progress=False, stages=None,
-         command=None, example_pixel_size=True, postprocess=None) -> Path:
+         command=None, example_pixel_size=True, postprocess=None, process=None,
+         caustic_width=None) -> Path:
     """Design, fabrication files, simulation and report in one atomic folder (``demo``).
 
     Parameters
@@ -462,8 +503,8 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         the demo's pictures are photographs).
     **other
         ``params``, ``cue_kind``, ``geometry``, ``fabrication``, ``postprocess``, ``formats``,
-        ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``: as
-        for :func:`design_lens`.
+        ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``,
+        ``process``, ``caustic_width``: as for :func:`design_lens`.
 
     Returns
     -------
@@ -486,7 +527,8 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size, postprocess)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess,
+                    process, caustic_width)
         with stages.stage("simulation"):
             _simulate_fn()(tmp, simulation, progress=False)
         with stages.stage("report"):

@@ -352,6 +352,13 @@ def _with_postprocess(args, names):
     return names
 
 
+def _with_process(process, names):
+    """Stage names, with the constrained design when a process is given."""
+    if process is not None:
+        names.insert(names.index("geometry"), "constrained design")
+    return names
+
+
 def postprocess_parameters(args):
     """``PostprocessParameters`` from parsed arguments, or None without ``--postprocess``."""
     if not getattr(args, "postprocess", False):
@@ -369,6 +376,73 @@ def postprocess_parameters(args):
                  max_disparity_error=args.max_disparity_error,
                  min_prism_width=None if mm is None else mm * 1e-3,
                  dark_threshold=args.dark_threshold)
+
+
+def _add_process(p):
+    g = p.add_argument_group(
+        "fabrication process (paper §5; each option overrides the preset's value)")
+    from .process import PROCESS_NAMES
+
+    g.add_argument("--process", choices=PROCESS_NAMES,
+                   help="design for what this tool can make: laser (0.15 mm beam, 4 mm "
+                        "acrylic rows, as in the paper), mill (1 mm end mill), print (0.4 mm "
+                        "nozzle, 250 × 210 mm bed) or ideal; see docs/fabrication-process.md "
+                        "(default: none, the ideal lens with square pixels)")
+    g.add_argument("--caustic-width-mm", type=_finite, metavar="MM",
+                   help="width of the caustic on the wall with --process, mm; the image is "
+                        "resampled to rows as high as the sheet (default: pixel size × width)")
+    g.add_argument("--sheet-thickness-mm", type=_finite, metavar="MM",
+                   help="thickness of the sheet the rows are cut from = row height, mm "
+                        "(laser and mill: one of the stock thicknesses; default 4)")
+    g.add_argument("--stock-mm", type=_float_list, metavar="LIST",
+                   help="sheet thicknesses you can buy, mm (default 2,3,4,5,6,8,10)")
+    g.add_argument("--tool-radius-mm", type=_finite, metavar="MM",
+                   help="radius of the beam, end mill or nozzle, mm")
+    g.add_argument("--edge-radius-mm", type=_finite, metavar="MM",
+                   help="radius to which the process rounds convex edges (laser melt), mm")
+    g.add_argument("--min-wall-mm", type=_finite, metavar="MM",
+                   help="thinnest wall that survives, mm (thinner long fins are removed)")
+    g.add_argument("--cutting-speed-mm-s", type=_finite, metavar="MM/S",
+                   help="speed of the tool along its path, mm/s, for the time estimate")
+    g.add_argument("--layer-height-mm", type=_finite, metavar="MM",
+                   help="layer height of a printer, mm")
+    g.add_argument("--bed-mm", type=_finite, nargs=3, metavar=("X", "Y", "Z"),
+                   help="build volume of a printer, mm")
+
+
+def process_parameters(args):
+    """``FabricationProcess`` from parsed arguments (mm → m); None without ``--process``."""
+    names = ("caustic_width_mm", "sheet_thickness_mm", "stock_mm", "tool_radius_mm",
+             "edge_radius_mm", "min_wall_mm", "cutting_speed_mm_s", "layer_height_mm",
+             "bed_mm")
+    if getattr(args, "process", None) is None:
+        given = [n for n in names if getattr(args, n, None) is not None]
+        if given:
+            flag = "--" + given[0].replace("_", "-")
+            raise _UsageError(f"{flag} needs --process laser, mill, print or ideal")
+        return None
+    from .process import get_process
+
+    def mm(name):
+        v = getattr(args, name, None)
+        return None if v is None else v * 1e-3
+
+    return get_process(
+        args.process,
+        sheet_thickness=mm("sheet_thickness_mm"),
+        stock_thicknesses=None if args.stock_mm is None else tuple(v * 1e-3 for v in
+                                                                  args.stock_mm),
+        tool_radius=mm("tool_radius_mm"), edge_radius=mm("edge_radius_mm"),
+        min_wall=mm("min_wall_mm"), cutting_speed=mm("cutting_speed_mm_s"),
+        layer_height=mm("layer_height_mm"),
+        bed_size=None if args.bed_mm is None else tuple(v * 1e-3 for v in args.bed_mm),
+        min_feature=mm("min_feature_mm"),
+        kerf=mm("kerf_mm"))
+
+
+def _caustic_width(args):
+    v = getattr(args, "caustic_width_mm", None)
+    return None if v is None else v * 1e-3
 
 
 def _add_fabrication(p):
@@ -446,6 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_design(p)
     _add_geometry(p)
     _add_postprocess(p)
+    _add_process(p)
     _add_fabrication(p)
     _common(p)
 
@@ -486,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_design(p, demo=True)
     _add_geometry(p)
     _add_postprocess(p)
+    _add_process(p)
     _add_fabrication(p)
     _add_simulation(p, demo=True)
     _common(p)
@@ -656,14 +732,17 @@ def _run(args, argv) -> None:
     if args.command == "design":
         intensity, disparity = _images(args)
         dp = design_parameters(args)
-        stages = _make_stages(args, _with_postprocess(args, [
-            "read inputs", "design", "geometry", "fabrication files", "lens.json and preview"]))
+        proc = process_parameters(args)
+        stages = _make_stages(args, _with_process(proc, _with_postprocess(args, [
+            "read inputs", "design", "geometry", "fabrication files",
+            "lens.json and preview"])))
         try:
             folder = api.design_lens(
                 intensity, disparity, example=args.example, width=args.width,
                 out=args.output, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
-                postprocess=postprocess_parameters(args),
+                postprocess=postprocess_parameters(args), process=proc,
+                caustic_width=_caustic_width(args),
                 formats=args.formats, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None)
         finally:
@@ -723,16 +802,18 @@ def _run(args, argv) -> None:
     elif args.command == "demo":
         intensity, disparity = _images(args)
         dp = design_parameters(args)
+        proc = process_parameters(args)
         sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS)
-        stages = _make_stages(args, _with_postprocess(args, [
+        stages = _make_stages(args, _with_process(proc, _with_postprocess(args, [
             "read inputs", "design", "geometry", "fabrication files", "lens.json and preview",
-            "simulation", "report"]))
+            "simulation", "report"])))
         try:
             folder = api.demo(
                 args.output, example=args.example, intensity=intensity, disparity=disparity,
                 width=args.width, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
-                postprocess=postprocess_parameters(args),
+                postprocess=postprocess_parameters(args), process=proc,
+                caustic_width=_caustic_width(args),
                 formats=args.formats, simulation=sp, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None)
         finally:

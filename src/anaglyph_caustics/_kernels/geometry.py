@@ -290,31 +290,32 @@ def _teeth(g, tooth, min_feature):
 
 @njit(cache=True)
 def _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature, k_vert,
-          k_zig, k_other):
+          k_zig, k_other, z_snap):
     """Emit the fill of the empty stretch [xa, xb] (the current point is at x = xa).
 
     A 45° zigzag, teeth pointing down with their tips at ``base`` and the valleys between
     them at ``base + t/2``, ``t = (xb - xa)/n_teeth`` <= ``tooth``; teeth narrower than
     ``min_feature`` are merged (fewer, wider teeth); a stretch narrower than
     ``min_feature`` becomes a flat piece at ``base``. Vertical steps join the fill to
-    the current point and to ``(xb, zb)`` when ``has_right``.
+    the current point and to ``(xb, zb)`` when ``has_right``; steps of at most
+    ``z_snap`` are left out.
     """
     g = xb - xa
     n_teeth, t = _teeth(g, tooth, min_feature)
     if n_teeth == 0:
         zf = base
-        if abs(vz[n - 1] - zf) > 1e-12:
+        if abs(vz[n - 1] - zf) > z_snap:
             n = _push(vx, vz, vk, vp, n, xa, zf, k_vert, -1)
         n = _push(vx, vz, vk, vp, n, xb, zf, k_other, -1)
     else:
         zv = base + 0.5 * t
-        if abs(vz[n - 1] - zv) > 1e-12:
+        if abs(vz[n - 1] - zv) > z_snap:
             n = _push(vx, vz, vk, vp, n, xa, zv, k_vert, -1)
         for i in range(n_teeth):
             n = _push(vx, vz, vk, vp, n, xa + (i + 0.5) * t, base, k_zig, -1)
             xe = xb if i == n_teeth - 1 else xa + (i + 1) * t
             n = _push(vx, vz, vk, vp, n, xe, zv, k_zig, -1)
-    if has_right and abs(vz[n - 1] - zb) > 1e-12:
+    if has_right and abs(vz[n - 1] - zb) > z_snap:
         n = _push(vx, vz, vk, vp, n, xb, zb, k_vert, -1)
     return n
 
@@ -365,11 +366,11 @@ def emit_rows(row_start, bx, bz, b_start, n_pieces, column, x0, x1, z_empty, z_t
         p1 = row_start[r + 1]
         if p1 == p0:
             n = _start_fill(vx, vz, vk, vp, n, x0, x1, z_empty, 0.0, False, tooth,
-                            min_feature, k_vert, k_zig, k_other, k_side)
+                            min_feature, k_vert, k_zig, k_other, k_side, z_snap)
         else:
             first_b = b_start[p0]
             n = _start_fill(vx, vz, vk, vp, n, x0, bx[first_b], bz[first_b], bz[first_b],
-                            True, tooth, min_feature, k_vert, k_zig, k_other, k_side)
+                            True, tooth, min_feature, k_vert, k_zig, k_other, k_side, z_snap)
             for p in range(p0, p1):
                 b0 = b_start[p]
                 k = n_pieces[p]
@@ -378,7 +379,7 @@ def emit_rows(row_start, bx, bz, b_start, n_pieces, column, x0, x1, z_empty, z_t
                     if bx[b0] > xa:
                         base = max(vz[n - 1], bz[b0])
                         n = _fill(vx, vz, vk, vp, n, xa, bx[b0], base, bz[b0], True, tooth,
-                                  min_feature, k_vert, k_zig, k_other)
+                                  min_feature, k_vert, k_zig, k_other, z_snap)
                     elif abs(vz[n - 1] - bz[b0]) > z_snap:
                         n = _push(vx, vz, vk, vp, n, bx[b0], bz[b0], k_vert, -1)
                 for j in range(1, k + 1):
@@ -386,7 +387,7 @@ def emit_rows(row_start, bx, bz, b_start, n_pieces, column, x0, x1, z_empty, z_t
             xa = vx[n - 1]
             base = vz[n - 1]
             n = _fill(vx, vz, vk, vp, n, xa, x1, base, 0.0, False, tooth, min_feature,
-                      k_vert, k_zig, k_other)
+                      k_vert, k_zig, k_other, z_snap)
         # close: right side up, top, left side down
         n = _push(vx, vz, vk, vp, n, x1, z_top, k_side, -1)
         n = _push(vx, vz, vk, vp, n, x0, z_top, k_top, -1)
@@ -404,14 +405,14 @@ def emit_rows(row_start, bx, bz, b_start, n_pieces, column, x0, x1, z_empty, z_t
 
 @njit(cache=True)
 def _start_fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature,
-                k_vert, k_zig, k_other, k_side):
+                k_vert, k_zig, k_other, k_side, z_snap):
     """Emit the fill at the left end of a row: :func:`_fill` starting on its first valley."""
     g = xb - xa
     n_teeth, t = _teeth(g, tooth, min_feature)
     zs = base if n_teeth == 0 else base + 0.5 * t
     n = _push(vx, vz, vk, vp, n, xa, zs, k_side, -1)
     return _fill(vx, vz, vk, vp, n, xa, xb, base, zb, has_right, tooth, min_feature,
-                 k_vert, k_zig, k_other)
+                 k_vert, k_zig, k_other, z_snap)
 
 
 def empty_buffers(n):

@@ -47,6 +47,58 @@ Z_SNAP = 1e-12
 #: Convergence of the heights in alignments (b) and (c), metres.
 ALIGNMENT_TOLERANCE = 1e-13
 _MAX_ALIGNMENT_ITERATIONS = 60
+#: Rounds of raising fins and re-solving the prisms (``GeometryParameters.min_wall``).
+_MAX_FIN_ITERATIONS = 8
+
+
+def _fin_raise(rows, xl, xr, b_start, bz, z_low, min_wall, z_snap):
+    """How far to raise each prism so that no long thin fin hangs down (metres).
+
+    A prism narrower than ``min_wall`` whose neighbours on both sides end higher than its
+    own ends hangs down between two vertical steps; if the lower step is taller than the
+    prism is wide, it is a long thin structure, and the prism is raised by that step.
+    """
+    n_p = xl.size
+    out = np.zeros(n_p)
+    first = b_start[:-1]
+    last = b_start[1:] - 1
+    same_l = np.zeros(n_p, bool)
+    same_l[1:] = rows[1:] == rows[:-1]
+    same_r = np.zeros(n_p, bool)
+    same_r[:-1] = rows[:-1] == rows[1:]
+    inner = same_l & same_r
+    idx = np.nonzero(inner & ((xr - xl) < min_wall))[0]
+    if idx.size == 0:
+        return out
+    step_l = bz[last[idx - 1]] - bz[first[idx]]
+    step_r = bz[first[idx + 1]] - bz[last[idx]]
+    step = np.minimum(step_l, step_r)
+    fin = (step_l > z_snap) & (step_r > z_snap) & (step > (xr - xl)[idx])
+    out[idx[fin]] = step[fin]
+    return out
+
+
+def _merge_short_segments(vx, vz, vk, vp, v_start, tol):
+    """Remove every outline segment shorter than ``tol`` (m) by dropping its end vertex.
+
+    The short segment and the one after it become one segment, which takes the kind and
+    pixel of the one after it (the longer one, whose direction it keeps to within
+    ``tol``). A row's first vertex and its top's two vertices are never dropped.
+    """
+    keep = np.ones(vx.size, bool)
+    for r in range(v_start.size - 1):
+        a, b = int(v_start[r]), int(v_start[r + 1])
+        last = a
+        for i in range(a + 1, b - 2):
+            if math.hypot(vx[i] - vx[last], vz[i] - vz[last]) < tol:
+                keep[i] = False
+                vk[last], vp[last] = vk[i], vp[i]
+            else:
+                last = i
+    counts = np.add.reduceat(keep.astype(np.int64), v_start[:-1]) if vx.size else []
+    out_start = np.zeros_like(v_start)
+    np.cumsum(counts, out=out_start[1:])
+    return vx[keep], vz[keep], vk[keep], vp[keep], out_start
 
 
 def _validate(design):
@@ -71,8 +123,11 @@ def _validate(design):
         )
 
 
-def _prisms(design):
-    """Active prisms sorted by (row, x), with facet intervals made non-overlapping."""
+def _prisms(design, gap_tolerance=GAP_TOLERANCE):
+    """Active prisms sorted by (row, x), with facet intervals made non-overlapping.
+
+    Gaps up to ``gap_tolerance`` (m) are closed: the facets touch.
+    """
     active = np.asarray(design.active, bool) & (np.asarray(design.prism_width) > 0)
     rows, cols = np.nonzero(active)
     x = np.asarray(design.prism_x, float)[rows, cols]
@@ -93,7 +148,7 @@ def _prisms(design):
             f"overlap by "
             f"{overlap[i] * 1e6:.3f} µm; relax the design until no prisms overlap"
         )
-    touch = same & (overlap > -GAP_TOLERANCE)
+    touch = same & (overlap > -gap_tolerance)
     xl[1:][touch] = xr[:-1][touch]
     if np.any(xr <= xl):
         raise InputError(
@@ -181,7 +236,9 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     a_max = math.asin(1.0 / n_c) * (1.0 - 1e-9)
     mode = _kg.MODE_LEAST_SQUARES if params.profile == "double-curved" else _kg.MODE_SHIFT
 
-    rows, cols, xl, xr = _prisms(design)
+    seg_tol = float(params.segment_tolerance)
+    z_snap = max(Z_SNAP, seg_tol)
+    rows, cols, xl, xr = _prisms(design, max(GAP_TOLERANCE, seg_tol))
     n_p = xl.size
     px = np.asarray(design.pixel_x, float)[cols]
     d_design = np.asarray(design.designed_disparity, float)[rows, cols]
@@ -197,6 +254,16 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     at_zh = _Solved(xl, xr, px, d_for_ls, k, b_start, z_low, mode, n_c, n_r, a_max, guess)
     sol = at_zh
     iterations = 0
+    fins = 0
+    if params.min_wall > 0 and params.alignment == "common-height" and n_p:
+        for _ in range(_MAX_FIN_ITERATIONS):
+            raise_by = _fin_raise(rows, xl, xr, b_start, sol.bz, z_low, params.min_wall, z_snap)
+            if not np.any(raise_by > 0):
+                break
+            fins += int(np.count_nonzero(raise_by > 0))
+            z_low = z_low + raise_by
+            sol = _Solved(xl, xr, px, d_for_ls, k, b_start, z_low, mode, n_c, n_r, a_max, guess,
+                          previous=sol)
     # group of every prism: one per prism in (a); joined groups in (b) and (c)
     group_key = np.arange(n_p, dtype=np.int64)
     if params.alignment != "common-height" and n_p:
@@ -241,10 +308,13 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     vx, vz, vk, vp = _kg.empty_buffers(cap)
     v_start = np.zeros(h_img + 1, np.int64)
     n_v = _kg.emit_rows(row_start, sol.bx, sol.bz, b_start, k, cols.astype(np.int64), x0, x1,
-                        z_h, 0.0, params.zigzag_tooth, params.min_feature, Z_SNAP,
+                        z_h, 0.0, params.zigzag_tooth, params.min_feature, z_snap,
                         SEG_TOP, SEG_FACET, SEG_VERTICAL, SEG_ZIGZAG, SEG_SIDE, SEG_OTHER,
                         vx, vz, vk, vp, v_start)
     vx, vz, vk, vp = vx[:n_v], vz[:n_v], vk[:n_v], vp[:n_v]
+    if seg_tol > 0:
+        vx, vz, vk, vp, v_start = _merge_short_segments(vx, vz, vk, vp, v_start, seg_tol)
+        n_v = vx.size
     is_top = np.zeros(n_v, bool)
     is_top[v_start[1:] - 1] = True
     is_top[v_start[1:] - 2] = True
@@ -275,6 +345,7 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     reports = _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_start,
                        seg_len, x0, x1, z_top, z_bottom_min, row_h, a_max, iterations)
     reports.update(_group_report(group_key, b_start, sol.bz))
+    reports["thin_fins_removed"] = fins
     return LensGeometry(rows=profiles, z_top=float(z_top), parameters=params.to_dict(),
                         reports=reports)
 

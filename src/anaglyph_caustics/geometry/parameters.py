@@ -11,7 +11,11 @@ from dataclasses import dataclass
 
 from ..errors import InputError
 
-__all__ = ["GeometryParameters", "PROFILES", "ALIGNMENTS"]
+__all__ = ["GeometryParameters", "PROFILES", "ALIGNMENTS", "ZIGZAG_TOOL_FACTOR"]
+
+#: Smallest zigzag tooth, in units of the tool's valley radius plus its tip radius
+#: (:meth:`GeometryParameters.for_process`).
+ZIGZAG_TOOL_FACTOR = 10.0
 
 #: Prism shapes of Fig. 5: (a) planar, (b) single curved, (c) double curved.
 PROFILES = ("planar", "single-curved", "double-curved")
@@ -68,6 +72,18 @@ class GeometryParameters:
     end_margin : float
         Zigzag-filled solid beyond the outermost prisms at both ends of every row,
         metres (default 5 mm), where bolt holes can go.
+    segment_tolerance : float
+        Shortest outline segment, metres (default 0: only the numerical tolerances of
+        1 pm). Gaps between facets and vertical steps up to it are closed, and shorter
+        segments left after that are merged into their neighbours, so that no segment is
+        shorter (a fabrication process's tolerance, at most 1 µm).
+    min_wall : float
+        Thinnest wall of material that survives making and handling, metres (default 0:
+        no check). With the prisms' lowest points at z_h, a prism narrower than this
+        whose neighbours both stand higher hangs down between two vertical steps as a
+        thin fin; where the fin is longer than it is wide, the prism is raised until one
+        of the steps vanishes, and its angle re-solved at the new height, which removes
+        the long thin structure (paper §5, Fig. 11).
     """
 
     profile: str = "single-curved"
@@ -78,6 +94,8 @@ class GeometryParameters:
     min_thickness: float = 2e-3
     min_feature: float = 0.15e-3
     end_margin: float = 5e-3
+    segment_tolerance: float = 0.0
+    min_wall: float = 0.0
 
     def __post_init__(self):
         if self.profile not in PROFILES:
@@ -96,6 +114,13 @@ class GeometryParameters:
         _length("minimum thickness", self.min_thickness)
         _length("minimum feature size", self.min_feature, allow_zero=True)
         _length("end margin", self.end_margin)
+        _length("segment tolerance", self.segment_tolerance, allow_zero=True)
+        _length("minimum wall", self.min_wall, allow_zero=True)
+        if self.segment_tolerance > 1e-6 * (1 + 1e-12):
+            raise InputError(
+                f"segment tolerance {self.segment_tolerance * 1e6:g} µm is above 1 µm; "
+                "give at most 1e-6 m"
+            )
         if self.zigzag_tooth < self.min_feature:
             raise InputError(
                 f"zigzag tooth {self.zigzag_tooth * 1e3:.3f} mm is narrower than the minimum "
@@ -124,6 +149,8 @@ class GeometryParameters:
             "min_thickness_m": self.min_thickness,
             "min_feature_m": self.min_feature,
             "end_margin_m": self.end_margin,
+            "segment_tolerance_m": self.segment_tolerance,
+            "min_wall_m": self.min_wall,
         }
 
     @classmethod
@@ -139,4 +166,30 @@ class GeometryParameters:
             min_thickness=float(d["min_thickness_m"]),
             min_feature=float(d["min_feature_m"]),
             end_margin=float(d["end_margin_m"]),
+            segment_tolerance=float(d.get("segment_tolerance_m", 0.0)),
+            min_wall=float(d.get("min_wall_m", 0.0)),
+        )
+
+    def for_process(self, process) -> "GeometryParameters":
+        """These parameters fitted to a fabrication process (``process.FabricationProcess``).
+
+        The smallest feature, the segment tolerance and the thinnest wall are the
+        process's. The zigzag teeth are sized for the tool: a 45° tooth returns light by
+        two total internal reflections, but the tool rounds its valleys (radius
+        ``tool_radius``) and its tips (``edge_radius``), and on an arc of radius ρ the
+        incidence of vertical light is below the critical angle θ_c over a width
+        ``2 ρ sin θ_c``, through which light leaks to the screen. Teeth at least
+        :data:`ZIGZAG_TOOL_FACTOR` (ρ_valley + ρ_tip) wide keep that below
+        ``2 sin θ_c / 10`` ≈ 13 % of the fill's light in PMMA.
+        """
+        if process is None or process.is_ideal and process.min_feature == 0:
+            return self
+        tooth = max(self.zigzag_tooth,
+                    ZIGZAG_TOOL_FACTOR * (process.tool_radius + process.edge_radius))
+        return self.replace(
+            min_feature=max(self.min_feature, process.min_feature),
+            zigzag_tooth=tooth,
+            end_margin=max(self.end_margin, tooth),
+            segment_tolerance=process.segment_tolerance,
+            min_wall=process.min_wall,
         )
