@@ -308,7 +308,8 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     vx, vz, vk, vp = _kg.empty_buffers(cap)
     v_start = np.zeros(h_img + 1, np.int64)
     n_v = _kg.emit_rows(row_start, sol.bx, sol.bz, b_start, k, cols.astype(np.int64), x0, x1,
-                        z_h, 0.0, params.zigzag_tooth, params.min_feature, z_snap,
+                        z_h, 0.0, params.zigzag_tooth,
+                        max(params.min_feature, params.min_tooth), z_snap,
                         SEG_TOP, SEG_FACET, SEG_VERTICAL, SEG_ZIGZAG, SEG_SIDE, SEG_OTHER,
                         vx, vz, vk, vp, v_start)
     vx, vz, vk, vp = vx[:n_v], vz[:n_v], vk[:n_v], vp[:n_v]

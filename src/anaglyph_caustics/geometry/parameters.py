@@ -77,6 +77,12 @@ class GeometryParameters:
         1 pm). Gaps between facets and vertical steps up to it are closed, and shorter
         segments left after that are merged into their neighbours, so that no segment is
         shorter (a fabrication process's tolerance, at most 1 µm).
+    min_tooth : float
+        Narrowest zigzag tooth, metres (default 0: ``min_feature``); a stretch narrower
+        than this becomes a flat piece. A tool of radius r reaches into the valley
+        pockets of a tooth only if the tooth is at least 4 r wide (each pocket's opening
+        is half the tooth, the tool's diameter); in narrower gaps the tool would leave an
+        arc that dips onto the facets beside them.
     min_wall : float
         Thinnest wall of material that survives making and handling, metres (default 0:
         no check). With the prisms' lowest points at z_h, a prism narrower than this
@@ -95,6 +101,7 @@ class GeometryParameters:
     min_feature: float = 0.15e-3
     end_margin: float = 5e-3
     segment_tolerance: float = 0.0
+    min_tooth: float = 0.0
     min_wall: float = 0.0
 
     def __post_init__(self):
@@ -116,6 +123,7 @@ class GeometryParameters:
         _length("end margin", self.end_margin)
         _length("segment tolerance", self.segment_tolerance, allow_zero=True)
         _length("minimum wall", self.min_wall, allow_zero=True)
+        _length("minimum tooth", self.min_tooth, allow_zero=True)
         if self.segment_tolerance > 1e-6 * (1 + 1e-12):
             raise InputError(
                 f"segment tolerance {self.segment_tolerance * 1e6:g} µm is above 1 µm; "
@@ -150,6 +158,7 @@ class GeometryParameters:
             "min_feature_m": self.min_feature,
             "end_margin_m": self.end_margin,
             "segment_tolerance_m": self.segment_tolerance,
+            "min_tooth_m": self.min_tooth,
             "min_wall_m": self.min_wall,
         }
 
@@ -167,6 +176,7 @@ class GeometryParameters:
             min_feature=float(d["min_feature_m"]),
             end_margin=float(d["end_margin_m"]),
             segment_tolerance=float(d.get("segment_tolerance_m", 0.0)),
+            min_tooth=float(d.get("min_tooth_m", 0.0)),
             min_wall=float(d.get("min_wall_m", 0.0)),
         )
 
@@ -180,7 +190,8 @@ class GeometryParameters:
         incidence of vertical light is below the critical angle θ_c over a width
         ``2 ρ sin θ_c``, through which light leaks to the screen. Teeth at least
         :data:`ZIGZAG_TOOL_FACTOR` (ρ_valley + ρ_tip) wide keep that below
-        ``2 sin θ_c / 10`` ≈ 13 % of the fill's light in PMMA.
+        ``2 sin θ_c / 10`` ≈ 13 % of the fill's light in PMMA. Stretches narrower than
+        four tool radii are flat (``min_tooth``).
         """
         if process is None or process.is_ideal and process.min_feature == 0:
             return self
@@ -191,5 +202,6 @@ class GeometryParameters:
             zigzag_tooth=tooth,
             end_margin=max(self.end_margin, tooth),
             segment_tolerance=process.segment_tolerance,
+            min_tooth=max(self.min_tooth, 4.0 * process.tool_radius),
             min_wall=process.min_wall,
         )
