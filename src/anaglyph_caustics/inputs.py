@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import os
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -50,10 +51,16 @@ __all__ = [
     "read_pfm",
     "fill_invalid",
     "luminance",
+    "read_photo",
+    "ResolvedInputs",
+    "resolve_inputs",
+    "PHOTO_EXTENSIONS",
 ]
 
 INTENSITY_EXTENSIONS = (".png", ".tif", ".tiff", ".npy")
 CUE_EXTENSIONS = INTENSITY_EXTENSIONS + (".pfm",)
+#: Photographs of a stereo pair (JPEG too: that is what cameras and phones write).
+PHOTO_EXTENSIONS = INTENSITY_EXTENSIONS + (".jpg", ".jpeg")
 
 #: Rec. 709 / sRGB luminance weights of R, G, B.
 LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
@@ -455,3 +462,244 @@ def fill_invalid(cue, invalid=None, *, cue_kind: str = "disparity") -> np.ndarra
             nearest = np.where(np.abs(r - above) <= np.abs(below - r), above, below)
         out = out[nearest]
     return out
+
+
+# --------------------------------------------------------------------------- photos
+
+
+def read_photo(path, what: str = "photo") -> np.ndarray:
+    """Read a photograph as stored: (H, W) or (H, W, 3) integers or floats in [0, 1].
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        PNG/TIFF (8/16 bit), JPEG, or a float ``.npy`` in [0, 1].
+    what : str
+        Name used in error messages (``"left view"``).
+
+    Returns
+    -------
+    ndarray of shape (H, W) or (H, W, 3)
+        uint8, uint16 or float64 values (alpha dropped, grey+alpha becomes grey).
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, unknown extension, empty image, a bad array shape.
+    """
+    p, ext = _check_path(path, what, PHOTO_EXTENSIONS)
+    arr = _channels(_read_raw(p, ext, what), p, what)
+    if arr.ndim == 3:
+        arr = arr[..., 0] if arr.shape[-1] == 2 else arr[..., :3]
+    if arr.dtype.kind == "f":
+        arr = arr.astype(np.float64)
+        if not np.isfinite(arr).all() or arr.min() < 0 or arr.max() > 1:
+            raise InputError(
+                f"{what} file {str(p)!r} holds float values outside [0, 1]; save the photo as "
+                "8/16-bit or scale it to [0, 1]"
+            )
+    elif arr.dtype not in (np.uint8, np.uint16):
+        raise InputError(
+            f"{what} file {str(p)!r} is {arr.dtype} data; give 8- or 16-bit photos"
+        )
+    return np.ascontiguousarray(arr)
+
+
+# --------------------------------------------------------------------------- one entry
+
+
+@dataclass(frozen=True)
+class ResolvedInputs:
+    """The two input images of a design, whatever they were made from.
+
+    Attributes
+    ----------
+    intensity : ndarray of shape (H, W), float64
+        Target intensity in [0, 1].
+    cue : ndarray of shape (H, W), float64
+        Depth cue, finite (kind ``cue_kind``).
+    cue_kind : str
+        ``"disparity"``, ``"depth"`` or ``"parallax"``.
+    source : dict
+        JSON-ready record of where the images came from (files, example, stereo pair,
+        scene) and how they were made.
+    maps : dict of str to ndarray of shape (H, W)
+        Further per-pixel maps worth keeping with the lens (a stereo confidence map, the
+        raw matched disparity, a rendered scene's normals' shading), saved as
+        ``inputs/<name>.npy``.
+    """
+
+    intensity: np.ndarray
+    cue: np.ndarray
+    cue_kind: str
+    source: dict
+    maps: dict = field(default_factory=dict)
+
+
+def _resize_pair(inten, cue, width, *, scale_cue: bool, maps=None):
+    """Resize intensity, cue (and maps) to ``width`` px; a disparity in px scales too."""
+    from skimage.transform import resize
+
+    h0, w0 = inten.shape
+    if width is None or width == w0:
+        return inten, cue, dict(maps or {})
+    height = max(1, int(round(h0 * width / w0)))
+
+    def rs(a):
+        return resize(a, (height, width), order=1, anti_aliasing=True, mode="reflect")
+
+    inten = np.clip(rs(inten), 0.0, 1.0)
+    cue = rs(cue) * (width / w0 if scale_cue else 1.0)
+    out = {}
+    for k, v in (maps or {}).items():
+        v = np.asarray(v, float)
+        out[k] = rs(np.nan_to_num(v)) * (width / w0 if k.endswith("disparity") else 1.0)
+    return inten, cue, out
+
+
+def _check_width(width, lo=8, hi=4000):
+    if width is None:
+        return None
+    if isinstance(width, bool) or int(width) != width or not lo <= int(width) <= hi:
+        raise InputError(f"width must be a whole number of pixels from {lo} to {hi}, got {width}")
+    return int(width)
+
+
+def resolve_inputs(intensity=None, cue=None, *, example=None, stereo=None, scene=None,
+                   width=None, cue_kind=None, stereo_params=None, camera=None,
+                   scene_params=None) -> ResolvedInputs:
+    """Turn whatever the user has into an intensity image and a depth cue.
+
+    Exactly one source is given:
+
+    * ``intensity`` and ``cue``: two image files (:func:`load_intensity`, :func:`load_cue`);
+    * ``example``: a built-in example (:func:`anaglyph_caustics.examples.load_example`);
+    * ``stereo``: a pair ``(LEFT, RIGHT)`` of photo files, or of arrays; the left view's
+      disparity is estimated (:func:`anaglyph_caustics.stereo.estimate_disparity`);
+    * ``scene``: a 3-D model file (OBJ, PLY, STL, GLB/glTF) or the name of a built-in
+      scene, rendered from ``camera`` (:func:`anaglyph_caustics.scene.render_scene`).
+
+    Parameters
+    ----------
+    intensity, cue : str or os.PathLike, optional
+        The two image files, same size.
+    example : str, optional
+        Built-in example name.
+    stereo : tuple of two paths or arrays, optional
+        Left and right views.
+    scene : str or os.PathLike or trimesh.Trimesh, optional
+        A model file, a built-in scene name, or a mesh.
+    width : int, optional
+        Width in pixels to resize an example or a stereo result to, or to render a scene
+        at (not for two files: resize them yourself).
+    cue_kind : {"disparity", "depth", "parallax"}, optional
+        What the cue holds, for two files (default ``"disparity"``); an example, a stereo
+        pair (disparity) and a scene (depth) set their own.
+    stereo_params : StereoParameters, optional
+        Matcher settings.
+    camera : Camera, optional
+        Scene camera (default: the scene's own or :class:`anaglyph_caustics.scene.Camera()`).
+    scene_params : SceneParameters, optional
+        Render settings (light, height).
+
+    Returns
+    -------
+    ResolvedInputs
+
+    Raises
+    ------
+    InputError
+        No source or more than one, missing or bad files, images of different sizes, a
+        bad stereo pair, an unreadable model.
+    """
+    given = {"two image files": intensity is not None or cue is not None,
+             "an example": example is not None, "a stereo pair": stereo is not None,
+             "a scene": scene is not None}
+    n = sum(given.values())
+    if n == 0:
+        raise InputError(
+            "give an intensity and a disparity image, a stereo pair (--stereo LEFT RIGHT), a 3-D "
+            "scene (--scene MODEL) or a built-in example (--example NAME); see --help"
+        )
+    if n > 1:
+        names = [k for k, v in given.items() if v]
+        raise InputError(f"give only one input source, not {' and '.join(names)}")
+    if stereo_params is not None and stereo is None:
+        raise InputError("stereo settings apply only to a stereo pair (--stereo LEFT RIGHT)")
+    if camera is not None and scene is None:
+        raise InputError("a camera applies only to a 3-D scene (--scene MODEL)")
+    if example is not None:
+        from . import examples
+
+        inten, c, info = examples.load_example(example, width=width)
+        return ResolvedInputs(np.asarray(inten, float), np.asarray(c, float),
+                              cue_kind or info.get("cue_kind", "disparity"),
+                              {"example": example, "width": width, "info": info})
+    if stereo is not None:
+        return _resolve_stereo(stereo, width, cue_kind, stereo_params)
+    if scene is not None:
+        return _resolve_scene(scene, width, cue_kind, camera, scene_params)
+    return _resolve_files(intensity, cue, width, cue_kind)
+
+
+def _resolve_files(intensity, cue, width, cue_kind):
+    if intensity is None or cue is None:
+        raise InputError(
+            "give both an intensity and a disparity image (or --example NAME); see --help"
+        )
+    if width is not None:
+        raise InputError("--width does not apply to two image files; resize your images instead")
+    pi, pd = Path(os.fspath(intensity)), Path(os.fspath(cue))
+    kind = cue_kind or "disparity"
+    inten = load_intensity(pi)
+    # the cue kind decides how invalid pixels are filled (the farther neighbour wins)
+    c = load_cue(pd, cue_kind=kind)
+    if inten.shape != c.shape:
+        raise InputError(
+            f"intensity image is {inten.shape[1]}×{inten.shape[0]} px but the disparity image is "
+            f"{c.shape[1]}×{c.shape[0]} px; give images of the same size"
+        )
+    source = {"intensity_file": str(pi.absolute()), "disparity_file": str(pd.absolute())}
+    return ResolvedInputs(inten, c, kind, source)
+
+
+def _resolve_stereo(stereo, width, cue_kind, stereo_params):
+    from . import stereo as stereo_mod
+
+    if cue_kind not in (None, "disparity"):
+        raise InputError(
+            f"a stereo pair gives a disparity, not a {cue_kind} cue; leave out --cue-kind"
+        )
+    try:
+        left, right = stereo
+    except (TypeError, ValueError):
+        raise InputError("give a stereo pair as two photos, LEFT RIGHT") from None
+    source = {"stereo": {}}
+    views = []
+    for name, v in (("left", left), ("right", right)):
+        if isinstance(v, (str, os.PathLike)):
+            views.append(read_photo(v, f"{name} view"))
+            source["stereo"][f"{name}_file"] = str(Path(os.fspath(v)).absolute())
+        else:
+            views.append(np.asarray(v))
+    width = _check_width(width)
+    res = stereo_mod.estimate_disparity(views[0], views[1], stereo_params)
+    maps = {"stereo_confidence": res.confidence, "stereo_raw_disparity": res.raw_disparity}
+    inten, c, maps = _resize_pair(res.left, res.disparity, width, scale_cue=True, maps=maps)
+    info = dict(res.info)
+    info["cue_unit"] = "pixels of the " + ("resized " if width else "") + "left view"
+    info["width"] = width
+    source["stereo"].update(info)
+    return ResolvedInputs(np.ascontiguousarray(inten), np.ascontiguousarray(c), "disparity",
+                          source, maps)
+
+
+def _resolve_scene(scene, width, cue_kind, camera, scene_params):
+    from . import scene as scene_mod
+
+    if cue_kind not in (None, "depth"):
+        raise InputError(f"a 3-D scene gives a depth map, not a {cue_kind} cue; leave out --cue-kind")
+    width = _check_width(width)
+    r = scene_mod.render_scene(scene, camera=camera, width=width, params=scene_params)
+    return ResolvedInputs(r.intensity, r.depth, "depth", {"scene": r.info},
+                          {"scene_coverage": r.coverage.astype(np.float64)})
