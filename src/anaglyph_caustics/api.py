@@ -138,52 +138,22 @@ def list_examples() -> dict:
     return dict(examples.EXAMPLES)
 
 
-def _check_file(path, what):
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{what} file {p} does not exist; check the path")
-    if not p.is_file():
-        raise InputError(f"{what} path {p} is not a file; give an image file")
-    return p
+def _load_inputs(intensity, disparity, example, width, cue_kind=None, *, stereo=None,
+                 scene=None, stereo_params=None, camera=None, scene_params=None):
+    """The design's input arrays, whatever the source (:func:`inputs.resolve_inputs`)."""
+    from . import inputs
 
-
-def _load_inputs(intensity, disparity, example, width, cue_kind=None):
-    """Arrays and a description of where they came from."""
     if example is not None:
-        if intensity is not None or disparity is not None:
-            raise InputError(
-                "give either an example or an intensity and a disparity file, not both")
         from . import examples
 
-        if example not in examples.EXAMPLES:
+        if example not in examples.EXAMPLES:  # the CLI's message lists the names
             raise InputError(
                 f"unknown example {example!r}; use one of {', '.join(examples.EXAMPLES)}"
             )
-        if width is not None and (int(width) != width or width < 2):
-            raise InputError(f"example width must be an integer of at least 2 pixels, got {width}")
-        inten, cue, info = examples.load_example(example, width=width)
-        source = {"example": example, "width": width, "info": _jsonable(info)}
-        return np.asarray(inten, float), np.asarray(cue, float), source
-    if intensity is None or disparity is None:
-        raise InputError(
-            "give an intensity and a disparity image (or --example NAME); see --help"
-        )
-    if width is not None:
-        raise InputError("--width only applies to built-in examples; resize your images instead")
-    from . import inputs
-
-    pi = _check_file(intensity, "intensity")
-    pd = _check_file(disparity, "disparity")
-    inten = np.asarray(inputs.load_intensity(pi), float)
-    # the cue kind decides how invalid pixels are filled (the farther neighbour wins)
-    cue = np.asarray(inputs.load_cue(pd, cue_kind=cue_kind or "disparity"), float)
-    if inten.shape != cue.shape:
-        raise InputError(
-            f"intensity image is {inten.shape[1]}×{inten.shape[0]} px but the disparity image is "
-            f"{cue.shape[1]}×{cue.shape[0]} px; give images of the same size"
-        )
-    source = {"intensity_file": str(pi.absolute()), "disparity_file": str(pd.absolute())}
-    return inten, cue, source
+    return inputs.resolve_inputs(intensity, disparity, example=example, stereo=stereo,
+                                 scene=scene, width=width, cue_kind=cue_kind,
+                                 stereo_params=stereo_params, camera=camera,
+                                 scene_params=scene_params)
 
 
 def _jsonable(obj):
@@ -199,12 +169,14 @@ def _write_json(path, data):
     Path(path).write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
-def _save_input_images(folder: Path, intensity, cue):
+def _save_input_images(folder: Path, intensity, cue, maps=None):
     """Keep the arrays the design used, so the folder reproduces the run on its own."""
     d = folder / "inputs"
     d.mkdir()
     np.save(d / "intensity.npy", np.asarray(intensity, dtype=np.float32))
     np.save(d / "cue.npy", np.asarray(cue, dtype=np.float32))
+    for name, arr in (maps or {}).items():  # stereo confidence, scene coverage, ...
+        np.save(d / f"{name}.npy", np.asarray(arr, dtype=np.float32))
 
 
 def _example_params(params, inten, example_pixel_size):
@@ -223,18 +195,16 @@ def _example_params(params, inten, example_pixel_size):
 
 def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, geometry,
                 fabrication, formats, stages, command, example_pixel_size=True,
-                postprocess=None):
+                postprocess=None, sources=None):
     """Design a lens and write its files into the existing (temporary) ``folder``."""
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
     with stages.stage("read inputs"):
-        inten, cue, source = _load_inputs(intensity, disparity, example, width, cue_kind)
-        if example is not None and cue_kind is None:
-            cue_kind = (source.get("info") or {}).get("cue_kind", "disparity")
-        cue_kind = cue_kind or "disparity"
-        if example is not None:
+        res = _load_inputs(intensity, disparity, example, width, cue_kind, **(sources or {}))
+        inten, cue, source, cue_kind = res.intensity, res.cue, res.source, res.cue_kind
+        if example is not None or sources:  # a made-up image: as wide as the screen distance
             params = _example_params(params, inten, example_pixel_size)
-        _save_input_images(folder, inten, cue)
+        _save_input_images(folder, inten, cue, res.maps)
     with stages.stage("design"):
         from . import design as design_mod
 
@@ -292,7 +262,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
 def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
                 params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
                 overwrite=False, progress=False, stages=None, command=None,
-                example_pixel_size=True, postprocess=None) -> Path:
+                example_pixel_size=True, postprocess=None, stereo=None, scene=None,
+                camera=None, stereo_params=None, scene_params=None) -> Path:
     """Design a lens and write its folder (the ``design`` command).
 
     Parameters
@@ -327,9 +298,23 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     command : sequence of str, optional
         The command line to record in ``run.json``.
     example_pixel_size : bool
-        For an example whose pixel size was left at the default (1 mm), use
-        ``screen_distance / width`` instead, so the caustic is as wide as the screen
-        distance (the paper's rule of thumb, §6.1).
+        For an example, a stereo pair or a scene whose pixel size was left at the default
+        (1 mm), use ``screen_distance / width`` instead, so the caustic is as wide as the
+        screen distance (the paper's rule of thumb, §6.1).
+    stereo : tuple of two paths or arrays, optional
+        A stereo pair (LEFT, RIGHT) instead of the two images: the left view is the
+        intensity, its estimated disparity the cue (:mod:`anaglyph_caustics.stereo`);
+        ``width`` resizes the result.
+    scene : str, Path or trimesh.Trimesh, optional
+        A 3-D model file or a built-in scene name instead of the two images: its shaded
+        intensity and depth map are rendered (:mod:`anaglyph_caustics.scene`) at
+        ``width`` pixels (default 200).
+    camera : Camera, optional
+        The scene's camera.
+    stereo_params : StereoParameters, optional
+        Stereo matcher settings.
+    scene_params : SceneParameters, optional
+        Scene render settings (light, ambient, aspect).
 
     Returns
     -------
@@ -345,11 +330,20 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     """
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
+    sources = _sources(stereo, scene, camera, stereo_params, scene_params)
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size, postprocess)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess,
+                    sources)
     return out
+
+
+def _sources(stereo, scene, camera, stereo_params, scene_params):
+    """The stereo/scene keyword arguments of :func:`inputs.resolve_inputs` that were given."""
+    kw = {"stereo": stereo, "scene": scene, "camera": camera, "stereo_params": stereo_params,
+          "scene_params": scene_params}
+    return {k: v for k, v in kw.items() if v is not None}
 
 
 def _simulate_fn():
@@ -412,7 +406,8 @@ def report(lens_dir, *, stages=None) -> Path:
 
 def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
           params=None, cue_kind=None, out=None, overall_intensities=None,
-          error_balances=None, overwrite=False, stages=None):
+          error_balances=None, overwrite=False, stages=None, stereo=None, scene=None,
+          camera=None, stereo_params=None, scene_params=None):
     """Run the parameter study of Fig. 14: previews over S × ω^l (``sweep`` command).
 
     Parameters
@@ -426,6 +421,8 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
         Values of S (default 0.5, 1, 1.5, 2).
     error_balances : sequence of float, optional
         Values of ω^l in (0, 1) (default 0.5, 0.8, 0.9, 0.97).
+    stereo, scene, camera, stereo_params, scene_params : optional
+        Other input sources, as for :func:`design_lens`.
 
     Returns
     -------
@@ -437,13 +434,15 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
     return run_sweep(lens_dir, intensity=intensity, disparity=disparity, example=example,
                      width=width, params=params, cue_kind=cue_kind, out=out,
                      overall_intensities=overall_intensities, error_balances=error_balances,
-                     overwrite=overwrite, stages=stages)
+                     overwrite=overwrite, stages=stages,
+                     sources=_sources(stereo, scene, camera, stereo_params, scene_params))
 
 
 def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
          width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
          formats=None, simulation=None, overwrite=False, progress=False, stages=None,
-         command=None, example_pixel_size=True, postprocess=None) -> Path:
+         command=None, example_pixel_size=True, postprocess=None, stereo=None, scene=None,
+         camera=None, stereo_params=None, scene_params=None) -> Path:
     """Design, fabrication files, simulation and report in one atomic folder (``demo``).
 
     Parameters
@@ -462,8 +461,9 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         the demo's pictures are photographs).
     **other
         ``params``, ``cue_kind``, ``geometry``, ``fabrication``, ``postprocess``, ``formats``,
-        ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``: as
-        for :func:`design_lens`.
+        ``overwrite``, ``progress``, ``stages``, ``command``, ``example_pixel_size``,
+        ``stereo``, ``scene``, ``camera``, ``stereo_params``, ``scene_params``: as for
+        :func:`design_lens`.
 
     Returns
     -------
@@ -473,7 +473,8 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     from . import simulation as sim_mod
     from .report import write_report
 
-    if intensity is not None or disparity is not None:
+    sources = _sources(stereo, scene, camera, stereo_params, scene_params)
+    if intensity is not None or disparity is not None or sources:
         example = None
     elif width is None:
         width = DEMO_WIDTH
@@ -484,9 +485,12 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
     out = Path(out)
+    if stereo is not None and width is None:
+        width = DEMO_WIDTH
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size, postprocess)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess,
+                    sources)
         with stages.stage("simulation"):
             _simulate_fn()(tmp, simulation, progress=False)
         with stages.stage("report"):

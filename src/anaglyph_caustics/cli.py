@@ -209,7 +209,33 @@ def _add_inputs(p, *, demo=False):
                    default=None,
                    help="resize the example to this width, pixels (default: "
                         + (f"{_demo_const('DEMO_WIDTH')} for the demo" if demo
-                           else "the example's own width") + ")")
+                           else "the example's own width") + "); also the width a stereo "
+                        "pair is resized to and a scene is rendered at (default 200)")
+    _add_sources(p)
+
+
+def _add_sources(p):
+    g = p.add_argument_group("other inputs: a stereo photo pair or a 3-D model")
+    g.add_argument("--stereo", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="two photos taken a small step apart sideways (PNG/TIFF/JPEG, same "
+                        "size, rows aligned): the left one is the intensity, its disparity is "
+                        "estimated by semi-global matching")
+    g.add_argument("--rectify", action="store_true",
+                   help="with --stereo, rectify a hand-held pair from its feature matches first "
+                        "(default off)")
+    g.add_argument("--crop-overlap", action="store_true",
+                   help="with --stereo, crop the left columns the right photo does not see "
+                        "(default off)")
+    g.add_argument("--scene", metavar="MODEL",
+                   help="a 3-D model (OBJ, PLY, STL, OFF, GLB/glTF) or the built-in scene "
+                        "'shapes': its shaded intensity and depth map are rendered")
+    g.add_argument("--camera", type=_float_list, metavar="AZ,EL[,FOV]",
+                   help="with --scene, camera azimuth about the up axis (y) and elevation, and "
+                        "horizontal field of view, degrees (default 0,30,50; the model is framed "
+                        "automatically)")
+    g.add_argument("--light-deg", type=_float_list, metavar="AZ,EL",
+                   help="with --scene, direction of the light from the camera's view: azimuth to "
+                        "the right and elevation, degrees (default -35,45: upper left)")
 
 
 def _add_design(p, *, demo=False):
@@ -593,6 +619,41 @@ def simulation_parameters(args, *, photons_default=None):
                  side_faces=args.side_faces)
 
 
+def source_arguments(args) -> dict:
+    """The stereo/scene keyword arguments of ``api.design_lens`` from parsed arguments."""
+    kw = {}
+    stereo = getattr(args, "stereo", None)
+    scene = getattr(args, "scene", None)
+    if stereo is not None:
+        kw["stereo"] = tuple(stereo)
+        if args.rectify or args.crop_overlap:
+            from .stereo import StereoParameters
+
+            kw["stereo_params"] = StereoParameters(rectify=args.rectify, crop=args.crop_overlap)
+    elif args.rectify or args.crop_overlap:
+        raise InputError("--rectify and --crop-overlap need --stereo LEFT RIGHT")
+    if scene is not None:
+        kw["scene"] = scene
+        if args.camera is not None:
+            from .scene import Camera
+
+            if len(args.camera) not in (2, 3):
+                raise InputError(f"--camera takes AZ,EL or AZ,EL,FOV in degrees, got {args.camera}")
+            az, el, *fov = args.camera
+            kw["camera"] = _make(Camera, azimuth=math.radians(az), elevation=math.radians(el),
+                                 fov=math.radians(fov[0]) if fov else None)
+        if args.light_deg is not None:
+            from .scene import SceneParameters
+
+            if len(args.light_deg) != 2:
+                raise InputError(f"--light-deg takes AZ,EL in degrees, got {args.light_deg}")
+            kw["scene_params"] = SceneParameters(light_azimuth=math.radians(args.light_deg[0]),
+                                                 light_elevation=math.radians(args.light_deg[1]))
+    elif args.camera is not None or args.light_deg is not None:
+        raise InputError("--camera and --light-deg need --scene MODEL")
+    return kw
+
+
 def _images(args):
     imgs = list(args.images or [])
     if len(imgs) not in (0, 2):
@@ -665,7 +726,8 @@ def _run(args, argv) -> None:
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
                 postprocess=postprocess_parameters(args),
                 formats=args.formats, overwrite=args.force, stages=stages,
-                command=command_line, example_pixel_size=args.pixel_size_mm is None)
+                command=command_line, example_pixel_size=args.pixel_size_mm is None,
+                **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:
@@ -701,7 +763,8 @@ def _run(args, argv) -> None:
             lens_dir, intensity, disparity = imgs[0], None, None
         else:
             intensity, disparity = _images(args)
-        if lens_dir is None and args.example is None and intensity is None:
+        if (lens_dir is None and args.example is None and intensity is None
+                and args.stereo is None and args.scene is None):
             raise _UsageError(f"give LENS_DIR, INTENSITY DISPARITY or --example NAME "
                               f"(see {PROG} sweep --help)")
         if lens_dir is None and args.output is None:
@@ -714,7 +777,7 @@ def _run(args, argv) -> None:
                                cue_kind=args.cue_kind, out=args.output,
                                overall_intensities=args.intensities,
                                error_balances=args.error_balances, overwrite=args.force,
-                               stages=stages)
+                               stages=stages, **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:
@@ -734,7 +797,8 @@ def _run(args, argv) -> None:
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
                 postprocess=postprocess_parameters(args),
                 formats=args.formats, simulation=sp, overwrite=args.force, stages=stages,
-                command=command_line, example_pixel_size=args.pixel_size_mm is None)
+                command=command_line, example_pixel_size=args.pixel_size_mm is None,
+                **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:

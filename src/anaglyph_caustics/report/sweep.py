@@ -142,7 +142,8 @@ def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
     return fig, ax
 
 
-def _load_design(lens_dir, intensity, disparity, example, width, params, cue_kind, stages):
+def _load_design(lens_dir, intensity, disparity, example, width, params, cue_kind, stages,
+                 sources=None):
     from .. import api
     from ..parameters import DesignParameters
 
@@ -156,17 +157,16 @@ def _load_design(lens_dir, intensity, disparity, example, width, params, cue_kin
 
     params = params if params is not None else DesignParameters()
     with stages.stage("read inputs"):
-        inten, cue, source = api._load_inputs(intensity, disparity, example, width)
-        if example is not None:
-            params = api._example_params(params, inten, True)
-            cue_kind = cue_kind or (source.get("info") or {}).get("cue_kind")
+        res = api._load_inputs(intensity, disparity, example, width, cue_kind, **(sources or {}))
+        if example is not None or sources:
+            params = api._example_params(params, res.intensity, True)
     with stages.stage("design"):
-        return design_mod.design(inten, cue, params, cue_kind=cue_kind or "disparity")
+        return design_mod.design(res.intensity, res.cue, params, cue_kind=res.cue_kind)
 
 
 def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
               params=None, cue_kind=None, out=None, overall_intensities=None,
-              error_balances=None, overwrite=False, stages=None) -> Path:
+              error_balances=None, overwrite=False, stages=None, sources=None) -> Path:
     """Run the S × ω^l sweep and write its folder (see the module docstring).
 
     Parameters
@@ -180,6 +180,9 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
         Grid values (defaults :data:`DEFAULT_INTENSITIES`, :data:`DEFAULT_ERROR_BALANCES`).
     overwrite : bool
         Replace an existing output folder.
+    sources : dict, optional
+        A stereo pair or a scene instead (keyword arguments of
+        :func:`anaglyph_caustics.inputs.resolve_inputs`).
 
     Returns
     -------
@@ -201,7 +204,7 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
         out = Path(lens_dir) / "sweep"
     with atomic_folder(out, overwrite=overwrite) as tmp:
         design = _load_design(lens_dir, intensity, disparity, example, width, params,
-                              cue_kind, stages)
+                              cue_kind, stages, sources)
         with stages.stage("sweep"):
             entries, tiles = sweep_table(design, s_vals, w_vals)
         with stages.stage("write"):
