@@ -305,6 +305,26 @@ def _add_design(p, *, demo=False):
     g.add_argument("--rescale", action="store_true",
                    help="shrink an unreachable disparity range to the reachable one instead of "
                         "refusing (default off)")
+    g = p.add_argument_group("depth compression, occlusions, flat areas (paper §6.3)")
+    g.add_argument("--depth-mapping", choices=("linear", "compress", "log"),
+                   help="curve from scene depth to disparity: linear, or compressive "
+                        "(tanh sigmoid or logarithmic) to spend less disparity on the nearest and "
+                        "farthest parts, whose rainbows blur most ([DRE*12], [CHA*14]; default "
+                        f"{_fmt(_dp('depth_mapping'))})")
+    g.add_argument("--depth-strength", type=_finite, metavar="K",
+                   help="strength k > 0 of the compressive depth mapping "
+                        f"(default {_fmt(_dp('depth_strength'))})")
+    g.add_argument("--occlusion", choices=("none", "offset"),
+                   help="offset: move every pixel by a·d/2 along x, near parts to the left, so "
+                        "the background missing at vertical depth edges is missing in the right "
+                        f"eye only (default {_fmt(_dp('occlusion'))})")
+    g.add_argument("--occlusion-amount", type=_finite, metavar="A",
+                   help="a in [0, 1] of the occlusion offset "
+                        f"(default {_fmt(_dp('occlusion_amount'))})")
+    g.add_argument("--texture", type=_finite, metavar="AMOUNT",
+                   help="add high frequencies, up to this relative amount 0..1, to flat "
+                        "intensity areas so they carry a depth cue "
+                        f"(default {_fmt(_dp('texture'))}: off)")
 
 
 def _add_geometry(p):
@@ -580,6 +600,11 @@ def design_parameters(args):
         max_iterations=args.max_iterations,
         intensity_encoding=args.intensity_encoding
         or ("srgb" if getattr(args, "command", None) == "demo" else None),
+        depth_mapping=getattr(args, "depth_mapping", None),
+        depth_strength=getattr(args, "depth_strength", None),
+        occlusion=getattr(args, "occlusion", None),
+        occlusion_amount=getattr(args, "occlusion_amount", None),
+        texture=getattr(args, "texture", None),
     )
 
 

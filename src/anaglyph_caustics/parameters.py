@@ -133,6 +133,21 @@ class DesignParameters:
         as in the paper: the value is the wanted irradiance relative to the brightest
         pixel) or ``"srgb"`` (the values are a photograph's sRGB code values, decoded to
         linear light first, so that the caustic looks like the photograph).
+    depth_mapping : {"linear", "compress", "log"}
+        Depth compression of §6.3 ([DRE*12], [CHA*14]): the curve that maps the depth
+        fraction to disparity (:mod:`anaglyph_caustics.remedies`; default linear).
+    depth_strength : float
+        k > 0 of the compressive curves (default 2).
+    occlusion : {"none", "offset"}
+        §6.3's disparity-dependent x-offset that moves near parts left at depth edges
+        (default none).
+    occlusion_amount : float
+        a in [0, 1] of the offset Δx = a d / 2 (default 1: the red view shows the input
+        image undistorted).
+    texture : float
+        A in [0, 1]: high frequencies added to flat intensity areas (§6.3; default 0).
+    texture_seed : int
+        Seed of the texture pattern (default 0).
     """
 
     material: str | Material = "pmma"
@@ -150,6 +165,12 @@ class DesignParameters:
     rescale: bool = False
     max_iterations: int = 20000
     intensity_encoding: str = "linear"
+    depth_mapping: str = "linear"
+    depth_strength: float = 2.0
+    occlusion: str = "none"
+    occlusion_amount: float = 1.0
+    texture: float = 0.0
+    texture_seed: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "material", get_material(self.material))
@@ -190,6 +211,20 @@ class DesignParameters:
             )
         if int(self.max_iterations) < 1:
             raise InputError(f"max iterations must be at least 1, got {self.max_iterations}")
+        from .remedies import DEPTH_MAPPINGS, OCCLUSION_MODES
+
+        if self.depth_mapping not in DEPTH_MAPPINGS:
+            raise InputError(f"depth mapping {self.depth_mapping!r} is unknown; use one of "
+                             f"{', '.join(DEPTH_MAPPINGS)}")
+        _finite_positive("depth mapping strength", self.depth_strength, "(dimensionless)")
+        if self.occlusion not in OCCLUSION_MODES:
+            raise InputError(f"occlusion fix {self.occlusion!r} is unknown; use one of "
+                             f"{', '.join(OCCLUSION_MODES)}")
+        if not 0.0 <= self.occlusion_amount <= 1.0:
+            raise InputError(f"occlusion offset amount must lie in [0, 1], got "
+                             f"{self.occlusion_amount}")
+        if not 0.0 <= self.texture <= 1.0:
+            raise InputError(f"texture amount must lie in [0, 1], got {self.texture}")
 
     @property
     def indices(self) -> tuple[float, float, float]:
@@ -218,6 +253,12 @@ class DesignParameters:
             "rescale": self.rescale,
             "max_iterations": int(self.max_iterations),
             "intensity_encoding": self.intensity_encoding,
+            "depth_mapping": self.depth_mapping,
+            "depth_strength": self.depth_strength,
+            "occlusion": self.occlusion,
+            "occlusion_amount": self.occlusion_amount,
+            "texture": self.texture,
+            "texture_seed": int(self.texture_seed),
         }
 
     @classmethod
@@ -241,4 +282,10 @@ class DesignParameters:
             rescale=d["rescale"],
             max_iterations=d["max_iterations"],
             intensity_encoding=d.get("intensity_encoding", "linear"),
+            depth_mapping=d.get("depth_mapping", "linear"),
+            depth_strength=d.get("depth_strength", 2.0),
+            occlusion=d.get("occlusion", "none"),
+            occlusion_amount=d.get("occlusion_amount", 1.0),
+            texture=d.get("texture", 0.0),
+            texture_seed=d.get("texture_seed", 0),
         )

@@ -43,6 +43,11 @@ The mapping
    and parallax angles (§3.1) stays inside the maximum angle and a smaller requested
    depth range shrinks both effects alike. In ``parallax`` mode m is the design target,
    in ``anaglyph`` mode it is informational, in ``blend`` mode both are used.
+5. **Remedies of §6.3** (:mod:`anaglyph_caustics.remedies`), each off by default: added
+   texture on flat areas (``params.texture``, before step 1, in linear light), a
+   compressive depth mapping of f (``params.depth_mapping``, between steps 1 and 2) and
+   the occlusion offset that moves every pixel by a d / 2 along x (``params.occlusion``,
+   after step 4).
 """
 
 from __future__ import annotations
@@ -253,9 +258,16 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         raise InputError(
             "intensity is 0 everywhere, so no pixel gets a prism; give an image with light in it"
         )
+    from . import remedies
+
+    if params.texture > 0:  # §6.3: high frequencies on flat areas, in linear light
+        inten = remedies.add_texture(inten, params.texture, seed=params.texture_seed)
 
     s = float(params.screen_depth)
     f, info = depth_fraction(cue, active, cue_kind=cue_kind, screen_depth=s)
+    if params.depth_mapping != "linear" and not info["constant_cue"]:  # §6.3 compression
+        f = remedies.map_depth(f, method=params.depth_mapping, strength=params.depth_strength,
+                               screen_depth=s)
 
     n_c, n_r, _ = params.indices
     z_h = float(params.setup.screen_distance)
@@ -299,6 +311,14 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
     if info["constant_cue"]:
         disparity = np.zeros_like(f)
         parallax = np.zeros_like(f)
+    occlusion_holes = 0
+    if params.occlusion == "offset" and not info["constant_cue"]:
+        # §6.3: move each pixel by a d / 2 along x, near parts (d < 0) to the left
+        shift = params.occlusion_amount * disparity / (2.0 * params.setup.pixel_size)
+        (_, inten, disparity, parallax, f), holes = remedies.offset_occlusions(
+            shift, -disparity, inten, disparity, parallax, f)
+        occlusion_holes = int(holes.sum())
+        active = inten > 0
 
     scale = {
         "cue_kind": cue_kind,
@@ -319,8 +339,15 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         "alpha_at_max_rad": float(alpha_d),
         "max_angle_rad": a_max,
         "screen_distance_m": z_h,
+        "depth_mapping": params.depth_mapping,
+        "depth_strength": float(params.depth_strength),
+        "occlusion": params.occlusion,
+        "occlusion_amount": float(params.occlusion_amount),
+        "occlusion_filled_pixels": occlusion_holes,
+        "texture": float(params.texture),
         "mapping": (
-            "f = depth fraction over lit pixels (0 nearest, 1 farthest; depth cue via 1/depth); "
+            "f = depth fraction over lit pixels (0 nearest, 1 farthest; depth cue via 1/depth), "
+            "then the depth mapping (remedies.map_depth); "
             "disparity = max_disparity_m / max(s, 1-s) * (f - s), "
             "parallax = max_parallax / max(s, 1-s) * (f - s), s = screen_depth; "
             "negative = in front of the screen"

@@ -324,6 +324,19 @@ def _sec_inputs(design):
     return text + '<div class="row">' + "".join(parts) + "</div>"
 
 
+def _sec_input_sources(lens_dir, lens, design):
+    """Stereo confidence, scene, depth mappings, occlusion and texture (inputs_section)."""
+    from .inputs_section import input_figures
+
+    parts = []
+    for kind, payload, caption in input_figures(lens_dir, lens, design):
+        if kind == "fig":
+            parts.append(_plot(payload, caption.split(":")[0], _e(caption), small=True))
+        else:
+            parts.append(f"<p>{_e(caption)}</p>")
+    return '<div class="row">' + "".join(parts) + "</div>"
+
+
 def _sec_lens(design, geometry, run, lens):
     p = design.params
     rows = [
@@ -590,7 +603,7 @@ def build_report_html(lens_dir) -> str:
                          "anaglyph-caustics design")
     lens, design, geometry, run, metrics = _load(lens_dir)
     body = {
-        "inputs": _sec_inputs(design),
+        "inputs": _sec_inputs(design) + _sec_input_sources(lens_dir, lens, design),
         "lens": _sec_lens(design, geometry, run, lens),
         "parameters": _sec_parameters(design, geometry, run, metrics),
         "caustic": _sec_caustic(lens_dir),

@@ -1,0 +1,199 @@
+"""The paper's remedies of §6.3: depth compression, the occlusion offset, added texture.
+
+Three image-space steps that :func:`anaglyph_caustics.targets.physical_targets` applies
+when :class:`~anaglyph_caustics.parameters.DesignParameters` asks for them:
+
+* **Depth mapping** (:func:`map_depth`). "To avoid large disparities, we also use depth
+  compression (see e.g. [DRE*12] or [CHA*14])" — Didyk et al., *A luminance-contrast-aware
+  disparity model and applications*, SIGGRAPH Asia 2012; Chapiro et al., *Optimizing
+  stereo-to-multiview conversion for autostereoscopic displays*, Eurographics 2014. Both
+  remap disparity by a monotonic curve that keeps the order of depths and the ends of the
+  range but spends less of it on the extremes, where the caustic's rainbows are widest
+  and blur most (§6.3, "Anaglyph Glasses"). Here the curve acts on the signed distance
+  from the screen, ``t = (f - s) / max(s, 1 - s)`` in [-1, 1] (f the depth fraction, s
+  the screen depth):
+
+  * ``linear``: ``t' = t``;
+  * ``compress``: ``t' = tanh(k t) / tanh(k)``, a sigmoid (slope ``k / tanh k`` > 1 at
+    the screen, ``k (1 - tanh² k) / tanh k`` < 1 at the ends);
+  * ``log``: ``t' = sign(t) ln(1 + k |t|) / ln(1 + k)``, which compresses the far ends
+    harder than the sigmoid and expands the screen's neighbourhood most.
+
+  k > 0 is the strength (k → 0 gives ``linear``). Each curve is odd, monotonic and keeps
+  t = ±1, so D_max and the order of depths stay.
+* **Occlusion offset** (:func:`offset_occlusions`). "At a strong horizontal depth
+  discontinuity ... the background that should be visible to one eye is missing. We
+  partially addressed this problem ... by introducing a disparity dependent offset along
+  x, thereby moving close parts further left". Each pixel moves by
+  ``Δx = a d / 2`` (d its disparity, a the amount): near parts (d < 0) move left. The red
+  filter's view (left eye) of a prism lies d/2 to the right of the cyan one's mean, so
+  with a = 1 the left eye sees the input image undistorted and the whole gap appears in
+  the right eye only; 0 < a < 1 shares it. Moving is a forward warp: where two pixels
+  land on one, the nearer wins; a pixel that nothing lands on takes the farther of its
+  nearest filled row neighbours (background, as in stereo occlusion filling).
+* **Texture** (:func:`add_texture`). "Large areas with the same intensity ... may not
+  [carry] enough depth cues ... This problem is resolved by adding high frequencies to
+  the intensity input". Each pixel is multiplied by ``1 + A φ n`` with n = ±1 a seeded
+  random pattern and ``φ = exp(-(σ/σ₀)²)`` the flatness, σ the intensity's standard
+  deviation over a 5 × 5 window and σ₀ = 0.02; black pixels stay black.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["DEPTH_MAPPINGS", "OCCLUSION_MODES", "map_depth", "depth_curve", "add_texture",
+           "offset_occlusions", "flatness"]
+
+DEPTH_MAPPINGS = ("linear", "compress", "log")
+OCCLUSION_MODES = ("none", "offset")
+
+
+def depth_curve(t, method: str = "linear", strength: float = 2.0) -> np.ndarray:
+    """The depth mapping on the signed screen distance t in [-1, 1] (see the module notes).
+
+    Parameters
+    ----------
+    t : array_like
+        Signed distance from the screen, -1 nearest reachable, +1 farthest.
+    method : {"linear", "compress", "log"}
+        The curve.
+    strength : float
+        k > 0.
+
+    Returns
+    -------
+    ndarray, same shape as ``t``
+        t', odd, monotonic, with t'(±1) = ±1.
+    """
+    if method not in DEPTH_MAPPINGS:
+        raise InputError(
+            f"depth mapping {method!r} is unknown; use one of {', '.join(DEPTH_MAPPINGS)}"
+        )
+    t = np.asarray(t, dtype=np.float64)
+    k = float(strength)
+    if not (np.isfinite(k) and k > 0):
+        raise InputError(f"depth mapping strength must be a positive number, got {strength}")
+    if method == "linear":
+        return t.copy()
+    if method == "compress":
+        return np.tanh(k * t) / np.tanh(k)
+    return np.sign(t) * np.log1p(k * np.abs(t)) / np.log1p(k)
+
+
+def map_depth(f, *, method: str = "linear", strength: float = 2.0,
+              screen_depth: float = 0.5) -> np.ndarray:
+    """Apply a depth mapping to the depth fraction f in [0, 1] (0 nearest, 1 farthest).
+
+    Parameters
+    ----------
+    f : array_like of shape (H, W)
+        Depth fraction.
+    method, strength
+        As for :func:`depth_curve`.
+    screen_depth : float
+        s, the depth fraction on the screen plane (a fixed point of the mapping).
+
+    Returns
+    -------
+    ndarray of shape (H, W)
+        The mapped depth fraction, ``s + half · t'((f - s) / half)`` with
+        ``half = max(s, 1 - s)``; still in [0, 1].
+    """
+    f = np.asarray(f, dtype=np.float64)
+    s = float(screen_depth)
+    half = max(s, 1.0 - s)
+    return np.clip(s + half * depth_curve((f - s) / half, method, strength), 0.0, 1.0)
+
+
+def flatness(intensity, *, window: int = 5, flat_std: float = 0.02) -> np.ndarray:
+    """``exp(-(σ/σ₀)²)``: 1 on a uniform area, 0 on a textured one, (H, W)."""
+    from scipy.ndimage import uniform_filter
+
+    i = np.asarray(intensity, dtype=np.float64)
+    m = uniform_filter(i, window, mode="reflect")
+    var = np.clip(uniform_filter(i * i, window, mode="reflect") - m * m, 0.0, None)
+    return np.exp(-var / flat_std**2)
+
+
+def add_texture(intensity, amount: float, *, seed: int = 0) -> np.ndarray:
+    """Add high frequencies to the flat areas of an intensity image (§6.3).
+
+    Parameters
+    ----------
+    intensity : array_like of shape (H, W)
+        Intensity in [0, 1].
+    amount : float
+        A in [0, 1]: the largest relative change of a pixel (on a perfectly flat area).
+    seed : int
+        Seed of the ±1 pattern (reproducible).
+
+    Returns
+    -------
+    ndarray of shape (H, W)
+        ``clip(I (1 + A φ n), 0, 1)``.
+    """
+    a = float(amount)
+    if not 0.0 <= a <= 1.0:
+        raise InputError(f"texture amount must lie in [0, 1], got {amount}")
+    i = np.asarray(intensity, dtype=np.float64)
+    if a == 0.0:
+        return i.copy()
+    rng = np.random.default_rng(seed)
+    n = rng.choice(np.array([-1.0, 1.0]), size=i.shape)
+    return np.clip(i * (1.0 + a * flatness(i) * n), 0.0, 1.0)
+
+
+def offset_occlusions(shift_px, nearness, *images):
+    """Forward-warp images along x by a per-pixel shift; the nearer pixel wins (§6.3).
+
+    Parameters
+    ----------
+    shift_px : ndarray of shape (H, W)
+        Shift of each pixel along +x, pixels (rounded to whole pixels).
+    nearness : ndarray of shape (H, W)
+        Larger = nearer (decides who wins a target pixel, and which neighbour fills a
+        hole: the one with the smaller nearness).
+    *images : ndarray of shape (H, W)
+        Images to move together (intensity, disparity, ...); ``nearness`` is moved too.
+
+    Returns
+    -------
+    moved : tuple of ndarray of shape (H, W)
+        ``nearness`` followed by every image, moved.
+    holes : ndarray of shape (H, W), bool
+        Target pixels that nothing landed on (filled from the farther neighbour).
+    """
+    near = np.asarray(nearness, dtype=np.float64)
+    h, w = near.shape
+    cols = np.arange(w)[None, :]
+    tgt = np.clip(cols + np.rint(np.asarray(shift_px, dtype=np.float64)).astype(int), 0, w - 1)
+    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+    flat_t = (rows * w + tgt).ravel()
+    # z-buffer: the nearest source per target pixel; among equals the leftmost source
+    order = np.lexsort((np.arange(h * w), -near.ravel(), flat_t))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = flat_t[order[1:]] != flat_t[order[:-1]]
+    win = order[first]
+    src = np.full(h * w, -1)
+    src[flat_t[win]] = win
+    holes = (src < 0).reshape(h, w)
+    if holes.any():
+        src2 = src.reshape(h, w)
+        has = ~holes
+        left = np.maximum.accumulate(np.where(has, np.arange(w)[None, :], -1), axis=1)
+        right = np.minimum.accumulate(np.where(has, np.arange(w)[None, :], w)[:, ::-1],
+                                      axis=1)[:, ::-1]
+        r = np.arange(h)[:, None]
+        ls = np.where(left >= 0, src2[r, np.clip(left, 0, w - 1)], -1)
+        rs = np.where(right < w, src2[r, np.clip(right, 0, w - 1)], -1)
+        flat_near = near.ravel()
+        n_l = np.where(ls >= 0, flat_near[np.maximum(ls, 0)], np.inf)
+        n_r = np.where(rs >= 0, flat_near[np.maximum(rs, 0)], np.inf)
+        pick = np.where(n_l <= n_r, ls, rs)  # the farther (smaller nearness) neighbour
+        src = np.where(holes, pick, src2).ravel()
+    moved = tuple(np.asarray(a, dtype=np.float64).ravel()[src].reshape(h, w)
+                  for a in (near, *images))
+    return moved, holes
