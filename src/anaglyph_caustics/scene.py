@@ -13,8 +13,9 @@ ray queries, on Intel Embree through ``embreex``):
 * **depth**: the distance along the camera's optical axis to the first hit, in the
   model's units, of the ray through the pixel centre (no blending across depth edges);
   stereo disparity is proportional to its inverse, which is how
-  :func:`anaglyph_caustics.targets.physical_targets` reads a depth cue. Missed pixels
-  take the farthest depth seen.
+  :func:`anaglyph_caustics.targets.physical_targets` reads a depth cue. An edge pixel
+  whose centre ray misses takes the farther of its row neighbours' depths; pixels that
+  no ray hits take the farthest depth seen.
 
 Model files: OBJ, PLY, STL, OFF, GLB/glTF (every mesh of a glTF scene, in its scene
 placement). A built-in scene (:data:`BUILTIN_SCENES`, made in code: boxes, spheres and a
@@ -156,7 +157,7 @@ class SceneRender:
     depth : ndarray of shape (H, W), float64
         Depth along the optical axis, model units, > 0.
     coverage : ndarray of shape (H, W), bool
-        Pixels whose centre ray hits the model.
+        Pixels that one of their rays hits (the others are black).
     info : dict
         JSON-ready: model, triangles, camera, light, size, depth range.
     """
@@ -397,9 +398,8 @@ def render_scene(model="shapes", *, camera: Camera | None = None, width: int | N
         )
     if (depth[hit] <= 0).any():
         raise InputError("part of the model lies behind the camera; move the camera back")
-    far = float(np.nanmax(depth))
-    depth = np.where(hit, depth, far).reshape(hh, ww)
-    coverage = hit.reshape(hh, ww)
+    depth = depth.reshape(hh, ww)
+    centre_hit = hit.reshape(hh, ww)
 
     # intensity: supersampled Lambertian shading with cast shadows
     n_sub = int(p.supersample)
@@ -417,6 +417,16 @@ def render_scene(model="shapes", *, camera: Camera | None = None, width: int | N
     shade[ir] = albedo[it] * (p.ambient + (1.0 - p.ambient) * lam)
     inten = shade.reshape(h, n_sub, w, n_sub).mean(axis=(1, 3))
     inten = np.clip(inten, 0.0, 1.0)
+    sub_hit = np.zeros(hs * ws, dtype=bool)
+    sub_hit[ir] = True
+    coverage = centre_hit | sub_hit.reshape(h, n_sub, w, n_sub).any(axis=(1, 3))
+    far = float(np.nanmax(depth))
+    if not centre_hit.all():
+        # an edge pixel whose centre ray misses: the farther hit depth of its row neighbours
+        from .inputs import fill_invalid
+
+        depth = fill_invalid(np.where(centre_hit, depth, 0.0), ~centre_hit, cue_kind="depth")
+        depth = np.where(coverage, depth, far)
     info = {
         "model": name,
         "triangles": int(len(mesh.faces)),
