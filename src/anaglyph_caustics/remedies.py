@@ -10,8 +10,8 @@ when :class:`~anaglyph_caustics.parameters.DesignParameters` asks for them:
   remap disparity by a monotonic curve that keeps the order of depths and the ends of the
   range but spends less of it on the extremes, where the caustic's rainbows are widest
   and blur most (§6.3, "Anaglyph Glasses"). Here the curve acts on the signed distance
-  from the screen, ``t = (f - s) / max(s, 1 - s)`` in [-1, 1] (f the depth fraction, s
-  the screen depth):
+  from the screen, ``t = (f - s) / s`` in front of it and ``(f - s) / (1 - s)`` behind it,
+  in [-1, 1] (f the depth fraction, s the screen depth):
 
   * ``linear``: ``t' = t``;
   * ``compress``: ``t' = tanh(k t) / tanh(k)``, a sigmoid (slope ``k / tanh k`` > 1 at
@@ -19,7 +19,7 @@ when :class:`~anaglyph_caustics.parameters.DesignParameters` asks for them:
   * ``log``: ``t' = sign(t) ln(1 + k |t|) / ln(1 + k)``, which compresses the far ends
     harder than the sigmoid and expands the screen's neighbourhood most.
 
-  k > 0 is the strength (k → 0 gives ``linear``). Each curve is odd, monotonic and keeps
+  k in (0, 10] is the strength (k → 0 gives ``linear``). Each curve is odd, monotonic and keeps
   t = ±1, so D_max and the order of depths stay.
 * **Occlusion offset** (:func:`offset_occlusions`). "At a strong horizontal depth
   discontinuity ... the background that should be visible to one eye is missing. We
@@ -74,8 +74,11 @@ def depth_curve(t, method: str = "linear", strength: float = 2.0) -> np.ndarray:
         )
     t = np.asarray(t, dtype=np.float64)
     k = float(strength)
-    if not (np.isfinite(k) and k > 0):
-        raise InputError(f"depth mapping strength must be a positive number, got {strength}")
+    if not (np.isfinite(k) and 0 < k <= 10):
+        raise InputError(
+            f"depth mapping strength must lie in (0, 10], got {strength} (beyond 10 the curves "
+            "flatten the ends to a step)"
+        )
     if method == "linear":
         return t.copy()
     if method == "compress":
@@ -99,13 +102,16 @@ def map_depth(f, *, method: str = "linear", strength: float = 2.0,
     Returns
     -------
     ndarray of shape (H, W)
-        The mapped depth fraction, ``s + half · t'((f - s) / half)`` with
-        ``half = max(s, 1 - s)``; still in [0, 1].
+        The mapped depth fraction ``s + L t'((f - s) / L)``, with L = s in front of the
+        screen (f < s) and L = 1 - s behind it: each side is mapped onto itself, so
+        f = 0, s and 1 stay and the order of depths is kept.
     """
     f = np.asarray(f, dtype=np.float64)
     s = float(screen_depth)
-    half = max(s, 1.0 - s)
-    return np.clip(s + half * depth_curve((f - s) / half, method, strength), 0.0, 1.0)
+    side = np.where(f < s, s, 1.0 - s)
+    safe = np.where(side > 0, side, 1.0)
+    out = s + side * depth_curve((f - s) / safe, method, strength)
+    return np.clip(out, 0.0, 1.0)
 
 
 def flatness(intensity, *, window: int = 5, flat_std: float = 0.02) -> np.ndarray:
