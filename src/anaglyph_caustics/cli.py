@@ -219,7 +219,7 @@ def _add_sources(p):
     g.add_argument("--stereo", nargs=2, metavar=("LEFT", "RIGHT"),
                    help="two photos taken a small step apart sideways (PNG/TIFF/JPEG, same "
                         "size, rows aligned): the left one is the intensity, its disparity is "
-                        "estimated by semi-global matching")
+                        "estimated by semi-global matching (default: none)")
     g.add_argument("--rectify", action="store_true",
                    help="with --stereo, rectify a hand-held pair from its feature matches first "
                         "(default off)")
@@ -228,14 +228,16 @@ def _add_sources(p):
                         "(default off)")
     g.add_argument("--scene", metavar="MODEL",
                    help="a 3-D model (OBJ, PLY, STL, OFF, GLB/glTF) or the built-in scene "
-                        "'shapes': its shaded intensity and depth map are rendered")
+                        "'shapes': its shaded intensity and depth map are rendered (default: "
+                        "none)")
     g.add_argument("--camera", type=_float_list, metavar="AZ,EL[,FOV]",
                    help="with --scene, camera azimuth about the up axis (y) and elevation, and "
                         "horizontal field of view, degrees (default 0,30,50; the model is framed "
                         "automatically)")
     g.add_argument("--light-deg", type=_float_list, metavar="AZ,EL",
                    help="with --scene, direction of the light from the camera's view: azimuth to "
-                        "the right and elevation, degrees (default -35,45: upper left)")
+                        "the right and elevation, degrees (default -35,45: upper left; write "
+                        "--light-deg=-35,45 when the first value is negative)")
 
 
 def _add_design(p, *, demo=False):
