@@ -27,7 +27,8 @@ def test_depth_curves_are_odd_monotonic_and_keep_the_ends(method, k):
 @pytest.mark.parametrize("k", [0.5, 2.0, 4.0])
 def test_compress_slopes_closed_form(k):
     h = 1e-6
-    slope0 = (remedies.depth_curve(h, "compress", k) - remedies.depth_curve(-h, "compress", k)) / (2 * h)
+    slope0 = (remedies.depth_curve(h, "compress", k)
+              - remedies.depth_curve(-h, "compress", k)) / (2 * h)
     slope1 = (remedies.depth_curve(1.0, "compress", k)
               - remedies.depth_curve(1.0 - h, "compress", k)) / h
     assert slope0 == pytest.approx(k / math.tanh(k), rel=1e-6)
@@ -41,7 +42,8 @@ def test_map_depth_keeps_the_screen_and_range():
     f = np.linspace(0, 1, 11)
     for s in (0.3, 0.5, 0.8):
         g = remedies.map_depth(f, method="compress", strength=3.0, screen_depth=s)
-        assert remedies.map_depth(np.array([s]), method="compress", screen_depth=s)[0] == pytest.approx(s)
+        fixed = remedies.map_depth(np.array([s]), method="compress", screen_depth=s)[0]
+        assert fixed == pytest.approx(s)
         assert g.min() >= 0 and g.max() <= 1 and (np.diff(g) > 0).all()
 
 

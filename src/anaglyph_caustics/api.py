@@ -140,7 +140,7 @@ def list_examples() -> dict:
 
 def _load_inputs(intensity, disparity, example, width, cue_kind=None, *, stereo=None,
                  scene=None, stereo_params=None, camera=None, scene_params=None):
-    """The design's input arrays, whatever the source (:func:`inputs.resolve_inputs`)."""
+    """Return the design's input arrays, whatever the source (:func:`inputs.resolve_inputs`)."""
     from . import inputs
 
     if example is not None:
@@ -340,7 +340,7 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
 
 
 def _sources(stereo, scene, camera, stereo_params, scene_params):
-    """The stereo/scene keyword arguments of :func:`inputs.resolve_inputs` that were given."""
+    """Collect the stereo/scene arguments of :func:`inputs.resolve_inputs` that were given."""
     kw = {"stereo": stereo, "scene": scene, "camera": camera, "stereo_params": stereo_params,
           "scene_params": scene_params}
     return {k: v for k, v in kw.items() if v is not None}

@@ -647,7 +647,7 @@ def simulation_parameters(args, *, photons_default=None):
 
 
 def source_arguments(args) -> dict:
-    """The stereo/scene keyword arguments of ``api.design_lens`` from parsed arguments."""
+    """Build the stereo/scene keyword arguments of ``api.design_lens`` from parsed arguments."""
     kw = {}
     stereo = getattr(args, "stereo", None)
     scene = getattr(args, "scene", None)

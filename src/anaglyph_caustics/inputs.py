@@ -698,7 +698,8 @@ def _resolve_scene(scene, width, cue_kind, camera, scene_params):
     from . import scene as scene_mod
 
     if cue_kind not in (None, "depth"):
-        raise InputError(f"a 3-D scene gives a depth map, not a {cue_kind} cue; leave out --cue-kind")
+        raise InputError(
+            f"a 3-D scene gives a depth map, not a {cue_kind} cue; leave out --cue-kind")
     width = _check_width(width)
     r = scene_mod.render_scene(scene, camera=camera, width=width, params=scene_params)
     return ResolvedInputs(r.intensity, r.depth, "depth", {"scene": r.info},

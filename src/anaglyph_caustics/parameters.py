@@ -218,7 +218,8 @@ class DesignParameters:
                              f"{', '.join(DEPTH_MAPPINGS)}")
         _finite_positive("depth mapping strength", self.depth_strength, "(dimensionless)")
         if self.depth_strength > 10:
-            raise InputError(f"depth mapping strength must be at most 10, got {self.depth_strength}")
+            raise InputError(
+                f"depth mapping strength must be at most 10, got {self.depth_strength}")
         if self.occlusion not in OCCLUSION_MODES:
             raise InputError(f"occlusion fix {self.occlusion!r} is unknown; use one of "
                              f"{', '.join(OCCLUSION_MODES)}")

@@ -52,7 +52,7 @@ OCCLUSION_MODES = ("none", "offset")
 
 
 def depth_curve(t, method: str = "linear", strength: float = 2.0) -> np.ndarray:
-    """The depth mapping on the signed screen distance t in [-1, 1] (see the module notes).
+    """Map the signed screen distance t in [-1, 1] by a depth curve (see the module notes).
 
     Parameters
     ----------

@@ -137,7 +137,8 @@ class SceneParameters:
         if not 0.0 <= self.ambient < 1.0:
             raise InputError(f"ambient light must lie in [0, 1), got {self.ambient}")
         if not 0.1 <= self.aspect <= 10:
-            raise InputError(f"image aspect (height/width) must lie in [0.1, 10], got {self.aspect}")
+            raise InputError(
+                f"image aspect (height/width) must lie in [0.1, 10], got {self.aspect}")
         if int(self.supersample) < 1:
             raise InputError("supersample must be at least 1")
 
@@ -181,7 +182,7 @@ def _coloured(mesh, rgb):
 
 
 def builtin_scene(name: str = "shapes"):
-    """A built-in scene, made in code (no download), in metres with y up.
+    """Make a built-in scene in code (no download), in metres with y up.
 
     Parameters
     ----------

@@ -82,7 +82,7 @@ def _pair(a, b, titles, unit, cmap="gray", symmetric=False):
 
 
 def input_figures(lens_dir, lens, design):
-    """The figures and texts of the input section's second part.
+    """Make the figures and texts of the input section's second part.
 
     Parameters
     ----------
@@ -109,7 +109,8 @@ def input_figures(lens_dir, lens, design):
         conf = np.load(conf_file)
         out.append(("fig", plots.plot_image(conf, title="stereo confidence", cmap="viridis",
                                             unit="confidence (0..1)", vmin=0, vmax=1),
-                    f"Confidence of the estimated disparity: {100 * st.get('consistent_fraction', 0):.0f} % "
+                    "Confidence of the estimated disparity: "
+                    f"{100 * st.get('consistent_fraction', 0):.0f} % "
                     f"of the left view's pixels passed the left-right check; "
                     f"{st.get('feature_matches', 0)} feature matches, vertical offset "
                     f"{st.get('vertical_offset_px', 0):.2f} px, search range "
