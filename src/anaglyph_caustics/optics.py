@@ -36,6 +36,10 @@ __all__ = [
     "max_theoretical_disparity",
     "transmission",
     "blend_alpha",
+    "oblique_exit_angle",
+    "rotation_parallax",
+    "alpha_for_rotation",
+    "tilt_limit",
 ]
 
 
@@ -203,3 +207,111 @@ def blend_alpha(alpha_anaglyph, alpha_parallax, weight):
     """Weighted average of the anaglyph and parallax angles (§3.1): 0 → anaglyph, 1 → parallax."""
     w = float(weight)
     return (1.0 - w) * np.asarray(alpha_anaglyph) + w * np.asarray(alpha_parallax)
+
+
+# --------------------------------------------------------------------------- rotation (§3.1)
+
+
+def oblique_exit_angle(alpha, n, incidence):
+    """Eqs. 1-2 generalised to light that meets the flat top at an angle (§3.1, rotation).
+
+    The sun's rays travel in the x-z plane at the angle φ = ``incidence`` from -z towards
+    +x (a sun off the normal, or equally a lens tilted by -φ about the prisms' axis y).
+    They refract at the flat top, ``sin φ_in = sin φ / n``, meet the facet of angle α at
+    α + φ_in, leave it at ``β = asin(n sin(α + φ_in))`` and travel at ``γ = β - α`` from
+    -z towards +x. At φ = 0 this is Eqs. 1-2: ``sin β = n sin α``, deviation β - α.
+
+    Parameters
+    ----------
+    alpha : array_like
+        Facet angle, radians (α > 0 deflects towards +x).
+    n : float or array_like
+        Refractive index.
+    incidence : float or array_like
+        φ, radians.
+
+    Returns
+    -------
+    ndarray or float
+        γ, radians; NaN where the facet reflects totally (``n sin(α + φ_in) ≥ 1``).
+    """
+    a = np.asarray(alpha, dtype=float)
+    n = np.asarray(n, dtype=float)
+    phi_in = np.arcsin(np.sin(np.asarray(incidence, dtype=float)) / n)
+    s = n * np.sin(a + phi_in)
+    with np.errstate(invalid="ignore"):
+        g = np.where(np.abs(s) < 1.0, np.arcsin(np.clip(s, -1.0, 1.0)), np.nan) - a
+    return float(g) if g.ndim == 0 else g
+
+
+def _rotation_one(a, n):
+    b = np.arcsin(n * np.sin(a))
+    return np.cos(a) / (np.cos(b) * np.cos(b - a) ** 2)
+
+
+def rotation_parallax(alpha, n_cyan, n_red):
+    """Motion of a pixel per unit tilt and unit height, at normal incidence (§3.1).
+
+    A ray leaving a facet at height z lands at ``x = z tan γ(α, φ)``
+    (:func:`oblique_exit_angle`); its motion per radian of tilt is ``z r(α)`` with::
+
+        r(α) = d tan γ / dφ |_(φ=0) = cos α / (cos β cos²(β - α)),  sin β = n sin α,
+
+    averaged over the two design wavelengths as in Eq. 5. r(0) = 1: undeviated light
+    moves with the sun; r grows with |α| without bound towards total internal
+    reflection, and is even in α, so it orders depths only for α of one sign (the
+    paper's remark in §3.1).
+
+    Parameters
+    ----------
+    alpha : array_like
+        Facet angle, radians.
+    n_cyan, n_red : float
+        Refractive indices at the design wavelengths.
+
+    Returns
+    -------
+    ndarray or float
+        r, dimensionless (metres of motion per metre of height per radian of tilt).
+    """
+    a = np.abs(np.asarray(alpha, dtype=float))
+    with np.errstate(invalid="ignore"):
+        r = 0.5 * (_rotation_one(a, float(n_cyan)) + _rotation_one(a, float(n_red)))
+    return float(r) if r.ndim == 0 else r
+
+
+def alpha_for_rotation(r, n_cyan, n_red, max_angle):
+    """Solve :func:`rotation_parallax` for α ≥ 0 given r ≥ 1; NaN where unreachable.
+
+    r is monotonic in α on [0, max_angle]: the inverse is a table of 20 001 angles,
+    interpolated and refined by two Newton steps on a numerical slope (better than
+    1e-10 rad).
+    """
+    r = np.asarray(r, dtype=float)
+    grid = np.linspace(0.0, float(max_angle), 20001)
+    table = rotation_parallax(grid, n_cyan, n_red)
+    a = np.interp(r, table, grid)
+    h = 1e-7
+    for _ in range(2):
+        f = rotation_parallax(a, n_cyan, n_red) - r
+        df = (rotation_parallax(a + h, n_cyan, n_red) - rotation_parallax(a - h, n_cyan,
+                                                                          n_red)) / (2 * h)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.where(df > 0, f / np.where(df > 0, df, 1.0), 0.0)  # r is flat at α = 0
+        a = np.clip(a - step, 0.0, float(max_angle))
+    a = np.where((r >= 1.0 - 1e-12) & (r <= table[-1] * (1 + 1e-12)), a, np.nan)
+    return float(a) if a.ndim == 0 else a
+
+
+def tilt_limit(alpha, n):
+    """Largest tilt before a facet reflects totally: ``asin(n sin(θ_c - |α|))``, radians.
+
+    For α > 0 the limit is on the side of positive incidence φ (light travelling towards
+    +x, the facet's own deflection), for α < 0 on the negative side; the other side
+    reaches total reflection much later (or never within 90°). ``θ_c = asin(1/n)``.
+    """
+    n = float(n)
+    tc = math.asin(1.0 / n)
+    a = np.abs(np.asarray(alpha, dtype=float))
+    v = np.arcsin(np.clip(n * np.sin(np.clip(tc - a, 0.0, None)), -1.0, 1.0))
+    return float(v) if v.ndim == 0 else v
