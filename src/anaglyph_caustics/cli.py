@@ -289,7 +289,7 @@ def _add_design(p, *, demo=False):
     g.add_argument("--lambda-red-nm", type=_finite, metavar="NM",
                    help="λ_red, design wavelength of the red filter, nm (default 656.3, the "
                         "Fraunhofer C line, near the red filter's centroid)")
-    g.add_argument("--mode", choices=("anaglyph", "parallax", "blend"),
+    g.add_argument("--mode", choices=("anaglyph", "parallax", "blend", "rotation"),
                    help="what the prisms reproduce: disparity through the glasses, parallax "
                         "motion without glasses (§3.1), or a blend of both angles "
                         f"(default {_fmt(_dp('mode'))})")

@@ -50,6 +50,9 @@ _MODE_CODE = {
     "anaglyph": _kr.TARGET_DISPARITY,
     "parallax": _kr.TARGET_PARALLAX,
     "blend": _kr.TARGET_BLEND,
+    # rotation (§3.1): the targets hold the parallax motion of the angle that gives the
+    # wanted tilt motion, so the parallax machinery keeps that angle (targets.py)
+    "rotation": _kr.TARGET_PARALLAX,
 }
 
 
@@ -99,7 +102,7 @@ def _unreachable_message(bad, params, n_c, n_r, widths):
     first = ", ".join(f"({r}, {c})" for r, c in zip(rows[:5], cols[:5], strict=True))
     a_max = params.max_angle
     z_h = params.setup.screen_distance
-    if params.mode == "parallax":
+    if params.mode in ("parallax", "rotation"):
         reach = _kp.parallax_mag(a_max, n_c, n_r)
         rng = f"|parallax| <= {reach:.6g} per unit screen distance"
     else:
@@ -174,11 +177,11 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
     i0, d0, p0 = _kr.evaluate_prisms(alpha0, w0, active, S, p_s, z_h, n_c, n_r, n_m)
     if params.mode == "anaglyph":
         t_disp, t_par = Dz, np.where(active, p0, 0.0)
-    elif params.mode == "parallax":
+    elif params.mode in ("parallax", "rotation"):
         t_disp, t_par = np.where(active, d0, 0.0), Pz
     else:
         t_disp, t_par = Dz, Pz
-    if params.mode == "parallax":
+    if params.mode in ("parallax", "rotation"):
         err_target, quantity = t_par, "parallax"
         fallback = _kp.parallax_mag(a_max, n_c, n_r)
     else:

@@ -16,7 +16,7 @@ from .materials import Glasses, Material, get_material
 
 __all__ = ["Setup", "DesignParameters", "MODES"]
 
-MODES = ("anaglyph", "parallax", "blend")
+MODES = ("anaglyph", "parallax", "blend", "rotation")
 
 
 def _finite_positive(name, value, unit):
@@ -97,9 +97,11 @@ class DesignParameters:
         Design wavelengths λ_cyan, λ_red.
     setup : Setup
         Screen distance and pixel pitch.
-    mode : {"anaglyph", "parallax", "blend"}
+    mode : {"anaglyph", "parallax", "blend", "rotation"}
         What the second image controls: disparity through the glasses (Eqs. 1-5), parallax
-        motion without glasses (§3.1, Eq. 9 corrected), or a weighted blend of both angles.
+        motion without glasses (§3.1, Eq. 9 corrected), a weighted blend of both angles,
+        or parallax under a slight tilt of the lens (§3.1, rotation; see
+        :func:`anaglyph_caustics.optics.rotation_parallax`).
     blend_weight : float
         In ``blend`` mode, the weight of the parallax angle (0 = anaglyph, 1 = parallax).
     overall_intensity : float

@@ -308,6 +308,19 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         alpha_d = float(optics.alpha_for_disparity(d_max, n_c, n_r, z_h, 0.0, a_max))
     m_max = float(optics.parallax_motion(alpha_d, n_c, n_r))
     parallax = (m_max / half) * (f - s)
+    rotation = {}
+    if params.mode == "rotation":
+        # §3.1, rotation: the pixel's motion per radian of tilt is z r(α) (optics.rotation_
+        # parallax); r runs from 1 (α = 0, the farthest pixels) to r(α_D) (the nearest), one
+        # sign of α only, as r is even in α. The parallax target is that angle's Eq. 9
+        # motion, so the design keeps the angle.
+        r_max = float(optics.rotation_parallax(alpha_d, n_c, n_r))
+        r_t = 1.0 + (r_max - 1.0) * (1.0 - f)
+        a_rot = optics.alpha_for_rotation(np.clip(r_t, 1.0, r_max), n_c, n_r, alpha_d)
+        parallax = np.asarray(optics.parallax_motion(a_rot, n_c, n_r), dtype=float)
+        rotation = {"rotation_max": r_max, "tilt_limit_rad": float(optics.tilt_limit(alpha_d, n_c)),
+                    "rotation_mapping": "r = 1 + (rotation_max - 1) (1 - f): motion per radian "
+                                        "of tilt / height; α ≥ 0"}
     if info["constant_cue"]:
         disparity = np.zeros_like(f)
         parallax = np.zeros_like(f)
@@ -345,6 +358,7 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         "occlusion_amount": float(params.occlusion_amount),
         "occlusion_filled_pixels": occlusion_holes,
         "texture": float(params.texture),
+        **rotation,
         "mapping": (
             "f = depth fraction over lit pixels (0 nearest, 1 farthest; depth cue via 1/depth), "
             "then the depth mapping (remedies.map_depth); "
