@@ -352,7 +352,8 @@ def _trace(geo, n, seed=3, edge_radius=0.0, glued=False):
     kk, st = np.empty(n, np.int32), np.empty(n, np.int8)
     lr, lc = np.empty(n, np.int32), np.empty(n, np.int32)
     K.trace_batch(0, n, n, seed, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
-                  math.cos(0.5 * params.sun_diameter), cdf, K.make_guide(cdf), False, n_of_k,
+                  math.cos(0.5 * params.sun_diameter), 0.0, cdf, K.make_guide(cdf), False,
+                  n_of_k,
                   params.max_bounces, glued, edge_radius, 0.0, 1.0, geo["seg_pixel"],
                   geo["seg_row_image"], pos, dirn, kk, st, lr, lc)
     return pos, dirn, kk, st, lr, lc
@@ -462,7 +463,8 @@ def test_recorded_directions_are_unit(edge_radius):
     kk, st = np.empty(n, np.int32), np.empty(n, np.int8)
     lr, lc = np.empty(n, np.int32), np.empty(n, np.int32)
     K.trace_batch(0, n, n, 3, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
-                  math.cos(0.5 * params.sun_diameter), cdf, K.make_guide(cdf), False, n_of_k,
+                  math.cos(0.5 * params.sun_diameter), 0.0, cdf, K.make_guide(cdf), False,
+                  n_of_k,
                   params.max_bounces, False, edge_radius, 0.0, 1.0, geo["seg_pixel"],
                   geo["seg_row_image"], pos, dirn, kk, st, lr, lc)
     norm = np.linalg.norm(dirn, axis=1)

@@ -575,7 +575,7 @@ def trace_batch(
     row_top_seg, row_hf, row_end, hf_first, blk_z, seg_tooth,
     z_top, z_low,
     # source
-    cos_sun, wl_cdf, wl_guide, mono, n_of_k,
+    cos_sun, sun_tilt, wl_cdf, wl_guide, mono, n_of_k,
     # model
     max_bounces, glued, edge_radius, ripple_slope, ripple_k,
     # labels of the facets: image column (-1: none) and row of each segment
@@ -643,6 +643,9 @@ def trace_batch(
         dx = sz * a
         dy = sz * b
         dz = -cz
+        if sun_tilt != 0.0:  # the sun's centre off the normal, in the x-z plane (§3.1)
+            dx, dz = _rotate_xz(dx, dz, sun_tilt)
+            cz = -dz
         if mono:
             k = (first_index + i) % n_of_k.size
         else:

@@ -49,6 +49,11 @@ class SimulationParameters:
     sun_diameter : float
         Angular diameter of the sun disc, radians (default 0.533° = 9.30e-3 rad; 0 gives
         parallel light along -z).
+    sun_tilt : float
+        Angle of the sun's centre from the lens normal in the x-z plane, radians, positive
+        when the light travels towards +x (default 0: the sun straight above). Equal to
+        tilting the lens and its screen together by -sun_tilt about the prisms' axis y
+        (§3.1, rotation parallax).
     spectrum : {"astm-g173", "d65", "flat"}
         Spectral power distribution the photons' wavelengths are drawn from.
     wavelength_range : tuple of float
@@ -99,6 +104,7 @@ class SimulationParameters:
     batch_size: int = 500_000
     filter_red: FilterCurve | None = None
     filter_cyan: FilterCurve | None = None
+    sun_tilt: float = 0.0
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -154,6 +160,9 @@ class SimulationParameters:
         _number("ripple amplitude", self.ripple_amplitude, low=0.0, strict=False, unit=" m")
         _number("ripple period", self.ripple_period, low=0.0, unit=" m")
         _integer("batch size", self.batch_size, 1)
+        t = _number("sun tilt", self.sun_tilt, unit=" radians")
+        if abs(t) > math.radians(30.0):
+            raise InputError(f"sun tilt {t} rad is over 30°; give it in radians (2° = 0.0349 rad)")
         for name in ("filter_red", "filter_cyan"):
             f = getattr(self, name)
             if f is not None and not isinstance(f, FilterCurve):
@@ -184,6 +193,7 @@ class SimulationParameters:
             "batch_size": int(self.batch_size),
             "filter_red": None if self.filter_red is None else self.filter_red.to_dict(),
             "filter_cyan": None if self.filter_cyan is None else self.filter_cyan.to_dict(),
+            "sun_tilt_rad": self.sun_tilt,
         }
 
     @classmethod
@@ -214,4 +224,5 @@ class SimulationParameters:
             batch_size=d["batch_size"],
             filter_red=curve(d["filter_red"]),
             filter_cyan=curve(d["filter_cyan"]),
+            sun_tilt=d.get("sun_tilt_rad", 0.0),
         )

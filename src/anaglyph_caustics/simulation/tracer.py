@@ -555,7 +555,8 @@ def trace(
         wl_cdf = np.cumsum(spec)
     wl_guide = _k.make_guide(wl_cdf)
     irradiance = solar_irradiance(params.wavelength_range)
-    energy = irradiance * geo["top_area"] / params.photons
+    # a sun off the normal lights the top with cos(tilt) of the normal irradiance
+    energy = irradiance * geo["top_area"] * math.cos(params.sun_tilt) / params.photons
 
     # screens and their grid
     z_h = float(screen_distance)
@@ -567,6 +568,8 @@ def trace(
     # δ_max the largest deviation any facet gives: widen the grid in x to keep it whole
     mgx = mg + int(math.ceil(float(np.max(np.abs(sd - z_h))) * _max_deviation_tan(
         geo, float(np.max(n_of_k))) / pixel_size))
+    # a tilted sun moves the whole image sideways, by more than tan(tilt) per unit height
+    mgx += int(math.ceil(2.0 * float(np.max(sd)) * abs(math.tan(params.sun_tilt)) / pixel_size))
     x0 = float(px.min() - 0.5 * pixel_size - mgx * pixel_size)
     y1 = float(py.max() + 0.5 * pixel_height + mg * pixel_height)
     ws = (w_img + 2 * mgx) * ss
@@ -618,7 +621,8 @@ def trace(
         cnt = min(nb, params.photons - done)
         pos, dirn, kk, stt, lab_row, lab_col = (a[:cnt] for a in outs)
         _k.trace_batch(
-            done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, wl_guide, mono,
+            done, cnt, params.photons, params.seed, *kargs, cos_sun, float(params.sun_tilt),
+            wl_cdf, wl_guide, mono,
             n_of_k,
             params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
             ripple_slope, ripple_k, seg_pixel, seg_row_image, pos, dirn, kk, stt, lab_row,
