@@ -38,6 +38,7 @@ def _save(fig, name):
 
 
 def main():
+    """Draw every picture into docs/img."""
     from skimage import data
     from skimage.transform import resize
 

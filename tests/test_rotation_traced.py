@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -64,3 +65,23 @@ def test_bad_tilts(rotation_lens):
         trace_tilts(d, g, [0.0, math.radians(40)])
     with pytest.raises(InputError, match="sun tilt"):
         SimulationParameters(sun_tilt=1.0)
+
+
+def test_cli_rotation_design_tilts_and_report(tmp_path, capsys):
+    from anaglyph_caustics import cli
+
+    lens = tmp_path / "rot"
+    assert cli.main(["design", "--example", "planes", "--width", "16", "--mode", "rotation",
+                     "--max-angle-deg", "30", "--profile", "planar", "--formats", "none", "-o",
+                     str(lens), "-q"]) == 0
+    assert cli.main(["simulate", str(lens), "--photons", "300000", "--screens", "190:210:3",
+                     "--tilts=-1:1:3", "-q"]) == 0
+    summary = json.loads((lens / "tilt" / "tilt.json").read_text())
+    assert summary["tilts_deg"] == pytest.approx([-1.0, 0.0, 1.0])
+    assert summary["gain"] == pytest.approx(1.0, abs=0.1)
+    assert cli.main(["report", str(lens), "-q"]) == 0
+    html = (lens / "report.html").read_text()
+    assert "Tilt tolerance" in html and "Rotation parallax, traced" in html
+    # bad tilts: exit 2 with one line
+    assert cli.main(["simulate", str(lens), "--tilts", "5", "-q"]) == 2
+    assert "at least two tilts" in capsys.readouterr().err

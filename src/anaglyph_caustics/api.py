@@ -369,7 +369,7 @@ def _check_lens_dir(lens_dir) -> Path:
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
+def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -382,16 +382,26 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
         Show the tracer's progress bar.
     stages : Stages, optional
         Collects the stage time.
+    tilts : sequence of float, optional
+        Also trace the lens under these tilts, radians, and write ``lens_dir/tilt/``
+        (rotation parallax, §3.1; :func:`anaglyph_caustics.simulation.tilt.simulate_tilts`).
 
     Returns
     -------
     dict
-        The metrics also written to ``lens_dir/simulation/metrics.json``.
+        The metrics also written to ``lens_dir/simulation/metrics.json`` (with ``"tilt"``,
+        the summary of ``tilt/tilt.json``, when ``tilts`` are given).
     """
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
     with stages.stage("simulation"):
-        return _simulate_fn()(p, params, progress=progress)
+        metrics = _simulate_fn()(p, params, progress=progress)
+    if tilts is not None:
+        from .simulation.tilt import simulate_tilts
+
+        with stages.stage("tilt sequence"):
+            metrics["tilt"] = simulate_tilts(p, tilts, params)
+    return metrics
 
 
 def report(lens_dir, *, stages=None) -> Path:

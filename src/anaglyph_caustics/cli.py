@@ -163,6 +163,29 @@ def parse_screens_mm(text):
 FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
 
 
+def parse_tilts_deg(text):
+    """Parse ``--tilts``: ``"-2,0,2"`` or a range ``"START:STOP:COUNT"``, degrees → radians."""
+    t = text.strip()
+    try:
+        if ":" in t:
+            a, b, n = t.split(":")
+            n = int(n)
+            if n < 2:
+                raise ValueError
+            a, b = float(a), float(b)
+            vals = [a + (b - a) * i / (n - 1) for i in range(n)]
+        else:
+            vals = [float(v) for v in t.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a list of tilts in degrees (-2,0,2) or a range START:STOP:COUNT "
+            "(-2:2:5)") from None
+    if len(vals) < 2 or not all(math.isfinite(v) and abs(v) <= 30 for v in vals):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give at least two tilts within ±30 degrees, e.g. -2,0,2")
+    return tuple(math.radians(v) for v in vals)
+
+
 def _formats(text):
     t = text.strip().lower()
     if t in ("all", ""):
@@ -503,6 +526,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "parallax animation, error maps, metrics.json.")
     p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
     _add_simulation(p)
+    p.add_argument("--tilts", type=parse_tilts_deg, metavar="DEG",
+                   help="also trace the lens tilted about the prisms' axis (the sun off the "
+                        "normal), degrees: a list -2,0,2 or a range START:STOP:COUNT, into "
+                        "LENS_DIR/tilt/ (rotation parallax, §3.1; default: none)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
@@ -767,7 +794,7 @@ def _run(args, argv) -> None:
         stages.close()  # the tracer shows its own progress bar
         metrics = api.simulate(args.lens_dir, sp,
                                progress=sys.stderr.isatty() and not args.quiet,
-                               stages=stages)
+                               stages=stages, tilts=args.tilts)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
             print(_summary(folder, stages, f"anaglyph.png (then `{PROG} report {args.lens_dir}`)",

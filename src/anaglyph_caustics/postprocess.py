@@ -335,7 +335,8 @@ class _Optics:
         self.a_max = float(p.max_angle)
         scale = design.disparity_scale or {}
         self.quantity = scale.get(
-            "disparity_error_quantity", "parallax" if p.mode in ("parallax", "rotation") else "disparity"
+            "disparity_error_quantity",
+            "parallax" if p.mode in ("parallax", "rotation") else "disparity",
         )
         target = design.target_parallax if self.quantity == "parallax" else design.target_disparity
         self.target = np.asarray(target, float)

@@ -337,6 +337,18 @@ def _sec_input_sources(lens_dir, lens, design):
     return '<div class="row">' + "".join(parts) + "</div>"
 
 
+def _sec_tilt(lens_dir, design):
+    """Tilt tolerance and the traced tilt sequence (rotation parallax, §3.1)."""
+    from .tilt_section import tilt_figures
+
+    figs = tilt_figures(lens_dir, design)
+    if not figs:
+        return ""
+    parts = [_plot(p, c.split(":")[0], _e(c), small=True) for _, p, c in figs]
+    return ('<h3>rotation parallax (§3.1)</h3><div class="row">' + "".join(parts)
+            + "</div>")
+
+
 def _sec_lens(design, geometry, run, lens):
     p = design.params
     rows = [
@@ -609,7 +621,8 @@ def build_report_html(lens_dir) -> str:
         "caustic": _sec_caustic(lens_dir),
         "views": _sec_views(lens_dir),
         "errors": _sec_errors(lens_dir, design, metrics),
-        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir),
+        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir)
+        + _sec_tilt(lens_dir, design),
         "files": _sec_files(lens_dir),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)

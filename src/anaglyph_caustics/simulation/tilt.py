@@ -32,7 +32,8 @@ import numpy as np
 from .. import optics
 from ..errors import InputError
 
-__all__ = ["designed_tilt_slope", "trace_tilts", "tilt_tolerance"]
+__all__ = ["designed_tilt_slope", "trace_tilts", "tilt_tolerance", "simulate_tilts",
+           "TILT_FOLDER"]
 
 
 def designed_tilt_slope(design, z_top):
@@ -166,3 +167,61 @@ def designed_tilt_slope_base(design, z_top):
     z_h = float(design.params.setup.screen_distance)
     z_c = z_h + 0.5 * w * np.tan(a)
     return z_c + (float(z_top) - z_c) / design.n_mean
+
+
+#: Folder of a lens folder that holds the traced tilt sequence.
+TILT_FOLDER = "tilt"
+
+
+def simulate_tilts(lens_dir, tilts, params=None) -> dict:
+    """Trace a lens folder under a tilt sequence and write ``lens_dir/tilt/`` atomically.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A lens folder with geometry.
+    tilts : sequence of float
+        Tilts, radians (``simulate --tilts`` takes degrees).
+    params : SimulationParameters, optional
+        Photons, seed, sun.
+
+    Returns
+    -------
+    dict
+        The summary written to ``tilt/tilt.json``: tilts, the fit (``gain``,
+        ``parallax_gain``, ``median_relative_error``, ``offset_m``), the tolerance
+        (:func:`tilt_tolerance`), the designed and measured slope ranges; the per-pixel
+        ``measured_slope.npy``, ``designed_slope.npy`` and ``centroid_x.npy`` lie beside it.
+    """
+    import json
+    from pathlib import Path
+
+    from .._atomic import atomic_folder
+    from .run import load_lens
+
+    design, geometry, _ = load_lens(lens_dir)
+    r = trace_tilts(design, geometry, tilts, params)
+    v = r["valid"]
+    summary = {
+        "tilts_rad": [float(x) for x in r["tilts_rad"]],
+        "tilts_deg": [math.degrees(float(x)) for x in r["tilts_rad"]],
+        "mode": design.params.mode,
+        "gain": r["gain"],
+        "offset_m_per_rad": r["offset_m"],
+        "parallax_gain": r["parallax_gain"],
+        "median_relative_error": r["median_relative_error"],
+        "fitted_pixels": int(v.sum()),
+        "designed_slope_m_per_rad": [float(np.min(r["designed_slope"][v])),
+                                     float(np.max(r["designed_slope"][v]))],
+        "measured_slope_m_per_rad": [float(np.min(r["measured_slope"][v])),
+                                     float(np.max(r["measured_slope"][v]))],
+        "tolerance": tilt_tolerance(design),
+        "model": "sun tilted in the x-z plane (equal to tilting lens and screen about y); "
+                 "slope = least-squares fit of each pixel's centroid x against the tilt",
+        "photons_per_tilt": int(params.photons) if params is not None else None,
+    }
+    with atomic_folder(Path(lens_dir) / TILT_FOLDER, overwrite=True) as tmp:
+        for name in ("measured_slope", "designed_slope", "centroid_x"):
+            np.save(tmp / f"{name}.npy", np.asarray(r[name], dtype=np.float32))
+        (tmp / "tilt.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
