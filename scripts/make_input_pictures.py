@@ -1,6 +1,7 @@
-"""Draw the pictures of docs/inputs.md: one per input kind, and the §6.3 remedies.
+"""Draw the pictures of docs/inputs.md and the tilt tolerance of docs/simulation.md.
 
-Run from the repository root (it writes docs/img/inputs-*.png, small PNGs)::
+One picture per input kind, the §6.3 remedies and the tilt tolerance. Run from the
+repository root (it writes docs/img/inputs-*.png and rotation-*.png, small PNGs)::
 
     PYTHONPATH=src python scripts/make_input_pictures.py
 """
@@ -102,6 +103,18 @@ def main():
                                                 "flatness φ (where texture goes)"],
          ["gray", "gray", "viridis"], "Added texture on flat areas (§6.3)",
          "inputs-texture.png", width=7.5)
+
+    import math
+
+    from anaglyph_caustics.design import design
+    from anaglyph_caustics.report.tilt_section import plot_tilt_tolerance
+
+    inten, depth, _ = load_example("planes", width=48)
+    for deg in (30, 40):
+        p = DesignParameters(setup=Setup(0.2, 0.2 / 48), mode="rotation",
+                             max_angle=math.radians(deg))
+        fig, _ = plot_tilt_tolerance(design(inten, depth, p, cue_kind="depth"))
+        _save(fig, f"rotation-tilt-tolerance-{deg}.png")
 
 
 if __name__ == "__main__":

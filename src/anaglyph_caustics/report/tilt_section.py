@@ -42,15 +42,20 @@ def plot_tilt_tolerance(design):
     fig = Figure(figsize=(5.2, 3.4), layout="constrained")
     ax = fig.subplots()
     ax.plot(np.degrees(phi), 100 * np.asarray(frac))
-    amax = float(np.abs(a).max()) if a.size else 0.0
-    lmax = float(optics.tilt_limit(amax, design.n_cyan))
-    for s in (-1, 1):
-        ax.axvline(s * math.degrees(lmax), color="C3", lw=0.8, ls="--")
+    p_lim = float(pos.min()) if a.size else math.pi / 2
+    n_lim = float(neg.min()) if a.size else math.pi / 2
+    for v in (p_lim, -n_lim):
+        if abs(v) < math.radians(25):
+            ax.axvline(math.degrees(v), color="C3", lw=0.8, ls="--")
+
+    def side(v):
+        return f"{math.degrees(v):.2f}°" if v < math.radians(89) else "never"
+
     ax.set_xlabel("tilt of the lens about the prisms' axis, degrees")
     ax.set_ylabel("lit pixels still refracting, %")
     ax.set_ylim(-2, 102)
-    ax.set_title(f"Tilt tolerance: total internal reflection beyond ±{math.degrees(lmax):.2f}° "
-                 f"for |α| = {math.degrees(amax):.1f}°", fontsize=9)
+    ax.set_title(f"Tilt tolerance: first total internal reflection at +{side(p_lim)} "
+                 f"and −{side(n_lim)}", fontsize=9)
     return fig, ax
 
 
