@@ -328,7 +328,7 @@ def _intersector(mesh):
     try:
         from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-        return RayMeshIntersector(mesh), "embree (embreex)"
+        return RayMeshIntersector(mesh), "Intel Embree via embreex"
     except ImportError:  # pragma: no cover - embreex is a dependency; trimesh's own caster
         from trimesh.ray.ray_triangle import RayMeshIntersector
 

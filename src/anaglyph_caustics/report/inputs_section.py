@@ -121,7 +121,7 @@ def input_figures(lens_dir, lens, design):
         cam = sc.get("camera", {})
         out.append(("text", None,
                     f"Rendered from the 3-D model {sc.get('model')} ({sc.get('triangles')} "
-                    f"triangles) by ray casting ({sc.get('ray_engine')}): camera azimuth "
+                    f"triangles) by ray casting with {sc.get('ray_engine')}: camera azimuth "
                     f"{np.degrees(cam.get('azimuth', 0)):.0f}°, elevation "
                     f"{np.degrees(cam.get('elevation', 0)):.0f}°, field of view "
                     f"{np.degrees(cam.get('fov', 0)):.0f}°; {100 * sc.get('coverage', 0):.0f} % of "
