@@ -144,3 +144,22 @@ def test_parameters_round_trip():
     q = DesignParameters.from_dict(p.to_dict())
     assert q.to_dict() == p.to_dict()
     assert (q.depth_mapping, q.occlusion, q.texture_seed) == ("log", "offset", 7)
+
+
+@given(st.integers(0, 2**32 - 1))
+def test_offset_warp_nearest_source_wins(seed):
+    rng = np.random.default_rng(seed)
+    h, w = 3, 12
+    near = rng.integers(0, 4, (h, w)).astype(float)
+    shift = rng.integers(-3, 4, (h, w)).astype(float)
+    ident = np.arange(h * w, dtype=float).reshape(h, w)
+    (n2, src), holes = remedies.offset_occlusions(shift, near, ident)
+    tgt = np.clip(np.arange(w)[None, :] + shift.astype(int), 0, w - 1)
+    for r in range(h):
+        for c in range(w):
+            landed = [near[r, k] for k in range(w) if tgt[r, k] == c]
+            assert holes[r, c] == (not landed)
+            if landed:
+                assert n2[r, c] == max(landed)  # the nearer pixel wins
+    # every value comes from a pixel of the same row
+    assert ((src // w) == np.arange(h)[:, None]).all()

@@ -13,6 +13,13 @@ on arrays. Two images describe a caustic:
   (PNG/TIFF of any integer depth, float ``.npy``/TIFF, or Middlebury ``.pfm``), which
   :func:`anaglyph_caustics.targets.physical_targets` maps onto metres on the screen.
 
+Every source in one place
+-------------------------
+:func:`resolve_inputs` is the one entry that ``design``, ``sweep``, ``demo`` and the API
+use: two image files, a built-in example (:mod:`anaglyph_caustics.examples`), a stereo
+photo pair (:mod:`anaglyph_caustics.stereo`, photos read by :func:`read_photo`) or a 3-D
+model (:mod:`anaglyph_caustics.scene`) all become a :class:`ResolvedInputs`.
+
 Invalid pixels of a cue
 -----------------------
 Middlebury marks pixels without ground truth with +inf in its ``.pfm`` files (and older
