@@ -129,3 +129,25 @@ def test_bad_parameters():
         stereo.StereoParameters(block_size=4)
     with pytest.raises(InputError, match="both"):
         stereo.StereoParameters(min_disparity=0)
+
+
+def test_random_dot_pair_with_a_known_step():
+    """A textured plane at 6 px with a square at 14 px in front: both levels recovered."""
+    base = _textured((140, 200), seed=5)
+    truth = np.full(base.shape, 6.0)
+    truth[40:100, 70:130] = 14.0
+    # the right view: every left pixel x appears at x - d (nearer pixels overwrite farther)
+    right = np.zeros_like(base)
+    cols = np.arange(base.shape[1])
+    for level in (6.0, 14.0):
+        for r in range(base.shape[0]):
+            m = truth[r] == level
+            xr = cols[m] - int(level)
+            ok = xr >= 0
+            right[r, xr[ok]] = base[r, cols[m][ok]]
+    res = stereo.estimate_disparity(base, right)
+    inner_far = res.disparity[10:30, 40:180]
+    inner_near = res.disparity[50:90, 80:120]
+    np.testing.assert_allclose(np.median(inner_far), 6.0, atol=0.25)
+    np.testing.assert_allclose(np.median(inner_near), 14.0, atol=0.25)
+    assert stereo.bad_pixel_rate(res.disparity[:, 30:], truth[:, 30:], 1.0) < 0.05
