@@ -529,7 +529,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tilts", type=parse_tilts_deg, metavar="DEG",
                    help="also trace the lens tilted about the prisms' axis (the sun off the "
                         "normal), degrees: a list -2,0,2 or a range START:STOP:COUNT, into "
-                        "LENS_DIR/tilt/ (rotation parallax, §3.1; default: none)")
+                        "LENS_DIR/tilt/ (rotation parallax, §3.1; default: none; write "
+                        "--tilts=-2:2:5 when the first value is negative)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
