@@ -163,6 +163,29 @@ def parse_screens_mm(text):
 FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
 
 
+def parse_tilts_deg(text):
+    """Parse ``--tilts``: ``"-2,0,2"`` or a range ``"START:STOP:COUNT"``, degrees → radians."""
+    t = text.strip()
+    try:
+        if ":" in t:
+            a, b, n = t.split(":")
+            n = int(n)
+            if n < 2:
+                raise ValueError
+            a, b = float(a), float(b)
+            vals = [a + (b - a) * i / (n - 1) for i in range(n)]
+        else:
+            vals = [float(v) for v in t.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a list of tilts in degrees (-2,0,2) or a range START:STOP:COUNT "
+            "(-2:2:5)") from None
+    if len(vals) < 2 or not all(math.isfinite(v) and abs(v) <= 30 for v in vals):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give at least two tilts within ±30 degrees, e.g. -2,0,2")
+    return tuple(math.radians(v) for v in vals)
+
+
 def _formats(text):
     t = text.strip().lower()
     if t in ("all", ""):
@@ -209,7 +232,35 @@ def _add_inputs(p, *, demo=False):
                    default=None,
                    help="resize the example to this width, pixels (default: "
                         + (f"{_demo_const('DEMO_WIDTH')} for the demo" if demo
-                           else "the example's own width") + ")")
+                           else "the example's own width") + "); also the width a stereo "
+                        "pair is resized to and a scene is rendered at (default 200)")
+    _add_sources(p)
+
+
+def _add_sources(p):
+    g = p.add_argument_group("other inputs: a stereo photo pair or a 3-D model")
+    g.add_argument("--stereo", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="two photos taken a small step apart sideways (PNG/TIFF/JPEG, same "
+                        "size, rows aligned): the left one is the intensity, its disparity is "
+                        "estimated by semi-global matching (default: none)")
+    g.add_argument("--rectify", action="store_true",
+                   help="with --stereo, rectify a hand-held pair from its feature matches first "
+                        "(default off)")
+    g.add_argument("--crop-overlap", action="store_true",
+                   help="with --stereo, crop the left columns the right photo does not see "
+                        "(default off)")
+    g.add_argument("--scene", metavar="MODEL",
+                   help="a 3-D model (OBJ, PLY, STL, OFF, GLB/glTF) or the built-in scene "
+                        "'shapes': its shaded intensity and depth map are rendered (default: "
+                        "none)")
+    g.add_argument("--camera", type=_float_list, metavar="AZ,EL[,FOV]",
+                   help="with --scene, camera azimuth about the up axis (y) and elevation, and "
+                        "horizontal field of view, degrees (default 0,30,50; the model is framed "
+                        "automatically)")
+    g.add_argument("--light-deg", type=_float_list, metavar="AZ,EL",
+                   help="with --scene, direction of the light from the camera's view: azimuth to "
+                        "the right and elevation, degrees (default -35,45: upper left; write "
+                        "--light-deg=-35,45 when the first value is negative)")
 
 
 def _add_design(p, *, demo=False):
@@ -261,7 +312,7 @@ def _add_design(p, *, demo=False):
     g.add_argument("--lambda-red-nm", type=_finite, metavar="NM",
                    help="λ_red, design wavelength of the red filter, nm (default 656.3, the "
                         "Fraunhofer C line, near the red filter's centroid)")
-    g.add_argument("--mode", choices=("anaglyph", "parallax", "blend"),
+    g.add_argument("--mode", choices=("anaglyph", "parallax", "blend", "rotation"),
                    help="what the prisms reproduce: disparity through the glasses, parallax "
                         "motion without glasses (§3.1), or a blend of both angles "
                         f"(default {_fmt(_dp('mode'))})")
@@ -279,6 +330,26 @@ def _add_design(p, *, demo=False):
     g.add_argument("--rescale", action="store_true",
                    help="shrink an unreachable disparity range to the reachable one instead of "
                         "refusing (default off)")
+    g = p.add_argument_group("depth compression, occlusions, flat areas (paper §6.3)")
+    g.add_argument("--depth-mapping", choices=("linear", "compress", "log"),
+                   help="curve from scene depth to disparity: linear, or compressive "
+                        "(tanh sigmoid or logarithmic) to spend less disparity on the nearest and "
+                        "farthest parts, whose rainbows blur most ([DRE*12], [CHA*14]; default "
+                        f"{_fmt(_dp('depth_mapping'))})")
+    g.add_argument("--depth-strength", type=_finite, metavar="K",
+                   help="strength k > 0 of the compressive depth mapping "
+                        f"(default {_fmt(_dp('depth_strength'))})")
+    g.add_argument("--occlusion", choices=("none", "offset"),
+                   help="offset: move every pixel by a·d/2 along x, near parts to the left, so "
+                        "the background missing at vertical depth edges is missing in the right "
+                        f"eye only (default {_fmt(_dp('occlusion'))})")
+    g.add_argument("--occlusion-amount", type=_finite, metavar="A",
+                   help="a in [0, 1] of the occlusion offset "
+                        f"(default {_fmt(_dp('occlusion_amount'))})")
+    g.add_argument("--texture", type=_finite, metavar="AMOUNT",
+                   help="add high frequencies, up to this relative amount 0..1, to flat "
+                        "intensity areas so they carry a depth cue "
+                        f"(default {_fmt(_dp('texture'))}: off)")
 
 
 def _add_geometry(p):
@@ -530,6 +601,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "parallax animation, error maps, metrics.json.")
     p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
     _add_simulation(p)
+    p.add_argument("--tilts", type=parse_tilts_deg, metavar="DEG",
+                   help="also trace the lens tilted about the prisms' axis (the sun off the "
+                        "normal), degrees: a list -2,0,2 or a range START:STOP:COUNT, into "
+                        "LENS_DIR/tilt/ (rotation parallax, §3.1; default: none; write "
+                        "--tilts=-2:2:5 when the first value is negative)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
@@ -630,6 +706,11 @@ def design_parameters(args):
         max_iterations=args.max_iterations,
         intensity_encoding=args.intensity_encoding
         or ("srgb" if getattr(args, "command", None) == "demo" else None),
+        depth_mapping=getattr(args, "depth_mapping", None),
+        depth_strength=getattr(args, "depth_strength", None),
+        occlusion=getattr(args, "occlusion", None),
+        occlusion_amount=getattr(args, "occlusion_amount", None),
+        texture=getattr(args, "texture", None),
     )
 
 
@@ -667,6 +748,41 @@ def simulation_parameters(args, *, photons_default=None):
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
                  side_faces=args.side_faces)
+
+
+def source_arguments(args) -> dict:
+    """Build the stereo/scene keyword arguments of ``api.design_lens`` from parsed arguments."""
+    kw = {}
+    stereo = getattr(args, "stereo", None)
+    scene = getattr(args, "scene", None)
+    if stereo is not None:
+        kw["stereo"] = tuple(stereo)
+        if args.rectify or args.crop_overlap:
+            from .stereo import StereoParameters
+
+            kw["stereo_params"] = StereoParameters(rectify=args.rectify, crop=args.crop_overlap)
+    elif args.rectify or args.crop_overlap:
+        raise InputError("--rectify and --crop-overlap need --stereo LEFT RIGHT")
+    if scene is not None:
+        kw["scene"] = scene
+        if args.camera is not None:
+            from .scene import Camera
+
+            if len(args.camera) not in (2, 3):
+                raise InputError(f"--camera takes AZ,EL or AZ,EL,FOV in degrees, got {args.camera}")
+            az, el, *fov = args.camera
+            kw["camera"] = _make(Camera, azimuth=math.radians(az), elevation=math.radians(el),
+                                 fov=math.radians(fov[0]) if fov else None)
+        if args.light_deg is not None:
+            from .scene import SceneParameters
+
+            if len(args.light_deg) != 2:
+                raise InputError(f"--light-deg takes AZ,EL in degrees, got {args.light_deg}")
+            kw["scene_params"] = SceneParameters(light_azimuth=math.radians(args.light_deg[0]),
+                                                 light_elevation=math.radians(args.light_deg[1]))
+    elif args.camera is not None or args.light_deg is not None:
+        raise InputError("--camera and --light-deg need --scene MODEL")
+    return kw
 
 
 def _images(args):
@@ -744,7 +860,8 @@ def _run(args, argv) -> None:
                 postprocess=postprocess_parameters(args), process=proc,
                 caustic_width=_caustic_width(args),
                 formats=args.formats, overwrite=args.force, stages=stages,
-                command=command_line, example_pixel_size=args.pixel_size_mm is None)
+                command=command_line, example_pixel_size=args.pixel_size_mm is None,
+                **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:
@@ -757,7 +874,7 @@ def _run(args, argv) -> None:
         stages.close()  # the tracer shows its own progress bar
         metrics = api.simulate(args.lens_dir, sp,
                                progress=sys.stderr.isatty() and not args.quiet,
-                               stages=stages)
+                               stages=stages, tilts=args.tilts)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
             print(_summary(folder, stages, f"anaglyph.png (then `{PROG} report {args.lens_dir}`)",
@@ -780,7 +897,8 @@ def _run(args, argv) -> None:
             lens_dir, intensity, disparity = imgs[0], None, None
         else:
             intensity, disparity = _images(args)
-        if lens_dir is None and args.example is None and intensity is None:
+        if (lens_dir is None and args.example is None and intensity is None
+                and args.stereo is None and args.scene is None):
             raise _UsageError(f"give LENS_DIR, INTENSITY DISPARITY or --example NAME "
                               f"(see {PROG} sweep --help)")
         if lens_dir is None and args.output is None:
@@ -793,7 +911,7 @@ def _run(args, argv) -> None:
                                cue_kind=args.cue_kind, out=args.output,
                                overall_intensities=args.intensities,
                                error_balances=args.error_balances, overwrite=args.force,
-                               stages=stages)
+                               stages=stages, **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:
@@ -815,7 +933,8 @@ def _run(args, argv) -> None:
                 postprocess=postprocess_parameters(args), process=proc,
                 caustic_width=_caustic_width(args),
                 formats=args.formats, simulation=sp, overwrite=args.force, stages=stages,
-                command=command_line, example_pixel_size=args.pixel_size_mm is None)
+                command=command_line, example_pixel_size=args.pixel_size_mm is None,
+                **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:

@@ -43,6 +43,11 @@ The mapping
    and parallax angles (§3.1) stays inside the maximum angle and a smaller requested
    depth range shrinks both effects alike. In ``parallax`` mode m is the design target,
    in ``anaglyph`` mode it is informational, in ``blend`` mode both are used.
+5. **Remedies of §6.3** (:mod:`anaglyph_caustics.remedies`), each off by default: added
+   texture on flat areas (``params.texture``, before step 1, in linear light), a
+   compressive depth mapping of f (``params.depth_mapping``, between steps 1 and 2) and
+   the occlusion offset that moves every pixel by a d / 2 along x (``params.occlusion``,
+   after step 4).
 """
 
 from __future__ import annotations
@@ -253,9 +258,16 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         raise InputError(
             "intensity is 0 everywhere, so no pixel gets a prism; give an image with light in it"
         )
+    from . import remedies
+
+    if params.texture > 0:  # §6.3: high frequencies on flat areas, in linear light
+        inten = remedies.add_texture(inten, params.texture, seed=params.texture_seed)
 
     s = float(params.screen_depth)
     f, info = depth_fraction(cue, active, cue_kind=cue_kind, screen_depth=s)
+    if params.depth_mapping != "linear" and not info["constant_cue"]:  # §6.3 compression
+        f = remedies.map_depth(f, method=params.depth_mapping, strength=params.depth_strength,
+                               screen_depth=s)
 
     n_c, n_r, _ = params.indices
     z_h = float(params.setup.screen_distance)
@@ -296,9 +308,30 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         alpha_d = float(optics.alpha_for_disparity(d_max, n_c, n_r, z_h, 0.0, a_max))
     m_max = float(optics.parallax_motion(alpha_d, n_c, n_r))
     parallax = (m_max / half) * (f - s)
+    rotation = {}
+    if params.mode == "rotation":
+        # §3.1, rotation: the pixel's motion per radian of tilt is z r(α) (optics.rotation_
+        # parallax); r runs from 1 (α = 0, the farthest pixels) to r(α_D) (the nearest), one
+        # sign of α only, as r is even in α. The parallax target is that angle's Eq. 9
+        # motion, so the design keeps the angle.
+        r_max = float(optics.rotation_parallax(alpha_d, n_c, n_r))
+        r_t = 1.0 + (r_max - 1.0) * (1.0 - f)
+        a_rot = optics.alpha_for_rotation(np.clip(r_t, 1.0, r_max), n_c, n_r, alpha_d)
+        parallax = np.asarray(optics.parallax_motion(a_rot, n_c, n_r), dtype=float)
+        rotation = {"rotation_max": r_max, "tilt_limit_rad": float(optics.tilt_limit(alpha_d, n_c)),
+                    "rotation_mapping": "r = 1 + (rotation_max - 1) (1 - f): motion per radian "
+                                        "of tilt / height; α ≥ 0"}
     if info["constant_cue"]:
         disparity = np.zeros_like(f)
         parallax = np.zeros_like(f)
+    occlusion_holes = 0
+    if params.occlusion == "offset" and not info["constant_cue"]:
+        # §6.3: move each pixel by a d / 2 along x, near parts (d < 0) to the left
+        shift = params.occlusion_amount * disparity / (2.0 * params.setup.pixel_size)
+        (_, inten, disparity, parallax, f), holes = remedies.offset_occlusions(
+            shift, -disparity, inten, disparity, parallax, f)
+        occlusion_holes = int(holes.sum())
+        active = inten > 0
 
     scale = {
         "cue_kind": cue_kind,
@@ -319,8 +352,16 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         "alpha_at_max_rad": float(alpha_d),
         "max_angle_rad": a_max,
         "screen_distance_m": z_h,
+        "depth_mapping": params.depth_mapping,
+        "depth_strength": float(params.depth_strength),
+        "occlusion": params.occlusion,
+        "occlusion_amount": float(params.occlusion_amount),
+        "occlusion_filled_pixels": occlusion_holes,
+        "texture": float(params.texture),
+        **rotation,
         "mapping": (
-            "f = depth fraction over lit pixels (0 nearest, 1 farthest; depth cue via 1/depth); "
+            "f = depth fraction over lit pixels (0 nearest, 1 farthest; depth cue via 1/depth), "
+            "then the depth mapping (remedies.map_depth); "
             "disparity = max_disparity_m / max(s, 1-s) * (f - s), "
             "parallax = max_parallax / max(s, 1-s) * (f - s), s = screen_depth; "
             "negative = in front of the screen"

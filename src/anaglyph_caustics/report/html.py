@@ -324,6 +324,31 @@ def _sec_inputs(design):
     return text + '<div class="row">' + "".join(parts) + "</div>"
 
 
+def _sec_input_sources(lens_dir, lens, design):
+    """Stereo confidence, scene, depth mappings, occlusion and texture (inputs_section)."""
+    from .inputs_section import input_figures
+
+    parts = []
+    for kind, payload, caption in input_figures(lens_dir, lens, design):
+        if kind == "fig":
+            parts.append(_plot(payload, caption.split(":")[0], _e(caption), small=True))
+        else:
+            parts.append(f"<p>{_e(caption)}</p>")
+    return '<div class="row">' + "".join(parts) + "</div>"
+
+
+def _sec_tilt(lens_dir, design):
+    """Tilt tolerance and the traced tilt sequence (rotation parallax, §3.1)."""
+    from .tilt_section import tilt_figures
+
+    figs = tilt_figures(lens_dir, design)
+    if not figs:
+        return ""
+    parts = [_plot(p, c.split(":")[0], _e(c), small=True) for _, p, c in figs]
+    return ('<h3>rotation parallax (§3.1)</h3><div class="row">' + "".join(parts)
+            + "</div>")
+
+
 def _sec_lens(design, geometry, run, lens):
     p = design.params
     rows = [
@@ -590,13 +615,14 @@ def build_report_html(lens_dir) -> str:
                          "anaglyph-caustics design")
     lens, design, geometry, run, metrics = _load(lens_dir)
     body = {
-        "inputs": _sec_inputs(design),
+        "inputs": _sec_inputs(design) + _sec_input_sources(lens_dir, lens, design),
         "lens": _sec_lens(design, geometry, run, lens),
         "parameters": _sec_parameters(design, geometry, run, metrics),
         "caustic": _sec_caustic(lens_dir),
         "views": _sec_views(lens_dir),
         "errors": _sec_errors(lens_dir, design, metrics),
-        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir),
+        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir)
+        + _sec_tilt(lens_dir, design),
         "files": _sec_files(lens_dir),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
