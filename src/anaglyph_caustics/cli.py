@@ -261,6 +261,12 @@ def _add_design(p, *, demo=False):
     g.add_argument("--lambda-red-nm", type=_finite, metavar="NM",
                    help="λ_red, design wavelength of the red filter, nm (default 656.3, the "
                         "Fraunhofer C line, near the red filter's centroid)")
+    g.add_argument("--design-wavelengths", choices=("fixed", "filters"),
+                   help="fixed: λ_cyan, λ_red as given (or the F and C lines); filters: the "
+                        "wavelengths of the mean refractive index of the sunlight each filter "
+                        "passes (default or --filter-*-csv curves), so the designed disparity "
+                        "is the one seen through the glasses (default fixed)")
+    _add_filters(g)
     g.add_argument("--mode", choices=("anaglyph", "parallax", "blend"),
                    help="what the prisms reproduce: disparity through the glasses, parallax "
                         "motion without glasses (§3.1), or a blend of both angles "
@@ -388,8 +394,28 @@ def _add_fabrication(p):
                         "or all / none (default all)")
 
 
+def _add_filters(g):
+    for colour, default in (("red", "Wratten #25"), ("cyan", "Wratten #44A")):
+        g.add_argument(f"--filter-{colour}-csv", metavar="CSV",
+                       help=f"the {colour} filter's measured transmittance, a CSV of "
+                            f"'wavelength_nm, transmittance' rows (fractions or percent; "
+                            f"default a {default}-shaped curve)")
+
+
+def _filter_curves(args):
+    """Read ``(filter_red, filter_cyan)`` from ``--filter-*-csv`` (None = the default curve)."""
+    paths = (getattr(args, "filter_red_csv", None), getattr(args, "filter_cyan_csv", None))
+    if paths == (None, None):
+        return None, None
+    from .simulation.spectra import FilterCurve
+
+    return tuple(None if p is None else FilterCurve.from_csv(p) for p in paths)
+
+
 def _add_simulation(p, *, demo=False):
     g = p.add_argument_group("simulation (photon tracing)")
+    if not demo:  # the demo takes the filters from its design options
+        _add_filters(g)
     ph = _sp("photons")
     g.add_argument("--photons", type=_count, metavar="N",
                    help="number of photons traced (default "
@@ -536,6 +562,17 @@ def design_parameters(args):
     if _given(args, "lambda_red_nm"):
         g_kw["wavelength_red"] = args.lambda_red_nm * 1e-9
     glasses = Glasses(**g_kw)
+    if getattr(args, "design_wavelengths", None) == "filters":
+        if g_kw:
+            raise InputError("--design-wavelengths filters sets λ_cyan and λ_red itself; "
+                             "leave out --lambda-cyan-nm and --lambda-red-nm")
+        from .materials import get_material
+        from .simulation.spectra import glasses_from_filters
+
+        fr, fc = _filter_curves(args)
+        glasses = glasses_from_filters(get_material(args.material or _dp("material")),
+                                       fr, fc, spectrum=getattr(args, "spectrum", None)
+                                       or _sp("spectrum"))
     return _make(
         DesignParameters,
         material=args.material,
@@ -586,7 +623,9 @@ def simulation_parameters(args, *, photons_default=None):
     photons = args.photons if args.photons is not None else photons_default
     if photons is not None and photons < 1:
         raise InputError(f"--photons must be at least 1, got {photons}")
+    fr, fc = _filter_curves(args)
     return _make(SimulationParameters, photons=photons, seed=args.seed,
+                 filter_red=fr, filter_cyan=fc,
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),

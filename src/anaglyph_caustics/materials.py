@@ -290,6 +290,10 @@ class Glasses:
         λ_cyan, metres (default 486.1 nm, Fraunhofer F; the cyan filter's centroid).
     wavelength_red : float
         λ_red, metres (default 656.3 nm, Fraunhofer C; near the red filter's centroid).
+    source : str
+        Where the two wavelengths come from, for the records: ``"fixed"`` (given, or the
+        defaults), or a description such as the one
+        :func:`anaglyph_caustics.simulation.spectra.glasses_from_filters` writes.
 
     Notes
     -----
@@ -298,6 +302,7 @@ class Glasses:
 
     wavelength_cyan: float = 486.1e-9
     wavelength_red: float = 656.3e-9
+    source: str = "fixed"
 
     def __post_init__(self):
         c, r = self.wavelength_cyan, self.wavelength_red
@@ -346,5 +351,6 @@ class Glasses:
             "wavelength_cyan_m": self.wavelength_cyan,
             "wavelength_red_m": self.wavelength_red,
             "wavelength_mean_m": self.wavelength_mean,
+            "source": self.source,
             "convention": "red filter over the left eye, cyan over the right",
         }

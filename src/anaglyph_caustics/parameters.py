@@ -227,7 +227,9 @@ class DesignParameters:
         s = d["setup"]
         return cls(
             material=Material.from_dict(d["material"]),
-            glasses=Glasses(g["wavelength_cyan_m"], g["wavelength_red_m"]),
+            glasses=Glasses(
+                g["wavelength_cyan_m"], g["wavelength_red_m"], g.get("source", "fixed")
+            ),
             setup=Setup(s["screen_distance_m"], s["pixel_size_m"], s["row_height_m"]),
             mode=d["mode"],
             blend_weight=d["blend_weight"],

@@ -199,6 +199,13 @@ def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) ->
     return {"mean_weight": mean, "filter_sample_fraction": (float(k[4]), float(k[5]))}
 
 
+def _nanmean_abs(v):
+    """Mean of ``|v|`` over its finite entries; None if there are none (one screen only)."""
+    v = np.abs(np.asarray(v, dtype=float))
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else None
+
+
 def _finite(x):
     """JSON-ready: NaN/inf → None, numpy scalars → Python, arrays → lists, recursively."""
     return jsonable(x)
@@ -325,9 +332,7 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         "disparity_stderr_mean_percent_of_range": stats["disparity_stderr_mean_percent_of_range"],
         "disparity_measured_vs_designed_slope": stats["disparity_designed_vs_measured_slope"],
         "parallax": {
-            "measured_mean_abs": float(np.nanmean(np.abs(m.parallax[active])))
-            if active.any()
-            else None,
+            "measured_mean_abs": _nanmean_abs(m.parallax[active]),
             "designed_mean_abs": float(np.nanmean(np.abs(design.designed_parallax[active])))
             if active.any()
             else None,

@@ -42,6 +42,9 @@ __all__ = [
     "DEFAULT_FILTER_CYAN",
     "WRATTEN_25_POINTS",
     "WRATTEN_44A_POINTS",
+    "DESIGN_WAVELENGTH_RANGE",
+    "transmitted_index",
+    "glasses_from_filters",
 ]
 
 #: Names accepted by :func:`solar_spectrum`.
@@ -281,3 +284,117 @@ def filter_red(wavelengths):
 def filter_cyan(wavelengths):
     """Transmittance of the default cyan filter (Wratten #44A shape) at ``wavelengths`` (m)."""
     return DEFAULT_FILTER_CYAN(wavelengths)
+
+
+#: Wavelength range over which :func:`glasses_from_filters` weighs the filters by default:
+#: the tracer's default grid (``SimulationParameters.wavelength_range``), metres.
+DESIGN_WAVELENGTH_RANGE = (400e-9, 700e-9)
+
+
+def transmitted_index(material, curve, *, spectrum="astm-g173",
+                      wavelength_range=DESIGN_WAVELENGTH_RANGE):
+    """Mean refractive index of the sunlight one filter passes, and its wavelength.
+
+    The light behind a filter lands, for each wavelength, where the prism's index n(λ)
+    sends it; over the narrow range of indices of one filter that position is linear in
+    n (Eqs. 1-2 linearised), so the centroid of the filtered spot is where the mean index
+
+        n̄ = Σ_λ n(λ) E(λ) T(λ) / Σ_λ E(λ) T(λ)
+
+    sends light (E the source spectrum, T the filter, sums over the tracer's 1-nm grid).
+    The design wavelength that reproduces the centroid is the λ* with n(λ*) = n̄. This is
+    not the radiometric wavelength centroid Σ λ E T / Σ E T: n(λ) is convex, so the
+    wavelength centroid of the red filter (≈ 649 nm for Wratten #25 under the ASTM sun
+    on 400-700 nm) lies too far to the red and predicts a disparity 1.4 % too small.
+
+    Parameters
+    ----------
+    material : Material
+        The lens material (its formula is used outside its stated range, as the tracer
+        does).
+    curve : FilterCurve
+        The filter.
+    spectrum : str
+        Source spectrum (:data:`SPECTRA`).
+    wavelength_range : tuple of float
+        ``(lo, hi)``, metres: the range photons are drawn from.
+
+    Returns
+    -------
+    (float, float)
+        ``(λ*, n̄)``: metres, dimensionless.
+
+    Raises
+    ------
+    InputError
+        If the filter passes none of the source's light in the range, or n̄ is not reached
+        inside the material's range.
+    """
+    lo, hi = (float(v) for v in _as_wavelengths(wavelength_range, "wavelength range"))
+    if not lo < hi:
+        raise InputError(f"wavelength range ({lo}, {hi}) m is empty; give lo < hi")
+    nm = np.arange(int(round(lo * 1e9)), int(round(hi * 1e9)) + 1, dtype=float)
+    wl = nm * 1e-9
+    w = solar_spectrum(spectrum, wl) * curve(wl)
+    if not w.sum() > 0:
+        raise InputError(
+            f"filter {curve.name!r} passes none of the {spectrum} light within "
+            f"{lo * 1e9:.0f}-{hi * 1e9:.0f} nm; check its curve (wavelengths in nm)"
+        )
+    n = np.asarray(material.refractive_index(wl, check=False), dtype=float)
+    n_bar = float(np.sum(w * n) / np.sum(w))
+    # n(λ) falls monotonically over the visible: invert it by bisection on the grid range
+    from scipy.optimize import brentq
+
+    a, b = max(lo, material.wavelength_range[0]), min(hi, material.wavelength_range[1])
+
+    def f(x):
+        return float(material.refractive_index(x, check=False)) - n_bar
+
+    if not (a < b and f(a) * f(b) <= 0):
+        raise InputError(
+            f"the mean index {n_bar:.5f} behind filter {curve.name!r} is not reached by "
+            f"{material.name} within {a * 1e9:.1f}-{b * 1e9:.1f} nm; give the design "
+            "wavelengths by hand (--lambda-cyan-nm, --lambda-red-nm)"
+        )
+    return float(brentq(f, a, b, xtol=1e-14)), n_bar
+
+
+def glasses_from_filters(material, filter_red=None, filter_cyan=None, *,
+                         spectrum="astm-g173", wavelength_range=DESIGN_WAVELENGTH_RANGE):
+    """Design wavelengths λ_cyan, λ_red from the filters of the glasses.
+
+    Each is the wavelength whose index is the mean index of the sunlight the filter
+    passes (:func:`transmitted_index`), so that the designed disparity (Eqs. 1-4 at
+    λ_cyan, λ_red) is the one measured between the filtered spots' centroids.
+
+    Parameters
+    ----------
+    material : Material or str
+        Lens material (anything :func:`~anaglyph_caustics.materials.get_material` takes).
+    filter_red, filter_cyan : FilterCurve, optional
+        Default: :data:`DEFAULT_FILTER_RED`, :data:`DEFAULT_FILTER_CYAN`.
+    spectrum : str
+        Source spectrum.
+    wavelength_range : tuple of float
+        Metres; the tracer's range (default 400-700 nm).
+
+    Returns
+    -------
+    Glasses
+        With ``source`` naming the filters, spectrum and range.
+    """
+    from ..materials import Glasses, get_material
+
+    mat = get_material(material)
+    fr = filter_red or DEFAULT_FILTER_RED
+    fc = filter_cyan or DEFAULT_FILTER_CYAN
+    lam_r, n_r = transmitted_index(mat, fr, spectrum=spectrum, wavelength_range=wavelength_range)
+    lam_c, n_c = transmitted_index(mat, fc, spectrum=spectrum, wavelength_range=wavelength_range)
+    lo, hi = wavelength_range
+    src = (
+        f"filters: wavelengths of the mean index of the {spectrum} light within "
+        f"{lo * 1e9:.0f}-{hi * 1e9:.0f} nm behind {fc.name} (n={n_c:.6f}) and "
+        f"{fr.name} (n={n_r:.6f}) in {mat.name}"
+    )
+    return Glasses(lam_c, lam_r, src)
