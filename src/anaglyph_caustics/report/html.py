@@ -475,7 +475,7 @@ def _sec_errors(lens_dir, design, metrics):
     if not sim.is_dir():
         out.append(_not_simulated(lens_dir))
         return "".join(out)
-    maps = sorted(p for p in sim.glob("*.png") if "error" in p.name)
+    maps = sorted(p for p in sim.glob("*.png") if "error" in p.name or p.name == "screen_depth.png")
     out.append('<div class="row">')
     for p in maps:
         out.append(_img_file(p, p.name, p.name, plot=True, half=True))
@@ -501,6 +501,16 @@ def _sec_sweep(lens_dir):
         parts.append(_img_file(sw / "sweep_errors.png", "sweep errors",
                                "Mean errors against S for each ω^l.", plot=True, half=True))
     return "".join(parts) + "</div>"
+
+
+def _sec_refinement(lens_dir):
+    f = lens_dir / "refinement" / "error_vs_round.png"
+    if not f.is_file():
+        return ""
+    return ('<h3>traced refinement</h3><div class="row">'
+            + _img_file(f, "refinement", "Errors of the traced lens against the round of "
+                        "refinement (refinement/refinement.json holds every round).",
+                        plot=True, half=True) + "</div>")
 
 
 def _sec_plots(design, geometry):
@@ -596,7 +606,8 @@ def build_report_html(lens_dir) -> str:
         "caustic": _sec_caustic(lens_dir),
         "views": _sec_views(lens_dir),
         "errors": _sec_errors(lens_dir, design, metrics),
-        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir),
+        "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir)
+        + _sec_refinement(lens_dir),
         "files": _sec_files(lens_dir),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)

@@ -23,6 +23,11 @@ replaced only once the new one is complete):
     (H, W) float64: :class:`.measure.Measurement` ``intensity`` (comparable with I),
     ``disparity`` (metres, NaN where invalid), ``parallax`` (dx/dz); and the four error
     maps as ``intensity_error_target.npy`` etc.
+``screen_depth.png``, ``screen_*.npy``
+    What a viewer sees (:mod:`.screen`): the ideal views of the target, the target's
+    disparity in the red view, and the disparity a stereo matcher recovers from the
+    ideal and from the traced views ("perceived depth"), (Hs, Ws), fractions of the
+    range; their statistics are ``metrics.json``'s ``screen`` section.
 ``screen_image.npy``
     (Hs, Ws, C) float32: the tracer's binned energies per channel on the design screen
     (``channel_names`` in ``metrics.json``), joules per bin.
@@ -366,7 +371,18 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         },
         "parameters": params.to_dict(),
     }
+    screen, screen_maps = _screen_metrics(view_red, view_cyan, design, result)
+    metrics["screen"] = screen
+    arrays.update({f"screen_{k}": v for k, v in screen_maps.items()})
     return images, arrays, _finite(metrics)
+
+
+def _screen_metrics(view_red, view_cyan, design, result):
+    """:func:`.screen.screen_metrics` of the design screen's views (see that module)."""
+    from .screen import screen_metrics
+
+    return screen_metrics(view_red, view_cyan, design, tuple(result.extent),
+                          sun_diameter=float(result.params.sun_diameter))
 
 
 def _error_figure(arrays, path):
@@ -407,6 +423,10 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     col.write_png(folder / "anaglyph.png", images["anaglyph"])
     col.write_gif(folder / "parallax.gif", images["parallax_frames"], duration_s=GIF_FRAME_S)
     _error_figure(arrays, folder / "error_maps.png")
+    if "screen_perceived_disparity" in arrays:
+        from .screen import depth_figure
+
+        depth_figure(arrays, folder / "screen_depth.png")
     for name, v in arrays.items():
         np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
     if screen_image is not None:

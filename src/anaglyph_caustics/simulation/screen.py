@@ -1,0 +1,440 @@
+"""What a viewer sees: each filter's view on the screen against the target's ideal views.
+
+The facet-labelled measurement (:mod:`.measure`) sorts photons by the facet they leave
+through, so it credits a pixel with light wherever that light lands. A viewer sees the
+screen instead. This module compares the two views through the glasses, as binned on
+the design screen by the tracer, with the views the target asks for:
+
+* **Ideal views.** Pixel ``(r, c)`` of the target, with intensity I and disparity D,
+  lights a box of ``p_s × h_row`` centred at ``x - D/2`` in the red view and at
+  ``x + D/2`` in the cyan view (``D = x_cyan - x_red``, Eq. 3), with irradiance ``S I``
+  in units of the direct sun behind the same filter (Eq. 7). The box is then blurred by
+  the image of the sun's disc, a uniform disc of diameter ``z_h tan θ_sun`` (0.533° at
+  z_h: 1.86 mm at 0.2 m).
+* **Scale of the comparison.** Both views, measured and ideal, are smoothed by a
+  Gaussian of σ = a quarter of that diameter (the sun disc's own rms radius), so that
+  detail finer than the sun's blur, which no lens can put on the screen, and photon
+  noise do not count. Statistics are taken over the image area (the target's pixel
+  rectangle widened by half the largest |D| and the blur).
+* **View metrics.** Pearson correlation, SSIM (:func:`skimage.metrics.structural_similarity`
+  with the ideal view's data range) and the mean absolute error in units of the direct
+  sun, per filter.
+* **Disparity a viewer fuses.** OpenCV's semi-global block matcher
+  (:func:`cv2.StereoSGBM_create`, red view = left eye) on both pairs of views, refined
+  to sub-pixel precision by Lucas-Kanade steps on the window's squared difference
+  (:func:`match_disparity`). The disparity of the *target* in the red view's
+  coordinates is the intensity-weighted D of the ideal red view. The matcher resolves a
+  pixel only where the views have texture; the error of the measured views is taken on
+  the pixels that the matcher resolves in the ideal views (like a viewer, a matcher
+  has nothing to fuse on a blank wall), and the matcher's own error on the ideal views
+  is reported beside it as the floor of the measurement.
+
+OpenCV (``opencv-python-headless``) and scikit-image are imported only when the metrics
+are computed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = [
+    "ideal_views",
+    "sun_blur_diameter",
+    "smooth",
+    "view_metrics",
+    "match_disparity",
+    "screen_metrics",
+    "depth_figure",
+]
+
+
+def sun_blur_diameter(screen_distance: float, sun_diameter: float) -> float:
+    """Diameter of the sun's image on the screen, ``z_h tan θ_sun``, metres."""
+    return float(screen_distance) * math.tan(float(sun_diameter))
+
+
+def _box_coverage(edges, starts, ends, values):
+    """Integral of ``Σ_p v_p 1[a_p, b_p)`` over each bin between ``edges``, per bin width.
+
+    Parameters
+    ----------
+    edges : ndarray of shape (B + 1,)
+        Increasing bin edges, metres.
+    starts, ends, values : ndarray of shape (P,)
+        The boxes' left and right ends (metres) and heights.
+
+    Returns
+    -------
+    ndarray of shape (B,)
+        Mean height over each bin.
+    """
+
+    def ramp(points):
+        # F(e) = Σ_{p: points_p < e} v_p (e - points_p), by sorting and cumulative sums
+        order = np.argsort(points)
+        pt = points[order]
+        v = values[order]
+        c0 = np.concatenate([[0.0], np.cumsum(v)])
+        c1 = np.concatenate([[0.0], np.cumsum(v * pt)])
+        k = np.searchsorted(pt, edges, side="left")
+        return edges * c0[k] - c1[k]
+
+    f = ramp(starts) - ramp(ends)
+    return np.diff(f) / np.diff(edges)
+
+
+def _disc_kernel(diameter_bins: float, oversample: int = 8) -> np.ndarray:
+    """Normalised uniform disc of the given diameter in bins, area-sampled."""
+    r = 0.5 * float(diameter_bins)
+    n = int(math.ceil(r)) + 1
+    t = (np.arange(-n * oversample, n * oversample) + 0.5) / oversample
+    xx, yy = np.meshgrid(t, t)
+    inside = (xx * xx + yy * yy <= r * r).astype(float)
+    k = inside.reshape(2 * n, oversample, 2 * n, oversample).sum(axis=(1, 3))
+    if k.sum() == 0:  # a disc smaller than a bin: no blur
+        k = np.zeros((1, 1))
+        k[0, 0] = 1.0
+    k = k[~np.all(k == 0, axis=1)][:, ~np.all(k == 0, axis=0)]
+    return k / k.sum()
+
+
+def ideal_views(design, extent, grid_shape, *, blur_diameter: float):
+    """Render the target's red and cyan views on the screen grid, and its disparity there.
+
+    Parameters
+    ----------
+    design : LensDesign
+        Supplies ``target_intensity``, ``target_disparity``, ``active``, ``pixel_x``,
+        ``pixel_y``, the pixel pitch and S.
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the grid, metres (row 0 at the top, y1).
+    grid_shape : tuple of int
+        ``(Hs, Ws)``.
+    blur_diameter : float
+        Diameter of the sun's image on the screen, metres (0: no blur).
+
+    Returns
+    -------
+    red, cyan : ndarray of shape (Hs, Ws)
+        Ideal views, units of the direct sun behind the same filter.
+    disparity_red : ndarray of shape (Hs, Ws)
+        Intensity-weighted target disparity of the light in the red view, metres (NaN
+        where the red view is dark).
+    """
+    from scipy.ndimage import convolve
+
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    hs, ws = (int(v) for v in grid_shape)
+    sp = design.params.setup
+    p_s, h_row = sp.pixel_size, sp.pixel_height
+    S = float(design.params.overall_intensity)
+    active = np.asarray(design.active, bool)
+    inten = np.where(active, np.asarray(design.target_intensity, float), 0.0)
+    disp = np.where(active, np.asarray(design.target_disparity, float), 0.0)
+    xe = np.linspace(x0, x1, ws + 1)
+    ye = np.linspace(y1, y0, hs + 1)  # top to bottom
+    py = np.asarray(design.pixel_y, float)
+    # rows: coverage of each grid row by each image row (boxes of height h_row)
+    cy = np.stack([
+        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
+                      np.ones(1))
+        for y in py
+    ], axis=1)  # (Hs, H)
+    px = np.asarray(design.pixel_x, float)
+    out = []
+    for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
+        views = np.empty((inten.shape[0], ws))
+        wdisp = np.empty((inten.shape[0], ws))
+        for r in range(inten.shape[0]):
+            c = px + sign * 0.5 * disp[r]
+            a, b = c - 0.5 * p_s, c + 0.5 * p_s
+            views[r] = _box_coverage(xe, a, b, S * inten[r])
+            wdisp[r] = _box_coverage(xe, a, b, S * inten[r] * disp[r])
+        out.append((cy @ views, cy @ wdisp))
+    (red, red_d), (cyan, _) = out
+    bin_x = (x1 - x0) / ws
+    if blur_diameter > 0:
+        k = _disc_kernel(blur_diameter / bin_x)
+        red, cyan, red_d = (convolve(v, k, mode="constant") for v in (red, cyan, red_d))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_red = np.where(red > 1e-6 * max(float(red.max()), 1e-300), red_d / red, np.nan)
+    return red, cyan, d_red
+
+
+def smooth(view, sigma_bins: float) -> np.ndarray:
+    """Gaussian smoothing of a view by ``sigma_bins`` bins (zero outside the grid)."""
+    from scipy.ndimage import gaussian_filter
+
+    v = np.asarray(view, float)
+    return gaussian_filter(v, sigma_bins, mode="constant") if sigma_bins > 0 else v
+
+
+def view_metrics(measured, ideal, mask=None) -> dict:
+    """Correlation, SSIM and mean absolute error of a view against its ideal.
+
+    Parameters
+    ----------
+    measured, ideal : ndarray of shape (Hs, Ws)
+        Views in the same units.
+    mask : ndarray of shape (Hs, Ws), bool, optional
+        Where to take the statistics (SSIM is computed on the bounding box of the mask).
+
+    Returns
+    -------
+    dict
+        ``correlation`` (Pearson), ``ssim``, ``mae`` (mean |measured − ideal|),
+        ``mae_relative`` (``mae`` / mean ideal over the mask).
+    """
+    from skimage.metrics import structural_similarity
+
+    from .measure import pearson
+
+    m = np.asarray(measured, float)
+    i = np.asarray(ideal, float)
+    if m.shape != i.shape:
+        raise InputError(f"views of shapes {m.shape} and {i.shape}; give views of one grid")
+    sel = np.ones(m.shape, bool) if mask is None else np.asarray(mask, bool)
+    rows, cols = np.nonzero(sel)
+    if rows.size < 49:
+        nan = float("nan")
+        return {"correlation": nan, "ssim": nan, "mae": nan, "mae_relative": nan}
+    box = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+    rng = float(np.ptp(i[box])) or 1.0
+    ssim = float(structural_similarity(m[box], i[box], data_range=rng))
+    mae = float(np.mean(np.abs(m[sel] - i[sel])))
+    mean_i = float(np.mean(i[sel]))
+    return {
+        "correlation": pearson(m, i, sel),
+        "ssim": ssim,
+        "mae": mae,
+        "mae_relative": mae / mean_i if mean_i > 0 else float("nan"),
+    }
+
+
+def _to_u8(view, scale):
+    return np.clip(np.rint(np.asarray(view, float) * (255.0 / scale)), 0, 255).astype(np.uint8)
+
+
+def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
+                    refine_iterations: int = 5, scale=None):
+    """Disparity ``x_right − x_left`` in bins by semi-global matching with sub-pixel refinement.
+
+    OpenCV's SGBM (:func:`cv2.StereoSGBM_create`, full 8-direction mode, its own
+    parabolic sub-pixel step, left-right check of one bin) gives a disparity per left
+    pixel; then Lucas-Kanade steps minimise the squared difference
+    ``Σ_window (L(x) − R(x + d))²`` over d in a window of ``block_size`` bins (R sampled
+    by cubic interpolation), which removes the quarter-pixel bias of the parabola.
+    Pixels whose refinement moves more than one bin from SGBM's value, or where the
+    window has no gradient, are left unresolved.
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (Hs, Ws)
+        The views of the left (red) and right (cyan) eye, non-negative.
+    max_disparity : float
+        Largest |disparity| expected, bins.
+    block_size : int
+        Odd window size, bins.
+    refine_iterations : int
+        Lucas-Kanade steps.
+    scale : float, optional
+        View value mapped to 255 for the matcher (default: the 99.5th percentile of
+        both views).
+
+    Returns
+    -------
+    disparity : ndarray of shape (Hs, Ws)
+        ``x_right − x_left`` in bins (the project's sign: negative = in front of the
+        screen), NaN where unresolved.
+    """
+    import cv2
+    from scipy.ndimage import gaussian_filter, map_coordinates
+
+    L = np.asarray(left, float)
+    R = np.asarray(right, float)
+    if L.shape != R.shape or L.ndim != 2:
+        raise InputError(f"stereo views of shapes {L.shape} and {R.shape}; give two 2-D views")
+    if scale is None:
+        scale = float(np.percentile(np.concatenate([L.ravel(), R.ravel()]), 99.5))
+    if not scale > 0:
+        return np.full(L.shape, np.nan)
+    md = int(math.ceil(abs(float(max_disparity)))) + 2
+    num = 16 * int(math.ceil((2 * md + 1) / 16.0))
+    bs = int(block_size) | 1
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=-(num // 2), numDisparities=num, blockSize=bs,
+        P1=8 * bs * bs, P2=32 * bs * bs, disp12MaxDiff=1, uniquenessRatio=5,
+        speckleWindowSize=0, speckleRange=0, mode=cv2.STEREO_SGBM_MODE_HH,
+    )
+    pad = num  # room for the disparity search at the left edge
+    lu = cv2.copyMakeBorder(_to_u8(L, scale), 0, 0, pad, pad, cv2.BORDER_CONSTANT, value=0)
+    ru = cv2.copyMakeBorder(_to_u8(R, scale), 0, 0, pad, pad, cv2.BORDER_CONSTANT, value=0)
+    raw = sgbm.compute(lu, ru).astype(float)[:, pad:-pad] / 16.0
+    valid = raw > (-(num // 2) - 1 + 0.5)
+    d0 = np.where(valid, -raw, np.nan)  # OpenCV: x_right = x_left - disp
+    # Lucas-Kanade refinement of d on the squared difference over the window
+    Ls, Rs = L / scale, R / scale
+    rows, cols = np.indices(L.shape, dtype=float)
+    d = np.where(valid, d0, 0.0)
+    ok = valid.copy()
+    for _ in range(int(refine_iterations)):
+        xr = cols + d
+        r_s = map_coordinates(Rs, [rows, xr], order=3, mode="constant", cval=0.0)
+        g = (map_coordinates(Rs, [rows, xr + 0.1], order=3, mode="constant")
+             - map_coordinates(Rs, [rows, xr - 0.1], order=3, mode="constant")) / 0.2
+        e = Ls - r_s
+        num_w = gaussian_filter(e * g, bs / 4.0, mode="constant")
+        den_w = gaussian_filter(g * g, bs / 4.0, mode="constant")
+        flat = den_w <= 1e-8
+        step = np.where(flat, 0.0, num_w / np.where(flat, 1.0, den_w))
+        d = d + np.clip(step, -0.5, 0.5)
+        ok &= ~flat
+    ok &= np.abs(d - np.where(valid, d0, 0.0)) <= 1.0
+    return np.where(ok, d, np.nan)
+
+
+def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
+                   block_size: int = 5, smoothing: float = 0.25) -> tuple:
+    """All screen-space metrics of the measured views of a lens (see the module notes).
+
+    Parameters
+    ----------
+    view_red, view_cyan : ndarray of shape (Hs, Ws)
+        Measured views on the design screen, units of the direct sun behind each filter.
+    design : LensDesign
+        The target (intensity, disparity, active pixels, grid of pixels, S).
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the views' grid, metres.
+    sun_diameter : float
+        Angular diameter of the sun, radians.
+    block_size : int
+        The matcher's window, bins (odd).
+    smoothing : float
+        σ of the Gaussian that both views are smoothed with, as a fraction of the sun's
+        blur diameter (default 1/4, the disc's rms radius per axis).
+
+    Returns
+    -------
+    metrics : dict
+        JSON-ready: ``view_correlation`` {red, cyan}, ``view_ssim`` {red, cyan},
+        ``view_mae`` {red, cyan}, ``view_mae_relative`` {red, cyan},
+        ``disparity_error_fraction_of_range`` {mean, p95, max, count},
+        ``matcher_floor_fraction_of_range`` {mean, p95, max, count},
+        ``matched_fraction`` (pixels resolved in the measured views among those
+        resolved in the ideal ones), ``blur_diameter_m``, ``smoothing_sigma_m``,
+        ``matcher`` (what was run).
+    maps : dict of ndarray of shape (Hs, Ws)
+        ``ideal_red``, ``ideal_cyan``, ``target_disparity`` (red-view coordinates,
+        fraction of range), ``ideal_disparity`` and ``perceived_disparity`` (the
+        matcher's, fraction of range, NaN where unresolved).
+    """
+    from .measure import error_stats
+
+    red = np.asarray(view_red, float)
+    cyan = np.asarray(view_cyan, float)
+    if red.shape != cyan.shape or red.ndim != 2:
+        raise InputError(f"views of shapes {red.shape} and {cyan.shape}; give two 2-D views")
+    hs, ws = red.shape
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    bin_x = (x1 - x0) / ws
+    z_h = float(design.params.setup.screen_distance)
+    blur = sun_blur_diameter(z_h, sun_diameter)
+    i_red, i_cyan, d_red = ideal_views(design, extent, (hs, ws), blur_diameter=blur)
+    sigma = float(smoothing) * blur / bin_x
+    m_red, m_cyan, s_red, s_cyan = (smooth(v, sigma) for v in (red, cyan, i_red, i_cyan))
+
+    active = np.asarray(design.active, bool)
+    d_t = np.asarray(design.target_disparity, float)
+    rng = float(np.max(np.abs(d_t[active]))) if active.any() else 0.0
+    # the image area: the pixel rectangle widened by half the largest |D| and the blur
+    sp = design.params.setup
+    px, py = np.asarray(design.pixel_x), np.asarray(design.pixel_y)
+    grow = 0.5 * rng + blur
+    xc = x0 + (np.arange(ws) + 0.5) * bin_x
+    yc = y1 - (np.arange(hs) + 0.5) * (y1 - y0) / hs
+    inx = (xc >= px.min() - 0.5 * sp.pixel_size - grow) & (xc <= px.max() + 0.5 * sp.pixel_size
+                                                           + grow)
+    iny = (yc >= py.min() - 0.5 * sp.pixel_height - blur) & (
+        yc <= py.max() + 0.5 * sp.pixel_height + blur)
+    area = iny[:, None] & inx[None, :]
+    vm = {"red": view_metrics(m_red, s_red, area), "cyan": view_metrics(m_cyan, s_cyan, area)}
+
+    # disparity by the matcher, in bins → metres → fraction of range
+    max_bins = rng / bin_x
+    scale = float(np.percentile(np.concatenate([s_red[area], s_cyan[area]]), 99.5)) \
+        if area.any() else None
+    scale = scale if scale and scale > 0 else None
+    def matched(left, right):
+        return bin_x * match_disparity(left, right, max_disparity=max_bins, scale=scale,
+                                       block_size=block_size)
+
+    d_ideal = matched(s_red, s_cyan)
+    d_meas = matched(m_red, m_cyan)
+    inv = 1.0 / rng if rng > 0 else float("nan")
+    lit = np.isfinite(d_red) & (s_red > 0.05 * (scale or 1.0)) & area
+    resolved = lit & np.isfinite(d_ideal)
+    got = resolved & np.isfinite(d_meas)
+    err = (d_meas - d_red) * inv
+    floor = (d_ideal - d_red) * inv
+    metrics = {
+        "view_correlation": {k: v["correlation"] for k, v in vm.items()},
+        "view_ssim": {k: v["ssim"] for k, v in vm.items()},
+        "view_mae": {k: v["mae"] for k, v in vm.items()},
+        "view_mae_relative": {k: v["mae_relative"] for k, v in vm.items()},
+        "disparity_error_fraction_of_range": error_stats(err, got),
+        "matcher_floor_fraction_of_range": error_stats(floor, resolved),
+        "matched_fraction": float(got.sum() / resolved.sum()) if resolved.any()
+        else float("nan"),
+        "disparity_range_m": rng,
+        "blur_diameter_m": blur,
+        "smoothing_sigma_m": sigma * bin_x,
+        "matcher": f"OpenCV StereoSGBM (HH mode, {block_size | 1}-bin blocks, left = red view) + "
+        "Lucas-Kanade sub-pixel refinement; errors on the pixels it resolves in the "
+        "ideal views",
+    }
+    maps = {
+        "ideal_red": i_red,
+        "ideal_cyan": i_cyan,
+        "target_disparity": np.where(lit, d_red * inv, np.nan),
+        "ideal_disparity": np.where(resolved, d_ideal * inv, np.nan),
+        "perceived_disparity": np.where(lit & np.isfinite(d_meas), d_meas * inv, np.nan),
+    }
+    return metrics, maps
+
+
+def depth_figure(arrays, path):
+    """Write the perceived-depth figure: target, matcher floor, perceived, error (PNG).
+
+    Parameters
+    ----------
+    arrays : dict
+        ``screen_target_disparity``, ``screen_ideal_disparity``,
+        ``screen_perceived_disparity`` (Hs, Ws), fractions of the range.
+    path : str or Path
+        The PNG to write.
+    """
+    from matplotlib.figure import Figure
+
+    t = np.asarray(arrays["screen_target_disparity"], float)
+    panels = (
+        (t, "target disparity in the red view", "PuOr_r", 1.0),
+        (arrays["screen_ideal_disparity"], "matcher on the ideal views (floor)", "PuOr_r", 1.0),
+        (arrays["screen_perceived_disparity"], "matcher on the traced views (perceived)",
+         "PuOr_r", 1.0),
+        (np.asarray(arrays["screen_perceived_disparity"], float) - t,
+         "perceived − target", "RdBu_r", 0.5),
+    )
+    fig = Figure(figsize=(10, 7), dpi=100)
+    axes = fig.subplots(2, 2)
+    for ax, (v, title, cmap, lim) in zip(axes.ravel(), panels, strict=True):
+        im = ax.imshow(np.asarray(v, float), cmap=cmap, vmin=-lim, vmax=lim,
+                       interpolation="nearest")
+        ax.set_title(title + " (fraction of range)", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    fig.savefig(path, format="png", metadata={"Software": None})
