@@ -67,7 +67,7 @@ def _tiny_design():
     setup = Setup(0.2, 1e-3)
     px, py = setup.pixel_centres(inten.shape)
     return SimpleNamespace(
-        params=SimpleNamespace(setup=setup, overall_intensity=1.5),
+        params=SimpleNamespace(setup=setup, overall_intensity=1.5), screen_distance=0.2,
         target_intensity=inten, target_disparity=disp, active=inten > 0,
         pixel_x=px, pixel_y=py,
     )

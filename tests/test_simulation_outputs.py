@@ -117,6 +117,8 @@ def fake_design(H=1, W=3, z_h=0.2):
             overall_intensity=1.0, setup=SimpleNamespace(pixel_size=1e-3, pixel_height=1e-3)
         ),
         screen_distance=z_h,
+        pixel_x=(np.arange(W) + 0.5 - W / 2) * 1e-3,
+        pixel_y=(H / 2 - np.arange(H) - 0.5) * 1e-3,
         target_intensity=np.full((H, W), 1.0),
         designed_intensity=np.full((H, W), 0.9),
         target_disparity=np.array([[1e-3, 2e-3, -1e-3]]),

@@ -341,7 +341,7 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     hs, ws = red.shape
     x0, x1, y0, y1 = (float(v) for v in extent)
     bin_x = (x1 - x0) / ws
-    z_h = float(design.params.setup.screen_distance)
+    z_h = float(design.screen_distance)
     blur = sun_blur_diameter(z_h, sun_diameter)
     i_red, i_cyan, d_red = ideal_views(design, extent, (hs, ws), blur_diameter=blur)
     sigma = float(smoothing) * blur / bin_x
