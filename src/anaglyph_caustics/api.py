@@ -10,6 +10,7 @@ Each function mirrors one command of ``anaglyph-caustics``:
 :func:`report`       ``report``: write ``report.html`` into a lens folder
 :func:`sweep`        ``sweep``: the S × ω^l parameter study of the paper's Fig. 14
 :func:`demo`         ``demo``: design + fabrication files + simulation + report in one go
+:func:`refine`       ``refine``: design a lens folder again, refined against its traced caustic
 ==================  =====================================================================
 
 All lengths are metres and angles radians (the parameter dataclasses); the command line
@@ -46,6 +47,7 @@ __all__ = [
     "report",
     "sweep",
     "demo",
+    "refine",
     "list_examples",
     "Stages",
     "DEMO_WIDTH",
@@ -223,7 +225,7 @@ def _example_params(params, inten, example_pixel_size):
 
 def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, geometry,
                 fabrication, formats, stages, command, example_pixel_size=True,
-                postprocess=None):
+                postprocess=None, refine=None, refine_simulation=None):
     """Design a lens and write its files into the existing (temporary) ``folder``."""
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
@@ -250,6 +252,12 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
 
         gparams = geometry if geometry is not None else geometry_mod.GeometryParameters()
         geom = geometry_mod.build_geometry(des, gparams)
+    refinement = None
+    if refine is not None:
+        with stages.stage("refinement"):
+            refinement = _refine_design(des, geom, gparams, postprocess, refine,
+                                        refine_simulation, stages)
+            des, geom = refinement.design, refinement.geometry
     with stages.stage("fabrication files"):
         from .exchange import write_fabrication_files
 
@@ -265,6 +273,9 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         }
         if pp_report is not None:
             extra["postprocess"] = _jsonable(pp_report)
+        if refinement is not None:
+            extra["refinement"] = _write_refinement(folder, refinement, refine,
+                                                    refine_simulation)
         lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra)
         preview.write_preview(des, folder / "preview.png")
         lens_json.write_history(des, folder / HISTORY_FILE)
@@ -279,6 +290,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
                 "design": _param_dict(params),
                 "geometry": _param_dict(gparams),
                 "postprocess": _param_dict(postprocess),
+                "refine": _param_dict(refine),
+                "refine_simulation": _param_dict(refine_simulation),
                 "fabrication": _param_dict(fabrication),
                 "formats": list(formats) if formats is not None else None,
             },
@@ -289,10 +302,65 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
     return des, geom, fab
 
 
+#: Folder of the traced refinement's records inside a lens folder.
+REFINEMENT_DIR = "refinement"
+
+
+def _refine_design(des, geom, gparams, postprocess, refine, simulation, stages):
+    """Run :func:`anaglyph_caustics.refine.refine` through this module's one design path.
+
+    The geometry builder and the redesign are the ones :func:`_write_lens` uses (with its
+    geometry parameters and post-processing), so what is refined is what is written.
+    """
+    from . import design as design_mod
+    from . import geometry as geometry_mod
+    from . import refine as refine_mod
+
+    def build(d):
+        return geometry_mod.build_geometry(d, gparams)
+
+    def redesign(targets):
+        d = design_mod.design_from_targets(targets, des.params)
+        if postprocess is not None:
+            from . import postprocess as pp_mod
+
+            d, _ = pp_mod.postprocess(d, postprocess)
+        return d
+
+    return refine_mod.refine(des, build_geometry=build, params=refine, simulation=simulation,
+                             redesign=redesign, geometry=geom, echo=stages.echo)
+
+
+def _write_refinement(folder, refinement, refine, simulation) -> dict:
+    """Write ``refinement/`` (every round, the final aims, error against round)."""
+    from . import refine as refine_mod
+
+    d = Path(folder) / REFINEMENT_DIR
+    d.mkdir()
+    record = {
+        "parameters": _param_dict(refine),
+        "simulation": _param_dict(simulation),
+        "stopped": refinement.stopped,
+        "rounds": refinement.rounds,
+        "aims": "aims.npz: the intensity, disparity and parallax the final design was "
+                "relaxed for (the true targets are lens.json's)",
+    }
+    Path(d / "refinement.json").write_text(
+        json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n")
+    np.savez(d / "aims.npz", **{k: np.asarray(v, float) for k, v in refinement.aims.items()})
+    refine_mod.error_figure(refinement.rounds, d / "error_vs_round.png")
+    last = refinement.rounds[-1] if refinement.rounds else {}
+    return {"rounds": len(refinement.rounds), "stopped": refinement.stopped,
+            "last_traced_disparity_error": last.get("disparity_error"),
+            "last_traced_intensity_error": last.get("intensity_error"),
+            "folder": REFINEMENT_DIR}
+
+
 def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
                 params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
                 overwrite=False, progress=False, stages=None, command=None,
-                example_pixel_size=True, postprocess=None) -> Path:
+                example_pixel_size=True, postprocess=None, refine=None,
+                refine_simulation=None) -> Path:
     """Design a lens and write its folder (the ``design`` command).
 
     Parameters
@@ -330,6 +398,11 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
         For an example whose pixel size was left at the default (1 mm), use
         ``screen_distance / width`` instead, so the caustic is as wide as the screen
         distance (the paper's rule of thumb, §6.1).
+    refine : RefineParameters, optional
+        Refine the design against its traced caustic (:mod:`anaglyph_caustics.refine`)
+        before writing it; the rounds go into ``refinement/``.
+    refine_simulation : SimulationParameters, optional
+        Sun, spectrum, filters of the refinement's traces.
 
     Returns
     -------
@@ -348,8 +421,81 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size, postprocess)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess,
+                    refine, refine_simulation)
     return out
+
+
+def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None) -> Path:
+    """Refine a lens folder against its traced caustic (the ``refine`` command).
+
+    The folder is designed again from its own ``inputs/`` and the parameters recorded in
+    ``run.json`` (design, geometry, post-processing, fabrication), through the same path
+    as :func:`design_lens`, with the traced refinement between the geometry and the
+    files; the folder is replaced atomically (a simulation or report in it, which would
+    describe the old lens, is not kept).
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by :func:`design_lens`.
+    params : RefineParameters, optional
+        Rounds, photons per round, seed.
+    simulation : SimulationParameters, optional
+        Sun, spectrum, filters of the traces (default: those of the folder's
+        simulation, if any, else the defaults).
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
+    from . import refine as refine_mod
+    from .exchange.layout import FabricationParameters
+    from .geometry import GeometryParameters
+    from .postprocess import PostprocessParameters
+
+    p = _check_lens_dir(lens_dir)
+    try:
+        run = json.loads((p / RUN_FILE).read_text(encoding="utf-8"))
+        rp = run["parameters"]
+        dparams = DesignParameters.from_dict(rp["design"])
+        gparams = GeometryParameters.from_dict(rp["geometry"])
+        pp = rp.get("postprocess")
+        pparams = None if pp is None else PostprocessParameters.from_dict(pp)
+        fp = rp.get("fabrication")
+        fparams = None if fp is None else FabricationParameters(
+            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in fp.items()})
+        formats = rp.get("formats")
+        cue_kind = run.get("cue_kind") or "disparity"
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{p / RUN_FILE} is missing or lacks the parameters ({exc}); design "
+                         "the lens again with this version") from exc
+    inputs = [p / "inputs" / "intensity.npy", p / "inputs" / "cue.npy"]
+    for f in inputs:
+        if not f.is_file():
+            raise InputError(f"{f} is missing; design the lens again so that its folder "
+                             "holds its inputs")
+    if simulation is None and (p / "simulation" / "metrics.json").is_file():
+        from .simulation import SimulationParameters
+
+        try:
+            m = json.loads((p / "simulation" / "metrics.json").read_text(encoding="utf-8"))
+            simulation = SimulationParameters.from_dict(m["parameters"])
+        except (OSError, ValueError, KeyError, TypeError):
+            simulation = None
+    params = params if params is not None else refine_mod.RefineParameters()
+    stages = _stages(stages)
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix=".refine-inputs-", dir=p.parent) as keep:
+        # the inputs are read from a copy: the folder itself is replaced at the end
+        src = [Path(shutil.copy2(f, Path(keep) / f.name)) for f in inputs]
+        with atomic_folder(p, overwrite=True) as tmp:
+            _write_lens(tmp, src[0], src[1], None, None, dparams, cue_kind, gparams, fparams,
+                        formats, stages, command, False, pparams, params, simulation)
+    return p
 
 
 def _simulate_fn():
@@ -443,7 +589,7 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
 def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
          width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
          formats=None, simulation=None, overwrite=False, progress=False, stages=None,
-         command=None, example_pixel_size=True, postprocess=None) -> Path:
+         command=None, example_pixel_size=True, postprocess=None, refine=None) -> Path:
     """Design, fabrication files, simulation and report in one atomic folder (``demo``).
 
     Parameters
@@ -486,7 +632,8 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
-                    fabrication, formats, stages, command, example_pixel_size, postprocess)
+                    fabrication, formats, stages, command, example_pixel_size, postprocess,
+                    refine, simulation if refine is not None else None)
         with stages.stage("simulation"):
             _simulate_fn()(tmp, simulation, progress=False)
         with stages.stage("report"):

@@ -441,6 +441,36 @@ def _add_simulation(p, *, demo=False):
                         f"(default {_fmt(_sp('side_faces'))})")
 
 
+def _rp(name):
+    return _field_default("refine", "RefineParameters", name)
+
+
+def _add_refine(p):
+    g = p.add_argument_group("traced refinement (beyond the paper; off by default)")
+    g.add_argument("--refine", type=_count, metavar="N",
+                   help="refine the design against its own photon-traced caustic for up to N "
+                        "rounds (each: trace, measure every prism behind the real filters, "
+                        "correct the widths and angles the design aims for, relax again); "
+                        "stops early when a round improves less than its photon noise")
+    g.add_argument("--refine-photons", type=_count, metavar="N",
+                   help=f"photons traced per refinement round (default {_fmt(_rp('photons'))})")
+    g.add_argument("--refine-seed", type=_count, metavar="S",
+                   help="seed of the first refinement round; round k uses S + k "
+                        f"(default {_fmt(_rp('seed'))})")
+
+
+def refine_parameters(args, *, rounds_name="refine"):
+    """``RefineParameters`` from parsed arguments; None if no refinement was asked for."""
+    rounds = getattr(args, rounds_name, None)
+    if rounds is None:
+        return None
+    if rounds < 1:
+        raise InputError(f"--{rounds_name} must be at least 1 round, got {rounds}")
+    return _make("refine:RefineParameters", rounds=rounds,
+                 photons=getattr(args, "refine_photons", None),
+                 seed=getattr(args, "refine_seed", None))
+
+
 def _add_output(p, *, default=None, required=False):
     p.add_argument("-o", "--output", metavar="DIR", default=default, required=required,
                    help="folder to write" + (f" (default {default})" if default else ""))
@@ -472,6 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_design(p)
     _add_geometry(p)
     _add_postprocess(p)
+    _add_refine(p)
     _add_fabrication(p)
     _common(p)
 
@@ -512,8 +543,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_design(p, demo=True)
     _add_geometry(p)
     _add_postprocess(p)
+    _add_refine(p)
     _add_fabrication(p)
     _add_simulation(p, demo=True)
+    _common(p)
+
+    p = sub.add_parser("refine", help="refine a lens folder against its traced caustic",
+                       description="Design LENS_DIR again from its own inputs and recorded "
+                                   "parameters, refined over up to N rounds of photon "
+                                   "tracing (see design --refine), and replace the folder; "
+                                   "the rounds go into LENS_DIR/refinement/. Run simulate "
+                                   "and report again afterwards.")
+    p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
+    p.add_argument("--rounds", type=_count, metavar="N", default=_rp("rounds"),
+                   help=f"most refinement rounds (default {_fmt(_rp('rounds'))})")
+    p.add_argument("--photons", dest="refine_photons", type=_count, metavar="N",
+                   help=f"photons traced per round (default {_fmt(_rp('photons'))})")
+    p.add_argument("--seed", dest="refine_seed", type=_count, metavar="S",
+                   help="seed of the first round; round k uses S + k "
+                        f"(default {_fmt(_rp('seed'))})")
+    _add_filters(p.add_argument_group("filters of the glasses"))
     _common(p)
 
     p = sub.add_parser("examples", help="list the built-in examples",
@@ -632,6 +681,21 @@ def simulation_parameters(args, *, photons_default=None):
                  side_faces=args.side_faces)
 
 
+def _with_refine(args, names):
+    if getattr(args, "refine", None) is None:
+        return names
+    i = names.index("geometry") + 1
+    return names[:i] + ["refinement"] + names[i:]
+
+
+def _refine_simulation(args):
+    """Build the simulation settings of the refinement's traces: the filters given, if any."""
+    fr, fc = _filter_curves(args)
+    if fr is None and fc is None:
+        return None
+    return _make("simulation:SimulationParameters", filter_red=fr, filter_cyan=fc)
+
+
 def _images(args):
     imgs = list(args.images or [])
     if len(imgs) not in (0, 2):
@@ -695,14 +759,16 @@ def _run(args, argv) -> None:
     if args.command == "design":
         intensity, disparity = _images(args)
         dp = design_parameters(args)
-        stages = _make_stages(args, _with_postprocess(args, [
-            "read inputs", "design", "geometry", "fabrication files", "lens.json and preview"]))
+        stages = _make_stages(args, _with_refine(args, _with_postprocess(args, [
+            "read inputs", "design", "geometry", "fabrication files",
+            "lens.json and preview"])))
         try:
             folder = api.design_lens(
                 intensity, disparity, example=args.example, width=args.width,
                 out=args.output, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
-                postprocess=postprocess_parameters(args),
+                postprocess=postprocess_parameters(args), refine=refine_parameters(args),
+                refine_simulation=_refine_simulation(args),
                 formats=args.formats, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None)
         finally:
@@ -724,6 +790,19 @@ def _run(args, argv) -> None:
                            time.perf_counter() - t0), file=out)
             if args.verbose:
                 print(metrics, file=out)
+    elif args.command == "refine":
+        rp = refine_parameters(args, rounds_name="rounds")
+        stages = _make_stages(args, ["read inputs", "design", "geometry", "refinement",
+                                     "fabrication files", "lens.json and preview"])
+        try:
+            folder = api.refine(args.lens_dir, params=rp, simulation=_refine_simulation(args),
+                                stages=stages, command=command_line)
+        finally:
+            stages.close()
+        if not args.quiet:
+            print(_summary(Path(folder), stages, "refinement/error_vs_round.png (then run "
+                           f"`{PROG} simulate {folder}` and `{PROG} report {folder}`)",
+                           time.perf_counter() - t0), file=out)
     elif args.command == "report":
         stages = _make_stages(args, ["report"])
         try:
@@ -763,15 +842,15 @@ def _run(args, argv) -> None:
         intensity, disparity = _images(args)
         dp = design_parameters(args)
         sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS)
-        stages = _make_stages(args, _with_postprocess(args, [
+        stages = _make_stages(args, _with_refine(args, _with_postprocess(args, [
             "read inputs", "design", "geometry", "fabrication files", "lens.json and preview",
-            "simulation", "report"]))
+            "simulation", "report"])))
         try:
             folder = api.demo(
                 args.output, example=args.example, intensity=intensity, disparity=disparity,
                 width=args.width, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
-                postprocess=postprocess_parameters(args),
+                postprocess=postprocess_parameters(args), refine=refine_parameters(args),
                 formats=args.formats, simulation=sp, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None)
         finally:
