@@ -18,11 +18,18 @@ Each round:
    ``max(0, 1 − σ²/e²)`` of its photon noise σ (positive-part James-Stein), so that
    photon noise is not fed back:
 
-   * intensity (the width, Eq. 7): ``I_aim ← I_aim · (I / I_meas)`` (clipped to [0, 1]);
-   * disparity (α, Eqs. 1-4): ``D_aim ← D_aim + (D − D_meas) / s``, with s the traced
-     over designed disparity slope of the round (a secant step; in ``parallax`` mode the
-     parallax aim is left, the disparity there being a by-product); aims are held within
-     the reach of the largest angle;
+   the traced lens maps each prism's designed values (I_o, D_o) to the traced ones,
+   ``I_meas = M I_o`` and ``D_meas = s D_o + b`` (s the round's traced over designed
+   disparity slope, M and b per prism); the aims are this map inverted at the targets:
+
+   * intensity (the width, Eq. 7): ``I_aim = I / M`` (M within [1/4, 4], I_aim ≤ 1);
+   * disparity (α, Eqs. 1-4): ``D_aim = (D − b) / s``, held within the reach of the
+     largest angle (in ``parallax`` mode the parallax aim is left, the disparity there
+     being a by-product).
+
+   The map is the *model's* error (traced against designed), not the error against the
+   target: the relaxation's compromise between intensity and disparity (Eqs. 10-11)
+   depends on the aims and is made afresh each round;
    * position: the measured centre of the two spots ``(x̄_red + x̄_cyan)/2`` against the
      pixel's centre is measured and recorded (``position_error_mean_abs_m``), not
      corrected: the geometry stage solves each facet's angle so that its light lands on
@@ -37,8 +44,9 @@ Each round:
 
 The loop stops early when a round's traced errors improve on the previous round's by
 less than their photon noise (twice the standard error of the difference of the two
-means), and keeps the better of the two lenses (by the sum of the two mean errors). The design that comes out has the true
-targets in ``target_*``, so every metric compares with what the user asked for.
+means), and keeps the better of the two lenses (by the sum of the two mean errors). The
+design that comes out has the true targets in ``target_*``, so every metric compares
+with what the user asked for.
 """
 
 from __future__ import annotations
@@ -181,9 +189,17 @@ def round_errors(result, design, geometry) -> tuple:
         "intensity_error_noise": float(np.sqrt(np.sum(i_sigma[active] ** 2)) / n_i)
         if n_i else float("nan"),
         "valid_fraction": n_d / n_i if n_i else float("nan"),
+        "disparity_measured_vs_target_slope": _slope(design.target_disparity[ok],
+                                                     m.disparity[ok]),
         "metrics": metrics,
     }
     return summary, m, i_sigma
+
+
+def _slope(x, y):
+    """Least-squares slope of y against x through the origin (NaN if undefined)."""
+    den = float(np.sum(np.asarray(x) ** 2))
+    return float(np.sum(np.asarray(x) * np.asarray(y)) / den) if den > 0 else float("nan")
 
 
 def _shrink(err, sigma):
@@ -281,14 +297,15 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         sim = sim0.replace(photons=int(p.photons), seed=int(p.seed) + k,
                            screen_distances=(z_h,))
         res = _trace(cur, geom, sim, mat)
-        summary, m, i_sigma = round_errors(res, truth, geom)
+        summary, m, i_sigma = round_errors(res, cur, geom)
         rec = {
             "round": k,
             "seed": int(p.seed) + k,
             "photons": int(p.photons),
             **{key: summary[key] for key in ("disparity_error", "disparity_error_noise",
                                             "intensity_error", "intensity_error_noise",
-                                            "valid_fraction")},
+                                            "valid_fraction",
+                                            "disparity_measured_vs_target_slope")},
             "screen": summary["metrics"].get("screen"),
             "disparity_measured_vs_designed_slope":
                 summary["metrics"].get("disparity_measured_vs_designed_slope"),
@@ -315,24 +332,39 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                 if echo:
                     echo(_line(rec))
                 break
-        # corrections of the aims from this round's measurement
+        # new aims from this round's measurement: the traced lens maps the designed
+        # values to the traced ones, I_meas = M I_o and D_meas = s D_o + b (s the round's
+        # slope, M and b per prism); the aims are that map inverted at the targets,
+        # I_aim = I / M and D_aim = (D - b) / s, so the relaxation's own compromise
+        # between intensity and disparity is made afresh for them
         ok = active & m.valid
-        ie = np.where(active & (m.intensity > 0), truth.target_intensity / np.where(
-            m.intensity > 0, m.intensity, 1.0), 1.0)
-        f_i = _shrink(m.intensity - truth.target_intensity, i_sigma)
-        aim_i = np.where(active, np.clip(aim_i * ie ** (p.gain * f_i), 1e-6, 1.0), aim_i)
-        d_err = np.where(ok, truth.target_disparity - m.disparity, 0.0)
-        f_d = _shrink(d_err, np.where(ok, m.disparity_stderr, 0.0))
-        # a secant step: the traced disparity grows with the aim by the measured slope
+        i_o = np.asarray(cur.designed_intensity, float)
+        lit = active & (m.intensity > 0) & (i_o > 0)
+        # photon noise of the larger of the traced and the designed energy
+        sigma = i_sigma * np.sqrt(np.where(lit, np.maximum(i_o / np.where(
+            lit, m.intensity, 1.0), 1.0), 1.0))
+        f_i = _shrink(np.where(lit, m.intensity - i_o, 0.0), sigma)
+        # at most a factor 4 either way: a prism that delivers far less than designed
+        # (shadowed, or its light reflected back) is not made huge
+        m_ratio = np.clip(np.where(lit, m.intensity / np.where(lit, i_o, 1.0), 1.0), 0.25, 4.0)
+        m_eff = 1.0 + p.gain * f_i * (m_ratio - 1.0)
+        aim_i = np.where(active, np.clip(truth.target_intensity / m_eff, 1e-6, 1.0), aim_i)
+        d_o = np.asarray(cur.designed_disparity, float)
         slope = rec["disparity_measured_vs_designed_slope"]
         slope = float(np.clip(slope, 0.5, 2.0)) if slope and np.isfinite(slope) else 1.0
         rec["correction_slope"] = slope
+        b_d = np.where(ok, m.disparity - slope * d_o, 0.0)
+        f_d = _shrink(b_d, np.where(ok, m.disparity_stderr, 0.0))
         if truth.params.mode != "parallax":
-            aim_d = np.where(ok, aim_d + p.gain * f_d * d_err / slope, aim_d)
             # an aim beyond what the largest angle reaches cannot be designed: hold it
             # at the larger of the target and the reach of the narrowest facet
             lim = np.maximum(reach, np.abs(truth.target_disparity))
-            aim_d = np.clip(aim_d, -lim, lim)
+            new_d = (truth.target_disparity - p.gain * f_d * b_d) / slope
+            aim_d = np.where(active, np.clip(new_d, -lim, lim), aim_d)
+        rec["intensity_aim_over_target_mean"] = float(np.mean(
+            aim_i[active] / truth.target_intensity[active]))
+        rec["disparity_aim_minus_target_mean_abs_m"] = float(np.mean(np.abs(
+            aim_d[active] - truth.target_disparity[active])))
         xr, xc = _spot_centroids(res, truth, m)
         pos = np.where(ok, 0.5 * (xr + xc) - x_pix, np.nan)
         rec["position_error_mean_abs_m"] = float(np.nanmean(np.abs(pos))) if ok.any() else None

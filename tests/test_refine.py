@@ -1,0 +1,103 @@
+"""Traced refinement (refine.refine) and its folder records (api, cli)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from anaglyph_caustics import api, cli
+from anaglyph_caustics import refine as R
+from anaglyph_caustics.design import design
+from anaglyph_caustics.errors import InputError
+from anaglyph_caustics.examples import load_example
+from anaglyph_caustics.geometry import GeometryParameters, build_geometry
+from anaglyph_caustics.materials import Material, get_material
+from anaglyph_caustics.parameters import DesignParameters, Setup
+
+
+def _circle(width=32):
+    inten, cue, info = load_example("circle", width=width)
+    p = DesignParameters(setup=Setup(0.2, 0.2 / width), max_disparity=4e-3)
+    return design(inten, cue, p, cue_kind=info["cue_kind"])
+
+
+def _off_index_pmma():
+    """PMMA with every Sellmeier B 3 % larger: n ≈ +0.008, dispersion ≈ +14 % in disparity."""
+    pm = get_material("pmma")
+    return Material("pmma, B + 3 %", "test: a deliberately wrong index", pm.wavelength_range,
+                    tuple(1.03 * b for b in pm.sellmeier_b), pm.sellmeier_c)
+
+
+def test_the_shrinkage_factor():
+    e = np.array([0.0, 1.0, 2.0, 1.0, -3.0])
+    s = np.array([1.0, 2.0, 1.0, 0.0, 1.0])
+    np.testing.assert_allclose(R._shrink(e, s), [0.0, 0.0, 0.75, 1.0, 1 - 1 / 9])
+
+
+def test_refine_parameters_are_checked():
+    with pytest.raises(InputError, match="rounds"):
+        R.RefineParameters(rounds=0)
+    with pytest.raises(InputError, match="gain"):
+        R.RefineParameters(gain=0.0)
+    assert R.RefineParameters().to_dict()["rounds"] == 3
+
+
+@pytest.mark.slow
+def test_refinement_corrects_a_lens_of_the_wrong_index():
+    des = _circle()
+    gp = GeometryParameters()
+    built = []
+
+    def build(d):
+        built.append(d)
+        return build_geometry(d, gp)
+
+    out = R.refine(des, build_geometry=build, material=_off_index_pmma(),
+                   params=R.RefineParameters(rounds=3, photons=3_000_000, seed=5))
+    first, last = out.rounds[0], out.rounds[-1]
+    # the design's model does not know the index: the traced disparity is 14 % too large
+    assert first["disparity_measured_vs_designed_slope"] > 1.1
+    assert first["disparity_measured_vs_target_slope"] > 1.1
+    assert first["disparity_error"] > 0.10
+    # after the rounds the traced error is less than half, and the scale within 2 %
+    best = min(out.rounds, key=lambda r: r["disparity_error"])
+    assert best["disparity_error"] < 0.5 * first["disparity_error"]
+    assert abs(best["disparity_measured_vs_target_slope"] - 1.0) < 0.02
+    assert best["intensity_error"] < first["intensity_error"]
+    # the design's model is still wrong by the same factor: the aims absorb it
+    assert last["disparity_measured_vs_designed_slope"] > 1.1
+    # every redesign went through the caller's builder, and the design that comes out
+    # keeps the true targets (aims are recorded separately)
+    assert len(built) >= 2 and any(out.design is d for d in built)
+    np.testing.assert_array_equal(out.design.target_disparity, des.target_disparity)
+    assert not np.allclose(out.aims["disparity"][des.active], des.target_disparity[des.active])
+    assert [r["seed"] for r in out.rounds] == [5 + k for k in range(len(out.rounds))]
+
+
+@pytest.mark.slow
+def test_refinement_is_recorded_in_the_lens_folder_and_refine_command(tmp_path):
+    out = tmp_path / "lens"
+    assert cli.main(["design", "--example", "circle", "--width", "16", "-o", str(out),
+                     "--refine", "2", "--refine-photons", "1000000", "--quiet"]) == 0
+    rec = json.loads((out / "refinement" / "refinement.json").read_text())
+    assert 1 <= len(rec["rounds"]) <= 2 and rec["parameters"]["photons"] == 1_000_000
+    for r in rec["rounds"]:
+        assert {"disparity_error", "disparity_error_noise", "intensity_error",
+                "screen", "seed"} <= set(r)
+    assert (out / "refinement" / "error_vs_round.png").stat().st_size > 1000
+    aims = np.load(out / "refinement" / "aims.npz")
+    assert aims["intensity"].shape == (16, 16)
+    lens = json.loads((out / "lens.json").read_text())
+    assert lens["refinement"]["rounds"] == len(rec["rounds"])
+    run = json.loads((out / "run.json").read_text())
+    assert run["parameters"]["refine"]["rounds"] == 2
+    # refine LENS_DIR: designs the folder again from its own inputs, with fresh rounds
+    assert cli.main(["refine", str(out), "--rounds", "1", "--photons", "1000000",
+                     "--seed", "7", "--quiet"]) == 0
+    rec2 = json.loads((out / "refinement" / "refinement.json").read_text())
+    assert [r["seed"] for r in rec2["rounds"]] == [7]
+    assert (out / "rows.svg").is_file() and (out / "inputs" / "cue.npy").is_file()
+    api.report(out)
+    assert "traced refinement" in (out / "report.html").read_text()
+    # a folder without lens.json is refused with exit code 2
+    assert cli.main(["refine", str(tmp_path / "nothing"), "--quiet"]) == 2
