@@ -27,9 +27,12 @@ Each round:
      largest angle (in ``parallax`` mode the parallax aim is left, the disparity there
      being a by-product).
 
-   The map is the *model's* error (traced against designed), not the error against the
-   target: the relaxation's compromise between intensity and disparity (Eqs. 10-11)
-   depends on the aims and is made afresh each round;
+   M and b are estimated by pooling the prisms in 24 bins of the facet angle α (the
+   model's misses, filters, Fresnel, stray light, depend smoothly on α, a prism's photon
+   noise does not); M also takes each prism's own residual, shrunk by its Poisson
+   noise. The map is the *model's* error (traced against designed), not the error
+   against the target: the relaxation's compromise between intensity and disparity
+   (Eqs. 10-11) depends on the aims and is made afresh each round;
    * position: the measured centre of the two spots ``(x̄_red + x̄_cyan)/2`` against the
      pixel's centre is measured and recorded (``position_error_mean_abs_m``), not
      corrected: the geometry stage solves each facet's angle so that its light lands on
@@ -196,6 +199,43 @@ def round_errors(result, design, geometry) -> tuple:
     return summary, m, i_sigma
 
 
+#: Bins of the facet angle over which the model's errors are pooled.
+POOL_BINS = 24
+
+
+def _pooled(alpha, value, weight, mask, bins=POOL_BINS):
+    """Weighted mean of ``value`` in quantile bins of ``alpha``, interpolated per prism.
+
+    What the design's model misses (the filters' spread of indices, Fresnel transmission,
+    stray light) depends smoothly on the facet angle, while one prism's photon noise does
+    not: pooled over the prisms of similar angle, the model's error is measured with the
+    noise of hundreds of prisms instead of one.
+
+    Returns
+    -------
+    ndarray of shape (H, W)
+        The pooled value at every prism's angle (0 where ``alpha`` is not finite, or
+        where fewer than two bins hold data).
+    """
+    sel = np.asarray(mask, bool) & np.isfinite(alpha) & (np.asarray(weight) > 0) \
+        & np.isfinite(value)
+    out = np.zeros(np.shape(alpha))
+    if sel.sum() < 2 * bins:
+        return out
+    a, v, w = alpha[sel], value[sel], weight[sel]
+    edges = np.quantile(a, np.linspace(0, 1, bins + 1))
+    k = np.clip(np.searchsorted(edges, a, side="right") - 1, 0, bins - 1)
+    sw = np.bincount(k, w, bins)
+    good = sw > 0
+    if good.sum() < 2:
+        return out
+    centre = np.bincount(k, w * a, bins)[good] / sw[good]
+    mean = np.bincount(k, w * v, bins)[good] / sw[good]
+    fin = np.isfinite(alpha)
+    out[fin] = np.interp(alpha[fin], centre, mean)
+    return out
+
+
 def _slope(x, y):
     """Least-squares slope of y against x through the origin (NaN if undefined)."""
     den = float(np.sum(np.asarray(x) ** 2))
@@ -343,23 +383,31 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         # photon noise of the larger of the traced and the designed energy
         sigma = i_sigma * np.sqrt(np.where(lit, np.maximum(i_o / np.where(
             lit, m.intensity, 1.0), 1.0), 1.0))
-        f_i = _shrink(np.where(lit, m.intensity - i_o, 0.0), sigma)
         # at most a factor 4 either way: a prism that delivers far less than designed
         # (shadowed, or its light reflected back) is not made huge
         m_ratio = np.clip(np.where(lit, m.intensity / np.where(lit, i_o, 1.0), 1.0), 0.25, 4.0)
-        m_eff = 1.0 + p.gain * f_i * (m_ratio - 1.0)
+        alpha = np.asarray(cur.alpha, float)
+        w_i = np.where(lit, (i_o / np.where(sigma > 0, sigma, np.inf)) ** 2, 0.0)
+        m_pool = 1.0 + _pooled(alpha, m_ratio - 1.0, w_i, lit)
+        f_i = _shrink(np.where(lit, m.intensity - m_pool * i_o, 0.0), sigma)
+        m_eff = m_pool + f_i * (m_ratio - m_pool)
+        m_eff = 1.0 + p.gain * (m_eff - 1.0)
         aim_i = np.where(active, np.clip(truth.target_intensity / m_eff, 1e-6, 1.0), aim_i)
         d_o = np.asarray(cur.designed_disparity, float)
         slope = rec["disparity_measured_vs_designed_slope"]
         slope = float(np.clip(slope, 0.5, 2.0)) if slope and np.isfinite(slope) else 1.0
         rec["correction_slope"] = slope
         b_d = np.where(ok, m.disparity - slope * d_o, 0.0)
-        f_d = _shrink(b_d, np.where(ok, m.disparity_stderr, 0.0))
+        w_d = np.where(ok, 1.0 / np.where(ok, m.disparity_stderr, 1.0) ** 2, 0.0)
+        # pooled only: a prism's own disparity residual is not fed back, because its
+        # standard error comes from the sample variance of a few filtered photons and is
+        # itself too noisy for the shrinkage to be trusted
+        b_d = np.where(active, _pooled(alpha, b_d, w_d, ok), 0.0)
         if truth.params.mode != "parallax":
             # an aim beyond what the largest angle reaches cannot be designed: hold it
             # at the larger of the target and the reach of the narrowest facet
             lim = np.maximum(reach, np.abs(truth.target_disparity))
-            new_d = (truth.target_disparity - p.gain * f_d * b_d) / slope
+            new_d = (truth.target_disparity - p.gain * b_d) / slope
             aim_d = np.where(active, np.clip(new_d, -lim, lim), aim_d)
         rec["intensity_aim_over_target_mean"] = float(np.mean(
             aim_i[active] / truth.target_intensity[active]))
