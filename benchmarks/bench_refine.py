@@ -76,7 +76,8 @@ def main(argv=None):
     a = p.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; load {os.getloadavg()}")
-    sim = SimulationParameters(photons=a.photons, seed=a.seed)
+    # the design screen only: the figures below are all taken there
+    sim = SimulationParameters(photons=a.photons, seed=a.seed, screen_distances=(0.2,))
     rp = R.RefineParameters(rounds=3, photons=a.refine_photons)
     with tempfile.TemporaryDirectory() as tmp:
         for ex in a.examples.split(","):

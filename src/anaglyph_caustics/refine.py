@@ -333,11 +333,13 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
     best = None  # (score tuple, design, geometry, aims)
     stopped = f"ran {p.rounds} rounds"
     for k in range(p.rounds):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sim = sim0.replace(photons=int(p.photons), seed=int(p.seed) + k,
                            screen_distances=(z_h,))
         res = _trace(cur, geom, sim, mat)
+        t_trace = time.perf_counter() - t0
         summary, m, i_sigma = round_errors(res, cur, geom)
+        t_measure = time.perf_counter() - t0 - t_trace
         rec = {
             "round": k,
             "seed": int(p.seed) + k,
@@ -351,6 +353,8 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                 summary["metrics"].get("disparity_measured_vs_designed_slope"),
             "intensity_correlation_target":
                 summary["metrics"].get("intensity_correlation_target"),
+            "trace_seconds": t_trace,
+            "measure_seconds": t_measure,
         }
         aims_now = {"intensity": aim_i.copy(), "disparity": aim_d.copy(),
                     "parallax": aim_p.copy()}
@@ -366,6 +370,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                                   "intensity": gain_i, "intensity_noise": noise_i}
             if not (gain_d > noise_d or gain_i > noise_i):
                 rec["seconds"] = time.perf_counter() - t0
+                rec["cpu_seconds"] = time.process_time() - c0
                 records.append(rec)
                 stopped = (f"round {k} improved less than its photon noise; kept round "
                            f"{best[0]['round']}")
@@ -421,6 +426,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         cur = new
         geom = build_geometry(cur)
         rec["seconds"] = time.perf_counter() - t0
+        rec["cpu_seconds"] = time.process_time() - c0
         records.append(rec)
         if echo:
             echo(_line(rec))
