@@ -451,7 +451,8 @@ def _add_refine(p):
                    help="refine the design against its own photon-traced caustic for up to N "
                         "rounds (each: trace, measure every prism behind the real filters, "
                         "correct the widths and angles the design aims for, relax again); "
-                        "stops early when a round improves less than its photon noise")
+                        "stops early when a round improves less than its photon noise "
+                        "(default off)")
     g.add_argument("--refine-photons", type=_count, metavar="N",
                    help=f"photons traced per refinement round (default {_fmt(_rp('photons'))})")
     g.add_argument("--refine-seed", type=_count, metavar="S",
