@@ -322,8 +322,8 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     metrics : dict
         JSON-ready: ``view_correlation`` {red, cyan}, ``view_ssim`` {red, cyan},
         ``view_mae`` {red, cyan}, ``view_mae_relative`` {red, cyan},
-        ``disparity_error_fraction_of_range`` {mean, p95, max, count},
-        ``matcher_floor_fraction_of_range`` {mean, p95, max, count},
+        ``disparity_error_fraction_of_range`` {mean, p95, max, count, median},
+        ``matcher_floor_fraction_of_range`` {mean, p95, max, count, median},
         ``matched_fraction`` (pixels resolved in the measured views among those
         resolved in the ideal ones), ``blur_diameter_m``, ``smoothing_sigma_m``,
         ``matcher`` (what was run).
@@ -380,13 +380,19 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     got = resolved & np.isfinite(d_meas)
     err = (d_meas - d_red) * inv
     floor = (d_ideal - d_red) * inv
+    def stats(e, mask):
+        out = error_stats(e, mask)
+        v = np.abs(e[mask & np.isfinite(e)])
+        out["median"] = float(np.median(v)) if v.size else float("nan")
+        return out
+
     metrics = {
         "view_correlation": {k: v["correlation"] for k, v in vm.items()},
         "view_ssim": {k: v["ssim"] for k, v in vm.items()},
         "view_mae": {k: v["mae"] for k, v in vm.items()},
         "view_mae_relative": {k: v["mae_relative"] for k, v in vm.items()},
-        "disparity_error_fraction_of_range": error_stats(err, got),
-        "matcher_floor_fraction_of_range": error_stats(floor, resolved),
+        "disparity_error_fraction_of_range": stats(err, got),
+        "matcher_floor_fraction_of_range": stats(floor, resolved),
         "matched_fraction": float(got.sum() / resolved.sum()) if resolved.any()
         else float("nan"),
         "disparity_range_m": rng,
