@@ -22,7 +22,9 @@ Each round:
    ``I_meas = M I_o`` and ``D_meas = s D_o + b`` (s the round's traced over designed
    disparity slope, M and b per prism); the aims are this map inverted at the targets:
 
-   * intensity (the width, Eq. 7): ``I_aim = I / M`` (M within [1/4, 4], I_aim ≤ 1);
+   * intensity (the width, Eq. 7): ``I_aim = I / M`` (M within [1/4, 4]); where that
+     passes 1 somewhere (a prism cannot deliver more than S allows) all aims are
+     scaled down together, so the image keeps its shape;
    * disparity (α, Eqs. 1-4): ``D_aim = (D − b) / s``, held within the reach of the
      largest angle (in ``parallax`` mode the parallax aim is left, the disparity there
      being a by-product).
@@ -397,7 +399,14 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         f_i = _shrink(np.where(lit, m.intensity - m_pool * i_o, 0.0), sigma)
         m_eff = m_pool + f_i * (m_ratio - m_pool)
         m_eff = 1.0 + p.gain * (m_eff - 1.0)
-        aim_i = np.where(active, np.clip(truth.target_intensity / m_eff, 1e-6, 1.0), aim_i)
+        aim_i = np.where(active, truth.target_intensity / m_eff, aim_i)
+        # no prism can deliver more than S allows: where the aims would pass 1, all are
+        # scaled down together (the image keeps its shape; a uniform loss stays), by
+        # their 99.9th percentile so that one noisy prism does not dim the lens
+        top = float(np.percentile(aim_i[active], 99.9)) if active.any() else 1.0
+        if top > 1.0:
+            aim_i = aim_i / top
+        aim_i = np.where(active, np.clip(aim_i, 1e-6, 1.0), aim_i)
         d_o = np.asarray(cur.designed_disparity, float)
         slope = rec["disparity_measured_vs_designed_slope"]
         slope = float(np.clip(slope, 0.5, 2.0)) if slope and np.isfinite(slope) else 1.0
