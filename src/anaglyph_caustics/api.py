@@ -251,11 +251,15 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         from . import geometry as geometry_mod
 
         gparams = geometry if geometry is not None else geometry_mod.GeometryParameters()
-        geom = geometry_mod.build_geometry(des, gparams)
+
+        def build(d):  # the one design → geometry step; the refinement calls it too
+            return geometry_mod.build_geometry(d, gparams)
+
+        geom = build(des)
     refinement = None
     if refine is not None:
         with stages.stage("refinement"):
-            refinement = _refine_design(des, geom, gparams, postprocess, refine,
+            refinement = _refine_design(des, geom, build, postprocess, refine,
                                         refine_simulation, stages)
             des, geom = refinement.design, refinement.geometry
     with stages.stage("fabrication files"):
@@ -306,18 +310,14 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
 REFINEMENT_DIR = "refinement"
 
 
-def _refine_design(des, geom, gparams, postprocess, refine, simulation, stages):
+def _refine_design(des, geom, build, postprocess, refine, simulation, stages):
     """Run :func:`anaglyph_caustics.refine.refine` through this module's one design path.
 
-    The geometry builder and the redesign are the ones :func:`_write_lens` uses (with its
-    geometry parameters and post-processing), so what is refined is what is written.
+    ``build(design) -> LensGeometry`` is :func:`_write_lens`'s own geometry step and the
+    redesign applies the same post-processing, so what is refined is what is written.
     """
     from . import design as design_mod
-    from . import geometry as geometry_mod
     from . import refine as refine_mod
-
-    def build(d):
-        return geometry_mod.build_geometry(d, gparams)
 
     def redesign(targets):
         d = design_mod.design_from_targets(targets, des.params)
