@@ -97,6 +97,8 @@ def test_refinement_is_recorded_in_the_lens_folder_and_refine_command(tmp_path):
     rec2 = json.loads((out / "refinement" / "refinement.json").read_text())
     assert [r["seed"] for r in rec2["rounds"]] == [7]
     assert (out / "rows.svg").is_file() and (out / "inputs" / "cue.npy").is_file()
+    src = json.loads((out / "run.json").read_text())["source"]
+    assert src["intensity_file"] == str((out / "inputs" / "intensity.npy").absolute())
     api.report(out)
     assert "traced refinement" in (out / "report.html").read_text()
     # a folder without lens.json is refused with exit code 2

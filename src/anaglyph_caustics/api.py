@@ -495,6 +495,12 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
         with atomic_folder(p, overwrite=True) as tmp:
             _write_lens(tmp, src[0], src[1], None, None, dparams, cue_kind, gparams, fparams,
                         formats, stages, command, False, pparams, params, simulation)
+            # record the folder's own inputs as the source, not the copy read above
+            for name in (RUN_FILE, "lens.json"):
+                f = Path(tmp) / name
+                f.write_text(f.read_text(encoding="utf-8").replace(
+                    str(Path(keep).absolute()), str((p / "inputs").absolute())),
+                    encoding="utf-8")
     return p
 
 
