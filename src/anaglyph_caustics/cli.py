@@ -312,6 +312,12 @@ def _add_design(p, *, demo=False):
     g.add_argument("--lambda-red-nm", type=_finite, metavar="NM",
                    help="λ_red, design wavelength of the red filter, nm (default 656.3, the "
                         "Fraunhofer C line, near the red filter's centroid)")
+    g.add_argument("--design-wavelengths", choices=("fixed", "filters"),
+                   help="fixed: λ_cyan, λ_red as given (or the F and C lines); filters: the "
+                        "wavelengths of the mean refractive index of the sunlight each filter "
+                        "passes (default or --filter-*-csv curves), so the designed disparity "
+                        "is the one seen through the glasses (default fixed)")
+    _add_filters(g)
     g.add_argument("--mode", choices=("anaglyph", "parallax", "blend", "rotation"),
                    help="what the prisms reproduce: disparity through the glasses, parallax "
                         "motion without glasses (§3.1), or a blend of both angles "
@@ -533,8 +539,28 @@ def _add_fabrication(p):
                         "or all / none (default all)")
 
 
+def _add_filters(g):
+    for colour, default in (("red", "Wratten #25"), ("cyan", "Wratten #44A")):
+        g.add_argument(f"--filter-{colour}-csv", metavar="CSV",
+                       help=f"the {colour} filter's measured transmittance, a CSV of "
+                            f"'wavelength_nm, transmittance' rows (fractions or percent; "
+                            f"default a {default}-shaped curve)")
+
+
+def _filter_curves(args):
+    """Read ``(filter_red, filter_cyan)`` from ``--filter-*-csv`` (None = the default curve)."""
+    paths = (getattr(args, "filter_red_csv", None), getattr(args, "filter_cyan_csv", None))
+    if paths == (None, None):
+        return None, None
+    from .simulation.spectra import FilterCurve
+
+    return tuple(None if p is None else FilterCurve.from_csv(p) for p in paths)
+
+
 def _add_simulation(p, *, demo=False):
     g = p.add_argument_group("simulation (photon tracing)")
+    if not demo:  # the demo takes the filters from its design options
+        _add_filters(g)
     ph = _sp("photons")
     g.add_argument("--photons", type=_count, metavar="N",
                    help="number of photons traced (default "
@@ -558,6 +584,37 @@ def _add_simulation(p, *, demo=False):
                    help="row side faces: sheet = separate polished sheets (total internal "
                         "reflection), glued = one solid, light crosses into the next row "
                         f"(default {_fmt(_sp('side_faces'))})")
+
+
+def _rp(name):
+    return _field_default("refine", "RefineParameters", name)
+
+
+def _add_refine(p):
+    g = p.add_argument_group("traced refinement (beyond the paper; off by default)")
+    g.add_argument("--refine", type=_count, metavar="N",
+                   help="refine the design against its own photon-traced caustic for up to N "
+                        "rounds (each: trace, measure every prism behind the real filters, "
+                        "correct the widths and angles the design aims for, relax again); "
+                        "stops early when a round improves less than its photon noise "
+                        "(default off)")
+    g.add_argument("--refine-photons", type=_count, metavar="N",
+                   help=f"photons traced per refinement round (default {_fmt(_rp('photons'))})")
+    g.add_argument("--refine-seed", type=_count, metavar="S",
+                   help="seed of the first refinement round; round k uses S + k "
+                        f"(default {_fmt(_rp('seed'))})")
+
+
+def refine_parameters(args, *, rounds_name="refine"):
+    """``RefineParameters`` from parsed arguments; None if no refinement was asked for."""
+    rounds = getattr(args, rounds_name, None)
+    if rounds is None:
+        return None
+    if rounds < 1:
+        raise InputError(f"--{rounds_name} must be at least 1 round, got {rounds}")
+    return _make("refine:RefineParameters", rounds=rounds,
+                 photons=getattr(args, "refine_photons", None),
+                 seed=getattr(args, "refine_seed", None))
 
 
 def _add_output(p, *, default=None, required=False):
@@ -592,6 +649,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_geometry(p)
     _add_postprocess(p)
     _add_process(p)
+    _add_refine(p)
     _add_fabrication(p)
     _common(p)
 
@@ -638,8 +696,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_geometry(p)
     _add_postprocess(p)
     _add_process(p)
+    _add_refine(p)
     _add_fabrication(p)
     _add_simulation(p, demo=True)
+    _common(p)
+
+    p = sub.add_parser("refine", help="refine a lens folder against its traced caustic",
+                       description="Design LENS_DIR again from its own inputs and recorded "
+                                   "parameters, refined over up to N rounds of photon "
+                                   "tracing (see design --refine), and replace the folder; "
+                                   "the rounds go into LENS_DIR/refinement/. Run simulate "
+                                   "and report again afterwards.")
+    p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
+    p.add_argument("--rounds", type=_count, metavar="N", default=_rp("rounds"),
+                   help=f"most refinement rounds (default {_fmt(_rp('rounds'))})")
+    p.add_argument("--photons", dest="refine_photons", type=_count, metavar="N",
+                   help=f"photons traced per round (default {_fmt(_rp('photons'))})")
+    p.add_argument("--seed", dest="refine_seed", type=_count, metavar="S",
+                   help="seed of the first round; round k uses S + k "
+                        f"(default {_fmt(_rp('seed'))})")
+    _add_filters(p.add_argument_group("filters of the glasses"))
     _common(p)
 
     p = sub.add_parser("examples", help="list the built-in examples",
@@ -688,6 +764,17 @@ def design_parameters(args):
     if _given(args, "lambda_red_nm"):
         g_kw["wavelength_red"] = args.lambda_red_nm * 1e-9
     glasses = Glasses(**g_kw)
+    if getattr(args, "design_wavelengths", None) == "filters":
+        if g_kw:
+            raise InputError("--design-wavelengths filters sets λ_cyan and λ_red itself; "
+                             "leave out --lambda-cyan-nm and --lambda-red-nm")
+        from .materials import get_material
+        from .simulation.spectra import glasses_from_filters
+
+        fr, fc = _filter_curves(args)
+        glasses = glasses_from_filters(get_material(args.material or _dp("material")),
+                                       fr, fc, spectrum=getattr(args, "spectrum", None)
+                                       or _sp("spectrum"))
     return _make(
         DesignParameters,
         material=args.material,
@@ -743,7 +830,9 @@ def simulation_parameters(args, *, photons_default=None):
     photons = args.photons if args.photons is not None else photons_default
     if photons is not None and photons < 1:
         raise InputError(f"--photons must be at least 1, got {photons}")
+    fr, fc = _filter_curves(args)
     return _make(SimulationParameters, photons=photons, seed=args.seed,
+                 filter_red=fr, filter_cyan=fc,
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
@@ -783,6 +872,21 @@ def source_arguments(args) -> dict:
     elif args.camera is not None or args.light_deg is not None:
         raise InputError("--camera and --light-deg need --scene MODEL")
     return kw
+
+
+def _with_refine(args, names):
+    if getattr(args, "refine", None) is None:
+        return names
+    i = names.index("geometry") + 1
+    return names[:i] + ["refinement"] + names[i:]
+
+
+def _refine_simulation(args):
+    """Build the simulation settings of the refinement's traces: the filters given, if any."""
+    fr, fc = _filter_curves(args)
+    if fr is None and fc is None:
+        return None
+    return _make("simulation:SimulationParameters", filter_red=fr, filter_cyan=fc)
 
 
 def _images(args):
@@ -849,16 +953,17 @@ def _run(args, argv) -> None:
         intensity, disparity = _images(args)
         dp = design_parameters(args)
         proc = process_parameters(args)
-        stages = _make_stages(args, _with_process(proc, _with_postprocess(args, [
-            "read inputs", "design", "geometry", "fabrication files",
-            "lens.json and preview"])))
+        names = _with_postprocess(args, ["read inputs", "design", "geometry",
+                                         "fabrication files", "lens.json and preview"])
+        stages = _make_stages(args, _with_refine(args, _with_process(proc, names)))
         try:
             folder = api.design_lens(
                 intensity, disparity, example=args.example, width=args.width,
                 out=args.output, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
                 postprocess=postprocess_parameters(args), process=proc,
-                caustic_width=_caustic_width(args),
+                caustic_width=_caustic_width(args), refine=refine_parameters(args),
+                refine_simulation=_refine_simulation(args),
                 formats=args.formats, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None,
                 **source_arguments(args))
@@ -881,6 +986,19 @@ def _run(args, argv) -> None:
                            time.perf_counter() - t0), file=out)
             if args.verbose:
                 print(metrics, file=out)
+    elif args.command == "refine":
+        rp = refine_parameters(args, rounds_name="rounds")
+        stages = _make_stages(args, ["read inputs", "design", "geometry", "refinement",
+                                     "fabrication files", "lens.json and preview"])
+        try:
+            folder = api.refine(args.lens_dir, params=rp, simulation=_refine_simulation(args),
+                                stages=stages, command=command_line)
+        finally:
+            stages.close()
+        if not args.quiet:
+            print(_summary(Path(folder), stages, "refinement/error_vs_round.png (then run "
+                           f"`{PROG} simulate {folder}` and `{PROG} report {folder}`)",
+                           time.perf_counter() - t0), file=out)
     elif args.command == "report":
         stages = _make_stages(args, ["report"])
         try:
@@ -922,16 +1040,17 @@ def _run(args, argv) -> None:
         dp = design_parameters(args)
         proc = process_parameters(args)
         sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS)
-        stages = _make_stages(args, _with_process(proc, _with_postprocess(args, [
-            "read inputs", "design", "geometry", "fabrication files", "lens.json and preview",
-            "simulation", "report"])))
+        names = _with_postprocess(args, ["read inputs", "design", "geometry",
+                                         "fabrication files", "lens.json and preview",
+                                         "simulation", "report"])
+        stages = _make_stages(args, _with_refine(args, _with_process(proc, names)))
         try:
             folder = api.demo(
                 args.output, example=args.example, intensity=intensity, disparity=disparity,
                 width=args.width, params=dp, cue_kind=args.cue_kind,
                 geometry=geometry_parameters(args), fabrication=fabrication_parameters(args),
                 postprocess=postprocess_parameters(args), process=proc,
-                caustic_width=_caustic_width(args),
+                caustic_width=_caustic_width(args), refine=refine_parameters(args),
                 formats=args.formats, simulation=sp, overwrite=args.force, stages=stages,
                 command=command_line, example_pixel_size=args.pixel_size_mm is None,
                 **source_arguments(args))

@@ -23,6 +23,11 @@ replaced only once the new one is complete):
     (H, W) float64: :class:`.measure.Measurement` ``intensity`` (comparable with I),
     ``disparity`` (metres, NaN where invalid), ``parallax`` (dx/dz); and the four error
     maps as ``intensity_error_target.npy`` etc.
+``screen_depth.png``, ``screen_*.npy``
+    What a viewer sees (:mod:`.screen`): the ideal views of the target, the target's
+    disparity in the red view, and the disparity a stereo matcher recovers from the
+    ideal and from the traced views ("perceived depth"), (Hs, Ws), fractions of the
+    range; their statistics are ``metrics.json``'s ``screen`` section.
 ``screen_image.npy``
     (Hs, Ws, C) float32: the tracer's binned energies per channel on the design screen
     (``channel_names`` in ``metrics.json``), joules per bin.
@@ -199,6 +204,13 @@ def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) ->
     return {"mean_weight": mean, "filter_sample_fraction": (float(k[4]), float(k[5]))}
 
 
+def _nanmean_abs(v):
+    """Mean of ``|v|`` over its finite entries; None if there are none (one screen only)."""
+    v = np.abs(np.asarray(v, dtype=float))
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else None
+
+
 def _finite(x):
     """JSON-ready: NaN/inf → None, numpy scalars → Python, arrays → lists, recursively."""
     return jsonable(x)
@@ -325,9 +337,7 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         "disparity_stderr_mean_percent_of_range": stats["disparity_stderr_mean_percent_of_range"],
         "disparity_measured_vs_designed_slope": stats["disparity_designed_vs_measured_slope"],
         "parallax": {
-            "measured_mean_abs": float(np.nanmean(np.abs(m.parallax[active])))
-            if active.any()
-            else None,
+            "measured_mean_abs": _nanmean_abs(m.parallax[active]),
             "designed_mean_abs": float(np.nanmean(np.abs(design.designed_parallax[active])))
             if active.any()
             else None,
@@ -361,7 +371,18 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         },
         "parameters": params.to_dict(),
     }
+    screen, screen_maps = _screen_metrics(view_red, view_cyan, design, result)
+    metrics["screen"] = screen
+    arrays.update({f"screen_{k}": v for k, v in screen_maps.items()})
     return images, arrays, _finite(metrics)
+
+
+def _screen_metrics(view_red, view_cyan, design, result):
+    """:func:`.screen.screen_metrics` of the design screen's views (see that module)."""
+    from .screen import screen_metrics
+
+    return screen_metrics(view_red, view_cyan, design, tuple(result.extent),
+                          sun_diameter=float(result.params.sun_diameter))
 
 
 def _error_figure(arrays, path):
@@ -402,6 +423,10 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     col.write_png(folder / "anaglyph.png", images["anaglyph"])
     col.write_gif(folder / "parallax.gif", images["parallax_frames"], duration_s=GIF_FRAME_S)
     _error_figure(arrays, folder / "error_maps.png")
+    if "screen_perceived_disparity" in arrays:
+        from .screen import depth_figure
+
+        depth_figure(arrays, folder / "screen_depth.png")
     for name, v in arrays.items():
         np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
     if screen_image is not None:
