@@ -250,8 +250,8 @@ def test_input_error_type_maps_to_2(monkeypatch, capsys, tmp_path):
 # ------------------------------------------------------------------ success
 
 
-EXPECTED = {"lens.json", "run.json", "preview.png", "history.json", "rows.svg", "rows.dxf",
-            "lens.stl", "lens.3mf", "lens.ply", "lens.obj", "inputs/intensity.npy",
+EXPECTED = {"lens.json", "lens.npz", "run.json", "preview.png", "history.json", "rows.svg",
+            "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj", "inputs/intensity.npy",
             "inputs/cue.npy"}
 
 

@@ -5,6 +5,7 @@ import json
 import numpy as np
 
 from anaglyph_caustics import cli
+from anaglyph_caustics.exchange.lens_json import read_lens_json
 
 
 def test_postprocess_closes_gaps_and_records_its_report(tmp_path):
@@ -12,7 +13,7 @@ def test_postprocess_closes_gaps_and_records_its_report(tmp_path):
     rc = cli.main(["design", "--example", "circle", "--width", "24", "--postprocess",
                    "--formats", "none", "-o", str(out), "-q"])
     assert rc == 0
-    d = json.loads((out / "lens.json").read_text())
+    d = read_lens_json(out / "lens.json")
     rep = d["postprocess"]
     assert rep["gaps_closed"] > 0
     assert rep["max_overlap_m"] <= 1e-9

@@ -81,23 +81,89 @@ def test_round_trip_is_exact(lens, tmp_path):
     assert back.params.to_dict() == lens.params.to_dict()
     assert (back.n_cyan, back.n_red, back.n_mean) == (lens.n_cyan, lens.n_red, lens.n_mean)
     assert back.disparity_scale == lens.disparity_scale
-    # and writing the read design again gives the same bytes
-    p2 = lj.write_lens_json(tmp_path / "again.json", back)
+    # and writing the read design again gives the same bytes, lens.json and its sidecar
+    (tmp_path / "again").mkdir()
+    p2 = lj.write_lens_json(tmp_path / "again" / "lens.json", back)
     assert p2.read_bytes() == p.read_bytes()
+    assert lj.sidecar_path(p2).read_bytes() == lj.sidecar_path(p).read_bytes()
 
 
-def test_output_is_deterministic_and_valid_json(lens, tmp_path):
-    a = lj.write_lens_json(tmp_path / "a.json", lens, extra={"source": "test"}).read_bytes()
-    b = lj.write_lens_json(tmp_path / "b.json", lens, extra={"source": "test"}).read_bytes()
+@pytest.mark.parametrize("sidecar", [True, False])
+def test_output_is_deterministic_and_valid_json(lens, tmp_path, sidecar):
+    out = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        p = lj.write_lens_json(
+            tmp_path / name / "lens.json", lens, extra={"source": "test"}, sidecar=sidecar
+        )
+        out.append((p.read_bytes(), lj.sidecar_path(p)))
+    (a, side_a), (b, side_b) = out
     assert a == b
+    assert side_a.is_file() == side_b.is_file() == sidecar
+    if sidecar:
+        assert side_a.read_bytes() == side_b.read_bytes()
     d = json.loads(a)  # strict JSON: no NaN literals
     assert b"NaN" not in a and b"Infinity" not in a
     assert d["source"] == "test"
-    # inactive pixels: null angle and position
-    px = d["pixels"]
+    assert ("sidecar" in d) == sidecar
+    # inactive pixels: null angle and position in the JSON, NaN in the sidecar
+    px = lj.read_lens_json(tmp_path / "a" / "lens.json")["pixels"]
     inactive = [k for k, v in enumerate(px["active"]) if not v]
-    assert inactive and all(px["alpha"][k] is None and px["prism_x"][k] is None for k in inactive)
+    assert inactive
+    for k in inactive:
+        for key in ("alpha", "prism_x"):
+            v = px[key][k]
+            assert (np.isnan(v) if sidecar else v is None), key
     assert all(px["prism_width"][k] == 0.0 for k in inactive)
+
+
+def test_sidecar_holds_every_large_array_and_nothing_else(lens, tmp_path):
+    p = lj.write_lens_json(tmp_path / "lens.json", lens)
+    d = json.loads(p.read_text())
+    H, W = lens.shape
+    assert d["format"]["version"] == 2
+    assert d["pixels"]["alpha"] == {"sidecar_array": "pixels/alpha", "dtype": "<f8",
+                                    "shape": [H * W]}
+    assert d["pixels"]["active"]["dtype"] == "|b1"
+    with np.load(lj.sidecar_path(p)) as z:
+        names = set(z.files)
+        assert d["sidecar"]["arrays"] == len(names)
+        np.testing.assert_array_equal(z["pixels/alpha"], lens.alpha.ravel())
+    assert {f"pixels/{c}" for c in lj.PIXEL_COLUMNS} <= names
+    # short lists stay in the JSON
+    assert isinstance(d["relaxation_history"]["overlapping_pairs"], list)
+    assert d["setup"]["light_direction"] == [0.0, 0.0, -1.0]
+
+
+def test_split_arrays_is_generic_and_join_inverts_it():
+    doc = {
+        "a": {"rows": [{"x": np.arange(100.0), "k": list(range(70)), "short": [1, 2]}]},
+        "flags": [True] * 65,
+        "holes": [1.5] * 64 + [None],
+        "names": ["x"] * 100,
+    }
+    out, arrays = lj.split_arrays(doc)
+    assert set(arrays) == {"a/rows/0/x", "a/rows/0/k", "flags", "holes"}
+    assert arrays["a/rows/0/k"].dtype == np.int64 and arrays["flags"].dtype == bool
+    assert np.isnan(arrays["holes"][-1]) and out["names"] == doc["names"]
+    assert out["a"]["rows"][0]["short"] == [1, 2]
+    back = lj.join_arrays(json.loads(json.dumps(out)), arrays)
+    np.testing.assert_array_equal(back["a"]["rows"][0]["x"], doc["a"]["rows"][0]["x"])
+    np.testing.assert_array_equal(back["a"]["rows"][0]["k"], np.arange(70))
+    with pytest.raises(InputError, match="lacks the array"):
+        lj.join_arrays(out, {})
+
+
+def test_missing_or_foreign_sidecar_is_a_clear_error(lens, tmp_path):
+    p = lj.write_lens_json(tmp_path / "lens.json", lens)
+    side = lj.sidecar_path(p)
+    data = side.read_bytes()
+    side.write_bytes(data + b"\0")
+    with pytest.raises(InputError, match="belongs to another design"):
+        lj.read_lens_json(p)
+    side.unlink()
+    with pytest.raises(InputError, match="copy lens.json together with its sidecar"):
+        lj.read_lens_json(p)
 
 
 def test_schema_has_everything_a_renderer_needs(lens, tmp_path):
@@ -159,11 +225,16 @@ def test_statistics_match_the_pixel_columns(lens, tmp_path):
 
 
 def test_each_prism_in_the_file_lights_its_own_pixel_with_its_disparity(lens, tmp_path):
-    """Only the file's numbers and Snell's law: no call into the package."""
-    d = json.loads((lj.write_lens_json(tmp_path / "lens.json", lens)).read_text())
+    """Only the files' numbers and Snell's law: no call into the package.
+
+    The reader a user would write: json for lens.json, numpy for its sidecar.
+    """
+    p = lj.write_lens_json(tmp_path / "lens.json", lens)
+    d = json.loads(p.read_text())
+    side = np.load(tmp_path / d["sidecar"]["file"])
     n_c, n_r = d["indices"]["cyan"], d["indices"]["red"]
     z_h = d["setup"]["prism_lowest_point_z_m"]
-    px = d["pixels"]
+    px = {k: side[v["sidecar_array"]] for k, v in d["pixels"].items()}
     checked = 0
     for k, active in enumerate(px["active"]):
         if not active:
@@ -189,7 +260,26 @@ def test_geometry_section(lens, tmp_path):
     geometry = pytest.importorskip("anaglyph_caustics.geometry")
     geom = geometry.build_geometry(lens, geometry.GeometryParameters())
     d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens, geom))
-    assert d["geometry"] == json.loads(lj.dumps(geometry.geometry_to_dict(geom)))
+    want = json.loads(lj.dumps(geometry.geometry_to_dict(geom)))
+
+    def same(a, b, path="geometry"):
+        if isinstance(b, dict):
+            assert isinstance(a, dict) and a.keys() == b.keys(), path
+            for k in b:
+                same(a[k], b[k], f"{path}/{k}")
+        elif isinstance(a, np.ndarray):  # from the sidecar: NaN where the JSON has null
+            ref = np.array([np.nan if v is None else v for v in b], dtype=a.dtype)
+            np.testing.assert_array_equal(a, ref, err_msg=path)
+        elif isinstance(b, list):
+            assert len(a) == len(b), path
+            for k, (x, y) in enumerate(zip(a, b, strict=True)):
+                same(x, y, f"{path}/{k}")
+        else:
+            assert a == b, path
+
+    same(d["geometry"], want)
+    assert geometry.geometry_from_dict(d["geometry"]).rows[3].vertices.tolist() == (
+        geom.rows[3].vertices.tolist())
 
 
 @pytest.mark.parametrize("suffix", [".json", ".csv"])

@@ -83,6 +83,21 @@ def test_gif_is_deterministic_and_png_round_trips(tmp_path):
     np.testing.assert_array_equal(iio.imread(tmp_path / "x.png"), col.to_uint8(frames[0]))
 
 
+def test_gif_shares_one_palette_exact_for_few_colours(tmp_path):
+    # 2 frames of 4 × 5 blocks (6 × 6 px) of 40 distinct colours in all: fewer than the
+    # palette holds, so every pixel must come back exactly, in each frame
+    rng = np.random.default_rng(1)
+    colours = rng.integers(0, 256, size=(2, 4, 5, 3)).astype(float) / 255.0
+    frames = [np.repeat(np.repeat(c, 6, axis=0), 6, axis=1) for c in colours]
+    col.write_gif(tmp_path / "a.gif", frames + frames[:1], duration_s=0.1)
+    back = iio.imread(tmp_path / "a.gif", index=None)[..., :3]
+    assert back.shape == (3, 24, 30, 3)
+    for got, want in zip(back, frames + frames[:1], strict=True):
+        np.testing.assert_array_equal(got, col.to_uint8(want))
+    with pytest.raises(InputError):
+        col.write_gif(tmp_path / "b.gif", [np.zeros((4, 4, 3)), np.zeros((5, 4, 3))])
+
+
 # ---------------------------------------------------------------- a fake traced lens
 
 
@@ -332,7 +347,7 @@ def test_simulate_a_designed_lens_folder(tmp_path):
     shape = iio.imread(sim / "caustic.png").shape
     assert shape[0] == 2 * (12 + 8) and shape[2] == 3
     assert shape[1] >= 2 * (12 + 8) and (shape[1] // 2 - 12) % 2 == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["lens.json", "simulation"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lens.json", "lens.npz", "simulation"]
 
 
 def test_a_filter_that_passes_nothing_gives_a_black_view(traced):

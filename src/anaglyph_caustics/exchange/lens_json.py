@@ -6,6 +6,14 @@ The schema is documented key by key in ``docs/lens-json.md``. SI units throughou
 as ``null``), and reading it back with :func:`design_from_dict` gives the design's arrays
 bit for bit.
 
+Large lenses: every array of more than :data:`SIDECAR_MIN_SIZE` numbers, wherever it sits
+in the document (the per-pixel columns, the geometry's row outlines and reports, any row
+set written by ``geometry.rows_to_list``), goes into the binary sidecar ``lens.npz`` next
+to ``lens.json``, which keeps the parameters and the schema and refers to each array by
+name (:func:`split_arrays`, :func:`join_arrays`). Writing and parsing hundreds of MB of
+JSON number lists cost seconds; the sidecar's ``.npy`` members are the arrays' bytes.
+:func:`read_lens_json` puts the arrays back, so every reader sees one dict.
+
 The relaxation history goes to a separate file (:func:`write_history`): JSON (for a
 ``.json`` path) or CSV (for a ``.csv`` path), one entry per iteration.
 """
@@ -29,18 +37,29 @@ from ..parameters import DesignParameters
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "SIDECAR_SUFFIX",
+    "SIDECAR_MIN_SIZE",
+    "split_arrays",
+    "join_arrays",
     "PIXEL_COLUMNS",
     "lens_dict",
     "dumps",
     "write_lens_json",
     "read_lens_json",
+    "sidecar_path",
     "design_from_dict",
     "history_dict",
     "write_history",
 ]
 
 FORMAT_NAME = "anaglyph-caustics lens"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: The sidecar of ``NAME.json`` is ``NAME.npz``.
+SIDECAR_SUFFIX = ".npz"
+#: Arrays (or number lists) with more entries than this go into the sidecar.
+SIDECAR_MIN_SIZE = 64
+#: Key of a reference to a sidecar array, in place of the array in ``lens.json``.
+_REF = "sidecar_array"
 
 #: Per-pixel columns of ``"pixels"``: name → (LensDesign attribute or None, unit).
 PIXEL_COLUMNS = {
@@ -197,7 +216,7 @@ def history_dict(design: LensDesign) -> dict:
     }
 
 
-def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
+def lens_dict(design: LensDesign, geometry=None, extra=None, *, arrays: bool = False) -> dict:
     """Return the content of ``lens.json`` as a dict (see ``docs/lens-json.md``).
 
     Parameters
@@ -207,6 +226,9 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
         Added as ``"geometry"`` through ``geometry.geometry_to_dict``.
     extra : dict, optional
         Merged at the top level (its keys must not clash with the schema's).
+    arrays : bool
+        Keep the per-pixel columns and the geometry's arrays as flat numpy arrays (NaN as
+        NaN) instead of lists, for :func:`split_arrays`.
 
     Returns
     -------
@@ -229,11 +251,15 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     derived = {"row": rows, "col": cols, "x": x, "y": y, "facet_centre_z": z_c}
     pixels = {}
     for name, (attr, _unit) in PIXEL_COLUMNS.items():
-        if attr is None:
-            a = derived[name]
-            pixels[name] = a.ravel().tolist() if name in ("row", "col") else _column(a)
+        a = derived[name] if attr is None else getattr(design, attr)
+        if arrays:
+            a = np.asarray(a)
+            a = a if a.dtype in (bool, np.int64) else a.astype(np.float64, copy=False)
+            pixels[name] = np.ascontiguousarray(a).ravel()
+        elif name in ("row", "col"):
+            pixels[name] = a.ravel().tolist()
         else:
-            pixels[name] = _column(getattr(design, attr))
+            pixels[name] = _column(a)
     act = design.active
     h = design.history
     doc = {
@@ -302,7 +328,7 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     if geometry is not None:
         from ..geometry import geometry_to_dict
 
-        doc["geometry"] = geometry_to_dict(geometry)
+        doc["geometry"] = geometry_to_dict(geometry, arrays=arrays)
     if extra:
         clash = sorted(set(extra) & set(doc))
         if clash:
@@ -318,8 +344,114 @@ def _check_folder(path: Path) -> Path:
     return path
 
 
-def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path:
-    """Write ``lens.json`` atomically (see :func:`lens_dict` and ``docs/lens-json.md``).
+def _number_list_dtype(v):
+    """Return the dtype of a list of plain numbers (None read as NaN), or None."""
+    kinds = set(map(type, v))
+    if kinds <= {bool}:
+        return np.bool_
+    if kinds <= {int}:
+        return np.int64
+    if kinds <= {int, float, type(None)}:
+        return np.float64
+    return None
+
+
+def split_arrays(doc, *, min_size: int = SIDECAR_MIN_SIZE):
+    """Take the large arrays out of a document, for the sidecar.
+
+    Every numpy array and every list of plain numbers with more than ``min_size`` entries,
+    at any depth of ``doc``, is replaced by a reference
+    ``{"sidecar_array": NAME, "dtype": ..., "shape": [...]}``, NAME being its path in the
+    document joined by ``/`` (e.g. ``pixels/alpha``, ``geometry/rows/3/x_m``). A list's
+    ``None`` entries become NaN.
+
+    Parameters
+    ----------
+    doc : dict
+        A document as from :func:`lens_dict` (not changed).
+    min_size : int
+        Arrays of at most this many entries stay in the document.
+
+    Returns
+    -------
+    (dict, dict)
+        The document with references, and the arrays by NAME.
+    """
+    arrays = {}
+
+    def walk(v, path):
+        if isinstance(v, dict):
+            return {k: walk(x, f"{path}/{k}" if path else str(k)) for k, x in v.items()}
+        a = None
+        if isinstance(v, np.ndarray) and v.size > min_size:
+            a = np.ascontiguousarray(v)
+        elif isinstance(v, (list, tuple)) and len(v) > min_size:
+            dtype = _number_list_dtype(v)
+            if dtype is not None:
+                a = np.array(v, dtype=dtype)
+        if a is not None:
+            arrays[path] = a
+            return {_REF: path, "dtype": a.dtype.str, "shape": list(a.shape)}
+        if isinstance(v, (list, tuple)):
+            return [walk(x, f"{path}/{k}") for k, x in enumerate(v)]
+        return v
+
+    return walk(doc, ""), arrays
+
+
+def join_arrays(doc, arrays):
+    """Inverse of :func:`split_arrays`: put the arrays back in place of the references.
+
+    Raises
+    ------
+    InputError
+        A reference names an array that ``arrays`` lacks, or of another shape or dtype.
+    """
+
+    def walk(v):
+        if isinstance(v, dict):
+            if _REF in v:
+                name = v[_REF]
+                if name not in arrays:
+                    raise InputError(
+                        f"the sidecar lacks the array {name!r} that lens.json refers to; "
+                        "keep lens.json and lens.npz of one design together"
+                    )
+                a = arrays[name]
+                if list(a.shape) != list(v.get("shape", a.shape)) or (
+                    "dtype" in v and np.dtype(v["dtype"]) != a.dtype
+                ):
+                    raise InputError(
+                        f"sidecar array {name!r} is {a.dtype} {list(a.shape)}, lens.json "
+                        f"expects {v.get('dtype')} {v.get('shape')}; design the lens again"
+                    )
+                return a
+            return {k: walk(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [walk(x) for x in v]
+        return v
+
+    return walk(doc)
+
+
+def _npz_members(arrays):
+    """``(name.npy, [header, data])`` zip members of an ``.npz``, the data not copied."""
+    members = []
+    for name, a in arrays.items():
+        head = io.BytesIO()
+        np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(a))
+        members.append((name + ".npy", [head.getvalue(), memoryview(a).cast("B")]))
+    return members
+
+
+def sidecar_path(path) -> Path:
+    """Return the sidecar of a ``lens.json``: the same name with :data:`SIDECAR_SUFFIX`."""
+    return Path(path).with_suffix(SIDECAR_SUFFIX)
+
+
+def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
+                    sidecar: bool = True) -> Path:
+    """Write ``lens.json`` (and its sidecar) atomically (see ``docs/lens-json.md``).
 
     Parameters
     ----------
@@ -329,25 +461,77 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path
     geometry : LensGeometry, optional
     extra : dict, optional
         Merged at the top level.
+    sidecar : bool
+        Put the large arrays into ``lens.npz`` next to ``path`` (:func:`split_arrays`), a
+        zip of ``.npy`` files deflated at level 1 and dated 1980-01-01, so that the same
+        design gives the same bytes. ``False`` writes every array into the JSON as a list.
 
     Returns
     -------
     Path
     """
     path = _check_folder(path)
-    text = dumps(lens_dict(design, geometry, extra))
+    doc = lens_dict(design, geometry, extra, arrays=sidecar)
+    side = sidecar_path(path)
+    if sidecar:
+        doc, arrays = split_arrays(doc)
+        from .mesh_io import _zip_deflated
+
+        parts = _zip_deflated(_npz_members(arrays))
+        doc["sidecar"] = {
+            "file": side.name,
+            "format": "NumPy .npz: a zip of .npy files, one per array, named by its path "
+            "in this document; not-a-number where the JSON would hold null",
+            "arrays": len(arrays),
+            "bytes": int(sum(memoryview(p).nbytes for p in parts)),
+        }
+        with atomic_file(side) as tmp, open(tmp, "wb") as f:
+            for p in parts:
+                f.write(p)
+    text = dumps(doc)
     with atomic_file(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
+    if not sidecar and side.exists():
+        side.unlink()  # a stale sidecar of an earlier design in this folder
     return path
 
 
+def _read_sidecar(path: Path, d: dict) -> dict:
+    info = d.get("sidecar")
+    if not isinstance(info, dict) or not isinstance(info.get("file"), str):
+        raise InputError(f"{path} has a broken 'sidecar' entry; design the lens again")
+    side = path.parent / Path(info["file"]).name
+    try:
+        size = side.stat().st_size
+    except OSError as exc:
+        raise InputError(
+            f"{path} keeps its arrays in {side.name}, which cannot be read ({exc.strerror}); "
+            "copy lens.json together with its sidecar"
+        ) from exc
+    if "bytes" in info and size != int(info["bytes"]):
+        raise InputError(
+            f"{side} has {size} bytes, {path.name} expects {info['bytes']}: it belongs to "
+            "another design; design the lens again"
+        )
+    try:
+        with np.load(side, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{side} is not a readable .npz ({exc}); design the lens again") from exc
+    return arrays
+
+
 def read_lens_json(path) -> dict:
-    """Read a ``lens.json`` (``null`` stays ``None``; see :func:`design_from_dict`).
+    """Read a ``lens.json`` with the arrays of its sidecar put back in place.
+
+    ``null`` stays ``None``; arrays from the sidecar are numpy arrays (NaN for null);
+    :func:`design_from_dict` and ``geometry.geometry_from_dict`` take either.
 
     Raises
     ------
     InputError
-        Missing or unreadable file, not JSON, or not an anaglyph-caustics lens.
+        Missing or unreadable file, not JSON, not an anaglyph-caustics lens, or a sidecar
+        that is missing or belongs to another design.
     """
     path = Path(path)
     try:
@@ -370,12 +554,16 @@ def read_lens_json(path) -> dict:
             f"{path} has lens.json format version {fmt.get('version')}, newer than this "
             f"package's {FORMAT_VERSION}; upgrade anaglyph-caustics"
         )
+    if "sidecar" in d:
+        d = join_arrays(d, _read_sidecar(path, d))
     return d
 
 
 def _array(col, shape, dtype=float):
     if dtype is bool:
         return np.asarray(col, dtype=bool).reshape(shape)
+    if isinstance(col, np.ndarray):
+        return np.array(col, dtype=float).reshape(shape)
     return np.asarray([math.nan if v is None else v for v in col], dtype=float).reshape(shape)
 
 

@@ -1,6 +1,8 @@
 """Exact, JSON-ready round trip of a :class:`LensGeometry` (for ``lens.json``).
 
-Everything is in metres. Arrays become flat lists (columns); NaN becomes ``None``. Python's
+Everything is in metres. Arrays become flat lists (columns); NaN becomes ``None``; or,
+with ``arrays=True``, they stay numpy arrays for the binary sidecar of ``lens.json``
+(:mod:`anaglyph_caustics.exchange.lens_json`). The readers take either. Python's
 ``json`` writes floats with ``repr``, which reads back bit for bit, so
 ``geometry_from_dict(json.loads(json.dumps(geometry_to_dict(g))))`` equals ``g``.
 """
@@ -14,7 +16,14 @@ import numpy as np
 from ..errors import InputError
 from ..geometry_types import SEGMENT_KIND_NAMES, LensGeometry, RowProfile
 
-__all__ = ["geometry_to_dict", "geometry_from_dict", "FORMAT", "VERSION"]
+__all__ = [
+    "geometry_to_dict",
+    "geometry_from_dict",
+    "rows_to_list",
+    "rows_from_list",
+    "FORMAT",
+    "VERSION",
+]
 
 FORMAT = "anaglyph-caustics lens geometry"
 VERSION = 1
@@ -48,13 +57,15 @@ def _from_float_column(v, shape=None):
     return a if shape is None else a.reshape(shape)
 
 
-def _plain(v):
-    """JSON-ready copy of a report value (dicts, lists, numbers)."""
+def _plain(v, arrays=False):
+    """JSON-ready copy of a report value (dicts, lists, numbers); arrays kept if asked."""
     if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
+        return {str(k): _plain(x, arrays) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
+        return [_plain(x, arrays) for x in v]
     if isinstance(v, np.ndarray):
+        if arrays:
+            return np.ascontiguousarray(v).ravel()
         return _float_column(v) if v.dtype.kind == "f" else v.ravel().tolist()
     if isinstance(v, np.integer):
         return int(v)
@@ -64,7 +75,8 @@ def _plain(v):
     return v
 
 
-def _reports_to_dict(rep):
+def _reports_to_dict(rep, arrays=False):
+    column = (lambda a: np.ascontiguousarray(a, np.float64).ravel()) if arrays else _float_column
     out = {}
     for key, val in rep.items():
         if key in _PIXEL_ARRAYS:
@@ -72,14 +84,72 @@ def _reports_to_dict(rep):
             cols = _PIXEL_ARRAYS[key]
             entry = {"shape": [int(a.shape[0]), int(a.shape[1])]}
             if len(cols) == 1:
-                entry[cols[0]] = _float_column(a)
+                entry[cols[0]] = column(a)
             else:
                 for j, c in enumerate(cols):
-                    entry[c] = _float_column(a[..., j])
+                    entry[c] = column(a[..., j])
             out[key] = entry
         else:
-            out[key] = _plain(val)
+            out[key] = _plain(val, arrays)
     return out
+
+
+def rows_to_list(rows, *, arrays: bool = False) -> list:
+    """Return the row outlines as JSON-ready dicts, one per row (a geometry's ``rows``).
+
+    Parameters
+    ----------
+    rows : sequence of RowProfile
+    arrays : bool
+        Keep the per-vertex columns as numpy arrays (float64 ``x_m``, ``z_m``; int8
+        ``segment_kind``; int32 ``segment_pixel``) instead of lists, for a writer that
+        stores arrays in a binary sidecar (``exchange.lens_json``).
+
+    Returns
+    -------
+    list of dict
+        Per row ``row``, ``y_min_m``, ``y_max_m``, ``x_m``, ``z_m``, ``segment_kind``,
+        ``segment_pixel``.
+    """
+    out = []
+    for r in rows:
+        v = np.asarray(r.vertices, np.float64)
+        kind = np.asarray(r.segment_kind).astype(np.int8)
+        pixel = np.asarray(r.segment_pixel).astype(np.int32)
+        cols = (np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), kind, pixel)
+        if not arrays:
+            cols = tuple(c.tolist() for c in cols)
+        out.append(
+            {
+                "row": int(r.row),
+                "y_min_m": float(r.y_min),
+                "y_max_m": float(r.y_max),
+                "x_m": cols[0],
+                "z_m": cols[1],
+                "segment_kind": cols[2],
+                "segment_pixel": cols[3],
+            }
+        )
+    return out
+
+
+def rows_from_list(rows) -> tuple:
+    """Inverse of :func:`rows_to_list` (lists or arrays): a tuple of :class:`RowProfile`."""
+    out = []
+    for r in rows:
+        v = np.column_stack([np.asarray(r["x_m"], dtype=np.float64),
+                             np.asarray(r["z_m"], dtype=np.float64)])
+        out.append(
+            RowProfile(
+                row=int(r["row"]),
+                vertices=v,
+                segment_kind=np.asarray(r["segment_kind"], dtype=np.int8),
+                segment_pixel=np.asarray(r["segment_pixel"], dtype=np.int32),
+                y_min=float(r["y_min_m"]),
+                y_max=float(r["y_max_m"]),
+            )
+        )
+    return tuple(out)
 
 
 def _reports_from_dict(d):
@@ -98,12 +168,16 @@ def _reports_from_dict(d):
     return rep
 
 
-def geometry_to_dict(geometry: LensGeometry) -> dict:
+def geometry_to_dict(geometry: LensGeometry, *, arrays: bool = False) -> dict:
     """JSON-ready description of the geometry, lengths in metres.
 
     Parameters
     ----------
     geometry : LensGeometry
+    arrays : bool
+        Keep every array (row columns, per-pixel and per-facet reports) as a flat numpy
+        array, NaN as NaN, instead of a list: for ``exchange.lens_json``, which stores
+        arrays in the binary sidecar ``lens.npz`` (default: lists, NaN as ``None``).
 
     Returns
     -------
@@ -132,19 +206,8 @@ def geometry_to_dict(geometry: LensGeometry) -> dict:
         "lens_thickness_m": _plain(rep.get("lens_thickness_m")),
         "x_range_m": _plain(rep.get("x_range_m")),
         "parameters": _plain(geometry.parameters),
-        "reports": _reports_to_dict(rep),
-        "rows": [
-            {
-                "row": int(r.row),
-                "y_min_m": float(r.y_min),
-                "y_max_m": float(r.y_max),
-                "x_m": np.asarray(r.vertices, np.float64)[:, 0].tolist(),
-                "z_m": np.asarray(r.vertices, np.float64)[:, 1].tolist(),
-                "segment_kind": np.asarray(r.segment_kind).astype(int).tolist(),
-                "segment_pixel": np.asarray(r.segment_pixel).astype(int).tolist(),
-            }
-            for r in geometry.rows
-        ],
+        "reports": _reports_to_dict(rep, arrays),
+        "rows": rows_to_list(geometry.rows, arrays=arrays),
     }
 
 
@@ -165,20 +228,7 @@ def geometry_from_dict(d: dict) -> LensGeometry:
         raise InputError(
             f"lens geometry version {d.get('version')!r} is not supported; expected {VERSION}"
         )
-    rows = []
-    for r in d["rows"]:
-        v = np.column_stack([np.array(r["x_m"], dtype=np.float64),
-                             np.array(r["z_m"], dtype=np.float64)])
-        rows.append(
-            RowProfile(
-                row=int(r["row"]),
-                vertices=v,
-                segment_kind=np.array(r["segment_kind"], dtype=np.int8),
-                segment_pixel=np.array(r["segment_pixel"], dtype=np.int32),
-                y_min=float(r["y_min_m"]),
-                y_max=float(r["y_max_m"]),
-            )
-        )
+    rows = rows_from_list(d["rows"])
     reports = _reports_from_dict(d["reports"])
-    return LensGeometry(rows=tuple(rows), z_top=float(d["z_top_m"]),
+    return LensGeometry(rows=rows, z_top=float(d["z_top_m"]),
                         parameters=dict(d["parameters"]), reports=reports)

@@ -28,6 +28,8 @@ REPORT_FILE = "report.html"
 FILE_USES = {
     "lens.json": "the complete design: parameters, set-up, every pixel's prism and errors, the "
                  "row outlines; read it from your own renderer or script",
+    "lens.npz": "the arrays that lens.json refers to (per pixel, per outline vertex), as NumPy "
+                "arrays; keep it beside lens.json",
     "run.json": "how this folder was made: command line, package version, every parameter",
     "preview.png": "ideal caustic of the designed prisms (red view, cyan view, anaglyph) beside "
                    "the target",

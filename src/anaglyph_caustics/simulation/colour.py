@@ -13,7 +13,8 @@ transformation from [SG31]" (§5), i.e. the CIE 1931 2° standard observer. Here
   (paper, Eq. 7) is exactly that bright, and brighter concentrations clip to white.
 * **White.** The eye adapts to sunlight, so the sun's own chromaticity is rendered as
   white: the XYZ values are adapted from the sun's white point to D65 with CAT02
-  (``colour.XYZ_to_sRGB(..., illuminant=sun_xy)``) and encoded with the sRGB transfer
+  (what ``colour.XYZ_to_sRGB(..., illuminant=sun_xy)`` does, here with the package's copy
+  of colour-science's matrices, :mod:`.tables`) and encoded with the sRGB transfer
   function (IEC 61966-2-1). Set ``adapt=False`` to keep the raw (D65-referred) colours.
 * **Views through the filters.** The view through one filter is the radiant energy behind
   it, ``Σ e T(λ)``, relative to the direct sun seen through the same filter (= 1), shown
@@ -22,7 +23,7 @@ transformation from [SG31]" (§5), i.e. the CIE 1931 2° standard observer. Here
   through the cyan filter (both as above, sRGB-encoded), the usual red/cyan encoding: a
   viewer with red/cyan glasses sees each view with the matching eye.
 
-8-bit PNGs are written with imageio. Everything here takes arrays; only
+8-bit PNGs are written with imageio, the GIF with Pillow. Everything here takes arrays; only
 :func:`write_png` and :func:`write_gif` touch files.
 """
 
@@ -40,6 +41,7 @@ __all__ = [
     "spectrum_to_xyz",
     "xyz_to_xy",
     "xyz_to_srgb",
+    "xyz_to_linear_srgb_matrix",
     "grey_to_srgb",
     "anaglyph",
     "to_uint8",
@@ -64,15 +66,15 @@ def cmfs(wavelengths) -> np.ndarray:
     -------
     ndarray of shape (L, 3)
         x̄, ȳ, z̄ (dimensionless, ȳ = the photopic luminous efficiency V(λ)), linearly
-        interpolated in the 1 nm table of colour-science.
+        interpolated in the 1 nm table (colour-science's, shipped as package data).
     """
-    import colour
+    from .tables import colour_tables
 
-    table = colour.MSDS_CMFS[CMFS_NAME]
+    t = colour_tables()
     wl_nm = np.asarray(wavelengths, dtype=float) * 1e9
     out = np.empty(wl_nm.shape + (3,))
     for k in range(3):
-        out[..., k] = np.interp(wl_nm, table.wavelengths, table.values[:, k], left=0.0, right=0.0)
+        out[..., k] = np.interp(wl_nm, t["cmfs_nm"], t["cmfs"][:, k], left=0.0, right=0.0)
     return out
 
 
@@ -134,21 +136,51 @@ def xyz_to_srgb(xyz, white_xyz, *, adapt: bool = True) -> np.ndarray:
     ndarray of shape (H, W, 3)
         sRGB, transfer function applied, clipped to [0, 1].
     """
-    import colour
-
     white = np.asarray(white_xyz, dtype=float)
     if white.shape != (3,) or not np.all(np.isfinite(white)) or white[1] <= 0:
         raise InputError(
             "white point XYZ must be 3 finite values with Y > 0 (the direct sun's XYZ)"
         )
     xyz = np.asarray(xyz, dtype=float) / white[1]
-    if adapt:
-        rgb = colour.XYZ_to_sRGB(
-            xyz, illuminant=xyz_to_xy(white), chromatic_adaptation_transform="CAT02"
-        )
-    else:
-        rgb = colour.XYZ_to_sRGB(xyz, chromatic_adaptation_transform=None)
+    m = xyz_to_linear_srgb_matrix(xyz_to_xy(white) if adapt else None)
+    rgb = grey_to_srgb(np.einsum("ij,...j->...i", m, xyz))
     return np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0)
+
+
+def _xy_to_xyz(xy) -> np.ndarray:
+    """CIE xy → XYZ with Y = 1."""
+    x, y = (float(v) for v in xy)
+    return np.array([x / y, 1.0, (1.0 - x - y) / y])
+
+
+def xyz_to_linear_srgb_matrix(white_xy=None) -> np.ndarray:
+    """(3, 3) matrix from XYZ to linear sRGB, adapting ``white_xy`` to D65 first.
+
+    The von Kries adaptation in the CAT02 cone space,
+    ``M = CAT02⁻¹ · diag(LMS(D65) / LMS(white)) · CAT02`` (CIE 159:2004; colour-science's
+    ``matrix_chromatic_adaptation_VonKries``), followed by the XYZ → sRGB matrix of
+    IEC 61966-2-1 (colour-science's, computed from the sRGB primaries and D65).
+
+    Parameters
+    ----------
+    white_xy : array_like of shape (2,), optional
+        CIE xy of the light to render as white; ``None`` for no adaptation.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+    """
+    from .tables import colour_tables
+
+    t = colour_tables()
+    m = np.array(t["srgb_xyz_to_rgb"])
+    if white_xy is None:
+        return m
+    cat = t["cat02"]
+    lms_src = cat @ _xy_to_xyz(white_xy)
+    lms_dst = cat @ _xy_to_xyz(t["srgb_white_xy"])
+    adapt = np.linalg.inv(cat) @ np.diag(lms_dst / lms_src) @ cat
+    return m @ adapt
 
 
 def grey_to_srgb(linear) -> np.ndarray:
@@ -198,18 +230,53 @@ def write_png(path, img) -> Path:
 def write_gif(path, frames, *, duration_s: float = 0.25) -> Path:
     """Write an animated GIF that loops forever, with a fixed frame duration.
 
+    All frames share one palette of 256 colours: the median cut (Pillow) of every third
+    pixel, in both directions, of the distinct frames, to which each frame is then mapped
+    without dithering. One palette keeps the colours from flickering between frames, and
+    quantising a sample once costs milliseconds where an adaptive palette per frame costs
+    a large part of a second.
+
     Parameters
     ----------
     path : str or Path
         Output file.
     frames : sequence of ndarray of shape (H, W, 3)
-        Images in [0, 1]; the bytes depend on nothing but the frames.
+        Images in [0, 1]; the bytes depend on nothing but the frames. A frame that appears
+        several times (the same array object) is quantised once.
     duration_s : float
         Display time of each frame, seconds.
     """
-    import imageio.v3 as iio
+    from PIL import Image
 
     path = Path(path)
-    data = np.stack([to_uint8(f) for f in frames])
-    iio.imwrite(path, data, extension=".gif", duration=int(round(duration_s * 1000)), loop=0)
+    distinct = {}
+    for f in frames:
+        if id(f) not in distinct:
+            img = to_uint8(f)
+            if img.ndim != 3 or img.shape[2] != 3:
+                raise InputError(f"GIF frames must be (H, W, 3) images, got shape {img.shape}")
+            distinct[id(f)] = img
+    if not distinct:
+        raise InputError("a GIF needs at least one frame")
+    shapes = {img.shape for img in distinct.values()}
+    if len(shapes) != 1:
+        raise InputError(f"GIF frames differ in shape ({sorted(shapes)}); give equal frames")
+    sample = np.concatenate([img[::3, ::3] for img in distinct.values()], axis=0)
+    palette = Image.fromarray(np.ascontiguousarray(sample)).quantize(
+        256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+    )
+    indexed = {
+        k: Image.fromarray(img).quantize(palette=palette, dither=Image.Dither.NONE)
+        for k, img in distinct.items()
+    }
+    seq = [indexed[id(f)] for f in frames]
+    seq[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=seq[1:],
+        duration=int(round(duration_s * 1000)),
+        loop=0,
+        optimize=False,
+    )
     return path

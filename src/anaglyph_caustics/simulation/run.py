@@ -103,12 +103,6 @@ def load_lens(lens_dir):
         raise InputError(
             f"{p} holds no lens.json; give a folder written by anaglyph-caustics design"
         )
-    try:
-        json.loads((p / "lens.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(
-            f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
-        ) from exc
     from ..exchange.lens_json import design_from_dict, read_lens_json
     from ..geometry import geometry_from_dict
 
@@ -116,6 +110,10 @@ def load_lens(lens_dir):
         d = read_lens_json(p / "lens.json")
     except InputError:
         raise
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
+        ) from exc
     except Exception as exc:
         raise InputError(
             f"{p / 'lens.json'} cannot be read ({exc}); design the lens again"

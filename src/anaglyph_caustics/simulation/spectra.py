@@ -4,13 +4,15 @@ Everything takes vacuum wavelengths in metres and returns plain arrays.
 
 * **Sun.** ``"astm-g173"``: the ASTM G173-03 direct + circumsolar spectrum (AM1.5, the
   sunlight that reaches a lens in the open; ≈ 900 W/m² in total, ≈ 468 W/m² within
-  380-780 nm), as shipped by colour-science
+  380-780 nm), copied from colour-science
   (``colour.plotting.datasets.astm_g_173.SD_ASTMG173_DIRECT_CIRCUMSOLAR``, W m⁻² nm⁻¹).
   ``"d65"``: CIE illuminant D65 (``colour.SDS_ILLUMINANTS['D65']``, relative). ``"flat"``:
   equal energy per nanometre.
 * **Observer.** CIE 1931 2° colour matching functions x̄, ȳ, z̄
   (``colour.MSDS_CMFS['CIE 1931 2 Degree Standard Observer']``, 360-830 nm at 1 nm), zero
   outside that range.
+* The tables are the package's copies of colour-science's (:mod:`.tables`, written by
+  ``scripts/make_colour_tables.py``), so that no run imports colour-science.
 * **Filters.** No measured spectra of anaglyph glasses are public; the defaults are
   shaped like Kodak Wratten #25 (red) and #44A (cyan) from the figures collected in
   ``shared/reference/physical-data.md``: piecewise-linear curves through the listed
@@ -23,7 +25,6 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -95,21 +96,13 @@ def _as_wavelengths(wavelengths, what="wavelengths"):
     return w
 
 
-@lru_cache(maxsize=None)
 def _table(name):
-    """(nm, values) of a tabulated spectrum, cached."""
-    import colour
+    """(nm, values) of a tabulated spectrum, from the package's colour tables."""
+    from .tables import colour_tables
 
-    if name == "astm-g173":
-        from colour.plotting.datasets.astm_g_173 import SD_ASTMG173_DIRECT_CIRCUMSOLAR as sd
-    elif name == "d65":
-        sd = colour.SDS_ILLUMINANTS["D65"]
-    elif name == "cmfs":
-        m = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
-        return np.asarray(m.wavelengths, dtype=float), np.asarray(m.values, dtype=float)
-    else:  # pragma: no cover - guarded by the callers
-        raise KeyError(name)
-    return np.asarray(sd.wavelengths, dtype=float), np.asarray(sd.values, dtype=float)
+    t = colour_tables()
+    key = {"astm-g173": "astm_g173", "d65": "d65", "cmfs": "cmfs"}[name]
+    return t[key + "_nm"], t[key]
 
 
 def solar_spectrum(name, wavelengths):
