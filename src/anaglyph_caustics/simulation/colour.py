@@ -23,7 +23,7 @@ transformation from [SG31]" (§5), i.e. the CIE 1931 2° standard observer. Here
   through the cyan filter (both as above, sRGB-encoded), the usual red/cyan encoding: a
   viewer with red/cyan glasses sees each view with the matching eye.
 
-8-bit PNGs are written with imageio, the GIF with Pillow. Everything here takes arrays; only
+8-bit PNGs and the GIF are written with Pillow. Everything here takes arrays; only
 :func:`write_png` and :func:`write_gif` touch files.
 """
 
@@ -220,10 +220,10 @@ def to_uint8(img) -> np.ndarray:
 
 def write_png(path, img) -> Path:
     """Write an image in [0, 1] of shape (H, W) or (H, W, 3) as an 8-bit PNG."""
-    import imageio.v3 as iio
+    from PIL import Image
 
     path = Path(path)
-    iio.imwrite(path, to_uint8(img), extension=".png")
+    Image.fromarray(to_uint8(img)).save(path, format="PNG")
     return path
 
 

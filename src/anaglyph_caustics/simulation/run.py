@@ -363,26 +363,16 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
 
 
 def _error_figure(arrays, path):
-    from matplotlib.figure import Figure
+    from .figures import error_figure
 
     panels = (
-        ("intensity_error_target", "intensity − target (units of I)", "RdBu_r"),
-        ("intensity_error_design", "intensity − design (units of I)", "RdBu_r"),
-        ("disparity_error_target", "disparity − target (fraction of range)", "PuOr_r"),
-        ("disparity_error_design", "disparity − design (fraction of range)", "PuOr_r"),
+        ("intensity_error_target", "intensity - target (units of I)", "RdBu_r"),
+        ("intensity_error_design", "intensity - design (units of I)", "RdBu_r"),
+        ("disparity_error_target", "disparity - target (fraction of range)", "PuOr_r"),
+        ("disparity_error_design", "disparity - design (fraction of range)", "PuOr_r"),
     )
-    fig = Figure(figsize=(10, 7), dpi=100)
-    axes = fig.subplots(2, 2)
-    for ax, (key, title, cmap) in zip(axes.ravel(), panels, strict=True):
-        v = np.asarray(arrays[key], dtype=float)
-        lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
-        lim = lim if lim > 0 else 1.0
-        im = ax.imshow(v, cmap=cmap, vmin=-lim, vmax=lim, interpolation="nearest")
-        ax.set_title(title, fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-    fig.savefig(path, format="png", metadata={"Software": None})
+    img = error_figure([(arrays[key], title, cmap) for key, title, cmap in panels])
+    col.write_png(path, img.astype(float) / 255.0)
 
 
 def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
