@@ -354,7 +354,7 @@ def _trace(geo, n, seed=3, edge_radius=0.0, glued=False):
     K.trace_batch(0, n, n, seed, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
                   math.cos(0.5 * params.sun_diameter), cdf, K.make_guide(cdf), False, n_of_k,
                   params.max_bounces, glued, edge_radius, 0.0, 1.0, geo["seg_pixel"],
-                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc)
+                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc, np.empty(n))
     return pos, dirn, kk, st, lr, lc
 
 
@@ -464,7 +464,7 @@ def test_recorded_directions_are_unit(edge_radius):
     K.trace_batch(0, n, n, 3, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
                   math.cos(0.5 * params.sun_diameter), cdf, K.make_guide(cdf), False, n_of_k,
                   params.max_bounces, False, edge_radius, 0.0, 1.0, geo["seg_pixel"],
-                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc)
+                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc, np.empty(n))
     norm = np.linalg.norm(dirn, axis=1)
     assert np.max(np.abs(norm - 1.0)) < 1e-14
     assert np.count_nonzero(st == K.STATUS_DIRECT) > n // 4
@@ -510,12 +510,17 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
 
     line = np.empty((n, 4))
     lk, lr, lc = (np.empty(n, np.int32) for _ in range(3))
+    wgt = rng.choice([0.5, 4.0], n)  # photon weights of importance-sampled emission
+    lw = np.empty(n)
     tally = np.zeros(5, np.int64)
-    m = K.landing_lines(pos, d, k, status, lab_r, lab_c, 3, line, lk, lr, lc, tally)
+    tally_w = np.zeros(5)
+    m = K.landing_lines(pos, d, k, status, lab_r, lab_c, wgt, 3, line, lk, lr, lc, lw, tally,
+                        tally_w)
     np.testing.assert_array_equal(tally, np.bincount(status, minlength=5))
+    np.testing.assert_allclose(tally_w, np.bincount(status, weights=wgt, minlength=5))
     images = np.zeros((3, hs, ws, 2))
     lm = np.zeros((h, w, 3, 8))
-    K.deposit(line, lk, lr, lc, m, screen_z, x0, y1, 1 / bx, 1 / by, chan_e, label_e, 2, 2,
+    K.deposit(line, lk, lr, lc, lw, m, screen_z, x0, y1, 1 / bx, 1 / by, chan_e, label_e, 2, 2,
               images, lm)
     moments = np.empty((3, h, w, 3, 4))
     K.screen_moments(lm, screen_z, moments)
@@ -531,10 +536,10 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
         gi = np.floor((y1 - ys) / by).astype(int)
         gj = np.floor((xs - x0) / bx).astype(int)
         on = keep & (gi >= 0) & (gi < hs) & (gj >= 0) & (gj < ws)
-        np.add.at(want_img[s], (gi[on], gj[on]), chan_e[k[on]])
+        np.add.at(want_img[s], (gi[on], gj[on]), wgt[on, None] * chan_e[k[on]])
         lab = keep & (status == K.STATUS_DIRECT) & (lab_r >= 0)
         for wt in range(3):
-            e = label_e[k[lab], wt]
+            e = wgt[lab] * label_e[k[lab], wt]
             at = (s, lab_r[lab], lab_c[lab], wt)
             np.add.at(want_mom, at + (0,), e)
             np.add.at(want_mom, at + (1,), e * xs[lab])

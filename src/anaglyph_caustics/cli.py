@@ -413,6 +413,11 @@ def _add_simulation(p, *, demo=False):
                    help="row side faces: sheet = separate polished sheets (total internal "
                         "reflection), glued = one solid, light crosses into the next row "
                         f"(default {_fmt(_sp('side_faces'))})")
+    g.add_argument("--fill-weight", type=_finite, metavar="W",
+                   help="photon density over the zigzag fill relative to that over the "
+                        "facets, in (0, 1]; those photons carry 1/W times the energy, so the "
+                        "pictures keep their expectation with fewer photons wasted (default "
+                        f"{_fmt(_sp('fill_weight'))}: uniform)")
 
 
 def _add_output(p, *, default=None, required=False):
@@ -439,7 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("design", help="design a lens: lens.json, preview and fabrication files",
                        description="Design a lens from INTENSITY DISPARITY (or --example NAME) "
-                                   "and write its folder: lens.json, preview.png, history.json, "
+                                   "and write its folder: lens.json (+ its arrays in lens.npz), "
+                                   "preview.png, history.json, "
                                    "rows.svg/dxf, lens.stl/3mf/ply/obj, run.json.")
     _add_inputs(p)
     _add_output(p, required=True)
@@ -590,7 +596,7 @@ def simulation_parameters(args, *, photons_default=None):
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
-                 side_faces=args.side_faces)
+                 side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None))
 
 
 def _images(args):

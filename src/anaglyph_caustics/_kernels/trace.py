@@ -571,7 +571,10 @@ def trace_batch(
     seg4, nx, nz, seg_len, seg_kind, seg_prev, seg_next, vtx_turn, vtx_tlen,
     # geometry: rows (sorted by y)
     row_y0, row_y1, row_xmin, row_xmax, row_zmin, row_zmax, row_up, row_down,
-    row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr, cell_seg, row_cdf, row_guide,
+    row_nb, row_x0, row_bw, row_inv_bw, row_cell0, cell_ptr, cell_seg,
+    # emission cells: cumulative sampled area, its guide, row, left x, 1/(importance · row
+    # height) and photon weight of each cell
+    em_cdf, em_guide, em_row, em_x0, em_inv_h, em_weight,
     row_top_seg, row_hf, row_end, hf_first, blk_z, seg_tooth,
     z_top, z_low,
     # source
@@ -581,7 +584,7 @@ def trace_batch(
     # labels of the facets: image column (-1: none) and row of each segment
     seg_pixel, seg_row_image,
     # outputs, (count,) or (count, 3)
-    out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col,
+    out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col, out_w,
 ):
     """Trace ``count`` photons with global indices ``first_index ...`` of ``total``.
 
@@ -589,7 +592,9 @@ def trace_batch(
     unit direction ``out_dir``, its wavelength index ``out_k``, its fate ``out_status``
     (``STATUS_*``) and, for direct photons, the label (image row ``out_lab_row``,
     column ``out_lab_col``) of the facet segment it left through (-1, -1 otherwise, or
-    when that facet has no pixel). See :mod:`anaglyph_caustics.simulation.tracer` for the
+    when that facet has no pixel), and its weight ``out_w`` (the photon's energy in
+    units of the run's energy per photon: 1 for uniform emission, else the weight of its
+    emission cell). See :mod:`anaglyph_caustics.simulation.tracer` for the
     model; this kernel has no allocation inside the photon loop. Photons of an ideal
     sheet (not ``glued``, no ``edge_radius``, no ripple) on a height-field row
     (``row_hf``) take the fast path described in the module docstring; every other
@@ -600,25 +605,27 @@ def trace_batch(
     round_edges = edge_radius > 0.0
     ideal = not glued and edge_radius == 0.0 and ripple_slope == 0.0
     # per-run constants and small tables, so that the photon loop divides less
-    v_scale = row_cdf[-1] / total
-    row_gs = row_guide.size / row_cdf[-1]
-    row_inv_h = 1.0 / (row_y1 - row_y0)
+    v_scale = em_cdf[-1] / total
+    em_gs = em_guide.size / em_cdf[-1]
+    n_cells = em_cdf.size
     wl_gs = wl_guide.size / wl_cdf[-1]
     inv_n = 1.0 / n_of_k
     sun_c = 1.0 - cos_sun
     for i in prange(count):
         st = photon_stream(seed, first_index + i)
         # ---- emission: a point of the top area, a direction from the sun disc.
-        # Stratified along the rows' areas laid end to end: photon i of N lands in the
-        # i-th of N equal strips, at a random place in it, so consecutive photons are
-        # neighbours on the lens (cache-friendly) and the sampling is uniform.
+        # Stratified along the emission cells' sampled areas (area × importance) laid end
+        # to end: photon i of N lands in the i-th of N equal strips, at a random place in
+        # it, so consecutive photons are neighbours on the lens (cache-friendly); within a
+        # cell the sampling is uniform, and the cell's weight undoes its importance.
         st, u = _next(st)
         v = (first_index + i + u) * v_scale
-        r = _guided_search(row_cdf, row_guide, v, row_gs)
-        if r >= n_rows:
-            r = n_rows - 1
-        prev_a = row_cdf[r - 1] if r > 0 else 0.0
-        x = row_xmin[r] + (v - prev_a) * row_inv_h[r]
+        c = _guided_search(em_cdf, em_guide, v, em_gs)
+        if c >= n_cells:
+            c = n_cells - 1
+        r = em_row[c]
+        prev_a = em_cdf[c - 1] if c > 0 else 0.0
+        x = em_x0[c] + (v - prev_a) * em_inv_h[c]
         if x > row_xmax[r]:
             x = row_xmax[r]
         elif x < row_xmin[r]:
@@ -1020,6 +1027,7 @@ def trace_batch(
         out_dir[i, 1] = dy / nrm
         out_dir[i, 2] = dz / nrm
         out_k[i] = k
+        out_w[i] = em_weight[c]
         lab_r = -1
         lab_c = -1
         if status == STATUS_GHOST:
@@ -1037,8 +1045,8 @@ def trace_batch(
 
 
 @njit(parallel=True, cache=True)
-def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
-                  out_line, out_k, out_lab_row, out_lab_col, tally):
+def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, weight, chunks,
+                  out_line, out_k, out_lab_row, out_lab_col, out_w, tally, tally_w):
     """Compact the photons that reach the screens into their landing lines.
 
     A photon that leaves its last surface at ``p`` with direction ``d`` (``d_z < 0``)
@@ -1049,17 +1057,19 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
     Parameters
     ----------
     pos, dirn : ndarray of shape (N, 3)
-    wl_k, status, lab_row, lab_col : ndarray of shape (N,)
+    wl_k, status, lab_row, lab_col, weight : ndarray of shape (N,)
         As written by :func:`trace_batch`.
     chunks : int
         Number of parallel chunks (the result does not depend on it).
     out_line : ndarray of shape (N, 4)
         ``(A_x, A_y, B_x, B_y)`` (m, m, 1, 1) of each photon kept, in photon order.
-    out_k, out_lab_row, out_lab_col : ndarray of shape (N,)
-        Its wavelength index and label; the label row is -1 unless the photon is direct
-        and labelled.
+    out_k, out_lab_row, out_lab_col, out_w : ndarray of shape (N,)
+        Its wavelength index, label and weight; the label row is -1 unless the photon is
+        direct and labelled.
     tally : ndarray of shape (5,), int64
         Photons of each fate (``STATUS_*``) among the N, added in place.
+    tally_w : ndarray of shape (5,), float64
+        Their summed weights, added in place.
 
     Returns
     -------
@@ -1069,6 +1079,7 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
     n = pos.shape[0]
     counts = np.zeros(chunks + 1, dtype=np.int64)
     fates = np.zeros((chunks, 5), dtype=np.int64)
+    fates_w = np.zeros((chunks, 5))
     for c in prange(chunks):
         i0 = (n * c) // chunks
         i1 = (n * (c + 1)) // chunks
@@ -1076,6 +1087,7 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
         for i in range(i0, i1):
             stt = status[i]
             fates[c, stt] += 1
+            fates_w[c, stt] += weight[i]
             if stt <= STATUS_GHOST and dirn[i, 2] < 0.0:
                 m += 1
         counts[c + 1] = m
@@ -1083,6 +1095,7 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
         counts[c + 1] += counts[c]
         for f in range(5):
             tally[f] += fates[c, f]
+            tally_w[f] += fates_w[c, f]
     for c in prange(chunks):
         i0 = (n * c) // chunks
         i1 = (n * (c + 1)) // chunks
@@ -1100,6 +1113,7 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
             out_line[j, 2] = bx
             out_line[j, 3] = by
             out_k[j] = wl_k[i]
+            out_w[j] = weight[i]
             if stt == STATUS_DIRECT and lab_row[i] >= 0:
                 out_lab_row[j] = lab_row[i]
                 out_lab_col[j] = lab_col[i]
@@ -1111,7 +1125,7 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, chunks,
 
 
 @njit(parallel=True, cache=True)
-def deposit(line, wl_k, lab_row, lab_col, count, screen_z, x0, y1, inv_bx, inv_by,
+def deposit(line, wl_k, lab_row, lab_col, line_w, count, screen_z, x0, y1, inv_bx, inv_by,
             chan_e, label_e, groups, stripes, images, line_moments):
     """Accumulate landing photons on every screen and in the label moments.
 
@@ -1127,6 +1141,8 @@ def deposit(line, wl_k, lab_row, lab_col, count, screen_z, x0, y1, inv_bx, inv_b
         ``count`` are read.
     wl_k, lab_row, lab_col : ndarray of shape (N,)
         Wavelength index and label (image row, column; row -1 if none).
+    line_w : ndarray of shape (N,)
+        Photon weights: a photon adds ``line_w · chan_e`` (and ``line_w · label_e``).
     count : int
         Number of photons.
     screen_z : ndarray of shape (S,)
@@ -1172,6 +1188,7 @@ def deposit(line, wl_k, lab_row, lab_col, count, screen_z, x0, y1, inv_bx, inv_b
             bx = line[i, 2]
             by = line[i, 3]
             k = wl_k[i]
+            pw = line_w[i]
             for s in range(s0, s1):
                 zs = screen_z[s]
                 fr = (y1 - (ay + zs * by)) * inv_by
@@ -1181,7 +1198,7 @@ def deposit(line, wl_k, lab_row, lab_col, count, screen_z, x0, y1, inv_bx, inv_b
                         gi = int(fr)
                         gj = int(fc)
                         for c in range(nc):
-                            images[s, gi, gj, c] += chan_e[k, c]
+                            images[s, gi, gj, c] += pw * chan_e[k, c]
     for task in prange(n_tasks):
         l0 = (hl * task) // n_tasks
         l1 = (hl * (task + 1)) // n_tasks
@@ -1195,8 +1212,9 @@ def deposit(line, wl_k, lab_row, lab_col, count, screen_z, x0, y1, inv_bx, inv_b
             ay = line[i, 1]
             bx = line[i, 2]
             by = line[i, 3]
+            pw = line_w[i]
             for w in range(3):
-                e = label_e[k, w]
+                e = pw * label_e[k, w]
                 ex = e * ax
                 line_moments[lr, lc, w, 0] += e
                 line_moments[lr, lc, w, 1] += ex

@@ -81,6 +81,13 @@ class SimulationParameters:
     filter_red, filter_cyan : FilterCurve or None
         Transmittance of the glasses' filters; ``None`` uses the Wratten-shaped defaults
         of :mod:`~anaglyph_caustics.simulation.spectra`.
+    fill_weight : float
+        Photon density emitted over everything but the facets (the zigzag fill, steps),
+        relative to that over the facets, in (0, 1]; those photons carry 1/fill_weight
+        times more energy, so every image keeps its expectation (importance sampling,
+        :func:`~anaglyph_caustics.simulation.tracer.emission_cells`). Default 1: uniform
+        emission. Light over the fill mostly goes back up, so a small value spends the
+        photons where light reaches the screen.
     """
 
     photons: int = 20_000_000
@@ -99,6 +106,7 @@ class SimulationParameters:
     batch_size: int = 500_000
     filter_red: FilterCurve | None = None
     filter_cyan: FilterCurve | None = None
+    fill_weight: float = 1.0
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -154,6 +162,13 @@ class SimulationParameters:
         _number("ripple amplitude", self.ripple_amplitude, low=0.0, strict=False, unit=" m")
         _number("ripple period", self.ripple_period, low=0.0, unit=" m")
         _integer("batch size", self.batch_size, 1)
+        fw = _number("fill weight", self.fill_weight, low=0.0)
+        if fw > 1.0:
+            raise InputError(
+                f"fill weight {fw} must lie in (0, 1]: the photon density over the fill "
+                "relative to that over the facets"
+            )
+        object.__setattr__(self, "fill_weight", float(fw))
         for name in ("filter_red", "filter_cyan"):
             f = getattr(self, name)
             if f is not None and not isinstance(f, FilterCurve):
@@ -184,6 +199,7 @@ class SimulationParameters:
             "batch_size": int(self.batch_size),
             "filter_red": None if self.filter_red is None else self.filter_red.to_dict(),
             "filter_cyan": None if self.filter_cyan is None else self.filter_cyan.to_dict(),
+            "fill_weight": self.fill_weight,
         }
 
     @classmethod
@@ -214,4 +230,5 @@ class SimulationParameters:
             batch_size=d["batch_size"],
             filter_red=curve(d["filter_red"]),
             filter_cyan=curve(d["filter_cyan"]),
+            fill_weight=d.get("fill_weight", 1.0),
         )

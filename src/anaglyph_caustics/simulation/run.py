@@ -275,7 +275,10 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         screen_distances=z,
         design_distance=z_h,
         patch_energy=e_per_area * sp.pixel_size * sp.pixel_height,
-        energy_per_photon=float(result.energy_per_photon),
+        # a direct photon carries the facet cells' weight (1 for uniform emission): its
+        # energy is what a photon's worth means for the photon counts of measure()
+        energy_per_photon=float(result.energy_per_photon)
+        * float(getattr(result, "facet_weight", 1.0)),
         overall_intensity=float(design.params.overall_intensity),
         filter_sample_fraction=ref_all["filter_sample_fraction"],
     )
@@ -299,12 +302,14 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
             "stray_max_bounces",
         )
     }
-    stray = counts["to_screen_ghost"] + counts["lost_side"] + counts["stray_max_bounces"]
+    # fractions of the light: the photons' summed weights (the counts for uniform emission)
+    fate = dict(getattr(result, "weighted_fates", None) or counts)
+    stray = fate["to_screen_ghost"] + fate["lost_side"] + fate["stray_max_bounces"]
     active = np.asarray(design.active, bool)
     metrics = {
         "photons": counts,
-        "light_throughput": (counts["to_screen_direct"] + counts["to_screen_ghost"]) / emitted,
-        "direct_fraction": counts["to_screen_direct"] / emitted,
+        "light_throughput": (fate["to_screen_direct"] + fate["to_screen_ghost"]) / emitted,
+        "direct_fraction": fate["to_screen_direct"] / emitted,
         "stray_light_fraction": stray / emitted,
         "energy_on_design_screen_grid_fraction": float(img[s_design][..., ch["energy"]].sum())
         / e_total,

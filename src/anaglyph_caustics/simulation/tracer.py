@@ -117,6 +117,14 @@ class TraceResult:
         give every screen's moments exactly (up to rounding).
     emitted, to_screen_direct, to_screen_ghost, returned_up, lost_side, stray_max_bounces : int
         Photon counts; ``emitted`` is exactly the sum of the other five.
+    weighted_fates : dict of str to float
+        The same fates (keys as the counts' names) as sums of photon weights: the
+        unbiased number of photons of uniform emission that would have had each fate.
+        Equal to the counts for uniform emission (``fill_weight = 1``).
+    facet_weight : float
+        Weight of a photon emitted over a facet (the smallest weight; 1 for uniform
+        emission): the energy of a direct photon is about ``facet_weight ·
+        energy_per_photon``.
     energy_per_photon : float
         W per photon: ``irradiance · top_area / emitted``.
     irradiance : float
@@ -148,6 +156,8 @@ class TraceResult:
     returned_up: int
     lost_side: int
     stray_max_bounces: int
+    weighted_fates: dict
+    facet_weight: float
     energy_per_photon: float
     irradiance: float
     top_area: float
@@ -242,14 +252,21 @@ def _max_deviation_tan(geo: dict, n_max: float) -> float:
     return float(max(0.0, np.max(np.tan(np.arcsin(s[ok]) - a))))
 
 
-def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
-    """Arrays of the kernels: segments, rows sorted by y, per-row x-grids.
+def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
+                     fill_weight: float = 1.0, sun_diameter: float = 0.0) -> dict:
+    """Arrays of the kernels: segments, rows sorted by y, per-row x-grids, emission cells.
 
     Parameters
     ----------
     geometry : LensGeometry
     edge_radius : float
         Fillet radius of convex bottom corners, metres (sets the tangent lengths).
+    fill_weight : float
+        Importance of the emission over everything but the facets, relative to that over
+        the facets (1: uniform emission; see :func:`emission_cells`).
+    sun_diameter : float
+        Angular diameter of the sun, radians: widens the facets' emission cells by the
+        sideways drift of sunlight through the lens's thickness.
 
     Returns
     -------
@@ -386,7 +403,10 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
     row_cdf = np.cumsum(area)
+    margin = (z_top - float(zmin.min())) * math.tan(0.5 * sun_diameter) + 1e-9
+    em = emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin)
     return {
+        **em,
         "seg4": seg4,
         "nx": nx, "nz": nz, "seg_len": seg_len,
         "seg_kind": kind, "seg_prev": prev, "seg_next": nxt, "vtx_turn": turn,
@@ -396,7 +416,7 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
         "row_x0": row_x0, "row_bw": row_bw, "row_inv_bw": 1.0 / row_bw,
         "row_cell0": row_cell0,
         "cell_ptr": cell_ptr, "cell_seg": cell_seg,
-        "row_cdf": row_cdf, "row_guide": _k.make_guide(row_cdf),
+        "row_cdf": row_cdf,
         "row_top_seg": row_top_seg, "row_hf": row_hf, "row_end": starts[1:].astype(np.int64),
         "hf_first": hf_first, "blk_z": blk_z, "seg_tooth": seg_tooth, "z_top": z_top,
         "z_low": float(zmin.min()),
@@ -404,12 +424,100 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0) -> dict:
     }
 
 
+def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin) -> dict:
+    """Emission cells of the tracer: where photons start, and the weight they carry.
+
+    Importance sampling of the sunlit top (an unbiased estimator with fewer photons
+    wasted): every row's x-range is cut into cells, those over its facets (each facet's
+    x-interval widened by ``margin``) of importance 1, the rest (the zigzag fill, steps,
+    the ends) of importance ``fill_weight``. Photons are emitted with a density ∝
+    importance, stratified over the cells' sampled areas (area × importance) laid end to
+    end, and a photon from cell c carries the weight ``W / (A · w_c)`` (W the summed
+    sampled area, A the top area): the expected weight per unit area is 1 everywhere, so
+    every image and moment keeps its expectation, ghosts included; only the noise moves,
+    from the facets, where the light reaches the screen, to the fill, whose light mostly
+    goes back up. With ``fill_weight = 1`` the cells are the rows and every weight is 1,
+    the uniform emission.
+
+    Parameters
+    ----------
+    seg4, kind, starts : ndarray
+        Segments ``(ax, az, ex, ez)``, their kinds and the rows' first segments (as in
+        :func:`prepare_geometry`).
+    xmin, xmax, y0, y1 : ndarray of shape (R,)
+        Rows' x- and y-ranges, metres.
+    fill_weight : float
+        Importance outside the facets, in (0, 1].
+    margin : float
+        Widening of each facet's cell on both sides, metres.
+
+    Returns
+    -------
+    dict
+        ``em_cdf`` (cumulative sampled area, m²), ``em_guide``, ``em_row``, ``em_x0`` (m),
+        ``em_inv_h`` (1 / (importance · row height), 1/m) and ``em_weight`` (photon
+        weight) per cell.
+    """
+    h = y1 - y0
+    n_rows = xmin.size
+    if fill_weight == 1.0:
+        cdf = np.cumsum((xmax - xmin) * h)
+        return {"em_cdf": cdf, "em_guide": _k.make_guide(cdf),
+                "em_row": np.arange(n_rows, dtype=np.int64), "em_x0": xmin.copy(),
+                "em_inv_h": 1.0 / h, "em_weight": np.ones(n_rows)}
+    rows, x0s, x1s, imps = [], [], [], []
+    for r in range(n_rows):
+        sl = slice(int(starts[r]), int(starts[r + 1]))
+        fac = kind[sl] == SEG_FACET
+        ax = seg4[sl, 0][fac]
+        bx = ax + seg4[sl, 2][fac]
+        lo = np.clip(np.minimum(ax, bx) - margin, xmin[r], xmax[r])
+        hi = np.clip(np.maximum(ax, bx) + margin, xmin[r], xmax[r])
+        order = np.argsort(lo, kind="stable")
+        lo, hi = lo[order], np.maximum.accumulate(hi[order]) if hi.size else hi[order]
+        # merge overlapping facet intervals: a new run starts where lo passes the
+        # furthest end so far
+        new = np.ones(lo.size, dtype=bool)
+        new[1:] = lo[1:] > hi[:-1]
+        run_lo = lo[new]
+        run_hi = np.append(hi[np.flatnonzero(new)[1:] - 1], hi[-1:]) if lo.size else hi
+        # cells between consecutive edges: fill, facet run, fill, ..., fill; empty ones go
+        e = np.concatenate([[xmin[r]], np.column_stack([run_lo, run_hi]).ravel(), [xmax[r]]])
+        imp = np.full(e.size - 1, fill_weight)
+        imp[1::2] = 1.0
+        keep = e[1:] > e[:-1]
+        imp = imp[keep]
+        e = np.concatenate([e[:1], e[1:][keep]])
+        rows.append(np.full(len(imp), r, dtype=np.int64))
+        x0s.append(e[:-1])
+        x1s.append(e[1:])
+        imps.append(np.asarray(imp))
+    row = np.concatenate(rows)
+    x0 = np.concatenate(x0s)
+    imp = np.concatenate(imps)
+    hr = h[row]
+    cdf = np.cumsum((np.concatenate(x1s) - x0) * hr * imp)
+    top_area = float(np.sum((xmax - xmin) * h))
+    return {"em_cdf": cdf, "em_guide": _k.make_guide(cdf), "em_row": row, "em_x0": x0,
+            "em_inv_h": 1.0 / (imp * hr), "em_weight": (float(cdf[-1]) / top_area) / imp}
+
+
+#: Fates of TraceResult's counts and their kernel codes.
+_FATES = (
+    ("to_screen_direct", _k.STATUS_DIRECT),
+    ("to_screen_ghost", _k.STATUS_GHOST),
+    ("returned_up", _k.STATUS_RETURNED),
+    ("lost_side", _k.STATUS_SIDE),
+    ("stray_max_bounces", _k.STATUS_STRAY),
+)
+
 _KERNEL_GEOMETRY_KEYS = (
     "seg4", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
     "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
     "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_inv_bw", "row_cell0",
     "cell_ptr",
-    "cell_seg", "row_cdf", "row_guide", "row_top_seg", "row_hf", "row_end", "hf_first",
+    "cell_seg", "em_cdf", "em_guide", "em_row", "em_x0", "em_inv_h", "em_weight",
+    "row_top_seg", "row_hf", "row_end", "hf_first",
     "blk_z", "seg_tooth", "z_top", "z_low",
 )
 
@@ -528,7 +636,8 @@ def trace(
                     ("screen distance", screen_distance)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise InputError(f"{name} must be a positive number of metres, got {v!r}")
-    geo = prepare_geometry(geometry, params.edge_radius)
+    geo = prepare_geometry(geometry, params.edge_radius, fill_weight=params.fill_weight,
+                           sun_diameter=params.sun_diameter)
     h_img, w_img = py.size, px.size
     bad = (geo["seg_pixel"] >= w_img) | ((geo["seg_pixel"] >= 0) & (
         (geo["seg_row_image"] < 0) | (geo["seg_row_image"] >= h_img)))
@@ -592,18 +701,21 @@ def trace(
     out_status = _zeroed(nb, dtype=np.int8)
     out_lab_row = _zeroed(nb, dtype=np.int32)
     out_lab_col = _zeroed(nb, dtype=np.int32)
+    out_w = _zeroed(nb)
     line = _zeroed((nb, 4))
+    line_w = _zeroed(nb)
     line_k = _zeroed(nb, dtype=np.int32)
     line_row = _zeroed(nb, dtype=np.int32)
     line_col = _zeroed(nb, dtype=np.int32)
     tally = np.zeros(5, dtype=np.int64)
+    tally_w = np.zeros(5)
     kargs = [geo[k] for k in _KERNEL_GEOMETRY_KEYS]
     cos_sun = math.cos(0.5 * params.sun_diameter)
     ripple_slope = params.ripple_amplitude * 2 * math.pi / params.ripple_period
     ripple_k = 2 * math.pi / params.ripple_period
     seg_row_image = geo["seg_row_image"]
     seg_pixel = geo["seg_pixel"]
-    outs = (out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col)
+    outs = (out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col, out_w)
     chan_e = np.ascontiguousarray(energy * table.T)  # (L, C): W per photon and channel
     label_e = np.ascontiguousarray(energy * label_w.T)
 
@@ -616,18 +728,18 @@ def trace(
     done = 0
     while done < params.photons:
         cnt = min(nb, params.photons - done)
-        pos, dirn, kk, stt, lab_row, lab_col = (a[:cnt] for a in outs)
+        pos, dirn, kk, stt, lab_row, lab_col, wgt = (a[:cnt] for a in outs)
         _k.trace_batch(
             done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, wl_guide, mono,
             n_of_k,
             params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
             ripple_slope, ripple_k, seg_pixel, seg_row_image, pos, dirn, kk, stt, lab_row,
-            lab_col,
+            lab_col, wgt,
         )
-        m = _k.landing_lines(pos, dirn, kk, stt, lab_row, lab_col, 2 * nthreads, line, line_k,
-                             line_row, line_col, tally)
-        _k.deposit(line, line_k, line_row, line_col, m, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
-                   chan_e, label_e, groups, stripes, images, line_moments)
+        m = _k.landing_lines(pos, dirn, kk, stt, lab_row, lab_col, wgt, 2 * nthreads, line,
+                             line_k, line_row, line_col, line_w, tally, tally_w)
+        _k.deposit(line, line_k, line_row, line_col, line_w, m, screen_z, x0, y1, 1.0 / bx,
+                   1.0 / by, chan_e, label_e, groups, stripes, images, line_moments)
         done += cnt
         if bar is not None:
             bar.update(cnt)
@@ -654,6 +766,8 @@ def trace(
         returned_up=int(tally[_k.STATUS_RETURNED]),
         lost_side=int(tally[_k.STATUS_SIDE]),
         stray_max_bounces=int(tally[_k.STATUS_STRAY]),
+        weighted_fates={name: float(tally_w[code]) for name, code in _FATES},
+        facet_weight=float(geo["em_weight"][np.argmin(geo["em_weight"])]),
         energy_per_photon=float(energy),
         irradiance=float(irradiance),
         top_area=float(geo["top_area"]),

@@ -1,0 +1,108 @@
+"""Time to a given noise: uniform emission against importance-sampled emission.
+
+For the demo lens (the built-in motorcycle, 200 px, sRGB-encoded) and a lens whose
+background sits at the maximum angle (the same image designed with ``screen_depth = 0``:
+the nearest point on the screen, everything else behind it, so the background's prisms
+have the largest angle), traces ``--photons`` photons with uniform emission and with
+``fill_weight`` = each of ``--fill-weights`` (few photons over the zigzag fill, each
+carrying more energy), and prints, per run: the tracing time, the photons per second,
+the share of photons reaching the screen directly, the noise (the median over the lit
+pixels of the relative standard error of the intensity, and the mean standard error of
+the disparity in percent of the disparity range, as ``metrics.json`` reports it), and
+the time each would need for 1 % standard error (noise ∝ 1/√photons). The ratio of
+those times is the speed-up that matters. It never passes or fails on time.
+
+    python benchmarks/bench_noise.py [--photons 10000000] [--fill-weights 0.1,0.03]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from anaglyph_caustics.design import design
+from anaglyph_caustics.examples import load_example
+from anaglyph_caustics.geometry import GeometryParameters, build_geometry
+from anaglyph_caustics.parameters import DesignParameters, Setup
+from anaglyph_caustics.simulation import SimulationParameters
+from anaglyph_caustics.simulation import measure as meas
+from anaglyph_caustics.simulation.run import sun_reference
+from anaglyph_caustics.simulation.tracer import trace
+
+
+def make_lens(width, **design_kw):
+    intensity, cue, info = load_example("motorcycle", width=width)
+    sp = Setup(screen_distance=0.2, pixel_size=0.2 / intensity.shape[1])  # as the CLI
+    params = DesignParameters(setup=sp, intensity_encoding="srgb", **design_kw)
+    lens = design(intensity, cue, params, cue_kind=info["cue_kind"])
+    return lens, build_geometry(lens, GeometryParameters())
+
+
+def noise(lens, geometry, params):
+    sp = lens.params.setup
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = trace(geometry, params, material=lens.params.material, pixel_x=lens.pixel_x,
+                pixel_y=lens.pixel_y, pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
+                screen_distance=sp.screen_distance)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    e_direct = res.energy_per_photon * res.facet_weight
+    patch = res.irradiance * sp.pixel_size * sp.pixel_height
+    ref = sun_reference(params, wavelength_grid=res.wavelength_grid, channels=res.channels,
+                        names=res.channel_names)
+    m = meas.measure(res.label_moments, screen_distances=res.screen_distances,
+                     design_distance=sp.screen_distance, patch_energy=patch,
+                     energy_per_photon=e_direct,
+                     overall_intensity=lens.params.overall_intensity,
+                     filter_sample_fraction=ref["filter_sample_fraction"])
+    _, stats = meas.compare_with_design(m, lens)
+    s = int(np.argmin(np.abs(res.screen_distances - sp.screen_distance)))
+    n_pix = res.label_moments[s, ..., 0, 0] / e_direct  # direct photons per pixel
+    lit = np.asarray(lens.active, bool) & (n_pix > 0)
+    i_err = float(np.median(1.0 / np.sqrt(n_pix[lit]))) * 100  # % of the pixel's intensity
+    d_err = float(stats["disparity_stderr_mean_percent_of_range"])
+    return {"wall": res.elapsed_s, "call": wall, "cpu": cpu,
+            "rate": params.photons / res.elapsed_s,
+            "direct": res.to_screen_direct / params.photons,
+            "valid": float(stats["valid_fraction"]), "i_err": i_err, "d_err": d_err}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--width", type=int, default=200)
+    p.add_argument("--photons", type=int, default=10_000_000)
+    p.add_argument("--fill-weights", default="0.1,0.03")
+    args = p.parse_args(argv)
+    weights = [1.0] + [float(v) for v in args.fill_weights.split(",")]
+    print(f"noise benchmark: motorcycle {args.width} px, {args.photons:,} photons per run; "
+          f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f}")
+    lenses = {"demo lens": {}, "background at the maximum angle": {"screen_depth": 0.0}}
+    for name, kw in lenses.items():
+        lens, geometry = make_lens(args.width, **kw)
+        print(f"\n== {name}: {int(lens.active.sum())} prisms, max |alpha| "
+              f"{np.degrees(np.nanmax(np.abs(lens.alpha))):.1f} deg")
+        print("fill_weight  trace s  M photons/s  direct  valid  I stderr %  D stderr % of "
+              "range  s to 1 % (I)  s to 1 % (D)")
+        base = None
+        # a first short run compiles nothing (cached) but warms the page cache and threads
+        noise(lens, geometry, SimulationParameters(photons=200_000, screen_distances=(0.2,)))
+        for fw in weights:
+            params = SimulationParameters(photons=args.photons, fill_weight=fw,
+                                          screen_distances=(0.16, 0.2, 0.24))
+            r = noise(lens, geometry, params)
+            t_i = r["wall"] * (r["i_err"] / 1.0) ** 2
+            t_d = r["wall"] * (r["d_err"] / 1.0) ** 2
+            if base is None:
+                base = (t_i, t_d)
+            print(f"{fw:11.3g}  {r['wall']:7.2f}  {r['rate'] / 1e6:11.2f}  {r['direct']:6.3f}  "
+                  f"{r['valid']:5.3f}  {r['i_err']:10.2f}  {r['d_err']:19.3f}  "
+                  f"{t_i:12.2f}  {t_d:12.2f}   (x{base[0] / t_i:.2f}, x{base[1] / t_d:.2f} "
+                  f"less time; CPU {r['cpu']:.1f} s; load {os.getloadavg()[0]:.1f})")
+
+
+if __name__ == "__main__":
+    main()
