@@ -6,11 +6,13 @@ the nearest point on the screen, everything else behind it, so the background's 
 have the largest angle), traces ``--photons`` photons with uniform emission and with
 ``fill_weight`` = each of ``--fill-weights`` (few photons over the zigzag fill, each
 carrying more energy), and prints, per run: the tracing time, the photons per second,
-the share of photons reaching the screen directly, the noise (the median over the lit
-pixels of the relative standard error of the intensity, and the mean standard error of
-the disparity in percent of the disparity range, as ``metrics.json`` reports it), and
-the time each would need for 1 % standard error (noise ∝ 1/√photons). The ratio of
-those times is the speed-up that matters. It never passes or fails on time.
+the share of photons reaching the screen directly, the noise (medians over the lit
+pixels of the relative standard error of the intensity and of the standard error of the
+disparity in percent of the disparity range, counting every pixel with at least two
+photons' worth of light behind each filter), and the time each would need for 1 %
+standard error (noise ∝ 1/√photons), from the wall time and from the CPU time of all
+threads (steadier on a shared machine). The ratio of those times is the speed-up that
+matters. It never passes or fails on time.
 
     python benchmarks/bench_noise.py [--photons 10000000] [--fill-weights 0.1,0.03]
 """
@@ -57,13 +59,15 @@ def noise(lens, geometry, params):
                      design_distance=sp.screen_distance, patch_energy=patch,
                      energy_per_photon=e_direct,
                      overall_intensity=lens.params.overall_intensity,
-                     filter_sample_fraction=ref["filter_sample_fraction"])
+                     filter_sample_fraction=ref["filter_sample_fraction"], min_photons=2.0)
     _, stats = meas.compare_with_design(m, lens)
     s = int(np.argmin(np.abs(res.screen_distances - sp.screen_distance)))
     n_pix = res.label_moments[s, ..., 0, 0] / e_direct  # direct photons per pixel
     lit = np.asarray(lens.active, bool) & (n_pix > 0)
     i_err = float(np.median(1.0 / np.sqrt(n_pix[lit]))) * 100  # % of the pixel's intensity
-    d_err = float(stats["disparity_stderr_mean_percent_of_range"])
+    d_range = float(stats["disparity_range_m"])
+    se = m.disparity_stderr[lit]
+    d_err = float(np.median(se[np.isfinite(se)])) / d_range * 100  # % of the range
     return {"wall": res.elapsed_s, "call": wall, "cpu": cpu,
             "rate": params.photons / res.elapsed_s,
             "direct": res.to_screen_direct / params.photons,
@@ -85,8 +89,8 @@ def main(argv=None):
         lens, geometry = make_lens(args.width, **kw)
         print(f"\n== {name}: {int(lens.active.sum())} prisms, max |alpha| "
               f"{np.degrees(np.nanmax(np.abs(lens.alpha))):.1f} deg")
-        print("fill_weight  trace s  M photons/s  direct  valid  I stderr %  D stderr % of "
-              "range  s to 1 % (I)  s to 1 % (D)")
+        print("fill_weight  trace s  CPU s  M photons/s  direct  I stderr %  D stderr %  "
+              "s to 1 % I (wall, CPU)  s to 1 % D (wall, CPU)  less time I, D (CPU)")
         base = None
         # a first short run compiles nothing (cached) but warms the page cache and threads
         noise(lens, geometry, SimulationParameters(photons=200_000, screen_distances=(0.2,)))
@@ -94,15 +98,15 @@ def main(argv=None):
             params = SimulationParameters(photons=args.photons, fill_weight=fw,
                                           screen_distances=(0.16, 0.2, 0.24))
             r = noise(lens, geometry, params)
-            t_i = r["wall"] * (r["i_err"] / 1.0) ** 2
-            t_d = r["wall"] * (r["d_err"] / 1.0) ** 2
+            t_i = [t * r["i_err"] ** 2 for t in (r["wall"], r["cpu"])]
+            t_d = [t * r["d_err"] ** 2 for t in (r["wall"], r["cpu"])]
             if base is None:
-                base = (t_i, t_d)
-            print(f"{fw:11.3g}  {r['wall']:7.2f}  {r['rate'] / 1e6:11.2f}  {r['direct']:6.3f}  "
-                  f"{r['valid']:5.3f}  {r['i_err']:10.2f}  {r['d_err']:19.3f}  "
-                  f"{t_i:12.2f}  {t_d:12.2f}   (x{base[0] / t_i:.2f}, x{base[1] / t_d:.2f} "
-                  f"less time; CPU {r['cpu']:.1f} s; load {os.getloadavg()[0]:.1f})")
-
+                base = (t_i[1], t_d[1])
+            print(f"{fw:11.3g}  {r['wall']:7.2f}  {r['cpu']:5.1f}  {r['rate'] / 1e6:11.2f}  "
+                  f"{r['direct']:6.3f}  {r['i_err']:10.2f}  {r['d_err']:9.3f}  "
+                  f"{t_i[0]:10.0f} {t_i[1]:10.0f}  {t_d[0]:11.1f} {t_d[1]:11.1f}  "
+                  f"x{base[0] / t_i[1]:.2f}, x{base[1] / t_d[1]:.2f}  "
+                  f"(load {os.getloadavg()[0]:.1f})")
 
 if __name__ == "__main__":
     main()

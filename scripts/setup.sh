@@ -41,7 +41,7 @@ if [[ ! -x .venv/bin/python ]]; then
     "$PYTHON" -m venv .venv
 fi
 extras="."
-[[ $want_test == 1 ]] && extras=".[test,mitsuba]"
+[[ $want_test == 1 ]] && extras=".[test,mitsuba,cluster]"
 stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test"
 if [[ ! -e "$stamp" ]]; then
     echo "setup: installing anaglyph-caustics and its dependencies into .venv (a few minutes the first time)"

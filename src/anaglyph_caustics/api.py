@@ -375,7 +375,8 @@ def _check_lens_dir(lens_dir) -> Path:
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
+def simulate(lens_dir, params=None, *, progress=False, stages=None, scheduler=None,
+             unit_photons=None) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -388,6 +389,10 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
         Show the tracer's progress bar.
     stages : Stages, optional
         Collects the stage time.
+    scheduler : str or distributed.Client, optional
+        Trace on a Dask cluster (address ``tcp://host:8786`` or a client), in units of
+        ``unit_photons`` photons; see ``simulation.cluster``.
+    unit_photons : int, optional
 
     Returns
     -------
@@ -396,8 +401,9 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
     """
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
+    kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
     with stages.stage("simulation"):
-        return _simulate_fn()(p, params, progress=progress)
+        return _simulate_fn()(p, params, progress=progress, **kw)
 
 
 def report(lens_dir, *, stages=None) -> Path:

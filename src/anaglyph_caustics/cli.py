@@ -461,6 +461,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "parallax animation, error maps, metrics.json.")
     p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
     _add_simulation(p)
+    g = p.add_argument_group("cluster (needs the [cluster] extra, dask.distributed)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="trace on the Dask cluster whose scheduler is at ADDRESS, e.g. "
+                        "tcp://10.0.0.5:8786; the result is the same as without one")
+    g.add_argument("--unit-photons", type=_count, metavar="N",
+                   help="photons per unit of work on the cluster (default 5e+06)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
@@ -684,7 +690,8 @@ def _run(args, argv) -> None:
         stages.close()  # the tracer shows its own progress bar
         metrics = api.simulate(args.lens_dir, sp,
                                progress=sys.stderr.isatty() and not args.quiet,
-                               stages=stages)
+                               stages=stages, scheduler=args.scheduler,
+                               unit_photons=args.unit_photons)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
             print(_summary(folder, stages, f"anaglyph.png (then `{PROG} report {args.lens_dir}`)",

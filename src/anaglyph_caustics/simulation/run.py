@@ -403,7 +403,8 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
-def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
+def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
+             unit_photons: int | None = None) -> dict:
     """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
 
     Parameters
@@ -415,6 +416,13 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
         (:func:`default_screen_distances`).
     progress : bool
         Show the tracer's progress bar.
+    scheduler : str or distributed.Client, optional
+        Trace on a Dask cluster: the scheduler's address (``tcp://host:8786``) or a
+        client; the photons go out in units of ``unit_photons``
+        (:mod:`.cluster`). The result does not depend on where the units ran.
+    unit_photons : int, optional
+        Photons per unit of work on the cluster (default
+        :data:`.cluster.DEFAULT_UNIT_PHOTONS`).
 
     Returns
     -------
@@ -439,17 +447,21 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
     screens = params.screen_distances or default_screen_distances(z_h)
     params = params.replace(screen_distances=with_design_screen(screens, z_h))
     sp = design.params.setup
-    result = trace(
-        geometry,
-        params,
-        material=design.params.material,
-        pixel_x=design.pixel_x,
-        pixel_y=design.pixel_y,
-        pixel_size=sp.pixel_size,
-        pixel_height=sp.pixel_height,
-        screen_distance=z_h,
-        progress=progress,
-    )
+    kw = dict(material=design.params.material, pixel_x=design.pixel_x, pixel_y=design.pixel_y,
+              pixel_size=sp.pixel_size, pixel_height=sp.pixel_height, screen_distance=z_h)
+    if scheduler is None:
+        result = trace(geometry, params, progress=progress, **kw)
+    else:
+        from . import cluster
+
+        client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
+        try:
+            result = cluster.trace_units(
+                geometry, params, client=client,
+                unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
+        finally:
+            if client is not scheduler:
+                client.close()
     images, arrays, metrics = analyse(result, design, geometry)
     s = int(metrics["screens"]["design_index"])
     return write_simulation_folder(

@@ -593,6 +593,7 @@ def trace(
     screen_distance: float,
     channels=None,
     progress: bool = False,
+    photon_range: tuple | None = None,
 ) -> TraceResult:
     """Trace sunlight through a lens and bin it on one or more screens.
 
@@ -616,6 +617,12 @@ def trace(
         Weight table over :func:`wavelength_grid`; default :func:`default_channels`.
     progress : bool
         Show a progress bar (tqdm) over the batches.
+    photon_range : tuple of int, optional
+        ``(start, stop)``: trace only the photons with these global indices of the
+        ``params.photons`` of the run (a unit of work of a distributed run,
+        :mod:`.cluster`); the result holds their part of every sum and count, and
+        ``emitted = stop - start``. Each photon's random stream and emission strip depend
+        on its index alone, so the parts of a run add up to the whole run.
 
     Returns
     -------
@@ -626,6 +633,11 @@ def trace(
     params = SimulationParameters() if params is None else params
     if not isinstance(params, SimulationParameters):
         raise InputError("params must be a SimulationParameters")
+    start, stop = (0, params.photons) if photon_range is None else (int(v) for v in photon_range)
+    if not 0 <= start < stop <= params.photons:
+        raise InputError(
+            f"photon range {photon_range} must satisfy 0 <= start < stop <= {params.photons}"
+        )
     if not isinstance(material, Material):
         raise InputError("material must be a materials.Material (see materials.get_material)")
     px = np.asarray(pixel_x, dtype=float).ravel()
@@ -694,7 +706,7 @@ def trace(
     nthreads = numba.get_num_threads()
     groups = min(sd.size, 2 * nthreads)  # about 2 tasks per thread for the binning
     stripes = max(1, -(-2 * nthreads // groups))
-    nb = min(params.batch_size, params.photons)
+    nb = min(params.batch_size, stop - start)
     out_pos = _zeroed((nb, 3))
     out_dir = _zeroed((nb, 3))
     out_k = _zeroed(nb, dtype=np.int32)
@@ -723,11 +735,11 @@ def trace(
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=params.photons, unit="photon", unit_scale=True, desc="tracing")
+        bar = tqdm(total=stop - start, unit="photon", unit_scale=True, desc="tracing")
     t0 = time.perf_counter()
-    done = 0
-    while done < params.photons:
-        cnt = min(nb, params.photons - done)
+    done = start
+    while done < stop:
+        cnt = min(nb, stop - done)
         pos, dirn, kk, stt, lab_row, lab_col, wgt = (a[:cnt] for a in outs)
         _k.trace_batch(
             done, cnt, params.photons, params.seed, *kargs, cos_sun, wl_cdf, wl_guide, mono,
@@ -760,7 +772,7 @@ def trace(
         wavelength_grid=grid,
         refractive_index=n_of_k,
         label_moments=moments,
-        emitted=int(params.photons),
+        emitted=int(stop - start),
         to_screen_direct=int(tally[_k.STATUS_DIRECT]),
         to_screen_ghost=int(tally[_k.STATUS_GHOST]),
         returned_up=int(tally[_k.STATUS_RETURNED]),
@@ -773,5 +785,5 @@ def trace(
         top_area=float(geo["top_area"]),
         params=params,
         elapsed_s=float(elapsed),
-        photons_per_second=float(params.photons / elapsed) if elapsed > 0 else math.inf,
+        photons_per_second=float((stop - start) / elapsed) if elapsed > 0 else math.inf,
     )
