@@ -109,3 +109,20 @@ def test_simulate_command_on_the_cluster(client, tmp_path):
                                i_here, rtol=1e-9)
     assert cli.main(["simulate", str(lens_dir), *common, "--scheduler",
                      "tcp://127.0.0.1:9"]) == 2  # nobody there: a one-line error
+
+
+def test_sweep_cells_on_the_cluster_equal_the_local_sweep(client):
+    from anaglyph_caustics.design import design
+    from anaglyph_caustics.examples import load_example
+    from anaglyph_caustics.parameters import DesignParameters, Setup
+    from anaglyph_caustics.report.sweep import sweep_table
+
+    inten, cue, info = load_example("circle", width=16)
+    des = design(inten, cue, DesignParameters(setup=Setup(0.2, 0.2 / 16)),
+                 cue_kind=info["cue_kind"])
+    grid = ((0.8, 1.4), (0.6, 0.9))
+    e_here, t_here = sweep_table(des, *grid)
+    e_there, t_there = sweep_table(des, *grid, client=client)
+    assert e_there == e_here and len(t_there) == 4
+    for a, b in zip(t_there, t_here, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -418,7 +418,7 @@ def report(lens_dir, *, stages=None) -> Path:
 
 def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
           params=None, cue_kind=None, out=None, overall_intensities=None,
-          error_balances=None, overwrite=False, stages=None):
+          error_balances=None, overwrite=False, stages=None, scheduler=None):
     """Run the parameter study of Fig. 14: previews over S × ω^l (``sweep`` command).
 
     Parameters
@@ -432,6 +432,8 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
         Values of S (default 0.5, 1, 1.5, 2).
     error_balances : sequence of float, optional
         Values of ω^l in (0, 1) (default 0.5, 0.8, 0.9, 0.97).
+    scheduler : str or distributed.Client, optional
+        Run the sweep's cells on a Dask cluster (``simulation.cluster``).
 
     Returns
     -------
@@ -443,7 +445,8 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
     return run_sweep(lens_dir, intensity=intensity, disparity=disparity, example=example,
                      width=width, params=params, cue_kind=cue_kind, out=out,
                      overall_intensities=overall_intensities, error_balances=error_balances,
-                     overwrite=overwrite, stages=stages)
+                     overwrite=overwrite, stages=stages,
+                     **({} if scheduler is None else {"scheduler": scheduler}))
 
 
 def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,

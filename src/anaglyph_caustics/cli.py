@@ -485,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="values of S, comma-separated (default 0.5,1,1.5,2)")
     p.add_argument("--error-balances", type=_float_list, metavar="LIST",
                    help="values of ω^l in (0, 1), comma-separated (default 0.5,0.8,0.9,0.97)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="relax the cells on the Dask cluster whose scheduler is at ADDRESS "
+                        "(needs the [cluster] extra); the result is the same as without one")
     _add_output(p)
     _add_design(p)
     _common(p)
@@ -727,7 +730,7 @@ def _run(args, argv) -> None:
                                cue_kind=args.cue_kind, out=args.output,
                                overall_intensities=args.intensities,
                                error_balances=args.error_balances, overwrite=args.force,
-                               stages=stages)
+                               stages=stages, scheduler=args.scheduler)
         finally:
             stages.close()
         if not args.quiet:

@@ -70,8 +70,28 @@ def sweep_tile(images, overall_intensity):
     return np.clip(np.stack([red, cyan, cyan], axis=-1), 0.0, 1.0)
 
 
+def _sweep_cell(design, s, w):
+    """One cell of the sweep: ``(entry, tile)`` of the design relaxed again with S, ω^l."""
+    from ..design import relax_again
+    from ..exchange.preview import ideal_caustic
+
+    d = relax_again(design, overall_intensity=s, error_balance=w)
+    ei = _stats(d.intensity_error, d.active)
+    ed = _stats(d.disparity_error, d.active)
+    ov = np.asarray(d.history.overlaps)
+    entry = {
+        "overall_intensity": s,
+        "error_balance": w,
+        "intensity_error": dict(zip(("mean", "p95", "max"), ei, strict=True)),
+        "disparity_error": dict(zip(("mean", "p95", "max"), ed, strict=True)),
+        "initial_overlaps": int(ov[0]) if ov.size else 0,
+        "iterations": int(ov.size - 1),
+    }
+    return entry, sweep_tile(ideal_caustic(d), s)
+
+
 def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
-                error_balances=DEFAULT_ERROR_BALANCES):
+                error_balances=DEFAULT_ERROR_BALANCES, *, client=None):
     """Relax ``design`` again for every (ω^l, S) pair.
 
     Parameters
@@ -82,6 +102,8 @@ def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
         S values (> 0).
     error_balances : sequence of float, length NW
         ω^l values in (0, 1).
+    client : distributed.Client, optional
+        Run the cells (units of work) on this Dask cluster; the result is the same.
 
     Returns
     -------
@@ -92,27 +114,15 @@ def sweep_table(design, overall_intensities=DEFAULT_INTENSITIES,
     tiles : list of ndarray of shape (H', W', 3)
         The anaglyph previews at physical brightness (:func:`sweep_tile`), same order.
     """
-    from ..design import relax_again
-    from ..exchange.preview import ideal_caustic
-
     s_vals, w_vals = _check_values(overall_intensities, error_balances)
-    entries, tiles = [], []
-    for w in w_vals:
-        for s in s_vals:
-            d = relax_again(design, overall_intensity=s, error_balance=w)
-            ei = _stats(d.intensity_error, d.active)
-            ed = _stats(d.disparity_error, d.active)
-            ov = np.asarray(d.history.overlaps)
-            entries.append({
-                "overall_intensity": s,
-                "error_balance": w,
-                "intensity_error": dict(zip(("mean", "p95", "max"), ei, strict=True)),
-                "disparity_error": dict(zip(("mean", "p95", "max"), ed, strict=True)),
-                "initial_overlaps": int(ov[0]) if ov.size else 0,
-                "iterations": int(ov.size - 1),
-            })
-            tiles.append(sweep_tile(ideal_caustic(d), s))
-    return entries, tiles
+    pairs = [(s, w) for w in w_vals for s in s_vals]
+    if client is None:
+        cells = [_sweep_cell(design, s, w) for s, w in pairs]
+    else:
+        d = client.scatter(design, broadcast=True)
+        cells = client.gather([client.submit(_sweep_cell, d, s, w, pure=True)
+                               for s, w in pairs])
+    return [c[0] for c in cells], [c[1] for c in cells]
 
 
 def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
@@ -166,7 +176,7 @@ def _load_design(lens_dir, intensity, disparity, example, width, params, cue_kin
 
 def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
               params=None, cue_kind=None, out=None, overall_intensities=None,
-              error_balances=None, overwrite=False, stages=None) -> Path:
+              error_balances=None, overwrite=False, stages=None, scheduler=None) -> Path:
     """Run the S × ω^l sweep and write its folder (see the module docstring).
 
     Parameters
@@ -180,6 +190,8 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
         Grid values (defaults :data:`DEFAULT_INTENSITIES`, :data:`DEFAULT_ERROR_BALANCES`).
     overwrite : bool
         Replace an existing output folder.
+    scheduler : str or distributed.Client, optional
+        Relax the cells on a Dask cluster (address ``tcp://host:8786`` or a client).
 
     Returns
     -------
@@ -203,7 +215,16 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
         design = _load_design(lens_dir, intensity, disparity, example, width, params,
                               cue_kind, stages)
         with stages.stage("sweep"):
-            entries, tiles = sweep_table(design, s_vals, w_vals)
+            client = scheduler
+            if isinstance(scheduler, str):
+                from ..simulation.cluster import connect
+
+                client = connect(scheduler)
+            try:
+                entries, tiles = sweep_table(design, s_vals, w_vals, client=client)
+            finally:
+                if client is not scheduler:
+                    client.close()
         with stages.stage("write"):
             fig, _ = plot_sweep_grid(entries, tiles, s_vals, w_vals)
             (tmp / "sweep.png").write_bytes(plots.fig_to_png(fig, dpi=110))
