@@ -211,6 +211,20 @@ def test_a_row_with_an_overhang_is_not_a_height_field():
     assert geo["row_top_seg"][0] == 0  # still rotated to its top, still a full-width top
 
 
+def test_a_full_width_top_is_found_whatever_the_rounding_of_its_edge_vector():
+    # x_right + (x_left - x_right) != x_left in binary64 for these two values (they are
+    # the ends of a row of the motorcycle designed with its background at the maximum
+    # angle): the top must still be recognised as full-width, the row as a height field
+    x_l, x_r = -0.2373675899771305, 0.08317309034479663
+    assert x_r + (x_l - x_r) != x_l
+    zt = 0.203
+    verts = [(x_l, 0.2), (0.5 * (x_l + x_r), 0.2001), (x_r, 0.2), (x_r, zt), (x_l, zt)]
+    kinds = [SEG_FACET, SEG_FACET, SEG_SIDE, SEG_TOP, SEG_SIDE]
+    g = LensGeometry((_row(0, verts, kinds, [0, 1, -1, -1, -1], 0.0, 1e-3),), zt)
+    geo = prepare_geometry(g)
+    assert geo["row_top_seg"][0] == 0 and geo["row_hf"][0]
+
+
 def test_bin_lists_are_the_segments_overlapping_each_bin(geo):
     # the CSR lists built by the set-up kernels, against numpy: bin b of row r lists, in
     # segment order, every segment but the full-width top whose x-extent (with 1e-9 bin

@@ -435,12 +435,17 @@ def join_arrays(doc, arrays):
 
 
 def _npz_members(arrays):
-    """``(name.npy, [header, data])`` zip members of an ``.npz``, the data not copied."""
+    """``(name.npy, [bytes])`` zip members of an ``.npz``: header and data in one piece.
+
+    One piece per member (below the deflater's chunk size) is deflated in this thread;
+    two pieces would start a thread pool per member, thousands of them for a large lens.
+    """
     members = []
     for name, a in arrays.items():
         head = io.BytesIO()
         np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(a))
-        members.append((name + ".npy", [head.getvalue(), memoryview(a).cast("B")]))
+        head.write(memoryview(a).cast("B"))
+        members.append((name + ".npy", [head.getbuffer()]))
     return members
 
 

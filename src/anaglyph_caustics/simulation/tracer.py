@@ -363,8 +363,10 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     # rows whose one flat top (now their first segment) spans their whole width at z_top:
     # the first hit is known, and the kernels intersect it in closed form
     s_top = starts[:-1]
+    # (the top's end vertex is the next segment's start: ax + ex may differ from it in
+    # the last bit, which made whole lenses miss the height-field path)
     full = ((n_top == 1) & (kind[s_top] == SEG_TOP) & (ez[s_top] == 0.0)
-            & (az[s_top] == z_top) & (ax[s_top] == xmax) & (ax[s_top] + ex[s_top] == xmin))
+            & (az[s_top] == z_top) & (ax[s_top] == xmax) & (ax[nxt[s_top]] == xmin))
     row_top_seg = np.where(full, s_top, -1).astype(np.int64)
     # per-row uniform x-grids (one bin per segment), CSR lists of overlapping segments;
     # height-field rows (a full-width top over a chain going left to right, every
