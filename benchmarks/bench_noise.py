@@ -14,7 +14,8 @@ standard error (noise ∝ 1/√photons), from the wall time and from the CPU tim
 threads (steadier on a shared machine). The ratio of those times is the speed-up that
 matters. It never passes or fails on time.
 
-    python benchmarks/bench_noise.py [--photons 10000000] [--fill-weights 0.1,0.03]
+    python benchmarks/bench_noise.py [--photons 8000000] [--uniform-photons 32000000]
+                                     [--fill-weights 0.1,0.03,0.01]
 """
 
 from __future__ import annotations
@@ -79,9 +80,13 @@ def main(argv=None):
     p.add_argument("--width", type=int, default=200)
     p.add_argument("--photons", type=int, default=10_000_000)
     p.add_argument("--fill-weights", default="0.1,0.03")
+    p.add_argument("--uniform-photons", type=int, default=None,
+                   help="photons of the uniform run (default --photons): more, so that its "
+                        "noise estimate is in the 1/sqrt(N) regime too")
     args = p.parse_args(argv)
     weights = [1.0] + [float(v) for v in args.fill_weights.split(",")]
-    print(f"noise benchmark: motorcycle {args.width} px, {args.photons:,} photons per run; "
+    print(f"noise benchmark: motorcycle {args.width} px, {args.photons:,} photons per run "
+          f"({args.uniform_photons or args.photons:,} uniform); "
           f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}")
     lenses = {"demo lens": {}, "background at the maximum angle": {"screen_depth": 0.0}}
@@ -95,7 +100,8 @@ def main(argv=None):
         # a first short run compiles nothing (cached) but warms the page cache and threads
         noise(lens, geometry, SimulationParameters(photons=200_000, screen_distances=(0.2,)))
         for fw in weights:
-            params = SimulationParameters(photons=args.photons, fill_weight=fw,
+            n = args.uniform_photons if fw == 1.0 and args.uniform_photons else args.photons
+            params = SimulationParameters(photons=n, fill_weight=fw,
                                           screen_distances=(0.16, 0.2, 0.24))
             r = noise(lens, geometry, params)
             t_i = [t * r["i_err"] ** 2 for t in (r["wall"], r["cpu"])]
