@@ -464,7 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("cluster (needs the [cluster] extra, dask.distributed)")
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="trace on the Dask cluster whose scheduler is at ADDRESS, e.g. "
-                        "tcp://10.0.0.5:8786; the result is the same as without one")
+                        "tcp://10.0.0.5:8786; the result is the same as without one "
+                        "(default: trace here)")
     g.add_argument("--unit-photons", type=_count, metavar="N",
                    help="photons per unit of work on the cluster (default 5e+06)")
     _common(p)
@@ -487,7 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="values of ω^l in (0, 1), comma-separated (default 0.5,0.8,0.9,0.97)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="relax the cells on the Dask cluster whose scheduler is at ADDRESS "
-                        "(needs the [cluster] extra); the result is the same as without one")
+                        "(needs the [cluster] extra); the result is the same as without one "
+                        "(default: here)")
     _add_output(p)
     _add_design(p)
     _common(p)
