@@ -569,7 +569,8 @@ def _check_lens_dir(lens_dir) -> Path:
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None) -> dict:
+def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
+             scheduler=None, unit_photons=None) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -585,6 +586,11 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None) 
     tilts : sequence of float, optional
         Also trace the lens under these tilts, radians, and write ``lens_dir/tilt/``
         (rotation parallax, §3.1; :func:`anaglyph_caustics.simulation.tilt.simulate_tilts`).
+    scheduler : str or distributed.Client, optional
+        Trace on a Dask cluster (address ``tcp://host:8786`` or a client), in units of
+        ``unit_photons`` photons; see ``simulation.cluster``.
+    unit_photons : int, optional
+        Photons per unit of work on the cluster.
 
     Returns
     -------
@@ -594,8 +600,9 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None) 
     """
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
+    kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
     with stages.stage("simulation"):
-        metrics = _simulate_fn()(p, params, progress=progress)
+        metrics = _simulate_fn()(p, params, progress=progress, **kw)
     if tilts is not None:
         from .simulation.tilt import simulate_tilts
 
@@ -617,7 +624,7 @@ def report(lens_dir, *, stages=None) -> Path:
 def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
           params=None, cue_kind=None, out=None, overall_intensities=None,
           error_balances=None, overwrite=False, stages=None, stereo=None, scene=None,
-          camera=None, stereo_params=None, scene_params=None):
+          camera=None, stereo_params=None, scene_params=None, scheduler=None):
     """Run the parameter study of Fig. 14: previews over S × ω^l (``sweep`` command).
 
     Parameters
@@ -633,6 +640,8 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
         Values of ω^l in (0, 1) (default 0.5, 0.8, 0.9, 0.97).
     stereo, scene, camera, stereo_params, scene_params : optional
         Other input sources, as for :func:`design_lens`.
+    scheduler : str or distributed.Client, optional
+        Run the sweep's cells on a Dask cluster (``simulation.cluster``).
 
     Returns
     -------
@@ -645,7 +654,8 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
                      width=width, params=params, cue_kind=cue_kind, out=out,
                      overall_intensities=overall_intensities, error_balances=error_balances,
                      overwrite=overwrite, stages=stages,
-                     sources=_sources(stereo, scene, camera, stereo_params, scene_params))
+                     sources=_sources(stereo, scene, camera, stereo_params, scene_params),
+                     **({} if scheduler is None else {"scheduler": scheduler}))
 
 
 def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,

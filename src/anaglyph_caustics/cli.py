@@ -584,6 +584,11 @@ def _add_simulation(p, *, demo=False):
                    help="row side faces: sheet = separate polished sheets (total internal "
                         "reflection), glued = one solid, light crosses into the next row "
                         f"(default {_fmt(_sp('side_faces'))})")
+    g.add_argument("--fill-weight", type=_finite, metavar="W",
+                   help="photon density over the zigzag fill relative to that over the "
+                        "facets, in (0, 1]; those photons carry 1/W times the energy, so the "
+                        "pictures keep their expectation with fewer photons wasted (default "
+                        f"{_fmt(_sp('fill_weight'))}: uniform)")
 
 
 def _rp(name):
@@ -641,7 +646,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("design", help="design a lens: lens.json, preview and fabrication files",
                        description="Design a lens from INTENSITY DISPARITY (or --example NAME) "
-                                   "and write its folder: lens.json, preview.png, history.json, "
+                                   "and write its folder: lens.json (+ its arrays in lens.npz), "
+                                   "preview.png, history.json, "
                                    "rows.svg/dxf, lens.stl/3mf/ply/obj, run.json.")
     _add_inputs(p)
     _add_output(p, required=True)
@@ -664,6 +670,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "normal), degrees: a list -2,0,2 or a range START:STOP:COUNT, into "
                         "LENS_DIR/tilt/ (rotation parallax, §3.1; default: none; write "
                         "--tilts=-2:2:5 when the first value is negative)")
+    g = p.add_argument_group("cluster (needs the [cluster] extra, dask.distributed)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="trace on the Dask cluster whose scheduler is at ADDRESS, e.g. "
+                        "tcp://10.0.0.5:8786; the result is the same as without one "
+                        "(default: trace here)")
+    g.add_argument("--unit-photons", type=_count, metavar="N",
+                   help="photons per unit of work on the cluster (default 5e+06)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
@@ -682,6 +695,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="values of S, comma-separated (default 0.5,1,1.5,2)")
     p.add_argument("--error-balances", type=_float_list, metavar="LIST",
                    help="values of ω^l in (0, 1), comma-separated (default 0.5,0.8,0.9,0.97)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="relax the cells on the Dask cluster whose scheduler is at ADDRESS "
+                        "(needs the [cluster] extra); the result is the same as without one "
+                        "(default: here)")
     _add_output(p)
     _add_design(p)
     _common(p)
@@ -836,7 +853,7 @@ def simulation_parameters(args, *, photons_default=None):
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
-                 side_faces=args.side_faces)
+                 side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None))
 
 
 def source_arguments(args) -> dict:
@@ -979,7 +996,8 @@ def _run(args, argv) -> None:
         stages.close()  # the tracer shows its own progress bar
         metrics = api.simulate(args.lens_dir, sp,
                                progress=sys.stderr.isatty() and not args.quiet,
-                               stages=stages, tilts=args.tilts)
+                               stages=stages, tilts=args.tilts, scheduler=args.scheduler,
+                               unit_photons=args.unit_photons)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
             print(_summary(folder, stages, f"anaglyph.png (then `{PROG} report {args.lens_dir}`)",
@@ -1029,7 +1047,8 @@ def _run(args, argv) -> None:
                                cue_kind=args.cue_kind, out=args.output,
                                overall_intensities=args.intensities,
                                error_balances=args.error_balances, overwrite=args.force,
-                               stages=stages, **source_arguments(args))
+                               stages=stages, scheduler=args.scheduler,
+                               **source_arguments(args))
         finally:
             stages.close()
         if not args.quiet:

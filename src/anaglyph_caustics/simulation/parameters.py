@@ -86,6 +86,13 @@ class SimulationParameters:
     filter_red, filter_cyan : FilterCurve or None
         Transmittance of the glasses' filters; ``None`` uses the Wratten-shaped defaults
         of :mod:`~anaglyph_caustics.simulation.spectra`.
+    fill_weight : float
+        Photon density emitted over everything but the facets (the zigzag fill, steps),
+        relative to that over the facets, in (0, 1]; those photons carry 1/fill_weight
+        times more energy, so every image keeps its expectation (importance sampling,
+        :func:`~anaglyph_caustics.simulation.tracer.emission_cells`). Default 1: uniform
+        emission. Light over the fill mostly goes back up, so a small value spends the
+        photons where light reaches the screen.
     """
 
     photons: int = 20_000_000
@@ -105,6 +112,7 @@ class SimulationParameters:
     filter_red: FilterCurve | None = None
     filter_cyan: FilterCurve | None = None
     sun_tilt: float = 0.0
+    fill_weight: float = 1.0
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -163,6 +171,13 @@ class SimulationParameters:
         t = _number("sun tilt", self.sun_tilt, unit=" radians")
         if abs(t) > math.radians(30.0):
             raise InputError(f"sun tilt {t} rad is over 30°; give it in radians (2° = 0.0349 rad)")
+        fw = _number("fill weight", self.fill_weight, low=0.0)
+        if fw > 1.0:
+            raise InputError(
+                f"fill weight {fw} must lie in (0, 1]: the photon density over the fill "
+                "relative to that over the facets"
+            )
+        object.__setattr__(self, "fill_weight", float(fw))
         for name in ("filter_red", "filter_cyan"):
             f = getattr(self, name)
             if f is not None and not isinstance(f, FilterCurve):
@@ -194,6 +209,7 @@ class SimulationParameters:
             "filter_red": None if self.filter_red is None else self.filter_red.to_dict(),
             "filter_cyan": None if self.filter_cyan is None else self.filter_cyan.to_dict(),
             "sun_tilt_rad": self.sun_tilt,
+            "fill_weight": self.fill_weight,
         }
 
     @classmethod
@@ -225,4 +241,5 @@ class SimulationParameters:
             filter_red=curve(d["filter_red"]),
             filter_cyan=curve(d["filter_cyan"]),
             sun_tilt=d.get("sun_tilt_rad", 0.0),
+            fill_weight=d.get("fill_weight", 1.0),
         )

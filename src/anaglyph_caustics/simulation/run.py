@@ -108,12 +108,6 @@ def load_lens(lens_dir):
         raise InputError(
             f"{p} holds no lens.json; give a folder written by anaglyph-caustics design"
         )
-    try:
-        json.loads((p / "lens.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(
-            f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
-        ) from exc
     from ..exchange.lens_json import design_from_dict, read_lens_json
     from ..geometry import geometry_from_dict
 
@@ -121,6 +115,10 @@ def load_lens(lens_dir):
         d = read_lens_json(p / "lens.json")
     except InputError:
         raise
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
+        ) from exc
     except Exception as exc:
         raise InputError(
             f"{p / 'lens.json'} cannot be read ({exc}); design the lens again"
@@ -289,7 +287,10 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         screen_distances=z,
         design_distance=z_h,
         patch_energy=e_per_area * sp.pixel_size * sp.pixel_height,
-        energy_per_photon=float(result.energy_per_photon),
+        # a direct photon carries the facet cells' weight (1 for uniform emission): its
+        # energy is what a photon's worth means for the photon counts of measure()
+        energy_per_photon=float(result.energy_per_photon)
+        * float(getattr(result, "facet_weight", 1.0)),
         overall_intensity=float(design.params.overall_intensity),
         filter_sample_fraction=ref_all["filter_sample_fraction"],
     )
@@ -313,12 +314,14 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
             "stray_max_bounces",
         )
     }
-    stray = counts["to_screen_ghost"] + counts["lost_side"] + counts["stray_max_bounces"]
+    # fractions of the light: the photons' summed weights (the counts for uniform emission)
+    fate = dict(getattr(result, "weighted_fates", None) or counts)
+    stray = fate["to_screen_ghost"] + fate["lost_side"] + fate["stray_max_bounces"]
     active = np.asarray(design.active, bool)
     metrics = {
         "photons": counts,
-        "light_throughput": (counts["to_screen_direct"] + counts["to_screen_ghost"]) / emitted,
-        "direct_fraction": counts["to_screen_direct"] / emitted,
+        "light_throughput": (fate["to_screen_direct"] + fate["to_screen_ghost"]) / emitted,
+        "direct_fraction": fate["to_screen_direct"] / emitted,
         "stray_light_fraction": stray / emitted,
         "energy_on_design_screen_grid_fraction": float(img[s_design][..., ch["energy"]].sum())
         / e_total,
@@ -386,26 +389,16 @@ def _screen_metrics(view_red, view_cyan, design, result):
 
 
 def _error_figure(arrays, path):
-    from matplotlib.figure import Figure
+    from .figures import error_figure
 
     panels = (
-        ("intensity_error_target", "intensity − target (units of I)", "RdBu_r"),
-        ("intensity_error_design", "intensity − design (units of I)", "RdBu_r"),
-        ("disparity_error_target", "disparity − target (fraction of range)", "PuOr_r"),
-        ("disparity_error_design", "disparity − design (fraction of range)", "PuOr_r"),
+        ("intensity_error_target", "intensity - target (units of I)", "RdBu_r"),
+        ("intensity_error_design", "intensity - design (units of I)", "RdBu_r"),
+        ("disparity_error_target", "disparity - target (fraction of range)", "PuOr_r"),
+        ("disparity_error_design", "disparity - design (fraction of range)", "PuOr_r"),
     )
-    fig = Figure(figsize=(10, 7), dpi=100)
-    axes = fig.subplots(2, 2)
-    for ax, (key, title, cmap) in zip(axes.ravel(), panels, strict=True):
-        v = np.asarray(arrays[key], dtype=float)
-        lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
-        lim = lim if lim > 0 else 1.0
-        im = ax.imshow(v, cmap=cmap, vmin=-lim, vmax=lim, interpolation="nearest")
-        ax.set_title(title, fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-    fig.savefig(path, format="png", metadata={"Software": None})
+    img = error_figure([(arrays[key], title, cmap) for key, title, cmap in panels])
+    col.write_png(path, img.astype(float) / 255.0)
 
 
 def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
@@ -435,7 +428,8 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
-def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
+def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
+             unit_photons: int | None = None) -> dict:
     """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
 
     Parameters
@@ -447,6 +441,13 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
         (:func:`default_screen_distances`).
     progress : bool
         Show the tracer's progress bar.
+    scheduler : str or distributed.Client, optional
+        Trace on a Dask cluster: the scheduler's address (``tcp://host:8786``) or a
+        client; the photons go out in units of ``unit_photons``
+        (:mod:`.cluster`). The result does not depend on where the units ran.
+    unit_photons : int, optional
+        Photons per unit of work on the cluster (default
+        :data:`.cluster.DEFAULT_UNIT_PHOTONS`).
 
     Returns
     -------
@@ -471,17 +472,21 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
     screens = params.screen_distances or default_screen_distances(z_h)
     params = params.replace(screen_distances=with_design_screen(screens, z_h))
     sp = design.params.setup
-    result = trace(
-        geometry,
-        params,
-        material=design.params.material,
-        pixel_x=design.pixel_x,
-        pixel_y=design.pixel_y,
-        pixel_size=sp.pixel_size,
-        pixel_height=sp.pixel_height,
-        screen_distance=z_h,
-        progress=progress,
-    )
+    kw = dict(material=design.params.material, pixel_x=design.pixel_x, pixel_y=design.pixel_y,
+              pixel_size=sp.pixel_size, pixel_height=sp.pixel_height, screen_distance=z_h)
+    if scheduler is None:
+        result = trace(geometry, params, progress=progress, **kw)
+    else:
+        from . import cluster
+
+        client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
+        try:
+            result = cluster.trace_units(
+                geometry, params, client=client,
+                unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
+        finally:
+            if client is not scheduler:
+                client.close()
     images, arrays, metrics = analyse(result, design, geometry)
     s = int(metrics["screens"]["design_index"])
     return write_simulation_folder(
