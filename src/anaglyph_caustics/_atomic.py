@@ -21,9 +21,9 @@ What may be replaced (the rules of ``docs/cli.md``):
   marker, just before the swap (``renameat2(RENAME_EXCHANGE)``, or a rename aside where
   that is missing);
 * temporary folders are named ``.NAME.tmp-PID-XXXX`` and have a small owner file beside
-  them, ``.NAME.tmp-PID-XXXX.owner`` (host, process id), so that the temporary folders of a run that was
-  killed (``kill -9``, a power cut) are recognised and removed by the next run into the
-  same parent folder once their process is gone.
+  them, ``.NAME.tmp-PID-XXXX.owner`` (host, process id), so that the temporary folders of
+  a run that was killed (``kill -9``, a power cut) are recognised and removed by the next
+  run into the same parent folder once their process is gone.
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def _rename_noreplace(src: Path, dst: Path) -> None:
 
 
 def _json_head(path: Path, limit: int = 1 << 16):
-    """The first ``limit`` bytes of a file as text, or None if it cannot be read."""
+    """Return the first ``limit`` bytes of a file as text, or None if it cannot be read."""
     try:
         with open(path, "rb") as f:
             return f.read(limit).decode("utf-8", errors="replace")
@@ -269,7 +269,8 @@ def check_writable(folder) -> None:
 
 def _os_error(exc: OSError, what: Path) -> InputError:
     return InputError(
-        f"cannot create {what} ({exc.strerror or exc}); pick an -o folder you can write to"
+        f"cannot create {what} ({exc.strerror or exc}); make its folder writable or write "
+        "somewhere else"
     )
 
 
@@ -324,7 +325,8 @@ def _clean_stale(parent: Path, started: float) -> None:
     """Remove temporary folders that killed runs of this tool left in ``parent``.
 
     Only folders named ``.NAME.tmp-PID-XXXX`` whose owner file beside them names this
-    package, this host and that process id, whose process is gone, and that are older than this run are removed.
+    package, this host and that process id, whose process is gone, and that are older
+    than this run are removed.
     """
     host = socket.gethostname()
     try:

@@ -144,6 +144,13 @@ def _check_file(path, what):
         raise InputError(f"{what} file {p} does not exist; check the path")
     if not p.is_file():
         raise InputError(f"{what} path {p} is not a file; give an image file")
+    try:
+        with open(p, "rb"):
+            pass
+    except OSError as exc:
+        raise InputError(
+            f"cannot read the {what} file {p} ({exc.strerror or exc}); check its permissions"
+        ) from exc
     return p
 
 
@@ -234,6 +241,9 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         cue_kind = cue_kind or "disparity"
         if example is not None:
             params = _example_params(params, inten, example_pixel_size)
+        from .limits import design_memory
+
+        design_memory(inten.shape, params, geometry)
         _save_input_images(folder, inten, cue)
     with stages.stage("design"):
         from . import design as design_mod
@@ -346,7 +356,7 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
     out = Path(out)
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite, inputs=(intensity, disparity)) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
                     fabrication, formats, stages, command, example_pixel_size, postprocess)
     return out
@@ -375,7 +385,7 @@ def _check_lens_dir(lens_dir) -> Path:
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
+def simulate(lens_dir, params=None, *, progress=False, stages=None, eta=None) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -388,6 +398,8 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
         Show the tracer's progress bar.
     stages : Stages, optional
         Collects the stage time.
+    eta : callable, optional
+        Called with the estimated seconds of tracing left after the first batch.
 
     Returns
     -------
@@ -397,14 +409,18 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
     with stages.stage("simulation"):
-        return _simulate_fn()(p, params, progress=progress)
+        if eta is None:
+            return _simulate_fn()(p, params, progress=progress)
+        return _simulate_fn()(p, params, progress=progress, eta=eta)
 
 
 def report(lens_dir, *, stages=None) -> Path:
     """Write ``report.html`` into a lens folder (the ``report`` command); returns its path."""
+    from ._atomic import check_writable
     from .report import write_report
 
     p = _check_lens_dir(lens_dir)
+    check_writable(p)  # before the figures are made
     stages = _stages(stages)
     with stages.stage("report"):
         return write_report(p)
@@ -484,7 +500,7 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
     out = Path(out)
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite, inputs=(intensity, disparity)) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
                     fabrication, formats, stages, command, example_pixel_size, postprocess)
         with stages.stage("simulation"):

@@ -11,11 +11,16 @@ under ``--verbose``. See ``docs/cli.md``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import errno
 import math
+import shlex
+import signal
 import sys
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 from .errors import InputError
@@ -107,11 +112,14 @@ def _finite(text):
 
 
 def _count(text):
+    with contextlib.suppress(ValueError):
+        return int(text.strip())  # exact, however large ("99999999999999999999999")
     try:
-        v = int(float(text))
-    except ValueError:
+        f = float(text)  # 1e6, 2e9
+        v = int(f)
+    except (ValueError, OverflowError):
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v != float(text):
+    if v != f:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number")
     return v
 
@@ -126,6 +134,11 @@ def _float_list(text):
     if not vals or not all(math.isfinite(v) for v in vals):
         raise argparse.ArgumentTypeError(f"{text!r} must hold finite numbers, e.g. 0.5,1,2")
     return vals
+
+
+#: Most screens of a parallax sequence (each is one frame of parallax.gif and one
+#: screen-sized array of the tracer).
+MAX_SCREENS = 1000
 
 
 def parse_screens_mm(text):
@@ -151,9 +164,16 @@ def parse_screens_mm(text):
             ) from None
         if n < 1 or not (math.isfinite(a) and math.isfinite(b)):
             raise argparse.ArgumentTypeError(f"screen range {text!r}: COUNT must be at least 1")
+        if n > MAX_SCREENS:
+            raise argparse.ArgumentTypeError(
+                f"screen range {text!r}: COUNT must be at most {MAX_SCREENS} (frames of the "
+                "parallax sequence)")
         vals = [a] if n == 1 else [a + (b - a) * i / (n - 1) for i in range(n)]
     else:
         vals = _float_list(t)
+        if len(vals) > MAX_SCREENS:
+            raise argparse.ArgumentTypeError(
+                f"give at most {MAX_SCREENS} screen distances, not {len(vals)}")
     if any(v <= 0 for v in vals):
         raise argparse.ArgumentTypeError(f"screen distances {text!r} must be positive millimetres")
     return [v * 1e-3 for v in vals]
@@ -165,7 +185,10 @@ FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
 
 def _formats(text):
     t = text.strip().lower()
-    if t in ("all", ""):
+    if t == "":
+        raise argparse.ArgumentTypeError(
+            f"give at least one format from {','.join(FORMATS)}, or all / none")
+    if t == "all":
         return None
     if t == "none":
         return ()
@@ -395,6 +418,9 @@ def _add_simulation(p, *, demo=False):
                    help="number of photons traced (default "
                         + (f"{_demo_const('DEMO_PHOTONS')} for the demo" if demo else _fmt(ph))
                         + ")")
+    g.add_argument("--photons-ok", action="store_true",
+                   help="trace more than the bound on --photons (hours or more) anyway "
+                        "(default off: such counts are refused with an estimate of the time)")
     g.add_argument("--seed", type=_count, metavar="S",
                    help=f"random seed, for a reproducible run (default {_fmt(_sp('seed'))})")
     g.add_argument("--sun-deg", type=_finite, metavar="DEG",
@@ -652,6 +678,7 @@ def _run(args, argv) -> None:
     if args.command == "examples":
         _cmd_examples(args, out)
         return
+    check_options(args)
     t0 = time.perf_counter()
     if args.command == "design":
         intensity, disparity = _images(args)
@@ -670,18 +697,20 @@ def _run(args, argv) -> None:
             stages.close()
         if not args.quiet:
             print(_summary(Path(folder), stages, "preview.png (then run "
-                           f"`{PROG} simulate {folder}` and `{PROG} report {folder}`)",
+                           f"`{shlex.join([PROG, 'simulate', str(folder)])}` and "
+                           f"`{shlex.join([PROG, 'report', str(folder)])}`)",
                            time.perf_counter() - t0), file=out)
     elif args.command == "simulate":
         sp = simulation_parameters(args)
         stages = _make_stages(args, ["simulation"])
         stages.close()  # the tracer shows its own progress bar
-        metrics = api.simulate(args.lens_dir, sp,
-                               progress=sys.stderr.isatty() and not args.quiet,
-                               stages=stages)
+        bar = sys.stderr.isatty() and not args.quiet
+        metrics = api.simulate(args.lens_dir, sp, progress=bar, stages=stages,
+                               eta=None if (bar or args.quiet) else _print_eta)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
-            print(_summary(folder, stages, f"anaglyph.png (then `{PROG} report {args.lens_dir}`)",
+            print(_summary(folder, stages, "anaglyph.png (then "
+                           f"`{shlex.join([PROG, 'report', str(args.lens_dir)])}`)",
                            time.perf_counter() - t0), file=out)
             if args.verbose:
                 print(metrics, file=out)
@@ -752,6 +781,8 @@ def main(argv=None) -> int:
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     verbose = "-v" in argv or "--verbose" in argv
+    received = []  # the signals that arrived (SIGINT, SIGTERM)
+    previous = _catch_signals(received)
     try:
         parser = build_parser()
         try:
@@ -761,7 +792,12 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_INPUT
-        _run(args, argv)
+        with warnings.catch_warnings():
+            # a library warning (overflow, a huge image, an empty slice) is detail for -v;
+            # without it, stderr holds the stage lines and at most one error line
+            if not verbose:
+                warnings.simplefilter("ignore")
+            _run(args, argv)
         return EXIT_OK
     except _UsageError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
@@ -773,15 +809,204 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {msg}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; nothing was written", file=sys.stderr)
-        return 130
-    except Exception as exc:  # internal error
+        return _interrupted(received)
+    except MemoryError as exc:
         if verbose:
             traceback.print_exc()
-        msg = " ".join(f"{type(exc).__name__}: {exc}".split())
-        print(f"{PROG}: error: internal error ({msg}); rerun with --verbose for the traceback "
-              "and report it", file=sys.stderr)
-        return EXIT_INTERNAL
+        print(f"{PROG}: error: this machine ran out of memory ({exc or 'MemoryError'}); use a "
+              "smaller image, fewer screens or fewer photons per batch", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        if received:  # a signal that landed in a system call
+            return _interrupted(received)
+        if exc.errno not in _SYSTEM_ERRNOS:
+            return _internal(exc, verbose)
+        if verbose:
+            traceback.print_exc()
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"{PROG}: error: cannot access{where} ({exc.strerror}); check the path, its "
+              "permissions and the free space", file=sys.stderr)
+        return EXIT_INPUT
+    except Exception as exc:  # internal error
+        if received or _caused_by_interrupt(exc):
+            # Ctrl-C inside compiled code can surface as another exception (numba's
+            # SystemError "returned a result with an exception set")
+            return _interrupted(received)
+        return _internal(exc, verbose)
+    finally:
+        _restore_signals(previous)
+
+
+def _internal(exc, verbose) -> int:
+    """Report an internal error (a bug): one line, the traceback under --verbose."""
+    if verbose:
+        traceback.print_exc()
+    msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+    print(f"{PROG}: error: internal error ({msg}); rerun with --verbose for the traceback "
+          "and report it", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+# --------------------------------------------------------------------------------------
+# signals: SIGTERM (timeout, CI cancel, docker stop) is handled like Ctrl-C, so that every
+# temporary folder is removed on the way out
+
+
+#: errno values of OSError that are the user's or the system's, not a bug (exit 2).
+_SYSTEM_ERRNOS = frozenset(
+    getattr(errno, name) for name in (
+        "EACCES", "EPERM", "EROFS", "ENOSPC", "EDQUOT", "ENOTDIR", "EISDIR", "ENAMETOOLONG",
+        "ELOOP", "EMFILE", "ENFILE", "EXDEV", "ENOENT", "EEXIST", "ENOTEMPTY", "EBUSY", "EIO",
+    ) if hasattr(errno, name)
+)
+
+
+class _Terminated(KeyboardInterrupt):
+    """Raised by the SIGTERM handler: unwinds like Ctrl-C, so clean-up code runs."""
+
+
+def _catch_signals(received):
+    """Install handlers for SIGINT and SIGTERM that record the signal and unwind."""
+
+    def on_signal(signum, frame):
+        received.append(signum)
+        if signum == signal.SIGTERM:
+            raise _Terminated()
+        raise KeyboardInterrupt()
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, on_signal)
+        except (ValueError, OSError):  # not the main thread: leave the handlers alone
+            pass
+    return previous
+
+
+def _restore_signals(previous):
+    for sig, handler in previous.items():
+        with contextlib.suppress(ValueError, OSError, TypeError):
+            signal.signal(sig, handler)
+
+
+def _caused_by_interrupt(exc) -> bool:
+    """Whether a KeyboardInterrupt is in ``exc``'s chain of causes."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def _interrupted(received) -> int:
+    """Exit code and line of an interrupted run: 130 for Ctrl-C, 143 for SIGTERM."""
+    term = signal.SIGTERM in received
+    print(f"{PROG}: {'terminated' if term else 'interrupted'}; nothing was written "
+          "(temporary files removed)", file=sys.stderr)
+    return 128 + signal.SIGTERM if term else 130
+
+
+# --------------------------------------------------------------------------------------
+# checks of the values users type, before any work: named by their flag and in the unit
+# the user typed them in (the library checks them again in SI)
+
+_INF = math.inf
+#: dest → (flag text, lowest, highest, lowest allowed?, highest allowed?, unit, what it is).
+_RANGES = {
+    "width": ("--width", 2, 20000, True, True, "px", "the example's width"),
+    "screen_distance_mm": ("--screen-distance-mm", 0, 1e5, False, True, "mm",
+                           "the lens's height above the screen"),
+    "pixel_size_mm": ("--pixel-size-mm", 0.01, 1000, True, True, "mm", "the pixel pitch"),
+    "row_height_mm": ("--row-height-mm", 0.01, 1000, True, True, "mm", "the row height"),
+    "max_angle_deg": ("--max-angle-deg", 0, 90, False, False, "°", "the largest facet angle"),
+    "max_disparity_mm": ("--max-disparity-mm", 0, _INF, False, False, "mm",
+                         "the largest disparity"),
+    "max_disparity_fraction": ("--max-disparity-fraction", 0, _INF, False, False, "",
+                               "a fraction of d_tm"),
+    "screen_depth": ("--screen-depth", 0, 1, True, True, "", "0 nearest, 1 farthest"),
+    "overall_intensity": ("--intensity", 0, _INF, False, False, "", "S, e.g. 1"),
+    "error_balance": ("--error-balance", 0, 1, False, False, "", "ω^l, e.g. 0.9"),
+    "step_cap": ("--step-cap", 0, _INF, False, False, "px", "pixels per step, e.g. 0.48"),
+    "max_iterations": ("--max-iterations", 1, _INF, True, False, "", "a whole number"),
+    "lambda_cyan_nm": ("--lambda-cyan-nm", 200, 2500, True, True, "nm", "a wavelength"),
+    "lambda_red_nm": ("--lambda-red-nm", 200, 2500, True, True, "nm", "a wavelength"),
+    "blend_weight": ("--blend-weight", 0, 1, True, True, "", "the parallax weight"),
+    "subdivisions": ("--subdivisions", 1, 1000, True, True, "", "pieces per prism"),
+    "thickness_threshold_mm": ("--thickness-threshold-mm", 0, _INF, False, False, "mm",
+                               "a thickness"),
+    "tooth_mm": ("--tooth-mm", 0, _INF, False, False, "mm", "the zigzag tooth width"),
+    "min_thickness_mm": ("--min-thickness-mm", 0, _INF, False, False, "mm", "a thickness"),
+    "min_feature_mm": ("--min-feature-mm", 0, _INF, True, False, "mm", "the cutter's feature"),
+    "end_margin_mm": ("--end-margin-mm", 0, _INF, False, False, "mm", "the end margin"),
+    "kerf_mm": ("--kerf-mm", 0, 2, True, True, "mm", "the laser's cut width, 0.1-0.5 mm usual"),
+    "bolt_diameter_mm": ("--bolt-diameter-mm", 0, _INF, True, False, "mm", "0 for no holes"),
+    "photons": ("--photons", 1, _INF, True, False, "", "a whole number"),
+    "seed": ("--seed", 0, 2**63 - 1, True, True, "", "a whole number"),
+    "sun_deg": ("--sun-deg", 0, 10, True, True, "°", "the sun's diameter, 0.533° mean"),
+}
+
+
+def _range_text(lo, hi, lo_ok, hi_ok, unit):
+    u = f" {unit}" if unit and unit != "°" else unit
+
+    def num(v):
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    if hi == _INF:
+        return f"{'at least' if lo_ok else 'greater than'} {num(lo)}{u}"
+    if lo_ok and hi_ok:
+        return f"from {num(lo)} to {num(hi)}{u}"
+    left, right = ("[" if lo_ok else "("), ("]" if hi_ok else ")")
+    return f"in {left}{num(lo)}, {num(hi)}{right}{u}"
+
+
+def check_options(args) -> None:
+    """Refuse option values out of range, naming the flag and the unit the user typed.
+
+    Raises
+    ------
+    InputError
+        For the first value out of its range, an empty ``-o``, or a photon count past
+        :data:`~anaglyph_caustics.limits.MAX_PHOTONS` without ``--photons-ok``.
+    """
+    if getattr(args, "output", None) is not None and not str(args.output).strip():
+        raise InputError("-o is empty; give the folder to write, e.g. -o my-lens")
+    for dest, (flag, lo, hi, lo_ok, hi_ok, unit, what) in _RANGES.items():
+        v = getattr(args, dest, None)
+        if v is None:
+            continue
+        low = v < lo if lo_ok else v <= lo
+        high = v > hi if hi_ok else v >= hi
+        if low or high:
+            shown = f"{v:g}" if isinstance(v, float) else str(v)
+            raise InputError(f"{flag} must be {_range_text(lo, hi, lo_ok, hi_ok, unit)} "
+                             f"({what}), got {shown}")
+    for flag, values in (("--sheet-mm", getattr(args, "sheet_mm", None)),):
+        if values is not None and any(v <= 0 for v in values):
+            raise InputError(f"{flag} W H must be positive millimetres, got "
+                             f"{' '.join(f'{v:g}' for v in values)}")
+    photons = getattr(args, "photons", None)
+    if photons is not None and not getattr(args, "photons_ok", False):
+        from .limits import MAX_PHOTONS, NOMINAL_PHOTON_RATE, format_duration
+
+        if photons > MAX_PHOTONS:
+            raise InputError(
+                f"--photons {photons:.3g} would take about "
+                f"{format_duration(photons / NOMINAL_PHOTON_RATE)} at "
+                f"{NOMINAL_PHOTON_RATE:.0e} photons/s; give at most {MAX_PHOTONS:.0e}, or add "
+                "--photons-ok to trace them anyway"
+            )
+
+
+def _print_eta(seconds) -> None:
+    """Print the tracer's estimate of the time left, when it is long enough to matter."""
+    if seconds >= 30:
+        from .limits import format_duration
+
+        print(f"tracing: about {format_duration(seconds)} left (estimated from the first "
+              "batch)", file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -280,6 +280,12 @@ def get_material(spec) -> Material:
     )
 
 
+#: Smallest λ_red - λ_cyan, metres: red and cyan anaglyph filters pass bands about 100 nm
+#: wide whose centroids lie well over 100 nm apart; design wavelengths closer than this
+#: lie in one filter's band and give almost no disparity (d ∝ n(λ_cyan) - n(λ_red)).
+MIN_WAVELENGTH_SEPARATION = 30e-9
+
+
 @dataclass(frozen=True)
 class Glasses:
     """Design wavelengths of the red/cyan glasses (paper, Eqs. 1-2).
@@ -305,6 +311,14 @@ class Glasses:
             raise InputError(
                 f"glasses wavelengths cyan={c * 1e9:.1f} nm, red={r * 1e9:.1f} nm: cyan must be "
                 "shorter than red and both positive"
+            )
+        if r - c < MIN_WAVELENGTH_SEPARATION:
+            raise InputError(
+                f"glasses wavelengths cyan={c * 1e9:.1f} nm and red={r * 1e9:.1f} nm are only "
+                f"{(r - c) * 1e9:.3g} nm apart: red and cyan filters pass bands about 100 nm "
+                f"wide, so wavelengths closer than {MIN_WAVELENGTH_SEPARATION * 1e9:g} nm give "
+                "two nearly identical views and almost no disparity; give the filters' own "
+                "wavelengths (defaults 486.1 and 656.3 nm)"
             )
 
     @property

@@ -19,9 +19,17 @@ __all__ = ["Setup", "DesignParameters", "MODES"]
 MODES = ("anaglyph", "parallax", "blend")
 
 
+#: Smallest pixel pitch and row height, metres: a prism narrower than 10 µm spreads light
+#: by diffraction (angle ≈ λ/width ≈ 0.05 rad) more than the design's refraction steers it.
+MIN_PIXEL_SIZE = 10e-6
+
+
 def _finite_positive(name, value, unit):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise InputError(f"{name} must be a positive number of {unit}, got {value!r}")
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+    ):
+        of = f" of {unit}" if unit else ""
+        raise InputError(f"{name} must be a positive number{of}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -57,6 +65,12 @@ class Setup:
         _finite_positive("pixel size", self.pixel_size, "metres")
         if self.row_height is not None:
             _finite_positive("row height", self.row_height, "metres")
+        for name, v in (("pixel size", self.pixel_size), ("row height", self.pixel_height)):
+            if v < MIN_PIXEL_SIZE:
+                raise InputError(
+                    f"{name} {v * 1e3:.3g} mm is below {MIN_PIXEL_SIZE * 1e3:g} mm, where a "
+                    "prism diffracts light more than it refracts it; use larger pixels"
+                )
 
     @property
     def pixel_height(self) -> float:
@@ -157,7 +171,7 @@ class DesignParameters:
             raise InputError(f"mode {self.mode!r} is unknown; use one of {', '.join(MODES)}")
         if not 0.0 <= self.blend_weight <= 1.0:
             raise InputError(f"blend weight must lie in [0, 1], got {self.blend_weight}")
-        _finite_positive("overall intensity S", self.overall_intensity, "(dimensionless)")
+        _finite_positive("overall intensity S", self.overall_intensity, "")
         if not (0.0 < self.error_balance < 1.0):
             raise InputError(
                 f"error balance ω^l must lie strictly between 0 and 1, got {self.error_balance}"
@@ -188,8 +202,14 @@ class DesignParameters:
             raise InputError(
                 f"intensity encoding {self.intensity_encoding!r} is unknown; use linear or srgb"
             )
-        if int(self.max_iterations) < 1:
-            raise InputError(f"max iterations must be at least 1, got {self.max_iterations}")
+        n = self.max_iterations
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InputError(f"max iterations must be a whole number of at least 1, got {n!r}")
+        from .limits import check_memory
+
+        # the relaxation keeps a history of three numbers per iteration (relax_rows)
+        check_memory(f"the relaxation history of {n} iterations", 24.0 * (n + 1),
+                     "lower the maximum number of iterations")
 
     @property
     def indices(self) -> tuple[float, float, float]:

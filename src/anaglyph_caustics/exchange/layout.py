@@ -28,6 +28,8 @@ __all__ = ["FabricationParameters", "FORMATS", "Part", "SheetLayout", "layout_ro
 
 #: File formats :func:`~anaglyph_caustics.exchange.write_fabrication_files` can write.
 FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
+#: Widest kerf accepted, mm: laser cuts in acrylic are 0.1-0.5 mm wide.
+MAX_KERF_MM = 2.0
 
 
 def _positive(name, value, *, zero_ok=False):
@@ -98,6 +100,11 @@ class FabricationParameters:
         _positive("sheet margin", self.sheet_margin_mm, zero_ok=True)
         _positive("sheet gap", self.sheet_gap_mm, zero_ok=True)
         _positive("kerf", self.kerf_mm, zero_ok=True)
+        if self.kerf_mm > MAX_KERF_MM:
+            raise InputError(
+                f"kerf {self.kerf_mm} mm is wider than any laser cut (0.1-0.5 mm is usual); give "
+                f"the width of the cut in millimetres, at most {MAX_KERF_MM:g}"
+            )
         _positive("bolt hole diameter", self.bolt_diameter_mm, zero_ok=True)
         if self.bolt_depth_mm is not None:
             _positive("bolt hole depth", self.bolt_depth_mm)

@@ -356,21 +356,81 @@ def read_lens_json(path) -> dict:
         raise InputError(
             f"cannot read {path} ({exc.strerror}); give the lens.json of a lens folder"
         ) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path} is not UTF-8 text; give the lens.json of a lens folder") from exc
     try:
         d = json.loads(text)
     except ValueError as exc:
         raise InputError(f"{path} is not valid JSON ({exc}); design the lens again") from exc
+    except RecursionError as exc:
+        raise InputError(
+            f"{path} is nested too deeply to be a lens.json; design the lens again"
+        ) from exc
     fmt = d.get("format", {}) if isinstance(d, dict) else {}
     if not isinstance(fmt, dict) or fmt.get("name") != FORMAT_NAME:
         raise InputError(
             f"{path} is not an anaglyph-caustics lens.json; give the lens.json of a lens folder"
         )
-    if int(fmt.get("version", 0)) > FORMAT_VERSION:
+    version = fmt.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
         raise InputError(
-            f"{path} has lens.json format version {fmt.get('version')}, newer than this "
+            f"{path} has lens.json format version {version!r}, which is not a whole number "
+            f"from 1 to {FORMAT_VERSION}; design the lens again"
+        )
+    if version > FORMAT_VERSION:
+        raise InputError(
+            f"{path} has lens.json format version {version}, newer than this "
             f"package's {FORMAT_VERSION}; upgrade anaglyph-caustics"
         )
     return d
+
+
+#: Relative tolerance of the consistency checks of :func:`design_from_dict` (the values
+#: are written with 17 significant digits, so a fresh file agrees to rounding).
+_CONSISTENCY_RTOL = 1e-9
+
+
+def _check_consistent(d: dict, params: DesignParameters, H: int, W: int) -> None:
+    """Refuse a lens.json whose fields contradict each other (edited by hand, or corrupt).
+
+    Checked: the indices against the material at the wavelengths, the wavelengths against
+    the parameters, the image shape against the setup and the pixel columns.
+    """
+    if H < 1 or W < 1:
+        raise InputError(f"lens.json's image_shape {[H, W]} is not a positive size")
+    n_c, n_r, n_m = params.indices
+    idx = d["indices"]
+    for name, mine in (("cyan", n_c), ("red", n_r), ("mean", n_m)):
+        theirs = float(idx[name])
+        if not math.isclose(theirs, mine, rel_tol=_CONSISTENCY_RTOL):
+            raise InputError(
+                f"lens.json's index {name} = {theirs!r} disagrees with its material "
+                f"{params.material.name} at its wavelengths (n = {mine!r}); the file was "
+                "edited or is corrupt; design the lens again"
+            )
+    wl = d.get("wavelengths")
+    if isinstance(wl, dict):
+        g = params.glasses
+        for key, mine in (("cyan_m", g.wavelength_cyan), ("red_m", g.wavelength_red)):
+            if key in wl and not math.isclose(float(wl[key]), mine, rel_tol=_CONSISTENCY_RTOL):
+                raise InputError(
+                    f"lens.json's wavelengths.{key} = {wl[key]!r} disagrees with its "
+                    f"parameters ({mine!r}); the file was edited or is corrupt; design the lens "
+                    "again"
+                )
+    setup = d["setup"]
+    for key, n in (("pixel_x_m", W), ("pixel_y_m", H)):
+        if len(setup[key]) != n:
+            raise InputError(
+                f"lens.json's setup.{key} has {len(setup[key])} values for an image of "
+                f"{W}×{H} pixels; the file is corrupt; design the lens again"
+            )
+    for name, col in d["pixels"].items():
+        if isinstance(col, list) and len(col) != H * W:
+            raise InputError(
+                f"lens.json's pixel column {name!r} has {len(col)} values for {W}×{H} pixels; "
+                "the file is corrupt; design the lens again"
+            )
 
 
 def _array(col, shape, dtype=float):
@@ -385,39 +445,54 @@ def design_from_dict(d: dict) -> LensDesign:
     Raises
     ------
     InputError
-        If a key of the schema is missing.
+        If a key of the schema is missing, a value is of the wrong kind, or fields
+        contradict each other (the indices and the material at the wavelengths, the
+        wavelengths and the parameters, the image shape and the pixel columns).
     """
     try:
-        params = DesignParameters.from_dict(d["parameters"])
-        H, W = (int(v) for v in d["setup"]["image_shape"])
-        px = d["pixels"]
-        arrays = {}
-        for name, (attr, _unit) in PIXEL_COLUMNS.items():
-            if attr is None:
-                continue
-            arrays[attr] = _array(px[name], (H, W), bool if attr == "active" else float)
-        hd = d["relaxation_history"]
-        history = RelaxationHistory(
-            overlaps=np.asarray(hd["overlapping_pairs"], dtype=np.int64),
-            intensity_error_mean=_array(hd["mean_abs_intensity_error"], (-1,)),
-            disparity_error_mean=_array(hd["mean_abs_disparity_error"], (-1,)),
-            rows_iterations=np.asarray(hd["rows_iterations"], dtype=np.int64),
-            forced_rows=int(hd["forced_rows"]),
-        )
-        idx = d["indices"]
-        return LensDesign(
-            params=params,
-            n_cyan=float(idx["cyan"]),
-            n_red=float(idx["red"]),
-            n_mean=float(idx["mean"]),
-            pixel_x=_array(d["setup"]["pixel_x_m"], (W,)),
-            pixel_y=_array(d["setup"]["pixel_y_m"], (H,)),
-            history=history,
-            disparity_scale=dict(d.get("disparity_mapping") or {}),
-            **arrays,
-        )
+        return _design_from_dict(d)
+    except InputError:
+        raise
     except KeyError as exc:
         raise InputError(f"lens.json lacks the key {exc}; design the lens again") from exc
+    except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
+        raise InputError(
+            f"lens.json is broken ({type(exc).__name__}: {exc}); design the lens again"
+        ) from exc
+
+
+def _design_from_dict(d: dict) -> LensDesign:
+    if not isinstance(d, dict):
+        raise InputError("lens.json does not hold an object; design the lens again")
+    params = DesignParameters.from_dict(d["parameters"])
+    H, W = (int(v) for v in d["setup"]["image_shape"])
+    _check_consistent(d, params, H, W)
+    px = d["pixels"]
+    arrays = {}
+    for name, (attr, _unit) in PIXEL_COLUMNS.items():
+        if attr is None:
+            continue
+        arrays[attr] = _array(px[name], (H, W), bool if attr == "active" else float)
+    hd = d["relaxation_history"]
+    history = RelaxationHistory(
+        overlaps=np.asarray(hd["overlapping_pairs"], dtype=np.int64),
+        intensity_error_mean=_array(hd["mean_abs_intensity_error"], (-1,)),
+        disparity_error_mean=_array(hd["mean_abs_disparity_error"], (-1,)),
+        rows_iterations=np.asarray(hd["rows_iterations"], dtype=np.int64),
+        forced_rows=int(hd["forced_rows"]),
+    )
+    idx = d["indices"]
+    return LensDesign(
+        params=params,
+        n_cyan=float(idx["cyan"]),
+        n_red=float(idx["red"]),
+        n_mean=float(idx["mean"]),
+        pixel_x=_array(d["setup"]["pixel_x_m"], (W,)),
+        pixel_y=_array(d["setup"]["pixel_y_m"], (H,)),
+        history=history,
+        disparity_scale=dict(d.get("disparity_mapping") or {}),
+        **arrays,
+    )
 
 
 def write_history(design: LensDesign, path) -> Path:

@@ -238,6 +238,10 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     # outline emission (z_top is set once the highest bottom point is known)
     n_teeth_bound = int(math.ceil((x1 - x0) / min(params.zigzag_tooth, 1e300))) + 4
     cap = h_img * (2 * n_teeth_bound + 8) + 4 * int(b_start[-1]) + 16
+    from ..limits import check_memory
+
+    check_memory(f"the row outlines of a lens {x1 - x0:.3g} m wide", 21.0 * cap,
+                 "lower the screen distance or the pixel size, or widen the zigzag tooth")
     vx, vz, vk, vp = _kg.empty_buffers(cap)
     v_start = np.zeros(h_img + 1, np.int64)
     n_v = _kg.emit_rows(row_start, sol.bx, sol.bz, b_start, k, cols.astype(np.int64), x0, x1,

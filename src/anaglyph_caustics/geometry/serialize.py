@@ -165,6 +165,17 @@ def geometry_from_dict(d: dict) -> LensGeometry:
         raise InputError(
             f"lens geometry version {d.get('version')!r} is not supported; expected {VERSION}"
         )
+    try:
+        return _geometry_from_dict(d)
+    except KeyError as exc:
+        raise InputError(f"lens geometry lacks the key {exc}; design the lens again") from exc
+    except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
+        raise InputError(
+            f"lens geometry is broken ({type(exc).__name__}: {exc}); design the lens again"
+        ) from exc
+
+
+def _geometry_from_dict(d: dict) -> LensGeometry:
     rows = []
     for r in d["rows"]:
         v = np.column_stack([np.array(r["x_m"], dtype=np.float64),

@@ -12,6 +12,7 @@ import base64
 import html
 import json
 import math
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -396,7 +397,8 @@ def _sec_parameters(design, geometry, run, metrics):
         out.append("</div>")
     out.append("</div>")
     if run.get("command"):
-        out.append("<h3>command</h3><p><code>" + _e(" ".join(run["command"])) + "</code></p>")
+        shown = shlex.join(map(str, run["command"]))  # pasted into a shell, it runs as shown
+        out.append("<h3>command</h3><p><code>" + _e(shown) + "</code></p>")
     if run.get("version"):
         out.append(f"<p>anaglyph-caustics {_e(run['version'])}, Python "
                    f"{_e(run.get('python', '?'))}</p>")

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .._atomic import atomic_folder
+from .. import __version__
+from .._atomic import PACKAGE_NAME, atomic_folder
 from ..errors import InputError
 from . import plots
 
@@ -199,7 +200,8 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
         if lens_dir is None:
             raise InputError("give an output folder (-o DIR) for the sweep")
         out = Path(lens_dir) / "sweep"
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite,
+                       inputs=(lens_dir, intensity, disparity)) as tmp:
         design = _load_design(lens_dir, intensity, disparity, example, width, params,
                               cue_kind, stages)
         with stages.stage("sweep"):
@@ -213,6 +215,7 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
             fig, _ = plots.plot_sweep_errors(s_vals, w_vals, ei, ed)
             (tmp / "sweep_errors.png").write_bytes(plots.fig_to_png(fig))
             table = {
+                "package": {"name": PACKAGE_NAME, "version": __version__},
                 "overall_intensities_S": list(s_vals),
                 "error_balances_omega_l": list(w_vals),
                 "errors": "absolute local errors over active pixels: intensity Eq. 10, "

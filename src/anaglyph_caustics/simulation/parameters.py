@@ -102,8 +102,12 @@ class SimulationParameters:
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise InputError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not (
+            0 <= self.seed < 2**63
+        ):
+            raise InputError(
+                f"seed must be a whole number from 0 to 2^63 - 1, got {self.seed!r}"
+            )
         d = _number("sun diameter", self.sun_diameter, low=0.0, strict=False, unit=" radians")
         if d > math.radians(10.0):
             raise InputError(

@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import __version__
+from .._atomic import PACKAGE_NAME
 from .._jsonutil import jsonable
 from ..errors import InputError
 from . import colour as col
@@ -105,7 +107,7 @@ def load_lens(lens_dir):
         )
     try:
         json.loads((p / "lens.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise InputError(
             f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
         ) from exc
@@ -406,11 +408,13 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
         np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
     if screen_image is not None:
         np.save(folder / "screen_image.npy", np.asarray(screen_image, dtype=np.float32))
-    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    # "package" marks the folder as this tool's (_atomic.written_by_this_tool)
+    record = {"package": {"name": PACKAGE_NAME, "version": __version__}, **metrics}
+    (folder / "metrics.json").write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
-def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
+def simulate(lens_dir, params=None, *, progress: bool = False, eta=None) -> dict:
     """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
 
     Parameters
@@ -422,6 +426,9 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
         (:func:`default_screen_distances`).
     progress : bool
         Show the tracer's progress bar.
+    eta : callable, optional
+        Called with the estimated seconds of tracing left after the first batch (see
+        :func:`~anaglyph_caustics.simulation.tracer.trace`).
 
     Returns
     -------
@@ -432,7 +439,8 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
     Raises
     ------
     InputError
-        Missing or broken lens folder, or bad parameters.
+        Missing or broken lens folder, a lens folder that cannot be written (checked
+        before any photon is traced), or bad parameters.
     """
     from .parameters import SimulationParameters
     from .tracer import trace
@@ -446,22 +454,30 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
     screens = params.screen_distances or default_screen_distances(z_h)
     params = params.replace(screen_distances=with_design_screen(screens, z_h))
     sp = design.params.setup
-    result = trace(
-        geometry,
-        params,
-        material=design.params.material,
-        pixel_x=design.pixel_x,
-        pixel_y=design.pixel_y,
-        pixel_size=sp.pixel_size,
-        pixel_height=sp.pixel_height,
-        screen_distance=z_h,
-        progress=progress,
-    )
-    images, arrays, metrics = analyse(result, design, geometry)
-    s = int(metrics["screens"]["design_index"])
-    return write_simulation_folder(
-        lens_dir, images, arrays, metrics, screen_image=np.asarray(result.images)[s]
-    )
+    from .._atomic import atomic_folder
+
+    out = Path(lens_dir) / "simulation"
+    # the temporary folder is made before the tracing, so that a lens folder that cannot
+    # be written is reported at once, and a simulation/ folder that appears or changes
+    # meanwhile is not replaced
+    with atomic_folder(out, overwrite=True) as tmp:
+        result = trace(
+            geometry,
+            params,
+            material=design.params.material,
+            pixel_x=design.pixel_x,
+            pixel_y=design.pixel_y,
+            pixel_size=sp.pixel_size,
+            pixel_height=sp.pixel_height,
+            screen_distance=z_h,
+            progress=progress,
+            eta=eta,
+        )
+        images, arrays, metrics = analyse(result, design, geometry)
+        s = int(metrics["screens"]["design_index"])
+        files = write_outputs(tmp, images, arrays, metrics,
+                              screen_image=np.asarray(result.images)[s])
+    return {**metrics, "files": files, "folder": str(out)}
 
 
 def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None) -> dict:

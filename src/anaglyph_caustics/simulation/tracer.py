@@ -485,6 +485,7 @@ def trace(
     screen_distance: float,
     channels=None,
     progress: bool = False,
+    eta=None,
 ) -> TraceResult:
     """Trace sunlight through a lens and bin it on one or more screens.
 
@@ -508,10 +509,19 @@ def trace(
         Weight table over :func:`wavelength_grid`; default :func:`default_channels`.
     progress : bool
         Show a progress bar (tqdm) over the batches.
+    eta : callable, optional
+        Called once, after the first of several batches, with the estimated seconds the
+        remaining batches take (at the first batch's rate, compilation included).
 
     Returns
     -------
     TraceResult
+
+    Raises
+    ------
+    InputError
+        Bad arguments, or screens whose arrays would not fit in memory
+        (:func:`anaglyph_caustics.limits.check_memory`, checked before any allocation).
     """
     from ..materials import Material
 
@@ -577,6 +587,15 @@ def trace(
     # zeroed here, front to back, before the kernels touch them in scattered order (see
     # _zeroed): the first touch of fresh pages in scattered order from several threads
     # at once is many times slower, and these arrays are large
+    from ..limits import check_memory
+
+    nb = min(params.batch_size, params.photons)
+    check_memory(
+        f"the tracer's {sd.size} screen(s) of {hs}×{ws} bins",
+        8.0 * (sd.size * hs * ws * table.shape[0] + sd.size * h_img * w_img * 12
+               + h_img * w_img * 24) + 105.0 * nb,
+        "give fewer or nearer --screens, a larger pixel size, or a smaller batch",
+    )
     images = _zeroed((sd.size, hs, ws, table.shape[0]))
     line_moments = _zeroed((h_img, w_img, 3, 8))
 
@@ -585,7 +604,6 @@ def trace(
     nthreads = numba.get_num_threads()
     groups = min(sd.size, 2 * nthreads)  # about 2 tasks per thread for the binning
     stripes = max(1, -(-2 * nthreads // groups))
-    nb = min(params.batch_size, params.photons)
     out_pos = _zeroed((nb, 3))
     out_dir = _zeroed((nb, 3))
     out_k = _zeroed(nb, dtype=np.int32)
@@ -628,6 +646,9 @@ def trace(
                              line_row, line_col, tally)
         _k.deposit(line, line_k, line_row, line_col, m, screen_z, x0, y1, 1.0 / bx, 1.0 / by,
                    chan_e, label_e, groups, stripes, images, line_moments)
+        if done == 0 and eta is not None and cnt < params.photons:
+            rate = cnt / max(time.perf_counter() - t0, 1e-9)
+            eta((params.photons - cnt) / rate)
         done += cnt
         if bar is not None:
             bar.update(cnt)
