@@ -281,3 +281,17 @@ def test_parent_that_is_a_file_is_an_input_error(tmp_path):
         with atomic_folder(tmp_path / "file" / "lens"):
             pass
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_older_simulation_and_sweep_folders_inside_a_lens_count_as_this_tools(tmp_path):
+    lens = tmp_path / "lens"
+    _ours(lens)
+    (lens / "simulation").mkdir()
+    (lens / "simulation" / "metrics.json").write_text('{"photons": {"emitted": 5}}')
+    (lens / "sweep").mkdir()
+    (lens / "sweep" / "sweep.json").write_text('{"runs": []}')
+    assert written_by_this_tool(lens / "simulation") and written_by_this_tool(lens / "sweep")
+    loose = tmp_path / "simulation"
+    loose.mkdir()
+    (loose / "metrics.json").write_text('{"photons": {"emitted": 5}}')
+    assert not written_by_this_tool(loose)  # not inside a lens folder of this tool

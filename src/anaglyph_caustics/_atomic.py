@@ -151,8 +151,9 @@ def written_by_this_tool(folder) -> bool:
 
     The marker is a ``lens.json`` whose ``format.name`` is this tool's lens format, or a
     ``run.json``, ``sweep.json`` or ``metrics.json`` whose ``"package"`` is this package
-    (a simulation folder written before ``metrics.json`` named the package counts when
-    it lies in a lens folder of this tool). Only the files' beginnings are read.
+    (a simulation or sweep folder written before those files named the package counts
+    when it lies in a lens folder of this tool). Of ``lens.json`` only the beginning is
+    read.
     """
     p = Path(folder)
     if not p.is_dir():
@@ -180,8 +181,10 @@ def written_by_this_tool(folder) -> bool:
             pkg = pkg.get("name")
         if pkg == PACKAGE_NAME:
             return True
-        if name == "metrics.json" and p.name == "simulation" and "photons" in d \
-                and written_by_this_tool(p.parent):
+        # folders written before these files named the package: a simulation/ or sweep/
+        # folder with its usual keys inside a lens folder of this tool
+        legacy_key = {"metrics.json": "photons", "sweep.json": "runs"}.get(name)
+        if pkg is None and legacy_key in d and written_by_this_tool(p.parent):
             return True
     return False
 

@@ -3,7 +3,8 @@
 Commands: ``design``, ``simulate``, ``report``, ``sweep``, ``demo``, ``examples``. Users
 type millimetres, nanometres and degrees; everything is converted to SI (metres,
 radians) before it reaches the library. Exit codes: 0 success, 2 bad input (an
-:class:`~anaglyph_caustics.errors.InputError` or a command-line error), 1 internal error.
+:class:`~anaglyph_caustics.errors.InputError`, a command-line error, or a problem of the
+system such as a read-only folder), 1 internal error, 130 Ctrl-C, 143 SIGTERM.
 Errors are one line on stderr, ``anaglyph-caustics: error: ...``, with a traceback only
 under ``--verbose``. See ``docs/cli.md``.
 """
@@ -455,7 +456,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Design prism lenses whose sunlight caustic is a red/cyan stereoscopic "
                     "image with motion parallax (Lancelle et al., CGF 2016). Lengths on the "
                     "command line are millimetres, wavelengths nanometres, angles degrees.",
-        epilog="Exit codes: 0 success, 2 bad input, 1 internal error. "
+        epilog="Exit codes: 0 success, 2 bad input, 1 internal error, 130 interrupted, "
+               "143 terminated. "
                f"Start with `{PROG} demo`.",
     )
     from . import __version__
@@ -900,8 +902,24 @@ def _caused_by_interrupt(exc) -> bool:
     return False
 
 
+def _clear_unhandled_interrupt_flag() -> None:
+    """Undo CPython's note that a KeyboardInterrupt went unhandled.
+
+    When a KeyboardInterrupt passes through code that CPython runs with ``PyRun_*``
+    (module code that imports run that way), CPython notes it and, at exit, kills the
+    process with SIGINT instead of returning the exit code, although this function's
+    caller handled it. Running one statement through ``PyRun_SimpleString`` resets that
+    note (``run_eval_code_obj`` clears it before it runs).
+    """
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.pythonapi.PyRun_SimpleString(b"pass")
+
+
 def _interrupted(received) -> int:
     """Exit code and line of an interrupted run: 130 for Ctrl-C, 143 for SIGTERM."""
+    _clear_unhandled_interrupt_flag()
     term = signal.SIGTERM in received
     print(f"{PROG}: {'terminated' if term else 'interrupted'}; nothing was written "
           "(temporary files removed)", file=sys.stderr)
@@ -917,8 +935,8 @@ _INF = math.inf
 _RANGES = {
     "width": ("--width", 2, 20000, True, True, "px", "the example's width"),
     "screen_distance_mm": ("--screen-distance-mm", 0, 1e5, False, True, "mm",
-                           "the lens's height above the screen"),
-    "pixel_size_mm": ("--pixel-size-mm", 0.01, 1000, True, True, "mm", "the pixel pitch"),
+                           "the screen distance z_h"),
+    "pixel_size_mm": ("--pixel-size-mm", 0.01, 1000, True, True, "mm", "the pixel size"),
     "row_height_mm": ("--row-height-mm", 0.01, 1000, True, True, "mm", "the row height"),
     "max_angle_deg": ("--max-angle-deg", 0, 90, False, False, "°", "the largest facet angle"),
     "max_disparity_mm": ("--max-disparity-mm", 0, _INF, False, False, "mm",
@@ -958,8 +976,11 @@ def _range_text(lo, hi, lo_ok, hi_ok, unit):
         return f"{'at least' if lo_ok else 'greater than'} {num(lo)}{u}"
     if lo_ok and hi_ok:
         return f"from {num(lo)} to {num(hi)}{u}"
-    left, right = ("[" if lo_ok else "("), ("]" if hi_ok else ")")
-    return f"in {left}{num(lo)}, {num(hi)}{right}{u}"
+    if hi_ok:
+        return f"greater than {num(lo)} and at most {num(hi)}{u}"
+    if lo_ok:
+        return f"at least {num(lo)} and below {num(hi)}{u}"
+    return f"between {num(lo)} and {num(hi)}{u}, both excluded"
 
 
 def check_options(args) -> None:

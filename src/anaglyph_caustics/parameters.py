@@ -207,8 +207,9 @@ class DesignParameters:
             raise InputError(f"max iterations must be a whole number of at least 1, got {n!r}")
         from .limits import check_memory
 
-        # the relaxation keeps a history of three numbers per iteration (relax_rows)
-        check_memory(f"the relaxation history of {n} iterations", 24.0 * (n + 1),
+        # the relaxation keeps a history of three numbers per iteration run (relax_rows;
+        # it grows with the iterations done, up to this)
+        check_memory(f"the relaxation history of up to {n} iterations", 24.0 * (n + 1),
                      "lower the maximum number of iterations")
 
     @property

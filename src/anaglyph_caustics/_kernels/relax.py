@@ -499,6 +499,19 @@ def _step(i, j, move_right, X, Wd, XP, cap, omega, p_s, tol, z_h, gm, tm):
     return changed
 
 
+#: Initial length of the relaxation history; it doubles as iterations run, so its memory
+#: follows the iterations done, not the ``max_iter`` allowed.
+_HISTORY_START = 1024
+
+
+@njit(cache=True)
+def _grown(a, n):
+    """Copy of ``a`` (1-D) with room for ``n`` entries (the new ones zero)."""
+    b = np.zeros(n, dtype=a.dtype)
+    b[: a.size] = a
+    return b
+
+
 @njit(cache=True)
 def _row_error_sums(ei, ed, n):
     """Σ|EI| and Σ|ED| (intensity and disparity errors) over the first ``n`` prisms of a row."""
@@ -723,9 +736,10 @@ def relax_rows(
             done[r] = True
 
     denom = max(n_active, 1)
-    hist_o = np.zeros(max_iter + 1, dtype=np.int64)
-    hist_ei = np.zeros(max_iter + 1)
-    hist_ed = np.zeros(max_iter + 1)
+    n_hist = min(max_iter + 1, _HISTORY_START)
+    hist_o = np.zeros(n_hist, dtype=np.int64)
+    hist_ei = np.zeros(n_hist)
+    hist_ed = np.zeros(n_hist)
     row_ei = np.zeros(H)
     row_ed = np.zeros(H)
     for r in range(H):
@@ -773,6 +787,11 @@ def relax_rows(
             row_ei[r], row_ed[r] = _row_error_sums(EI[r], ED[r], n_row[r])
             if cnt[r] == 0:
                 done[r] = True
+        if it >= hist_o.size:
+            n_hist = min(max_iter + 1, 2 * hist_o.size)
+            hist_o = _grown(hist_o, n_hist)
+            hist_ei = _grown(hist_ei, n_hist)
+            hist_ed = _grown(hist_ed, n_hist)
         hist_o[it] = cnt.sum()
         hist_ei[it] = row_ei.sum() / denom
         hist_ed[it] = row_ed.sum() / denom
