@@ -497,6 +497,8 @@ BAD_VALUES = {
     "--bolt-diameter-mm": ["-2"],
     "--width": ["1", "1000000"],
     "--formats": ["", "gif"],
+    "--min-prism-width-mm": ["-0.3"],
+    "--sheet-mm": ["0 400", "-600 400"],
 }
 
 _bad_options = st.dictionaries(st.sampled_from(sorted(BAD_VALUES)), st.just(None),
@@ -526,7 +528,10 @@ def _run_measured(args, cwd):
 def test_random_out_of_range_options_are_exit_2_in_bounded_memory(tmp_path, options):
     args = ["design", "--example", "circle", "-o", "new"]
     for flag, value in options.items():
-        args += [f"{flag}={value}"]
+        if " " in value:  # an option of two values
+            args += [flag, *value.split()]
+        else:
+            args += [f"{flag}={value}"]
     code, err, peak = _run_measured(args, tmp_path)
     assert code == 2, (args, err)
     assert len([line for line in err.splitlines() if line.strip()]) == 1, err
