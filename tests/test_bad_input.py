@@ -181,6 +181,26 @@ def test_force_replaces_a_lens_folder_of_this_tool(work):
     assert not [p for p in work.iterdir() if p.name.startswith(".")]
 
 
+def test_folders_this_tool_wrote_are_replaced_again(work):
+    # the rules above must not block the ordinary reruns: simulate replaces simulation/,
+    # sweep --force replaces its sweep/ folder, report rewrites report.html
+    before = digest(work, skip=["lens"])
+    for args in (["simulate", "lens", "--photons", "2000", "-q"],
+                 ["simulate", "lens", "--photons", "3000", "-q"],
+                 ["sweep", "lens", "--intensities", "1", "--error-balances", "0.9", "-q"],
+                 ["sweep", "lens", "--intensities", "1", "--error-balances", "0.8", "-q",
+                  "--force"],
+                 ["report", "lens", "-q"], ["report", "lens", "-q"]):
+        res = cli(args, cwd=work)
+        assert res.returncode == 0, (args, res.stderr)
+    metrics = json.loads((work / "lens" / "simulation" / "metrics.json").read_text())
+    assert metrics["photons"]["emitted"] == 3000
+    sweep = json.loads((work / "lens" / "sweep" / "sweep.json").read_text())
+    assert sweep["error_balances_omega_l"] == [0.8]
+    assert not [p for p in (work / "lens").rglob(".*")]
+    unchanged_outside(work, "lens", before)
+
+
 def _wait_for_temporary(folder: Path, prefix: str, proc) -> Path:
     """Poll until the run's temporary folder exists (it lasts the whole run)."""
     while proc.poll() is None:
