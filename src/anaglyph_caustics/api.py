@@ -224,6 +224,9 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             params, inten, cue = _process_grid(params, inten, cue, process, caustic_width)
         elif caustic_width is not None:
             raise InputError("--caustic-width-mm needs a fabrication process; add --process")
+        from .limits import design_memory
+
+        design_memory(inten.shape, params, geometry)
         _save_input_images(folder, inten, cue, res.maps)
     with stages.stage("design"):
         from . import design as design_mod
@@ -450,7 +453,7 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
     sources = _sources(stereo, scene, camera, stereo_params, scene_params)
     out = Path(out)
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite, inputs=(intensity, disparity)) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
                     fabrication, formats, stages, command, example_pixel_size, postprocess,
                     sources, process, caustic_width, refine, refine_simulation)
@@ -570,7 +573,7 @@ def _check_lens_dir(lens_dir) -> Path:
 
 
 def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
-             scheduler=None, unit_photons=None) -> dict:
+             scheduler=None, unit_photons=None, eta=None) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -591,6 +594,8 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
         ``unit_photons`` photons; see ``simulation.cluster``.
     unit_photons : int, optional
         Photons per unit of work on the cluster.
+    eta : callable, optional
+        Called with the estimated seconds of tracing left after the first batch.
 
     Returns
     -------
@@ -602,6 +607,8 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
     stages = _stages(stages)
     kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
     with stages.stage("simulation"):
+        if eta is not None:
+            kw["eta"] = eta
         metrics = _simulate_fn()(p, params, progress=progress, **kw)
     if tilts is not None:
         from .simulation.tilt import simulate_tilts
@@ -613,9 +620,11 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
 
 def report(lens_dir, *, stages=None) -> Path:
     """Write ``report.html`` into a lens folder (the ``report`` command); returns its path."""
+    from ._atomic import check_writable
     from .report import write_report
 
     p = _check_lens_dir(lens_dir)
+    check_writable(p)  # before the figures are made
     stages = _stages(stages)
     with stages.stage("report"):
         return write_report(p)
@@ -709,7 +718,8 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     out = Path(out)
     if stereo is not None and width is None:
         width = DEMO_WIDTH
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite,
+                       inputs=(intensity, disparity, *(stereo or ()), scene)) as tmp:
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
                     fabrication, formats, stages, command, example_pixel_size, postprocess,
                     sources, process, caustic_width, refine,

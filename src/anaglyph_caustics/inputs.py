@@ -90,6 +90,14 @@ def _check_path(path, what, extensions) -> tuple[Path, str]:
         raise InputError(f"{what} file {str(p)!r} does not exist; check the path")
     if not p.is_file():
         raise InputError(f"{what} path {str(p)!r} is not a file; give an image file")
+    try:
+        with open(p, "rb"):
+            pass
+    except OSError as exc:
+        raise InputError(
+            f"cannot read the {what} file {str(p)!r} ({exc.strerror or exc}); check its "
+            "permissions"
+        ) from exc
     return p, ext
 
 

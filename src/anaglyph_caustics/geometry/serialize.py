@@ -228,6 +228,17 @@ def geometry_from_dict(d: dict) -> LensGeometry:
         raise InputError(
             f"lens geometry version {d.get('version')!r} is not supported; expected {VERSION}"
         )
+    try:
+        return _geometry_from_dict(d)
+    except KeyError as exc:
+        raise InputError(f"lens geometry lacks the key {exc}; design the lens again") from exc
+    except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
+        raise InputError(
+            f"lens geometry is broken ({type(exc).__name__}: {exc}); design the lens again"
+        ) from exc
+
+
+def _geometry_from_dict(d: dict) -> LensGeometry:
     rows = rows_from_list(d["rows"])
     reports = _reports_from_dict(d["reports"])
     return LensGeometry(rows=rows, z_top=float(d["z_top_m"]),

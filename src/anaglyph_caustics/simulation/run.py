@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import __version__
+from .._atomic import PACKAGE_NAME
 from .._jsonutil import jsonable
 from ..errors import InputError
 from . import colour as col
@@ -424,12 +426,14 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
         np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
     if screen_image is not None:
         np.save(folder / "screen_image.npy", np.asarray(screen_image, dtype=np.float32))
-    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    # "package" marks the folder as this tool's (_atomic.written_by_this_tool)
+    record = {"package": {"name": PACKAGE_NAME, "version": __version__}, **metrics}
+    (folder / "metrics.json").write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
 def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
-             unit_photons: int | None = None) -> dict:
+             unit_photons: int | None = None, eta=None) -> dict:
     """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
 
     Parameters
@@ -448,6 +452,9 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
     unit_photons : int, optional
         Photons per unit of work on the cluster (default
         :data:`.cluster.DEFAULT_UNIT_PHOTONS`).
+    eta : callable, optional
+        Called with the estimated seconds of tracing left after the first batch (see
+        :func:`~anaglyph_caustics.simulation.tracer.trace`).
 
     Returns
     -------
@@ -458,7 +465,8 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
     Raises
     ------
     InputError
-        Missing or broken lens folder, or bad parameters.
+        Missing or broken lens folder, a lens folder that cannot be written (checked
+        before any photon is traced), or bad parameters.
     """
     from .parameters import SimulationParameters
     from .tracer import trace
@@ -472,26 +480,33 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
     screens = params.screen_distances or default_screen_distances(z_h)
     params = params.replace(screen_distances=with_design_screen(screens, z_h))
     sp = design.params.setup
+    from .._atomic import atomic_folder
+
     kw = dict(material=design.params.material, pixel_x=design.pixel_x, pixel_y=design.pixel_y,
               pixel_size=sp.pixel_size, pixel_height=sp.pixel_height, screen_distance=z_h)
-    if scheduler is None:
-        result = trace(geometry, params, progress=progress, **kw)
-    else:
-        from . import cluster
+    out = Path(lens_dir) / "simulation"
+    # the temporary folder is made before the tracing, so that a lens folder that cannot
+    # be written is reported at once, and a simulation/ folder that appears or changes
+    # meanwhile is not replaced
+    with atomic_folder(out, overwrite=True) as tmp:
+        if scheduler is None:
+            result = trace(geometry, params, progress=progress, eta=eta, **kw)
+        else:
+            from . import cluster
 
-        client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
-        try:
-            result = cluster.trace_units(
-                geometry, params, client=client,
-                unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
-        finally:
-            if client is not scheduler:
-                client.close()
-    images, arrays, metrics = analyse(result, design, geometry)
-    s = int(metrics["screens"]["design_index"])
-    return write_simulation_folder(
-        lens_dir, images, arrays, metrics, screen_image=np.asarray(result.images)[s]
-    )
+            client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
+            try:
+                result = cluster.trace_units(
+                    geometry, params, client=client,
+                    unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
+            finally:
+                if client is not scheduler:
+                    client.close()
+        images, arrays, metrics = analyse(result, design, geometry)
+        s = int(metrics["screens"]["design_index"])
+        files = write_outputs(tmp, images, arrays, metrics,
+                              screen_image=np.asarray(result.images)[s])
+    return {**metrics, "files": files, "folder": str(out)}
 
 
 def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None) -> dict:

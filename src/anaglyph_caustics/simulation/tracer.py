@@ -596,6 +596,7 @@ def trace(
     channels=None,
     progress: bool = False,
     photon_range: tuple | None = None,
+    eta=None,
 ) -> TraceResult:
     """Trace sunlight through a lens and bin it on one or more screens.
 
@@ -625,10 +626,19 @@ def trace(
         :mod:`.cluster`); the result holds their part of every sum and count, and
         ``emitted = stop - start``. Each photon's random stream and emission strip depend
         on its index alone, so the parts of a run add up to the whole run.
+    eta : callable, optional
+        Called once, after the first of several batches, with the estimated seconds the
+        remaining batches take (at the first batch's rate, compilation included).
 
     Returns
     -------
     TraceResult
+
+    Raises
+    ------
+    InputError
+        Bad arguments, or screens whose arrays would not fit in memory
+        (:func:`anaglyph_caustics.limits.check_memory`, checked before any allocation).
     """
     from ..materials import Material
 
@@ -703,6 +713,15 @@ def trace(
     # zeroed here, front to back, before the kernels touch them in scattered order (see
     # _zeroed): the first touch of fresh pages in scattered order from several threads
     # at once is many times slower, and these arrays are large
+    from ..limits import check_memory
+
+    nb = min(params.batch_size, stop - start)
+    check_memory(
+        f"the tracer's {sd.size} screen(s) of {hs}×{ws} bins",
+        8.0 * (sd.size * hs * ws * table.shape[0] + sd.size * h_img * w_img * 12
+               + h_img * w_img * 24) + 105.0 * nb,
+        "give fewer or nearer --screens, a larger pixel size, or a smaller batch",
+    )
     images = _zeroed((sd.size, hs, ws, table.shape[0]))
     line_moments = _zeroed((h_img, w_img, 3, 8))
 
@@ -711,7 +730,6 @@ def trace(
     nthreads = numba.get_num_threads()
     groups = min(sd.size, 2 * nthreads)  # about 2 tasks per thread for the binning
     stripes = max(1, -(-2 * nthreads // groups))
-    nb = min(params.batch_size, stop - start)
     out_pos = _zeroed((nb, 3))
     out_dir = _zeroed((nb, 3))
     out_k = _zeroed(nb, dtype=np.int32)
@@ -758,6 +776,9 @@ def trace(
                              line_k, line_row, line_col, line_w, tally, tally_w)
         _k.deposit(line, line_k, line_row, line_col, line_w, m, screen_z, x0, y1, 1.0 / bx,
                    1.0 / by, chan_e, label_e, groups, stripes, images, line_moments)
+        if done == start and eta is not None and cnt < stop - start:
+            rate = cnt / max(time.perf_counter() - t0, 1e-9)
+            eta((stop - done - cnt) / rate)
         done += cnt
         if bar is not None:
             bar.update(cnt)
