@@ -498,17 +498,21 @@ def _add_process(p):
     g.add_argument("--stock-mm", type=_float_list, metavar="LIST",
                    help="sheet thicknesses you can buy, mm (default 2,3,4,5,6,8,10)")
     g.add_argument("--tool-radius-mm", type=_finite, metavar="MM",
-                   help="radius of the beam, end mill or nozzle, mm")
+                   help="radius of the beam, end mill or nozzle, mm (default the preset's: laser "
+                        "0.15, mill 0.5, print 0.2)")
     g.add_argument("--edge-radius-mm", type=_finite, metavar="MM",
-                   help="radius to which the process rounds convex edges (laser melt), mm")
+                   help="radius to which the process rounds convex edges (laser melt), mm "
+                        "(default laser 0.05, mill 0, print 0.2)")
     g.add_argument("--min-wall-mm", type=_finite, metavar="MM",
-                   help="thinnest wall that survives, mm (thinner long fins are removed)")
+                   help="thinnest wall that survives, mm; thinner long fins are removed "
+                        "(default laser 0.3, mill 0.5, print 0.8)")
     g.add_argument("--cutting-speed-mm-s", type=_finite, metavar="MM/S",
-                   help="speed of the tool along its path, mm/s, for the time estimate")
+                   help="speed of the tool along its path, mm/s, for the time estimate "
+                        "(default laser 5, mill 10)")
     g.add_argument("--layer-height-mm", type=_finite, metavar="MM",
-                   help="layer height of a printer, mm")
+                   help="layer height of a printer, mm (default print 0.1)")
     g.add_argument("--bed-mm", type=_finite, nargs=3, metavar=("X", "Y", "Z"),
-                   help="build volume of a printer, mm")
+                   help="build volume of a printer, mm (default print 250 210 220)")
 
 
 def process_parameters(args):
