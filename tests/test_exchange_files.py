@@ -21,6 +21,17 @@ def geometry():
     return synthetic_geometry(4, 15, seed=11)
 
 
+#: The fabrication grid without a process (1 µm), metres.
+GRID = 1e-6
+
+
+def grid_rtol(geometry):
+    """Largest relative volume change of putting the solid on the grid: every corner moves
+    by at most half a grid diagonal, so the volume by at most the grid times the area."""
+    m = lens_solid(geometry)
+    return GRID * m.area / m.volume
+
+
 @pytest.fixture(scope="module")
 def written(geometry, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fab")
@@ -35,14 +46,15 @@ def test_all_files_are_written_and_reported(written, geometry):
     for name, size in info["files"].items():
         assert (folder / name).stat().st_size == size > 0
     vol = expected_volume(geometry)
-    np.testing.assert_allclose(info["volume_m3"], vol, rtol=1e-9)
-    np.testing.assert_allclose(info["mass_kg"], 1180.0 * vol, rtol=1e-9)
+    np.testing.assert_allclose(info["volume_m3"], vol, rtol=grid_rtol(geometry))
+    np.testing.assert_allclose(info["mass_kg"], 1180.0 * info["volume_m3"], rtol=1e-12)
+    assert info["grid"]["on_grid"] and info["float32_degenerate_facets"] == 0
     assert info["sheets"] == 1
     assert "seconds" not in info  # the result goes into lens.json: no run-dependent data
     lo, hi = np.array(info["bounds_m"])
     allv = np.concatenate([r.vertices for r in geometry.rows])
-    np.testing.assert_allclose(lo[[0, 2]], allv.min(axis=0))
-    np.testing.assert_allclose(hi[[0, 2]], allv.max(axis=0))
+    np.testing.assert_allclose(lo[[0, 2]], allv.min(axis=0), atol=GRID / 2)
+    np.testing.assert_allclose(hi[[0, 2]], allv.max(axis=0), atol=GRID / 2)
     np.testing.assert_allclose([lo[1], hi[1]], [min(r.y_min for r in geometry.rows),
                                                 max(r.y_max for r in geometry.rows)])
 
@@ -53,7 +65,9 @@ def test_files_read_back_as_the_same_solid_in_millimetres(written, geometry, nam
     folder, info = written
     m = trimesh.load(folder / name, force="mesh", process=False)
     assert len(m.faces) == info["triangles"]
-    np.testing.assert_allclose(m.volume, expected_volume(geometry) * 1e9, rtol=rtol)
+    np.testing.assert_allclose(m.volume, info["volume_m3"] * 1e9, rtol=rtol)
+    np.testing.assert_allclose(m.volume, expected_volume(geometry) * 1e9,
+                               rtol=grid_rtol(geometry))
     np.testing.assert_allclose(m.bounds, np.array(info["bounds_m"]) * 1e3, rtol=1e-7)
     if name != "lens.stl":  # STL has no shared vertices; the others are indexed
         m = trimesh.load(folder / name, force="mesh")
@@ -76,7 +90,14 @@ def test_stl_normals_point_outwards(geometry):
     data = export_stl(mesh)
     assert len(data) == 84 + 50 * len(mesh.faces)
     rec = np.frombuffer(data[84:], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
-    np.testing.assert_allclose(rec["n"], mesh.face_normals, atol=1e-6)
+    # the normal of the corners as stored (float32), as a reader recomputes it
+    v = rec["v"].astype(np.float64)
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    np.testing.assert_allclose(rec["n"], n, atol=1e-6)
+    # and outward: within a few milliradians of the exact normal (slim triangles turn a
+    # little when their corners are rounded to float32)
+    assert np.einsum("ij,ij->i", rec["n"], mesh.face_normals).min() > 0.999
     ply = export_ply(mesh)
     assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n")
 
@@ -155,7 +176,11 @@ def test_3mf_deflated_in_many_pieces_reads_back(geometry, monkeypatch, backend):
 def test_files_written_piecewise_equal_the_exporters_bytes(written, geometry):
     from anaglyph_caustics.exchange.mesh_io import MESH_WRITERS
 
+    from anaglyph_caustics.exchange.fabrication import _solid_on_grid
+
     folder, _ = written
-    mesh = lens_solid(geometry)
+    mesh, _, info = _solid_on_grid(geometry, GRID, [])
+    assert info["on_grid"]
     for fmt, (name, writer) in MESH_WRITERS.items():
-        assert (folder / name).read_bytes() == writer(mesh), fmt
+        data = writer(mesh, 3) if fmt in ("3mf", "obj") else writer(mesh)
+        assert (folder / name).read_bytes() == data, fmt

@@ -52,7 +52,7 @@ def _build(doc, layout):
     doc.layers.add("ENGRAVE", color=5)
     doc.layers.add("SHEETS", color=8)
     msp = doc.modelspace()
-    points_class = _fast_points_class()
+    points_class = _fast_points_class(layout.decimals if layout.grid_mm is not None else 6)
     H = layout.sheet_height_mm
     for s in range(layout.n_sheets):
         u0 = layout.sheet_origin(s)
@@ -97,7 +97,7 @@ class _RawTags:
         return self.text
 
 
-def _fast_points_class():
+def _fast_points_class(decimals=6):
     """LWPOLYLINE vertex store whose DXF export is formatted in one step.
 
     ezdxf writes every vertex as two tag objects (about 15 µs each): a lens of 400 rows
@@ -116,7 +116,7 @@ def _fast_points_class():
             xy = self.values[:, :2]
             if len(xy) == 0:
                 return []
-            text = fixed_text((" 10\n", "\n 20\n", "\n"), xy, 6)
+            text = fixed_text((" 10\n", "\n 20\n", "\n"), xy, decimals)
             return [_RawTags(text)]
 
     return _PackedPoints

@@ -14,16 +14,21 @@ and DXF. The files and their bytes do not depend on which thread finishes first.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from ..errors import InputError
+import numpy as np
+
+from ..errors import GeometryError, InputError
 from ..geometry_types import LensGeometry
+from .grid import float32_degenerate, grid_decimals
 from .layout import FORMATS, FabricationParameters, layout_rows
 
-__all__ = ["FabricationParameters", "FORMATS", "write_fabrication_files"]
+__all__ = ["FabricationParameters", "FORMATS", "write_fabrication_files", "cutting_time",
+           "bill_of_material"]
 
 #: Density of PMMA, kg/m³ (the default lens material).
 PMMA_DENSITY = 1180.0
@@ -41,7 +46,8 @@ def _file_order(name):
 
 
 def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats=None, *,
-                            density: float = PMMA_DENSITY, timings: bool = False) -> dict:
+                            process=None, density: float = PMMA_DENSITY,
+                            timings: bool = False) -> dict:
     """Write the chosen fabrication files into ``folder``.
 
     Parameters
@@ -54,8 +60,14 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         Layout, kerf, holes, labels; default :class:`FabricationParameters`.
     formats : iterable of str, optional
         Subset of :data:`FORMATS`; default ``params.formats`` (all). ``()`` writes none.
+    process : FabricationProcess, optional
+        The process that makes the lens. Its kerf compensates the cut paths unless
+        ``params.kerf_mm`` is given; every written coordinate lies on the grid of its
+        segment tolerance (without a process: 1 µm, the largest tolerance); its cutting
+        speed gives the cutting time, its sheet thickness and bed the bill of material.
     density : float
-        Material density for the reported mass, kg/m³ (default PMMA, 1180).
+        Density of the lens material, kg/m³, for the mass: pass the design's
+        ``params.material.density`` (the default is PMMA's 1180).
     timings : bool
         Add ``seconds`` (wall time of every step) to the result; off by default so that
         the result, which goes into ``lens.json``, is the same on every run.
@@ -66,7 +78,13 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         JSON-ready: ``files`` (name → size in bytes), ``triangles``, ``vertices``,
         ``volume_m3``, ``mass_kg``, ``density_kg_m3``, ``bounds_m`` ([[x, y, z] min,
         [x, y, z] max]), ``sheets`` (None when no SVG/DXF was asked for), ``notes``,
-        ``formats``, and ``seconds`` (time per step) when ``timings`` is True.
+        ``formats``, ``process`` (its name or None), ``kerf_mm`` (the compensation
+        used), ``grid`` (the coordinate grid and what putting the solid on it merged,
+        see :func:`.grid.snap_solid`), ``float32_degenerate_facets`` (triangles a float32
+        reader such as an STL slicer sees with zero area; 0 unless the solid could not
+        go on the grid, see ``notes``), ``cutting`` (:func:`cutting_time`) and
+        ``bill_of_material`` (:func:`bill_of_material`), and ``seconds`` (time per
+        step) when ``timings`` is True.
 
     Raises
     ------
@@ -86,11 +104,19 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         fm = FabricationParameters(formats=tuple(formats)).formats
     if not (isinstance(density, (int, float)) and math.isfinite(density) and density > 0):
         raise InputError(f"density must be a positive number of kg/m³, got {density!r}")
+    from ..process import SEGMENT_TOLERANCE_MAX, FabricationProcess
+
+    if process is not None and not isinstance(process, FabricationProcess):
+        raise InputError("process must be a FabricationProcess (process.get_process(name))")
+    if p.kerf_mm is None:
+        p = dataclasses.replace(p, kerf_mm=process.kerf * 1e3 if process is not None else 0.0)
+    grid = process.segment_tolerance if process is not None else SEGMENT_TOLERANCE_MAX
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"fabrication folder {folder} does not exist; create it first")
     files, seconds, notes = {}, {}, []
-    out = {"files": files, "seconds": seconds, "notes": notes, "formats": list(fm)}
+    out = {"files": files, "seconds": seconds, "notes": notes, "formats": list(fm),
+           "process": None if process is None else process.name, "kerf_mm": p.kerf_mm}
 
     def _write(name, data):
         (folder / name).write_bytes(data)
@@ -101,15 +127,18 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     layout = None
     if "svg" in fm or "dxf" in fm:
         t = time.perf_counter()
-        layout = layout_rows(geometry, p)
+        layout = layout_rows(geometry, p, grid_mm=grid * 1e3)
         seconds["layout"] = time.perf_counter() - t
         out["sheets"] = layout.n_sheets
         notes.extend(layout.notes)
     t = time.perf_counter()
-    from .mesh import check_solid, expected_volume, lens_solid
-
-    mesh = lens_solid(geometry, check=False)
-    volume = check_solid(mesh, expected_volume(geometry))
+    mesh, volume, grid_info = _solid_on_grid(geometry, grid, notes)
+    decimals = grid_decimals(grid * 1e3) if grid_info["on_grid"] else 9
+    v_mm = np.asarray(mesh.vertices) * 1e3
+    n_degenerate = int(float32_degenerate(v_mm, mesh.faces).sum())
+    if n_degenerate:
+        notes.append(f"lens.stl and lens.3mf hold {n_degenerate} triangles that a float32 "
+                     "reader (slicers, admesh) sees with zero area")
     seconds["solid"] = time.perf_counter() - t
     mesh_formats = [f for f in fm if f in ("stl", "3mf", "ply", "obj")]
     sizes = {}
@@ -126,8 +155,9 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
                 t0 = time.perf_counter()
                 name, parts = MESH_PARTS[f]
                 n = 0
+                pieces = parts(mesh, decimals) if f in ("3mf", "obj") else parts(mesh)
                 with open(folder / name, "wb") as fh:
-                    for piece in parts(mesh):
+                    for piece in pieces:
                         n += fh.write(piece)
                 return f, name, n, time.perf_counter() - t0
 
@@ -168,8 +198,130 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         mass_kg=float(volume * density),
         density_kg_m3=float(density),
         bounds_m=[v.min(axis=0).tolist(), v.max(axis=0).tolist()],
+        grid=grid_info,
+        float32_degenerate_facets=n_degenerate,
+        cutting=cutting_time(layout, process),
+        bill_of_material=bill_of_material(geometry, layout, process, volume, density),
     )
     out.setdefault("sheets", None)
     if not timings:
         del out["seconds"]
+    return out
+
+
+def _solid_on_grid(geometry, grid, notes):
+    """The checked solid with its corners on the grid, or as built where that fails.
+
+    Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
+    and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
+    """
+    from .grid import snap_geometry, snap_solid
+    from .mesh import check_solid, expected_volume, lens_solid
+
+    try:
+        g = snap_geometry(geometry, grid)
+        mesh = lens_solid(g, check=False)
+        check_solid(mesh, expected_volume(g))
+        mesh, stats = snap_solid(mesh, grid)
+        volume = check_solid(mesh)
+        return mesh, volume, {"on_grid": True, **stats}
+    except GeometryError as exc:
+        # neighbouring rows closer than the grid somewhere (a corner of one a fraction of
+        # the grid from a step of the other): the grid would make them touch along an
+        # edge; write the solid as designed and say so
+        reason = str(exc)
+    mesh = lens_solid(geometry, check=False)
+    volume = check_solid(mesh, expected_volume(geometry))
+    notes.append(f"the solid could not be put on the {grid * 1e6:g} µm grid of the process "
+                 f"({reason}); its corners are written as designed")
+    return mesh, volume, {"on_grid": False, "grid_m": grid, "reason": reason}
+
+
+def cutting_time(layout, process) -> dict | None:
+    """Cutting path length and time of a laser or mill, per row and in total.
+
+    The path is every cut outline (kerf-compensated, as in ``rows.svg``) plus the bolt
+    holes' circumferences; the time is the path length over the process's cutting speed.
+    Engraving and the moves between parts are not counted (a few per cent of the cut on
+    these long rows).
+
+    Parameters
+    ----------
+    layout : SheetLayout or None
+        The sheet layout (None when no SVG/DXF was written: no estimate).
+    process : FabricationProcess or None
+
+    Returns
+    -------
+    dict or None
+        JSON-ready: ``speed_mm_s``, ``rows`` (row index), ``path_mm`` and ``seconds``
+        (per row, same order), ``total_path_mm``, ``total_seconds``; ``seconds`` entries
+        are None when the process has no cutting speed. None without a layout.
+    """
+    if layout is None:
+        return None
+    speed = process.cutting_speed * 1e3 if process is not None else 0.0
+    rows, lengths = [], []
+    for pt in sorted(layout.parts, key=lambda q: q.row):
+        ring = np.asarray(pt.outline, dtype=np.float64)
+        d = np.diff(np.vstack([ring, ring[:1]]), axis=0)
+        length = float(np.hypot(d[:, 0], d[:, 1]).sum())
+        length += sum(2 * math.pi * r for _, _, r in pt.holes)
+        rows.append(int(pt.row))
+        lengths.append(length)
+    total = float(sum(lengths))
+    return {
+        "speed_mm_s": speed or None,
+        "rows": rows,
+        "path_mm": lengths,
+        "seconds": [x / speed if speed else None for x in lengths],
+        "total_path_mm": total,
+        "total_seconds": total / speed if speed else None,
+    }
+
+
+def bill_of_material(geometry, layout, process, volume, density) -> dict:
+    """What to buy: sheets (count, size, thickness), areas, mass; filament for a printer.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+    layout : SheetLayout or None
+    process : FabricationProcess or None
+    volume : float
+        The solid's volume, m³.
+    density : float
+        Material density, kg/m³.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``rows``, ``row_heights_mm`` (distinct row heights), ``material_mass_kg``
+        (volume × density) and, with a layout, ``sheets`` (count), ``sheet_size_mm``
+        ([w, h]), ``sheet_thickness_mm`` (the process's stock, or the row height),
+        ``sheet_area_m2`` (all sheets), ``parts_area_m2`` (the cut parts),
+        ``sheet_mass_kg`` (the sheets bought, at ``density``); for a printing process
+        ``filament_volume_cm3``, ``filament_mass_kg`` (the solid, infill 100 %) and
+        ``filament_length_m`` (1.75 mm filament).
+    """
+    heights = sorted({round(r.height * 1e3, 6) for r in geometry.rows})
+    out = {"rows": len(geometry.rows), "row_heights_mm": heights,
+           "material_mass_kg": float(volume * density)}
+    if layout is not None:
+        if process is not None and process.sheet_thickness is not None:
+            t_mm = process.sheet_thickness * 1e3
+        else:
+            t_mm = max(heights)
+        w, h = layout.sheet_width_mm, layout.sheet_height_mm
+        sheet_area = layout.n_sheets * w * h * 1e-6
+        parts_area = float(sum(r.area for r in geometry.rows))
+        out.update(sheets=int(layout.n_sheets), sheet_size_mm=[w, h],
+                   sheet_thickness_mm=t_mm, sheet_area_m2=sheet_area,
+                   parts_area_m2=parts_area,
+                   sheet_mass_kg=float(sheet_area * t_mm * 1e-3 * density))
+    if process is not None and process.name == "print":
+        filament_d = 1.75e-3
+        out.update(filament_volume_cm3=float(volume * 1e6),
+                   filament_mass_kg=float(volume * density),
+                   filament_length_m=float(volume / (math.pi * filament_d**2 / 4)))
     return out

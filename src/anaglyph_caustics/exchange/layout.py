@@ -52,10 +52,12 @@ class FabricationParameters:
     sheet_gap_mm : float
         Gap between consecutive sheets drawn side by side in ``rows.svg`` / ``rows.dxf``
         (default 20 mm).
-    kerf_mm : float
-        Width of the laser cut. 0 (default) writes the outlines as designed; > 0 offsets
-        every outline outward by ``kerf_mm / 2`` (mitred corners) and shrinks hole radii
-        by the same amount, so the cut parts come out at their designed size.
+    kerf_mm : float or None
+        Width of the cut. ``None`` (default) takes the fabrication process's kerf (the
+        laser preset's 0.3 mm beam diameter; 0 without a process); 0 writes the outlines
+        as designed; > 0 offsets every outline outward by ``kerf_mm / 2`` (mitred
+        corners) and shrinks hole radii by the same amount, so the cut parts come out at
+        their designed size.
     bolt_diameter_mm : float
         Diameter of the holes for the bolts that hold the stacked rows together, e.g.
         3.2 mm (clearance for M3); 0 (default) for no holes, because the default geometry
@@ -83,7 +85,7 @@ class FabricationParameters:
     spacing_mm: float = 2.0
     sheet_margin_mm: float = 5.0
     sheet_gap_mm: float = 20.0
-    kerf_mm: float = 0.0
+    kerf_mm: float | None = None
     bolt_diameter_mm: float = 0.0
     bolt_depth_mm: float | None = None
     bolt_clearance_mm: float = 0.75
@@ -97,7 +99,8 @@ class FabricationParameters:
         _positive("part spacing", self.spacing_mm, zero_ok=True)
         _positive("sheet margin", self.sheet_margin_mm, zero_ok=True)
         _positive("sheet gap", self.sheet_gap_mm, zero_ok=True)
-        _positive("kerf", self.kerf_mm, zero_ok=True)
+        if self.kerf_mm is not None:
+            _positive("kerf", self.kerf_mm, zero_ok=True)
         _positive("bolt hole diameter", self.bolt_diameter_mm, zero_ok=True)
         if self.bolt_depth_mm is not None:
             _positive("bolt hole depth", self.bolt_depth_mm)
@@ -166,6 +169,16 @@ class SheetLayout:
     sheet_height_mm: float
     sheet_gap_mm: float
     notes: list = field(default_factory=list)
+    grid_mm: float | None = None
+
+    @property
+    def decimals(self) -> int:
+        """Digits after the point of the written millimetres (4 without a grid)."""
+        if self.grid_mm is None:
+            return 4
+        from .grid import grid_decimals
+
+        return grid_decimals(self.grid_mm)
 
     @property
     def width_mm(self) -> float:
@@ -247,7 +260,8 @@ def _to_mm(vertices, x_min, z_max):
     return np.column_stack([(v[:, 0] - x_min) * 1e3, (z_max - v[:, 1]) * 1e3])
 
 
-def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = None):
+def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = None, *,
+                grid_mm: float | None = None):
     """Convert every row to a millimetre part and pack the parts on sheets.
 
     Parameters
@@ -255,6 +269,10 @@ def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = N
     geometry : LensGeometry
         Row outlines, metres.
     params : FabricationParameters, optional
+        ``kerf_mm=None`` counts as 0 here (the dispatcher resolves it from the process).
+    grid_mm : float, optional
+        Put every cut outline's corners on this grid, millimetres (the process's segment
+        tolerance; see :mod:`.grid`), before the parts are placed; ``None`` keeps them.
 
     Returns
     -------
@@ -270,7 +288,7 @@ def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = N
         raise InputError("the lens has no rows; build the geometry from a design first")
     holes_m = _bolt_holes(geometry, p)
     rows = sorted(geometry.rows, key=lambda r: r.row)
-    half_kerf = p.kerf_mm / 2
+    half_kerf = (p.kerf_mm or 0.0) / 2
     opt = optical_x_range(geometry)
     parts = []
     notes = []
@@ -281,6 +299,11 @@ def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = N
         if half_kerf > 0:
             poly = shapely.Polygon(ring).buffer(half_kerf, join_style="mitre", mitre_limit=10.0)
             ring = np.asarray(shapely.get_coordinates(poly.exterior))[:-1]
+        if grid_mm is not None:
+            from .grid import snap_outline
+
+            # (snap_outline gives counter-clockwise; the part is clockwise in (u, v down))
+            ring = snap_outline(ring, grid_mm)[::-1]
         holes = [((xc - x_min) * 1e3, (z_max - zc) * 1e3, p.bolt_diameter_mm / 2 - half_kerf)
                  for xc, zc in holes_m]
         label = mark = None
@@ -304,7 +327,7 @@ def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = N
     n_sheets = 1 + max(pt.sheet for pt in parts)
     return SheetLayout(parts=parts, n_sheets=n_sheets, sheet_width_mm=p.sheet_width_mm,
                        sheet_height_mm=p.sheet_height_mm, sheet_gap_mm=p.sheet_gap_mm,
-                       notes=notes)
+                       notes=notes, grid_mm=grid_mm)
 
 
 def _pack(parts, p):

@@ -6,7 +6,8 @@ are written with numpy rather than trimesh's exporters, for speed and for bit-id
 output (the 3MF zip has fixed time stamps).
 
 * STL: binary, 80-byte header, float32 normals and corners (float32 keeps ~15 nm at the
-  lens's 200 mm distance from the screen plane).
+  lens's 200 mm distance from the screen plane); each normal is computed from the corners
+  as stored in float32, as a reader recomputes it.
 * 3MF: core specification 1.x, ``unit="millimeter"``, one object of type "model",
   coordinates with 9 decimals (1 pm).
 * PLY: ``binary_little_endian 1.0``, float64 x y z (the solid's exact coordinates),
@@ -57,6 +58,9 @@ def export_stl(mesh) -> bytes:
 def stl_parts(mesh) -> list:
     """:func:`export_stl` as a list of bytes-like pieces (written one after the other)."""
     v, f = _mm(mesh)
+    # the normal from the corners as stored (float32), so that a reader that recomputes
+    # it (admesh, slicers) finds the same one even on slim triangles
+    v = v.astype(np.float32).astype(np.float64)
     head = _HEADER.ljust(80, b" ")
     return [head, np.uint32(len(f)).tobytes(), _k.stl_records(v, f)]
 
@@ -132,22 +136,28 @@ def fixed_text(pieces, values, decimals) -> str:
     return _format_rows(pieces, values, decimals).tobytes().decode("ascii")
 
 
-def export_obj(mesh) -> bytes:
+def export_obj(mesh, decimals: int = 9) -> bytes:
     """Wavefront OBJ of the solid, millimetres.
 
     Parameters
     ----------
     mesh : trimesh.Trimesh
+    decimals : int
+        Digits after the point of the millimetres (9, 1 pm; 3 on a 1 µm grid).
 
     Returns
     -------
     bytes
     """
-    return b"".join(obj_parts(mesh))
+    return b"".join(obj_parts(mesh, decimals))
 
 
-def obj_parts(mesh) -> list:
-    """:func:`export_obj` as a list of bytes-like pieces."""
+def obj_parts(mesh, decimals: int = 9) -> list:
+    """:func:`export_obj` as a list of bytes-like pieces.
+
+    ``decimals``: digits after the point of the millimetre coordinates (default 9, 1 pm;
+    3 for corners on a 1 µm grid, see :mod:`.grid`).
+    """
     v, f = _mm(mesh)
     head = (
         "# anaglyph-caustics lens solid, units: millimetres\n"
@@ -155,7 +165,7 @@ def obj_parts(mesh) -> list:
     ).encode("ascii")
     return [
         head,
-        _format_rows(("v ", " ", " ", "\n"), v, _DECIMALS),
+        _format_rows(("v ", " ", " ", "\n"), v, decimals),
         _format_rows(("f ", " ", " ", "\n"), f + 1),
     ]
 
@@ -176,22 +186,24 @@ _RELS = (
 )
 
 
-def export_3mf(mesh) -> bytes:
+def export_3mf(mesh, decimals: int = 9) -> bytes:
     """3MF package of the solid (unit millimetre), deterministic bytes.
 
     Parameters
     ----------
     mesh : trimesh.Trimesh
+    decimals : int
+        Digits after the point of the millimetres (9, 1 pm; 3 on a 1 µm grid).
 
     Returns
     -------
     bytes
     """
-    return b"".join(threemf_parts(mesh))
+    return b"".join(threemf_parts(mesh, decimals))
 
 
-def threemf_parts(mesh) -> list:
-    """:func:`export_3mf` as a list of bytes-like pieces."""
+def threemf_parts(mesh, decimals: int = 9) -> list:
+    """:func:`export_3mf` as a list of bytes-like pieces (``decimals`` as :func:`obj_parts`)."""
     v, f = _mm(mesh)
     model = [
         b'<?xml version="1.0" encoding="UTF-8"?>\n'
@@ -199,7 +211,7 @@ def threemf_parts(mesh) -> list:
         b'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
         b'<metadata name="Title">anaglyph-caustics lens</metadata>\n'
         b'<resources>\n<object id="1" type="model" name="lens">\n<mesh>\n<vertices>\n',
-        _format_rows(('<vertex x="', '" y="', '" z="', '"/>\n'), v, _DECIMALS),
+        _format_rows(('<vertex x="', '" y="', '" z="', '"/>\n'), v, decimals),
         b"</vertices>\n<triangles>\n",
         _format_rows(('<triangle v1="', '" v2="', '" v3="', '"/>\n'), f),
         b"</triangles>\n</mesh>\n</object>\n</resources>\n"

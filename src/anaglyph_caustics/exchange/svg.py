@@ -22,9 +22,9 @@ ENGRAVE = "#0000FF"
 STROKE_MM = 0.01
 
 
-def _path_d(ring) -> str:
-    """``M x y L x y ... Z`` of a closed ring (mm, 4 decimals: 0.1 µm)."""
-    text = fixed_text((" L", " ", ""), ring, 4)
+def _path_d(ring, decimals=4) -> str:
+    """``M x y L x y ... Z`` of a closed ring (mm; 4 decimals, 0.1 µm, unless on a grid)."""
+    text = fixed_text((" L", " ", ""), ring, decimals)
     return "M" + text[2:] + " Z"
 
 
@@ -68,7 +68,7 @@ def svg_from_layout(layout: SheetLayout, *, sheet: int | None = None) -> str:
         parts = by_sheet.get(s, [])
         out.append(f'<g id="{name}-cut" {style_cut}>\n')
         for pt in parts:
-            out.append(f'<path id="row{pt.row:04d}" d="{_path_d(pt.outline)}"/>\n')
+            out.append(f'<path id="row{pt.row:04d}" d="{_path_d(pt.outline, layout.decimals)}"/>\n')
             for k, (u, v, r) in enumerate(pt.holes):
                 out.append(f'<circle id="row{pt.row:04d}-hole{k}" cx="{u:.4f}" cy="{v:.4f}" '
                            f'r="{r:.4f}"/>\n')
