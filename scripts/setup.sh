@@ -3,8 +3,9 @@
 #
 #   scripts/setup.sh          the package and its Python dependencies in .venv
 #   scripts/setup.sh --test   also the test extras and the system packages the tests use:
-#                             libllvm19 (Mitsuba 3's LLVM back end, for the cross-check)
-#                             and chromium (renders report.html in the report test)
+#                             libllvm19 (Mitsuba 3's LLVM back end, for the cross-check),
+#                             chromium (renders report.html in the report test), admesh
+#                             and prusa-slicer (read the lens's STL/3MF back as a shop does)
 #
 # Fails loudly: any step that cannot be done stops the script with a non-zero exit.
 set -euo pipefail
@@ -23,6 +24,8 @@ if [[ $want_test == 1 ]]; then
     need=()
     [[ -e /usr/lib/x86_64-linux-gnu/libLLVM-19.so || -e /usr/lib/x86_64-linux-gnu/libLLVM-19.so.1 ]] || need+=(libllvm19)
     command -v chromium >/dev/null 2>&1 || need+=(chromium)
+    command -v admesh >/dev/null 2>&1 || need+=(admesh)
+    command -v prusa-slicer >/dev/null 2>&1 || need+=(prusa-slicer)
     if (( ${#need[@]} )); then
         echo "setup: installing Debian packages: ${need[*]}"
         SUDO=""

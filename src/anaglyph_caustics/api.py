@@ -253,7 +253,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
     with stages.stage("fabrication files"):
         from .exchange import write_fabrication_files
 
-        fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats)
+        fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats,
+                                      density=des.params.material.density)
     with stages.stage("lens.json and preview"):
         from .exchange import lens_json, preview
 

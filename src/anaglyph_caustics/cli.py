@@ -378,8 +378,9 @@ def _add_fabrication(p):
     g.add_argument("--sheet-mm", type=_finite, nargs=2, metavar=("W", "H"),
                    help=f"laser-cutter sheet width and height, mm (default {default_sheet})")
     g.add_argument("--kerf-mm", type=_finite, metavar="MM",
-                   help="laser kerf to compensate (half of it offsets each outline), mm "
-                        f"(default {_fmt(_fp('kerf_mm'), 1, 'mm')})")
+                   help="cut width to compensate (half of it offsets each outline), mm; 0 "
+                        "writes the outlines as designed (default: the process's kerf, "
+                        "0.3 mm for laser, 1 mm for mill, 0 for print and ideal)")
     g.add_argument("--bolt-diameter-mm", type=_finite, metavar="MM",
                    help="diameter of the holes for the bolts that hold the stacked rows, mm; 0 "
                         f"for no holes (default {_fmt(_fp('bolt_diameter_mm'), 1, 'mm')})")

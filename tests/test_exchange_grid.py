@@ -1,0 +1,247 @@
+"""Fabrication coordinates on the process's grid (exchange.grid) and files a shop accepts.
+
+The mesh files are read back by the tools a shop uses: trimesh, admesh (the STL checker
+that PrusaSlicer's repair is built on) and PrusaSlicer's command line. Both programs are
+Debian packages that ``scripts/setup.sh --test`` installs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+import shapely
+import shapely.affinity
+import trimesh
+
+from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_files
+from anaglyph_caustics.exchange.grid import (
+    float32_degenerate,
+    grid_decimals,
+    snap_geometry,
+    snap_outline,
+    snap_solid,
+)
+from anaglyph_caustics.exchange.layout import layout_rows
+from anaglyph_caustics.exchange.mesh import lens_solid
+from anaglyph_caustics.exchange.testing import synthetic_geometry
+from anaglyph_caustics.process import get_process
+
+GRID = 1e-6
+
+
+def test_grid_decimals():
+    assert [grid_decimals(g) for g in (1.0, 0.1, 0.001, 0.0005, 0.00025)] == [0, 1, 3, 4, 5]
+
+
+def test_snap_outline_is_on_the_grid_simple_and_closes_sub_grid_notches():
+    # a 10 × 10 cell square with a slit 0.3 cells wide from its top: it closes on the grid
+    g = 1e-3
+    ring = np.array([[0, 0], [10, 0], [10, 10], [5.3, 10], [5.3, 3], [5.0, 3],
+                     [5.0, 10], [0, 10]], dtype=float) * g
+    assert shapely.Polygon(ring).is_valid
+    out = snap_outline(ring, g)
+    assert np.allclose(out / g, np.rint(out / g), atol=1e-9)
+    assert shapely.LinearRing(out).is_ccw and shapely.Polygon(out).is_valid
+    assert len(out) == 4  # the notch and the collinear corners are gone
+    np.testing.assert_allclose(shapely.Polygon(out).area, 100e-6, rtol=1e-12)
+
+
+def _sliver_geometry(seed=3, nm=3e-9):
+    """Two rows whose bottoms differ by a few nanometres, as rounding leaves them."""
+    g = synthetic_geometry(2, 15, seed=seed)
+    a, b = g.rows
+    v = a.vertices.copy()
+    bottom = v[:, 1] < g.z_top - 1e-9
+    v[bottom, 1] += np.random.default_rng(seed).uniform(-nm, nm, bottom.sum())
+    b2 = dataclasses.replace(b, vertices=v, segment_kind=a.segment_kind,
+                             segment_pixel=a.segment_pixel)
+    return dataclasses.replace(g, rows=(a, b2))
+
+
+def test_nanometre_slivers_are_degenerate_in_float32_but_not_on_the_grid():
+    g = _sliver_geometry()
+    exact = lens_solid(g)
+    assert float32_degenerate(exact.vertices * 1e3, exact.faces).sum() > 0  # the problem
+    snapped, _ = snap_solid(lens_solid(snap_geometry(g, GRID)), GRID)
+    assert float32_degenerate(snapped.vertices * 1e3, snapped.faces).sum() == 0
+    v = np.asarray(snapped.vertices)
+    np.testing.assert_allclose(v / GRID, np.rint(v / GRID), atol=1e-6)
+    assert snapped.is_watertight and snapped.is_winding_consistent
+    np.testing.assert_allclose(snapped.volume, exact.volume, rtol=GRID * exact.area / exact.volume)
+
+
+def _tent(c_offset):
+    """A 10 mm box whose edge a-b carries a sliver triangle (a, b, c) to a corner c near it.
+
+    Returns the mesh (metres) and the index of c.
+    """
+    box = trimesh.creation.box(extents=(0.01, 0.01, 0.01))
+    v = np.rint(np.asarray(box.vertices) / GRID) * GRID
+    f = np.asarray(box.faces).tolist()
+    a, b, x = f[0]
+    mid = (v[a] + v[b]) / 2
+    v = np.vstack([v, mid + c_offset])
+    c = len(v) - 1
+    f[0] = [a, c, x]
+    f.append([c, b, x])
+    f.append([a, b, c])  # the sliver: its edges pair with the two halves and the neighbour
+    return trimesh.Trimesh(v, np.array(f), process=False), c
+
+
+@pytest.mark.parametrize("offset", [0.3e-6, -0.2e-6])
+def test_snap_solid_splits_the_neighbour_of_a_collinear_triangle(offset):
+    mesh, _ = _tent(np.array([0.0, 0.0, 0.0]) + offset * np.array([1.0, 1.0, 1.0]) / 3 ** 0.5)
+    assert mesh.is_watertight
+    out, stats = snap_solid(mesh, GRID)
+    assert stats["collinear_split"] >= 1
+    assert out.is_watertight and out.is_winding_consistent
+    assert float32_degenerate(out.vertices * 1e3, out.faces).sum() == 0
+    np.testing.assert_allclose(out.volume, 1e-6, rtol=1e-12)  # the box, exactly
+
+
+def test_snap_solid_welds_corners_closer_than_the_grid():
+    box = trimesh.creation.box(extents=(0.01, 0.01, 0.01))
+    v = np.rint(np.asarray(box.vertices) / GRID) * GRID
+    f = np.asarray(box.faces).tolist()
+    a, b, x = f[0]
+    c_pos = v[a] + 0.2 * GRID * (v[b] - v[a]) / np.linalg.norm(v[b] - v[a])
+    v = np.vstack([v, c_pos + [0.0, 0.0, 0.1 * GRID]])
+    c = len(v) - 1
+    f[0] = [a, c, x]
+    f.append([c, b, x])
+    f.append([a, b, c])
+    mesh = trimesh.Trimesh(v, np.array(f), process=False)
+    out, stats = snap_solid(mesh, GRID)
+    assert stats["vertices_welded"] == 1 and stats["triangles_collapsed"] == 2
+    assert len(out.faces) == 12 and out.is_watertight and out.is_winding_consistent
+
+
+def test_the_process_kerf_compensates_unless_the_user_sets_one(tmp_path):
+    g = synthetic_geometry(3, 10, seed=2)
+    laser = get_process("laser")
+    info = write_fabrication_files(g, tmp_path, formats=("svg",), process=laser)
+    assert info["kerf_mm"] == pytest.approx(0.3)
+    own = write_fabrication_files(g, tmp_path, formats=("svg",), process=laser,
+                                  params=FabricationParameters(kerf_mm=0.0, formats=("svg",)))
+    assert own["kerf_mm"] == 0.0
+    # the compensated outline is the designed one grown by half the beam: area + ½ kerf ×
+    # perimeter (mitred corners add a little; narrow notches that close take some away)
+    comp = layout_rows(g, FabricationParameters(kerf_mm=0.3), grid_mm=1e-3)
+    plain = layout_rows(g, FabricationParameters(kerf_mm=0.0), grid_mm=1e-3)
+    for pc, pp in zip(comp.parts, plain.parts, strict=True):
+        ref = shapely.Polygon(pp.outline).buffer(0.15, join_style="mitre", mitre_limit=10.0)
+        got = shapely.Polygon(pc.outline)
+        # the two parts sit at different places on the sheet: align their corners
+        dx, dy = np.subtract(got.bounds[:2], ref.bounds[:2])
+        ref = shapely.affinity.translate(ref, dx, dy)
+        assert got.symmetric_difference(ref).area < 1e-3 * ref.area
+        assert got.area > shapely.Polygon(pp.outline).area
+    assert info["cutting"]["total_path_mm"] > own["cutting"]["total_path_mm"] * 0.9
+
+
+def test_cutting_time_is_the_path_over_the_speed(tmp_path):
+    g = synthetic_geometry(3, 10, seed=2)
+    laser = get_process("laser")
+    p = FabricationParameters(formats=("svg",))
+    info = write_fabrication_files(g, tmp_path, params=p, process=laser)
+    lay = layout_rows(g, dataclasses.replace(p, kerf_mm=0.3), grid_mm=1e-3)
+    cut = info["cutting"]
+    for k, pt in enumerate(sorted(lay.parts, key=lambda q: q.row)):
+        length = shapely.LinearRing(pt.outline).length  # an independent perimeter
+        np.testing.assert_allclose(cut["path_mm"][k], length, rtol=1e-12)
+        np.testing.assert_allclose(cut["seconds"][k], length / 5.0, rtol=1e-12)
+    np.testing.assert_allclose(cut["total_seconds"], sum(cut["path_mm"]) / 5.0, rtol=1e-12)
+    # the preset's speed and the paper's "around 6 minutes" for a row of about 1.8 m
+    assert 1800.0 / cut["speed_mm_s"] / 60 == pytest.approx(6.0)
+
+
+def test_bill_of_material_uses_the_material_density(tmp_path):
+    g = synthetic_geometry(3, 10, seed=2)
+    info = write_fabrication_files(g, tmp_path, formats=("svg",), density=2510.0,
+                                   process=get_process("laser"))
+    bom = info["bill_of_material"]
+    assert info["mass_kg"] == pytest.approx(info["volume_m3"] * 2510.0, rel=1e-12)
+    assert bom["sheets"] == info["sheets"] == 1
+    assert bom["sheet_thickness_mm"] == 4.0 and bom["sheet_size_mm"] == [600.0, 400.0]
+    assert bom["sheet_mass_kg"] == pytest.approx(0.6 * 0.4 * 0.004 * 2510.0)
+    np.testing.assert_allclose(bom["parts_area_m2"], sum(r.area for r in g.rows))
+    printed = write_fabrication_files(g, tmp_path, formats=("stl",),
+                                      process=get_process("print"))["bill_of_material"]
+    np.testing.assert_allclose(printed["filament_volume_cm3"],
+                               printed["material_mass_kg"] / 1180.0 * 1e6)
+    assert "sheets" not in printed
+
+
+# ------------------------------------------------------------------ the tools of a shop
+@pytest.fixture(scope="module")
+def small_lens(tmp_path_factory):
+    """The circle example at 48 px, designed and built with a 0.15 mm minimum feature."""
+    from anaglyph_caustics import design, examples, geometry
+    from anaglyph_caustics.geometry import GeometryParameters
+
+    inten, cue, info = examples.load_example("circle", width=48)
+    d = design.design(inten, cue, cue_kind=info["cue_kind"])
+    g = geometry.build_geometry(d, GeometryParameters(min_feature=0.15e-3))
+    folder = tmp_path_factory.mktemp("shop")
+    info = write_fabrication_files(g, folder, formats=("stl", "3mf"),
+                                   process=get_process("laser"))
+    exact = lens_solid(g)
+    return folder, info, exact
+
+
+def test_small_lens_is_on_the_grid_and_reads_back_watertight(small_lens):
+    folder, info, exact = small_lens
+    assert info["grid"]["on_grid"] and info["float32_degenerate_facets"] == 0
+    # the as-designed solid has float32-degenerate facets: the grid is what removes them
+    assert float32_degenerate(exact.vertices * 1e3, exact.faces).sum() > 0
+    for name in ("lens.stl", "lens.3mf"):
+        m = trimesh.load(folder / name, force="mesh")  # merges the STL's corners
+        assert m.is_watertight and m.is_winding_consistent, name
+        np.testing.assert_allclose(m.volume, info["volume_m3"] * 1e9, rtol=1e-5)
+
+
+def _tool(name):
+    path = shutil.which(name)
+    if path is None:
+        pytest.skip(f"{name} is not installed (scripts/setup.sh --test installs it)")
+    return path
+
+
+def test_admesh_finds_nothing_to_repair(small_lens):
+    folder, info, _ = small_lens
+    # (admesh echoes the 80-byte header unterminated: decode leniently)
+    out = subprocess.run([_tool("admesh"), str(folder / "lens.stl")], capture_output=True,
+                         check=True, timeout=300).stdout.decode("utf-8", "replace")
+
+    def field(label):
+        return int(re.search(rf"{label}\s*:\s*(\d+)", out).group(1))
+
+    assert field("Degenerate facets") == 0
+    for label in ("Facets removed", "Facets added", "Facets reversed", "Backwards edges",
+                  "Edges fixed", "Normals fixed", "Number of parts"):
+        assert field(label) == (1 if label == "Number of parts" else 0), label
+    assert re.search(r"Total disconnected facets\s*:\s*0\s+0", out)
+
+
+@pytest.mark.parametrize("name", ["lens.stl", "lens.3mf"])
+def test_prusaslicer_reads_a_manifold_true_mm_solid(small_lens, name):
+    folder, info, _ = small_lens
+    res = subprocess.run([_tool("prusa-slicer"), "--info", str(folder / name)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    fields = dict(re.findall(r"^(\w+) = (.*)$", res.stdout, flags=re.M))
+    assert fields["manifold"] == "yes"
+    # a repair would list what it did (degenerate_facets, facets_removed, ...)
+    for key in ("open_edges", "degenerate_facets", "facets_removed", "facets_reversed",
+                "backwards_edges", "edges_fixed"):
+        assert key not in fields, (key, fields)
+    assert int(fields["number_of_facets"]) == info["triangles"]
+    lo, hi = np.array(info["bounds_m"]) * 1e3
+    size = [float(fields[f"size_{a}"]) for a in "xyz"]
+    np.testing.assert_allclose(size, hi - lo, atol=1e-4)  # float32 at 200 mm: 15 nm
+    np.testing.assert_allclose(float(fields["volume"]), info["volume_m3"] * 1e9, rtol=1e-4)
