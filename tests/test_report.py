@@ -309,3 +309,20 @@ def test_report_without_simulation_renders_in_chromium(lens_dir, tmp_path):
 
     write_report(lens_dir)
     _render_checks(lens_dir, tmp_path)
+
+
+def test_fabrication_section_shows_cutting_time_and_bill_of_material(tmp_path):
+    from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_files
+    from anaglyph_caustics.exchange.testing import synthetic_geometry
+    from anaglyph_caustics.process import get_process
+    from anaglyph_caustics.report.html import _sec_fabrication
+
+    g = synthetic_geometry(3, 10, seed=2)
+    fab = write_fabrication_files(g, tmp_path, params=FabricationParameters(formats=("svg",)),
+                                  process=get_process("laser"))
+    text = _sec_fabrication({"fabrication": fab}, {})
+    total_min = fab["cutting"]["total_seconds"] / 60
+    assert f"{total_min:.1f} min" in text
+    assert "1 × 600 × 400 × 4" in text and "laser" in text
+    assert text.count("<tr>") >= 10 + 3  # the rows of the summary and one per lens row
+    assert "no cutting time" in _sec_fabrication({}, {}).lower()

@@ -81,6 +81,7 @@ _SECTIONS = [
     ("errors", "Errors", True),
     ("plots", "Plots", True),
     ("lens", "The lens", False),
+    ("fabrication", "Fabrication: cutting time and bill of material", False),
     ("files", "Fabrication files", False),
     ("parameters", "Parameters", True),
 ]
@@ -377,6 +378,66 @@ def _sec_lens(design, geometry, run, lens):
     return out + "</div>"
 
 
+def _minutes(seconds):
+    """``h:mm`` or ``m.m min`` of a duration in seconds."""
+    if seconds >= 3600:
+        return f"{int(seconds // 3600)} h {int(round(seconds % 3600 / 60)):02d} min"
+    return f"{seconds / 60:.1f} min"
+
+
+def _sec_fabrication(run, lens):
+    """Process, cutting time per row and in total, bill of material (``fabrication``)."""
+    fab = run.get("fabrication") or lens.get("fabrication") or {}
+    if not isinstance(fab, dict) or "bill_of_material" not in fab:
+        return _missing("No cutting time or bill of material in this lens folder; design "
+                        "the lens again to get them.")
+    bom = fab.get("bill_of_material") or {}
+    cut = fab.get("cutting") or {}
+    grid = fab.get("grid") or {}
+    rows = [("process", fab.get("process") or "none (ideal outline)", "")]
+    if fab.get("kerf_mm") is not None:
+        rows.append(("kerf compensated in the cut paths", _num(fab["kerf_mm"]),
+                     "mm (outlines offset by half of it)"))
+    if grid.get("grid_m"):
+        rows.append(("coordinate grid of the files", _num(1e6 * grid["grid_m"]),
+                     "µm" + ("" if grid.get("on_grid") else " (not reached, see the notes)")))
+    if fab.get("float32_degenerate_facets") is not None:
+        rows.append(("facets of zero area in float32 (STL readers)",
+                     int(fab["float32_degenerate_facets"]), ""))
+    if bom.get("sheets") is not None:
+        w, h = bom["sheet_size_mm"]
+        rows.append(("sheets", f"{bom['sheets']} × {_num(w)} × {_num(h)} × "
+                     f"{_num(bom['sheet_thickness_mm'])}", "mm (count × w × h × thickness)"))
+        rows.append(("sheet area bought", _num(bom["sheet_area_m2"]), "m²"))
+        rows.append(("area of the cut parts", _num(bom["parts_area_m2"]), "m²"))
+        rows.append(("mass of the sheets", _num(bom["sheet_mass_kg"]), "kg"))
+    if bom.get("material_mass_kg") is not None:
+        rows.append(("mass of the lens", _num(1e3 * bom["material_mass_kg"]), "g"))
+    if bom.get("filament_volume_cm3") is not None:
+        rows.append(("filament (100 % infill)", _num(bom["filament_volume_cm3"]),
+                     f"cm³, {_num(1e3 * bom['filament_mass_kg'])} g, "
+                     f"{_num(bom['filament_length_m'])} m of 1.75 mm"))
+    per_row = ""
+    if cut.get("total_path_mm") is not None:
+        rows.append(("cutting path, all rows", _num(cut["total_path_mm"] / 1e3), "m"))
+        if cut.get("total_seconds") is not None:
+            rows.append(("cutting time, all rows", _minutes(cut["total_seconds"]),
+                         f"at {_num(cut['speed_mm_s'])} mm/s (path / speed; no engraving, "
+                         "no moves)"))
+            secs = [t for t in cut["seconds"] if t is not None]
+            if secs:
+                rows.append(("cutting time per row (min / median / max)",
+                             " / ".join(_minutes(t) for t in (min(secs), float(np.median(secs)),
+                                                              max(secs))), ""))
+            rr = [(r, _num(p / 1e3, 4), _num(t / 60, 3)) for r, p, t in
+                  zip(cut["rows"], cut["path_mm"], cut["seconds"], strict=True)]
+            per_row = ("<details><summary>cutting time of every row</summary>"
+                       + _columns(rr, ("row", "path (m)", "time (min)"), 3) + "</details>")
+        else:
+            rows.append(("cutting time", "no estimate", "the process has no cutting speed"))
+    return _table(rows, ("quantity", "value", "unit")) + per_row
+
+
 def _sec_parameters(design, geometry, run, metrics):
     out = ["<p>Every parameter of the run, with its SI unit and the value in the units of "
            "the command line.</p>"]
@@ -598,6 +659,7 @@ def build_report_html(lens_dir) -> str:
         "errors": _sec_errors(lens_dir, design, metrics),
         "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir),
         "files": _sec_files(lens_dir),
+        "fabrication": _sec_fabrication(run, lens),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
     secs = "".join(f'<section id="{k}"{" class=" + chr(34) + "wide" + chr(34) if w else ""}>'
