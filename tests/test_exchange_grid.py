@@ -8,6 +8,7 @@ Debian packages that ``scripts/setup.sh --test`` installs.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import shutil
 import subprocess
@@ -245,3 +246,64 @@ def test_prusaslicer_reads_a_manifold_true_mm_solid(small_lens, name):
     size = [float(fields[f"size_{a}"]) for a in "xyz"]
     np.testing.assert_allclose(size, hi - lo, atol=1e-4)  # float32 at 200 mm: 15 nm
     np.testing.assert_allclose(float(fields["volume"]), info["volume_m3"] * 1e9, rtol=1e-4)
+
+
+# ------------------------------------------------------------------ printing in pieces
+def test_a_lens_wider_than_the_bed_is_printed_in_pieces_with_pin_holes(tmp_path):
+    g = synthetic_geometry(3, 12, seed=4)  # 60 mm wide, rows 4 mm deep, 6 mm solid band
+    printer = get_process("print", bed_size=(0.035, 0.05, 0.2))
+    info = write_fabrication_files(g, tmp_path, formats=("stl", "3mf"), process=printer)
+    pp = info["print_pieces"]
+    assert len(pp["x_cuts_m"]) == 1 and pp["y_cuts_m"] == [] and len(pp["pieces"]) == 2
+    assert pp["pin_holes"] == 2  # two along the 12 mm of stacked rows
+    total = 0.0
+    for k, piece in enumerate(pp["pieces"]):
+        for ext in ("stl", "3mf"):
+            name = f"lens-part{k + 1:02d}.{ext}"
+            assert name in info["files"] and name in piece["files"]
+            m = trimesh.load(tmp_path / name, force="mesh")
+            assert m.is_watertight and m.is_winding_consistent, name
+            assert np.all(m.extents <= np.array([35.0, 50.0, 200.0]) + 1e-6)
+            np.testing.assert_allclose(m.extents, piece["size_mm"], atol=1e-4)
+        total += piece["volume_m3"]
+    # the pieces are the lens less the holes: 2 holes of 8 mm length at 1.9 mm (24-gon)
+    r = 0.95e-3
+    hole = 24 / 2 * r * r * math.sin(2 * math.pi / 24) * 8e-3
+    # (the holes' corners go on the 1 µm grid: the volume moves by at most the grid times
+    # the holes' and cut faces' area)
+    moved = GRID * (2 * 2 * math.pi * r * 8e-3 + 2 * 0.012 * 0.010)
+    np.testing.assert_allclose(total, info["volume_m3"] - 2 * hole, atol=moved)
+
+
+def test_the_x_cut_avoids_facets_and_the_holes_stay_in_the_solid_band():
+    from anaglyph_caustics.exchange.pieces import PIN_HOLE_DIAMETER, _band, plan_cuts
+    from anaglyph_caustics.geometry_types import SEG_FACET
+
+    g = synthetic_geometry(3, 12, seed=4)
+    (c,) = plan_cuts(g, 0.035, GRID)
+    x0 = min(r.vertices[:, 0].min() for r in g.rows)
+    x1 = max(r.vertices[:, 0].max() for r in g.rows)
+    assert c - x0 <= 0.035 and x1 - c <= 0.035
+    # the chosen x cuts no more facets than any other x in the allowed window
+    def facets_at(x):
+        n = 0
+        for r in g.rows:
+            v, k = r.vertices, r.segment_kind
+            a, b = v[:, 0], np.roll(v[:, 0], -1)
+            n += int(np.sum((k == SEG_FACET) & (np.minimum(a, b) <= x) & (np.maximum(a, b) >= x)))
+        return n
+
+    window = np.linspace(x1 - 0.035, x0 + 0.035, 201)
+    assert facets_at(c) <= min(facets_at(x) for x in window)
+    floor = _band(g, c - 4e-3, c + 4e-3)
+    assert g.z_top - floor >= PIN_HOLE_DIAMETER + 2 * 0.8e-3
+
+
+def test_a_lens_deeper_than_the_printer_is_tall_is_cut_between_rows(tmp_path):
+    g = synthetic_geometry(3, 8, seed=5)  # 12 mm of rows, 4 mm each
+    printer = get_process("print", bed_size=(0.25, 0.21, 0.009))
+    info = write_fabrication_files(g, tmp_path, formats=("stl",), process=printer)
+    pp = info["print_pieces"]
+    assert pp["x_cuts_m"] == [] and len(pp["y_cuts_m"]) == 1
+    assert [p["size_mm"][2] for p in pp["pieces"]] == pytest.approx([8.0, 4.0])
+    assert pp["pin_holes"] == 0

@@ -34,7 +34,8 @@ __all__ = ["FabricationParameters", "FORMATS", "write_fabrication_files", "cutti
 PMMA_DENSITY = 1180.0
 #: Worker threads for the solid's writers (2: this project's reference machine).
 _WORKERS = 2
-_ORDER = ("rows.svg", "rows-sheet", "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj")
+_ORDER = ("rows.svg", "rows-sheet", "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj",
+          "lens-part")
 
 
 def _file_order(name):
@@ -187,6 +188,13 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     for f, name, n, sec in done:
         sizes[name] = n
         seconds[f] = sec
+    out["print_pieces"] = None
+    if process is not None and process.bed_size is not None:
+        t = time.perf_counter()
+        out["print_pieces"] = _write_pieces(mesh, geometry, process, grid, folder,
+                                            [f for f in mesh_formats if f in ("stl", "3mf")],
+                                            decimals, sizes, notes)
+        seconds["pieces"] = time.perf_counter() - t
     # a fixed order of the files, whichever writer finished first
     for name in sorted(sizes, key=_file_order):
         files[name] = sizes[name]
@@ -325,3 +333,35 @@ def bill_of_material(geometry, layout, process, volume, density) -> dict:
                    filament_mass_kg=float(volume * density),
                    filament_length_m=float(volume / (math.pi * filament_d**2 / 4)))
     return out
+
+
+def _write_pieces(mesh, geometry, process, grid, folder, formats, decimals, sizes, notes):
+    """Split a lens larger than the printer into pieces and write ``lens-partNN.*``.
+
+    Returns the JSON-ready description of :func:`.pieces.split_for_bed` (with the file
+    names of every piece) or None when no STL/3MF is written.
+    """
+    if not formats:
+        return None
+    from .mesh_io import MESH_PARTS
+    from .pieces import split_for_bed
+
+    pieces, info = split_for_bed(mesh, geometry, process, grid)
+    notes.extend(info["notes"])
+    for k, (piece, desc) in enumerate(zip(pieces, info["pieces"], strict=True)):
+        desc["files"] = []
+        for f in formats:
+            name = f"lens-part{k + 1:02d}.{f}"
+            parts = MESH_PARTS[f][1]
+            data = parts(piece, decimals) if f == "3mf" else parts(piece)
+            n = 0
+            with open(folder / name, "wb") as fh:
+                for piece_bytes in data:
+                    n += fh.write(piece_bytes)
+            sizes[name] = n
+            desc["files"].append(name)
+    if pieces:
+        notes.append(f"the lens is larger than the {process.bed_size[0] * 1e3:g} × "
+                     f"{process.bed_size[1] * 1e3:g} × {process.bed_size[2] * 1e3:g} mm bed: "
+                     f"printed in {len(pieces)} pieces (lens-partNN files)")
+    return info
