@@ -174,9 +174,8 @@ def test_3mf_deflated_in_many_pieces_reads_back(geometry, monkeypatch, backend):
 
 
 def test_files_written_piecewise_equal_the_exporters_bytes(written, geometry):
-    from anaglyph_caustics.exchange.mesh_io import MESH_WRITERS
-
     from anaglyph_caustics.exchange.fabrication import _solid_on_grid
+    from anaglyph_caustics.exchange.mesh_io import MESH_WRITERS
 
     folder, _ = written
     mesh, _, info = _solid_on_grid(geometry, GRID, [])

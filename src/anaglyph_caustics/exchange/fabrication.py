@@ -218,7 +218,7 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
 
 
 def _solid_on_grid(geometry, grid, notes):
-    """The checked solid with its corners on the grid, or as built where that fails.
+    """Build the checked solid with its corners on the grid, or as designed where that fails.
 
     Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
     and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
@@ -289,7 +289,7 @@ def cutting_time(layout, process) -> dict | None:
 
 
 def bill_of_material(geometry, layout, process, volume, density) -> dict:
-    """What to buy: sheets (count, size, thickness), areas, mass; filament for a printer.
+    """List what to buy: sheets (count, size, thickness), areas, mass; printer filament.
 
     Parameters
     ----------

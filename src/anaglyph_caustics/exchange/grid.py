@@ -66,7 +66,7 @@ def grid_decimals(grid_mm: float) -> int:
 
 
 def snap_outline(vertices, grid: float):
-    """A row outline with its corners on the grid, as a simple counter-clockwise ring.
+    """Put a row outline's corners on the grid, keeping a simple counter-clockwise ring.
 
     Parameters
     ----------
@@ -156,7 +156,7 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
 
 
 def _weld(ig):
-    """Unique grid points of (V, 3) int64 ``ig``: (unique points, inverse index)."""
+    """Find the unique grid points of (V, 3) int64 ``ig``: (points, inverse index)."""
     lo = ig.min(axis=0)
     span = ig.max(axis=0) - lo + 1
     if float(span[0]) * float(span[1]) * float(span[2]) < 2.0**62:
@@ -387,7 +387,7 @@ def _snap_to(b, a, tol):
 
 
 def snap_geometry(geometry, grid: float):
-    """The lens with every row outline on the grid, neighbours' corners made identical.
+    """Put every row outline on the grid, with neighbours' near corners made identical.
 
     Row by row upwards in y, every corner closer than half a grid spacing to a corner
     of the row below is moved onto it (neighbouring rows computed separately hold the

@@ -8,10 +8,11 @@ tall is also cut between rows (planes y = const at row boundaries, flat faces th
 glued like the rows of a laser-cut lens).
 
 Where the x cuts go: from left to right, each cut may move inside the window that keeps
-the piece before it within the bed and leaves few enough pieces after it; inside it the cut goes where the fewest rows have a prism facet (the optical
-surface) at that x, that is into the zigzag and vertical stretches between prisms, then
-where the fewest rows have a corner within a tenth of a millimetre (no short piece at the
-cut face), then nearest the even split.
+the piece before it within the bed and leaves few enough pieces after it; inside it the
+cut goes where the fewest rows have a prism facet (the optical surface) at that x, that
+is into the zigzag and vertical stretches between prisms, then where the fewest rows have
+a corner within a tenth of a millimetre (no short piece at the cut face), then nearest
+the even split.
 
 Alignment: blind pin holes across every x cut, drilled into both pieces from the cut
 face, for short pins of 1.75 mm filament (hole diameter 1.9 mm). They lie in the solid
@@ -65,7 +66,7 @@ def _facet_cover(geometry, xs):
 
 
 def plan_cuts(geometry, width_limit: float, grid: float) -> list:
-    """x positions of the cuts that split the lens into pieces at most ``width_limit`` wide.
+    """Find the x of the cuts that split the lens into pieces at most ``width_limit`` wide.
 
     Parameters
     ----------
@@ -107,7 +108,7 @@ def plan_cuts(geometry, width_limit: float, grid: float) -> list:
 
 
 def _row_groups(geometry, depth_limit):
-    """y positions of cuts between rows so that every group is at most ``depth_limit`` deep."""
+    """Find the y of cuts between rows so that no group is deeper than ``depth_limit``."""
     rows = sorted(geometry.rows, key=lambda r: r.y_min)
     cuts, start = [], rows[0].y_min
     for r in rows:
