@@ -307,3 +307,13 @@ def test_a_lens_deeper_than_the_printer_is_tall_is_cut_between_rows(tmp_path):
     assert pp["x_cuts_m"] == [] and len(pp["y_cuts_m"]) == 1
     assert [p["size_mm"][2] for p in pp["pieces"]] == pytest.approx([8.0, 4.0])
     assert pp["pin_holes"] == 0
+
+
+def test_rows_thinner_than_the_process_sheet_get_a_note(tmp_path):
+    g = synthetic_geometry(2, 8, seed=1)  # rows 4 mm high
+    info = write_fabrication_files(g, tmp_path, formats=("svg",),
+                                   process=get_process("laser", sheet_thickness=3e-3))
+    assert "3 mm sheet" in info["bill_of_material"]["note"]
+    assert info["bill_of_material"]["note"] in info["notes"]
+    same = write_fabrication_files(g, tmp_path, formats=("svg",), process=get_process("laser"))
+    assert "note" not in same["bill_of_material"]

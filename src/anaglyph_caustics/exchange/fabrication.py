@@ -211,6 +211,8 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
         cutting=cutting_time(layout, process),
         bill_of_material=bill_of_material(geometry, layout, process, volume, density),
     )
+    if "note" in out["bill_of_material"]:
+        notes.append(out["bill_of_material"]["note"])
     out.setdefault("sheets", None)
     if not timings:
         del out["seconds"]
@@ -310,7 +312,8 @@ def bill_of_material(geometry, layout, process, volume, density) -> dict:
         ``sheet_area_m2`` (all sheets), ``parts_area_m2`` (the cut parts),
         ``sheet_mass_kg`` (the sheets bought, at ``density``); for a printing process
         ``filament_volume_cm3``, ``filament_mass_kg`` (the solid, infill 100 %) and
-        ``filament_length_m`` (1.75 mm filament).
+        ``filament_length_m`` (1.75 mm filament); ``note`` when the rows are not as high
+        as the process's sheet is thick.
     """
     heights = sorted({round(r.height * 1e3, 6) for r in geometry.rows})
     out = {"rows": len(geometry.rows), "row_heights_mm": heights,
@@ -318,6 +321,11 @@ def bill_of_material(geometry, layout, process, volume, density) -> dict:
     if layout is not None:
         if process is not None and process.sheet_thickness is not None:
             t_mm = process.sheet_thickness * 1e3
+            if any(abs(hh - t_mm) > 1e-6 for hh in heights):
+                out["note"] = (
+                    f"the rows are {', '.join(f'{hh:g}' for hh in heights)} mm high but the "
+                    f"{process.name} process cuts them from {t_mm:g} mm sheet: design the "
+                    "lens with the process so that the rows are as thick as the sheet")
         else:
             t_mm = max(heights)
         w, h = layout.sheet_width_mm, layout.sheet_height_mm
