@@ -317,3 +317,19 @@ def test_rows_thinner_than_the_process_sheet_get_a_note(tmp_path):
     assert info["bill_of_material"]["note"] in info["notes"]
     same = write_fabrication_files(g, tmp_path, formats=("svg",), process=get_process("laser"))
     assert "note" not in same["bill_of_material"]
+
+
+def _admesh_degenerate(path):
+    out = subprocess.run([_tool("admesh"), str(path)], capture_output=True, check=True,
+                         timeout=300).stdout.decode("utf-8", "replace")
+    return int(re.search(r"Degenerate facets\s*:\s*(\d+)", out).group(1))
+
+
+def test_admesh_sees_the_slivers_of_the_exact_solid_and_none_in_the_written_one(tmp_path):
+    from anaglyph_caustics.exchange.mesh_io import export_stl
+
+    g = _sliver_geometry()
+    (tmp_path / "exact.stl").write_bytes(export_stl(lens_solid(g)))
+    assert _admesh_degenerate(tmp_path / "exact.stl") > 0  # what the grid is there for
+    write_fabrication_files(g, tmp_path, formats=("stl",))
+    assert _admesh_degenerate(tmp_path / "lens.stl") == 0
