@@ -230,8 +230,15 @@ def _solid_on_grid(geometry, grid, notes):
 
     try:
         g = snap_geometry(geometry, grid)
-        mesh = lens_solid(g, check=False)
-        check_solid(mesh, expected_volume(g))
+        # built in grid units, where every corner is a whole number: the noding's tests
+        # (on a segment, collinear, crossing) are then exact in float64
+        gi = dataclasses.replace(g, z_top=round(g.z_top / grid), rows=tuple(
+            dataclasses.replace(r, vertices=np.rint(r.vertices / grid),
+                                y_min=round(r.y_min / grid), y_max=round(r.y_max / grid))
+            for r in g.rows))
+        mesh = lens_solid(gi, check=False)
+        check_solid(mesh, expected_volume(gi))
+        mesh.vertices = np.asarray(mesh.vertices) * grid
         mesh, stats = snap_solid(mesh, grid)
         volume = check_solid(mesh)
         return mesh, volume, {"on_grid": True, **stats}

@@ -412,14 +412,112 @@ def snap_geometry(geometry, grid: float):
     from ..geometry_types import SEG_OTHER
 
     rows = sorted(geometry.rows, key=lambda r: r.y_min)
-    out, prev = [], None
+    out, prev, prev_orig = [], None, None
     for r in rows:
-        v = np.asarray(r.vertices, dtype=np.float64)
-        if prev is not None:
-            v = _snap_to(v, prev, 0.5 * grid)
+        orig = np.asarray(r.vertices, dtype=np.float64)
+        v = orig if prev is None else _snap_to(orig, prev, 0.5 * grid)
         v = snap_outline(v, grid)
+        if prev is not None:
+            v = _keep_steps_apart(v, orig, prev, prev_orig, grid)
+            # corners of either row a fraction of the grid from the other's segment: put
+            # them on it (the other ring gets the corner), so that the rings touch there
+            # exactly instead of crossing twice within the grid
+            prev2 = _insert_near_corners(prev, v, grid)
+            v = _insert_near_corners(v, prev, grid)
+            if prev2 is not prev:
+                out[-1] = dataclasses.replace(
+                    out[-1], vertices=prev2,
+                    segment_kind=np.full(len(prev2), SEG_OTHER, dtype=np.int8),
+                    segment_pixel=np.full(len(prev2), -1, dtype=np.int32))
+                prev = prev2
         out.append(dataclasses.replace(
             r, vertices=v, segment_kind=np.full(len(v), SEG_OTHER, dtype=np.int8),
             segment_pixel=np.full(len(v), -1, dtype=np.int32)))
-        prev = v
+        prev, prev_orig = v, orig
     return dataclasses.replace(geometry, rows=tuple(out))
+
+
+def _vertical_steps(ring, orig, grid):
+    """Vertical segments of a snapped ring: (index, x, z_lo, z_hi, up, x before snapping)."""
+    from scipy.spatial import cKDTree
+
+    nxt = np.roll(ring, -1, axis=0)
+    idx = np.nonzero((ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1]))[0]
+    if len(idx) == 0:
+        return idx, np.zeros((0, 5))
+    _, j0 = cKDTree(orig).query(ring[idx])
+    _, j1 = cKDTree(orig).query(nxt[idx])
+    xo = (orig[j0, 0] + orig[j1, 0]) / 2
+    z0, z1 = ring[idx, 1], nxt[idx, 1]
+    return idx, np.column_stack([ring[idx, 0], np.minimum(z0, z1), np.maximum(z0, z1),
+                                 z1 > z0, xo])
+
+
+def _keep_steps_apart(ring, orig, below, below_orig, grid):
+    """Move vertical steps that the grid put onto an opposite step of the row below.
+
+    Two neighbouring rows with opposite vertical steps (one up, one down, overlapping in
+    z) a fraction of the grid apart in x are a manifold solid (a thin strip joins them),
+    but on the grid the steps coincide and the rows meet along an edge only. The step of
+    this row is then moved by one grid cell to the side it was on before snapping.
+    """
+    idx_b, sb = _vertical_steps(ring, orig, grid)
+    _, sa = _vertical_steps(below, below_orig, grid)
+    if len(idx_b) == 0 or len(sa) == 0:
+        return ring
+    moved = False
+    ring = ring.copy()
+    n = len(ring)
+    for k, (x, zlo, zhi, up, xo) in zip(idx_b, sb, strict=True):
+        hit = ((sa[:, 0] == x) & (sa[:, 3] != up) & (np.minimum(sa[:, 2], zhi)
+                                                      > np.maximum(sa[:, 1], zlo)))
+        for xa in sa[hit, 4]:
+            if xo != xa:
+                shift = grid if xo > xa else -grid
+                ring[k, 0] = ring[(k + 1) % n, 0] = x + shift
+                moved = True
+                break
+    if not moved:
+        return ring
+    return snap_outline(ring, grid)
+
+
+def _insert_near_corners(ring, other, grid):
+    """Insert into ``ring`` the corners of ``other`` that lie near but off its segments.
+
+    A corner closer than 0.75 grid cells to a segment of ``ring`` (but not on it and not
+    near its ends) becomes a corner of ``ring`` too, which moves that segment by less than
+    a grid cell; both rings stay on the grid.
+    """
+    import shapely
+
+    tol = 0.75 * grid
+    a = ring
+    b = np.roll(ring, -1, axis=0)
+    segs = shapely.linestrings(np.stack([a, b], axis=1))
+    pts = shapely.points(other)
+    tree = shapely.STRtree(segs)
+    ip, iseg = tree.query(pts, predicate="dwithin", distance=tol)
+    if len(ip) == 0:
+        return ring
+    p = other[ip]
+    d = b[iseg] - a[iseg]
+    length2 = np.einsum("ij,ij->i", d, d)
+    t = np.einsum("ij,ij->i", p - a[iseg], d) / length2
+    cross = d[:, 0] * (p[:, 1] - a[iseg, 1]) - d[:, 1] * (p[:, 0] - a[iseg, 0])
+    dist = np.abs(cross) / np.sqrt(length2)
+    end = np.sqrt(length2) * np.minimum(t, 1 - t)
+    keep = (dist > 1e-3 * grid) & (end > grid)
+    if not keep.any():
+        return ring
+    ip, iseg, t = ip[keep], iseg[keep], t[keep]
+    key_seg = np.concatenate([np.arange(len(ring)), iseg])
+    key_t = np.concatenate([np.zeros(len(ring)), t])
+    allp = np.concatenate([ring, other[ip]])
+    order = np.lexsort((key_t, key_seg))
+    out = allp[order]
+    same = np.all(out == np.roll(out, -1, axis=0), axis=1)
+    out = out[~same]
+    if not shapely.LinearRing(out).is_simple:
+        return ring  # would fold the outline: leave this pair to the checks
+    return out
