@@ -333,3 +333,39 @@ def test_admesh_sees_the_slivers_of_the_exact_solid_and_none_in_the_written_one(
     assert _admesh_degenerate(tmp_path / "exact.stl") > 0  # what the grid is there for
     write_fabrication_files(g, tmp_path, formats=("stl",))
     assert _admesh_degenerate(tmp_path / "lens.stl") == 0
+
+
+def _step_rows(x_down, x_up):
+    """Two rows: the lower one steps down at ``x_down``, the upper one up at ``x_up``."""
+    from anaglyph_caustics.geometry_types import LensGeometry, RowProfile
+
+    def row(k, pts, y0):
+        v = np.array(pts, dtype=float)
+        return RowProfile(row=k, vertices=v, segment_kind=np.zeros(len(v), np.int8),
+                          segment_pixel=np.full(len(v), -1, np.int32), y_min=y0,
+                          y_max=y0 + 0.004)
+
+    a = row(1, [(-0.01, 0.203), (x_down, 0.203), (x_down, 0.200), (0.01, 0.200),
+                (0.01, 0.21), (-0.01, 0.21)], 0.0)
+    b = row(0, [(-0.01, 0.2005), (x_up, 0.2005), (x_up, 0.2035), (0.01, 0.2035),
+                (0.01, 0.21), (-0.01, 0.21)], 0.004)
+    return LensGeometry(rows=(a, b), z_top=0.21)
+
+
+def test_opposite_steps_a_fraction_of_the_grid_apart_stay_apart(tmp_path):
+    # 0.3 µm apart; both round to x = 1234 µm
+    g = _step_rows(1.2341e-3, 1.2344e-3)
+    exact = lens_solid(g)  # a manifold: a 0.3 µm strip joins the rows
+    assert exact.is_watertight
+    rounded = dataclasses.replace(g, rows=tuple(
+        dataclasses.replace(r, vertices=np.rint(r.vertices / GRID) * GRID) for r in g.rows))
+    with pytest.raises(Exception, match="meet along an edge"):
+        lens_solid(rounded)  # plain rounding joins the steps: not a manifold
+    snapped = snap_geometry(g, GRID)
+    xs = [sorted(set(np.round(r.vertices[:, 0] / GRID).astype(int)) - {-10000, 10000})
+          for r in sorted(snapped.rows, key=lambda r: r.y_min)]
+    assert xs == [[1234], [1235]]  # the upper row's step moved to its side of the lower one
+    info = write_fabrication_files(g, tmp_path, formats=("stl",))
+    assert info["grid"]["on_grid"] and info["float32_degenerate_facets"] == 0
+    m = trimesh.load(tmp_path / "lens.stl", force="mesh")
+    assert m.is_watertight and m.is_winding_consistent

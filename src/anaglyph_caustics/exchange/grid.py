@@ -17,8 +17,9 @@ purposes:
 
 :func:`snap_outline` puts a row outline on the grid (shapely's precision reduction,
 which keeps the polygon valid where a notch narrower than the grid closes);
-:func:`snap_solid` puts a closed triangle mesh on the grid and repairs what that does to
-it, keeping it closed and consistently oriented:
+:func:`snap_geometry` puts all rows on it so that neighbouring rows stay a manifold union
+(near corners merged, opposite steps kept a cell apart); :func:`snap_solid` puts a closed triangle mesh on the grid and
+repairs what that does to it, keeping it closed and consistently oriented:
 
 1. corners that fall on one grid point are welded; triangles left with a repeated corner
    (an edge collapsed) are dropped, and pairs of triangles that became each other's
@@ -392,7 +393,9 @@ def snap_geometry(geometry, grid: float):
     Row by row upwards in y, every corner closer than half a grid spacing to a corner
     of the row below is moved onto it (neighbouring rows computed separately hold the
     "same" corner a few nanometres apart, which rounding alone would put on different
-    grid points half the time); then the outline goes on the grid (:func:`snap_outline`).
+    grid points half the time); then the outline goes on the grid (:func:`snap_outline`),
+    and a vertical step that the grid put onto an opposite step of the row below is moved
+    one cell back to its side (:func:`_keep_steps_apart`).
 
     Parameters
     ----------
@@ -419,17 +422,6 @@ def snap_geometry(geometry, grid: float):
         v = snap_outline(v, grid)
         if prev is not None:
             v = _keep_steps_apart(v, orig, prev, prev_orig, grid)
-            # corners of either row a fraction of the grid from the other's segment: put
-            # them on it (the other ring gets the corner), so that the rings touch there
-            # exactly instead of crossing twice within the grid
-            prev2 = _insert_near_corners(prev, v, grid)
-            v = _insert_near_corners(v, prev, grid)
-            if prev2 is not prev:
-                out[-1] = dataclasses.replace(
-                    out[-1], vertices=prev2,
-                    segment_kind=np.full(len(prev2), SEG_OTHER, dtype=np.int8),
-                    segment_pixel=np.full(len(prev2), -1, dtype=np.int32))
-                prev = prev2
         out.append(dataclasses.replace(
             r, vertices=v, segment_kind=np.full(len(v), SEG_OTHER, dtype=np.int8),
             segment_pixel=np.full(len(v), -1, dtype=np.int32)))
@@ -445,8 +437,8 @@ def _vertical_steps(ring, orig, grid):
     idx = np.nonzero((ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1]))[0]
     if len(idx) == 0:
         return idx, np.zeros((0, 5))
-    _, j0 = cKDTree(orig).query(ring[idx])
-    _, j1 = cKDTree(orig).query(nxt[idx])
+    _, j = cKDTree(orig).query(np.concatenate([ring[idx], nxt[idx]]))
+    j0, j1 = j[:len(idx)], j[len(idx):]
     xo = (orig[j0, 0] + orig[j1, 0]) / 2
     z0, z1 = ring[idx, 1], nxt[idx, 1]
     return idx, np.column_stack([ring[idx, 0], np.minimum(z0, z1), np.maximum(z0, z1),
@@ -461,18 +453,26 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid):
     but on the grid the steps coincide and the rows meet along an edge only. The step of
     this row is then moved by one grid cell to the side it was on before snapping.
     """
+    # cheap first: only steps of this row at an x where the row below has a step
+    nxt = np.roll(ring, -1, axis=0)
+    vert_b = (ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1])
+    nb = np.roll(below, -1, axis=0)
+    xa_steps = below[(below[:, 0] == nb[:, 0]) & (below[:, 1] != nb[:, 1]), 0]
+    if not (vert_b.any() and len(xa_steps)) or not np.isin(ring[vert_b, 0], xa_steps).any():
+        return ring
     idx_b, sb = _vertical_steps(ring, orig, grid)
     _, sa = _vertical_steps(below, below_orig, grid)
-    if len(idx_b) == 0 or len(sa) == 0:
-        return ring
     moved = False
     ring = ring.copy()
     n = len(ring)
-    for k, (x, zlo, zhi, up, xo) in zip(idx_b, sb, strict=True):
-        hit = ((sa[:, 0] == x) & (sa[:, 3] != up) & (np.minimum(sa[:, 2], zhi)
-                                                      > np.maximum(sa[:, 1], zlo)))
-        for xa in sa[hit, 4]:
-            if xo != xa:
+    order = np.argsort(sa[:, 0], kind="stable")
+    sa = sa[order]
+    lo = np.searchsorted(sa[:, 0], sb[:, 0], side="left")
+    hi = np.searchsorted(sa[:, 0], sb[:, 0], side="right")
+    for k, (x, zlo, zhi, up, xo), i0, i1 in zip(idx_b, sb, lo, hi, strict=True):
+        for x_, zlo_a, zhi_a, up_a, xa in sa[i0:i1]:
+            # opposite directions, overlapping in z, apart before snapping
+            if up_a != up and min(zhi_a, zhi) > max(zlo_a, zlo) and xo != xa:
                 shift = grid if xo > xa else -grid
                 ring[k, 0] = ring[(k + 1) % n, 0] = x + shift
                 moved = True
@@ -481,43 +481,3 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid):
         return ring
     return snap_outline(ring, grid)
 
-
-def _insert_near_corners(ring, other, grid):
-    """Insert into ``ring`` the corners of ``other`` that lie near but off its segments.
-
-    A corner closer than 0.75 grid cells to a segment of ``ring`` (but not on it and not
-    near its ends) becomes a corner of ``ring`` too, which moves that segment by less than
-    a grid cell; both rings stay on the grid.
-    """
-    import shapely
-
-    tol = 0.75 * grid
-    a = ring
-    b = np.roll(ring, -1, axis=0)
-    segs = shapely.linestrings(np.stack([a, b], axis=1))
-    pts = shapely.points(other)
-    tree = shapely.STRtree(segs)
-    ip, iseg = tree.query(pts, predicate="dwithin", distance=tol)
-    if len(ip) == 0:
-        return ring
-    p = other[ip]
-    d = b[iseg] - a[iseg]
-    length2 = np.einsum("ij,ij->i", d, d)
-    t = np.einsum("ij,ij->i", p - a[iseg], d) / length2
-    cross = d[:, 0] * (p[:, 1] - a[iseg, 1]) - d[:, 1] * (p[:, 0] - a[iseg, 0])
-    dist = np.abs(cross) / np.sqrt(length2)
-    end = np.sqrt(length2) * np.minimum(t, 1 - t)
-    keep = (dist > 1e-3 * grid) & (end > grid)
-    if not keep.any():
-        return ring
-    ip, iseg, t = ip[keep], iseg[keep], t[keep]
-    key_seg = np.concatenate([np.arange(len(ring)), iseg])
-    key_t = np.concatenate([np.zeros(len(ring)), t])
-    allp = np.concatenate([ring, other[ip]])
-    order = np.lexsort((key_t, key_seg))
-    out = allp[order]
-    same = np.all(out == np.roll(out, -1, axis=0), axis=1)
-    out = out[~same]
-    if not shapely.LinearRing(out).is_simple:
-        return ring  # would fold the outline: leave this pair to the checks
-    return out
