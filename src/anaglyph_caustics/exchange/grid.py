@@ -17,9 +17,11 @@ purposes:
 
 :func:`snap_outline` puts a row outline on the grid (shapely's precision reduction,
 which keeps the polygon valid where a notch narrower than the grid closes);
-:func:`snap_geometry` puts all rows on it so that neighbouring rows stay a manifold union
-(near corners merged, opposite steps kept a cell apart); :func:`snap_solid` puts a closed triangle mesh on the grid and
-repairs what that does to it, keeping it closed and consistently oriented:
+:func:`snap_geometry` puts all rows on it so that neighbouring rows stay a manifold
+union (near corners merged, opposite steps kept a cell apart); the solid is built from
+them in grid units (exact noding, see ``exchange.fabrication``); :func:`snap_solid` puts
+a closed triangle mesh on the grid and repairs what that does to it, keeping it closed
+and consistently oriented:
 
 1. corners that fall on one grid point are welded; triangles left with a repeated corner
    (an edge collapsed) are dropped, and pairs of triangles that became each other's
@@ -470,7 +472,7 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid):
     lo = np.searchsorted(sa[:, 0], sb[:, 0], side="left")
     hi = np.searchsorted(sa[:, 0], sb[:, 0], side="right")
     for k, (x, zlo, zhi, up, xo), i0, i1 in zip(idx_b, sb, lo, hi, strict=True):
-        for x_, zlo_a, zhi_a, up_a, xa in sa[i0:i1]:
+        for _, zlo_a, zhi_a, up_a, xa in sa[i0:i1]:
             # opposite directions, overlapping in z, apart before snapping
             if up_a != up and min(zhi_a, zhi) > max(zlo_a, zlo) and xo != xa:
                 shift = grid if xo > xa else -grid
