@@ -239,8 +239,8 @@ def _solid_on_grid(geometry, grid, notes):
         mesh = lens_solid(gi, check=False)
         check_solid(mesh, expected_volume(gi))
         mesh.vertices = np.asarray(mesh.vertices) * grid
-        mesh, stats = snap_solid(mesh, grid)
-        volume = check_solid(mesh)
+        mesh, stats = snap_solid(mesh, grid)  # (checks it closed again)
+        volume = stats.pop("volume_m3")
         return mesh, volume, {"on_grid": True, **stats}
     except GeometryError as exc:
         # neighbouring rows closer than the grid somewhere (a corner of one a fraction of

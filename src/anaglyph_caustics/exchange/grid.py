@@ -94,7 +94,14 @@ def snap_outline(vertices, grid: float):
     """
     import shapely
 
-    poly = shapely.Polygon(np.asarray(vertices, dtype=np.float64))
+    v = np.asarray(vertices, dtype=np.float64)
+    # plain rounding first: it keeps most outlines simple, and is much cheaper than GEOS
+    fast = _drop_collinear(np.rint(v / grid) * grid, grid)
+    if len(fast) >= 3:
+        ring = shapely.LinearRing(fast)
+        if ring.is_simple and shapely.Polygon(fast).area > 0:
+            return fast if ring.is_ccw else fast[::-1]
+    poly = shapely.Polygon(v)
     snapped = shapely.set_precision(poly, grid)
     parts = [g for g in shapely.get_parts(snapped) if g.geom_type == "Polygon" and g.area > 0]
     if not parts:
@@ -313,7 +320,7 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
         edge shared by two triangles in opposite directions.
     stats : dict
         JSON-ready: ``grid_m``, ``vertices_welded``, ``triangles_collapsed``,
-        ``fins_removed``, ``collinear_split``.
+        ``fins_removed``, ``collinear_split``, ``volume_m3`` (of the result).
 
     Raises
     ------
@@ -361,6 +368,8 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
             f"on the {grid * 1e6:g} µm grid"
         )
     vol = float(_km.signed_volume(verts, f))
+    if not vol > 0:
+        raise GeometryError(f"the solid on the grid has non-positive volume {vol:.3g} m³")
     if volume_rtol is None:
         area = float(np.linalg.norm(np.cross(v[mesh.faces[:, 1]] - v[mesh.faces[:, 0]],
                                              v[mesh.faces[:, 2]] - v[mesh.faces[:, 0]]),
@@ -373,7 +382,7 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
         )
     out = trimesh.Trimesh(vertices=verts, faces=f, process=False, validate=False)
     stats = {"grid_m": grid, "vertices_welded": int(welded), "triangles_collapsed": collapsed,
-             "fins_removed": int(fins), "collinear_split": int(splits)}
+             "fins_removed": int(fins), "collinear_split": int(splits), "volume_m3": vol}
     return out, stats
 
 

@@ -300,10 +300,10 @@ def layout_rows(geometry: LensGeometry, params: FabricationParameters | None = N
             poly = shapely.Polygon(ring).buffer(half_kerf, join_style="mitre", mitre_limit=10.0)
             ring = np.asarray(shapely.get_coordinates(poly.exterior))[:-1]
         if grid_mm is not None:
-            from .grid import snap_outline
-
-            # (snap_outline gives counter-clockwise; the part is clockwise in (u, v down))
-            ring = snap_outline(ring, grid_mm)[::-1]
+            # corners on the grid; repeated ones dropped (a cutter needs no more: a slit
+            # that closes is cut as a line)
+            ring = np.rint(ring / grid_mm) * grid_mm
+            ring = ring[np.any(ring != np.roll(ring, -1, axis=0), axis=1)]
         holes = [((xc - x_min) * 1e3, (z_max - zc) * 1e3, p.bolt_diameter_mm / 2 - half_kerf)
                  for xc, zc in holes_m]
         label = mark = None
