@@ -369,3 +369,22 @@ def test_opposite_steps_a_fraction_of_the_grid_apart_stay_apart(tmp_path):
     assert info["grid"]["on_grid"] and info["float32_degenerate_facets"] == 0
     m = trimesh.load(tmp_path / "lens.stl", force="mesh")
     assert m.is_watertight and m.is_winding_consistent
+
+
+def test_face_kernels_agree_with_numpy():
+    from anaglyph_caustics._kernels import mesh as _km
+
+    rng = np.random.default_rng(7)
+    P = rng.integers(-3, 4, size=(40, 3)).astype(np.int64)  # small range: many collinear
+    f = np.array([rng.choice(40, 3, replace=False) for _ in range(2000)], dtype=np.int64)
+    ref = ~np.any(np.cross(P[f[:, 1]] - P[f[:, 0]], P[f[:, 2]] - P[f[:, 0]]) != 0, axis=1)
+    assert ref.any() and not ref.all()
+    np.testing.assert_array_equal(_km.collinear_faces(P, f), ref)
+    # float32: corners 5 nm apart at 200 mm collapse, 5 µm apart do not
+    v = np.array([[200.0, 0, 0], [200.000005, 0, 0], [200.0, 1.0, 0], [200.005, 0, 0]])
+    faces = np.array([[0, 1, 2], [0, 3, 2]], dtype=np.int64)
+    v32 = v.astype(np.float32).astype(np.float64)
+    ref32 = ~np.any(np.cross(v32[faces[:, 1]] - v32[faces[:, 0]],
+                             v32[faces[:, 2]] - v32[faces[:, 0]]) != 0, axis=1)
+    np.testing.assert_array_equal(float32_degenerate(v, faces), ref32)
+    assert list(ref32) == [True, False]

@@ -25,6 +25,8 @@ __all__ = [
     "cap_faces",
     "unique_points",
     "node_rings",
+    "collinear_faces",
+    "float32_zero_area",
 ]
 
 CHECK_OK = 0
@@ -808,3 +810,66 @@ def node_rings(a, b, tol):
     ring_a, orig_a = _insert_points(a, ea, ta, xa, za, ma)
     ring_b, orig_b = _insert_points(b, eb, tb, xb, zb, mb)
     return ring_a, orig_a, ring_b, orig_b
+
+
+@njit(cache=True, nogil=True)
+def collinear_faces(points, faces):
+    """Mask of the triangles whose three integer corners are collinear (exact).
+
+    Parameters
+    ----------
+    points : ndarray of shape (V, 3), int64
+        Corners in grid units (|coordinate| below 2**31, so the cross product is exact).
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    ndarray of shape (F,), bool
+    """
+    nf = faces.shape[0]
+    out = np.zeros(nf, dtype=np.bool_)
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ux = points[b, 0] - points[a, 0]
+        uy = points[b, 1] - points[a, 1]
+        uz = points[b, 2] - points[a, 2]
+        vx = points[c, 0] - points[a, 0]
+        vy = points[c, 1] - points[a, 1]
+        vz = points[c, 2] - points[a, 2]
+        out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
+            ux * vy - uy * vx == 0)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def float32_zero_area(vertices, faces):
+    """Mask of the triangles of zero area once their corners are rounded to float32.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+        Corners (e.g. millimetres, as an STL stores them).
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    ndarray of shape (F,), bool
+        True where the cross product of the float32 edge vectors, computed in float64
+        from the float32 values, is zero.
+    """
+    nf = faces.shape[0]
+    out = np.zeros(nf, dtype=np.bool_)
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ax = np.float64(np.float32(vertices[a, 0]))
+        ay = np.float64(np.float32(vertices[a, 1]))
+        az = np.float64(np.float32(vertices[a, 2]))
+        ux = np.float64(np.float32(vertices[b, 0])) - ax
+        uy = np.float64(np.float32(vertices[b, 1])) - ay
+        uz = np.float64(np.float32(vertices[b, 2])) - az
+        vx = np.float64(np.float32(vertices[c, 0])) - ax
+        vy = np.float64(np.float32(vertices[c, 1])) - ay
+        vz = np.float64(np.float32(vertices[c, 2])) - az
+        out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
+            ux * vy - uy * vx == 0)
+    return out

@@ -158,11 +158,10 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
         True where two corners are equal in float32 or the three are collinear there
         (cross product of the float32 edge vectors, computed exactly in float64, zero).
     """
-    v = np.asarray(vertices_mm, dtype=np.float32).astype(np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    c = np.cross(p1 - p0, p2 - p0)
-    return ~np.any(c != 0, axis=1)
+    from .._kernels import mesh as _km
+
+    return _km.float32_zero_area(np.ascontiguousarray(vertices_mm, dtype=np.float64),
+                                 np.ascontiguousarray(faces, dtype=np.int64))
 
 
 def _weld(ig):
@@ -229,11 +228,10 @@ def _split_collinear(P, f):
     See the module notes, step 2. Returns the new faces and the number of splits.
     """
 
-    def cross(tri):
-        a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
-        return np.cross(b - a, c - a)
+    from .._kernels import mesh as _km
 
-    flat = np.nonzero(~np.any(cross(f) != 0, axis=1))[0]
+    flat = np.nonzero(_km.collinear_faces(np.ascontiguousarray(P, dtype=np.int64),
+                                          np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
     touched = np.unique(f[flat])
