@@ -227,7 +227,6 @@ def _split_collinear(P, f):
 
     See the module notes, step 2. Returns the new faces and the number of splits.
     """
-
     from .._kernels import mesh as _km
 
     flat = np.nonzero(_km.collinear_faces(np.ascontiguousarray(P, dtype=np.int64),
