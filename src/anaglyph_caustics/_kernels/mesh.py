@@ -27,6 +27,7 @@ __all__ = [
     "node_rings",
     "collinear_faces",
     "float32_zero_area",
+    "surface_area",
 ]
 
 CHECK_OK = 0
@@ -873,3 +874,32 @@ def float32_zero_area(vertices, faces):
         out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
             ux * vy - uy * vx == 0)
     return out
+
+
+@njit(cache=True, nogil=True)
+def surface_area(vertices, faces):
+    """Total area of the triangles, in the vertices' unit squared.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    float
+    """
+    total = 0.0
+    for i in range(faces.shape[0]):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ux = vertices[b, 0] - vertices[a, 0]
+        uy = vertices[b, 1] - vertices[a, 1]
+        uz = vertices[b, 2] - vertices[a, 2]
+        vx = vertices[c, 0] - vertices[a, 0]
+        vy = vertices[c, 1] - vertices[a, 1]
+        vz = vertices[c, 2] - vertices[a, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        total += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
+    return total

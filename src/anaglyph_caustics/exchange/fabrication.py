@@ -225,6 +225,7 @@ def _solid_on_grid(geometry, grid, notes):
     Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
     and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
     """
+    from .._kernels import mesh as _km
     from .grid import snap_geometry, snap_solid
     from .mesh import check_solid, expected_volume, lens_solid
 
@@ -237,7 +238,11 @@ def _solid_on_grid(geometry, grid, notes):
                                 y_min=round(r.y_min / grid), y_max=round(r.y_max / grid))
             for r in g.rows))
         mesh = lens_solid(gi, check=False)
-        check_solid(mesh, expected_volume(gi))
+        # (its closure is checked once, on the grid, by snap_solid; the volume here)
+        vol_units = float(_km.signed_volume(np.ascontiguousarray(mesh.vertices),
+                                            np.ascontiguousarray(mesh.faces, dtype=np.int64)))
+        if abs(vol_units - expected_volume(gi)) > 1e-9 * expected_volume(gi):
+            raise GeometryError("the solid on the grid has the wrong volume")
         mesh.vertices = np.asarray(mesh.vertices) * grid
         mesh, stats = snap_solid(mesh, grid)  # (checks it closed again)
         volume = stats.pop("volume_m3")

@@ -368,9 +368,7 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
     if not vol > 0:
         raise GeometryError(f"the solid on the grid has non-positive volume {vol:.3g} m³")
     if volume_rtol is None:
-        area = float(np.linalg.norm(np.cross(v[mesh.faces[:, 1]] - v[mesh.faces[:, 0]],
-                                             v[mesh.faces[:, 2]] - v[mesh.faces[:, 0]]),
-                                    axis=1).sum() / 2)
+        area = float(_km.surface_area(v, np.ascontiguousarray(mesh.faces, dtype=np.int64)))
         volume_rtol = grid * area / abs(vol0)
     if abs(vol - vol0) > volume_rtol * abs(vol0):
         raise GeometryError(
@@ -461,9 +459,11 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid):
     but on the grid the steps coincide and the rows meet along an edge only. The step of
     this row is then moved by one grid cell to the side it was on before snapping.
     """
-    # cheap first: only steps of this row at an x where the row below has a step
+    # cheap first: only steps of this row at an x where the row below has a step (the
+    # row ends, where every row has its sides, never conflict: same directions)
     nxt = np.roll(ring, -1, axis=0)
-    vert_b = (ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1])
+    inner = (ring[:, 0] > ring[:, 0].min()) & (ring[:, 0] < ring[:, 0].max())
+    vert_b = (ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1]) & inner
     nb = np.roll(below, -1, axis=0)
     xa_steps = below[(below[:, 0] == nb[:, 0]) & (below[:, 1] != nb[:, 1]), 0]
     if not (vert_b.any() and len(xa_steps)) or not np.isin(ring[vert_b, 0], xa_steps).any():
