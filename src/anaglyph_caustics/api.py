@@ -264,7 +264,7 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         from .exchange import write_fabrication_files
 
         fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats,
-                                      density=des.params.material.density)
+                                      density=des.params.material.density, process=process)
     with stages.stage("lens.json and preview"):
         from .exchange import lens_json, preview
 
