@@ -1,6 +1,7 @@
 """The ``anaglyph-caustics`` command line.
 
-Commands: ``design``, ``simulate``, ``report``, ``sweep``, ``demo``, ``examples``. Users
+Commands: ``design``, ``simulate``, ``report``, ``sweep``, ``demo``, ``examples``,
+``serve`` (the browser app, :mod:`anaglyph_caustics.app`). Users
 type millimetres, nanometres and degrees; everything is converted to SI (metres,
 radians) before it reaches the library. Exit codes: 0 success, 2 bad input (an
 :class:`~anaglyph_caustics.errors.InputError` or a command-line error), 1 internal error.
@@ -493,6 +494,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("examples", help="list the built-in examples",
                        description="List the built-in examples with a description.")
     _common(p)
+
+    p = sub.add_parser("serve", help="the browser app: design a lens by eye",
+                       description="Start the local web app (one page: inputs, parameters, "
+                                   "live design preview, traced preview, the lens in 3-D, "
+                                   "files to download) and print its address. Needs the "
+                                   "[app] extra. Stop it with Ctrl+C.")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (default 127.0.0.1: only this computer; "
+                        "0.0.0.0 opens it to the network)")
+    p.add_argument("--port", type=_count, default=8765,
+                   help="TCP port (default 8765; 0 picks a free one)")
+    p.add_argument("--open", action="store_true",
+                   help="open the page in the default web browser")
+    _common(p)
     return parser
 
 
@@ -651,6 +666,12 @@ def _run(args, argv) -> None:
     command_line = [PROG, *argv]
     if args.command == "examples":
         _cmd_examples(args, out)
+        return
+    if args.command == "serve":
+        from .app import serve
+
+        serve(args.host, args.port, open_browser=args.open,
+              log_level="info" if args.verbose else "warning")
         return
     t0 = time.perf_counter()
     if args.command == "design":
