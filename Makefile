@@ -1,11 +1,16 @@
 # The two commands of the README:
 #   make demo   design, fabricate, simulate and report the built-in motorcycle example
 #   make test   run the whole test suite (installs what the tests need first)
-.PHONY: demo test bench lint
+#   make app    start the browser app (anaglyph-caustics serve) and open it
+.PHONY: demo test bench lint app
 
 demo:
 	scripts/setup.sh
 	.venv/bin/anaglyph-caustics demo -o anaglyph-demo --force
+
+app:
+	scripts/setup.sh --app
+	.venv/bin/anaglyph-caustics serve --open
 
 test:
 	scripts/setup.sh --test

@@ -2,16 +2,22 @@
 # Set up everything anaglyph-caustics needs on a fresh Debian machine, idempotently.
 #
 #   scripts/setup.sh          the package and its Python dependencies in .venv
+#   scripts/setup.sh --app    also the browser app's web server (the [app] extra)
 #   scripts/setup.sh --test   also the test extras and the system packages the tests use:
 #                             libllvm19 (Mitsuba 3's LLVM back end, for the cross-check)
-#                             and chromium (renders report.html in the report test)
+#                             and chromium (renders report.html in the report test and
+#                             drives the browser app in tests/test_app.py, via Playwright)
 #
 # Fails loudly: any step that cannot be done stops the script with a non-zero exit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 want_test=0
-[[ "${1:-}" == "--test" ]] && want_test=1
+want_app=0
+for arg in "$@"; do
+    [[ $arg == "--test" ]] && want_test=1
+    [[ $arg == "--app" ]] && want_app=1
+done
 
 PYTHON="${PYTHON:-python3}"
 if ! "$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 10) else 1)'; then
@@ -41,8 +47,9 @@ if [[ ! -x .venv/bin/python ]]; then
     "$PYTHON" -m venv .venv
 fi
 extras="."
-[[ $want_test == 1 ]] && extras=".[test,mitsuba]"
-stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test"
+[[ $want_app == 1 ]] && extras=".[app]"
+[[ $want_test == 1 ]] && extras=".[test,mitsuba,app]"  # app: the browser app's tests
+stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test-$want_app"
 if [[ ! -e "$stamp" ]]; then
     echo "setup: installing anaglyph-caustics and its dependencies into .venv (a few minutes the first time)"
     .venv/bin/python -m pip install -q --upgrade pip

@@ -226,7 +226,9 @@ def test_the_lens_in_3d_with_its_dimensions_and_a_row_close_up(tab):
         const px = new Uint8Array(4 * 64 * 64);
         gl.readPixels(c.width / 2 - 32, c.height / 2 - 32, 64, 64, gl.RGBA, gl.UNSIGNED_BYTE, px);
         const first = px.slice(0, 4).join();
-        for (let i = 0; i < px.length; i += 4) if (px.slice(i, i + 4).join() !== first) return 'drawn';
+        for (let i = 0; i < px.length; i += 4) {
+            if (px.slice(i, i + 4).join() !== first) return 'drawn';
+        }
         return 'blank'; }""")
     assert drawn == "drawn"
     assert tab.console_errors == []

@@ -36,7 +36,7 @@ def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = Fal
 
 
 def create_app(**kwargs):
-    """The Starlette application; see :func:`.server.create_app`."""
+    """Build the Starlette application; see :func:`.server.create_app`."""
     _need_extra()
     from .server import create_app as _create
 

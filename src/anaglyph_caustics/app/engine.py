@@ -61,7 +61,7 @@ _ALIGNMENTS = ("common-height", "threshold", "thick")
 
 
 def _cli_help(dest: str) -> str:
-    """The ``design`` command's help text of option ``dest`` (one source of truth)."""
+    """Return the ``design`` command's help text of option ``dest`` (one source of truth)."""
     from ..cli import build_parser
 
     parser = build_parser()
@@ -114,7 +114,7 @@ PARAMETERS = {
 
 
 def parameter_spec() -> list:
-    """The parameters for the page: name, label, unit, kind, range, default, help (JSON)."""
+    """List the parameters for the page: name, label, unit, kind, range, default, help."""
     d = _defaults()
     out = []
     for name, (label, unit, kind, rng, helper) in PARAMETERS.items():
@@ -191,7 +191,7 @@ def parameters_from_form(form: dict, width_px: int):
 
 
 def _png(img) -> str:
-    """A ``data:image/png`` URL of an (H, W) grey or (H, W, 3) image in [0, 1] (display)."""
+    """Encode an (H, W) grey or (H, W, 3) image in [0, 1] as a ``data:image/png`` URL."""
     from PIL import Image
 
     a = np.nan_to_num(np.asarray(img, dtype=float), nan=0.0)
@@ -306,7 +306,7 @@ class TraceSettings:
 
 
 def _combine(acc, r):
-    """The trace result of ``acc``'s photons and ``r``'s together (independent seeds).
+    """Return the trace result of ``acc``'s photons and ``r``'s together (other seeds).
 
     Each batch's images and label moments are energies for its own ``energy_per_photon
     = irradiance · area / n``; the union of the photons, with ``irradiance · area /
@@ -533,7 +533,7 @@ class Session:
         }
 
     def parallax(self, distance_mm: float) -> dict:
-        """The ideal anaglyph with the lens ``distance_mm`` above the screen (JSON-ready).
+        """Return the ideal anaglyph with the lens ``distance_mm`` above the screen (JSON).
 
         The design's prisms, unchanged, with their lowest points at the new height: the
         landing positions of Eqs. 1-4 at that height (:func:`.preview.ideal_caustic`).
@@ -556,7 +556,7 @@ class Session:
 
     # -------------------------------------------------------------- geometry and 3-D
     def geometry(self):
-        """The row outlines of the current design (built once per design)."""
+        """Return the row outlines of the current design (built once per design)."""
         from ..geometry import build_geometry
 
         des = self._need_design()
@@ -571,7 +571,7 @@ class Session:
         return g
 
     def lens3d(self) -> bytes:
-        """The lens for the 3-D view, binary (little-endian).
+        """Return the lens for the 3-D view, binary (little-endian).
 
         ``uint32`` length L of a JSON header, the header (UTF-8, padded with spaces to a
         multiple of 4), then ``float32`` (x, z) pairs of every row outline, millimetres,
@@ -680,8 +680,10 @@ class Session:
 
     # -------------------------------------------------------------- downloads
     def lens_zip(self) -> Path:
-        """Write the lens folder (every fabrication file, ``lens.json``, the report) and
-        zip it; returns the zip's path in the working folder.
+        """Write the lens folder and zip it; return the zip's path in the working folder.
+
+        The folder holds every fabrication file, ``lens.json``, ``preview.png`` and the
+        report.
 
         The folder is made by the command line's own writer (``api._write_lens``); when
         a finished traced preview of the same design exists, its ``simulation/`` folder

@@ -149,7 +149,7 @@ async def _read_limited(request: Request, limit: int) -> bytes:
 
 def create_app(*, root: Path | None = None, warm: bool = True,
                allowed_hosts=None) -> Starlette:
-    """The Starlette application.
+    """Build the Starlette application.
 
     Parameters
     ----------
