@@ -13,7 +13,7 @@ from pathlib import Path
 from anaglyph_caustics import cli
 
 DOC = Path(__file__).with_name("cli.md")
-ORDER = ["design", "simulate", "report", "sweep", "demo", "examples"]
+ORDER = ["design", "simulate", "report", "sweep", "demo", "examples", "serve"]
 
 
 def _usage(p: argparse.ArgumentParser) -> str:

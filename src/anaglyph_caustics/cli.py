@@ -670,7 +670,7 @@ def _run(args, argv) -> None:
     if args.command == "serve":
         from .app import serve
 
-        serve(args.host, args.port, open_browser=args.open,
+        serve(args.host, args.port, open_browser=args.open, quiet=args.quiet,
               log_level="info" if args.verbose else "warning")
         return
     t0 = time.perf_counter()

@@ -27,12 +27,12 @@ def _need_extra():
 
 
 def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = False,
-          log_level: str = "warning") -> None:
+          quiet: bool = False, log_level: str = "warning") -> None:
     """Run the app until interrupted; see :func:`.server.serve`."""
     _need_extra()
     from .server import serve as _serve
 
-    _serve(host, port, open_browser=open_browser, log_level=log_level)
+    _serve(host, port, open_browser=open_browser, quiet=quiet, log_level=log_level)
 
 
 def create_app(**kwargs):

@@ -203,9 +203,9 @@ def _png(img) -> str:
 
 def _srgb(x):
     """Linear light in [0, 1] → sRGB display values (IEC 61966-2-1), as ``preview.png``."""
-    from ..simulation.colour import grey_to_srgb
+    from ..exchange.preview import _srgb_encode
 
-    return grey_to_srgb(np.clip(np.nan_to_num(np.asarray(x, dtype=float)), 0.0, 1.0))
+    return _srgb_encode(x)
 
 
 def _coloured(v, cmap, lim=None):
@@ -461,7 +461,7 @@ class Session:
 
         if self.intensity is None:
             raise InputError("choose an example or upload two images first")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         dp, gp = parameters_from_form(form, self.intensity.shape[1])
         with ENGINE_LOCK:
             old = self.design
@@ -480,7 +480,10 @@ class Session:
             self.form = dict(form or {})
             self._geometry = None
             self.trace_result = None
-        out["seconds"] = {"design": t_design, "total": time.perf_counter() - t0}
+        # wall seconds, and CPU seconds of the server process (all threads): on a busy
+        # machine the second is the steadier figure
+        out["seconds"] = {"design": t_design, "total": time.perf_counter() - t0,
+                          "cpu": time.process_time() - c0}
         out["relaxed_again"] = bool(same_targets)
         return out
 

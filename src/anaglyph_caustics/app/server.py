@@ -377,7 +377,7 @@ class _TraceRunner:
 
 
 def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = False,
-          log_level: str = "warning") -> None:
+          quiet: bool = False, log_level: str = "warning") -> None:
     """Run the app until interrupted (``anaglyph-caustics serve``).
 
     Parameters
@@ -388,6 +388,8 @@ def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = Fal
         TCP port (0: any free one).
     open_browser : bool
         Open the page in the default web browser once the server listens.
+    quiet : bool
+        Print nothing (not even the address) unless something goes wrong.
     log_level : str
         uvicorn's log level.
     """
@@ -409,8 +411,9 @@ def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = Fal
     port = sock.getsockname()[1]
     shown = f"[{host.strip('[]')}]" if ":" in host else host
     url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else shown}:{port}/"
-    print(f"anaglyph-caustics app: {url}  (working folder "
-          f"{app.state.anaglyph.root}; Ctrl+C stops it)", flush=True)
+    if not quiet:
+        print(f"anaglyph-caustics app: {url}  (working folder "
+              f"{app.state.anaglyph.root}; Ctrl+C stops it)", flush=True)
     if not loopback:
         print("warning: listening on a network interface: anyone who can reach it can use "
               "the app", flush=True)

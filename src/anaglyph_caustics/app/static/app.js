@@ -224,7 +224,7 @@ function showPreview(pv) {
   $("pv-ierr-cap").textContent = `intensity error e_i (Eq. 10), ±${fmt(f.intensity_error_scale)}`;
   $("pv-derr-cap").textContent = `disparity error e_d (Eq. 11), ±${fmt(f.disparity_error_scale)}`;
   fillTable($("figures"), FIGURES.map(([k, label, show]) => [label, show(f[k], f)])
-    .concat([["design time", fmt(pv.seconds.total * 1000, "ms")]]));
+    .concat([["design time", `${fmt(pv.seconds.total * 1000, "ms")} (CPU ${fmt(pv.seconds.cpu * 1000, "ms")})`]]));
   state.designed = true;
   updateParallax();
 }
