@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import functools
 import io
 import math
 import secrets
@@ -60,17 +61,19 @@ _PROFILES = ("planar", "single-curved", "double-curved")
 _ALIGNMENTS = ("common-height", "threshold", "thick")
 
 
-def _cli_help(dest: str) -> str:
-    """Return the ``design`` command's help text of option ``dest`` (one source of truth)."""
+@functools.lru_cache(maxsize=1)
+def _design_help() -> dict:
     from ..cli import build_parser
 
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")  # noqa: SLF001
-    design = sub.choices["design"]
-    for a in design._actions:  # noqa: SLF001
-        if a.dest == dest:
-            return " ".join((a.help or "").split())
-    raise KeyError(dest)
+    return {a.dest: " ".join((a.help or "").split())
+            for a in sub.choices["design"]._actions}  # noqa: SLF001
+
+
+def _cli_help(dest: str) -> str:
+    """Return the ``design`` command's help text of option ``dest`` (one source of truth)."""
+    return _design_help()[dest]
 
 
 def _defaults():
@@ -366,6 +369,7 @@ class Session:
         self.uploads = {}             # role → (path, original name)
         self.closed = False
         self.cancel_trace = lambda: None  # the server sets its trace runner's cancel here
+        self._target_png = None
 
     # -------------------------------------------------------------- inputs
     def set_example(self, name: str, width: int | None = None) -> dict:
@@ -474,7 +478,7 @@ class Session:
             else:
                 des = design_mod.design(self.intensity, self.cue, dp, cue_kind=self.cue_kind)
             t_design = time.perf_counter() - t0
-            out = self._preview(des)
+            out = self._preview(des, same_targets)
         with self._lock:
             self.design, self.design_params, self.geometry_params = des, dp, gp
             self.form = dict(form or {})
@@ -487,10 +491,12 @@ class Session:
         out["relaxed_again"] = bool(same_targets)
         return out
 
-    def _preview(self, des) -> dict:
+    def _preview(self, des, same_targets=False) -> dict:
         from ..exchange import preview
 
         im = preview.ideal_caustic(des, supersample=2)
+        if not (same_targets and self._target_png):  # S and ω^l leave the target as it is
+            self._target_png = _png(_srgb(im["target"]))
         red, cyan = _srgb(im["red"]), _srgb(im["cyan"])
         act = np.asarray(des.active, bool)
         ei = np.abs(des.intensity_error[act])
@@ -510,7 +516,7 @@ class Session:
                 "cyan": _png(cyan),
                 # the anaglyph is (red, cyan, cyan), each channel through the same transfer
                 "anaglyph": _png(np.stack([red, cyan, cyan], axis=-1)),
-                "target": _png(_srgb(im["target"])),
+                "target": self._target_png,
                 "intensity_error": _png(ei_rgb),
                 "disparity_error": _png(ed_rgb),
             },
