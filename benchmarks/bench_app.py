@@ -9,7 +9,9 @@ loads an example and then measures, in the page:
   ``--moves`` moves; and the same for ω^l and for a change that designs anew (the
   screen distance);
 * **first traced image**: from the Trace button to the first streamed image in the page,
-  and to the last (``--photons``).
+  and to the last (``--photons``);
+* **slider → preview during a trace**: the same S move while a 20 M-photon trace runs,
+  which the move cancels (it waits for the batch in flight).
 
 Prints the median and the slowest of each, and the server's own time of the design
 step. Never passes or fails on time.
@@ -146,6 +148,15 @@ def main(argv=None):
             z_server = server_ms[-len(z_ms):]
             page.select_option("#photons", args.photons)
             first, last, updates = page.evaluate(_TRACE)
+            # a change while a long trace runs: it waits for the batch in flight
+            page.select_option("#photons", "20000000")
+            busy_ms = []
+            for k in range(max(3, args.moves // 2)):
+                n = page.evaluate("window.__app.traceUpdates")
+                page.click("#trace")
+                page.wait_for_function(f"window.__app.traceUpdates > {n + 1}")
+                busy_ms.append(page.evaluate(_MEASURE, ["p-overall_intensity",
+                                                        str(round(1.2 + 0.1 * k, 2))]))
             b.close()
     finally:
         proc.terminate()
@@ -155,6 +166,7 @@ def main(argv=None):
     print(f"screen distance (a new design):   {_stats(z_ms)}; {_server(z_server)}")
     print(f"trace {int(args.photons):,} photons: first image after {first:.0f} ms, all "
           f"after {last / 1000:.1f} s, {updates} images")
+    print(f"slider S → preview while a trace runs (cancelled): {_stats(busy_ms)}")
 
 
 if __name__ == "__main__":

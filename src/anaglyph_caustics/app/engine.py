@@ -292,7 +292,7 @@ class TraceSettings:
 
     photons: int = 4_000_000
     first_batch: int = 150_000
-    max_batch: int = 600_000
+    max_batch: int = 400_000
     seed: int = 0
     screens: int = 5
     supersample: int = 1
@@ -668,6 +668,8 @@ class Session:
                 r = trace(geom, params, material=des.params.material, pixel_x=des.pixel_x,
                           pixel_y=des.pixel_y, pixel_size=sp.pixel_size,
                           pixel_height=sp.pixel_height, screen_distance=z_h)
+                if cancelled():  # a change is waiting for the engine: no measurement
+                    return
                 acc = _combine(acc, r)
                 images, _, metrics = analyse(acc, des, geom)
             done = k == len(batches) - 1
