@@ -362,10 +362,8 @@ class Session:
         self.design = None
         self.design_params = None
         self.geometry_params = None
-        self.form = {}
         self._geometry = None
         self.trace_result = None
-        self.trace_generation = 0
         self.uploads = {}             # role → (path, original name)
         self.closed = False
         self.cancel_trace = lambda: None  # the server sets its trace runner's cancel here
@@ -481,7 +479,6 @@ class Session:
             out = self._preview(des, same_targets)
         with self._lock:
             self.design, self.design_params, self.geometry_params = des, dp, gp
-            self.form = dict(form or {})
             self._geometry = None
             self.trace_result = None
         # wall seconds, and CPU seconds of the server process (all threads): on a busy
