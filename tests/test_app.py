@@ -210,6 +210,17 @@ def test_a_change_cancels_the_running_trace(tab):
     assert "done" not in tab.page.inner_text("#trace-status")
 
 
+def test_trace_after_each_change_starts_by_itself(tab):
+    tab.page.select_option("#photons", "1000000")
+    tab.page.check("#auto-trace")
+    n = tab.value("window.__app.traceUpdates")
+    tab.set_range("#p-error_balance", "0.8")  # the same value: a new preview all the same
+    tab.wait(f"window.__app.traceUpdates > {n}")
+    tab.page.uncheck("#auto-trace")
+    tab.wait("document.getElementById('trace-status').textContent.includes('done')")
+    assert tab.console_errors == []
+
+
 def test_the_lens_in_3d_with_its_dimensions_and_a_row_close_up(tab):
     tab.page.click("#show-3d")
     tab.wait("window.__app.lensShown >= 1 || window.__app.errors > 0")

@@ -166,8 +166,10 @@ async function useUploads() {
 }
 
 // ------------------------------------------------------------------ live preview
+let autoTraceTimer = null;
 function schedulePreview() {
   if (!state.inputs) return;
+  clearTimeout(autoTraceTimer);
   if (state.inFlight) { state.pending = true; return; }
   runPreview();
 }
@@ -184,7 +186,10 @@ async function runPreview() {
     window.__app.previews += 1;
     markLensStale();
     resetTrace();
-    if ($("auto-trace").checked) startTrace();
+    // automatic trace: once the parameters have rested for 0.6 s
+    if ($("auto-trace").checked && !state.pending) {
+      autoTraceTimer = setTimeout(startTrace, 600);
+    }
   } catch (e) { showError(e.message); }
   state.inFlight = false;
   if (state.pending) runPreview();
