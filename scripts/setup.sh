@@ -49,7 +49,8 @@ fi
 extras="."
 [[ $want_app == 1 ]] && extras=".[app]"
 [[ $want_test == 1 ]] && extras=".[test,mitsuba,app]"  # app: the browser app's tests
-stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test-$want_app"
+stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test"
+[[ $want_app == 1 ]] && stamp="$stamp-app"
 if [[ ! -e "$stamp" ]]; then
     echo "setup: installing anaglyph-caustics and its dependencies into .venv (a few minutes the first time)"
     .venv/bin/python -m pip install -q --upgrade pip
