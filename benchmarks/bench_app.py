@@ -64,6 +64,7 @@ _MEASURE = """async ([id, value]) => {
   const t0 = performance.now();
   el.value = value;
   el.dispatchEvent(new Event('input'));
+  el.dispatchEvent(new Event('change'));
   while (window.__app.previews === n) await new Promise(r => setTimeout(r, 1));
   return performance.now() - t0;
 }"""

@@ -197,6 +197,24 @@ def test_a_trace_streams_progressive_images_and_its_figures(tab):
     assert tab.console_errors == []
 
 
+def test_typed_numbers_count_once_complete(tab):
+    n = tab.value("window.__app.previews")
+    tab.page.fill("#p-screen_distance_mm", "19")  # on the way to 190: no preview, no error
+    tab.page.wait_for_timeout(300)
+    assert tab.value("window.__app.previews") == n and tab.page.is_hidden("#error")
+    tab.page.fill("#p-screen_distance_mm", "5")
+    tab.page.press("#p-screen_distance_mm", "Enter")  # a complete value out of range
+    tab.page.wait_for_selector("#error:not([hidden])")
+    assert "screen distance mm must lie between 20 and 2000" in tab.page.inner_text("#error")
+    tab.page.fill("#p-screen_distance_mm", "200")
+    tab.page.press("#p-screen_distance_mm", "Enter")
+    tab.wait(f"window.__app.previews > {n}")
+    assert tab.page.is_hidden("#error")
+    # the refused value was one 400 answer, which Chromium logs; nothing else
+    assert len(tab.console_errors) == 1 and "status of 400" in tab.console_errors[0]
+    tab.console_errors.clear()
+
+
 def test_a_change_cancels_the_running_trace(tab):
     tab.page.select_option("#photons", "20000000")
     tab.page.click("#trace")
@@ -222,8 +240,9 @@ def test_trace_after_each_change_starts_by_itself(tab):
 
 
 def test_the_lens_in_3d_with_its_dimensions_and_a_row_close_up(tab):
+    n, e = tab.value("window.__app.lensShown"), tab.value("window.__app.errors")
     tab.page.click("#show-3d")
-    tab.wait("window.__app.lensShown >= 1 || window.__app.errors > 0")
+    tab.wait(f"window.__app.lensShown > {n} || window.__app.errors > {e}")
     assert tab.page.is_hidden("#error"), tab.page.inner_text("#error")
     text = tab.page.inner_text("#lens-figures")
     for word in ("size", "rows", "laser-cutter sheets", "mass", "g ("):

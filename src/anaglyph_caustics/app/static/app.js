@@ -111,7 +111,8 @@ function buildForm(spec) {
     out.id = `p-${p.name}-value`;
     out.textContent = p.kind === "range" ? fmt(+p.default) : `default ${p.default}`;
     row.append(out);
-    input.addEventListener("input", () => {
+    // sliders follow the hand; typed numbers and choices count once complete
+    input.addEventListener(p.kind === "range" ? "input" : "change", () => {
       if (p.kind === "range") out.textContent = fmt(+input.value);
       schedulePreview();
     });
@@ -474,7 +475,7 @@ async function main() {
       for (const p of state.params) {
         const el = $(`p-${p.name}`);
         el.value = el.dataset.default;
-        el.dispatchEvent(new Event("input"));
+        el.dispatchEvent(new Event(p.kind === "range" ? "input" : "change"));
       }
     });
     $("parallax").addEventListener("input", updateParallax);
