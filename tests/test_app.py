@@ -277,6 +277,10 @@ def test_download_the_lens_folder_as_zip(tab, tmp_path):
             assert f"lens-circle/{f}" in names
         lens = json.loads(zf.read("lens-circle/lens.json"))
         run = json.loads(zf.read("lens-circle/run.json"))
+        # the automatic trace of this design finished: its simulation is in the folder
+        metrics = json.loads(zf.read("lens-circle/simulation/metrics.json"))
+        assert metrics["photons"]["emitted"] == 1_000_000
+        assert "simulated caustic" in zf.read("lens-circle/report.html").decode()
     design = run["parameters"]["design"]
     # the page's values, in SI: S = 2, ω^l = 0.8, caustic 200 mm wide over 48 px
     assert design["overall_intensity_S"] == 2.0
