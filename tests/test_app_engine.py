@@ -202,6 +202,9 @@ def test_too_many_pixels_are_refused_from_the_header(tmp_path):
 
 
 def test_serve_help_and_a_busy_port(capsys):
+    import tempfile
+
+    before = set(Path(tempfile.gettempdir()).glob("anaglyph-app-*"))
     with pytest.raises(SystemExit):
         from anaglyph_caustics.cli import build_parser
 
@@ -213,6 +216,7 @@ def test_serve_help_and_a_busy_port(capsys):
         port = busy.getsockname()[1]
         assert main(["serve", "--port", str(port)]) == 2
     assert "cannot listen on 127.0.0.1" in capsys.readouterr().err
+    assert set(Path(tempfile.gettempdir()).glob("anaglyph-app-*")) <= before  # none left
 
 
 def test_the_command_line_does_not_import_the_web_framework():

@@ -399,7 +399,6 @@ def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = Fal
     import uvicorn
 
     loopback = host in LOOPBACK
-    app = create_app(allowed_hosts=LOOPBACK if loopback else None)
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -409,6 +408,7 @@ def serve(host: str = "127.0.0.1", port: int = 8765, *, open_browser: bool = Fal
         raise InputError(f"cannot listen on {host}:{port} ({exc.strerror}); choose another "
                          "--port or stop the program that uses it") from None
     port = sock.getsockname()[1]
+    app = create_app(allowed_hosts=LOOPBACK if loopback else None)  # makes its folder
     shown = f"[{host.strip('[]')}]" if ":" in host else host
     url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else shown}:{port}/"
     if not quiet:
