@@ -323,9 +323,12 @@ def _combine(acc, r):
     counts = {k: getattr(acc, k) + getattr(r, k) for k in (
         "emitted", "to_screen_direct", "to_screen_ghost", "returned_up", "lost_side",
         "stray_max_bounces")}
+    fates = {k: acc.weighted_fates.get(k, 0.0) + r.weighted_fates.get(k, 0.0)
+             for k in set(acc.weighted_fates) | set(r.weighted_fates)}
     elapsed = acc.elapsed_s + r.elapsed_s
     return dataclasses.replace(
         acc,
+        weighted_fates=fates,
         images=acc.images * wa + r.images * wr,
         label_moments=acc.label_moments * wa + r.label_moments * wr,
         energy_per_photon=acc.energy_per_photon * na / n,
@@ -381,11 +384,12 @@ class Session:
                 f"example width must be a whole number from 16 to {MAX_EXAMPLE_WIDTH} px, "
                 f"got {width!r}")
         with ENGINE_LOCK:
-            inten, cue, src = api._load_inputs(None, None, name, width)  # noqa: SLF001
+            res = api._load_inputs(None, None, name, width)  # noqa: SLF001
+        inten, cue = res.intensity, res.cue
         _check_pixels(inten.shape, "example")
-        info = src.get("info") or {}
+        info = res.source.get("info") or {}
         return self._set_inputs(inten, cue, {"example": name, "width": width},
-                                info.get("cue_kind", "disparity"), info.get("cue_unit", ""))
+                                res.cue_kind, info.get("cue_unit", ""))
 
     def save_upload(self, role: str, filename: str, data: bytes) -> dict:
         """Keep an uploaded file (``role`` "intensity" or "cue") in the working folder.
@@ -426,7 +430,8 @@ class Session:
         _check_pixels(_image_size(pi, pi.suffix.lower()), "intensity")
         _check_pixels(_image_size(pc, pc.suffix.lower()), "cue")
         try:
-            inten, cue, _ = api._load_inputs(pi, pc, None, None, cue_kind)  # noqa: SLF001
+            res = api._load_inputs(pi, pc, None, None, cue_kind)  # noqa: SLF001
+            inten, cue = res.intensity, res.cue
         except InputError as exc:  # name the user's files, not the working folder
             msg = str(exc).replace(str(pi.absolute()), ni).replace(str(pi), ni)
             msg = msg.replace(str(pc.absolute()), nc).replace(str(pc), nc)
