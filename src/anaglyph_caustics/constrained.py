@@ -147,8 +147,10 @@ def _quantity(design: LensDesign):
 
 
 def _with_prisms(design: LensDesign, x, w, alpha, active) -> LensDesign:
-    """The design with new prisms, designed quantities and errors recomputed (Eqs. 7, 1-4,
-    §3.1, 10, 11 as in :func:`design.design_from_targets`)."""
+    """Return the design with new prisms, its designed quantities and errors recomputed.
+
+    As in :func:`design.design_from_targets`: Eqs. 7, 1-4, §3.1, 10 and 11.
+    """
     p = design.params
     active = np.asarray(active, bool) & (np.asarray(w) > 0)
     w = np.where(active, w, 0.0)
@@ -179,7 +181,7 @@ def _narrow(design: LensDesign, min_feature: float):
 
 
 def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
-    """New target intensities: narrow pixels merged into runs or dithered, row by row.
+    """Return new target intensities, narrow pixels merged or dithered row by row.
 
     Along a row, the light of consecutive narrow pixels of similar disparity accumulates;
     as soon as it reaches ``I_min`` it goes to the intensity-weighted centre of the pixels
@@ -191,65 +193,68 @@ def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
     act = np.asarray(design.active, bool)
     narrow = _narrow(design, min_feature)
     _, target, norm = _quantity(design)
-    tol = tolerance * norm
-    merged = emitted = 0
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(act & (w > 0), inten / w, np.nan)  # intensity per metre of facet
     original = np.asarray(design.target_intensity, float)
+    stats = {"merged_pixels": 0, "runs_emitted": 0}
     for r in np.nonzero(narrow.any(axis=1))[0]:
-        fallback = float(np.nanmedian(ratio[r])) if np.isfinite(ratio[r]).any() else 0.0
-        carry = 0.0
-        members: list[int] = []
-        first = None  # disparity of the run's first pixel
+        _dither_row(inten[r], original[r], ratio[r], narrow[r], target[r],
+                    tolerance * norm, min_feature, stats)
+    return np.clip(inten, 0.0, 1.0), stats
 
-        def emit(members, light):
-            nonlocal merged, emitted
-            wts = np.maximum(original[r, members], 1e-300)
-            centre = float(np.dot(wts, members) / wts.sum())
-            c = min(members, key=lambda m: abs(m - centre))
-            inten[r, c] = light
-            emitted += 1
-            merged += len(members) - 1
 
-        def i_min_of(members):
-            k = ratio[r, members]
-            k = float(np.nanmean(k)) if np.isfinite(k).any() else fallback
-            # the light of a facet one feature wide, with a margin for the change of the
-            # transmission (Eq. 8) when the angle changes
-            return k * min_feature * (1 + _EMIT_MARGIN)
+def _dither_row(inten, original, ratio, narrow, target, tol, min_feature, stats):
+    """Merge and dither one row in place (see :func:`_dither_targets`)."""
+    fallback = float(np.nanmedian(ratio)) if np.isfinite(ratio).any() else 0.0
 
-        def close(members, carry):
-            """End of a run: round the light left over to I_min or 0."""
-            if not members:
-                return carry
-            i_min = i_min_of(members)
-            if carry >= 0.5 * i_min and i_min > 0:
-                out = min(i_min, 1.0)
-                emit(members, out)
-                return carry - out
+    def emit(members, light):
+        wts = np.maximum(original[members], 1e-300)
+        centre = float(np.dot(wts, members) / wts.sum())
+        inten[min(members, key=lambda m: abs(m - centre))] = light
+        stats["runs_emitted"] += 1
+        stats["merged_pixels"] += len(members) - 1
+
+    def i_min_of(members):
+        k = ratio[members]
+        k = float(np.nanmean(k)) if np.isfinite(k).any() else fallback
+        # the light of a facet one feature wide, with a margin for the change of the
+        # transmission (Eq. 8) when the angle changes
+        return k * min_feature * (1 + _EMIT_MARGIN)
+
+    def close(members, carry):
+        """End of a run: round the light left over to I_min or 0."""
+        if not members:
             return carry
+        i_min = i_min_of(members)
+        if carry >= 0.5 * i_min and i_min > 0:
+            out = min(i_min, 1.0)
+            emit(members, out)
+            return carry - out
+        return carry
 
-        for c in range(inten.shape[1]):
-            if not narrow[r, c]:
-                carry = close(members, carry)
-                members, first = [], None
-                continue
-            if members and abs(target[r, c] - first) > tol:
-                carry = close(members, carry)
-                members = []
-            if not members:
-                first = target[r, c]
-            members.append(c)
-            carry += inten[r, c]
-            inten[r, c] = 0.0
-            i_min = i_min_of(members)
-            if carry >= i_min > 0:
-                out = min(carry, 1.0)
-                emit(members, out)
-                carry -= out
-                members = []
-        close(members, carry)
-    return np.clip(inten, 0.0, 1.0), {"merged_pixels": int(merged), "runs_emitted": int(emitted)}
+    carry = 0.0
+    members: list[int] = []
+    first = None  # disparity of the run's first pixel
+    for c in range(inten.size):
+        if not narrow[c]:
+            carry = close(members, carry)
+            members, first = [], None
+            continue
+        if members and abs(target[c] - first) > tol:
+            carry = close(members, carry)
+            members = []
+        if not members:
+            first = target[c]
+        members.append(c)
+        carry += inten[c]
+        inten[c] = 0.0
+        i_min = i_min_of(members)
+        if carry >= i_min > 0:
+            out = min(carry, 1.0)
+            emit(members, out)
+            carry -= out
+            members = []
+    close(members, carry)
 
 
 def _design_again(design: LensDesign, intensity) -> LensDesign:
@@ -287,7 +292,7 @@ def tool_clearance(alpha, width, tool_radius: float):
 
 
 def _row_clearances(xs, ws, als, rise, r_tool):
-    """Required gap after each prism of a row (sorted by x), metres (length n − 1).
+    """Return the gap each prism of a row (sorted by x) needs after it, metres (n − 1).
 
     A prism's high end needs the clearance where its neighbour's end there is lower;
     ends whose heights agree within the tool radius both get it (the planar rise
@@ -484,9 +489,11 @@ def constrain(design: LensDesign, process: FabricationProcess, *, alignment="com
 
 
 def _error_vs(start: LensDesign, design: LensDesign) -> float:
-    """Relative L1 error ``Σ|I_o − I| / Σ I`` of the constrained design's light against the
-    unconstrained targets, both averaged over runs of ``_RUN`` pixels along the row
-    (merging moves light by a pixel or two, which the sun's blur averages)."""
+    """Return the relative L1 error ``Σ|I_o − I| / Σ I`` against the unconstrained targets.
+
+    Both are averaged over runs of ``_RUN`` pixels along the row first (merging moves
+    light by a pixel or two, which the sun's blur averages).
+    """
     t = np.where(start.active, start.target_intensity, 0.0)
     o = np.where(design.active, design.designed_intensity, 0.0)
     k = np.ones(_RUN) / _RUN
