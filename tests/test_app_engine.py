@@ -225,3 +225,31 @@ def test_the_command_line_does_not_import_the_web_framework():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=REPO, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_fabrication_process_takes_the_command_lines_constrained_path(tmp_path):
+    s = engine.Session(tmp_path)
+    try:
+        s.set_example("circle", 40)
+        s.update({"caustic_width_mm": 120.0, "process": "laser"})
+        des = s.design
+        # rows of the laser's 4 mm sheet: the 120 mm caustic has 30 of them
+        assert des.params.setup.pixel_height == pytest.approx(4e-3)
+        assert des.shape == (30, 40)
+        assert des.prism_width[des.active].min() >= 0.15e-3
+        g = s.geometry()
+        assert g.reports["smallest_segment_m"] >= 1e-6
+        assert g.parameters["min_tooth_m"] == pytest.approx(4 * 0.15e-3)
+        # the download is the command line's lens of the same process
+        import json
+        import zipfile
+
+        with zipfile.ZipFile(s.lens_zip()) as zf:
+            name = next(n for n in zf.namelist() if n.endswith("/run.json"))
+            run = json.loads(zf.read(name))
+        assert run["parameters"]["process"]["name"] == "laser"
+        # back to no process: the ideal lens with square pixels
+        s.update({"caustic_width_mm": 120.0, "process": "none"})
+        assert s.design.params.setup.pixel_height == pytest.approx(3e-3)
+    finally:
+        s.close()

@@ -92,6 +92,7 @@ def _defaults():
         "profile": gp.profile,
         "alignment": gp.alignment,
         "intensity_encoding": dp.intensity_encoding,
+        "process": "none",
     }
 
 
@@ -113,6 +114,8 @@ PARAMETERS = {
     "alignment": ("alignment", "", "select", _ALIGNMENTS, "alignment"),
     "intensity_encoding": ("intensity encoding", "", "select", ("linear", "srgb"),
                            "intensity_encoding"),
+    "process": ("fabrication process", "", "select", ("none", "laser", "mill", "print"),
+                "process"),
 }
 
 
@@ -123,7 +126,7 @@ def parameter_spec() -> list:
     for name, (label, unit, kind, rng, helper) in PARAMETERS.items():
         text = _cli_help(helper) if helper in (
             "screen_distance_mm", "overall_intensity", "error_balance", "max_angle_deg",
-            "material", "profile", "alignment", "intensity_encoding") else helper
+            "material", "profile", "alignment", "intensity_encoding", "process") else helper
         item = {"name": name, "label": label, "unit": unit, "kind": kind,
                 "default": d[name], "help": text}
         if kind == "select":
@@ -188,6 +191,18 @@ def parameters_from_form(form: dict, width_px: int):
         intensity_encoding=sel["intensity_encoding"])
     gp = GeometryParameters(profile=sel["profile"], alignment=sel["alignment"])
     return dp, gp
+
+
+def process_from_form(form: dict):
+    """Return the page's fabrication process (a preset) and caustic width (m), or None."""
+    from ..process import get_process
+
+    f = {**_defaults(), **{k: v for k, v in (form or {}).items() if k in PARAMETERS}}
+    name = _choice(f, "process", PARAMETERS["process"][3])
+    if name == "none":
+        return None, None
+    return get_process(name), _number(f, "caustic_width_mm",
+                                      *PARAMETERS["caustic_width_mm"][3][:2]) * 1e-3
 
 
 # ------------------------------------------------------------------------------ images
@@ -365,6 +380,7 @@ class Session:
         self.design = None
         self.design_params = None
         self.geometry_params = None
+        self.process = self.caustic_width = None
         self._geometry = None
         self.trace_result = None
         self.uploads = {}             # role → (path, original name)
@@ -470,20 +486,31 @@ class Session:
             raise InputError("choose an example or upload two images first")
         t0, c0 = time.perf_counter(), time.process_time()
         dp, gp = parameters_from_form(form, self.intensity.shape[1])
+        proc, caustic_width = process_from_form(form)
         with ENGINE_LOCK:
             old = self.design
-            same_targets = old is not None and old.params.replace(
-                overall_intensity=dp.overall_intensity,
-                error_balance=dp.error_balance) == dp
+            same_targets = proc is None and self.process is None and old is not None and (
+                old.params.replace(overall_intensity=dp.overall_intensity,
+                                   error_balance=dp.error_balance) == dp)
             if same_targets:
                 des = design_mod.relax_again(old, overall_intensity=dp.overall_intensity,
                                              error_balance=dp.error_balance)
-            else:
+            elif proc is None:
                 des = design_mod.design(self.intensity, self.cue, dp, cue_kind=self.cue_kind)
+            else:  # the command line's path: rows of the sheet, the constrained design
+                from ..api import _process_grid  # noqa: PLC2701
+                from ..constrained import constrain
+
+                pdp, inten, cue = _process_grid(dp, self.intensity, self.cue, proc,
+                                                caustic_width)
+                gp = gp.for_process(proc)
+                des = design_mod.design(inten, cue, pdp, cue_kind=self.cue_kind)
+                des, _ = constrain(des, proc, alignment=gp.alignment)
             t_design = time.perf_counter() - t0
             out = self._preview(des, same_targets)
         with self._lock:
             self.design, self.design_params, self.geometry_params = des, dp, gp
+            self.process, self.caustic_width = proc, caustic_width
             self._geometry = None
             self.trace_result = None
         # wall seconds, and CPU seconds of the server process (all threads): on a busy
@@ -718,12 +745,12 @@ class Session:
             example = width = None
         folder = self.folder / "lens"
         with ENGINE_LOCK, atomic_folder(folder, overwrite=True) as tmp:
-            # the fabrication process of the page (when it has one) goes in here
             fabrication = FabricationParameters()
             api._write_lens(  # noqa: SLF001
                 tmp, inten, disp, example, width, self.design_params, self.cue_kind,
                 self.geometry_params, fabrication, None, api.Stages(),
-                ["anaglyph-caustics", "serve", "(browser app)"], False, None)
+                ["anaglyph-caustics", "serve", "(browser app)"], False, None,
+                process=self.process, caustic_width=self.caustic_width)
             tr = self.trace_result
             if tr is not None and tr[0] is des:
                 _, _, acc, images, metrics = tr
