@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -208,8 +209,11 @@ def test_small_lens_is_on_the_grid_and_reads_back_watertight(small_lens):
 
 def _tool(name):
     path = shutil.which(name)
-    if path is None:
-        pytest.skip(f"{name} is not installed (scripts/setup.sh --test installs it)")
+    if path is None:  # CI installs both (scripts/setup.sh --test): there, a missing one fails
+        msg = f"{name} is not installed (scripts/setup.sh --test installs it)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
     return path
 
 
