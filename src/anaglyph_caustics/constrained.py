@@ -66,6 +66,8 @@ MAX_PASSES = 6
 _SLACK = 1e-9
 #: Merged or dithered pixels get this much more light than the smallest facet needs.
 _EMIT_MARGIN = 1e-3
+#: Fractional part of the golden ratio: the rows' dithering phases.
+_GOLDEN = 0.6180339887498949
 
 
 # ------------------------------------------------------------------------ the pixel grid
@@ -198,13 +200,20 @@ def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
     original = np.asarray(design.target_intensity, float)
     stats = {"merged_pixels": 0, "runs_emitted": 0}
     for r in np.nonzero(narrow.any(axis=1))[0]:
+        # each row starts its error diffusion at another phase (golden-ratio sequence,
+        # mean 0), so that neighbouring rows of the same dark region do not light the same
+        # columns and draw vertical stripes
+        phase = (r * _GOLDEN) % 1.0 - 0.5
         _dither_row(inten[r], original[r], ratio[r], narrow[r], target[r],
-                    tolerance * norm, min_feature, stats)
+                    tolerance * norm, min_feature, stats, phase)
     return np.clip(inten, 0.0, 1.0), stats
 
 
-def _dither_row(inten, original, ratio, narrow, target, tol, min_feature, stats):
-    """Merge and dither one row in place (see :func:`_dither_targets`)."""
+def _dither_row(inten, original, ratio, narrow, target, tol, min_feature, stats, phase=0.0):
+    """Merge and dither one row in place (see :func:`_dither_targets`).
+
+    ``phase`` (in [-½, ½)) times the first run's ``I_min`` is the row's starting error.
+    """
     fallback = float(np.nanmedian(ratio)) if np.isfinite(ratio).any() else 0.0
 
     def emit(members, light):
@@ -232,7 +241,8 @@ def _dither_row(inten, original, ratio, narrow, target, tol, min_feature, stats)
             return carry - out
         return carry
 
-    carry = 0.0
+    first_narrow = np.nonzero(narrow)[0]
+    carry = phase * i_min_of(first_narrow[:1].tolist()) if first_narrow.size else 0.0
     members: list[int] = []
     first = None  # disparity of the run's first pixel
     for c in range(inten.size):
