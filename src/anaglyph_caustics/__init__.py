@@ -4,8 +4,7 @@ Implements "Anaglyph Caustics with Motion Parallax" (Lancelle, Martin, Solenthal
 Gross; Computer Graphics Forum 2016).
 """
 
-__version__ = "0.1.0"
-
-from .api import demo, design_lens, simulate, sweep  # noqa: E402
+from ._version import __version__
+from .api import demo, design_lens, simulate, sweep
 
 __all__ = ["design_lens", "simulate", "sweep", "demo", "__version__"]

@@ -67,7 +67,7 @@ HISTORY_FILE = "history.json"
 
 
 def _version() -> str:
-    from . import __version__
+    from ._version import __version__
 
     return __version__
 

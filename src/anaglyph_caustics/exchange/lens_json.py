@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from .._atomic import atomic_file
+from .._version import __version__
 from ..design_types import LensDesign, RelaxationHistory
 from ..errors import InputError
 from ..parameters import DesignParameters
