@@ -344,12 +344,12 @@ def test_demo_writes_design_simulation_and_report(tmp_path, capsys):
 
 
 def test_demo_failure_leaves_no_folder(tmp_path, capsys, monkeypatch):
-    from anaglyph_caustics import api
+    from anaglyph_caustics.simulation import run as simulation_run
 
     def broken(*a, **k):
         raise RuntimeError("tracer down")
 
-    monkeypatch.setattr(api, "_simulate_fn", lambda: broken)
+    monkeypatch.setattr(simulation_run, "simulate", broken)
     out = tmp_path / "demo"
     rc, _, err = run(["demo", "--example", "circle", "--width", "8", "-o", str(out), "-q"],
                      capsys)

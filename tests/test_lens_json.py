@@ -257,7 +257,8 @@ def test_extra_keys_must_not_clash(lens, tmp_path):
 
 
 def test_geometry_section(lens, tmp_path):
-    geometry = pytest.importorskip("anaglyph_caustics.geometry")
+    from anaglyph_caustics import geometry
+
     geom = geometry.build_geometry(lens, geometry.GeometryParameters())
     d = lj.read_lens_json(lj.write_lens_json(tmp_path / "lens.json", lens, geom))
     want = json.loads(lj.dumps(geometry.geometry_to_dict(geom)))

@@ -546,18 +546,6 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
     return p
 
 
-def _simulate_fn():
-    """``simulation.simulate`` (falls back to ``simulation.run.simulate``)."""
-    from . import simulation
-
-    fn = getattr(simulation, "simulate", None)
-    if fn is None:
-        from .simulation import run
-
-        fn = run.simulate
-    return fn
-
-
 def _check_lens_dir(lens_dir) -> Path:
     p = Path(lens_dir)
     if not p.is_dir():
@@ -601,8 +589,10 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
     kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
+    from .simulation import run as simulation_run
+
     with stages.stage("simulation"):
-        metrics = _simulate_fn()(p, params, progress=progress, **kw)
+        metrics = simulation_run.simulate(p, params, progress=progress, **kw)
     if tilts is not None:
         from .simulation.tilt import simulate_tilts
 
@@ -714,8 +704,10 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
                     fabrication, formats, stages, command, example_pixel_size, postprocess,
                     sources, process, caustic_width, refine,
                     simulation if refine is not None else None)
+        from .simulation import run as simulation_run
+
         with stages.stage("simulation"):
-            _simulate_fn()(tmp, simulation, progress=False)
+            simulation_run.simulate(tmp, simulation, progress=False)
         with stages.stage("report"):
             write_report(tmp)
     return out

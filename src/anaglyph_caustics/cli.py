@@ -43,18 +43,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _field_default(module, cls_name, field_name):
-    """Default of a dataclass field, or None if the class or field is not available."""
-    try:
-        mod = __import__(f"anaglyph_caustics.{module}", fromlist=[cls_name])
-        cls = getattr(mod, cls_name)
-        for f in dataclasses.fields(cls):
-            if f.name == field_name:
-                if f.default is not dataclasses.MISSING:
-                    return f.default
-                if f.default_factory is not dataclasses.MISSING:
-                    return f.default_factory()
-    except Exception:  # the stage may not be importable: help then says "library default"
-        return None
+    """Default of a dataclass field, or None if the class has no such field."""
+    mod = __import__(f"anaglyph_caustics.{module}", fromlist=[cls_name])
+    for f in dataclasses.fields(getattr(mod, cls_name)):
+        if f.name == field_name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
     return None
 
 

@@ -251,7 +251,7 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
 
 
 def design(
-    intensity, cue, params: DesignParameters | None = None, *, cue_kind="disparity", progress=False
+    intensity, cue, params: DesignParameters | None = None, *, cue_kind="disparity"
 ) -> LensDesign:
     """Design a lens from an intensity image and a depth cue image.
 
@@ -266,8 +266,6 @@ def design(
         Defaults to ``DesignParameters()``.
     cue_kind : str
         Passed to ``targets.physical_targets``.
-    progress : bool
-        Print the stages (the relaxation itself runs in one numba call).
 
     Returns
     -------
@@ -276,11 +274,7 @@ def design(
     from . import targets as _targets
 
     params = DesignParameters() if params is None else params
-    if progress:
-        print("mapping the targets ...")
     t = _targets.physical_targets(intensity, cue, params, cue_kind=cue_kind)
-    if progress:
-        print("designing and relaxing the prisms ...")
     return design_from_targets(t, params)
 
 

@@ -149,22 +149,18 @@ def solid_arrays(geometry, mesh=None):
     ----------
     geometry : LensGeometry
     mesh : trimesh.Trimesh or tuple, optional
-        The exported solid (metres); default ``exchange.mesh.lens_solid(geometry)`` when
-        the fabrication exporter is available, else :func:`extrude_rows`.
+        The exported solid (metres); default ``exchange.mesh.lens_solid(geometry)``.
 
     Returns
     -------
     vertices : ndarray of shape (V, 3)
     faces : ndarray of shape (F, 3)
     source : str
-        ``"exchange.mesh.lens_solid"``, ``"given"`` or ``"extrude_rows"``.
+        ``"exchange.mesh.lens_solid"`` or ``"given"``.
     """
     if mesh is None:
-        try:
-            from ..exchange.mesh import lens_solid
-        except ImportError:
-            v, f = extrude_rows(geometry)
-            return v, f, "extrude_rows"
+        from ..exchange.mesh import lens_solid
+
         mesh = lens_solid(geometry)
         source = "exchange.mesh.lens_solid"
     else:
