@@ -15,8 +15,8 @@ bench:
 	scripts/setup.sh --test
 	for b in benchmarks/bench_*.py; do echo "== $$b"; .venv/bin/python $$b || exit 1; done
 
+# ruff and import-linter come pinned with the dev extra that setup.sh --test installs
 lint:
 	scripts/setup.sh --test
-	.venv/bin/python -m pip install -q ruff import-linter
 	.venv/bin/ruff check src tests benchmarks docs scripts
 	.venv/bin/lint-imports

@@ -2,7 +2,8 @@
 # Set up everything anaglyph-caustics needs on a fresh Debian machine, idempotently.
 #
 #   scripts/setup.sh          the package and its Python dependencies in .venv
-#   scripts/setup.sh --test   also the test extras and the system packages the tests use:
+#   scripts/setup.sh --test   also the dev extra (test tools, Mitsuba, Dask, the pinned
+#                             linters) and the system packages the tests use:
 #                             libllvm19 (Mitsuba 3's LLVM back end, for the cross-check)
 #                             and chromium (renders report.html in the report test)
 #
@@ -41,7 +42,7 @@ if [[ ! -x .venv/bin/python ]]; then
     "$PYTHON" -m venv .venv
 fi
 extras="."
-[[ $want_test == 1 ]] && extras=".[test,mitsuba,cluster]"
+[[ $want_test == 1 ]] && extras=".[dev]"
 stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test"
 if [[ ! -e "$stamp" ]]; then
     echo "setup: installing anaglyph-caustics and its dependencies into .venv (a few minutes the first time)"

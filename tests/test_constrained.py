@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+from geometry_designs import make_design
 
 from anaglyph_caustics import constrained
 from anaglyph_caustics.design import design
@@ -14,8 +15,6 @@ from anaglyph_caustics.geometry_types import SEG_FACET, SEG_VERTICAL
 from anaglyph_caustics.parameters import DesignParameters, Setup
 from anaglyph_caustics.process import get_process
 from anaglyph_caustics.relaxation import overlaps_of_row
-
-from geometry_designs import make_design
 
 LASER = get_process("laser")
 

@@ -147,8 +147,10 @@ def _quantity(design: LensDesign):
 
 
 def _with_prisms(design: LensDesign, x, w, alpha, active) -> LensDesign:
-    """The design with new prisms, designed quantities and errors recomputed (Eqs. 7, 1-4,
-    §3.1, 10, 11 as in :func:`design.design_from_targets`)."""
+    """Recompute the designed quantities and errors of the design with new prisms.
+
+    Eqs. 7, 1-4, §3.1, 10 and 11, as in :func:`design.design_from_targets`.
+    """
     p = design.params
     active = np.asarray(active, bool) & (np.asarray(w) > 0)
     w = np.where(active, w, 0.0)
@@ -179,7 +181,7 @@ def _narrow(design: LensDesign, min_feature: float):
 
 
 def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
-    """New target intensities: narrow pixels merged into runs or dithered, row by row.
+    """Merge narrow pixels into runs or dither them, row by row: new target intensities.
 
     Along a row, the light of consecutive narrow pixels of similar disparity accumulates;
     as soon as it reaches ``I_min`` it goes to the intensity-weighted centre of the pixels
@@ -202,7 +204,7 @@ def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
         members: list[int] = []
         first = None  # disparity of the run's first pixel
 
-        def emit(members, light):
+        def emit(members, light, r=r):
             nonlocal merged, emitted
             wts = np.maximum(original[r, members], 1e-300)
             centre = float(np.dot(wts, members) / wts.sum())
@@ -211,7 +213,7 @@ def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
             emitted += 1
             merged += len(members) - 1
 
-        def i_min_of(members):
+        def i_min_of(members, r=r, fallback=fallback):
             k = ratio[r, members]
             k = float(np.nanmean(k)) if np.isfinite(k).any() else fallback
             # the light of a facet one feature wide, with a margin for the change of the
@@ -287,7 +289,7 @@ def tool_clearance(alpha, width, tool_radius: float):
 
 
 def _row_clearances(xs, ws, als, rise, r_tool):
-    """Required gap after each prism of a row (sorted by x), metres (length n − 1).
+    """Return the gap each prism of a row (sorted by x) needs after it, metres (length n − 1).
 
     A prism's high end needs the clearance where its neighbour's end there is lower;
     ends whose heights agree within the tool radius both get it (the planar rise
@@ -484,9 +486,11 @@ def constrain(design: LensDesign, process: FabricationProcess, *, alignment="com
 
 
 def _error_vs(start: LensDesign, design: LensDesign) -> float:
-    """Relative L1 error ``Σ|I_o − I| / Σ I`` of the constrained design's light against the
-    unconstrained targets, both averaged over runs of ``_RUN`` pixels along the row
-    (merging moves light by a pixel or two, which the sun's blur averages)."""
+    """Return the relative L1 error of the constrained design's light, ``Σ|I_o − I| / Σ I``.
+
+    Measured against the unconstrained targets, both averaged over runs of ``_RUN`` pixels
+    along the row (merging moves light by a pixel or two, which the sun's blur averages).
+    """
     t = np.where(start.active, start.target_intensity, 0.0)
     o = np.where(design.active, design.designed_intensity, 0.0)
     k = np.ones(_RUN) / _RUN

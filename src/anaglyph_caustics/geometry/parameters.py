@@ -181,7 +181,7 @@ class GeometryParameters:
         )
 
     def for_process(self, process) -> "GeometryParameters":
-        """These parameters fitted to a fabrication process (``process.FabricationProcess``).
+        """Fit these parameters to a fabrication process (``process.FabricationProcess``).
 
         The smallest feature, the segment tolerance and the thinnest wall are the
         process's. The zigzag teeth are sized for the tool: a 45° tooth returns light by
