@@ -1,4 +1,4 @@
-"""Benchmark of the demo (issue 5): run time per stage and the size of the report.
+"""Benchmark of the demo: run time per stage and the size of the report.
 
 Runs ``anaglyph_caustics.api.demo`` (design → every fabrication file → simulation →
 report) into a temporary folder, at the demo's default size unless told otherwise, and

@@ -1,7 +1,7 @@
 """Fabrication files of a 400-pixel-wide lens: time per step, CPU time, sizes, triangles.
 
 Prints figures; never passes or fails on time. The lens is built by the real pipeline,
-as issue 3's performance budget asks (geometry and all files within 1 s of the design):
+as the performance budget asks (geometry and all files within 1 s of the design):
 the built-in ``motorcycle`` example at 400 px width, designed with 0.5 mm pixels, its
 rows built by :func:`anaglyph_caustics.geometry.build_geometry` with the default
 parameters, then :func:`anaglyph_caustics.exchange.write_fabrication_files` (all
@@ -70,7 +70,7 @@ def _report(name, geometry, build, params, repeat):
         print(f"{k:22s} {v:8.3f}")
     print(f"{'files total':22s} {wall:8.3f}   (CPU {cpu:.3f} s, best of {repeat})")
     if build is not None:
-        print(f"{'geometry + files':22s} {build[0] + wall:8.3f}   (budget of issue 3: 1 s)")
+        print(f"{'geometry + files':22s} {build[0] + wall:8.3f}   (budget: 1 s)")
     print(f"{'file':22s} {'MB':>8s}")
     for k, v in info["files"].items():
         if not k.startswith("rows-sheet"):

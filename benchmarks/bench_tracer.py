@@ -4,7 +4,7 @@ Prints, never passes or fails on time:
 
 1. the numba cold compile (a fresh ``NUMBA_CACHE_DIR`` in a subprocess) and the first
    call with the cache;
-2. photons per second, warm, on one screen (issue 4 target: ≥ 20 million/s on 2 cores):
+2. photons per second, warm, on one screen (target: ≥ 20 million/s on 2 cores):
    wall clock of the whole ``trace`` call (geometry preparation included) and of its
    batch loop alone (``TraceResult.elapsed_s``), both threads; the same from CPU time;
    and one thread alone (``numba.set_num_threads(1)``), whose CPU time per photon

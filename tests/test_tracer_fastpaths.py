@@ -1,4 +1,4 @@
-"""The tracer's fast paths against brute force (issue 4, "Performance").
+"""The tracer's fast paths against brute force.
 
 * A row's full-width flat top is not in the bin lists; ``_find_hit`` intersects it in
   closed form and ``point_in_row`` counts its crossing analytically. Both are checked

@@ -1,4 +1,4 @@
-"""Physical tests of the photon tracer (issue 4): closed forms and the paper's equations."""
+"""Physical tests of the photon tracer: closed forms and the paper's equations."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Numba kernels of the spectral photon tracer (paper §5, issue 4).
+"""Numba kernels of the spectral photon tracer (paper §5).
 
 Floats and arrays only; the validated interface is
 :func:`anaglyph_caustics.simulation.tracer.trace`, which also documents the model.
@@ -35,7 +35,8 @@ it at all), from one flank to the other (after a total reflection), and from the
 top (if it reaches the top within the tooth's span). Each is checked by one segment or
 top test, and the photon goes back to the walk when a check fails; the shortcut takes
 total reflections only, so it draws no random number. Most of a lens's area is fill, and
-most photons take this path (14–17 % off the kernel's time on the motorcycle lens).
+most photons take this path (on the motorcycle lens the kernel takes 112–114 ns per
+photon with it, 134–137 ns with the walk instead).
 
 Random numbers. A counter-based generator: photon ``i`` of a run with seed ``S`` has the
 stream ``splitmix64(h(S, i) + k·γ)``, ``k = 1, 2, ...``, so results do not depend on the
@@ -92,7 +93,8 @@ _T_EPS = 1e-11  # metres: hits closer than this to the ray's origin are ignored
 _TOOTH_MARGIN = 1e-12  # metres: a zigzag shortcut's top hit must be this far inside the span
 #: Index cast for the hottest array reads: numba adds negative-index wraparound code (a
 #: shift, a mask and a reload of the array's length) to every read with a signed index,
-#: none with an unsigned one. Only for indices known to be ≥ 0 (−5 % of the kernel's time).
+#: none with an unsigned one. Only for indices known to be ≥ 0; the kernel is about 5 %
+#: faster with these reads than with signed ones.
 _U = np.uint64
 #: Safe fast-math flags: no "nnan"/"ninf" (infinities are used), no reassociation.
 _FASTMATH = {"nsz", "arcp", "contract", "afn"}
@@ -532,8 +534,8 @@ def point_in_row(r, px, pz, row_nb, row_x0, row_inv_bw, row_cell0, row_xmin, row
 
 
 # Called copies (not inlined) for the rarely taken sites: the general loop and the step
-# below a row. Inlining every site made trace_batch take 46 s to compile instead of 25,
-# for no measurable speed.
+# below a row. Inlining every site would make trace_batch take about 46 s to compile
+# rather than 25, for no measurable speed.
 _chain_hit_call = njit(cache=True, fastmath=_FASTMATH)(_chain_hit.py_func)
 _chain_start_call = njit(cache=True, fastmath=_FASTMATH)(_chain_start.py_func)
 _find_hit_call = njit(cache=True, fastmath=_FASTMATH)(_find_hit.py_func)

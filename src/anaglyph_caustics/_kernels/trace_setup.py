@@ -1,4 +1,4 @@
-"""Numba kernels that turn lens row outlines into the tracer's tables (issue 4).
+"""Numba kernels that turn lens row outlines into the tracer's tables.
 
 Called by :func:`anaglyph_caustics.simulation.tracer.prepare_geometry`, which validates
 the input and documents the tables; see :mod:`anaglyph_caustics._kernels.trace` for how

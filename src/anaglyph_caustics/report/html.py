@@ -1,4 +1,4 @@
-"""``report.html``: one self-contained page that shows a lens folder (issue 5).
+"""``report.html``: one self-contained page that shows a lens folder.
 
 Every image is embedded as a base64 data URI and the style sheet is inline, so the file
 can be mailed or opened offline: no network, no external CSS or JavaScript. The report

@@ -1,4 +1,4 @@
-"""Photon-traced simulation of a lens's caustic (paper §5, issue 4).
+"""Photon-traced simulation of a lens's caustic (paper §5).
 
 :func:`~anaglyph_caustics.simulation.tracer.trace` traces sunlight through a
 :class:`~anaglyph_caustics.geometry_types.LensGeometry` and bins it on one or more

@@ -1,4 +1,4 @@
-"""Parameters of the photon-traced simulation (issue 4), one frozen dataclass.
+"""Parameters of the photon-traced simulation, one frozen dataclass.
 
 All lengths in metres, angles in radians, wavelengths in metres.
 """

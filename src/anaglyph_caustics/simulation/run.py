@@ -1,4 +1,4 @@
-"""Simulate a lens folder: trace it, measure it, write ``simulation/`` (issue 4).
+"""Simulate a lens folder: trace it, measure it, write ``simulation/``.
 
 :func:`simulate` reads ``lens.json`` of a folder written by the design stage, traces the
 lens with :func:`anaglyph_caustics.simulation.tracer.trace` and writes, atomically (into a

@@ -1,4 +1,4 @@
-"""Multi-spectral photon tracing of a lens's caustic (paper §5; issue 4, "The tracer").
+"""Multi-spectral photon tracing of a lens's caustic (paper §5).
 
 The model (details and units in ``docs/simulation.md``):
 
