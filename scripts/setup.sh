@@ -3,7 +3,8 @@
 #
 #   scripts/setup.sh          the package and its Python dependencies in .venv
 #   scripts/setup.sh --app    also the browser app's web server (the [app] extra)
-#   scripts/setup.sh --test   also the test extras and the system packages the tests use:
+#   scripts/setup.sh --test   also the dev extra (test tools, Mitsuba, Dask, the browser
+#                             app, the pinned linters) and the system packages the tests use:
 #                             libllvm19 (Mitsuba 3's LLVM back end, for the cross-check),
 #                             chromium (renders report.html in the report test and drives
 #                             the browser app in tests/test_app.py, via Playwright), admesh
@@ -51,7 +52,7 @@ if [[ ! -x .venv/bin/python ]]; then
 fi
 extras="."
 [[ $want_app == 1 ]] && extras=".[app]"
-[[ $want_test == 1 ]] && extras=".[test,mitsuba,cluster,app]"  # app: the browser app's tests
+[[ $want_test == 1 ]] && extras=".[dev]"
 stamp=".venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)-$want_test"
 [[ $want_app == 1 ]] && stamp="$stamp-app"
 if [[ ! -e "$stamp" ]]; then
