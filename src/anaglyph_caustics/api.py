@@ -224,9 +224,11 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             params, inten, cue = _process_grid(params, inten, cue, process, caustic_width)
         elif caustic_width is not None:
             raise InputError("--caustic-width-mm needs a fabrication process; add --process")
+        from .geometry import GeometryParameters
         from .limits import design_memory
 
-        design_memory(inten.shape, params, geometry)
+        design_memory(inten.shape, params,
+                      geometry if geometry is not None else GeometryParameters())
         _save_input_images(folder, inten, cue, res.maps)
     with stages.stage("design"):
         from . import design as design_mod

@@ -125,7 +125,7 @@ def lens_width_bound(width_px: int, params, end_margin: float = 0.0) -> float:
             + 2.0 * end_margin)
 
 
-def design_memory(shape, params, geometry=None) -> None:
+def design_memory(shape, params, geometry) -> None:
     """Refuse, before the design starts, a design whose arrays would not fit in memory.
 
     Parameters
@@ -133,18 +133,14 @@ def design_memory(shape, params, geometry=None) -> None:
     shape : tuple of int
         ``(H, W)`` of the image.
     params : DesignParameters
-    geometry : GeometryParameters, optional
-        For the zigzag tooth width and end margin (defaults otherwise).
+    geometry : GeometryParameters
+        For the zigzag tooth width, the end margin and the subdivisions.
 
     Raises
     ------
     InputError
     """
     h, w = (int(v) for v in shape)  # the relaxation history is checked by DesignParameters
-    if geometry is None:
-        from .geometry import GeometryParameters
-
-        geometry = GeometryParameters()
     lens_w = lens_width_bound(w, params, geometry.end_margin)
     teeth = lens_w / geometry.zigzag_tooth
     vertices = h * (2.0 * teeth + 8.0) + 4.0 * h * w * (geometry.subdivisions + 2)

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .. import __version__
 from .._atomic import PACKAGE_NAME, atomic_folder
+from .._version import __version__
 from ..errors import InputError
 from . import plots
 

@@ -47,9 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from .._atomic import PACKAGE_NAME
 from .._jsonutil import jsonable
+from .._version import __version__
 from ..errors import InputError
 from . import colour as col
 from . import measure as meas
