@@ -4,10 +4,12 @@ Public interface (see ``docs/modules.md``):
 
 * :class:`GeometryParameters` — profile, alignment, fill and fabrication limits;
 * :func:`build_geometry` — ``LensDesign`` → :class:`~anaglyph_caustics.geometry_types.LensGeometry`;
+* :func:`as_fabricated` — the outline a fabrication process's tool really leaves;
 * :func:`geometry_to_dict` / :func:`geometry_from_dict` — exact, JSON-ready round trip.
 """
 
 from .build import build_geometry
+from .fabricated import as_fabricated
 from .parameters import ALIGNMENTS, PROFILES, GeometryParameters
 from .serialize import geometry_from_dict, geometry_to_dict
 
@@ -16,6 +18,7 @@ __all__ = [
     "PROFILES",
     "ALIGNMENTS",
     "build_geometry",
+    "as_fabricated",
     "geometry_to_dict",
     "geometry_from_dict",
 ]
