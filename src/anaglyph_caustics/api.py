@@ -375,7 +375,7 @@ def _check_lens_dir(lens_dir) -> Path:
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
+def simulate(lens_dir, params=None, *, progress=False, stages=None, compare=False) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -388,6 +388,9 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
         Show the tracer's progress bar.
     stages : Stages, optional
         Collects the stage time.
+    compare : bool
+        Also trace the lens's other outline (as designed / as fabricated) into a second
+        folder (see :func:`anaglyph_caustics.simulation.run.simulate`).
 
     Returns
     -------
@@ -397,6 +400,8 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None) -> dict:
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
     with stages.stage("simulation"):
+        if compare:
+            return _simulate_fn()(p, params, progress=progress, compare=True)
         return _simulate_fn()(p, params, progress=progress)
 
 

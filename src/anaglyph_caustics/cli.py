@@ -455,6 +455,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "parallax animation, error maps, metrics.json.")
     p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
     _add_simulation(p)
+    g = p.add_argument_group("outline")
+    g.add_argument("--outline", choices=("as-fabricated", "as-designed"),
+                   help="trace the outline the process's tool leaves, or the ideal designed "
+                        "one (default: as-fabricated when the lens has one)")
+    g.add_argument("--compare", action="store_true",
+                   help="also trace the other outline into simulation-as-designed/ "
+                        "(or simulation-as-fabricated/) and set both error sets side by "
+                        "side in metrics.json and the report")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
@@ -590,7 +598,7 @@ def simulation_parameters(args, *, photons_default=None):
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
-                 side_faces=args.side_faces)
+                 side_faces=args.side_faces, outline=getattr(args, "outline", None))
 
 
 def _images(args):
@@ -678,7 +686,7 @@ def _run(args, argv) -> None:
         stages.close()  # the tracer shows its own progress bar
         metrics = api.simulate(args.lens_dir, sp,
                                progress=sys.stderr.isatty() and not args.quiet,
-                               stages=stages)
+                               stages=stages, compare=args.compare)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
             print(_summary(folder, stages, f"anaglyph.png (then `{PROG} report {args.lens_dir}`)",

@@ -34,6 +34,8 @@ __all__ = [
     "dumps",
     "write_lens_json",
     "read_lens_json",
+    "as_fabricated_from_dict",
+    "read_as_fabricated",
     "design_from_dict",
     "history_dict",
     "write_history",
@@ -197,7 +199,7 @@ def history_dict(design: LensDesign) -> dict:
     }
 
 
-def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
+def lens_dict(design: LensDesign, geometry=None, extra=None, *, as_fabricated=None) -> dict:
     """Return the content of ``lens.json`` as a dict (see ``docs/lens-json.md``).
 
     Parameters
@@ -205,6 +207,9 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
     design : LensDesign
     geometry : LensGeometry, optional
         Added as ``"geometry"`` through ``geometry.geometry_to_dict``.
+    as_fabricated : LensGeometry, optional
+        The outline the process's tool leaves (``geometry.as_fabricated``), added as
+        ``"geometry"["as_fabricated"]`` in the same form (needs ``geometry``).
     extra : dict, optional
         Merged at the top level (its keys must not clash with the schema's).
 
@@ -303,6 +308,10 @@ def lens_dict(design: LensDesign, geometry=None, extra=None) -> dict:
         from ..geometry import geometry_to_dict
 
         doc["geometry"] = geometry_to_dict(geometry)
+        if as_fabricated is not None:
+            doc["geometry"]["as_fabricated"] = geometry_to_dict(as_fabricated)
+    elif as_fabricated is not None:
+        raise InputError("lens.json stores an as-fabricated outline only beside the geometry")
     if extra:
         clash = sorted(set(extra) & set(doc))
         if clash:
@@ -318,7 +327,8 @@ def _check_folder(path: Path) -> Path:
     return path
 
 
-def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path:
+def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
+                    as_fabricated=None) -> Path:
     """Write ``lens.json`` atomically (see :func:`lens_dict` and ``docs/lens-json.md``).
 
     Parameters
@@ -327,6 +337,8 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path
         Output file.
     design : LensDesign
     geometry : LensGeometry, optional
+    as_fabricated : LensGeometry, optional
+        Stored as ``geometry.as_fabricated``.
     extra : dict, optional
         Merged at the top level.
 
@@ -335,7 +347,7 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None) -> Path
     Path
     """
     path = _check_folder(path)
-    text = dumps(lens_dict(design, geometry, extra))
+    text = dumps(lens_dict(design, geometry, extra, as_fabricated=as_fabricated))
     with atomic_file(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     return path
@@ -371,6 +383,44 @@ def read_lens_json(path) -> dict:
             f"package's {FORMAT_VERSION}; upgrade anaglyph-caustics"
         )
     return d
+
+
+def as_fabricated_from_dict(d: dict):
+    """Return the as-fabricated outline stored in a ``lens.json`` dict, or ``None``.
+
+    Parameters
+    ----------
+    d : dict
+        :func:`read_lens_json`'s result.
+
+    Returns
+    -------
+    LensGeometry or None
+        ``geometry.as_fabricated`` read back with ``geometry.geometry_from_dict``; ``None``
+        when the lens has none (designed for the ideal process, or before processes).
+    """
+    geo = d.get("geometry") if isinstance(d, dict) else None
+    fab = geo.get("as_fabricated") if isinstance(geo, dict) else None
+    if fab is None:
+        return None
+    from ..geometry import geometry_from_dict
+
+    return geometry_from_dict(fab)
+
+
+def read_as_fabricated(lens_dir):
+    """Return the as-fabricated outline of a lens folder, or ``None`` when it has none.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by the design stage.
+
+    Returns
+    -------
+    LensGeometry or None
+    """
+    return as_fabricated_from_dict(read_lens_json(Path(lens_dir) / "lens.json"))
 
 
 def _array(col, shape, dtype=float):

@@ -12,12 +12,14 @@ from dataclasses import dataclass
 from ..errors import InputError
 from .spectra import SPECTRA, FilterCurve
 
-__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER"]
+__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER", "OUTLINES"]
 
 #: Mean angular diameter of the sun, 0.533° in radians (physical-data.md).
 SUN_DIAMETER = math.radians(0.533)
 #: Models of the rows' side faces (the planes y = y_min, y_max of every row).
 SIDE_FACES = ("sheet", "glued")
+#: Which row outlines of a lens to trace (``None``: the as-fabricated one when the lens has it).
+OUTLINES = ("as-fabricated", "as-designed")
 
 
 def _number(name, value, *, low=None, strict=True, unit=""):
@@ -81,6 +83,12 @@ class SimulationParameters:
     filter_red, filter_cyan : FilterCurve or None
         Transmittance of the glasses' filters; ``None`` uses the Wratten-shaped defaults
         of :mod:`~anaglyph_caustics.simulation.spectra`.
+    outline : {"as-fabricated", "as-designed"} or None
+        Which outline of a lens folder to trace: the one the process's tool leaves
+        (``geometry.as_fabricated`` of ``lens.json``), or the ideal designed one. ``None``
+        (default): the as-fabricated outline when the lens has one, else the designed
+        one. Tracing an as-fabricated outline, leave ``edge_radius`` at 0: its edges are
+        rounded in the outline itself.
     """
 
     photons: int = 20_000_000
@@ -99,6 +107,7 @@ class SimulationParameters:
     batch_size: int = 500_000
     filter_red: FilterCurve | None = None
     filter_cyan: FilterCurve | None = None
+    outline: str | None = None
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -137,6 +146,10 @@ class SimulationParameters:
         if self.side_faces not in SIDE_FACES:
             raise InputError(
                 f"side faces {self.side_faces!r} unknown; use one of {', '.join(SIDE_FACES)}"
+            )
+        if self.outline is not None and self.outline not in OUTLINES:
+            raise InputError(
+                f"outline {self.outline!r} unknown; use one of {', '.join(OUTLINES)}"
             )
         _integer("max bounces", self.max_bounces, 2)
         _integer("supersample", self.supersample, 1)
@@ -184,6 +197,7 @@ class SimulationParameters:
             "batch_size": int(self.batch_size),
             "filter_red": None if self.filter_red is None else self.filter_red.to_dict(),
             "filter_cyan": None if self.filter_cyan is None else self.filter_cyan.to_dict(),
+            "outline": self.outline,
         }
 
     @classmethod
@@ -214,4 +228,5 @@ class SimulationParameters:
             batch_size=d["batch_size"],
             filter_red=curve(d["filter_red"]),
             filter_cyan=curve(d["filter_cyan"]),
+            outline=d.get("outline"),
         )

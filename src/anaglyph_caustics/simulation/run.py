@@ -59,6 +59,10 @@ __all__ = [
     "write_outputs",
     "write_simulation_folder",
     "simulate",
+    "select_outline",
+    "trace_lens",
+    "compare_outlines",
+    "COMPARISON_FOLDER",
 ]
 
 #: Screens of the default parallax sequence and their span in units of z_h.
@@ -66,6 +70,10 @@ DEFAULT_SCREEN_COUNT = 9
 DEFAULT_SCREEN_SPAN = (0.8, 1.2)
 #: Display time of one frame of ``parallax.gif``, seconds.
 GIF_FRAME_S = 0.15
+
+#: Folder of the second simulation that ``simulate(..., compare=True)`` writes, by outline.
+COMPARISON_FOLDER = {"as_designed": "simulation-as-designed",
+                     "as_fabricated": "simulation-as-fabricated"}
 
 #: The tracer's default channels (``tracer.DEFAULT_CHANNEL_NAMES``) that the pictures use.
 _CHANNELS = ("energy", "X", "Y", "Z", "red", "cyan")
@@ -410,34 +418,53 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
-def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
-    """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
+def select_outline(outline, geometry, as_fabricated):
+    """Pick the outline to trace and its name, ``"as_fabricated"`` or ``"as_designed"``.
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A folder written by the design stage (``lens.json`` with a geometry section).
-    params : SimulationParameters, optional
-        Defaults: :class:`SimulationParameters` with the 9 default screens
-        (:func:`default_screen_distances`).
-    progress : bool
-        Show the tracer's progress bar.
+    outline : {"as-fabricated", "as-designed"} or None
+        :attr:`SimulationParameters.outline`; ``None`` takes the as-fabricated outline
+        when there is one.
+    geometry, as_fabricated : LensGeometry, LensGeometry or None
+        The designed rows and the as-fabricated ones (``None``: the lens has none).
 
     Returns
     -------
-    dict
-        The metrics written to ``metrics.json``, plus ``"files"`` (name → bytes) and
-        ``"folder"``.
+    (str, LensGeometry)
 
     Raises
     ------
     InputError
-        Missing or broken lens folder, or bad parameters.
+        ``"as-fabricated"`` asked of a lens without an as-fabricated outline.
     """
-    from .parameters import SimulationParameters
-    from .tracer import trace
+    if outline == "as-designed":
+        return "as_designed", geometry
+    if as_fabricated is not None:
+        return "as_fabricated", as_fabricated
+    if outline == "as-fabricated":
+        raise InputError(
+            "this lens has no as-fabricated outline (it was designed without a fabrication "
+            "process); design it with --process, or simulate with --outline as-designed"
+        )
+    return "as_designed", geometry
 
-    design, geometry, _ = load_lens(lens_dir)
+
+def _prepare(lens_dir, params):
+    from .parameters import SimulationParameters
+
+    design, geometry, d = load_lens(lens_dir)
+    from ..exchange.lens_json import as_fabricated_from_dict
+
+    try:
+        fab = as_fabricated_from_dict(d)
+    except InputError:
+        raise
+    except Exception as exc:
+        raise InputError(
+            f"the as-fabricated outline in {Path(lens_dir) / 'lens.json'} is broken "
+            f"({type(exc).__name__}: {exc}); design the lens again"
+        ) from exc
     if params is None:
         params = SimulationParameters()
     if not isinstance(params, SimulationParameters):
@@ -445,7 +472,31 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
     z_h = float(design.screen_distance)
     screens = params.screen_distances or default_screen_distances(z_h)
     params = params.replace(screen_distances=with_design_screen(screens, z_h))
+    return design, geometry, fab, params
+
+
+def trace_lens(design, geometry, params, *, outline="as_designed", progress=False):
+    """Trace one outline of a lens and analyse it (no files).
+
+    Parameters
+    ----------
+    design : LensDesign
+    geometry : LensGeometry
+        The rows to trace (designed or as-fabricated).
+    params : SimulationParameters
+        With the screens set (see :func:`simulate`).
+    outline : str
+        Recorded as ``metrics["outline"]``.
+
+    Returns
+    -------
+    images, arrays, metrics, screen_image
+        As :func:`analyse`, plus the design screen's binned energies (Hs, Ws, C).
+    """
+    from .tracer import trace
+
     sp = design.params.setup
+    z_h = float(design.screen_distance)
     result = trace(
         geometry,
         params,
@@ -458,14 +509,123 @@ def simulate(lens_dir, params=None, *, progress: bool = False) -> dict:
         progress=progress,
     )
     images, arrays, metrics = analyse(result, design, geometry)
+    metrics = {"outline": outline, **metrics}
     s = int(metrics["screens"]["design_index"])
-    return write_simulation_folder(
-        lens_dir, images, arrays, metrics, screen_image=np.asarray(result.images)[s]
-    )
+    return images, arrays, metrics, np.asarray(result.images)[s]
 
 
-def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None) -> dict:
-    """Write ``lens_dir/simulation/`` atomically (see the module notes).
+#: Metrics that :func:`compare_outlines` sets side by side.
+COMPARED_METRICS = (
+    "light_throughput",
+    "direct_fraction",
+    "stray_light_fraction",
+    "intensity_correlation",
+    "intensity_correlation_target",
+    "intensity_error_target",
+    "disparity_error_mean_percent_of_range",
+    "disparity_error_mean_percent_of_range_target",
+    "disparity_valid_fraction",
+)
+
+
+def _comparison(first, second):
+    out = {}
+    for m in (first, second):
+        out[m["outline"]] = {k: m.get(k) for k in COMPARED_METRICS}
+    return out
+
+
+def compare_outlines(lens_dir, params=None, *, progress=False) -> dict:
+    """Trace a lens as designed and as fabricated, with the same photons; no files.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A lens folder with an as-fabricated outline.
+    params : SimulationParameters, optional
+
+    Returns
+    -------
+    dict
+        ``"as_fabricated"`` and ``"as_designed"``: the full metrics of each trace (as in
+        ``metrics.json``); ``"comparison"``: :data:`COMPARED_METRICS` of both side by side.
+
+    Raises
+    ------
+    InputError
+        A lens without an as-fabricated outline.
+    """
+    design, geometry, fab, params = _prepare(lens_dir, params)
+    select_outline("as-fabricated", geometry, fab)
+    out = {}
+    for name, geo in (("as_fabricated", fab), ("as_designed", geometry)):
+        out[name] = trace_lens(design, geo, params, outline=name, progress=progress)[2]
+    out["comparison"] = _comparison(out["as_fabricated"], out["as_designed"])
+    return out
+
+
+def simulate(lens_dir, params=None, *, progress: bool = False, compare: bool = False) -> dict:
+    """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by the design stage (``lens.json`` with a geometry section).
+    params : SimulationParameters, optional
+        Defaults: :class:`SimulationParameters` with the 9 default screens
+        (:func:`default_screen_distances`). Its ``outline`` picks the rows traced
+        (:func:`select_outline`: the as-fabricated ones when the lens has them).
+    progress : bool
+        Show the tracer's progress bar.
+    compare : bool
+        Also trace the other outline of a lens that has both, with the same photons, into
+        ``simulation-as-designed/`` (or ``simulation-as-fabricated/``, see
+        :data:`COMPARISON_FOLDER`); both ``metrics.json`` then hold ``"comparison"``:
+        :data:`COMPARED_METRICS` of the two outlines side by side. Without an
+        as-fabricated outline there is nothing to compare, and only ``simulation/`` is
+        written.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json`` (``"outline"``: ``"as_fabricated"`` or
+        ``"as_designed"``), plus ``"files"`` (name → bytes) and ``"folder"``, and with
+        ``compare``, ``"compared_folder"``.
+
+    Raises
+    ------
+    InputError
+        Missing or broken lens folder, or bad parameters.
+    """
+    design, geometry, fab, params = _prepare(lens_dir, params)
+    name, geo = select_outline(params.outline, geometry, fab)
+    images, arrays, metrics, screen = trace_lens(design, geo, params, outline=name,
+                                                 progress=progress)
+    if not (compare and fab is not None):
+        out = write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=screen)
+        import shutil
+
+        for stale in COMPARISON_FOLDER.values():  # a comparison of an earlier run
+            if (Path(lens_dir) / stale).is_dir():
+                shutil.rmtree(Path(lens_dir) / stale)
+        return out
+    other, other_geo = (("as_designed", geometry) if name == "as_fabricated"
+                        else ("as_fabricated", fab))
+    o_images, o_arrays, o_metrics, o_screen = trace_lens(design, other_geo, params,
+                                                         outline=other, progress=progress)
+    both = _comparison(metrics, o_metrics)
+    metrics["comparison"] = both
+    o_metrics["comparison"] = both
+    second = write_simulation_folder(lens_dir, o_images, o_arrays, o_metrics,
+                                     screen_image=o_screen, folder=COMPARISON_FOLDER[other])
+    first = write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=screen)
+    first["compared_folder"] = second["folder"]
+    return first
+
+
+def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None, *,
+                            folder="simulation") -> dict:
+    """Write ``lens_dir/simulation/`` (or ``lens_dir/<folder>``) atomically (module notes).
 
     The files go into a temporary folder inside ``lens_dir`` that is renamed to
     ``simulation`` only when all are written; an existing ``simulation/`` is kept if
@@ -478,7 +638,7 @@ def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None
     """
     from .._atomic import atomic_folder
 
-    out = Path(lens_dir) / "simulation"
+    out = Path(lens_dir) / folder
     with atomic_folder(out, overwrite=True) as tmp:
         files = write_outputs(tmp, images, arrays, metrics, screen_image=screen_image)
     return {**metrics, "files": files, "folder": str(out)}
