@@ -239,7 +239,7 @@ PROCESS_NAMES = tuple(PROCESSES)
 
 
 def get_process(name="ideal", **overrides) -> FabricationProcess:
-    """A preset process with some fields overridden.
+    """Return a preset process with some fields overridden.
 
     Parameters
     ----------

@@ -429,10 +429,58 @@ def _sec_caustic(lens_dir):
     if sim.is_file():
         parts.append(_img_file(sim, "simulated caustic",
                                "Photon-traced caustic in sRGB, as it appears on a white "
-                               "screen in sunlight.", max_width=380))
+                               "screen in sunlight" + _outline_note(lens_dir / "simulation")
+                               + ".", max_width=380))
+        parts.extend(_compared_caustics(lens_dir))
     else:
         parts.append(_not_simulated(lens_dir))
     return '<div class="row">' + "".join(parts) + "</div>"
+
+
+_OUTLINE_WORDS = {"as_fabricated": "the outline the tool leaves (as fabricated)",
+                  "as_designed": "the ideal outline (as designed)"}
+
+
+def _outline_of(sim_dir):
+    try:
+        return json.loads((sim_dir / "metrics.json").read_text()).get("outline")
+    except (OSError, ValueError):
+        return None
+
+
+def _outline_note(sim_dir):
+    o = _outline_of(sim_dir)
+    return f", traced through {_OUTLINE_WORDS[o]}" if o in _OUTLINE_WORDS else ""
+
+
+def _compared_caustics(lens_dir):
+    """Show the caustic of the other outline (``simulate --compare``), if it was traced."""
+    out = []
+    for name in ("simulation-as-designed", "simulation-as-fabricated"):
+        f = lens_dir / name / "caustic.png"
+        if f.is_file():
+            out.append(_img_file(f, f"simulated caustic ({name})",
+                                 "The same photons" + _outline_note(lens_dir / name)
+                                 + f" ({name}/).", max_width=380))
+    return out
+
+
+def _sec_comparison(metrics):
+    """Set both outlines' errors side by side (``simulate --compare``)."""
+    comp = (metrics or {}).get("comparison")
+    if not isinstance(comp, dict) or len(comp) < 2:
+        return ""
+    names = [k for k in ("as_fabricated", "as_designed") if k in comp]
+    keys = [k for k in comp[names[0]] if k in comp[names[1]]]
+    rows = []
+    for k in keys:
+        vals = [comp[n][k] for n in names]
+        if all(isinstance(v, dict) for v in vals):
+            rows.append((f"{k} (mean)", *[_num(v.get("mean")) for v in vals]))
+        else:
+            rows.append((k, *[_num(v) for v in vals]))
+    return ("<h3>as fabricated against as designed (what the tool costs)</h3>"
+            + _table(rows, ("metric", *[n.replace("_", " ") for n in names])))
 
 
 def _sec_views(lens_dir):
@@ -487,6 +535,7 @@ def _sec_errors(lens_dir, design, metrics):
     else:
         out.append(_missing("simulation/metrics.json is missing"))
     out.append("</div>")
+    out.append(_sec_comparison(metrics))
     return "".join(out)
 
 
