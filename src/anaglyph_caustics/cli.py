@@ -462,7 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--compare", action="store_true",
                    help="also trace the other outline into simulation-as-designed/ "
                         "(or simulation-as-fabricated/) and set both error sets side by "
-                        "side in metrics.json and the report")
+                        "side in metrics.json and the report (default: only the chosen "
+                        "outline)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",

@@ -106,7 +106,7 @@ def _roll(vx, vz, lab, starts, radius, tol):
     """
     counts = np.diff(starts)
     step = _kf.arc_step(radius, tol)
-    cap = 3 * counts + int(np.ceil(2 * np.pi / step)) + 16
+    cap = 4 * counts + int(np.ceil(2 * np.pi / step)) + 16
     ox, oz, ol, cap_start, out_n, stats = _run_kernel(vx, vz, lab, starts, radius, tol, cap)
     parts = [None] * len(counts)
     over = np.flatnonzero(out_n > cap)
@@ -120,12 +120,6 @@ def _roll(vx, vz, lab, starts, radius, tol):
             parts[c] = (rx[sl], rz[sl], rl[sl])
             out_n[c] = rn[k]
             stats[c] = rst[k]
-    keep = np.ones(ox.size, bool)
-    mark = np.zeros(ox.size + 1, np.int64)
-    ok = out_n <= cap
-    np.add.at(mark, cap_start[:-1][ok] + out_n[ok], -1)
-    np.add.at(mark, cap_start[:-1][ok], 1)
-    keep = np.cumsum(mark[:-1]) > 0
     if over.size:
         pieces_x, pieces_z, pieces_l = [], [], []
         for c in range(len(counts)):
@@ -140,9 +134,10 @@ def _roll(vx, vz, lab, starts, radius, tol):
                 pieces_l.append(parts[c][2])
         x, z, lend = (np.concatenate(pieces_x), np.concatenate(pieces_z),
                       np.concatenate(pieces_l))
-    else:
-        x, z, lend = ox[keep], oz[keep], ol[keep]
     new_starts = np.concatenate([[0], np.cumsum(out_n)]).astype(np.int64)
+    if not over.size:
+        keep = np.repeat(cap_start[:-1] - new_starts[:-1], out_n) + np.arange(new_starts[-1])
+        x, z, lend = ox[keep], oz[keep], ol[keep]
     # the kernel's labels belong to the segment ending at each point; as input of the
     # next pass they belong to the segment starting there
     lab_start = np.empty_like(lend)
@@ -181,7 +176,7 @@ def _flat(rows):
     ln = np.hypot(e[:, 0], e[:, 1])
     ep = e[prv]
     turn = np.arctan2(ep[:, 0] * e[:, 1] - ep[:, 1] * e[:, 0], (ep * e).sum(axis=1))
-    return v, e, ln, ln[prv], turn, kind, starts
+    return v, e, ln, ln[prv], turn, kind, starts, prv, nxt
 
 
 def concave_radii(vertices):
@@ -335,22 +330,21 @@ def as_fabricated(geometry: LensGeometry, process) -> LensGeometry:
 def _report(rows, fab_rows, process, fillets, edges, elapsed):
     from ..geometry_types import SEGMENT_KIND_NAMES
 
-    _, _, l0, _, _, k0, _ = _flat(rows)
-    v1, _, l1, _, _, k1, st1 = _flat(fab_rows)
-    rad = []
-    sharp = 0
-    for r in fab_rows:
-        rr, tt, _, inner = concave_radii(r.vertices)
-        sh = sharp_concave(tt, process.tool_radius, 2.0 * process.segment_tolerance)
-        sharp += int(sh.sum())
-        rad.append(rr[inner & ~sh])
-    rad = np.concatenate(rad)
+    _, _, l0, _, _, k0, _, _, _ = _flat(rows)
+    v1, _, l1, _, t1, k1, st1, prv, nxt = _flat(fab_rows)
+    phi = -t1  # > 0: concave (see concave_radii)
+    conc = phi > 0.0
+    span = v1[nxt] - v1[prv]
+    sel = np.flatnonzero(conc)
+    rad = np.hypot(span[sel, 0], span[sel, 1]) / (2.0 * np.sin(np.minimum(phi[sel],
+                                                                          0.5 * np.pi)))
+    sh = sharp_concave(phi[sel], process.tool_radius, 2.0 * process.segment_tolerance)
+    sharp = int(sh.sum())
+    rad = rad[conc[prv[sel]] & conc[nxt[sel]] & ~sh]
     f0, f1 = float(l0[k0 == SEG_FACET].sum()), float(l1[k1 == SEG_FACET].sum())
     z0, z1 = float(l0[k0 == SEG_ZIGZAG].sum()), float(l1[k1 == SEG_ZIGZAG].sum())
     a0 = sum(r.area for r in rows)
     x, z = v1[:, 0], v1[:, 1]
-    nxt = np.arange(len(v1)) + 1
-    nxt[st1[1:] - 1] = st1[:-1]
     a1 = 0.5 * float(np.dot(x, z[nxt]) - np.dot(x[nxt], z))
     counts = np.bincount(k1, minlength=len(SEGMENT_KIND_NAMES))
     return {
