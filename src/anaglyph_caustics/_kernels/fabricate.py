@@ -199,7 +199,7 @@ def _roll_one(vx, vz, lab, rad, step, other, ox, oz, ol, cap, stats):
     """Roll one chain; returns the number of output points (may exceed ``cap``).
 
     ``ol[i]`` is the label of the output segment ending at point i (``ol[0]`` unused);
-    ``stats``: [arcs, min arc radius check count, filled segments].
+    ``stats``: [arcs emitted, 0, chain segments the disc passed over].
     """
     nseg = vx.size - 1
     r_in = rad * (1.0 - _SHRINK)
@@ -346,7 +346,7 @@ def roll_chains(vx, vz, lab, starts, rad, tol, other, cap_start, ox, oz, ol, out
     out_n : ndarray of shape (C,), output
         Number of output points of each chain (more than its capacity: rerun with more).
     stats : ndarray of shape (C, 3), output
-        Per chain: arcs emitted, (unused), chain segments the disc skipped over.
+        Per chain: arcs emitted, 0, chain segments the disc passed over.
     """
     step = arc_step(rad, tol)
     for c in prange(starts.size - 1):

@@ -54,7 +54,7 @@ __all__ = ["as_fabricated", "concave_radii"]
 _CARRIED_REPORTS = ("lens_width_m", "lens_depth_m", "lens_thickness_m", "x_range_m")
 
 
-def _chain(rp: RowProfile, z_top: float):
+def _chain(rp: RowProfile):
     """Return the bottom chain of a row: points (n, 2) and the designed segment of each piece.
 
     The chain runs from the end of the row's single flat top (its left corner) round to
@@ -277,7 +277,7 @@ def as_fabricated(geometry: LensGeometry, process) -> LensGeometry:
     if process.is_ideal:
         fab_rows = rows
     else:
-        chains = [_chain(rp, geometry.z_top) for rp in rows]
+        chains = [_chain(rp) for rp in rows]
         counts = np.array([len(c[0]) for c in chains], np.int64)
         starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         pts = np.concatenate([c[0] for c in chains])
