@@ -563,7 +563,7 @@ def _check_lens_dir(lens_dir) -> Path:
 
 
 def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
-             scheduler=None, unit_photons=None, eta=None) -> dict:
+             scheduler=None, unit_photons=None, eta=None, compare=False) -> dict:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -586,6 +586,9 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
         Photons per unit of work on the cluster.
     eta : callable, optional
         Called with the estimated seconds of tracing left after the first batch.
+    compare : bool
+        Also trace the lens's other outline (as designed / as fabricated) into a second
+        folder (see :func:`anaglyph_caustics.simulation.run.simulate`).
 
     Returns
     -------
@@ -601,6 +604,8 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
     with stages.stage("simulation"):
         if eta is not None:
             kw["eta"] = eta
+        if compare:
+            kw["compare"] = True
         metrics = simulation_run.simulate(p, params, progress=progress, **kw)
     if tilts is not None:
         from .simulation.tilt import simulate_tilts

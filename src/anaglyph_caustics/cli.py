@@ -707,6 +707,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: trace here)")
     g.add_argument("--unit-photons", type=_count, metavar="N",
                    help="photons per unit of work on the cluster (default 5e+06)")
+    g = p.add_argument_group("outline")
+    g.add_argument("--outline", choices=("as-fabricated", "as-designed"),
+                   help="trace the outline the process's tool leaves, or the ideal designed "
+                        "one (default: as-fabricated when the lens has one)")
+    g.add_argument("--compare", action="store_true",
+                   help="also trace the other outline into simulation-as-designed/ "
+                        "(or simulation-as-fabricated/) and set both error sets side by "
+                        "side in metrics.json and the report (default: only the chosen "
+                        "outline)")
     _common(p)
 
     p = sub.add_parser("report", help="write LENS_DIR/report.html",
@@ -897,7 +906,8 @@ def simulation_parameters(args, *, photons_default=None):
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
-                 side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None))
+                 side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None),
+                 outline=getattr(args, "outline", None))
 
 
 def source_arguments(args) -> dict:
@@ -1049,7 +1059,7 @@ def _run(args, argv) -> None:
         bar = sys.stderr.isatty() and not args.quiet
         metrics = api.simulate(args.lens_dir, sp, progress=bar, stages=stages,
                                tilts=args.tilts, scheduler=args.scheduler,
-                               unit_photons=args.unit_photons,
+                               unit_photons=args.unit_photons, compare=args.compare,
                                eta=None if (bar or args.quiet) else _print_eta)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"

@@ -47,6 +47,8 @@ __all__ = [
     "write_lens_json",
     "read_lens_json",
     "sidecar_path",
+    "as_fabricated_from_dict",
+    "read_as_fabricated",
     "design_from_dict",
     "history_dict",
     "write_history",
@@ -216,7 +218,8 @@ def history_dict(design: LensDesign) -> dict:
     }
 
 
-def lens_dict(design: LensDesign, geometry=None, extra=None, *, arrays: bool = False) -> dict:
+def lens_dict(design: LensDesign, geometry=None, extra=None, *, arrays: bool = False,
+              as_fabricated=None) -> dict:
     """Return the content of ``lens.json`` as a dict (see ``docs/lens-json.md``).
 
     Parameters
@@ -224,6 +227,9 @@ def lens_dict(design: LensDesign, geometry=None, extra=None, *, arrays: bool = F
     design : LensDesign
     geometry : LensGeometry, optional
         Added as ``"geometry"`` through ``geometry.geometry_to_dict``.
+    as_fabricated : LensGeometry, optional
+        The outline the process's tool leaves (``geometry.as_fabricated``), added as
+        ``"geometry"["as_fabricated"]`` in the same form (needs ``geometry``).
     extra : dict, optional
         Merged at the top level (its keys must not clash with the schema's).
     arrays : bool
@@ -329,6 +335,10 @@ def lens_dict(design: LensDesign, geometry=None, extra=None, *, arrays: bool = F
         from ..geometry import geometry_to_dict
 
         doc["geometry"] = geometry_to_dict(geometry, arrays=arrays)
+        if as_fabricated is not None:
+            doc["geometry"]["as_fabricated"] = geometry_to_dict(as_fabricated, arrays=arrays)
+    elif as_fabricated is not None:
+        raise InputError("lens.json stores an as-fabricated outline only beside the geometry")
     if extra:
         clash = sorted(set(extra) & set(doc))
         if clash:
@@ -455,7 +465,7 @@ def sidecar_path(path) -> Path:
 
 
 def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
-                    sidecar: bool = True) -> Path:
+                    sidecar: bool = True, as_fabricated=None) -> Path:
     """Write ``lens.json`` (and its sidecar) atomically (see ``docs/lens-json.md``).
 
     Parameters
@@ -464,6 +474,8 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
         Output file.
     design : LensDesign
     geometry : LensGeometry, optional
+    as_fabricated : LensGeometry, optional
+        Stored as ``geometry.as_fabricated``.
     extra : dict, optional
         Merged at the top level.
     sidecar : bool
@@ -476,7 +488,7 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
     Path
     """
     path = _check_folder(path)
-    doc = lens_dict(design, geometry, extra, arrays=sidecar)
+    doc = lens_dict(design, geometry, extra, arrays=sidecar, as_fabricated=as_fabricated)
     side = sidecar_path(path)
     if sidecar:
         doc, arrays = split_arrays(doc)
@@ -622,6 +634,44 @@ def _check_consistent(d: dict, params: DesignParameters, H: int, W: int) -> None
                 f"lens.json's pixel column {name!r} has {len(col)} values for {W}×{H} pixels; "
                 "the file is corrupt; design the lens again"
             )
+
+
+def as_fabricated_from_dict(d: dict):
+    """Return the as-fabricated outline stored in a ``lens.json`` dict, or ``None``.
+
+    Parameters
+    ----------
+    d : dict
+        :func:`read_lens_json`'s result.
+
+    Returns
+    -------
+    LensGeometry or None
+        ``geometry.as_fabricated`` read back with ``geometry.geometry_from_dict``; ``None``
+        when the lens has none (designed for the ideal process, or before processes).
+    """
+    geo = d.get("geometry") if isinstance(d, dict) else None
+    fab = geo.get("as_fabricated") if isinstance(geo, dict) else None
+    if fab is None:
+        return None
+    from ..geometry import geometry_from_dict
+
+    return geometry_from_dict(fab)
+
+
+def read_as_fabricated(lens_dir):
+    """Return the as-fabricated outline of a lens folder, or ``None`` when it has none.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A folder written by the design stage.
+
+    Returns
+    -------
+    LensGeometry or None
+    """
+    return as_fabricated_from_dict(read_lens_json(Path(lens_dir) / "lens.json"))
 
 
 def _array(col, shape, dtype=float):

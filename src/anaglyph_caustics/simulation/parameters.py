@@ -12,12 +12,14 @@ from dataclasses import dataclass
 from ..errors import InputError
 from .spectra import SPECTRA, FilterCurve
 
-__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER"]
+__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER", "OUTLINES"]
 
 #: Mean angular diameter of the sun, 0.533° in radians (physical-data.md).
 SUN_DIAMETER = math.radians(0.533)
 #: Models of the rows' side faces (the planes y = y_min, y_max of every row).
 SIDE_FACES = ("sheet", "glued")
+#: Which row outlines of a lens to trace (``None``: the as-fabricated one when the lens has it).
+OUTLINES = ("as-fabricated", "as-designed")
 
 
 def _number(name, value, *, low=None, strict=True, unit=""):
@@ -93,6 +95,12 @@ class SimulationParameters:
         :func:`~anaglyph_caustics.simulation.tracer.emission_cells`). Default 1: uniform
         emission. Light over the fill mostly goes back up, so a small value spends the
         photons where light reaches the screen.
+    outline : {"as-fabricated", "as-designed"} or None
+        Which outline of a lens folder to trace: the one the process's tool leaves
+        (``geometry.as_fabricated`` of ``lens.json``), or the ideal designed one. ``None``
+        (default): the as-fabricated outline when the lens has one, else the designed
+        one. Tracing an as-fabricated outline, leave ``edge_radius`` at 0: its edges are
+        rounded in the outline itself.
     """
 
     photons: int = 20_000_000
@@ -113,6 +121,7 @@ class SimulationParameters:
     filter_cyan: FilterCurve | None = None
     sun_tilt: float = 0.0
     fill_weight: float = 1.0
+    outline: str | None = None
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -155,6 +164,10 @@ class SimulationParameters:
         if self.side_faces not in SIDE_FACES:
             raise InputError(
                 f"side faces {self.side_faces!r} unknown; use one of {', '.join(SIDE_FACES)}"
+            )
+        if self.outline is not None and self.outline not in OUTLINES:
+            raise InputError(
+                f"outline {self.outline!r} unknown; use one of {', '.join(OUTLINES)}"
             )
         _integer("max bounces", self.max_bounces, 2)
         _integer("supersample", self.supersample, 1)
@@ -214,6 +227,7 @@ class SimulationParameters:
             "filter_cyan": None if self.filter_cyan is None else self.filter_cyan.to_dict(),
             "sun_tilt_rad": self.sun_tilt,
             "fill_weight": self.fill_weight,
+            "outline": self.outline,
         }
 
     @classmethod
@@ -246,4 +260,5 @@ class SimulationParameters:
             filter_cyan=curve(d["filter_cyan"]),
             sun_tilt=d.get("sun_tilt_rad", 0.0),
             fill_weight=d.get("fill_weight", 1.0),
+            outline=d.get("outline"),
         )

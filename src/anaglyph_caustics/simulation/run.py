@@ -66,6 +66,10 @@ __all__ = [
     "write_outputs",
     "write_simulation_folder",
     "simulate",
+    "select_outline",
+    "trace_lens",
+    "compare_outlines",
+    "COMPARISON_FOLDER",
 ]
 
 #: Screens of the default parallax sequence and their span in units of z_h.
@@ -73,6 +77,10 @@ DEFAULT_SCREEN_COUNT = 9
 DEFAULT_SCREEN_SPAN = (0.8, 1.2)
 #: Display time of one frame of ``parallax.gif``, seconds.
 GIF_FRAME_S = 0.15
+
+#: Folder of the second simulation that ``simulate(..., compare=True)`` writes, by outline.
+COMPARISON_FOLDER = {"as_designed": "simulation-as-designed",
+                     "as_fabricated": "simulation-as-fabricated"}
 
 #: The tracer's default channels (``tracer.DEFAULT_CHANNEL_NAMES``) that the pictures use.
 _CHANNELS = ("energy", "X", "Y", "Z", "red", "cyan")
@@ -432,8 +440,161 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
+def select_outline(outline, geometry, as_fabricated):
+    """Pick the outline to trace and its name, ``"as_fabricated"`` or ``"as_designed"``.
+
+    Parameters
+    ----------
+    outline : {"as-fabricated", "as-designed"} or None
+        :attr:`SimulationParameters.outline`; ``None`` takes the as-fabricated outline
+        when there is one.
+    geometry, as_fabricated : LensGeometry, LensGeometry or None
+        The designed rows and the as-fabricated ones (``None``: the lens has none).
+
+    Returns
+    -------
+    (str, LensGeometry)
+
+    Raises
+    ------
+    InputError
+        ``"as-fabricated"`` asked of a lens without an as-fabricated outline.
+    """
+    if outline == "as-designed":
+        return "as_designed", geometry
+    if as_fabricated is not None:
+        return "as_fabricated", as_fabricated
+    if outline == "as-fabricated":
+        raise InputError(
+            "this lens has no as-fabricated outline (it was designed without a fabrication "
+            "process); design it with --process, or simulate with --outline as-designed"
+        )
+    return "as_designed", geometry
+
+
+def _prepare(lens_dir, params):
+    from .parameters import SimulationParameters
+
+    design, geometry, d = load_lens(lens_dir)
+    from ..exchange.lens_json import as_fabricated_from_dict
+
+    try:
+        fab = as_fabricated_from_dict(d)
+    except InputError:
+        raise
+    except Exception as exc:
+        raise InputError(
+            f"the as-fabricated outline in {Path(lens_dir) / 'lens.json'} is broken "
+            f"({type(exc).__name__}: {exc}); design the lens again"
+        ) from exc
+    if params is None:
+        params = SimulationParameters()
+    if not isinstance(params, SimulationParameters):
+        raise InputError(f"params must be SimulationParameters, got {type(params).__name__}")
+    z_h = float(design.screen_distance)
+    screens = params.screen_distances or default_screen_distances(z_h)
+    params = params.replace(screen_distances=with_design_screen(screens, z_h))
+    return design, geometry, fab, params
+
+
+def trace_lens(design, geometry, params, *, outline="as_designed", progress=False,
+               scheduler=None, unit_photons=None, eta=None):
+    """Trace one outline of a lens and analyse it (no files).
+
+    Parameters
+    ----------
+    design : LensDesign
+    geometry : LensGeometry
+        The rows to trace (designed or as-fabricated).
+    params : SimulationParameters
+        With the screens set (see :func:`simulate`).
+    outline : str
+        Recorded as ``metrics["outline"]``.
+    progress, scheduler, unit_photons, eta :
+        As for :func:`simulate`.
+
+    Returns
+    -------
+    images, arrays, metrics, screen_image
+        As :func:`analyse`, plus the design screen's binned energies (Hs, Ws, C).
+    """
+    from .tracer import trace
+
+    sp = design.params.setup
+    kw = dict(material=design.params.material, pixel_x=design.pixel_x, pixel_y=design.pixel_y,
+              pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
+              screen_distance=float(design.screen_distance))
+    if scheduler is None:
+        result = trace(geometry, params, progress=progress, eta=eta, **kw)
+    else:
+        from . import cluster
+
+        client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
+        try:
+            result = cluster.trace_units(
+                geometry, params, client=client,
+                unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
+        finally:
+            if client is not scheduler:
+                client.close()
+    images, arrays, metrics = analyse(result, design, geometry)
+    metrics = {"outline": outline, **metrics}
+    s = int(metrics["screens"]["design_index"])
+    return images, arrays, metrics, np.asarray(result.images)[s]
+
+
+#: Metrics that :func:`compare_outlines` sets side by side.
+COMPARED_METRICS = (
+    "light_throughput",
+    "direct_fraction",
+    "stray_light_fraction",
+    "intensity_correlation",
+    "intensity_correlation_target",
+    "intensity_error_target",
+    "disparity_error_mean_percent_of_range",
+    "disparity_error_mean_percent_of_range_target",
+    "disparity_valid_fraction",
+)
+
+
+def _comparison(first, second):
+    out = {}
+    for m in (first, second):
+        out[m["outline"]] = {k: m.get(k) for k in COMPARED_METRICS}
+    return out
+
+
+def compare_outlines(lens_dir, params=None, *, progress=False) -> dict:
+    """Trace a lens as designed and as fabricated, with the same photons; no files.
+
+    Parameters
+    ----------
+    lens_dir : str or Path
+        A lens folder with an as-fabricated outline.
+    params : SimulationParameters, optional
+
+    Returns
+    -------
+    dict
+        ``"as_fabricated"`` and ``"as_designed"``: the full metrics of each trace (as in
+        ``metrics.json``); ``"comparison"``: :data:`COMPARED_METRICS` of both side by side.
+
+    Raises
+    ------
+    InputError
+        A lens without an as-fabricated outline.
+    """
+    design, geometry, fab, params = _prepare(lens_dir, params)
+    select_outline("as-fabricated", geometry, fab)
+    out = {}
+    for name, geo in (("as_fabricated", fab), ("as_designed", geometry)):
+        out[name] = trace_lens(design, geo, params, outline=name, progress=progress)[2]
+    out["comparison"] = _comparison(out["as_fabricated"], out["as_designed"])
+    return out
+
+
 def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
-             unit_photons: int | None = None, eta=None) -> dict:
+             unit_photons: int | None = None, eta=None, compare: bool = False) -> dict:
     """Photon-trace a lens folder and write ``lens_dir/simulation/`` atomically.
 
     Parameters
@@ -442,7 +603,8 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
         A folder written by the design stage (``lens.json`` with a geometry section).
     params : SimulationParameters, optional
         Defaults: :class:`SimulationParameters` with the 9 default screens
-        (:func:`default_screen_distances`).
+        (:func:`default_screen_distances`). Its ``outline`` picks the rows traced
+        (:func:`select_outline`: the as-fabricated ones when the lens has them).
     progress : bool
         Show the tracer's progress bar.
     scheduler : str or distributed.Client, optional
@@ -455,12 +617,20 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
     eta : callable, optional
         Called with the estimated seconds of tracing left after the first batch (see
         :func:`~anaglyph_caustics.simulation.tracer.trace`).
+    compare : bool
+        Also trace the other outline of a lens that has both, with the same photons, into
+        ``simulation-as-designed/`` (or ``simulation-as-fabricated/``, see
+        :data:`COMPARISON_FOLDER`); both ``metrics.json`` then hold ``"comparison"``:
+        :data:`COMPARED_METRICS` of the two outlines side by side. Without an
+        as-fabricated outline there is nothing to compare, and only ``simulation/`` is
+        written.
 
     Returns
     -------
     dict
-        The metrics written to ``metrics.json``, plus ``"files"`` (name → bytes) and
-        ``"folder"``.
+        The metrics written to ``metrics.json`` (``"outline"``: ``"as_fabricated"`` or
+        ``"as_designed"``), plus ``"files"`` (name → bytes) and ``"folder"``, and with
+        ``compare``, ``"compared_folder"``.
 
     Raises
     ------
@@ -468,49 +638,46 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
         Missing or broken lens folder, a lens folder that cannot be written (checked
         before any photon is traced), or bad parameters.
     """
-    from .parameters import SimulationParameters
-    from .tracer import trace
+    from .._atomic import atomic_folder, written_by_this_tool
 
-    design, geometry, _ = load_lens(lens_dir)
-    if params is None:
-        params = SimulationParameters()
-    if not isinstance(params, SimulationParameters):
-        raise InputError(f"params must be SimulationParameters, got {type(params).__name__}")
-    z_h = float(design.screen_distance)
-    screens = params.screen_distances or default_screen_distances(z_h)
-    params = params.replace(screen_distances=with_design_screen(screens, z_h))
-    sp = design.params.setup
-    from .._atomic import atomic_folder
-
-    kw = dict(material=design.params.material, pixel_x=design.pixel_x, pixel_y=design.pixel_y,
-              pixel_size=sp.pixel_size, pixel_height=sp.pixel_height, screen_distance=z_h)
+    design, geometry, fab, params = _prepare(lens_dir, params)
+    name, geo = select_outline(params.outline, geometry, fab)
+    how = dict(progress=progress, scheduler=scheduler, unit_photons=unit_photons, eta=eta)
     out = Path(lens_dir) / "simulation"
+    compared = None
     # the temporary folder is made before the tracing, so that a lens folder that cannot
     # be written is reported at once, and a simulation/ folder that appears or changes
     # meanwhile is not replaced
     with atomic_folder(out, overwrite=True) as tmp:
-        if scheduler is None:
-            result = trace(geometry, params, progress=progress, eta=eta, **kw)
-        else:
-            from . import cluster
+        images, arrays, metrics, screen = trace_lens(design, geo, params, outline=name, **how)
+        if compare and fab is not None:
+            other, other_geo = (("as_designed", geometry) if name == "as_fabricated"
+                                else ("as_fabricated", fab))
+            o_images, o_arrays, o_metrics, o_screen = trace_lens(
+                design, other_geo, params, outline=other, **how)
+            both = _comparison(metrics, o_metrics)
+            metrics["comparison"] = both
+            o_metrics["comparison"] = both
+            compared = write_simulation_folder(lens_dir, o_images, o_arrays, o_metrics,
+                                               screen_image=o_screen,
+                                               folder=COMPARISON_FOLDER[other])["folder"]
+        files = write_outputs(tmp, images, arrays, metrics, screen_image=screen)
+    result = {**metrics, "files": files, "folder": str(out)}
+    if compared is not None:
+        result["compared_folder"] = compared
+    else:
+        import shutil
 
-            client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
-            try:
-                result = cluster.trace_units(
-                    geometry, params, client=client,
-                    unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
-            finally:
-                if client is not scheduler:
-                    client.close()
-        images, arrays, metrics = analyse(result, design, geometry)
-        s = int(metrics["screens"]["design_index"])
-        files = write_outputs(tmp, images, arrays, metrics,
-                              screen_image=np.asarray(result.images)[s])
-    return {**metrics, "files": files, "folder": str(out)}
+        for stale in COMPARISON_FOLDER.values():  # the comparison of an earlier run
+            old = Path(lens_dir) / stale
+            if old.is_dir() and written_by_this_tool(old):
+                shutil.rmtree(old)
+    return result
 
 
-def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None) -> dict:
-    """Write ``lens_dir/simulation/`` atomically (see the module notes).
+def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None, *,
+                            folder="simulation") -> dict:
+    """Write ``lens_dir/simulation/`` (or ``lens_dir/<folder>``) atomically (module notes).
 
     The files go into a temporary folder inside ``lens_dir`` that is renamed to
     ``simulation`` only when all are written; an existing ``simulation/`` is kept if
@@ -523,7 +690,7 @@ def write_simulation_folder(lens_dir, images, arrays, metrics, screen_image=None
     """
     from .._atomic import atomic_folder
 
-    out = Path(lens_dir) / "simulation"
+    out = Path(lens_dir) / folder
     with atomic_folder(out, overwrite=True) as tmp:
         files = write_outputs(tmp, images, arrays, metrics, screen_image=screen_image)
     return {**metrics, "files": files, "folder": str(out)}
