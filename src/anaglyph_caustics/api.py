@@ -262,6 +262,10 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             refinement = _refine_design(des, geom, build, postprocess, refine,
                                         refine_simulation, stages, process, gparams)
             des, geom = refinement.design, refinement.geometry
+    as_fab = None
+    if process is not None and not process.is_ideal:
+        with stages.stage("as-fabricated outline"):
+            as_fab = geometry_mod.as_fabricated(geom, process)
     with stages.stage("fabrication files"):
         from .exchange import write_fabrication_files
 
@@ -284,7 +288,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         if refinement is not None:
             extra["refinement"] = _write_refinement(folder, refinement, refine,
                                                     refine_simulation)
-        lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra)
+        lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra,
+                                  as_fabricated=as_fab)
         preview.write_preview(des, folder / "preview.png")
         lens_json.write_history(des, folder / HISTORY_FILE)
         run = {

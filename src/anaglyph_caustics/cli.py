@@ -454,6 +454,8 @@ def _with_process(process, names):
     """Stage names, with the constrained design when a process is given."""
     if process is not None:
         names.insert(names.index("geometry"), "constrained design")
+        if not process.is_ideal:
+            names.insert(names.index("geometry") + 1, "as-fabricated outline")
     return names
 
 
