@@ -466,6 +466,56 @@ def _sec_fabrication(run, lens):
     return _table(rows, ("quantity", "value", "unit")) + per_row
 
 
+def _sec_process(lens, geometry):
+    """Show the constrained design's costs and the as-fabricated outline beside the designed."""
+    c = lens.get("constrained_design")
+    if not isinstance(c, dict):
+        return ""
+    s2 = c.get("second_relaxation") or {}
+    rows = [
+        ("prisms narrower than the smallest feature, before", c.get("narrow_before"), ""),
+        ("pixels whose light was merged into another", c.get("merged_pixels"), ""),
+        ("prisms removed at the end (their light)",
+         f"{c.get('removed_prisms')} ({_num(c.get('removed_light'))})", "pixel intensities"),
+        ("rows relaxed a second time for the tool", s2.get("rows_relaxed_again"), ""),
+        ("largest clearance that was missing",
+         _num(1e3 * (s2.get("largest_missing_clearance_m") or 0.0)), "mm"),
+        ("clearance left short", _num(1e3 * max(c.get("clearance_shortfall_m") or 0.0, 0.0)),
+         "mm (0: every one kept)"),
+        ("designed light kept", _num(100 * (c.get("light_kept") or 0.0)), "%"),
+        ("intensity error against the unconstrained target",
+         _num(100 * ((c.get("intensity_error_mean") or {})
+                     .get("relative_l1_vs_original_target") or 0.0)),
+         "% (relative L1 over 3 pixels of a row)"),
+        ("mean |e_d| before → after", " → ".join(
+            _num(100 * (c.get("disparity_error_mean") or {}).get(k, 0.0))
+            for k in ("before", "after")), "% of max|D| (Eq. 11)"),
+    ]
+    out = ["<h3>What the process costs the design</h3>",
+           "<p>The constrained design (docs/fabrication-process.md): no lit facet narrower "
+           "than the tool makes, room for the tool at concave corners.</p>",
+           _table(rows, ("quantity", "value", "unit"))]
+    fab = (lens.get("geometry") or {}).get("as_fabricated")
+    if isinstance(fab, dict) and geometry is not None:
+        from ..geometry import geometry_from_dict
+
+        rep = (fab.get("reports") or {}).get("as_fabricated") or {}
+        out.append(_table([
+            ("facet length the tool removes",
+             _num(100 * (rep.get("facet_length_removed_fraction") or 0.0)), "%"),
+            ("concave corners rounded by the tool", rep.get("tool_fillets"), ""),
+            ("convex edges rounded (melt, bead)", rep.get("edge_roundings"), ""),
+            ("smallest concave radius", _num(1e3 * (rep.get("min_concave_radius_m") or 0.0)),
+             "mm"),
+        ], ("as fabricated", "value", "unit")))
+        out.append(_plot(plots.plot_fabricated_profile(geometry, geometry_from_dict(fab)),
+                         "a row as designed and as fabricated",
+                         "One row's bottom as designed (grey) and as the tool leaves it "
+                         "(red): fillets in the concave corners, rounded edges. The "
+                         "simulation traces the red outline.", wide=True))
+    return "".join(out)
+
+
 def _sec_parameters(design, geometry, run, metrics):
     out = ["<p>Every parameter of the run, with its SI unit and the value in the units of "
            "the command line.</p>"]
@@ -748,7 +798,7 @@ def build_report_html(lens_dir) -> str:
         "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir)
         + _sec_tilt(lens_dir, design) + _sec_refinement(lens_dir),
         "files": _sec_files(lens_dir),
-        "fabrication": _sec_fabrication(run, lens),
+        "fabrication": _sec_fabrication(run, lens) + _sec_process(lens, geometry),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
     secs = "".join(f'<section id="{k}"{" class=" + chr(34) + "wide" + chr(34) if w else ""}>'

@@ -340,3 +340,51 @@ def plot_sweep_errors(overall_intensities, error_balances, intensity_error, disp
         a.set_ylabel("%")
         a.legend(fontsize=8)
     return fig, ax
+
+
+def plot_fabricated_profile(designed, fabricated, *, row_index=None, window_mm=4.0):
+    """Draw a window of one row as designed and as the process's tool leaves it.
+
+    Parameters
+    ----------
+    designed, fabricated : LensGeometry
+        The designed rows and the as-fabricated ones (metres), same row order.
+    row_index : int, optional
+        Index into the rows (default: the middle row).
+    window_mm : float
+        Width of the window around the row's median facet, mm.
+
+    Returns
+    -------
+    fig, ax
+    """
+    rows_d, rows_f = list(designed.rows), list(fabricated.rows)
+    k = len(rows_d) // 2 if row_index is None else int(row_index)
+    rd, rf = rows_d[k], rows_f[k]
+    v = 1e3 * np.asarray(rd.vertices, float)
+    facet = np.asarray(rd.segment_kind) == SEG_FACET
+    mid = 0.5 * (v[:, 0] + np.roll(v[:, 0], -1))
+    xc = float(np.median(mid[facet])) if facet.any() else float(np.median(v[:, 0]))
+    win = (xc - window_mm / 2, xc + window_mm / 2)
+    fig = Figure(figsize=(10, 3.2), layout="constrained")
+    ax = fig.subplots()
+    for row, colour, label, width in ((rd, "0.6", "as designed", 2.2),
+                                      (rf, "C3", "as fabricated", 1.0)):
+        w = 1e3 * np.asarray(row.vertices, float)
+        seg = np.stack([w, np.roll(w, -1, axis=0)], axis=1)
+        lo, hi = seg[:, :, 0].min(axis=1), seg[:, :, 0].max(axis=1)
+        keep = (hi >= win[0]) & (lo <= win[1])
+        ax.add_collection(LineCollection(seg[keep], colors=colour, linewidths=width,
+                                         label=label))
+    inside = (v[:, 0] >= win[0]) & (v[:, 0] <= win[1])
+    zs = v[inside, 1] if inside.any() else v[:, 1]
+    z_top = v[:, 1].max()
+    ax.set_xlim(*win)
+    ax.set_ylim(zs.min() - 0.1, min(zs.max(), z_top) + 0.1)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x, mm")
+    ax.set_ylabel("z, mm")
+    ax.set_title(f"row {rd.row}: {window_mm:g} mm of its bottom, to scale", fontsize=9)
+    ax.legend(fontsize=8, loc="upper right")
+    return fig, ax
+
