@@ -29,13 +29,15 @@ can cut, in the design stage itself, before the geometry is built:
    next to the high end moves the step away from the facet: the fill between prisms
    starts at the facet's top (``geometry.build``), so the facet's top becomes a convex
    corner, which the tool does not round, and the gap's own corners are rounded inside
-   the gap. The gap needed is ``2 r + r tan(|α|/2)``: the fillet of the step's 90° corner
-   (tangent length r), the fillet of the facet's obtuse corner with the flat that the
-   tool leaves in a narrow gap (tangent length ``r tan(|α|/2)``), and r of flat between
-   them. The relaxation runs a second time with these gaps as required clearances; it
-   works in a frame where every prism and its pixel are shifted left by the clearances
+   the gap. The gap needed is ``r (1 + tan(|α|/2))``: in a gap narrower than four tool
+   radii the fill is flat at the facet's top (``GeometryParameters.min_tooth``), and the
+   flat must hold the fillet of the step's 90° corner (tangent length r) and the fillet
+   of the facet's obtuse corner with the flat (tangent length ``r tan(|α|/2)``). The
+   relaxation runs a second time with these gaps as required clearances; it works in a
+   frame where every prism and its pixel are shifted left by the clearances
    of the pairs to its left, in which "no overlap" is "clearance kept", while every
-   prism's offset ``x_pix − x``, and so its angle (Eq. 5), is unchanged.
+   prism's offset ``x_pix − x``, and so its angle (Eq. 5), is unchanged. It moves rather
+   than shrinks: its error balance is at least :data:`CLEARANCE_BALANCE`.
 3. Long thin structures (Fig. 11 (d) in the text's numbering) are a matter of the
    outline and are removed by the geometry stage (``GeometryParameters.min_wall``).
 
@@ -54,7 +56,7 @@ from .design_types import LensDesign
 from .errors import InputError
 from .process import FabricationProcess
 
-__all__ = ["process_grid", "resample_to_grid", "constrain", "tool_clearance",
+__all__ = ["process_grid", "resample_to_grid", "constrain", "tool_clearance", "CLEARANCE_BALANCE",
            "clearance_shortfall", "MERGE_TOLERANCE", "MAX_PASSES"]
 
 #: Disparities of a merged run may differ by at most this fraction of max|D| (§5 speaks of
@@ -62,6 +64,12 @@ __all__ = ["process_grid", "resample_to_grid", "constrain", "tool_clearance",
 MERGE_TOLERANCE = 0.05
 #: Rounds of merging and relaxing before prisms still too narrow are removed.
 MAX_PASSES = 6
+#: Smallest ω^l of the second relaxation (module notes, step 2): its overlaps are the
+#: tool's clearances, a fraction of a millimetre, and moving the prisms by that costs less
+#: (mean |e_d| 0.39 % of max|D| on the planes example under the laser preset) than
+#: shrinking them costs light (intensity correlation with the target 0.886 at ω^l = 0.9,
+#: 0.912 at 0.97).
+CLEARANCE_BALANCE = 0.97
 #: Relative slack of the clearance checks (rounding of the relaxation).
 _SLACK = 1e-9
 #: Merged or dithered pixels get this much more light than the smallest facet needs.
@@ -293,11 +301,11 @@ def tool_clearance(alpha, width, tool_radius: float):
     Returns
     -------
     ndarray
-        ``2 r + r tan(|α|/2)`` (m); see the module notes. The high end is the right end
+        ``r (1 + tan(|α|/2))`` (m); see the module notes. The high end is the right end
         for α > 0 and the left end for α < 0.
     """
     a = np.abs(np.asarray(alpha, float))
-    return np.where(np.isfinite(a), tool_radius * (2.0 + np.tan(0.5 * a)), 0.0) * (
+    return np.where(np.isfinite(a), tool_radius * (1.0 + np.tan(0.5 * a)), 0.0) * (
         np.asarray(width) > 0)
 
 
@@ -324,7 +332,8 @@ def _row_clearances(xs, ws, als, rise, r_tool):
     return gap
 
 
-def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6):
+def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6,
+                          error_balance=None):
     """Second relaxation of every row with the tool's clearances (module notes, step 2).
 
     The relaxation keeps the order of the prisms' centres, so a pair whose centres are
@@ -369,7 +378,8 @@ def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6):
                 overall_intensity=p.overall_intensity, pixel_size=p.setup.pixel_size,
                 screen_distance=p.setup.screen_distance, n_cyan=design.n_cyan,
                 n_red=design.n_red, n_mean=design.n_mean, max_angle=p.max_angle,
-                error_balance=p.error_balance, step_cap=p.step_cap,
+                error_balance=p.error_balance if error_balance is None else error_balance,
+                step_cap=p.step_cap,
                 max_iterations=int(p.max_iterations))
             x[r] = np.where(act[r], res.prism_x[0] + shift, x[r])
             w[r] = np.where(act[r], res.prism_width[0], w[r])
@@ -413,7 +423,8 @@ def _light(design: LensDesign):
 
 
 def constrain(design: LensDesign, process: FabricationProcess, *, alignment="common-height",
-              merge_tolerance: float = MERGE_TOLERANCE, max_passes: int = MAX_PASSES):
+              merge_tolerance: float = MERGE_TOLERANCE, max_passes: int = MAX_PASSES,
+              clearance_balance: float = CLEARANCE_BALANCE):
     """Make a relaxed design fit a fabrication process (module notes, steps 1 and 2).
 
     Parameters
@@ -429,6 +440,8 @@ def constrain(design: LensDesign, process: FabricationProcess, *, alignment="com
         Disparities of a merged run agree within this fraction of max|D|.
     max_passes : int
         Rounds of merging and relaxing.
+    clearance_balance : float
+        Smallest ω^l of the second relaxation (the design's own ω^l when larger).
 
     Returns
     -------
@@ -462,7 +475,9 @@ def constrain(design: LensDesign, process: FabricationProcess, *, alignment="com
             report["runs_emitted"] += st["runs_emitted"]
             design = _design_again(design, inten)
         if r_tool > 0:
-            design, s2 = _relax_with_clearance(design, r_tool)
+            design, s2 = _relax_with_clearance(
+                design, r_tool,
+                error_balance=max(design.params.error_balance, clearance_balance))
             second["rows_relaxed_again"] += s2["rows_relaxed_again"]
             second["iterations"] += s2["iterations"]
             second["largest_missing_clearance_m"] = max(second["largest_missing_clearance_m"],
