@@ -253,3 +253,40 @@ def test_a_fabrication_process_takes_the_command_lines_constrained_path(tmp_path
         assert s.design.params.setup.pixel_height == pytest.approx(3e-3)
     finally:
         s.close()
+
+
+def test_a_stereo_pair_upload_designs_from_the_left_view(tmp_path):
+    import imageio.v3 as iio
+    from skimage import data, transform
+
+    left, right, _ = data.stereo_motorcycle()
+    shape = (left.shape[0] // 4, left.shape[1] // 4)  # a small pair: quick to match
+    views = [(transform.resize(v, shape, anti_aliasing=True) * 255).astype(np.uint8)
+             for v in (left, right)]
+    s = engine.Session(tmp_path)
+    try:
+        for role, v in zip(("left", "right"), views, strict=True):
+            p = tmp_path / f"{role}.png"
+            iio.imwrite(p, v)
+            s.save_upload(role, f"my-{role}.png", p.read_bytes())
+        with pytest.raises(InputError, match="must be one of"):
+            s.save_upload("left", "pair.pfm", b"PF\n1 1\n-1\n")
+        inp = s.set_stereo(60)
+        assert inp["width"] == 60 and inp["source"]["stereo"] == ["my-left.png", "my-right.png"]
+        assert inp["cue_kind"] == "disparity"
+        # the motorcycle's disparity is positive where it is nearer; the map has a range
+        lo, hi = inp["cue_range"]
+        assert hi > lo
+        pv = s.update({"caustic_width_mm": 60.0})
+        assert s.design.shape[1] == 60 and "anaglyph" in pv["images"]
+    finally:
+        s.close()
+
+
+def test_a_stereo_pair_needs_both_views(tmp_path):
+    s = engine.Session(tmp_path)
+    try:
+        with pytest.raises(InputError, match="upload the left and the right view first"):
+            s.set_stereo(60)
+    finally:
+        s.close()

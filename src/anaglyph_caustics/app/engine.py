@@ -52,6 +52,8 @@ MAX_PIXELS = 400 * 300
 MAX_EXAMPLE_WIDTH = 400
 #: Extensions an upload may have (those of :mod:`anaglyph_caustics.inputs`).
 UPLOAD_EXTENSIONS = (".png", ".tif", ".tiff", ".npy", ".pfm")
+#: File types of an uploaded stereo pair's views (photographs).
+STEREO_EXTENSIONS = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
 #: The numba kernels are parallel and not re-entrant across threads: every call into the
 #: engine that may run one holds this lock.
 ENGINE_LOCK = threading.RLock()
@@ -408,16 +410,23 @@ class Session:
                                 res.cue_kind, info.get("cue_unit", ""))
 
     def save_upload(self, role: str, filename: str, data: bytes) -> dict:
-        """Keep an uploaded file (``role`` "intensity" or "cue") in the working folder.
+        """Keep an uploaded file in the working folder.
 
-        The file is stored under a fixed name (the role plus a whitelisted extension);
-        the name the browser gave is used only in messages.
+        ``role`` is "intensity" or "cue" (the two images of a design), or "left" or
+        "right" (the views of a stereo pair). The file is stored under a fixed name (the
+        role plus a whitelisted extension); the name the browser gave is used only in
+        messages.
         """
-        if role not in ("intensity", "cue"):
-            raise InputError(f"unknown upload {role!r}; upload an intensity or a cue image")
+        if role not in ("intensity", "cue", "left", "right"):
+            raise InputError(f"unknown upload {role!r}; upload an intensity or a cue image, "
+                             "or the left and right views of a stereo pair")
         name = Path(str(filename or "")).name[:120] or "(unnamed)"
         ext = Path(name).suffix.lower()
-        if ext not in UPLOAD_EXTENSIONS or (role == "intensity" and ext == ".pfm"):
+        if role in ("left", "right"):
+            if ext not in STEREO_EXTENSIONS:
+                raise InputError(f"{name}: the {role} view must be one of "
+                                 f"{', '.join(STEREO_EXTENSIONS)}; convert it")
+        elif ext not in UPLOAD_EXTENSIONS or (role == "intensity" and ext == ".pfm"):
             allowed = [e for e in UPLOAD_EXTENSIONS if role == "cue" or e != ".pfm"]
             raise InputError(
                 f"{name}: the {role} image must be one of {', '.join(allowed)}; convert it")
@@ -432,6 +441,37 @@ class Session:
         path.write_bytes(data)
         self.uploads[role] = (path, name)
         return {"role": role, "name": name, "bytes": len(data)}
+
+    def set_stereo(self, width: int | None = None) -> dict:
+        """Load the uploaded stereo pair: the left view and its disparity (``stereo``).
+
+        ``width`` resizes the result (pixels; default 200, as the command line's demo).
+        """
+        from .. import api
+
+        missing = [r for r in ("left", "right") if r not in self.uploads]
+        if missing:
+            raise InputError(f"upload the {' and the '.join(missing)} view first")
+        width = 200 if width is None else width
+        if isinstance(width, bool) or not isinstance(width, int) or not (
+                16 <= width <= MAX_EXAMPLE_WIDTH):
+            raise InputError(f"stereo width must be a whole number from 16 to "
+                             f"{MAX_EXAMPLE_WIDTH} px, got {width!r}")
+        (pl, nl), (pr, nr) = self.uploads["left"], self.uploads["right"]
+        for p, n in ((pl, "left"), (pr, "right")):
+            if p.suffix.lower() in (".png", ".tif", ".tiff"):
+                _check_pixels(_image_size(p, p.suffix.lower()), f"{n} view")
+        try:
+            with ENGINE_LOCK:
+                res = api._load_inputs(None, None, None, width, stereo=(pl, pr))  # noqa: SLF001
+        except InputError as exc:  # name the user's files, not the working folder
+            msg = str(exc)
+            for p, n in ((pl, nl), (pr, nr)):
+                msg = msg.replace(str(p.absolute()), n).replace(str(p), n)
+            raise InputError(msg) from None
+        _check_pixels(res.intensity.shape, "stereo pair")
+        return self._set_inputs(res.intensity, res.cue, {"stereo": [nl, nr], "width": width},
+                                res.cue_kind, "px of the pair")
 
     def set_uploaded(self, cue_kind: str = "disparity") -> dict:
         """Load the two uploaded images as the inputs (``cue_kind``: disparity or depth)."""
@@ -737,9 +777,14 @@ class Session:
 
         des = self._need_design()
         src = self.source or {}
+        sources = None
         if "example" in src:
             inten = disp = None
             example, width = src["example"], src["width"]
+        elif "stereo" in src:
+            inten = disp = example = None
+            width = src["width"]
+            sources = {"stereo": (self.uploads["left"][0], self.uploads["right"][0])}
         else:
             inten, disp = self.uploads["intensity"][0], self.uploads["cue"][0]
             example = width = None
@@ -750,7 +795,7 @@ class Session:
                 tmp, inten, disp, example, width, self.design_params, self.cue_kind,
                 self.geometry_params, fabrication, None, api.Stages(),
                 ["anaglyph-caustics", "serve", "(browser app)"], False, None,
-                process=self.process, caustic_width=self.caustic_width)
+                sources=sources, process=self.process, caustic_width=self.caustic_width)
             tr = self.trace_result
             if tr is not None and tr[0] is des:
                 _, _, acc, images, metrics = tr

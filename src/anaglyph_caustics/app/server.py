@@ -13,6 +13,8 @@ that tab learns, over its WebSocket):
 ``POST /api/example``        ``{"name", "width"}`` → the inputs with their ranges
 ``POST /api/upload/{role}``  the raw bytes of one image (role ``intensity`` or ``cue``)
 ``POST /api/inputs``         ``{"cue_kind"}``: load the two uploads → the inputs
+``POST /api/stereo``         ``{"width"}``: load the uploaded stereo pair (roles ``left``,
+                             ``right``) → the left view and its estimated disparity
 ``POST /api/design``         the parameters → the live design preview
 ``GET /api/parallax``        ``?d=MM``: the ideal anaglyph at another lens-to-screen distance
 ``GET /api/lens3d``          the row outlines for the 3-D view (binary, see
@@ -238,6 +240,13 @@ def create_app(*, root: Path | None = None, warm: bool = True,
         return JSONResponse(await run_in_threadpool(s.set_uploaded,
                                                     d.get("cue_kind", "disparity")))
 
+    async def stereo(request, s):
+        d = await _json_body(request)
+        s.cancel_trace()
+        width = d.get("width", 200)
+        width = int(width) if isinstance(width, (int, float)) and width == int(width) else width
+        return JSONResponse(await run_in_threadpool(s.set_stereo, width))
+
     async def design(request, s):
         d = await _json_body(request)
         s.cancel_trace()
@@ -297,6 +306,7 @@ def create_app(*, root: Path | None = None, warm: bool = True,
         Route("/api/example", h(example), methods=["POST"]),
         Route("/api/upload/{role}", h(upload), methods=["POST"]),
         Route("/api/inputs", h(inputs), methods=["POST"]),
+        Route("/api/stereo", h(stereo), methods=["POST"]),
         Route("/api/design", h(design), methods=["POST"]),
         Route("/api/parallax", h(parallax)),
         Route("/api/lens3d", h(lens3d)),

@@ -166,6 +166,21 @@ async function useUploads() {
   } catch (e) { showError(e.message); }
 }
 
+async function useStereo() {
+  clearError();
+  const files = { left: $("upload-left").files[0], right: $("upload-right").files[0] };
+  try {
+    for (const role of ["left", "right"]) {
+      const f = files[role];
+      if (!f) throw new Error(`choose the ${role} view of the stereo pair first`);
+      await api(`/api/upload/${role}`, { method: "POST", body: f,
+        headers: { "X-Filename": f.name, "Content-Type": "application/octet-stream" } });
+    }
+    showInputs(await api("/api/stereo", { method: "POST",
+      body: { width: Number($("example-width").value) } }));
+  } catch (e) { showError(e.message); }
+}
+
 // ------------------------------------------------------------------ live preview
 let autoTraceTimer = null;
 function schedulePreview() {
@@ -471,6 +486,7 @@ async function main() {
       `${spec.limits.upload_bytes >> 20} MiB per image; both images of the same size`;
     $("load-example").addEventListener("click", loadExample);
     $("use-uploads").addEventListener("click", useUploads);
+    $("use-stereo").addEventListener("click", useStereo);
     $("reset").addEventListener("click", () => {
       for (const p of state.params) {
         const el = $(`p-${p.name}`);
