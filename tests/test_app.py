@@ -324,6 +324,31 @@ def test_a_bad_upload_shows_a_message_not_a_stack_trace(tab, tmp_path):
     assert "24×16 px" in tab.page.inner_text("#in-intensity-range")
 
 
+def test_a_stereo_pair_upload_designs_from_the_left_view(tab, tmp_path):
+    import imageio.v3 as iio
+    from skimage import data, transform
+
+    left, right, _ = data.stereo_motorcycle()
+    shape = (left.shape[0] // 4, left.shape[1] // 4)
+    for name, v in (("left.png", left), ("right.png", right)):
+        iio.imwrite(tmp_path / name,
+                    (transform.resize(v, shape, anti_aliasing=True) * 255).astype(np.uint8))
+    tab.page.fill("#example-width", "48")
+    n = tab.value("window.__app.previews")
+    tab.page.set_input_files("#upload-left", str(tmp_path / "left.png"))
+    tab.page.set_input_files("#upload-right", str(tmp_path / "right.png"))
+    tab.page.click("#use-stereo")
+    tab.wait(f"window.__app.previews > {n}")
+    assert tab.page.is_hidden("#error")
+    assert "48×" in tab.page.inner_text("#in-intensity-range")
+    assert "disparity" in tab.page.inner_text("#in-cue-range")
+    # one view alone is refused with a message
+    tab.page.set_input_files("#upload-right", [])
+    tab.page.click("#use-stereo")
+    tab.page.wait_for_selector("#error:not([hidden])")
+    assert "right view" in tab.page.inner_text("#error")
+
+
 def test_two_tabs_have_their_own_sessions_and_folders(server, browser):
     before = set(server["root"].iterdir())
     a = Page(browser, server["url"])
