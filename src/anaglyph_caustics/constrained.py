@@ -309,6 +309,19 @@ def tool_clearance(alpha, width, tool_radius: float):
         np.asarray(width) > 0)
 
 
+def _row_needs(x, w, a, cols, r_tool):
+    """One row's prisms in x order, the gap each pair needs and the gap it has, metres.
+
+    ``x``, ``w``, ``a`` are the row's positions, widths and angles (W,); ``cols`` its
+    active columns.
+    """
+    order = cols[np.argsort(x[cols], kind="stable")]
+    xo, wo, ao = x[order], w[order], a[order]
+    need = _row_clearances(xo, wo, ao, wo * np.tan(np.abs(ao)), r_tool)
+    gaps = (xo[1:] - 0.5 * wo[1:]) - (xo[:-1] + 0.5 * wo[:-1])
+    return order, need, gaps
+
+
 def _row_clearances(xs, ws, als, rise, r_tool):
     """Return the gap each prism of a row (sorted by x) needs after it, metres (n − 1).
 
@@ -360,16 +373,13 @@ def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6,
             continue
         relaxed = False
         for _ in range(rounds):
-            order = cols[np.argsort(x[r, cols], kind="stable")]
-            xo, wo, ao = x[r, order], w[r, order], a[r, order]
-            need = _row_clearances(xo, wo, ao, wo * np.tan(np.abs(ao)), r_tool)
-            gaps = (xo[1:] - 0.5 * wo[1:]) - (xo[:-1] + 0.5 * wo[:-1])
+            order, need, gaps = _row_needs(x[r], w[r], a[r], cols, r_tool)
             short = need - gaps
             if not np.any(short > _SLACK * p.setup.pixel_size):
                 break
             if not relaxed:
                 worst_before = max(worst_before, float(short.max()))
-            need = np.minimum(need, np.diff(xo) - hair)
+            need = np.minimum(need, np.diff(x[r, order]) - hair)
             shift = np.zeros(px.size)
             shift[order] = np.concatenate([[0.0], np.cumsum(np.maximum(need, 0.0))])
             res = relax(
@@ -406,10 +416,7 @@ def clearance_shortfall(design: LensDesign, tool_radius: float) -> float:
         cols = np.nonzero(act[r])[0]
         if cols.size < 2:
             continue
-        o = cols[np.argsort(x[r, cols], kind="stable")]
-        need = _row_clearances(x[r, o], w[r, o], a[r, o], w[r, o] * np.tan(np.abs(a[r, o])),
-                               tool_radius)
-        gaps = (x[r, o[1:]] - 0.5 * w[r, o[1:]]) - (x[r, o[:-1]] + 0.5 * w[r, o[:-1]])
+        _, need, gaps = _row_needs(x[r], w[r], a[r], cols, tool_radius)
         worst = max(worst, float(np.max(need - gaps)))
     return worst if math.isfinite(worst) else 0.0
 
