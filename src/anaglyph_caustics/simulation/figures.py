@@ -78,9 +78,10 @@ def error_figure(panels, *, panel_width: int = 440) -> np.ndarray:
 
     Parameters
     ----------
-    panels : sequence of (ndarray of shape (H, W), str, str)
+    panels : sequence of (ndarray of shape (H, W), str, str) or (…, float)
         ``(values, title, colour map name)``; each map is shown over ``[-m, m]``, m its
-        largest finite ``|value|`` (1 where there is none), NaN in a very light grey.
+        largest finite ``|value|`` (1 where there is none), or the fourth entry when
+        given; NaN in a very light grey.
     panel_width : int
         Width of each map in pixels (scaled by whole factors, nearest neighbour, so every
         image pixel stays a visible square).
@@ -95,9 +96,12 @@ def error_figure(panels, *, panel_width: int = 440) -> np.ndarray:
     title_font, tick_font = _font(14), _font(12)
     pad, bar_w, title_h, label_w, foot = 12, 14, 22, 64, 8
     tiles = []
-    for values, title, cmap in panels:
+    for values, title, cmap, *fixed in panels:
         v = np.asarray(values, dtype=float)
-        lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
+        if fixed:
+            lim = float(fixed[0])
+        else:
+            lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
         lim = lim if lim > 0 else 1.0
         k = max(1, panel_width // max(1, v.shape[1]))
         img = np.repeat(np.repeat(_map_rgb(v, lim, colour_map(cmap)), k, 0), k, 1)

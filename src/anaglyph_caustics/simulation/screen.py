@@ -423,7 +423,8 @@ def depth_figure(arrays, path):
     path : str or Path
         The PNG to write.
     """
-    from matplotlib.figure import Figure
+    from . import colour as col
+    from .figures import error_figure
 
     t = np.asarray(arrays["screen_target_disparity"], float)
     panels = (
@@ -432,15 +433,9 @@ def depth_figure(arrays, path):
         (arrays["screen_perceived_disparity"], "matcher on the traced views (perceived)",
          "PuOr_r", 1.0),
         (np.asarray(arrays["screen_perceived_disparity"], float) - t,
-         "perceived − target", "RdBu_r", 0.5),
+         "perceived - target", "RdBu_r", 0.5),
     )
-    fig = Figure(figsize=(10, 7), dpi=100)
-    axes = fig.subplots(2, 2)
-    for ax, (v, title, cmap, lim) in zip(axes.ravel(), panels, strict=True):
-        im = ax.imshow(np.asarray(v, float), cmap=cmap, vmin=-lim, vmax=lim,
-                       interpolation="nearest")
-        ax.set_title(title + " (fraction of range)", fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-    fig.savefig(path, format="png", metadata={"Software": None})
+    # drawn with Pillow, as error_maps.png: importing matplotlib would cost most of a second
+    img = error_figure([(v, f"{title} (fraction of range)", cmap, lim)
+                        for v, title, cmap, lim in panels])
+    col.write_png(path, img.astype(float) / 255.0)
