@@ -538,7 +538,7 @@ class Session:
             elif proc is None:
                 des = design_mod.design(self.intensity, self.cue, dp, cue_kind=self.cue_kind)
             else:  # the command line's path: rows of the sheet, the constrained design
-                from ..api import _process_grid  # noqa: PLC2701
+                from ..api import _process_grid
                 from ..constrained import constrain
 
                 pdp, inten, cue = _process_grid(dp, self.intensity, self.cue, proc,
