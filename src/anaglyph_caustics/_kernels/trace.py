@@ -536,9 +536,15 @@ def point_in_row(r, px, pz, row_nb, row_x0, row_inv_bw, row_cell0, row_xmin, row
 # Called copies (not inlined) for the rarely taken sites: the general loop and the step
 # below a row. Inlining every site would make trace_batch take about 46 s to compile
 # rather than 25, for no measurable speed.
-_chain_hit_call = njit(cache=True, fastmath=_FASTMATH)(_chain_hit.py_func)
-_chain_start_call = njit(cache=True, fastmath=_FASTMATH)(_chain_start.py_func)
-_find_hit_call = njit(cache=True, fastmath=_FASTMATH)(_find_hit.py_func)
+# (``py_func`` is the Python function under a dispatcher; with NUMBA_DISABLE_JIT=1 the
+# decorated names are plain functions already.)
+def _called_copy(f):
+    return njit(cache=True, fastmath=_FASTMATH)(getattr(f, "py_func", f))
+
+
+_chain_hit_call = _called_copy(_chain_hit)
+_chain_start_call = _called_copy(_chain_start)
+_find_hit_call = _called_copy(_find_hit)
 
 
 @njit(cache=True)
