@@ -280,7 +280,8 @@ def test_a_lens_wider_than_the_bed_is_printed_in_pieces_with_pin_holes(tmp_path)
 
 
 def test_the_x_cut_avoids_facets_and_the_holes_stay_in_the_solid_band():
-    from anaglyph_caustics.exchange.pieces import PIN_HOLE_DIAMETER, _band, plan_cuts
+    from anaglyph_caustics.exchange.layout import bottom_floor
+    from anaglyph_caustics.exchange.pieces import PIN_HOLE_DIAMETER, plan_cuts
     from anaglyph_caustics.geometry_types import SEG_FACET
 
     g = synthetic_geometry(3, 12, seed=4)
@@ -299,7 +300,7 @@ def test_the_x_cut_avoids_facets_and_the_holes_stay_in_the_solid_band():
 
     window = np.linspace(x1 - 0.035, x0 + 0.035, 201)
     assert facets_at(c) <= min(facets_at(x) for x in window)
-    floor = _band(g, c - 4e-3, c + 4e-3)
+    floor = bottom_floor(g, c - 4e-3, c + 4e-3)
     assert g.z_top - floor >= PIN_HOLE_DIAMETER + 2 * 0.8e-3
 
 

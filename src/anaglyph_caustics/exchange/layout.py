@@ -23,7 +23,7 @@ import shapely
 from ..errors import InputError
 from ..geometry_types import SEG_FACET, LensGeometry
 
-__all__ = ["FabricationParameters", "FORMATS", "Part", "SheetLayout", "layout_rows",
+__all__ = ["FabricationParameters", "FORMATS", "Part", "SheetLayout", "layout_rows", "bottom_floor",
            "optical_x_range"]
 
 #: File formats :func:`~anaglyph_caustics.exchange.write_fabrication_files` can write.
@@ -214,6 +214,22 @@ def optical_x_range(geometry: LensGeometry):
     return None if lo > hi else (lo, hi)
 
 
+def bottom_floor(geometry, x_lo: float, x_hi: float) -> float:
+    """Highest point of any row's bottom over ``[x_lo, x_hi]``, metres.
+
+    Above it every row is solid across the whole stretch (room for a hole or a pin); the
+    column's part below each row's material tops out at that row's bottom.
+    """
+    column = shapely.box(x_lo, -1e3, x_hi, geometry.z_top)
+    z_bot = -math.inf
+    for r in geometry.rows:
+        below = column.difference(shapely.Polygon(r.vertices))
+        for piece in shapely.get_parts(below):
+            if piece.area > 0:
+                z_bot = max(z_bot, piece.bounds[3])
+    return z_bot
+
+
 def _bolt_holes(geometry, params):
     """Hole centres ``[(x, z), ...]`` (metres) shared by all rows, or [] for none."""
     d = params.bolt_diameter_mm * 1e-3
@@ -235,16 +251,7 @@ def _bolt_holes(geometry, params):
     holes = []
     z_top = geometry.z_top
     for xc in ((x0 + opt[0]) / 2, (opt[1] + x1) / 2):
-        # highest bottom of any row across the hole's width
-        column = shapely.box(xc - d / 2 - c, -1e3, xc + d / 2 + c, z_top)
-        z_bot = -math.inf
-        for r in geometry.rows:
-            # what lies below the row's material in the hole's column: its top is the
-            # highest point of the row's bottom there
-            below = column.difference(shapely.Polygon(r.vertices))
-            for piece in shapely.get_parts(below):
-                if piece.area > 0:
-                    z_bot = max(z_bot, piece.bounds[3])
+        z_bot = bottom_floor(geometry, xc - d / 2 - c, xc + d / 2 + c)
         if params.bolt_depth_mm is None:
             zc = (z_top + z_bot) / 2
         else:

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import GeometryError
 from ..geometry_types import SEG_FACET
+from .layout import bottom_floor
 
 __all__ = ["plan_cuts", "split_for_bed", "PIN_HOLE_DIAMETER", "PIN_HOLE_DEPTH"]
 
@@ -123,20 +124,6 @@ def _row_groups(geometry, depth_limit):
     return cuts
 
 
-def _band(geometry, x_lo, x_hi):
-    """Lowest z above every row's bottom over ``[x_lo, x_hi]`` (the solid band's floor)."""
-    import shapely
-
-    column = shapely.box(x_lo, -1e3, x_hi, geometry.z_top)
-    z_bot = -math.inf
-    for r in geometry.rows:
-        below = column.difference(shapely.Polygon(r.vertices))
-        for piece in shapely.get_parts(below):
-            if piece.area > 0:
-                z_bot = max(z_bot, piece.bounds[3])
-    return z_bot
-
-
 def _pin_holes(geometry, cuts, wall):
     """Pin-hole axes ``[(x, y, z)]`` across the x cuts, and notes for cuts without room."""
     notes, holes = [], []
@@ -149,7 +136,7 @@ def _pin_holes(geometry, cuts, wall):
     ys = (np.linspace(y0 + d / 2 + wall, y1 - d / 2 - wall, n_y) if n_y > 1
           else np.array([(y0 + y1) / 2]))
     for c in cuts:
-        z_floor = _band(geometry, c - PIN_HOLE_DEPTH, c + PIN_HOLE_DEPTH)
+        z_floor = bottom_floor(geometry, c - PIN_HOLE_DEPTH, c + PIN_HOLE_DEPTH)
         room = geometry.z_top - z_floor
         if room < d + 2 * wall:
             notes.append(
