@@ -219,11 +219,15 @@ def to_uint8(img) -> np.ndarray:
 
 
 def write_png(path, img) -> Path:
-    """Write an image in [0, 1] of shape (H, W) or (H, W, 3) as an 8-bit PNG."""
+    """Write an image in [0, 1] of shape (H, W) or (H, W, 3) as an 8-bit PNG.
+
+    zlib level 3 (Pillow's default is 6): half the encoding time for files about a tenth
+    larger, the same pixels.
+    """
     from PIL import Image
 
     path = Path(path)
-    Image.fromarray(to_uint8(img)).save(path, format="PNG")
+    Image.fromarray(to_uint8(img)).save(path, format="PNG", compress_level=3)
     return path
 
 

@@ -87,6 +87,46 @@ def _box_coverage(edges, starts, ends, values):
     return np.diff(f) / np.diff(edges)
 
 
+def _box_coverage_rows(edges, starts, ends, values):
+    """:func:`_box_coverage` of every row at once, for several value sets of the same boxes.
+
+    Parameters
+    ----------
+    edges : ndarray of shape (B + 1,)
+        Increasing bin edges, metres.
+    starts, ends : ndarray of shape (R, P)
+        Each row's boxes' left and right ends, metres.
+    values : sequence of ndarray of shape (R, P)
+        Heights of the boxes, one array per value set.
+
+    Returns
+    -------
+    list of ndarray of shape (R, B)
+        Mean height over each bin, per value set; row ``r`` is bit-identical to
+        ``_box_coverage(edges, starts[r], ends[r], values[k][r])`` (the same sort, sums
+        and search, row by row), at a fraction of the cost of a Python loop over rows.
+    """
+    n_rows = starts.shape[0]
+    zero = np.zeros((n_rows, 1))
+    width = np.diff(edges)
+
+    def ramps(points):
+        order = np.argsort(points, axis=1)
+        pt = np.take_along_axis(points, order, axis=1)
+        k = np.stack([np.searchsorted(pt[r], edges, side="left") for r in range(n_rows)])
+        out = []
+        for vals in values:
+            v = np.take_along_axis(vals, order, axis=1)
+            c0 = np.concatenate([zero, np.cumsum(v, axis=1)], axis=1)
+            c1 = np.concatenate([zero, np.cumsum(v * pt, axis=1)], axis=1)
+            out.append(edges * np.take_along_axis(c0, k, axis=1)
+                       - np.take_along_axis(c1, k, axis=1))
+        return out
+
+    return [np.diff(fa - fb, axis=1) / width
+            for fa, fb in zip(ramps(starts), ramps(ends), strict=True)]
+
+
 def _disc_kernel(diameter_bins: float, oversample: int = 8) -> np.ndarray:
     """Normalised uniform disc of the given diameter in bins, area-sampled."""
     r = 0.5 * float(diameter_bins)
@@ -147,13 +187,9 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float):
     px = np.asarray(design.pixel_x, float)
     out = []
     for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
-        views = np.empty((inten.shape[0], ws))
-        wdisp = np.empty((inten.shape[0], ws))
-        for r in range(inten.shape[0]):
-            c = px + sign * 0.5 * disp[r]
-            a, b = c - 0.5 * p_s, c + 0.5 * p_s
-            views[r] = _box_coverage(xe, a, b, S * inten[r])
-            wdisp[r] = _box_coverage(xe, a, b, S * inten[r] * disp[r])
+        c = px[None, :] + sign * 0.5 * disp
+        a, b = c - 0.5 * p_s, c + 0.5 * p_s
+        views, wdisp = _box_coverage_rows(xe, a, b, (S * inten, S * inten * disp))
         out.append((cy @ views, cy @ wdisp))
     (red, red_d), (cyan, _) = out
     bin_x = (x1 - x0) / ws
@@ -252,7 +288,7 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
         screen), NaN where unresolved.
     """
     import cv2
-    from scipy.ndimage import gaussian_filter, map_coordinates
+    from scipy.ndimage import gaussian_filter, map_coordinates, spline_filter
 
     L = np.asarray(left, float)
     R = np.asarray(right, float)
@@ -278,14 +314,19 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     d0 = np.where(valid, -raw, np.nan)  # OpenCV: x_right = x_left - disp
     # Lucas-Kanade refinement of d on the squared difference over the window
     Ls, Rs = L / scale, R / scale
+    # the cubic spline's coefficients once (map_coordinates would filter R on every call;
+    # in "constant" mode it filters the unpadded view exactly so)
+    Rc = spline_filter(Rs, 3, output=np.float64, mode="constant")
     rows, cols = np.indices(L.shape, dtype=float)
     d = np.where(valid, d0, 0.0)
     ok = valid.copy()
     for _ in range(int(refine_iterations)):
         xr = cols + d
-        r_s = map_coordinates(Rs, [rows, xr], order=3, mode="constant", cval=0.0)
-        g = (map_coordinates(Rs, [rows, xr + 0.1], order=3, mode="constant")
-             - map_coordinates(Rs, [rows, xr - 0.1], order=3, mode="constant")) / 0.2
+        r_s = map_coordinates(Rc, [rows, xr], order=3, mode="constant", cval=0.0,
+                              prefilter=False)
+        g = (map_coordinates(Rc, [rows, xr + 0.1], order=3, mode="constant", prefilter=False)
+             - map_coordinates(Rc, [rows, xr - 0.1], order=3, mode="constant",
+                               prefilter=False)) / 0.2
         e = Ls - r_s
         num_w = gaussian_filter(e * g, bs / 4.0, mode="constant")
         den_w = gaussian_filter(g * g, bs / 4.0, mode="constant")
