@@ -7,6 +7,13 @@ It never passes or fails on time. Numba compiles its kernels on the first run of
 installation (cached on disk afterwards); ``--repeat 2`` shows the cold and warm runs.
 
     python benchmarks/bench_demo.py [--example motorcycle] [--width 200] [--photons N]
+                                    [--fill-weight W]
+
+``--fill-weight`` traces with importance-sampled emission (``SimulationParameters.
+fill_weight``, the demo's own default is uniform emission): with ``--photons 8000000
+--fill-weight 0.03`` the direct light on the screen has about the noise of the default
+60 M uniform photons (``bench_noise.py``), which shows what the simulation stage would
+cost at equal noise.
 """
 
 from __future__ import annotations
@@ -26,11 +33,11 @@ def _mib(n):
     return n / 2**20
 
 
-def run_once(example, width, photons, folder):
+def run_once(example, width, photons, folder, fill_weight=1.0):
     stages = api.Stages()
     t0, c0 = time.perf_counter(), time.process_time()
-    out = api.demo(folder, example=example, width=width,
-                   simulation=SimulationParameters(photons=photons), stages=stages)
+    sim = SimulationParameters(photons=photons, fill_weight=fill_weight)
+    out = api.demo(folder, example=example, width=width, simulation=sim, stages=stages)
     total = time.perf_counter() - t0, time.process_time() - c0
     return out, stages, total
 
@@ -41,14 +48,17 @@ def main(argv=None):
     p.add_argument("--width", type=int, default=api.DEMO_WIDTH)
     p.add_argument("--photons", type=int, default=api.DEMO_PHOTONS)
     p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--fill-weight", type=float, default=1.0)
     args = p.parse_args(argv)
     print(f"demo benchmark: example {args.example}, width {args.width} px, "
-          f"{args.photons:,} photons; {platform.processor() or platform.machine()}, "
+          f"{args.photons:,} photons, fill weight {args.fill_weight:g}; "
+          f"{platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
             folder = Path(tmp) / f"demo{k}"
-            out, stages, total = run_once(args.example, args.width, args.photons, folder)
+            out, stages, total = run_once(args.example, args.width, args.photons, folder,
+                                          args.fill_weight)
             print(f"\nrun {k + 1}:            wall clock   CPU (all threads)")
             for name, sec in stages.times.items():
                 print(f"  {name:<24} {sec:8.2f} s {stages.cpu_times[name]:8.2f} s")
