@@ -12,7 +12,8 @@ from anaglyph_caustics.examples import EXAMPLES, load_example
 from anaglyph_caustics.parameters import DesignParameters
 from anaglyph_caustics.targets import CUE_KINDS, physical_targets
 
-DEFAULT_SHAPES = {"motorcycle": (270, 400), "circle": (48, 48), "planes": (80, 120)}
+DEFAULT_SHAPES = {"motorcycle": (270, 400), "circle": (48, 48), "planes": (80, 120),
+                  "shapes": (90, 120)}
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +111,42 @@ def test_planes_depth_order(loaded):
     assert np.all(np.diff(depth[int(0.72 * h) :, col]) < 0)
 
 
+def test_shapes_is_the_rendered_scene_in_its_room(loaded):
+    import math
+
+    from anaglyph_caustics import scene
+
+    inten, depth, info = loaded["shapes"]
+    assert info["cue_kind"] == "depth" and info["render"]["coverage"] == 1.0
+    h, w = depth.shape
+    # closed form: the centre ray of the top row's middle pixel meets the back wall's
+    # front (z = -1.04 m, its tiles 4 mm proud); depth along the optical axis = the ray
+    # parameter s of eye + s (fwd + v up), as up is normal to fwd
+    el, half = math.radians(20.0), math.tan(math.radians(25.0))
+    fwd = -np.array([0.0, math.sin(el), math.cos(el)])
+    up = np.array([0.0, math.cos(el), -math.sin(el)])
+    eye = np.array([0.0, 0.25, -0.1]) - 2.6 * fwd
+    v = (1 - 1 / h) * half * h / w
+    ray = fwd + v * up
+    s_wall = (-1.04 - eye[2]) / ray[2]
+    assert depth[0, w // 2] == pytest.approx(s_wall, abs=0.01)
+    assert depth[-1, w // 2] < 2.2  # the bottom row sees the floor, nearer
+    # the sphere in the middle stands in front of the wall: a jump in depth along its row
+    row = depth[int(0.45 * h)]
+    assert np.ptp(row) > 0.5
+    # textured: the chequered wall gives at least two grey levels in the top rows
+    assert np.ptp(inten[: h // 8]) > 0.05
+    # the example is the built-in scene plus its backdrop: without the backdrop the same
+    # camera sees empty pixels
+    cam = scene.Camera(elevation=math.radians(20.0), fov=math.radians(50.0),
+                       target=(0.0, 0.25, -0.1), distance=2.6)
+    bare = scene.render_scene("shapes", camera=cam, width=w)
+    assert bare.coverage.mean() < 0.95
+    # and sees the same depths where the bare scene is hit (the room lies behind and
+    # below it; edge pixels whose centre ray misses the bare scene may differ)
+    assert np.isclose(depth, bare.depth, rtol=1e-9)[bare.coverage].mean() > 0.98
+
+
 def test_examples_are_deterministic():
     for name, width in (("circle", 20), ("planes", 30)):
         a = load_example(name, width=width)
@@ -130,6 +167,7 @@ def test_examples_are_deterministic():
         ("planes", 2.5, "whole number of pixels"),
         ("planes", True, "whole number of pixels"),
         ("circle", "48", "whole number of pixels"),
+        ("shapes", 1001, "between 8 and 1000"),
     ],
 )
 def test_bad_width(name, width, message):
@@ -138,7 +176,6 @@ def test_bad_width(name, width, message):
 
 
 def test_unknown_example_lists_names():
-    with pytest.raises(
-        InputError, match="unknown example 'teddy'; choose one of motorcycle, circle, planes"
-    ):
+    with pytest.raises(InputError, match="unknown example 'teddy'; choose one of motorcycle, "
+                                         "circle, planes, shapes"):
         load_example("teddy")

@@ -25,7 +25,8 @@ def _admesh():
     return path
 
 
-@pytest.fixture(scope="module", params=[("circle", 48), ("planes", 80), ("motorcycle", 100)])
+@pytest.fixture(scope="module", params=[("circle", 48), ("planes", 80), ("motorcycle", 100),
+                                         ("shapes", 80)], ids=lambda p: p[0])
 def laser_lens(request, tmp_path_factory):
     name, width = request.param
     enc = "srgb" if name == "motorcycle" else "linear"

@@ -12,6 +12,10 @@
 * ``planes``: a synthetic scene of planar surfaces at different depths (a back wall, a
   floor receding to it, a fronto-parallel box face, a panel tilted about the vertical
   axis and a near card), each with its own texture; the cue is a depth map in metres.
+* ``shapes``: the built-in 3-D scene of :mod:`anaglyph_caustics.scene` (two boxes, two
+  spheres and a torus on a chequered floor) in a room (a wider floor and a chequered back
+  wall), rendered by ray casting from a fixed camera that the room fills: Lambertian
+  shading with cast shadows and the depth along the optical axis in metres.
 
 Everything is deterministic (no randomness). The synthetic examples are drawn at any
 width; the suggested set-up makes the caustic image about as wide as the screen distance
@@ -35,6 +39,8 @@ EXAMPLES: dict[str, str] = {
     "background plane (default 48 x 48)",
     "planes": "synthetic scene of five planes at different depths (wall, floor, box, tilted "
     "panel, near card) with textures; depth cue in metres (default 120 x 80)",
+    "shapes": "rendered 3-D scene: boxes, spheres and a torus on a chequered floor before a "
+    "chequered wall; depth cue in metres (default 120 x 90)",
 }
 
 _SCREEN_DISTANCE = 0.2
@@ -225,7 +231,45 @@ def _planes(width):
     return np.ascontiguousarray(inten), np.ascontiguousarray(depth), info
 
 
-_LOADERS = {"motorcycle": _motorcycle, "circle": _circle, "planes": _planes}
+# --------------------------------------------------------------------------- shapes
+
+_MAX_SHAPES = 1000
+
+
+def _shapes(width):
+    import math
+
+    from . import scene
+
+    w = _check_width(width, 120, _MIN_SYNTHETIC, _MAX_SHAPES, "shapes")
+    # 20° above the floor, looking at the objects' middle from 2.6 m: the floor and the
+    # back wall fill the 50° view, so every pixel sees a lit surface
+    camera = scene.Camera(elevation=math.radians(20.0), fov=math.radians(50.0),
+                          target=(0.0, 0.25, -0.1), distance=2.6)
+    r = scene.render_scene(scene.builtin_scene("shapes", backdrop=True), camera=camera,
+                           width=w)
+    h = r.intensity.shape[0]
+    render = dict(r.info)
+    render["model"] = "built-in scene 'shapes' with its backdrop (scene.builtin_scene)"
+    info = {
+        "name": "shapes",
+        "description": EXAMPLES["shapes"],
+        "source": "3-D scene made in code (scene.builtin_scene('shapes', backdrop=True)), "
+        "rendered by ray casting (scene.render_scene): Lambertian shading with cast shadows, "
+        "depth of each pixel's centre ray",
+        "credit": "anaglyph-caustics (generated in code)",
+        "licence": "same as this package",
+        "cue_kind": "depth",
+        "cue_unit": "metres (distance along the camera's optical axis)",
+        "original_size": [h, w],
+        "size": [h, w],
+        "render": render,
+        "suggested_setup": _suggested_setup(w),
+    }
+    return r.intensity, r.depth, info
+
+
+_LOADERS = {"motorcycle": _motorcycle, "circle": _circle, "planes": _planes, "shapes": _shapes}
 
 
 def load_example(name, *, width=None):
@@ -234,11 +278,12 @@ def load_example(name, *, width=None):
     Parameters
     ----------
     name : str
-        One of :data:`EXAMPLES` (``motorcycle``, ``circle``, ``planes``).
+        One of :data:`EXAMPLES` (``motorcycle``, ``circle``, ``planes``, ``shapes``).
     width : int, optional
         Image width in pixels (the aspect ratio is kept). ``motorcycle``: 1 to 741
         (default 400); ``circle``: 8 to 4000 (default 48, square); ``planes``: 8 to 4000
-        (default 120, height 2/3 of it).
+        (default 120, height 2/3 of it); ``shapes``: 8 to 1000 (default 120, height 3/4 of
+        it; rendered, about 1 s at 200 pixels wide).
 
     Returns
     -------

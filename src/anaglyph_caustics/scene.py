@@ -181,13 +181,18 @@ def _coloured(mesh, rgb):
     return mesh
 
 
-def builtin_scene(name: str = "shapes"):
+def builtin_scene(name: str = "shapes", *, backdrop: bool = False):
     """Make a built-in scene in code (no download), in metres with y up.
 
     Parameters
     ----------
     name : str
         One of :data:`BUILTIN_SCENES`.
+    backdrop : bool
+        Add a room around the scene: a wider grey floor (6 m × 5 m, just below the
+        chequered one) and a back wall 1.05 m behind the scene's centre, chequered in
+        0.2 m tiles, so that a camera framing the objects sees a lit, textured surface in
+        every pixel (the built-in example ``shapes`` of :mod:`anaglyph_caustics.examples`).
 
     Returns
     -------
@@ -230,6 +235,19 @@ def builtin_scene(name: str = "shapes"):
     torus.apply_transform(translation_matrix((0.5, 0.07, 0.35))
                           @ rotation_matrix(math.radians(90), (1, 0, 0)))
     parts.append(_coloured(torus, (0.9, 0.85, 0.4)))
+    if backdrop:
+        wide = creation.box(extents=(6.0, 0.02, 5.0),
+                            transform=translation_matrix((0, -0.031, 0.5)))
+        parts.append(_coloured(wide, (0.5, 0.5, 0.5)))
+        wall = creation.box(extents=(6.0, 3.0, 0.02), transform=translation_matrix((0, 1.5, -1.05)))
+        parts.append(_coloured(wall, (0.7, 0.68, 0.62)))
+        for i in range(-15, 15):
+            for k in range(15):
+                if (i + k) % 2 == 0:
+                    tile = creation.box(extents=(0.2, 0.2, 0.004),
+                                        transform=translation_matrix((i * 0.2 + 0.1, k * 0.2 + 0.1,
+                                                                      -1.038)))
+                    parts.append(_coloured(tile, (0.5, 0.48, 0.44)))
     return trimesh.util.concatenate(parts)
 
 
