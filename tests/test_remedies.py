@@ -134,7 +134,7 @@ def test_bad_remedy_parameters():
         DesignParameters(occlusion="magic")
     with pytest.raises(InputError, match="texture"):
         DesignParameters(texture=1.5)
-    with pytest.raises(InputError, match="offset amount"):
+    with pytest.raises(InputError, match="occlusion amount"):
         DesignParameters(occlusion_amount=-0.1)
 
 
@@ -163,3 +163,113 @@ def test_offset_warp_nearest_source_wins(seed):
                 assert n2[r, c] == max(landed)  # the nearer pixel wins
     # every value comes from a pixel of the same row
     assert ((src // w) == np.arange(h)[:, None]).all()
+
+
+# --------------------------------------------------------------------------- background layer
+
+
+def _bar(d_far=4.0, d_near=-6.0, w=40, lo=14, hi=24):
+    """One row: a near bar (columns lo..hi-1) in front of a background, disparity in px."""
+    d = np.full((1, w), d_far)
+    d[0, lo:hi] = d_near
+    inten = np.full((1, w), 0.5)
+    inten[0, lo:hi] = 0.9
+    return inten, d
+
+
+def test_background_layer_places_the_hidden_background_beside_each_edge():
+    inten, d = _bar()
+    src, placed = remedies.background_layer(d)
+    n = round((4.0 - -6.0) / 2)  # the gap Δ/2 = 5 px of each edge
+    cols = np.nonzero(placed[0])[0]
+    # left edge (background left): the n columns right of it copy column 13; right edge
+    # (background right): the n columns left of it copy column 24
+    np.testing.assert_array_equal(cols, np.r_[14:14 + n, 24 - n:24])
+    np.testing.assert_array_equal(src[0, 14:14 + n], 13)
+    np.testing.assert_array_equal(src[0, 24 - n:24], 24)
+    half, _ = remedies.background_layer(d, amount=0.4)
+    assert (half >= 0).sum() == 2 * round(0.4 * 10 / 2)
+    none, placed0 = remedies.background_layer(d, amount=0.0)
+    assert not placed0.any() and (none == -1).all()
+
+
+def test_background_layer_fills_the_gaps_of_both_eyes():
+    """The paper's gap (§6.3) in the eye views, closed form: Δ/2 px, filled by the layer."""
+    inten, d = _bar()
+    red, cyan = remedies.eye_views(inten, d)
+    # without the layer: the red view has a gap of Δ/2 = 5 px right of the left background
+    # (x - d/2: background ends at 13 - 2 = 11, the bar starts at 14 + 3 = 17) and the cyan
+    # view one left of the right background (bar ends at 23 - 3 = 20, background starts at
+    # 24 + 2 = 26)
+    np.testing.assert_array_equal(np.nonzero(red[0, 5:35] == 0)[0] + 5, np.arange(12, 17))
+    np.testing.assert_array_equal(np.nonzero(cyan[0, 5:35] == 0)[0] + 5, np.arange(21, 26))
+    src, placed = remedies.background_layer(d)
+    layer = np.where(placed, inten.ravel()[np.maximum(src, 0)], 0.0)
+    layer_d = np.where(placed, d.ravel()[np.maximum(src, 0)], d)
+    lr, lc = remedies.eye_views(layer, layer_d)
+    # the layer's light lands exactly in the gaps, with the background's intensity
+    np.testing.assert_allclose(lr[0, 12:17], 0.5)
+    np.testing.assert_allclose(lc[0, 21:26], 0.5)
+    assert ((red + lr)[0, 5:35] > 0).all() and ((cyan + lc)[0, 5:35] > 0).all()
+    # its other view lands on the bar's edge (the price of one intensity for both eyes)
+    assert lr[0, 17:35].sum() == pytest.approx(0.5 * 5) and lr[0, 17:22].min() > 0
+
+
+@given(st.integers(0, 2**32 - 1))
+def test_background_layer_copies_only_farther_pixels(seed):
+    rng = np.random.default_rng(seed)
+    d = rng.choice(np.array([-6.0, -1.0, 3.0, 8.0]), size=(3, 16))
+    src, placed = remedies.background_layer(d)
+    s = src[placed]
+    assert (d.ravel()[s] > d[placed]).all()  # the background it shows is farther
+    # and at most round(Δ/2) columns from the edge pixel it copies
+    rows, cols = np.nonzero(placed)
+    assert (np.abs(s % 16 - cols) <= np.ceil((d.max() - d.min()) / 2)).all()
+    assert (s // 16 == rows).all()
+
+
+def test_background_layer_targets_and_design():
+    from anaglyph_caustics import design as design_mod
+    from anaglyph_caustics.targets import with_background_layer
+
+    inten = np.tile(_bar()[0], (4, 1))
+    cue = np.zeros((4, 40))
+    cue[:, 14:24] = 1.0  # the bar nearer
+    p = DesignParameters(occlusion="background")
+    t = physical_targets(inten, cue, p)
+    lt, p2 = with_background_layer(t, p)
+    assert lt.intensity.shape == (8, 40)
+    assert p2.setup.pixel_height == pytest.approx(p.setup.pixel_height / 2)
+    np.testing.assert_array_equal(lt.intensity[0::2], t.intensity)
+    np.testing.assert_array_equal(lt.disparity[0::2], t.disparity)
+    lit = lt.intensity[1::2] > 0
+    assert lt.scale["occlusion_layer_pixels"] == lit.sum() > 0
+    # the layer's pixels carry the background's intensity and disparity
+    np.testing.assert_allclose(lt.intensity[1::2][lit], 0.5)
+    np.testing.assert_allclose(lt.disparity[1::2][lit], t.disparity.max())
+    des = design_mod.design(inten, cue, p)
+    assert des.target_intensity.shape == (8, 40) and des.params.setup.pixel_height == \
+        p2.setup.pixel_height
+    # the design reaches the layer's disparities as it does the image's
+    act = des.active
+    np.testing.assert_allclose(des.designed_disparity[act], des.target_disparity[act],
+                               atol=0.02 * np.abs(t.disparity).max())
+    # the layer keeps the caustic's size: the lens is as tall as without it
+    plain = design_mod.design(inten, cue, DesignParameters())
+    assert np.ptp(des.pixel_y) + p2.setup.pixel_height == pytest.approx(
+        np.ptp(plain.pixel_y) + p.setup.pixel_height)
+
+
+def test_bad_background_layer_input():
+    with pytest.raises(InputError, match="occlusion amount must lie in"):
+        remedies.background_layer(np.zeros((2, 5)), amount=1.5)
+    with pytest.raises(InputError, match="2-D"):
+        remedies.background_layer(np.zeros(5))
+    with pytest.raises(InputError, match="occlusion-amount"):
+        DesignParameters(occlusion="background", occlusion_amount=2.0)
+    from anaglyph_caustics import design as design_mod
+
+    # a half row below the smallest pixel: the layer's rows would diffract
+    p = DesignParameters(occlusion="background", setup=Setup(0.2, 1e-3, 15e-6))
+    with pytest.raises(InputError, match="row height"):
+        design_mod.design(*_bar(), p)

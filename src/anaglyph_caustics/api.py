@@ -204,6 +204,8 @@ def _process_grid(params, inten, cue, process, caustic_width):
     if caustic_width is None:
         caustic_width = s.pixel_size * inten.shape[1]
     rows, cols, p_s, row_h = process_grid(inten.shape, process, caustic_width=caustic_width)
+    if params.occlusion == "background":  # §6.3's layer: two lens rows per image row
+        rows, row_h = max(1, rows // 2), 2.0 * row_h
     inten, cue = resample_to_grid(inten, cue, rows, cols)
     return params.replace(setup=Setup(s.screen_distance, p_s, row_h)), inten, cue
 

@@ -366,13 +366,16 @@ def _add_design(p, *, demo=False):
     g.add_argument("--depth-strength", type=_finite, metavar="K",
                    help="strength k > 0 of the compressive depth mapping "
                         f"(default {_fmt(_dp('depth_strength'))})")
-    g.add_argument("--occlusion", choices=("none", "offset"),
+    g.add_argument("--occlusion", choices=("none", "offset", "background"),
                    help="offset: move every pixel by a·d/2 along x, near parts to the left, so "
                         "the background missing at vertical depth edges is missing in the right "
-                        f"eye only (default {_fmt(_dp('occlusion'))})")
+                        "eye only; background: a second prism row per image row (each half "
+                        "the row height) adds the hidden background beside near objects, at "
+                        "half the brightness overall "
+                        f"(default {_fmt(_dp('occlusion'))})")
     g.add_argument("--occlusion-amount", type=_finite, metavar="A",
-                   help="a in [0, 1] of the occlusion offset "
-                        f"(default {_fmt(_dp('occlusion_amount'))})")
+                   help="a in [0, 1]: of the occlusion offset, or the share of each gap the "
+                        f"background layer fills (default {_fmt(_dp('occlusion_amount'))})")
     g.add_argument("--texture", type=_finite, metavar="AMOUNT",
                    help="add high frequencies, up to this relative amount 0..1, to flat "
                         "intensity areas so they carry a depth cue "

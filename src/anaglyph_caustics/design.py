@@ -270,11 +270,16 @@ def design(
     Returns
     -------
     LensDesign
+        With ``params.occlusion == "background"`` its targets have 2H rows (each image
+        row and its background layer, :func:`targets.with_background_layer`) and its
+        ``params`` the halved row height.
     """
     from . import targets as _targets
 
     params = DesignParameters() if params is None else params
     t = _targets.physical_targets(intensity, cue, params, cue_kind=cue_kind)
+    if params.occlusion == "background":  # §6.3: two lens rows per image row
+        t, params = _targets.with_background_layer(t, params)
     return design_from_targets(t, params)
 
 

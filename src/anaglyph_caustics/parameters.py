@@ -154,12 +154,17 @@ class DesignParameters:
         fraction to disparity (:mod:`anaglyph_caustics.remedies`; default linear).
     depth_strength : float
         k > 0 of the compressive curves (default 2).
-    occlusion : {"none", "offset"}
-        §6.3's disparity-dependent x-offset that moves near parts left at depth edges
-        (default none).
+    occlusion : {"none", "offset", "background"}
+        §6.3's fixes for the background missing at depth edges (default none):
+        ``offset``, the disparity-dependent x-offset that moves near parts left;
+        ``background``, a separate layer of background pixels: each image row becomes two
+        prism rows of half the row height, the image's and the layer's
+        (:func:`anaglyph_caustics.targets.with_background_layer`; the design's
+        ``params`` then hold the halved row height).
     occlusion_amount : float
-        a in [0, 1] of the offset Δx = a d / 2 (default 1: the red view shows the input
-        image undistorted).
+        a in [0, 1]: of the offset Δx = a d / 2 (default 1: the red view shows the input
+        image undistorted), or the share of each gap that the background layer fills
+        (default 1: all of it).
     texture : float
         A in [0, 1]: high frequencies added to flat intensity areas (§6.3; default 0).
     texture_seed : int
@@ -247,7 +252,8 @@ class DesignParameters:
             raise InputError(f"occlusion fix {self.occlusion!r} is unknown; use one of "
                              f"{', '.join(OCCLUSION_MODES)}")
         if not 0.0 <= self.occlusion_amount <= 1.0:
-            raise InputError(f"occlusion offset amount must lie in [0, 1], got "
+            raise InputError("occlusion amount a of the offset or the background layer "
+                             f"(--occlusion-amount) must lie in [0, 1], got "
                              f"{self.occlusion_amount}")
         if not 0.0 <= self.texture <= 1.0:
             raise InputError(f"texture amount must lie in [0, 1], got {self.texture}")

@@ -1,7 +1,8 @@
-"""The paper's remedies of §6.3: depth compression, the occlusion offset, added texture.
+"""The paper's remedies of §6.3: depth compression, the occlusion fixes, added texture.
 
-Three image-space steps that :func:`anaglyph_caustics.targets.physical_targets` applies
-when :class:`~anaglyph_caustics.parameters.DesignParameters` asks for them:
+Image-space steps that :func:`anaglyph_caustics.targets.physical_targets` (and, for the
+background layer, :func:`anaglyph_caustics.targets.with_background_layer`) apply when
+:class:`~anaglyph_caustics.parameters.DesignParameters` asks for them:
 
 * **Depth mapping** (:func:`map_depth`). "To avoid large disparities, we also use depth
   compression (see e.g. [DRE*12] or [CHA*14])" — Didyk et al., *A luminance-contrast-aware
@@ -31,6 +32,20 @@ when :class:`~anaglyph_caustics.parameters.DesignParameters` asks for them:
   the right eye only; 0 < a < 1 shares it. Moving is a forward warp: where two pixels
   land on one, the nearer wins; a pixel that nothing lands on takes the farther of its
   nearest filled row neighbours (background, as in stereo occlusion filling).
+* **Background layer** (:func:`background_layer`). "Another option is to use further
+  pixels on a separate layer to add some background pixels." Each image row gets a
+  second row of prisms (the layer) that holds, beside every vertical depth edge, the
+  background hidden behind the near side: a pixel's red view lies at x − d/2 and its
+  cyan view at x + d/2 (d in pixels), so where the disparity jumps by Δ > 0 from one
+  pixel to the next, one eye's view has a gap of Δ/2 pixels between the near side and
+  the background (the cyan view when the background is on the right, the red view when
+  it is on the left). The layer puts n = round(a Δ/2) background pixels (a the amount)
+  on the near side of the edge, at the columns next to it, with the background pixel's
+  intensity and disparity; their view in that eye lands exactly in the gap. Their other
+  view lands on the near side's edge, where it adds a little light: a caustic has one
+  intensity for both eyes, so a pixel cannot be seen by one eye only. Where edges claim
+  the same layer pixel, the farthest background wins; a layer pixel is only placed where
+  the image is nearer than the background it copies (the near side that hides it).
 * **Texture** (:func:`add_texture`). "Large areas with the same intensity ... may not
   [carry] enough depth cues ... This problem is resolved by adding high frequencies to
   the intensity input". Each pixel is multiplied by ``1 + A φ n`` with n = ±1 a seeded
@@ -45,10 +60,10 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["DEPTH_MAPPINGS", "OCCLUSION_MODES", "map_depth", "depth_curve", "add_texture",
-           "offset_occlusions", "flatness"]
+           "offset_occlusions", "background_layer", "eye_views", "flatness"]
 
 DEPTH_MAPPINGS = ("linear", "compress", "log")
-OCCLUSION_MODES = ("none", "offset")
+OCCLUSION_MODES = ("none", "offset", "background")
 
 
 def depth_curve(t, method: str = "linear", strength: float = 2.0) -> np.ndarray:
@@ -203,3 +218,100 @@ def offset_occlusions(shift_px, nearness, *images):
     moved = tuple(np.asarray(a, dtype=np.float64).ravel()[src].reshape(h, w)
                   for a in (near, *images))
     return moved, holes
+
+
+def background_layer(disparity_px, *, amount: float = 1.0, active=None):
+    """Where the background layer's pixels go and which pixel each copies (§6.3).
+
+    Parameters
+    ----------
+    disparity_px : ndarray of shape (H, W)
+        Disparity on the screen in pixels, d / p_s (larger = farther; the red view of a
+        pixel lies at x - d/2, the cyan view at x + d/2).
+    amount : float
+        a in [0, 1]: the share of each gap that the layer fills (n = round(a Δ/2) pixels
+        for a jump of Δ pixels).
+    active : ndarray of shape (H, W), bool, optional
+        Pixels that get a prism; only an edge between two of them opens a visible gap
+        (default: every pixel).
+
+    Returns
+    -------
+    source : ndarray of shape (H, W), int
+        For each layer pixel, the flat index (row · W + column) of the background pixel
+        it copies; -1 where the layer has no pixel.
+    placed : ndarray of shape (H, W), bool
+        ``source >= 0``.
+    """
+    a = float(amount)
+    if not 0.0 <= a <= 1.0:
+        raise InputError(f"occlusion amount must lie in [0, 1], got {amount}")
+    d = np.asarray(disparity_px, dtype=np.float64)
+    if d.ndim != 2:
+        raise InputError(f"disparity must be a 2-D image (H, W), got shape {d.shape}")
+    h, w = d.shape
+    act = np.ones(d.shape, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    source = np.full(h * w, -1)
+    if w < 2:
+        return source.reshape(h, w), np.zeros((h, w), dtype=bool)
+    jump = d[:, 1:] - d[:, :-1]  # > 0: the right pixel is the farther (the background)
+    n = np.rint(a * np.abs(jump) / 2.0).astype(np.int64)
+    n[~(act[:, :-1] & act[:, 1:])] = 0
+    r, x = np.nonzero(n > 0)
+    nn = n[r, x]
+    right_far = jump[r, x] > 0
+    src = np.where(right_far, x + 1, x)  # the background pixel at the edge
+    step = np.where(right_far, -1, 1)  # from it into the near side
+    edge = np.repeat(np.arange(nn.size), nn)
+    k = np.arange(edge.size) - np.repeat(np.cumsum(nn) - nn, nn) + 1  # 1 .. n per edge
+    col = src[edge] + step[edge] * k
+    ok = (col >= 0) & (col < w)
+    # only where the near side hides it: a layer pixel lies nearer than its background
+    ok[ok] = d[r[edge][ok], col[ok]] < d[r[edge][ok], src[edge][ok]]
+    rows = r[edge][ok]
+    flat_t = rows * w + col[ok]
+    flat_s = rows * w + src[edge][ok]
+    if flat_t.size:
+        # one source per layer pixel: the farthest background (largest d)
+        order = np.lexsort((-d.ravel()[flat_s], flat_t))
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = flat_t[order[1:]] != flat_t[order[:-1]]
+        win = order[first]
+        source[flat_t[win]] = flat_s[win]
+    source = source.reshape(h, w)
+    return source, source >= 0
+
+
+def eye_views(intensity, disparity_px):
+    """The two views of an image's pixels through the filters, by whole-pixel splatting.
+
+    A pixel at column x with disparity d (pixels) sends its light to x - d/2 in the red
+    view and to x + d/2 in the cyan view (:mod:`anaglyph_caustics.optics`' sign
+    convention); light adds where two pixels land on one. A quick model of what each eye
+    sees, used by the report and the tests; the tracer is the full one.
+
+    Parameters
+    ----------
+    intensity : ndarray of shape (H, W)
+        Light of each pixel.
+    disparity_px : ndarray of shape (H, W)
+        Disparity, pixels of the screen.
+
+    Returns
+    -------
+    red, cyan : ndarray of shape (H, W)
+        Summed intensity per screen pixel (light falling outside the image is dropped).
+    """
+    i = np.asarray(intensity, dtype=np.float64)
+    d = np.asarray(disparity_px, dtype=np.float64)
+    h, w = i.shape
+    cols = np.arange(w)[None, :]
+    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+    out = []
+    for sign in (-1.0, 1.0):
+        c = np.floor(cols + sign * d / 2.0 + 0.5).astype(np.int64)
+        ok = (c >= 0) & (c < w)
+        v = np.zeros(h * w)
+        np.add.at(v, rows[ok] * w + c[ok], i[ok])
+        out.append(v.reshape(h, w))
+    return out[0], out[1]

@@ -47,7 +47,9 @@ The mapping
    texture on flat areas (``params.texture``, before step 1, in linear light), a
    compressive depth mapping of f (``params.depth_mapping``, between steps 1 and 2) and
    the occlusion offset that moves every pixel by a d / 2 along x (``params.occlusion``,
-   after step 4).
+   after step 4). The other occlusion fix, a layer of background pixels, changes the
+   lens's rows and is :func:`with_background_layer`, applied to these targets by
+   :func:`anaglyph_caustics.design.design`.
 """
 
 from __future__ import annotations
@@ -61,7 +63,8 @@ from . import optics
 from .errors import InputError
 from .parameters import DesignParameters
 
-__all__ = ["CUE_KINDS", "PhysicalTargets", "physical_targets", "depth_fraction"]
+__all__ = ["CUE_KINDS", "PhysicalTargets", "physical_targets", "depth_fraction",
+           "with_background_layer"]
 
 CUE_KINDS = ("disparity", "depth", "parallax")
 
@@ -374,3 +377,76 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
         scale=scale,
         depth_fraction=np.ascontiguousarray(f),
     )
+
+
+def with_background_layer(targets: PhysicalTargets, params: DesignParameters):
+    """Add §6.3's separate layer of background pixels: two prism rows per image row.
+
+    "Another option is to use further pixels on a separate layer to add some background
+    pixels" (§6.3). Every image row r becomes the lens rows 2r (the image, unchanged)
+    and 2r + 1 (the layer: the background pixels of
+    :func:`anaglyph_caustics.remedies.background_layer`, dark elsewhere), each half the
+    row height, so the caustic keeps its size and each image row's light on the screen
+    is the mean of its two lens rows. The layer costs light: where it is dark, its half
+    of the row sends no light to the image (the zigzag fill returns it), so the caustic
+    is half as bright as without the layer for the same S; the gaps beside near objects
+    get the background at the same brightness as the rest of the image.
+
+    Parameters
+    ----------
+    targets : PhysicalTargets
+        Targets of shape (H, W), as made by :func:`physical_targets`.
+    params : DesignParameters
+        Uses ``setup`` and ``occlusion_amount``.
+
+    Returns
+    -------
+    layered : PhysicalTargets
+        Shape (2H, W): even rows the image, odd rows the layer (its pixels copy the
+        background pixel's intensity, disparity, parallax and depth fraction; the
+        others have intensity 0 and the image row's other values). ``scale`` adds
+        ``occlusion_layer_pixels`` and ``image_row_height_m``.
+    params : DesignParameters
+        ``params`` with ``setup.row_height`` halved: the lens rows of the layered targets.
+
+    Raises
+    ------
+    InputError
+        A half row height below the smallest pixel size (a prism that diffracts).
+    """
+    from . import remedies
+    from .parameters import Setup
+
+    setup = params.setup
+    inten = np.asarray(targets.intensity, dtype=np.float64)
+    f = targets.depth_fraction if targets.depth_fraction is not None else np.zeros_like(inten)
+    fields = (targets.disparity, targets.parallax, f)
+    source, placed = remedies.background_layer(targets.disparity / setup.pixel_size,
+                                               amount=params.occlusion_amount,
+                                               active=targets.active)
+    src = np.maximum(source, 0).ravel()
+
+    def layer(a, dark=False):
+        a = np.asarray(a, dtype=np.float64)
+        other = np.zeros_like(a) if dark else a
+        return np.where(placed, a.ravel()[src].reshape(a.shape), other)
+
+    def interleave(a, b):
+        out = np.empty((2 * a.shape[0], a.shape[1]))
+        out[0::2], out[1::2] = a, b
+        return np.ascontiguousarray(out)
+
+    half = Setup(setup.screen_distance, setup.pixel_size, setup.pixel_height / 2.0)
+    i2 = interleave(inten, layer(inten, dark=True))
+    d2, p2, f2 = (interleave(a, layer(a)) for a in fields)
+    scale = dict(targets.scale)
+    scale.update({
+        "occlusion_layer_pixels": int((placed & (inten.ravel()[src].reshape(inten.shape) > 0))
+                                      .sum()),
+        "image_row_height_m": float(setup.pixel_height),
+        "active_pixels": int((i2 > 0).sum()),
+        "layers": "lens row 2r = image row r, lens row 2r + 1 = its background layer (§6.3)",
+    })
+    return (PhysicalTargets(intensity=i2, disparity=d2, parallax=p2, scale=scale,
+                            depth_fraction=f2),
+            params.replace(setup=half))

@@ -7,7 +7,8 @@ Shown in the "Inputs" section of ``report.html``, from the lens folder alone:
 * the depth mappings of §6.3 as curves, the design's own drawn bold, with the
   distribution of its pixels' depths;
 * the occlusion offset and the added texture, each beside the targets without it
-  (recomputed from ``inputs/intensity.npy`` and ``inputs/cue.npy``).
+  (recomputed from ``inputs/intensity.npy`` and ``inputs/cue.npy``), and the background
+  layer as the two eyes' views of the targets with and without it.
 """
 
 from __future__ import annotations
@@ -81,6 +82,48 @@ def _pair(a, b, titles, unit, cmap="gray", symmetric=False):
     return fig, ax
 
 
+def eye_view_pair(intensity, disparity_px, layered_intensity, layered_disparity_px):
+    """The red and cyan views of the targets without and with the background layer (§6.3).
+
+    Parameters
+    ----------
+    intensity, disparity_px : ndarray of shape (H, W)
+        Targets without the layer (disparity in screen pixels).
+    layered_intensity, layered_disparity_px : ndarray of shape (2H, W)
+        Targets with it (:func:`anaglyph_caustics.targets.with_background_layer`); each
+        image row's view is the mean of its two lens rows.
+
+    Returns
+    -------
+    (fig, ax)
+        2 × 2: red and cyan view (rows), without and with the layer (columns).
+    unlit : dict
+        ``{"none": n0, "background": n1}``: view pixels without light, counted away from
+        the image's sides (more than the largest |d|/2 from them).
+    """
+    from ..remedies import eye_views
+
+    v0 = eye_views(intensity, disparity_px)
+    v1 = [0.5 * (v[0::2] + v[1::2]) for v in eye_views(layered_intensity, layered_disparity_px)]
+    w = intensity.shape[1]
+    m = int(np.ceil(np.abs(disparity_px).max() / 2.0)) + 1
+    inner = slice(m, max(m, w - m))
+    unlit = {k: int(sum((v[:, inner] <= 0).sum() for v in views))
+             for k, views in (("none", v0), ("background", v1))}
+    fig = Figure(figsize=(7.0, 4.6), layout="constrained")
+    ax = fig.subplots(2, 2)
+    lim = float(max(np.max(v) for v in (*v0, *v1))) or 1.0
+    for j, (views, name) in enumerate(((v0, "occlusion none"), (v1, "occlusion background"))):
+        for i, eye in enumerate(("red", "cyan")):
+            im = ax[i, j].imshow(views[i], cmap="gray", vmin=0, vmax=lim,
+                                 interpolation="nearest")
+            ax[i, j].set_title(f"{eye} view, {name}", fontsize=8)
+            ax[i, j].set_xticks([])
+            ax[i, j].set_yticks([])
+    fig.colorbar(im, ax=ax, shrink=0.8, label="light per pixel (target intensity)")
+    return (fig, ax), unlit
+
+
 def input_figures(lens_dir, lens, design):
     """Make the figures and texts of the input section's second part.
 
@@ -145,7 +188,23 @@ def input_figures(lens_dir, lens, design):
         base = physical_targets(np.load(int_file).astype(float), np.load(cue_file).astype(float),
                                 p.replace(occlusion="none", texture=0.0),
                                 cue_kind=lens.get("cue_kind", "disparity"))
-        if p.occlusion != "none":
+        if p.occlusion == "background":
+            px = p.setup.pixel_size
+            if p.texture > 0:  # the same texture as the design's, the layer the only change
+                base = physical_targets(np.load(int_file).astype(float),
+                                        np.load(cue_file).astype(float),
+                                        p.replace(occlusion="none"),
+                                        cue_kind=lens.get("cue_kind", "disparity"))
+            (fig_ax, unlit) = eye_view_pair(base.intensity, base.disparity / px,
+                                            design.target_intensity,
+                                            design.target_disparity / px)
+            out.append(("fig", fig_ax,
+                        "The eyes' views of the targets without and with the background layer "
+                        f"(§6.3, a = {p.occlusion_amount:g}; each pixel's light at x ∓ d/2): "
+                        "the layer's background pixels fill the gaps beside near objects. "
+                        f"Unlit view pixels away from the sides: {unlit['none']} without, "
+                        f"{unlit['background']} with the layer."))
+        elif p.occlusion != "none":
             out.append(("fig", _pair(1e3 * base.disparity, 1e3 * design.target_disparity,
                                      ("occlusion none", f"occlusion {p.occlusion} "
                                       f"(a = {p.occlusion_amount:g})"),
