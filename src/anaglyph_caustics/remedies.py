@@ -283,7 +283,7 @@ def background_layer(disparity_px, *, amount: float = 1.0, active=None):
 
 
 def eye_views(intensity, disparity_px):
-    """The two views of an image's pixels through the filters, by whole-pixel splatting.
+    """Splat an image's pixels into the two views through the filters (whole pixels).
 
     A pixel at column x with disparity d (pixels) sends its light to x - d/2 in the red
     view and to x + d/2 in the cyan view (:mod:`anaglyph_caustics.optics`' sign

@@ -83,7 +83,7 @@ def _pair(a, b, titles, unit, cmap="gray", symmetric=False):
 
 
 def eye_view_pair(intensity, disparity_px, layered_intensity, layered_disparity_px):
-    """The red and cyan views of the targets without and with the background layer (§6.3).
+    """Plot the red and cyan views of the targets without and with the background layer (§6.3).
 
     Parameters
     ----------
