@@ -97,6 +97,8 @@ def main():
                  fontsize=9)
     _save(fig, "inputs-occlusion.png")
 
+    shapes_and_background_pictures()
+
     flat = np.clip(moto, 0, 1)
     tex = remedies.add_texture(flat, 0.3)
     _row([flat, tex, remedies.flatness(flat)], ["--texture 0", "--texture 0.3",
@@ -115,6 +117,32 @@ def main():
                              max_angle=math.radians(deg))
         fig, _ = plot_tilt_tolerance(design(inten, depth, p, cue_kind="depth"))
         _save(fig, f"rotation-tilt-tolerance-{deg}.png")
+
+
+def shapes_and_background_pictures():
+    """Draw the built-in example 'shapes' and the background layer of §6.3."""
+    from anaglyph_caustics.examples import load_example
+    from anaglyph_caustics.parameters import DesignParameters, Setup
+    from anaglyph_caustics.report.inputs_section import eye_view_pair
+    from anaglyph_caustics.targets import physical_targets, with_background_layer
+
+    inten, depth, _ = load_example("shapes", width=240)
+    _row([inten, depth], ["shaded intensity (Lambertian, cast shadows)",
+                          "depth along the optical axis, m"],
+         ["gray", "viridis_r"], "The built-in example --example shapes (rendered in code)",
+         "inputs-shapes.png", width=6.0)
+
+    moto, disp, _ = load_example("motorcycle", width=160)
+    p = DesignParameters(setup=Setup(0.2, 0.2 / 160), occlusion="background")
+    t = physical_targets(moto, disp, p)
+    lt, _ = with_background_layer(t, p)
+    px = p.setup.pixel_size
+    (fig, _), unlit = eye_view_pair(t.intensity, t.disparity / px, lt.intensity,
+                                    lt.disparity / px)
+    fig.suptitle(f"Background layer (§6.3) on the motorcycle: {lt.scale['occlusion_layer_pixels']}"
+                 f" background pixels; unlit view pixels {unlit['none']} → "
+                 f"{unlit['background']}", fontsize=9)
+    _save(fig, "inputs-occlusion-background.png")
 
 
 if __name__ == "__main__":

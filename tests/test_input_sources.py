@@ -157,3 +157,29 @@ def test_resolve_inputs_sources(tmp_path):
     sc = inputs.resolve_inputs(scene="shapes", width=40)
     assert sc.cue_kind == "depth" and sc.intensity.shape == (30, 40)
     assert set(sc.maps) == {"scene_coverage"}
+
+
+def test_example_shapes_with_the_background_layer_end_to_end(tmp_path, capsys):
+    lens, run, metrics = _end_to_end(
+        # 1 mm pixels: the depth edges' gaps are a few pixels wide (at 0.2 m / 48 px they
+        # are under half a pixel, and the layer has nothing to fill)
+        tmp_path, capsys, ["--example", "shapes", "--occlusion", "background",
+                           "--pixel-size-mm", "1"],
+        "without and with the background layer")
+    d = run["parameters"]["design"]
+    assert d["occlusion"] == "background" and run["source"]["example"] == "shapes"
+    lj = json.loads((lens / "lens.json").read_text())
+    # two lens rows of half the row height per image row (48 px wide: 36 image rows)
+    assert lj["disparity_mapping"]["occlusion_layer_pixels"] > 0
+    assert np.load(lens / "inputs" / "intensity.npy").shape == (36, 48)
+    assert lj["setup"]["image_shape"] == [72, 48]
+    assert lj["disparity_mapping"]["image_row_height_m"] == pytest.approx(
+        2 * lj["setup"]["row_height_m"])
+    assert metrics["intensity_correlation"] > 0.9  # the traced caustic follows the targets
+
+
+def test_bad_background_layer(tmp_path, capsys):
+    _error(["design", "--example", "circle", "--occlusion", "background", "--occlusion-amount",
+            "1.5"], capsys, "--occlusion-amount", tmp_path / "o")
+    _error(["design", "--example", "circle", "--occlusion", "background", "--width", "20",
+            "--row-height-mm", "0.015"], capsys, "row height", tmp_path / "o")

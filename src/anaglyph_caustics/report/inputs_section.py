@@ -201,7 +201,8 @@ def input_figures(lens_dir, lens, design):
             out.append(("fig", fig_ax,
                         "The eyes' views of the targets without and with the background layer "
                         f"(§6.3, a = {p.occlusion_amount:g}; each pixel's light at x ∓ d/2): "
-                        "the layer's background pixels fill the gaps beside near objects. "
+                        "the layer's background pixels fill the gaps beside near objects; "
+                        "on one scale, so the layer's halving of the brightness shows. "
                         f"Unlit view pixels away from the sides: {unlit['none']} without, "
                         f"{unlit['background']} with the layer."))
         elif p.occlusion != "none":
