@@ -182,4 +182,5 @@ def test_bad_background_layer(tmp_path, capsys):
     _error(["design", "--example", "circle", "--occlusion", "background", "--occlusion-amount",
             "1.5"], capsys, "--occlusion-amount", tmp_path / "o")
     _error(["design", "--example", "circle", "--occlusion", "background", "--width", "20",
-            "--row-height-mm", "0.015"], capsys, "row height", tmp_path / "o")
+            "--row-height-mm", "0.015"], capsys, "background layer halves the row height",
+           tmp_path / "o")

@@ -271,5 +271,5 @@ def test_bad_background_layer_input():
 
     # a half row below the smallest pixel: the layer's rows would diffract
     p = DesignParameters(occlusion="background", setup=Setup(0.2, 1e-3, 15e-6))
-    with pytest.raises(InputError, match="row height"):
+    with pytest.raises(InputError, match="background layer halves the row height"):
         design_mod.design(*_bar(), p)

@@ -436,6 +436,14 @@ def with_background_layer(targets: PhysicalTargets, params: DesignParameters):
         out[0::2], out[1::2] = a, b
         return np.ascontiguousarray(out)
 
+    from .parameters import MIN_PIXEL_SIZE
+
+    if setup.pixel_height / 2.0 < MIN_PIXEL_SIZE:
+        raise InputError(
+            f"the background layer halves the row height {setup.pixel_height * 1e3:.3g} mm to "
+            f"{setup.pixel_height * 5e2:.3g} mm, below {MIN_PIXEL_SIZE * 1e3:g} mm, where a prism "
+            "diffracts more than it refracts; use taller rows (--row-height-mm) or "
+            "--occlusion offset")
     half = Setup(setup.screen_distance, setup.pixel_size, setup.pixel_height / 2.0)
     i2 = interleave(inten, layer(inten, dark=True))
     d2, p2, f2 = (interleave(a, layer(a)) for a in fields)
