@@ -309,7 +309,7 @@ def test_force_replaces(tiny_lens, tmp_path, capsys):
 def test_examples_lists_names(capsys):
     rc, out, _ = run(["examples"], capsys)
     assert rc == 0
-    for name in ("motorcycle", "circle", "planes"):
+    for name in ("motorcycle", "circle", "planes", "shapes"):
         assert name in out
     rc, out, _ = run(["examples", "--quiet"], capsys)
     assert rc == 0 and out == ""
