@@ -283,7 +283,7 @@ def load_example(name, *, width=None):
         Image width in pixels (the aspect ratio is kept). ``motorcycle``: 1 to 741
         (default 400); ``circle``: 8 to 4000 (default 48, square); ``planes``: 8 to 4000
         (default 120, height 2/3 of it); ``shapes``: 8 to 1000 (default 120, height 3/4 of
-        it; rendered, about 1 s at 200 pixels wide).
+        it; rendered: about 0.4 s of processor time at 200 pixels wide).
 
     Returns
     -------
