@@ -229,7 +229,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         from .geometry import GeometryParameters
         from .limits import design_memory
 
-        design_memory(inten.shape, params,
+        rows = inten.shape[0] * (2 if params.occlusion == "background" else 1)  # + the layer
+        design_memory((rows, inten.shape[1]), params,
                       geometry if geometry is not None else GeometryParameters())
         _save_input_images(folder, inten, cue, res.maps)
     with stages.stage("design"):
