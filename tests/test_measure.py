@@ -86,7 +86,7 @@ def test_centroids_and_disparity_match_sample_means(setup):
                 meas.disparity[r, c], x_cyan.mean() - x_red.mean(), rtol=0, atol=1e-12
             )
             n = setup.n[r, c]
-            se = np.sqrt(x_cyan.var() / n + x_red.var() / n)
+            se = np.sqrt(x_cyan.var(ddof=1) / n + x_red.var(ddof=1) / n)  # Bessel
             # T is 0 or 1 here, so the filtered count is the true count of each spot
             np.testing.assert_allclose(meas.disparity_stderr[r, c], se, rtol=1e-6)
     # the intensity: energy / patch energy / S
@@ -104,6 +104,42 @@ def test_centroids_and_disparity_match_sample_means(setup):
         filter_sample_fraction=(0.5, 0.5),
     )
     np.testing.assert_allclose(kish.disparity_stderr[ok], meas.disparity_stderr[ok], rtol=1e-6)
+
+
+def test_a_dark_pixel_is_measured_with_an_honest_standard_error():
+    """Three photons per filter give a centroid; their spot variance is not trusted."""
+    rng = np.random.default_rng(4)
+    screens = np.array([0.2])
+    xr = np.zeros((1, 6))
+    xc = np.full((1, 6), 2e-3)
+    n = np.array([[400, 500, 600, 700, 3, 3]])
+    m, pts = fake_moments(rng, screens, xr, xc, n, np.zeros((1, 6)))
+    # pixel 5: its three photons per filter land on one point (sample variance 0)
+    for k in (M.WEIGHT_RED, M.WEIGHT_CYAN):
+        x = 0.0 if k == M.WEIGHT_RED else 2e-3
+        m[0, 0, 5, k] = moments_from_points((np.full(3, x), np.zeros(3), np.full(3, E_PHOTON)))
+    m[0, 0, 5, M.WEIGHT_ENERGY] = m[0, 0, 5, M.WEIGHT_RED] + m[0, 0, 5, M.WEIGHT_CYAN]
+    kw = dict(screen_distances=screens, design_distance=0.2, patch_energy=1.0,
+              energy_per_photon=E_PHOTON)
+    meas = M.measure(m, **kw)
+    assert meas.valid.all()  # the default gate: 3 photons' worth behind each filter
+    assert meas.disparity[0, 5] == pytest.approx(2e-3, abs=1e-15)
+    # the bright spots' variances (Bessel) and the 5th percentile that floors the dark ones
+    var = {k: [pts[(0, 0, c)][k].var(ddof=1) for c in range(4)] for k in (0, 1)}
+    floor = [np.percentile(var[k], 5) for k in (0, 1)]
+    assert meas.disparity_stderr[0, 5] == pytest.approx(np.sqrt(floor[0] / 3 + floor[1] / 3),
+                                                        rel=1e-9)
+    x_red, x_cyan = pts[(0, 0, 4)]
+    own = np.sqrt(x_red.var(ddof=1) / 3 + x_cyan.var(ddof=1) / 3)
+    expect = np.sqrt(max(x_red.var(ddof=1), floor[0]) / 3 + max(x_cyan.var(ddof=1), floor[1]) / 3)
+    assert meas.disparity_stderr[0, 4] == pytest.approx(expect, rel=1e-9)
+    assert meas.disparity_stderr[0, 4] >= own
+    # about 1e-4 / sqrt(3) per filter: the noise the dark pixel really has
+    assert 0.5e-4 < meas.disparity_stderr[0, 5] < 2e-4
+    # the old count gate leaves the dark pixels out; two photons are the least allowed
+    assert not M.measure(m, min_photons=20.0, **kw).valid[0, 4:].any()
+    with pytest.raises(InputError, match="min_photons"):
+        M.measure(m, min_photons=1.0, **kw)
 
 
 def test_parallax_slope_is_exact_for_linear_motion():

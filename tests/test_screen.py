@@ -97,6 +97,24 @@ def test_ideal_views_against_point_sampling_and_energy():
         np.testing.assert_allclose(view, ref, atol=0.08)  # point sampling of box edges
         assert view.sum() == pytest.approx(ref.sum(), rel=1e-3)
     # the sun's blur keeps the energy, and the disparity map is that of the lit pixels
+    # the spread of the target disparity in each bin of the red view, from the same points
+    _, _, d_s, spread = SC.ideal_views(des, extent, shape, blur_diameter=0.0, spread=True)
+    s0, s1, s2 = (np.zeros((ys.size, xs.size)) for _ in range(3))
+    for r in range(3):
+        for c in range(4):
+            if des.active[r, c]:
+                xc = des.pixel_x[c] - 0.5 * des.target_disparity[r, c]
+                box = np.outer(np.abs(ys - des.pixel_y[r]) < 0.5e-3, np.abs(xs - xc) < 0.5e-3)
+                w = des.target_intensity[r, c] * box
+                s0, s1, s2 = s0 + w, s1 + w * des.target_disparity[r, c], \
+                    s2 + w * des.target_disparity[r, c] ** 2
+    s0, s1, s2 = (v.reshape(shape[0], k, shape[1], k).sum(axis=(1, 3)) for v in (s0, s1, s2))
+    lit = s0 > 0.05 * s0.max()
+    ref_sd = np.sqrt(np.maximum(s2[lit] / s0[lit] - (s1[lit] / s0[lit]) ** 2, 0))
+    np.testing.assert_allclose(d_s[lit], s1[lit] / s0[lit], atol=2e-4)
+    np.testing.assert_allclose(spread[lit], ref_sd, atol=2e-4)
+    one_pixel = np.isclose(d_s, d_red, equal_nan=True) & (spread < 1e-12)
+    assert one_pixel.sum() > 0 and (spread[lit] > 1e-4).sum() > 0  # overlaps exist
     red_b, _, _ = SC.ideal_views(des, extent, shape, blur_diameter=1.86e-3)
     assert red_b.sum() == pytest.approx(red.sum(), rel=1e-9)
     lit = np.isfinite(d_red)
@@ -150,11 +168,73 @@ def test_screen_metrics_catch_light_that_lands_wrong_where_facet_metrics_are_per
     good, maps = SC.screen_metrics(red, cyan, des, extent, sun_diameter=SUN)
     bad, _ = SC.screen_metrics(cyan, red, des, extent, sun_diameter=SUN)
     assert good["view_correlation"]["red"] == pytest.approx(1.0, abs=1e-9)
-    assert good["disparity_error_fraction_of_range"]["mean"] == pytest.approx(
-        good["matcher_floor_fraction_of_range"]["mean"], abs=0.02)
+    # the ideal views measured against themselves: exactly the matcher's floor
+    assert good["disparity_error_fraction_of_range"] == good["matcher_floor_fraction_of_range"]
     assert bad["view_correlation"]["red"] < good["view_correlation"]["red"] - 0.05
     assert bad["disparity_error_fraction_of_range"]["mean"] > \
         5 * good["disparity_error_fraction_of_range"]["mean"] + 0.1
     assert set(maps) >= {"perceived_disparity", "target_disparity", "ideal_disparity"}
     for key in ("mean", "p95", "max", "count"):
         assert key in good["disparity_error_fraction_of_range"]
+
+
+def _spot_views(des, extent, shape, blur):
+    """Views of a lens that is right in the sense of Eq. 3 and 7 but casts each pixel's
+    light in a spot narrower than the pixel: width I p_s at x ∓ D/2, same energy."""
+    from scipy.ndimage import convolve
+
+    x0, x1, y0, y1 = extent
+    hs, ws = shape
+    sp = des.params.setup
+    S = des.params.overall_intensity
+    inten = np.where(des.active, des.target_intensity, 0.0)
+    disp = np.where(des.active, des.target_disparity, 0.0)
+    xe = np.linspace(x0, x1, ws + 1)
+    ye = np.linspace(y1, y0, hs + 1)
+    cy = np.stack([SC._box_coverage(-ye, np.array([-(y + sp.pixel_height / 2)]),
+                                    np.array([-(y - sp.pixel_height / 2)]), np.ones(1))
+                   for y in des.pixel_y], axis=1)
+    views = []
+    for sign in (-1, 1):
+        v = np.empty((inten.shape[0], ws))
+        for r in range(inten.shape[0]):
+            w = sp.pixel_size * np.clip(inten[r], 0.05, 1.0)
+            c = des.pixel_x + sign * 0.5 * disp[r]
+            v[r] = SC._box_coverage(xe, c - w / 2, c + w / 2, S * inten[r] * sp.pixel_size / w)
+        views.append(convolve(cy @ v, SC._disc_kernel(blur / ((x1 - x0) / ws)),
+                              mode="constant"))
+    return views
+
+
+@pytest.mark.parametrize("bins", [2, 4])
+def test_a_right_lens_with_narrow_spots_is_measured_at_the_floor_when_sampled_finely(bins):
+    """Spots narrower than a pixel alias on a grid of 2 bins per pixel; 4 resolve them."""
+    des = _circle_design()
+    h, w = des.shape
+    p = des.params.setup.pixel_size
+    mg = 4
+    x0 = float(des.pixel_x.min() - 0.5 * p - mg * p)
+    y1 = float(des.pixel_y.max() + 0.5 * p + mg * p)
+    extent = (x0, x0 + (w + 2 * mg) * p, y1 - (h + 2 * mg) * p, y1)
+    shape = ((h + 2 * mg) * bins, (w + 2 * mg) * bins)
+    red, cyan = _spot_views(des, extent, shape, SC.sun_blur_diameter(0.2, SUN))
+    got, _ = SC.screen_metrics(red, cyan, des, extent, sun_diameter=SUN)
+    err = got["disparity_error_fraction_of_range"]["mean"]
+    floor = got["matcher_floor_fraction_of_range"]["mean"]
+    assert got["bins_per_pixel"] == pytest.approx(bins)
+    if bins >= SC.MIN_BINS_PER_PIXEL:
+        assert err <= floor + 0.005 and "sampling_warning" not in got
+    else:
+        # aliased: the typical bin's error is several times the floor's
+        med = got["disparity_error_fraction_of_range"]["median"]
+        assert med > 2 * got["matcher_floor_fraction_of_range"]["median"] + 0.02
+        assert "supersample" in got["sampling_warning"]
+
+
+def test_matcher_with_a_wide_refinement_window_keeps_subpixel_precision():
+    left, right, truth = _pair(lambda x: np.full_like(x, 2.6))
+    got = SC.match_disparity(left, right, max_disparity=4, block_size=9, window_sigma=4.0)
+    inner = np.s_[10:-10, 20:-20]
+    ok = np.isfinite(got[inner])
+    err = np.abs(got[inner][ok] - truth[inner][ok])
+    assert ok.mean() > 0.98 and err.mean() < 0.1 and np.percentile(err, 95) < 0.1

@@ -620,6 +620,10 @@ def _add_simulation(p, *, demo=False):
                         "facets, in (0, 1]; those photons carry 1/W times the energy, so the "
                         "pictures keep their expectation with fewer photons wasted (default "
                         f"{_fmt(_sp('fill_weight'))}: uniform)")
+    g.add_argument("--supersample", type=int, metavar="N",
+                   help="screen bins per pixel along x and y; the screen-space disparity "
+                        "(metrics.json 'screen') wants at least 4, fewer alias the prisms' "
+                        f"spots (default {_fmt(_sp('supersample'))})")
 
 
 def _rp(name):
@@ -909,6 +913,7 @@ def simulation_parameters(args, *, photons_default=None):
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
                  side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None),
+                 supersample=getattr(args, "supersample", None),
                  outline=getattr(args, "outline", None))
 
 

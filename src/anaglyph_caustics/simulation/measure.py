@@ -15,9 +15,16 @@ and for every screen ``s`` the moments ``[Σw, Σw·x, Σw·y, Σw·x²]`` of th
 * **Disparity** (Eq. 3, ``d = x_cyan − x_red``): the x-centroid of the light behind the
   cyan filter minus that behind the red filter, ``Σw_c x / Σw_c − Σw_r x / Σw_r``. Ghost
   photons (internally reflected before leaving) are not labelled and so do not enter.
-  A pixel is *valid* only if each filtered channel carries at least ``min_photons``
-  photons' worth of energy (energy/energy-per-photon, a lower bound on the count); its
-  standard error ``sqrt(σ_c²/n_c + σ_r²/n_r)`` comes from the second moments.
+  A pixel is *valid* if each filtered channel carries at least ``min_photons`` photons'
+  worth of energy (energy/energy-per-photon, a lower bound on the count; default 3, the
+  fewest that give a centroid with a variance). Its standard error is
+  ``sqrt(σ_c²/n_c + σ_r²/n_r)``, σ² the spot's variance from the second moments with
+  Bessel's correction ``n/(n − 1)``. A spot seen through fewer than
+  :data:`SPOT_VARIANCE_PHOTONS` photons has too few samples for its own variance to be
+  trusted (two photons can land together by chance): its σ² is taken as at least the 5th
+  percentile of the variances of the spots measured with that many, so that a
+  dark pixel's standard error is not understated. The standard error, not a photon
+  count, says how well each pixel is measured.
 * **Parallax motion** (§3.1): the least-squares slope of the unfiltered x-centroid against
   the screen distance over all screens, ``dx̄/dz`` (dimensionless), comparable with
   ``designed_parallax``.
@@ -44,11 +51,14 @@ __all__ = [
     "WEIGHT_ENERGY",
     "WEIGHT_RED",
     "WEIGHT_CYAN",
+    "SPOT_VARIANCE_PHOTONS",
 ]
 
 #: Index of the weights in ``label_moments[..., k, :]``.
 WEIGHT_ENERGY, WEIGHT_RED, WEIGHT_CYAN = 0, 1, 2
 _SW, _SWX, _SWY, _SWXX = 0, 1, 2, 3
+#: Effective photons behind a filter from which a spot's own variance is used as it is.
+SPOT_VARIANCE_PHOTONS = 20.0
 
 
 @dataclass(frozen=True)
@@ -98,6 +108,35 @@ def _ratio(num, den):
     return out
 
 
+def _spot_variance(var, n_eff, valid):
+    """Unbiased spot variance, floored for spots seen through few photons.
+
+    Parameters
+    ----------
+    var : ndarray of shape (H, W)
+        Weighted sample variance ``Σw x²/Σw − x̄²`` of the spot, m².
+    n_eff : ndarray of shape (H, W)
+        Effective number of photons behind the filter.
+    valid : ndarray of shape (H, W), bool
+        Pixels measured.
+
+    Returns
+    -------
+    ndarray of shape (H, W)
+        ``var · n/(n − 1)`` (Bessel); where ``n <`` :data:`SPOT_VARIANCE_PHOTONS`, at least
+        the 5th percentile of that over the spots with more photons (unchanged when
+        there are none).
+    """
+    n = np.asarray(n_eff, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = np.where(n > 1, var * n / (n - 1.0), np.nan)
+    well = valid & (n >= SPOT_VARIANCE_PHOTONS) & np.isfinite(v)
+    if well.any():
+        few = valid & ~(n >= SPOT_VARIANCE_PHOTONS)
+        v = np.where(few, np.fmax(v, float(np.percentile(v[well], 5))), v)
+    return v
+
+
 def parallax_slope(centroid_x, screen_distances) -> np.ndarray:
     """Least-squares slope of centroids against screen distance.
 
@@ -133,7 +172,7 @@ def measure(
     patch_energy: float,
     energy_per_photon: float,
     overall_intensity: float = 1.0,
-    min_photons: float = 20.0,
+    min_photons: float = 3.0,
     filter_sample_fraction=None,
 ) -> Measurement:
     """Measured intensity, disparity and parallax from labelled moments.
@@ -155,7 +194,8 @@ def measure(
     overall_intensity : float
         The design's S (Eq. 7).
     min_photons : float
-        Least number of photons' worth of energy behind each filter for a valid disparity.
+        Least number of photons' worth of energy behind each filter for a valid disparity
+        (at least 2: a centroid's variance needs two samples).
     filter_sample_fraction : tuple of float, optional
         ``(k_red, k_cyan)`` with ``k = E[T]² / E[T²]`` over the photons' wavelength
         distribution: the effective number of samples of a T-weighted centroid is
@@ -196,6 +236,8 @@ def measure(
         var = _ratio(md[..., k, _SWXX], sw) - mean**2
         return sw, mean, np.maximum(var, 0.0)
 
+    if not (np.isfinite(min_photons) and min_photons >= 2):
+        raise InputError(f"min_photons must be at least 2, got {min_photons!r}")
     sw_r, x_r, var_r = centroid(WEIGHT_RED)
     sw_c, x_c, var_c = centroid(WEIGHT_CYAN)
     n_r = sw_r / energy_per_photon
@@ -208,6 +250,8 @@ def measure(
         n_all = md[..., WEIGHT_ENERGY, _SW] / energy_per_photon
         ne_r = n_all * float(filter_sample_fraction[0])
         ne_c = n_all * float(filter_sample_fraction[1])
+    var_r = _spot_variance(var_r, ne_r, valid)
+    var_c = _spot_variance(var_c, ne_c, valid)
     stderr = np.where(valid, np.sqrt(_ratio(var_c, ne_c) + _ratio(var_r, ne_r)), np.nan)
 
     sw_all = m[..., WEIGHT_ENERGY, _SW]

@@ -22,12 +22,22 @@ the design screen by the tracer, with the views the target asks for:
 * **Disparity a viewer fuses.** OpenCV's semi-global block matcher
   (:func:`cv2.StereoSGBM_create`, red view = left eye) on both pairs of views, refined
   to sub-pixel precision by Lucas-Kanade steps on the window's squared difference
-  (:func:`match_disparity`). The disparity of the *target* in the red view's
-  coordinates is the intensity-weighted D of the ideal red view. The matcher resolves a
-  pixel only where the views have texture; the error of the measured views is taken on
-  the pixels that the matcher resolves in the ideal views (like a viewer, a matcher
-  has nothing to fuse on a blank wall), and the matcher's own error on the ideal views
-  is reported beside it as the floor of the measurement.
+  (:func:`match_disparity`). Its block is ``2 B + 1`` bins and the refinement's Gaussian
+  window has σ = B, B the screen bins per design pixel: it compares one pixel's worth
+  of light, the finest detail the target has, whatever the screen's sampling. The
+  disparity of the *target* in the red view's coordinates is the intensity-weighted D
+  of the ideal red view. The matcher resolves a pixel only where the views have
+  texture; the error of the measured views is taken on the pixels that the matcher
+  resolves in the ideal views (like a viewer, a matcher has nothing to fuse on a blank
+  wall), and the matcher's own error on the ideal views is reported beside it as the
+  floor of the measurement. Bins where the red view mixes light of different target
+  disparities (spread above :data:`MAX_DEPTH_MIX` of the range: depth edges, widened
+  by the sun's blur) have no single target disparity and are left out of both.
+* **Sampling.** A prism casts its pixel's light in a spot narrower than the pixel (its
+  width grows with the intensity). With fewer than :data:`MIN_BINS_PER_PIXEL` bins per
+  pixel the bins alias those spots and the matcher is biased even on a lens that puts
+  every spot at x ∓ D/2 (``tests/test_screen.py`` shows it): ``metrics.json`` then
+  carries ``sampling_warning``; trace with ``--supersample 4``.
 
 OpenCV (``opencv-python-headless``) and scikit-image are imported only when the metrics
 are computed.
@@ -102,7 +112,7 @@ def _disc_kernel(diameter_bins: float, oversample: int = 8) -> np.ndarray:
     return k / k.sum()
 
 
-def ideal_views(design, extent, grid_shape, *, blur_diameter: float):
+def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: bool = False):
     """Render the target's red and cyan views on the screen grid, and its disparity there.
 
     Parameters
@@ -116,6 +126,8 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float):
         ``(Hs, Ws)``.
     blur_diameter : float
         Diameter of the sun's image on the screen, metres (0: no blur).
+    spread : bool
+        Also return the spread of the target disparity within each bin of the red view.
 
     Returns
     -------
@@ -124,6 +136,11 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float):
     disparity_red : ndarray of shape (Hs, Ws)
         Intensity-weighted target disparity of the light in the red view, metres (NaN
         where the red view is dark).
+    spread_red : ndarray of shape (Hs, Ws)
+        Only with ``spread``: the intensity-weighted standard deviation of the target
+        disparity of the light in each bin of the red view, metres (NaN where dark). It is
+        nonzero where light of different depths overlaps, at depth edges (occlusions and
+        the sun's blur): there the target has no single disparity.
     """
     from scipy.ndimage import convolve
 
@@ -149,20 +166,27 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float):
     for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
         views = np.empty((inten.shape[0], ws))
         wdisp = np.empty((inten.shape[0], ws))
+        wdisp2 = np.empty((inten.shape[0], ws))
         for r in range(inten.shape[0]):
             c = px + sign * 0.5 * disp[r]
             a, b = c - 0.5 * p_s, c + 0.5 * p_s
             views[r] = _box_coverage(xe, a, b, S * inten[r])
             wdisp[r] = _box_coverage(xe, a, b, S * inten[r] * disp[r])
-        out.append((cy @ views, cy @ wdisp))
-    (red, red_d), (cyan, _) = out
+            wdisp2[r] = _box_coverage(xe, a, b, S * inten[r] * disp[r] ** 2)
+        out.append((cy @ views, cy @ wdisp, cy @ wdisp2))
+    (red, red_d, red_d2), (cyan, _, _) = out
     bin_x = (x1 - x0) / ws
     if blur_diameter > 0:
         k = _disc_kernel(blur_diameter / bin_x)
-        red, cyan, red_d = (convolve(v, k, mode="constant") for v in (red, cyan, red_d))
+        red, cyan, red_d, red_d2 = (convolve(v, k, mode="constant")
+                                    for v in (red, cyan, red_d, red_d2))
     with np.errstate(invalid="ignore", divide="ignore"):
-        d_red = np.where(red > 1e-6 * max(float(red.max()), 1e-300), red_d / red, np.nan)
-    return red, cyan, d_red
+        lit = red > 1e-6 * max(float(red.max()), 1e-300)
+        d_red = np.where(lit, red_d / red, np.nan)
+        if not spread:
+            return red, cyan, d_red
+        s_red = np.where(lit, np.sqrt(np.maximum(red_d2 / red - d_red**2, 0.0)), np.nan)
+    return red, cyan, d_red, s_red
 
 
 def smooth(view, sigma_bins: float) -> np.ndarray:
@@ -220,7 +244,7 @@ def _to_u8(view, scale):
 
 
 def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
-                    refine_iterations: int = 5, scale=None):
+                    refine_iterations: int = 5, scale=None, window_sigma=None):
     """Disparity ``x_right − x_left`` in bins by semi-global matching with sub-pixel refinement.
 
     OpenCV's SGBM (:func:`cv2.StereoSGBM_create`, full 8-direction mode, its own
@@ -244,6 +268,9 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     scale : float, optional
         View value mapped to 255 for the matcher (default: the 99.5th percentile of
         both views).
+    window_sigma : float, optional
+        σ of the Gaussian window of the sub-pixel refinement, bins (default
+        ``block_size / 4``).
 
     Returns
     -------
@@ -281,14 +308,15 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     rows, cols = np.indices(L.shape, dtype=float)
     d = np.where(valid, d0, 0.0)
     ok = valid.copy()
+    ws_ = bs / 4.0 if window_sigma is None else float(window_sigma)
     for _ in range(int(refine_iterations)):
         xr = cols + d
         r_s = map_coordinates(Rs, [rows, xr], order=3, mode="constant", cval=0.0)
         g = (map_coordinates(Rs, [rows, xr + 0.1], order=3, mode="constant")
              - map_coordinates(Rs, [rows, xr - 0.1], order=3, mode="constant")) / 0.2
         e = Ls - r_s
-        num_w = gaussian_filter(e * g, bs / 4.0, mode="constant")
-        den_w = gaussian_filter(g * g, bs / 4.0, mode="constant")
+        num_w = gaussian_filter(e * g, ws_, mode="constant")
+        den_w = gaussian_filter(g * g, ws_, mode="constant")
         flat = den_w <= 1e-8
         step = np.where(flat, 0.0, num_w / np.where(flat, 1.0, den_w))
         d = d + np.clip(step, -0.5, 0.5)
@@ -297,8 +325,17 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     return np.where(ok, d, np.nan)
 
 
+#: Largest spread of the target disparity within a bin of the red view, as a fraction of
+#: the range, at which the target still has one disparity there (see :func:`screen_metrics`).
+MAX_DEPTH_MIX = 0.05
+
+#: Fewest screen bins per design pixel along x at which the views resolve the pixel's spot.
+MIN_BINS_PER_PIXEL = 4
+
+
 def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
-                   block_size: int = 5, smoothing: float = 0.25) -> tuple:
+                   block_size=None, smoothing: float = 0.25,
+                   max_depth_mix: float = MAX_DEPTH_MIX) -> tuple:
     """All screen-space metrics of the measured views of a lens (see the module notes).
 
     Parameters
@@ -311,11 +348,18 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         ``(x0, x1, y0, y1)`` of the views' grid, metres.
     sun_diameter : float
         Angular diameter of the sun, radians.
-    block_size : int
-        The matcher's window, bins (odd).
+    block_size : int, optional
+        The matcher's block, bins (odd). Default ``2 B + 1`` with ``B = p_s / bin`` the
+        bins per design pixel, and the sub-pixel refinement's Gaussian window σ = B: the
+        matcher compares one design pixel's worth of light, the finest detail the target
+        has, whatever the screen's sampling.
     smoothing : float
         σ of the Gaussian that both views are smoothed with, as a fraction of the sun's
         blur diameter (default 1/4, the disc's rms radius per axis).
+    max_depth_mix : float
+        Bins of the red view whose light mixes target disparities with a spread above
+        this fraction of the range (depth edges, blurred by the sun) have no single
+        target disparity and are not counted (default :data:`MAX_DEPTH_MIX`).
 
     Returns
     -------
@@ -326,7 +370,10 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         ``matcher_floor_fraction_of_range`` {mean, p95, max, count, median},
         ``matched_fraction`` (pixels resolved in the measured views among those
         resolved in the ideal ones), ``blur_diameter_m``, ``smoothing_sigma_m``,
-        ``matcher`` (what was run).
+        ``bins_per_pixel`` (screen bins per design pixel along x; below
+        :data:`MIN_BINS_PER_PIXEL` the bins alias the spots, narrower than a pixel, that
+        the prisms cast, and ``sampling_warning`` says so), ``depth_mixed_fraction``
+        (lit bins left out as depth edges), ``matcher`` (what was run).
     maps : dict of ndarray of shape (Hs, Ws)
         ``ideal_red``, ``ideal_cyan``, ``target_disparity`` (red-view coordinates,
         fraction of range), ``ideal_disparity`` and ``perceived_disparity`` (the
@@ -343,7 +390,8 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     bin_x = (x1 - x0) / ws
     z_h = float(design.screen_distance)
     blur = sun_blur_diameter(z_h, sun_diameter)
-    i_red, i_cyan, d_red = ideal_views(design, extent, (hs, ws), blur_diameter=blur)
+    i_red, i_cyan, d_red, mix_red = ideal_views(design, extent, (hs, ws), blur_diameter=blur,
+                                                spread=True)
     sigma = float(smoothing) * blur / bin_x
     m_red, m_cyan, s_red, s_cyan = (smooth(v, sigma) for v in (red, cyan, i_red, i_cyan))
 
@@ -368,14 +416,19 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     scale = float(np.percentile(np.concatenate([s_red[area], s_cyan[area]]), 99.5)) \
         if area.any() else None
     scale = scale if scale and scale > 0 else None
+    bpp = float(sp.pixel_size) / bin_x
+    bs = (2 * max(int(round(bpp)), 1) + 1) if block_size is None else int(block_size) | 1
+    sigma_w = max(bpp, 1.0) if block_size is None else None
     def matched(left, right):
         return bin_x * match_disparity(left, right, max_disparity=max_bins, scale=scale,
-                                       block_size=block_size)
+                                       block_size=bs, window_sigma=sigma_w)
 
     d_ideal = matched(s_red, s_cyan)
     d_meas = matched(m_red, m_cyan)
     inv = 1.0 / rng if rng > 0 else float("nan")
-    lit = np.isfinite(d_red) & (s_red > 0.05 * (scale or 1.0)) & area
+    lit_all = np.isfinite(d_red) & (s_red > 0.05 * (scale or 1.0)) & area
+    # one target disparity per bin: not where the light of different depths overlaps
+    lit = lit_all & (mix_red <= float(max_depth_mix) * rng)
     resolved = lit & np.isfinite(d_ideal)
     got = resolved & np.isfinite(d_meas)
     err = (d_meas - d_red) * inv
@@ -398,10 +451,18 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         "disparity_range_m": rng,
         "blur_diameter_m": blur,
         "smoothing_sigma_m": sigma * bin_x,
-        "matcher": f"OpenCV StereoSGBM (HH mode, {block_size | 1}-bin blocks, left = red view) + "
-        "Lucas-Kanade sub-pixel refinement; errors on the pixels it resolves in the "
-        "ideal views",
+        "bins_per_pixel": bpp,
+        "depth_mixed_fraction": float(1.0 - lit.sum() / lit_all.sum()) if lit_all.any()
+        else float("nan"),
+        "matcher": f"OpenCV StereoSGBM (HH mode, {bs}-bin blocks, left = red view) + "
+        "Lucas-Kanade sub-pixel refinement (Gaussian window σ = "
+        f"{(bs / 4.0 if sigma_w is None else sigma_w):.3g} bins); errors on the bins it "
+        "resolves in the ideal views, depth edges left out",
     }
+    if bpp < MIN_BINS_PER_PIXEL - 1e-9:
+        metrics["sampling_warning"] = (
+            f"{bpp:.3g} screen bins per pixel: the bins alias the prisms' spots and bias "
+            f"the matcher; trace with supersample >= {MIN_BINS_PER_PIXEL}")
     maps = {
         "ideal_red": i_red,
         "ideal_cyan": i_cyan,
