@@ -15,9 +15,11 @@ and for every screen ``s`` the moments ``[Σw, Σw·x, Σw·y, Σw·x²]`` of th
 * **Disparity** (Eq. 3, ``d = x_cyan − x_red``): the x-centroid of the light behind the
   cyan filter minus that behind the red filter, ``Σw_c x / Σw_c − Σw_r x / Σw_r``. Ghost
   photons (internally reflected before leaving) are not labelled and so do not enter.
-  A pixel is *valid* if each filtered channel carries at least ``min_photons`` photons'
-  worth of energy (energy/energy-per-photon, a lower bound on the count; default 3, the
-  fewest that give a centroid with a variance). Its standard error is
+  A pixel is *valid* if each filtered centroid rests on at least ``min_photons``
+  effective photons (default 2, the fewest that give a centroid a variance): Kish's
+  effective sample size of the T-weighted mean, ``k n`` with ``k = E[T]²/E[T²]`` over
+  the photons' spectrum and n the photons through the facet, or without ``k`` the
+  filtered energy / energy per photon (a lower bound). Its standard error is
   ``sqrt(σ_c²/n_c + σ_r²/n_r)``, σ² the spot's variance from the second moments with
   Bessel's correction ``n/(n − 1)``. A spot seen through fewer than
   :data:`SPOT_VARIANCE_PHOTONS` photons has too few samples for its own variance to be
@@ -172,7 +174,7 @@ def measure(
     patch_energy: float,
     energy_per_photon: float,
     overall_intensity: float = 1.0,
-    min_photons: float = 3.0,
+    min_photons: float = 2.0,
     filter_sample_fraction=None,
 ) -> Measurement:
     """Measured intensity, disparity and parallax from labelled moments.
@@ -194,8 +196,10 @@ def measure(
     overall_intensity : float
         The design's S (Eq. 7).
     min_photons : float
-        Least number of photons' worth of energy behind each filter for a valid disparity
-        (at least 2: a centroid's variance needs two samples).
+        Least effective number of photons behind each filter for a valid disparity (the
+        Kish count below when ``filter_sample_fraction`` is given, else the filtered
+        energy / energy per photon); at least 2, the fewest that give a centroid a
+        variance (default 2).
     filter_sample_fraction : tuple of float, optional
         ``(k_red, k_cyan)`` with ``k = E[T]² / E[T²]`` over the photons' wavelength
         distribution: the effective number of samples of a T-weighted centroid is
@@ -242,14 +246,15 @@ def measure(
     sw_c, x_c, var_c = centroid(WEIGHT_CYAN)
     n_r = sw_r / energy_per_photon
     n_c = sw_c / energy_per_photon
-    valid = (n_r >= min_photons) & (n_c >= min_photons)
-    disparity = np.where(valid, x_c - x_r, np.nan)
     if filter_sample_fraction is None:
         ne_r, ne_c = n_r, n_c
     else:
         n_all = md[..., WEIGHT_ENERGY, _SW] / energy_per_photon
         ne_r = n_all * float(filter_sample_fraction[0])
         ne_c = n_all * float(filter_sample_fraction[1])
+    # the gate counts the samples of each T-weighted centroid (Kish), as its error does
+    valid = (ne_r >= min_photons) & (ne_c >= min_photons) & (sw_r > 0) & (sw_c > 0)
+    disparity = np.where(valid, x_c - x_r, np.nan)
     var_r = _spot_variance(var_r, ne_r, valid)
     var_c = _spot_variance(var_c, ne_c, valid)
     stderr = np.where(valid, np.sqrt(_ratio(var_c, ne_c) + _ratio(var_r, ne_r)), np.nan)
