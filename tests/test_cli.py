@@ -114,6 +114,9 @@ def test_simulation_parameters_convert_units_to_si():
     assert sp.sun_diameter == pytest.approx(math.radians(0.5))
     assert sp.screen_distances == pytest.approx((0.19, 0.2, 0.21))
     assert sp.side_faces == "glued"
+    assert sp.supersample == 2  # the default
+    args = p.parse_args(["simulate", "lens", "--supersample", "4"])
+    assert cli.simulation_parameters(args).supersample == 4
 
 
 # ------------------------------------------------------------------- bad input
