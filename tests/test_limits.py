@@ -34,12 +34,12 @@ def test_check_memory_names_the_size_the_budget_and_the_fix(monkeypatch):
 def tiny(tmp_path_factory):
     """A designed lens folder and its design and geometry."""
     from anaglyph_caustics import api
-    from anaglyph_caustics.simulation.run import load_lens
+    from anaglyph_caustics.exchange.lens_folder import read_lens_folder
 
     out = tmp_path_factory.mktemp("lim") / "lens"
     api.design_lens(example="circle", width=8, out=out, formats=())
-    design, geometry, _ = load_lens(out)
-    return out, design, geometry
+    lens = read_lens_folder(out)
+    return out, lens.design, lens.geometry
 
 
 def test_lens_width_bound_holds_for_a_real_design(tiny):

@@ -27,11 +27,9 @@ Example
 
 from __future__ import annotations
 
-import contextlib
 import json
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +37,9 @@ import numpy as np
 from ._atomic import atomic_folder
 from ._jsonutil import jsonable
 from .errors import InputError
+from .exchange.lens_folder import RUN_FILE  # the record of how a lens folder was made
 from .parameters import DesignParameters
+from .stages import Stages
 
 __all__ = [
     "design_lens",
@@ -60,8 +60,6 @@ __all__ = [
 DEMO_WIDTH = 200
 #: Default photon count of the demo's simulation.
 DEMO_PHOTONS = 60_000_000
-#: Name of the file, in every lens folder, that records how it was made.
-RUN_FILE = "run.json"
 #: Relaxation history file in the lens folder.
 HISTORY_FILE = "history.json"
 
@@ -70,63 +68,6 @@ def _version() -> str:
     from ._version import __version__
 
     return __version__
-
-
-class Stages:
-    """Times the stages of a run and reports them (the progress display of the CLI).
-
-    Parameters
-    ----------
-    names : sequence of str, optional
-        The stages expected, for a progress bar with a known total.
-    echo : callable, optional
-        Called with one line of text at the start of every stage (``None``: silent).
-    bar : bool
-        Show one tqdm bar on stderr over all stages.
-
-    Attributes
-    ----------
-    times : dict
-        Wall-clock seconds each finished stage took, in order.
-    cpu_times : dict
-        CPU seconds of this process (all threads) in each stage; on a busy machine this is
-        a steadier figure than the wall clock.
-    """
-
-    def __init__(self, names=(), *, echo=None, bar=False):
-        self.names = list(names)
-        self.echo = echo
-        self.times: dict[str, float] = {}
-        self.cpu_times: dict[str, float] = {}
-        self._bar = None
-        if bar:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=len(self.names) or None, file=sys.stderr, unit="stage",
-                             leave=False,
-                             bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")
-
-    @contextlib.contextmanager
-    def stage(self, name: str):
-        """Context manager timing one stage called ``name``."""
-        if self._bar is not None:
-            self._bar.set_description_str(name)
-        elif self.echo is not None:
-            self.echo(f"{name} ...")
-        t0, c0 = time.perf_counter(), time.process_time()
-        try:
-            yield
-        finally:
-            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
-            self.cpu_times[name] = self.cpu_times.get(name, 0.0) + time.process_time() - c0
-            if self._bar is not None:
-                self._bar.update(1)
-
-    def close(self):
-        """Close the progress bar, if any."""
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
 
 
 def _stages(stages):
@@ -138,24 +79,6 @@ def list_examples() -> dict:
     from . import examples
 
     return dict(examples.EXAMPLES)
-
-
-def _load_inputs(intensity, disparity, example, width, cue_kind=None, *, stereo=None,
-                 scene=None, stereo_params=None, camera=None, scene_params=None):
-    """Return the design's input arrays, whatever the source (:func:`inputs.resolve_inputs`)."""
-    from . import inputs
-
-    if example is not None:
-        from . import examples
-
-        if example not in examples.EXAMPLES:  # the CLI's message lists the names
-            raise InputError(
-                f"unknown example {example!r}; use one of {', '.join(examples.EXAMPLES)}"
-            )
-    return inputs.resolve_inputs(intensity, disparity, example=example, stereo=stereo,
-                                 scene=scene, width=width, cue_kind=cue_kind,
-                                 stereo_params=stereo_params, camera=camera,
-                                 scene_params=scene_params)
 
 
 def _jsonable(obj):
@@ -181,20 +104,6 @@ def _save_input_images(folder: Path, intensity, cue, maps=None):
         np.save(d / f"{name}.npy", np.asarray(arr, dtype=np.float32))
 
 
-def _example_params(params, inten, example_pixel_size):
-    """For an example, make the caustic as wide as the screen distance (paper §6.1).
-
-    Applies only when the pixel size was left at its default (``example_pixel_size``).
-    """
-    from .parameters import Setup
-
-    s = params.setup
-    if not example_pixel_size or s.pixel_size != Setup().pixel_size:
-        return params
-    pixel = s.screen_distance / inten.shape[1]
-    return params.replace(setup=Setup(s.screen_distance, pixel, s.row_height))
-
-
 def _process_grid(params, inten, cue, process, caustic_width):
     """Resample the inputs to the rows a process allows; the design parameters to match."""
     from .constrained import process_grid, resample_to_grid
@@ -216,10 +125,13 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
     with stages.stage("read inputs"):
-        res = _load_inputs(intensity, disparity, example, width, cue_kind, **(sources or {}))
+        from .inputs import example_parameters, resolve_inputs
+
+        res = resolve_inputs(intensity, disparity, example=example, width=width,
+                             cue_kind=cue_kind, **(sources or {}))
         inten, cue, source, cue_kind = res.intensity, res.cue, res.source, res.cue_kind
         if example is not None or sources:  # a made-up image: as wide as the screen distance
-            params = _example_params(params, inten, example_pixel_size)
+            params = example_parameters(params, inten, keep_pixel_size=not example_pixel_size)
         if process is not None:
             params, inten, cue = _process_grid(params, inten, cue, process, caustic_width)
         elif caustic_width is not None:
@@ -500,13 +412,18 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
     """
     from . import refine as refine_mod
     from .exchange.layout import FabricationParameters
+    from .exchange.lens_folder import (
+        check_lens_folder,
+        read_run_record,
+        read_simulation_metrics,
+    )
     from .geometry import GeometryParameters
     from .postprocess import PostprocessParameters
     from .process import FabricationProcess
 
-    p = _check_lens_dir(lens_dir)
+    p = check_lens_folder(lens_dir)
+    run = read_run_record(p, required=True)
     try:
-        run = json.loads((p / RUN_FILE).read_text(encoding="utf-8"))
         rp = run["parameters"]
         dparams = DesignParameters.from_dict(rp["design"])
         gparams = GeometryParameters.from_dict(rp["geometry"])
@@ -519,21 +436,21 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
         proc = rp.get("process")
         process = None if proc is None else FabricationProcess.from_dict(proc)
         cue_kind = run.get("cue_kind") or "disparity"
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"{p / RUN_FILE} is missing or lacks the parameters ({exc}); design "
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{p / RUN_FILE} lacks the parameters ({exc}); design "
                          "the lens again with this version") from exc
     inputs = [p / "inputs" / "intensity.npy", p / "inputs" / "cue.npy"]
     for f in inputs:
         if not f.is_file():
             raise InputError(f"{f} is missing; design the lens again so that its folder "
                              "holds its inputs")
-    if simulation is None and (p / "simulation" / "metrics.json").is_file():
+    if simulation is None:
         from .simulation import SimulationParameters
 
-        try:
-            m = json.loads((p / "simulation" / "metrics.json").read_text(encoding="utf-8"))
-            simulation = SimulationParameters.from_dict(m["parameters"])
-        except (OSError, ValueError, KeyError, TypeError):
+        try:  # the settings of the folder's own simulation, if it has a readable one
+            m = read_simulation_metrics(p)
+            simulation = None if m is None else SimulationParameters.from_dict(m["parameters"])
+        except (InputError, ValueError, KeyError, TypeError):
             simulation = None
     params = params if params is not None else refine_mod.RefineParameters()
     stages = _stages(stages)
@@ -553,17 +470,6 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
                 f.write_text(f.read_text(encoding="utf-8").replace(
                     str(Path(keep).absolute()), str((p / "inputs").absolute())),
                     encoding="utf-8")
-    return p
-
-
-def _check_lens_dir(lens_dir) -> Path:
-    p = Path(lens_dir)
-    if not p.is_dir():
-        raise InputError(f"lens folder {p} does not exist; run anaglyph-caustics design first")
-    if not (p / "lens.json").is_file():
-        raise InputError(
-            f"{p} holds no lens.json; give a folder written by anaglyph-caustics design"
-        )
     return p
 
 
@@ -600,36 +506,28 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
     dict
         The metrics also written to ``lens_dir/simulation/metrics.json`` (with ``"tilt"``,
         the summary of ``tilt/tilt.json``, when ``tilts`` are given).
+
+    Notes
+    -----
+    The same as ``Lens.load(lens_dir).simulate(params, ...)``
+    (:meth:`anaglyph_caustics.Lens.simulate`).
     """
-    p = _check_lens_dir(lens_dir)
-    stages = _stages(stages)
-    kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
-    from .simulation import run as simulation_run
+    from .lens import Lens
 
-    with stages.stage("simulation"):
-        if eta is not None:
-            kw["eta"] = eta
-        if compare:
-            kw["compare"] = True
-        metrics = simulation_run.simulate(p, params, progress=progress, **kw)
-    if tilts is not None:
-        from .simulation.tilt import simulate_tilts
-
-        with stages.stage("tilt sequence"):
-            metrics["tilt"] = simulate_tilts(p, tilts, params)
-    return metrics
+    return Lens.load(lens_dir).simulate(params, progress=progress, tilts=tilts,
+                                        scheduler=scheduler, unit_photons=unit_photons,
+                                        eta=eta, compare=compare, stages=stages)
 
 
 def report(lens_dir, *, stages=None) -> Path:
-    """Write ``report.html`` into a lens folder (the ``report`` command); returns its path."""
-    from ._atomic import check_writable
-    from .report import write_report
+    """Write ``report.html`` into a lens folder (the ``report`` command); returns its path.
 
-    p = _check_lens_dir(lens_dir)
-    check_writable(p)  # before the figures are made
-    stages = _stages(stages)
-    with stages.stage("report"):
-        return write_report(p)
+    The same as ``Lens.load(lens_dir).report(stages=stages)``
+    (:meth:`anaglyph_caustics.Lens.report`).
+    """
+    from .lens import Lens
+
+    return Lens.load(lens_dir).report(stages=stages)
 
 
 def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
@@ -704,7 +602,6 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
         The folder; open ``report.html`` in it first.
     """
     from . import simulation as sim_mod
-    from .report import write_report
 
     sources = _sources(stereo, scene, camera, stereo_params, scene_params)
     if intensity is not None or disparity is not None or sources:
@@ -726,10 +623,9 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
                     fabrication, formats, stages, command, example_pixel_size, postprocess,
                     sources, process, caustic_width, refine,
                     simulation if refine is not None else None)
-        from .simulation import run as simulation_run
+        from .lens import Lens
 
-        with stages.stage("simulation"):
-            simulation_run.simulate(tmp, simulation, progress=False)
-        with stages.stage("report"):
-            write_report(tmp)
+        lens = Lens.load(tmp)
+        lens.simulate(simulation, stages=stages)
+        lens.report(stages=stages)
     return out

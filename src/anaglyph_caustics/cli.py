@@ -1006,7 +1006,7 @@ def _cmd_examples(args, out):
 
 
 def _make_stages(args, names):
-    from .api import Stages
+    from .stages import Stages
 
     tty = sys.stderr.isatty()
     echo = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
@@ -1059,10 +1059,12 @@ def _run(args, argv) -> None:
         stages = _make_stages(args, ["simulation"])
         stages.close()  # the tracer shows its own progress bar
         bar = sys.stderr.isatty() and not args.quiet
-        metrics = api.simulate(args.lens_dir, sp, progress=bar, stages=stages,
-                               tilts=args.tilts, scheduler=args.scheduler,
-                               unit_photons=args.unit_photons, compare=args.compare,
-                               eta=None if (bar or args.quiet) else _print_eta)
+        from .lens import Lens
+
+        metrics = Lens.load(args.lens_dir).simulate(
+            sp, progress=bar, stages=stages, tilts=args.tilts, scheduler=args.scheduler,
+            unit_photons=args.unit_photons, compare=args.compare,
+            eta=None if (bar or args.quiet) else _print_eta)
         if not args.quiet:
             folder = Path(args.lens_dir) / "simulation"
             print(_summary(folder, stages, "anaglyph.png (then "
@@ -1086,7 +1088,9 @@ def _run(args, argv) -> None:
     elif args.command == "report":
         stages = _make_stages(args, ["report"])
         try:
-            path = api.report(args.lens_dir, stages=stages)
+            from .lens import Lens
+
+            path = Lens.load(args.lens_dir).report(stages=stages)
         finally:
             stages.close()
         if not args.quiet:

@@ -61,6 +61,7 @@ __all__ = [
     "read_photo",
     "ResolvedInputs",
     "resolve_inputs",
+    "example_parameters",
     "PHOTO_EXTENSIONS",
 ]
 
@@ -655,6 +656,45 @@ def resolve_inputs(intensity=None, cue=None, *, example=None, stereo=None, scene
     if scene is not None:
         return _resolve_scene(scene, width, cue_kind, camera, scene_params)
     return _resolve_files(intensity, cue, width, cue_kind)
+
+
+def example_parameters(params, intensity, *, keep_pixel_size: bool = False):
+    """Make the caustic of a made-up image as wide as the screen distance (paper §6.1).
+
+    An example, a stereo pair or a scene has no physical size of its own: with the
+    default pixel size, the pixel size becomes ``screen_distance / W``, so that the
+    caustic is as wide as the lens is far from the screen.
+
+    Parameters
+    ----------
+    params : DesignParameters
+        The design parameters.
+    intensity : ndarray of shape (H, W)
+        The resolved intensity image (only its width ``W`` is used).
+    keep_pixel_size : bool
+        Leave the parameters as they are (a pixel size the user gave).
+
+    Returns
+    -------
+    DesignParameters
+        ``params``, with ``setup.pixel_size = screen_distance / W`` when its pixel size
+        was the default one (metres).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from anaglyph_caustics.parameters import DesignParameters
+    >>> p = example_parameters(DesignParameters(), np.zeros((10, 40)))
+    >>> round(p.setup.pixel_size / p.setup.screen_distance, 6)
+    0.025
+    """
+    from .parameters import Setup
+
+    s = params.setup
+    if keep_pixel_size or s.pixel_size != Setup().pixel_size:
+        return params
+    pixel = s.screen_distance / np.shape(intensity)[1]
+    return params.replace(setup=Setup(s.screen_distance, pixel, s.row_height))
 
 
 def _resolve_files(intensity, cue, width, cue_kind):

@@ -2,7 +2,7 @@
 
 Nothing here knows about HTTP. A session holds the inputs of one tab, its current design
 and geometry, and a working folder of its own; every step calls the functions the command
-line calls (``api._load_inputs``, ``design.design``, ``design.relax_again``,
+line calls (``inputs.resolve_inputs``, ``design.design``, ``design.relax_again``,
 ``exchange.preview.ideal_caustic``, ``geometry.build_geometry``, ``simulation.tracer.trace``,
 ``simulation.run.analyse``, ``api._write_lens``, ``report.write_report``), so the app and
 the command line cannot drift apart.
@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..inputs import resolve_inputs
 
 __all__ = [
     "MAX_UPLOAD_BYTES",
@@ -393,8 +394,6 @@ class Session:
     # -------------------------------------------------------------- inputs
     def set_example(self, name: str, width: int | None = None) -> dict:
         """Load a built-in example at ``width`` pixels (default 200)."""
-        from .. import api
-
         width = 200 if width is None else width
         if isinstance(width, bool) or not isinstance(width, int) or not (
                 16 <= width <= MAX_EXAMPLE_WIDTH):
@@ -402,7 +401,7 @@ class Session:
                 f"example width must be a whole number from 16 to {MAX_EXAMPLE_WIDTH} px, "
                 f"got {width!r}")
         with ENGINE_LOCK:
-            res = api._load_inputs(None, None, name, width)  # noqa: SLF001
+            res = resolve_inputs(example=name, width=width)
         inten, cue = res.intensity, res.cue
         _check_pixels(inten.shape, "example")
         info = res.source.get("info") or {}
@@ -447,8 +446,6 @@ class Session:
 
         ``width`` resizes the result (pixels; default 200, as the command line's demo).
         """
-        from .. import api
-
         missing = [r for r in ("left", "right") if r not in self.uploads]
         if missing:
             raise InputError(f"upload the {' and the '.join(missing)} view first")
@@ -463,7 +460,7 @@ class Session:
                 _check_pixels(_image_size(p, p.suffix.lower()), f"{n} view")
         try:
             with ENGINE_LOCK:
-                res = api._load_inputs(None, None, None, width, stereo=(pl, pr))  # noqa: SLF001
+                res = resolve_inputs(stereo=(pl, pr), width=width)
         except InputError as exc:  # name the user's files, not the working folder
             msg = str(exc)
             for p, n in ((pl, nl), (pr, nr)):
@@ -475,8 +472,6 @@ class Session:
 
     def set_uploaded(self, cue_kind: str = "disparity") -> dict:
         """Load the two uploaded images as the inputs (``cue_kind``: disparity or depth)."""
-        from .. import api
-
         if cue_kind not in ("disparity", "depth", "parallax"):
             raise InputError(f"cue kind must be disparity, depth or parallax, got {cue_kind!r}")
         missing = [r for r in ("intensity", "cue") if r not in self.uploads]
@@ -486,7 +481,7 @@ class Session:
         _check_pixels(_image_size(pi, pi.suffix.lower()), "intensity")
         _check_pixels(_image_size(pc, pc.suffix.lower()), "cue")
         try:
-            res = api._load_inputs(pi, pc, None, None, cue_kind)  # noqa: SLF001
+            res = resolve_inputs(pi, pc, cue_kind=cue_kind)
             inten, cue = res.intensity, res.cue
         except InputError as exc:  # name the user's files, not the working folder
             msg = str(exc).replace(str(pi.absolute()), ni).replace(str(pi), ni)

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_file, final_name
-from ..errors import InputError
 from . import plots
 
 __all__ = ["write_report", "build_report_html", "FILE_USES", "REPORT_FILE"]
@@ -245,25 +244,19 @@ def _param_rows(d, prefix=""):
 # loading
 
 
-def _load(lens_dir: Path):
-    from ..exchange.lens_json import design_from_dict, read_lens_json
+def _load(lens_dir):
+    from ..exchange.lens_folder import (
+        LensFolder,
+        read_lens_folder,
+        read_run_record,
+        read_simulation_metrics,
+    )
 
-    lens = read_lens_json(lens_dir / "lens.json")
-    design = design_from_dict(lens)
-    geometry = None
-    gd = lens.get("geometry") if isinstance(lens, dict) else None
-    if gd:
-        from ..geometry import geometry_from_dict
-
-        geometry = geometry_from_dict(gd)
-    run = {}
-    if (lens_dir / "run.json").is_file():
-        run = json.loads((lens_dir / "run.json").read_text())
-    sim_dir = lens_dir / "simulation"
-    metrics = None
-    if (sim_dir / "metrics.json").is_file():
-        metrics = json.loads((sim_dir / "metrics.json").read_text())
-    return lens, design, geometry, run, metrics
+    lens = (lens_dir if isinstance(lens_dir, LensFolder)
+            else read_lens_folder(lens_dir, geometry="if-present"))
+    lens_dir = lens.path
+    return (lens_dir, lens.document, lens.design, lens.geometry, lens.as_fabricated,
+            read_run_record(lens_dir), read_simulation_metrics(lens_dir))
 
 
 def _stats(err, mask):
@@ -466,7 +459,7 @@ def _sec_fabrication(run, lens):
     return _table(rows, ("quantity", "value", "unit")) + per_row
 
 
-def _sec_process(lens, geometry):
+def _sec_process(lens, geometry, as_fabricated=None):
     """Show the constrained design's costs and the as-fabricated outline beside the designed."""
     c = lens.get("constrained_design")
     if not isinstance(c, dict):
@@ -496,9 +489,7 @@ def _sec_process(lens, geometry):
            "than the tool makes, room for the tool at concave corners.</p>",
            _table(rows, ("quantity", "value", "unit"))]
     fab = (lens.get("geometry") or {}).get("as_fabricated")
-    if isinstance(fab, dict) and geometry is not None:
-        from ..geometry import geometry_from_dict
-
+    if isinstance(fab, dict) and geometry is not None and as_fabricated is not None:
         rep = (fab.get("reports") or {}).get("as_fabricated") or {}
         out.append(_table([
             ("facet length the tool removes",
@@ -508,7 +499,7 @@ def _sec_process(lens, geometry):
             ("smallest concave radius", _num(1e3 * (rep.get("min_concave_radius_m") or 0.0)),
              "mm"),
         ], ("as fabricated", "value", "unit")))
-        out.append(_plot(plots.plot_fabricated_profile(geometry, geometry_from_dict(fab)),
+        out.append(_plot(plots.plot_fabricated_profile(geometry, as_fabricated),
                          "a row as designed and as fabricated",
                          "One row's bottom as designed (grey) and as the tool leaves it "
                          "(red): fillets in the concave corners, rounded edges. The "
@@ -775,19 +766,16 @@ def build_report_html(lens_dir) -> str:
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A folder written by ``anaglyph-caustics design`` (simulation optional).
+    lens_dir : str, Path or LensFolder
+        A folder written by ``anaglyph-caustics design`` (simulation optional), or what
+        :func:`~anaglyph_caustics.exchange.lens_folder.read_lens_folder` read from one.
 
     Returns
     -------
     str
         Self-contained HTML5 (inline CSS, images as data URIs, no script).
     """
-    lens_dir = Path(lens_dir)
-    if not (lens_dir / "lens.json").is_file():
-        raise InputError(f"{lens_dir} holds no lens.json; give a folder written by "
-                         "anaglyph-caustics design")
-    lens, design, geometry, run, metrics = _load(lens_dir)
+    lens_dir, lens, design, geometry, as_fabricated, run, metrics = _load(lens_dir)
     body = {
         "inputs": _sec_inputs(design) + _sec_input_sources(lens_dir, lens, design),
         "lens": _sec_lens(design, geometry, run, lens),
@@ -798,7 +786,7 @@ def build_report_html(lens_dir) -> str:
         "plots": _sec_plots(design, geometry) + _sec_sweep(lens_dir)
         + _sec_tilt(lens_dir, design) + _sec_refinement(lens_dir),
         "files": _sec_files(lens_dir),
-        "fabrication": _sec_fabrication(run, lens) + _sec_process(lens, geometry),
+        "fabrication": _sec_fabrication(run, lens) + _sec_process(lens, geometry, as_fabricated),
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t, _ in _SECTIONS)
     secs = "".join(f'<section id="{k}"{" class=" + chr(34) + "wide" + chr(34) if w else ""}>'
@@ -820,18 +808,18 @@ def write_report(lens_dir) -> Path:
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A folder written by ``anaglyph-caustics design``; works without a simulation
-        (those sections then say how to run it).
+    lens_dir : str, Path or LensFolder
+        A folder written by ``anaglyph-caustics design``, or what
+        :func:`~anaglyph_caustics.exchange.lens_folder.read_lens_folder` read from one;
+        works without a simulation (those sections then say how to run it).
 
     Returns
     -------
     Path
         ``lens_dir/report.html``.
     """
-    lens_dir = Path(lens_dir)
     text = build_report_html(lens_dir)
-    path = lens_dir / REPORT_FILE
+    path = Path(getattr(lens_dir, "path", lens_dir)) / REPORT_FILE
     with atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return path

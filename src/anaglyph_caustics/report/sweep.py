@@ -155,22 +155,22 @@ def plot_sweep_grid(entries, tiles, overall_intensities, error_balances):
 
 def _load_design(lens_dir, intensity, disparity, example, width, params, cue_kind, stages,
                  sources=None):
-    from .. import api
     from ..parameters import DesignParameters
 
     if lens_dir is not None:
-        from ..exchange.lens_json import design_from_dict, read_lens_json
+        from ..exchange.lens_folder import read_lens_folder
 
-        p = api._check_lens_dir(lens_dir)
         with stages.stage("read inputs"):
-            return design_from_dict(read_lens_json(p / "lens.json"))
+            return read_lens_folder(lens_dir, geometry="skip").design
     from .. import design as design_mod
+    from ..inputs import example_parameters, resolve_inputs
 
     params = params if params is not None else DesignParameters()
     with stages.stage("read inputs"):
-        res = api._load_inputs(intensity, disparity, example, width, cue_kind, **(sources or {}))
+        res = resolve_inputs(intensity, disparity, example=example, width=width,
+                             cue_kind=cue_kind, **(sources or {}))
         if example is not None or sources:
-            params = api._example_params(params, res.intensity, True)
+            params = example_parameters(params, res.intensity)
     with stages.stage("design"):
         return design_mod.design(res.intensity, res.cue, params, cue_kind=res.cue_kind)
 
@@ -203,15 +203,15 @@ def run_sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, wi
     Path
         The output folder.
     """
-    from ..api import Stages
+    from ..stages import Stages
 
     stages = stages if stages is not None else Stages()
     s_vals, w_vals = _check_values(overall_intensities or DEFAULT_INTENSITIES,
                                    error_balances or DEFAULT_ERROR_BALANCES)
     if lens_dir is not None:
-        from ..api import _check_lens_dir
+        from ..exchange.lens_folder import check_lens_folder
 
-        _check_lens_dir(lens_dir)
+        check_lens_folder(lens_dir)
     if out is None:
         if lens_dir is None:
             raise InputError("give an output folder (-o DIR) for the sweep")

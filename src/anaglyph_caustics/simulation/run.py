@@ -60,7 +60,6 @@ __all__ = [
     "GIF_FRAME_S",
     "default_screen_distances",
     "with_design_screen",
-    "load_lens",
     "sun_reference",
     "analyse",
     "write_outputs",
@@ -101,52 +100,6 @@ def with_design_screen(distances, z_h: float) -> tuple:
     if not any(abs(v - z_h) < 1e-9 for v in d):
         d = sorted(d + [float(z_h)])
     return tuple(d)
-
-
-def load_lens(lens_dir):
-    """Read a lens folder: ``(design, geometry, lens_json_dict)``.
-
-    Raises
-    ------
-    InputError
-        Missing folder or ``lens.json``, unreadable JSON, or no geometry in it.
-    """
-    p = Path(lens_dir)
-    if not p.is_dir():
-        raise InputError(f"lens folder {p} does not exist; run anaglyph-caustics design first")
-    if not (p / "lens.json").is_file():
-        raise InputError(
-            f"{p} holds no lens.json; give a folder written by anaglyph-caustics design"
-        )
-    from ..exchange.lens_json import design_from_dict, read_lens_json
-    from ..geometry import geometry_from_dict
-
-    try:
-        d = read_lens_json(p / "lens.json")
-    except InputError:
-        raise
-    except UnicodeDecodeError as exc:
-        raise InputError(
-            f"{p / 'lens.json'} is not readable JSON ({exc}); design the lens again"
-        ) from exc
-    except Exception as exc:
-        raise InputError(
-            f"{p / 'lens.json'} cannot be read ({exc}); design the lens again"
-        ) from exc
-    if not isinstance(d, dict) or not d.get("geometry"):
-        raise InputError(
-            f"{p / 'lens.json'} has no geometry section; design the lens again with geometry"
-        )
-    try:
-        design = design_from_dict(d)
-        geometry = geometry_from_dict(d["geometry"])
-    except InputError:
-        raise
-    except Exception as exc:
-        raise InputError(
-            f"{p / 'lens.json'} is broken ({type(exc).__name__}: {exc}); design the lens again"
-        ) from exc
-    return design, geometry, d
 
 
 def _emission_area(result, geometry) -> float:
@@ -472,29 +425,21 @@ def select_outline(outline, geometry, as_fabricated):
     return "as_designed", geometry
 
 
-def _prepare(lens_dir, params):
+def _prepare(lens, params):
+    from ..exchange.lens_folder import as_lens_folder
     from .parameters import SimulationParameters
 
-    design, geometry, d = load_lens(lens_dir)
-    from ..exchange.lens_json import as_fabricated_from_dict
-
-    try:
-        fab = as_fabricated_from_dict(d)
-    except InputError:
-        raise
-    except Exception as exc:
-        raise InputError(
-            f"the as-fabricated outline in {Path(lens_dir) / 'lens.json'} is broken "
-            f"({type(exc).__name__}: {exc}); design the lens again"
-        ) from exc
+    lens = as_lens_folder(lens)
+    if lens.geometry is None:
+        raise InputError(f"the lens of {lens.path} has no geometry to trace; design it again")
     if params is None:
         params = SimulationParameters()
     if not isinstance(params, SimulationParameters):
         raise InputError(f"params must be SimulationParameters, got {type(params).__name__}")
-    z_h = float(design.screen_distance)
+    z_h = float(lens.design.screen_distance)
     screens = params.screen_distances or default_screen_distances(z_h)
     params = params.replace(screen_distances=with_design_screen(screens, z_h))
-    return design, geometry, fab, params
+    return lens, params
 
 
 def trace_lens(design, geometry, params, *, outline="as_designed", progress=False,
@@ -569,8 +514,9 @@ def compare_outlines(lens_dir, params=None, *, progress=False) -> dict:
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A lens folder with an as-fabricated outline.
+    lens_dir : str, Path or LensFolder
+        A lens folder with an as-fabricated outline, or what
+        :func:`~anaglyph_caustics.exchange.lens_folder.read_lens_folder` read from one.
     params : SimulationParameters, optional
 
     Returns
@@ -584,7 +530,8 @@ def compare_outlines(lens_dir, params=None, *, progress=False) -> dict:
     InputError
         A lens without an as-fabricated outline.
     """
-    design, geometry, fab, params = _prepare(lens_dir, params)
+    lens, params = _prepare(lens_dir, params)
+    design, geometry, fab = lens.design, lens.geometry, lens.as_fabricated
     select_outline("as-fabricated", geometry, fab)
     out = {}
     for name, geo in (("as_fabricated", fab), ("as_designed", geometry)):
@@ -599,8 +546,10 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A folder written by the design stage (``lens.json`` with a geometry section).
+    lens_dir : str, Path or LensFolder
+        A folder written by the design stage (``lens.json`` with a geometry section), or
+        what :func:`~anaglyph_caustics.exchange.lens_folder.read_lens_folder` read from
+        one (:meth:`anaglyph_caustics.Lens.simulate` passes its own, read once).
     params : SimulationParameters, optional
         Defaults: :class:`SimulationParameters` with the 9 default screens
         (:func:`default_screen_distances`). Its ``outline`` picks the rows traced
@@ -640,7 +589,9 @@ def simulate(lens_dir, params=None, *, progress: bool = False, scheduler=None,
     """
     from .._atomic import atomic_folder, written_by_this_tool
 
-    design, geometry, fab, params = _prepare(lens_dir, params)
+    lens, params = _prepare(lens_dir, params)
+    lens_dir = lens.path
+    design, geometry, fab = lens.design, lens.geometry, lens.as_fabricated
     name, geo = select_outline(params.outline, geometry, fab)
     how = dict(progress=progress, scheduler=scheduler, unit_photons=unit_photons, eta=eta)
     out = Path(lens_dir) / "simulation"

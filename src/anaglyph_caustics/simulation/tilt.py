@@ -178,8 +178,9 @@ def simulate_tilts(lens_dir, tilts, params=None) -> dict:
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A lens folder with geometry.
+    lens_dir : str, Path or LensFolder
+        A lens folder with geometry, or what
+        :func:`~anaglyph_caustics.exchange.lens_folder.read_lens_folder` read from one.
     tilts : sequence of float
         Tilts, radians (``simulate --tilts`` takes degrees).
     params : SimulationParameters, optional
@@ -197,9 +198,10 @@ def simulate_tilts(lens_dir, tilts, params=None) -> dict:
     from pathlib import Path
 
     from .._atomic import atomic_folder
-    from .run import load_lens
+    from ..exchange.lens_folder import as_lens_folder
 
-    design, geometry, _ = load_lens(lens_dir)
+    lens = as_lens_folder(lens_dir)
+    lens_dir, design, geometry = lens.path, lens.design, lens.geometry
     r = trace_tilts(design, geometry, tilts, params)
     v = r["valid"]
     summary = {
