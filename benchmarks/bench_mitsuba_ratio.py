@@ -50,7 +50,7 @@ def main(argv=None):
     from anaglyph_caustics.parameters import DesignParameters, Setup
     from anaglyph_caustics.simulation import mitsuba_check as mc
     from anaglyph_caustics.simulation.parameters import SUN_DIAMETER, SimulationParameters
-    from anaglyph_caustics.simulation.tracer import trace
+    from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
     inten, cue, _ = examples.load_example(a.example, width=a.width)
     des = D.design(inten, cue, DesignParameters(setup=Setup(screen_distance=a.screen_distance)))
@@ -73,16 +73,8 @@ def main(argv=None):
             supersample=1,
             max_bounces=MAX_BOUNCES,
         )
-        return trace(
-            geo,
-            p,
-            material=mat,
-            pixel_x=des.pixel_x,
-            pixel_y=des.pixel_y,
-            pixel_size=sp.pixel_size,
-            pixel_height=sp.pixel_height,
-            screen_distance=sp.screen_distance,
-        )
+        return trace(TraceLens(geo, mat, des.pixel_x, des.pixel_y, sp.pixel_size,
+                               sp.pixel_height, sp.screen_distance), p)
 
     def mitsuba(photons):
         return mc.trace_mitsuba(

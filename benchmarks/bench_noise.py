@@ -34,7 +34,7 @@ from anaglyph_caustics.parameters import DesignParameters, Setup
 from anaglyph_caustics.simulation import SimulationParameters
 from anaglyph_caustics.simulation import measure as meas
 from anaglyph_caustics.simulation.run import sun_reference
-from anaglyph_caustics.simulation.tracer import trace
+from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
 
 def make_lens(width, **design_kw):
@@ -48,9 +48,7 @@ def make_lens(width, **design_kw):
 def noise(lens, geometry, params):
     sp = lens.params.setup
     t0, c0 = time.perf_counter(), time.process_time()
-    res = trace(geometry, params, material=lens.params.material, pixel_x=lens.pixel_x,
-                pixel_y=lens.pixel_y, pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
-                screen_distance=sp.screen_distance)
+    res = trace(TraceLens.from_design(lens, geometry), params)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     e_direct = res.energy_per_photon * res.facet_weight
     patch = res.irradiance * sp.pixel_size * sp.pixel_height

@@ -74,13 +74,12 @@ def build_lens(kind, width=400):
 
 def run_trace(lens, **kw):
     from anaglyph_caustics.simulation import SimulationParameters
-    from anaglyph_caustics.simulation.tracer import trace
+    from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
     g, mat, px, py, p, ph, z_h, _ = lens
     t = time.perf_counter()
     c = time.process_time()
-    res = trace(g, SimulationParameters(**kw), material=mat, pixel_x=px, pixel_y=py,
-                pixel_size=p, pixel_height=ph, screen_distance=z_h)
+    res = trace(TraceLens(g, mat, px, py, p, ph, z_h), SimulationParameters(**kw))
     run_trace.cpu = time.process_time() - c
     return res, time.perf_counter() - t
 

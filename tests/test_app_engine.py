@@ -81,19 +81,15 @@ def test_trace_batches_add_up():
 def test_combined_batches_are_one_trace_of_all_their_photons(session):
     """Two batches of other seeds, combined, against one run of as many photons."""
     from anaglyph_caustics.simulation import SimulationParameters
-    from anaglyph_caustics.simulation.tracer import trace
+    from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
     des, geom = session.design, session.geometry()
-    sp = des.params.setup
 
     z = des.screen_distance * np.array([0.9, 1.0, 1.1])
 
     def run(n, seed):
-        return trace(geom, SimulationParameters(photons=n, seed=seed,
-                                                screen_distances=tuple(z)),
-                     material=des.params.material, pixel_x=des.pixel_x, pixel_y=des.pixel_y,
-                     pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
-                     screen_distance=des.screen_distance)
+        return trace(TraceLens.from_design(des, geom),
+                     SimulationParameters(photons=n, seed=seed, screen_distances=tuple(z)))
 
     a, b = run(30_000, 1), run(50_000, 2)
     c = engine._combine(a, b)

@@ -12,7 +12,7 @@ distributed = pytest.importorskip("distributed")
 
 from anaglyph_caustics.simulation import SimulationParameters  # noqa: E402
 from anaglyph_caustics.simulation.cluster import photon_units, trace_units  # noqa: E402
-from anaglyph_caustics.simulation.tracer import trace  # noqa: E402
+from anaglyph_caustics.simulation.tracer import TraceLens, trace  # noqa: E402
 
 W, H = 12, 3
 
@@ -22,6 +22,10 @@ def _kw():
     py = (H / 2 - np.arange(H) - 0.5) * PX
     return dict(material=PMMA, pixel_x=px, pixel_y=py, pixel_size=PX, pixel_height=PX,
                 screen_distance=0.2)
+
+
+def _lens(geometry):
+    return TraceLens(geometry, **_kw())
 
 
 @pytest.fixture(scope="module")
@@ -58,11 +62,11 @@ def test_units_tile_the_run():
 
 
 def test_cluster_run_is_bit_identical_to_the_local_run(client, lens):
-    local = trace_units(lens, PARAMS, unit=20_000, **_kw())
-    remote = trace_units(lens, PARAMS, unit=20_000, client=client, **_kw())
+    local = trace_units(_lens(lens), PARAMS, unit=20_000)
+    remote = trace_units(_lens(lens), PARAMS, unit=20_000, client=client)
     _same(remote, local)
     # and the units add up to the one-piece run: the same photons, other summation order
-    whole = trace(lens, PARAMS, **_kw())
+    whole = trace(_lens(lens), PARAMS)
     for name in ("to_screen_direct", "to_screen_ghost", "returned_up"):
         assert getattr(local, name) == getattr(whole, name)
     np.testing.assert_allclose(local.images, whole.images, rtol=1e-12, atol=1e-300)
@@ -71,7 +75,7 @@ def test_cluster_run_is_bit_identical_to_the_local_run(client, lens):
 
 
 def test_run_carries_on_when_a_worker_is_killed(client, lens):
-    local = trace_units(lens, PARAMS, unit=10_000, **_kw())
+    local = trace_units(_lens(lens), PARAMS, unit=10_000)
     pids = client.run(os.getpid)  # worker address -> its process
     killed = []
 
@@ -81,8 +85,7 @@ def test_run_carries_on_when_a_worker_is_killed(client, lens):
             killed.append(victim)
             os.kill(pids[victim], signal.SIGKILL)
 
-    remote = trace_units(lens, PARAMS, unit=10_000, client=client, on_unit_done=kill_one,
-                         **_kw())
+    remote = trace_units(lens, PARAMS, unit=10_000, client=client, on_unit_done=kill_one)
     assert killed
     assert pids[killed[0]] not in client.run(os.getpid).values()  # that process is gone
     _same(remote, local)

@@ -14,7 +14,7 @@ from anaglyph_caustics.materials import Glasses, Material, get_material
 from anaglyph_caustics.parameters import DesignParameters, Setup
 from anaglyph_caustics.simulation import SimulationParameters, run
 from anaglyph_caustics.simulation import spectra as sp
-from anaglyph_caustics.simulation.tracer import trace
+from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
 
 def _linear_material():
@@ -88,10 +88,8 @@ def _traced_slope(glasses):
     p = DesignParameters(setup=Setup(0.2, 0.2 / inten.shape[1]), glasses=glasses)
     des = design(inten, cue, p, cue_kind=info["cue_kind"])
     geom = build_geometry(des, GeometryParameters())
-    s = p.setup
-    r = trace(geom, SimulationParameters(photons=3_000_000, seed=3, screen_distances=(0.2,)),
-              material=p.material, pixel_x=des.pixel_x, pixel_y=des.pixel_y,
-              pixel_size=s.pixel_size, pixel_height=s.pixel_height, screen_distance=0.2)
+    r = trace(TraceLens.from_design(des, geom),
+              SimulationParameters(photons=3_000_000, seed=3, screen_distances=(0.2,)))
     return run.analyse(r, des, geom)[2]["disparity_measured_vs_designed_slope"]
 
 

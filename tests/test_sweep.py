@@ -96,3 +96,35 @@ def test_cli_sweep_of_a_lens_folder(tmp_path, capsys):
 def test_cli_sweep_needs_an_input(tmp_path, capsys):
     rc = cli.main(["sweep", "-o", str(tmp_path / "x"), "-q"])
     assert rc == 2 and "LENS_DIR" in capsys.readouterr().err
+
+
+def test_sweep_fills_a_depth_cue_as_design_does(tmp_path, monkeypatch):
+    # a Middlebury .pfm row with +inf holes: a depth cue fills each hole with the farther
+    # (larger) neighbour, a disparity cue with the smaller; design and sweep must agree
+    from test_inputs import write_pfm
+
+    from anaglyph_caustics import design as design_mod
+
+    row = [5.0, np.inf, np.inf, 2.0, np.inf, 7.0, np.inf]
+    cue = write_pfm(tmp_path / "d.pfm", [row, row])
+    inten = tmp_path / "i.npy"
+    np.save(inten, np.full((2, 7), 0.5))
+    seen = []
+    real = design_mod.design
+
+    def spy(intensity, cue, params, **kw):
+        seen.append((np.array(cue), kw.get("cue_kind")))
+        return real(intensity, cue, params, **kw)
+
+    monkeypatch.setattr(design_mod, "design", spy)
+    assert cli.main(["design", str(inten), str(cue), "--cue-kind", "depth", "-o",
+                     str(tmp_path / "lens"), "--formats", "none", "-q"]) == 0
+    assert cli.main(["sweep", str(inten), str(cue), "--cue-kind", "depth", "-o",
+                     str(tmp_path / "sw"), "--intensities", "1", "--error-balances", "0.9",
+                     "-q"]) == 0
+    filled = [[5, 5, 5, 2, 7, 7, 7]] * 2
+    (d_cue, d_kind), (s_cue, s_kind) = seen
+    assert d_kind == s_kind == "depth"
+    np.testing.assert_array_equal(d_cue, filled)
+    np.testing.assert_array_equal(s_cue, filled)
+    np.testing.assert_array_equal(np.load(tmp_path / "lens" / "inputs" / "cue.npy"), filled)

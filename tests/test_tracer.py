@@ -15,6 +15,7 @@ from anaglyph_caustics.simulation.spectra import FilterCurve, solar_irradiance
 from anaglyph_caustics.simulation.tracer import (
     DEFAULT_CHANNEL_NAMES,
     MARGIN_PIXELS,
+    TraceLens,
     default_channels,
     trace,
     wavelength_grid,
@@ -27,8 +28,7 @@ def run(geometry, width_px, height_px, z_h=0.2, channels=None, **kw):
     params = SimulationParameters(**kw)
     px = (np.arange(width_px) + 0.5 - width_px / 2) * PX
     py = (height_px / 2 - np.arange(height_px) - 0.5) * PX
-    return trace(geometry, params, material=PMMA, pixel_x=px, pixel_y=py, pixel_size=PX,
-                 pixel_height=PX, screen_distance=z_h, channels=channels)
+    return trace(TraceLens(geometry, PMMA, px, py, PX, PX, z_h), params, channels=channels)
 
 
 @pytest.fixture(scope="module")
@@ -228,20 +228,22 @@ def test_bad_trace_input_raises_input_error():
     g = slab()
     kw = dict(material=PMMA, pixel_x=[0.0], pixel_y=[0.0], pixel_size=PX, pixel_height=PX,
               screen_distance=0.2)
+    with pytest.raises(InputError, match="Lens or a tracer.TraceLens"):
+        trace("lens", p)
     with pytest.raises(InputError, match="LensGeometry"):
-        trace("lens", p, **kw)
+        trace(TraceLens("lens", **kw), p)
     with pytest.raises(InputError, match="material"):
-        trace(g, p, **{**kw, "material": "pmma"})
+        trace(TraceLens(g, **{**kw, "material": "pmma"}), p)
     with pytest.raises(InputError, match="screen distance"):
-        trace(g, p, **{**kw, "screen_distance": 0.0})
+        trace(TraceLens(g, **{**kw, "screen_distance": 0.0}), p)
     with pytest.raises(InputError, match="image"):
-        trace(synthetic_lens(4, 1), p, **kw)  # facets for 4 columns, a 1-pixel image
+        trace(TraceLens(synthetic_lens(4, 1), **kw), p)  # facets for 4 columns, 1 pixel
     from anaglyph_caustics.geometry_types import LensGeometry, RowProfile
 
     r = g.rows[0]
     cw = RowProfile(0, r.vertices[::-1].copy(), r.segment_kind, r.segment_pixel, r.y_min, r.y_max)
     with pytest.raises(InputError, match="counter-clockwise"):
-        trace(LensGeometry((cw,), g.z_top), p, **kw)
+        trace(TraceLens(LensGeometry((cw,), g.z_top), **kw), p)
 
 
 def test_facet_without_pixel_gives_unlabelled_direct_light():
@@ -260,8 +262,7 @@ def test_facet_without_pixel_gives_unlabelled_direct_light():
 
 def test_progress_bar_runs(capsys):
     p = SimulationParameters(photons=3_000, batch_size=1_000)
-    res = trace(slab(), p, material=PMMA, pixel_x=[0.0], pixel_y=[0.0], pixel_size=PX,
-                pixel_height=PX, screen_distance=0.2, progress=True)
+    res = trace(TraceLens(slab(), PMMA, [0.0], [0.0], PX, PX, 0.2), p, progress=True)
     assert res.emitted == 3_000
     assert "3.00k/3.00k" in capsys.readouterr().err
 

@@ -10,7 +10,7 @@ from anaglyph_caustics.geometry import as_fabricated
 from anaglyph_caustics.geometry_types import SEG_OTHER
 from anaglyph_caustics.process import get_process
 from anaglyph_caustics.simulation import SimulationParameters
-from anaglyph_caustics.simulation.tracer import trace
+from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
 WAVELENGTH = 550e-9
 N = float(PMMA.refractive_index(WAVELENGTH))
@@ -73,9 +73,8 @@ def leak_fraction_chords(row, n, width):
 def _trace(geometry, photons, max_bounces):
     params = SimulationParameters(photons=photons, seed=3, sun_diameter=0.0,
                                   wavelengths=(WAVELENGTH,), max_bounces=max_bounces)
-    return trace(geometry, params, material=PMMA, pixel_x=np.array([0.0]),
-                 pixel_y=np.array([0.0]), pixel_size=1e-3, pixel_height=1e-3,
-                 screen_distance=0.2)
+    return trace(TraceLens(geometry, PMMA, np.array([0.0]), np.array([0.0]), 1e-3, 1e-3, 0.2),
+                 params)
 
 
 def test_rounded_valleys_leak_the_light_of_the_closed_form():

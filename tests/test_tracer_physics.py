@@ -23,7 +23,7 @@ from anaglyph_caustics import optics
 from anaglyph_caustics._kernels import trace as K
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_OTHER, LensGeometry
 from anaglyph_caustics.simulation import SimulationParameters
-from anaglyph_caustics.simulation.tracer import trace
+from anaglyph_caustics.simulation.tracer import TraceLens, trace
 
 PX = 1e-3
 
@@ -32,8 +32,7 @@ def run(geometry, width_px=1, height_px=1, z_h=0.2, **kw):
     params = SimulationParameters(**kw)
     px = (np.arange(width_px) + 0.5 - width_px / 2) * PX
     py = (height_px / 2 - np.arange(height_px) - 0.5) * PX
-    return trace(geometry, params, material=PMMA, pixel_x=px, pixel_y=py, pixel_size=PX,
-                 pixel_height=PX, screen_distance=z_h)
+    return trace(TraceLens(geometry, PMMA, px, py, PX, PX, z_h), params)
 
 
 def centroid(m, s, r, c, w):

@@ -132,12 +132,9 @@ class Refinement:
 
 
 def _trace(design, geometry, sim, material):
-    from .simulation.tracer import trace
+    from .simulation.tracer import TraceLens, trace
 
-    sp = design.params.setup
-    return trace(geometry, sim, material=material, pixel_x=design.pixel_x,
-                 pixel_y=design.pixel_y, pixel_size=sp.pixel_size,
-                 pixel_height=sp.pixel_height, screen_distance=float(design.screen_distance))
+    return trace(TraceLens.from_design(design, geometry)._replace(material=material), sim)
 
 
 def round_errors(result, design, geometry) -> tuple:

@@ -710,14 +710,13 @@ class Session:
         """
         from ..simulation import SimulationParameters
         from ..simulation.run import analyse, default_screen_distances, with_design_screen
-        from ..simulation.tracer import trace
+        from ..simulation.tracer import TraceLens, trace
 
         t0 = time.perf_counter()
         des = self._need_design()
         geom = self.geometry()
         z_h = float(des.screen_distance)
         screens = with_design_screen(default_screen_distances(z_h, settings.screens), z_h)
-        sp = des.params.setup
         acc = None
         batches = settings.batches()
         for k, n in enumerate(batches):
@@ -729,9 +728,7 @@ class Session:
             with ENGINE_LOCK:
                 if cancelled():
                     return
-                r = trace(geom, params, material=des.params.material, pixel_x=des.pixel_x,
-                          pixel_y=des.pixel_y, pixel_size=sp.pixel_size,
-                          pixel_height=sp.pixel_height, screen_distance=z_h)
+                r = trace(TraceLens.from_design(des, geom), params)
                 if cancelled():  # a change is waiting for the engine: no measurement
                     return
                 acc = _combine(acc, r)

@@ -41,10 +41,10 @@ def photon_units(photons: int, unit: int = DEFAULT_UNIT_PHOTONS) -> list:
     return [(a, min(a + unit, photons)) for a in range(0, photons, unit)]
 
 
-def _trace_unit(geometry, params, kwargs, photon_range):
+def _trace_unit(lens, params, channels, photon_range):
     from .tracer import trace
 
-    return trace(geometry, params, photon_range=photon_range, **kwargs)
+    return trace(lens, params, channels=channels, photon_range=photon_range)
 
 
 def combine(parts, elapsed_s: float):
@@ -108,13 +108,14 @@ def connect(address):
         ) from exc
 
 
-def trace_units(geometry, params, *, unit: int = DEFAULT_UNIT_PHOTONS, client=None,
-                on_unit_done=None, **trace_kwargs):
+def trace_units(lens, params, *, unit: int = DEFAULT_UNIT_PHOTONS, client=None,
+                on_unit_done=None, channels=None):
     """Trace a run unit by unit, on a Dask cluster or (``client=None``) here.
 
     Parameters
     ----------
-    geometry : LensGeometry
+    lens : Lens or TraceLens
+        As for :func:`~.tracer.trace`.
     params : SimulationParameters
     unit : int
         Photons per unit of work.
@@ -122,28 +123,31 @@ def trace_units(geometry, params, *, unit: int = DEFAULT_UNIT_PHOTONS, client=No
         Where the units run; ``None``: one after the other in this process.
     on_unit_done : callable, optional
         Called with the index of each unit as it finishes (in finishing order).
-    **trace_kwargs
-        ``material``, ``pixel_x``, ``pixel_y``, ``pixel_size``, ``pixel_height``,
-        ``screen_distance``, ``channels``: as for :func:`~.tracer.trace`.
+    channels : ndarray of shape (C, L) or dict, optional
+        As for :func:`~.tracer.trace`.
 
     Returns
     -------
     TraceResult
         The whole run: bit for bit the same with any client (and without one).
     """
+    from .tracer import as_trace_lens
+
+    lens = as_trace_lens(lens, params)  # a small named tuple of arrays to send
     units = photon_units(params.photons, unit)
     t0 = time.perf_counter()
     if client is None:
         parts = []
         for k, r in enumerate(units):
-            parts.append(_trace_unit(geometry, params, trace_kwargs, r))
+            parts.append(_trace_unit(lens, params, channels, r))
             if on_unit_done is not None:
                 on_unit_done(k)
         return combine(parts, time.perf_counter() - t0)
     from distributed import as_completed
 
-    geo = client.scatter(geometry, broadcast=True)
-    futures = [client.submit(_trace_unit, geo, params, trace_kwargs, r, pure=True)
+    # in a list: a tuple given to scatter is scattered element by element
+    remote = client.scatter([lens], broadcast=True)[0]
+    futures = [client.submit(_trace_unit, remote, params, channels, r, pure=True)
                for r in units]
     index = {f.key: k for k, f in enumerate(futures)}
     for f in as_completed(futures):

@@ -561,7 +561,7 @@ def crosscheck(
     from ..materials import Glasses
     from .measure import pearson
     from .parameters import SimulationParameters
-    from .tracer import trace
+    from .tracer import TraceLens, trace
 
     if wavelengths is None:
         g = Glasses()
@@ -598,14 +598,8 @@ def crosscheck(
             batch_size=min(int(photons), 2_000_000),
         )
         ours = trace(
-            geometry,
+            TraceLens(geometry, material, px, py, pixel_size, pixel_height, screen_distance),
             params,
-            material=material,
-            pixel_x=px,
-            pixel_y=py,
-            pixel_size=pixel_size,
-            pixel_height=pixel_height,
-            screen_distance=screen_distance,
         )
         mit = trace_mitsuba(
             geometry,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from ..errors import InputError
 from .spectra import SPECTRA, FilterCurve
 
-__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER", "OUTLINES"]
+__all__ = ["SimulationParameters", "SIDE_FACES", "SUN_DIAMETER", "OUTLINES", "select_outline"]
 
 #: Mean angular diameter of the sun, 0.533° in radians (physical-data.md).
 SUN_DIAMETER = math.radians(0.533)
@@ -262,3 +262,35 @@ class SimulationParameters:
             fill_weight=d.get("fill_weight", 1.0),
             outline=d.get("outline"),
         )
+
+
+def select_outline(outline, geometry, as_fabricated):
+    """Pick the outline to trace and its name, ``"as_fabricated"`` or ``"as_designed"``.
+
+    Parameters
+    ----------
+    outline : {"as-fabricated", "as-designed"} or None
+        :attr:`SimulationParameters.outline`; ``None`` takes the as-fabricated outline
+        when there is one.
+    geometry, as_fabricated : LensGeometry, LensGeometry or None
+        The designed rows and the as-fabricated ones (``None``: the lens has none).
+
+    Returns
+    -------
+    (str, LensGeometry)
+
+    Raises
+    ------
+    InputError
+        ``"as-fabricated"`` asked of a lens without an as-fabricated outline.
+    """
+    if outline == "as-designed":
+        return "as_designed", geometry
+    if as_fabricated is not None:
+        return "as_fabricated", as_fabricated
+    if outline == "as-fabricated":
+        raise InputError(
+            "this lens has no as-fabricated outline (it was designed without a fabrication "
+            "process); design it with --process, or simulate with --outline as-designed"
+        )
+    return "as_designed", geometry

@@ -53,6 +53,7 @@ from .._version import __version__
 from ..errors import InputError
 from . import colour as col
 from . import measure as meas
+from .parameters import select_outline
 
 __all__ = [
     "DEFAULT_SCREEN_COUNT",
@@ -393,38 +394,6 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 
-def select_outline(outline, geometry, as_fabricated):
-    """Pick the outline to trace and its name, ``"as_fabricated"`` or ``"as_designed"``.
-
-    Parameters
-    ----------
-    outline : {"as-fabricated", "as-designed"} or None
-        :attr:`SimulationParameters.outline`; ``None`` takes the as-fabricated outline
-        when there is one.
-    geometry, as_fabricated : LensGeometry, LensGeometry or None
-        The designed rows and the as-fabricated ones (``None``: the lens has none).
-
-    Returns
-    -------
-    (str, LensGeometry)
-
-    Raises
-    ------
-    InputError
-        ``"as-fabricated"`` asked of a lens without an as-fabricated outline.
-    """
-    if outline == "as-designed":
-        return "as_designed", geometry
-    if as_fabricated is not None:
-        return "as_fabricated", as_fabricated
-    if outline == "as-fabricated":
-        raise InputError(
-            "this lens has no as-fabricated outline (it was designed without a fabrication "
-            "process); design it with --process, or simulate with --outline as-designed"
-        )
-    return "as_designed", geometry
-
-
 def _prepare(lens, params):
     from ..exchange.lens_folder import as_lens_folder
     from .parameters import SimulationParameters
@@ -463,22 +432,18 @@ def trace_lens(design, geometry, params, *, outline="as_designed", progress=Fals
     images, arrays, metrics, screen_image
         As :func:`analyse`, plus the design screen's binned energies (Hs, Ws, C).
     """
-    from .tracer import trace
+    from .tracer import TraceLens, trace
 
-    sp = design.params.setup
-    kw = dict(material=design.params.material, pixel_x=design.pixel_x, pixel_y=design.pixel_y,
-              pixel_size=sp.pixel_size, pixel_height=sp.pixel_height,
-              screen_distance=float(design.screen_distance))
+    lens = TraceLens.from_design(design, geometry)
     if scheduler is None:
-        result = trace(geometry, params, progress=progress, eta=eta, **kw)
+        result = trace(lens, params, progress=progress, eta=eta)
     else:
         from . import cluster
 
         client = cluster.connect(scheduler) if isinstance(scheduler, str) else scheduler
         try:
             result = cluster.trace_units(
-                geometry, params, client=client,
-                unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS, **kw)
+                lens, params, client=client, unit=unit_photons or cluster.DEFAULT_UNIT_PHOTONS)
         finally:
             if client is not scheduler:
                 client.close()

@@ -111,7 +111,7 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
     """
     from .measure import WEIGHT_ENERGY
     from .parameters import SimulationParameters
-    from .tracer import trace
+    from .tracer import TraceLens, trace
 
     t = tuple(float(v) for v in tilts)
     if len(t) < 2 or len(set(t)) < 2:
@@ -121,13 +121,11 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
     p = params if params is not None else SimulationParameters()
     setup = design.params.setup
     z_h = float(setup.screen_distance)
+    lens = TraceLens.from_design(design, geometry)
     cx = []
     ok = np.asarray(design.active, bool).copy()
     for phi in t:
-        res = trace(geometry, p.replace(sun_tilt=phi, screen_distances=(z_h,)),
-                    material=design.params.material, pixel_x=design.pixel_x,
-                    pixel_y=design.pixel_y, pixel_size=setup.pixel_size,
-                    pixel_height=setup.pixel_height, screen_distance=z_h)
+        res = trace(lens, p.replace(sun_tilt=phi, screen_distances=(z_h,)))
         m = res.label_moments[0, :, :, WEIGHT_ENERGY]
         sw = m[..., 0]
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -46,7 +47,7 @@ from .._kernels import trace as _k
 from .._kernels import trace_setup as _ks
 from ..errors import InputError
 from ..geometry_types import SEG_FACET, SEG_TOP, SEG_ZIGZAG, LensGeometry
-from .parameters import SimulationParameters
+from .parameters import SimulationParameters, select_outline
 from .spectra import (
     DEFAULT_FILTER_CYAN,
     DEFAULT_FILTER_RED,
@@ -57,7 +58,9 @@ from .spectra import (
 
 __all__ = [
     "TraceResult",
+    "TraceLens",
     "trace",
+    "as_trace_lens",
     "wavelength_grid",
     "default_channels",
     "prepare_geometry",
@@ -583,7 +586,155 @@ def _channel_table(channels, params, grid):
     return names, np.ascontiguousarray(table)
 
 
+class TraceLens(NamedTuple):
+    """A lens as the tracer sees it: the row outlines and the design screen's pixel grid.
+
+    :func:`trace` takes one of these, or a :class:`anaglyph_caustics.Lens` (anything with
+    ``design`` and ``geometry``), from which :meth:`from_design` builds it. Tests and
+    benchmarks that trace a bare geometry without a design give the fields directly.
+
+    Attributes
+    ----------
+    geometry : LensGeometry
+        Row outlines (metres, screen plane z = 0).
+    material : Material
+        Lens material, for n(λ).
+    pixel_x : ndarray of shape (W,)
+        x of the image's pixel columns on the design screen, metres.
+    pixel_y : ndarray of shape (H,)
+        y of the image's pixel rows, metres (row 0 at the top).
+    pixel_size, pixel_height : float
+        Pixel pitch along x and y, metres.
+    screen_distance : float
+        z_h, the lens's reference height above the design screen (z = 0), metres.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from anaglyph_caustics.materials import get_material
+    >>> from anaglyph_caustics.geometry_types import LensGeometry
+    >>> lens = TraceLens(LensGeometry((), 0.21), get_material("pmma"), np.zeros(1),
+    ...                  np.zeros(1), 1e-3, 1e-3, 0.2)
+    >>> lens.screen_distance
+    0.2
+    """
+
+    geometry: LensGeometry
+    material: object
+    pixel_x: np.ndarray
+    pixel_y: np.ndarray
+    pixel_size: float
+    pixel_height: float
+    screen_distance: float
+
+    @classmethod
+    def from_design(cls, design, geometry: LensGeometry) -> TraceLens:
+        """Take the material and the pixel grid from a ``LensDesign``.
+
+        Parameters
+        ----------
+        design : LensDesign
+            The design the outlines were built from.
+        geometry : LensGeometry
+            The outlines to trace (as designed or as fabricated).
+
+        Returns
+        -------
+        TraceLens
+        """
+        sp = design.params.setup
+        return cls(geometry, design.params.material, np.asarray(design.pixel_x, float),
+                   np.asarray(design.pixel_y, float), float(sp.pixel_size),
+                   float(sp.pixel_height), float(design.screen_distance))
+
+
+def as_trace_lens(lens, params: SimulationParameters | None = None) -> TraceLens:
+    """Return what :func:`trace` traces: ``lens`` itself, or built from a design.
+
+    Parameters
+    ----------
+    lens : TraceLens, Lens or LensFolder
+        A :class:`TraceLens`, or an object with ``design`` and ``geometry`` (and
+        optionally ``as_fabricated``): its outline is picked by ``params.outline``
+        (:func:`select_outline`).
+    params : SimulationParameters, optional
+        For the outline.
+
+    Raises
+    ------
+    InputError
+        Anything else.
+    """
+    if isinstance(lens, TraceLens):
+        return lens
+    if hasattr(lens, "design") and hasattr(lens, "geometry"):
+        outline = None if params is None else params.outline
+        _, geo = select_outline(outline, lens.geometry, getattr(lens, "as_fabricated", None))
+        return TraceLens.from_design(lens.design, geo)
+    raise InputError(f"trace takes a Lens or a tracer.TraceLens, not a {type(lens).__name__}")
+
+
 def trace(
+    lens,
+    params: SimulationParameters | None = None,
+    *,
+    channels=None,
+    progress: bool = False,
+    photon_range: tuple | None = None,
+    eta=None,
+) -> TraceResult:
+    """Trace sunlight through a lens and bin it on one or more screens.
+
+    Parameters
+    ----------
+    lens : Lens or TraceLens
+        The lens: a :class:`anaglyph_caustics.Lens` (or anything with ``design`` and
+        ``geometry``; the outline traced is the one ``params.outline`` picks,
+        :func:`select_outline`), or a :class:`TraceLens` (row outlines and the design
+        screen's pixel grid, metres).
+    params : SimulationParameters, optional
+        Run settings (default: ``SimulationParameters()``).
+    channels : ndarray of shape (C, L) or dict of str to (L,), optional
+        Weight table over :func:`wavelength_grid`; default :func:`default_channels`.
+    progress : bool
+        Show a progress bar (tqdm) over the batches.
+    photon_range : tuple of int, optional
+        ``(start, stop)``: trace only the photons with these global indices of the
+        ``params.photons`` of the run (a unit of work of a distributed run,
+        :mod:`.cluster`); the result holds their part of every sum and count, and
+        ``emitted = stop - start``. Each photon's random stream and emission strip depend
+        on its index alone, so the parts of a run add up to the whole run.
+    eta : callable, optional
+        Called once, after the first of several batches, with the estimated seconds the
+        remaining batches take (at the first batch's rate, compilation included).
+
+    Returns
+    -------
+    TraceResult
+
+    Raises
+    ------
+    InputError
+        Bad arguments, or screens whose arrays would not fit in memory
+        (:func:`anaglyph_caustics.limits.check_memory`, checked before any allocation).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import Lens
+    >>> from anaglyph_caustics.simulation import SimulationParameters
+    >>> lens = Lens.load("anaglyph-demo")                                  # doctest: +SKIP
+    >>> trace(lens, SimulationParameters(photons=10**6, seed=1)).emitted   # doctest: +SKIP
+    1000000
+    """
+    t = as_trace_lens(lens, params)
+    return _trace_pixels(t.geometry, params, material=t.material, pixel_x=t.pixel_x,
+                         pixel_y=t.pixel_y, pixel_size=t.pixel_size,
+                         pixel_height=t.pixel_height, screen_distance=t.screen_distance,
+                         channels=channels, progress=progress, photon_range=photon_range,
+                         eta=eta)
+
+
+def _trace_pixels(
     geometry: LensGeometry,
     params: SimulationParameters | None = None,
     *,
@@ -598,7 +749,7 @@ def trace(
     photon_range: tuple | None = None,
     eta=None,
 ) -> TraceResult:
-    """Trace sunlight through a lens and bin it on one or more screens.
+    """Trace the outlines ``geometry`` over the given pixel grid (:func:`trace`'s body).
 
     Parameters
     ----------
