@@ -20,8 +20,8 @@ import time
 
 from anaglyph_caustics import design as design_mod
 from anaglyph_caustics import examples
-from anaglyph_caustics.api import _example_params
 from anaglyph_caustics.geometry import GeometryParameters, as_fabricated, build_geometry
+from anaglyph_caustics.inputs import example_parameters
 from anaglyph_caustics.parameters import DesignParameters
 from anaglyph_caustics.process import get_process
 
@@ -35,7 +35,7 @@ def main():
 
     proc = get_process(args.process)
     inten, cue, info = examples.load_example("motorcycle", width=args.width)
-    params = _example_params(DesignParameters(), inten, True)
+    params = example_parameters(DesignParameters(), inten)
     des = design_mod.design(inten, cue, params, cue_kind=info.get("cue_kind", "disparity"))
     geom = build_geometry(des, GeometryParameters(min_feature=max(proc.min_feature, 0.0)))
     n_in = sum(len(r.vertices) for r in geom.rows)

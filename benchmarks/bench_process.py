@@ -36,16 +36,17 @@ def _timed(fn, repeat):
 
 def bench_timings(repeat):
     from anaglyph_caustics import geometry as g
-    from anaglyph_caustics.api import _example_params, _process_grid
+    from anaglyph_caustics.api import _process_grid
     from anaglyph_caustics.constrained import constrain
     from anaglyph_caustics.design import design
     from anaglyph_caustics.examples import load_example
+    from anaglyph_caustics.inputs import example_parameters
     from anaglyph_caustics.parameters import DesignParameters
     from anaglyph_caustics.process import get_process
 
     laser = get_process("laser")
     inten, cue, info = load_example("motorcycle", width=400)
-    params = _example_params(DesignParameters(intensity_encoding="srgb"), inten, True)
+    params = example_parameters(DesignParameters(intensity_encoding="srgb"), inten)
     params, inten, cue = _process_grid(params, inten, cue, laser, None)
     des = design(inten, cue, params, cue_kind=info["cue_kind"])
     gp = g.GeometryParameters().for_process(laser)
