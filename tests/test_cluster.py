@@ -85,7 +85,8 @@ def test_run_carries_on_when_a_worker_is_killed(client, lens):
             killed.append(victim)
             os.kill(pids[victim], signal.SIGKILL)
 
-    remote = trace_units(lens, PARAMS, unit=10_000, client=client, on_unit_done=kill_one)
+    remote = trace_units(_lens(lens), PARAMS, unit=10_000, client=client,
+                         on_unit_done=kill_one)
     assert killed
     assert pids[killed[0]] not in client.run(os.getpid).values()  # that process is gone
     _same(remote, local)
