@@ -175,10 +175,9 @@ class Lens:
         >>> import tempfile, numpy as np
         >>> from pathlib import Path
         >>> with tempfile.TemporaryDirectory() as tmp:
-        ...     Lens.from_arrays(np.full((2, 6), 0.5), np.zeros((2, 6))).save(
+        ...     folder = Lens.from_arrays(np.full((2, 6), 0.5), np.zeros((2, 6))).save(
         ...         Path(tmp) / "lens", formats=())
-        ...     Lens.load(Path(tmp) / "lens").design.params.setup.screen_distance
-        PosixPath('...lens')
+        ...     Lens.load(folder).design.params.setup.screen_distance
         0.2
         """
         return cls._from_folder(read_lens_folder(folder))
