@@ -111,7 +111,7 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
     """
     from .measure import WEIGHT_ENERGY
     from .parameters import SimulationParameters
-    from .tracer import trace
+    from .tracer import TraceLens, trace
 
     t = tuple(float(v) for v in tilts)
     if len(t) < 2 or len(set(t)) < 2:
@@ -121,13 +121,11 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
     p = params if params is not None else SimulationParameters()
     setup = design.params.setup
     z_h = float(setup.screen_distance)
+    lens = TraceLens.from_design(design, geometry)
     cx = []
     ok = np.asarray(design.active, bool).copy()
     for phi in t:
-        res = trace(geometry, p.replace(sun_tilt=phi, screen_distances=(z_h,)),
-                    material=design.params.material, pixel_x=design.pixel_x,
-                    pixel_y=design.pixel_y, pixel_size=setup.pixel_size,
-                    pixel_height=setup.pixel_height, screen_distance=z_h)
+        res = trace(lens, p.replace(sun_tilt=phi, screen_distances=(z_h,)))
         m = res.label_moments[0, :, :, WEIGHT_ENERGY]
         sw = m[..., 0]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -178,8 +176,9 @@ def simulate_tilts(lens_dir, tilts, params=None) -> dict:
 
     Parameters
     ----------
-    lens_dir : str or Path
-        A lens folder with geometry.
+    lens_dir : str, Path or LensFolder
+        A lens folder with geometry, or what
+        :func:`~anaglyph_caustics.exchange.lens_folder.read_lens_folder` read from one.
     tilts : sequence of float
         Tilts, radians (``simulate --tilts`` takes degrees).
     params : SimulationParameters, optional
@@ -197,9 +196,10 @@ def simulate_tilts(lens_dir, tilts, params=None) -> dict:
     from pathlib import Path
 
     from .._atomic import atomic_folder
-    from .run import load_lens
+    from ..exchange.lens_folder import as_lens_folder
 
-    design, geometry, _ = load_lens(lens_dir)
+    lens = as_lens_folder(lens_dir)
+    lens_dir, design, geometry = lens.path, lens.design, lens.geometry
     r = trace_tilts(design, geometry, tilts, params)
     v = r["valid"]
     summary = {
