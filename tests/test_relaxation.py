@@ -24,7 +24,8 @@ def _initial(inten, D, S):
     H, W = inten.shape
     pix = (np.arange(W) + 0.5 - W / 2) * P_S
     a, w, x = kr.init_prisms(
-        inten, D, np.zeros_like(D), pix, kr.TARGET_DISPARITY, 0.0, S, P_S, Z_H, N_C, N_R, N_M, A_MAX
+        inten, D, np.zeros_like(D), np.ascontiguousarray(np.broadcast_to(pix, (H, W))),
+        kr.TARGET_DISPARITY, 0.0, S, P_S, Z_H, N_C, N_R, N_M, A_MAX
     )
     return pix, a, w, x
 

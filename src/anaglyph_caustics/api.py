@@ -344,8 +344,16 @@ def _refine_design(des, geom, build, postprocess, refine, simulation, stages, pr
             d, _ = constrain(d, process, alignment=gparams.alignment)
         return d
 
+    traced = None
+    if process is not None and not process.is_ideal:  # refine the lens as it will be cut
+        from . import geometry as geometry_mod
+
+        def traced(g):
+            return geometry_mod.as_fabricated(g, process)
+
     return refine_mod.refine(des, build_geometry=build, params=refine, simulation=simulation,
-                             redesign=redesign, geometry=geom, echo=stages.echo)
+                             redesign=redesign, geometry=geom, echo=stages.echo,
+                             traced_outline=traced)
 
 
 def _write_refinement(folder, refinement, refine, simulation) -> dict:

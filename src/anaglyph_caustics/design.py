@@ -12,7 +12,8 @@ Pipeline (Algorithm A1, lines 3-10):
      on w (its centre lies at ``z_h + (w/2) tan|α|``, Fig. 8a) and c_t depends on α, so
      α and w are iterated to a fixed point (three or four iterations reach 1e-15);
    * the offset of the light from the prism, Δx of Eq. 5, and the prism position
-     ``x = x_pix - Δx``.
+     ``x = x_pix - Δx`` (``x_pix`` the pixel centre, or the targets' per-prism aim point
+     ``landing_x`` where a traced refinement has set one).
 
 2. **Relaxation** (lines 5-10, :mod:`anaglyph_caustics.relaxation`).
 
@@ -72,12 +73,18 @@ class StoredTargets:
         Per unit change of screen distance.
     scale : dict
         How the input cue was mapped (kept as is).
+    landing_x : ndarray of shape (H, W), optional
+        Where each prism's mean centre ray is aimed on the screen, metres (the offset
+        Δx of Eq. 5 is taken from it); ``None``: the pixel centres. A traced refinement
+        (:mod:`anaglyph_caustics.refine`) sets it so that the delivered light's centroid
+        lands on the pixel centre.
     """
 
     intensity: np.ndarray
     disparity: np.ndarray
     parallax: np.ndarray
     scale: dict = field(default_factory=dict)
+    landing_x: np.ndarray | None = None
 
 
 def _field(targets, name, shape=None):
@@ -166,9 +173,18 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
     mode = _MODE_CODE[params.mode]
     Dz = np.where(active, D, 0.0)
     Pz = np.where(active, P, 0.0)
+    # the aim point of each prism's light: the pixel centre unless the targets hold one
+    landing = getattr(targets, "landing_x", None)
+    if landing is not None:
+        landing = _field(targets, "landing_x", shape)
+        if not np.all(np.isfinite(landing[active])):
+            raise InputError("the landing aims have NaN or infinite values at lit pixels")
+        aim_x = np.ascontiguousarray(np.where(active, landing, pixel_x[None, :]))
+    else:
+        aim_x = np.ascontiguousarray(np.broadcast_to(pixel_x, shape))
 
     alpha0, w0, x0 = _kr.init_prisms(
-        inten, Dz, Pz, pixel_x, mode, float(params.blend_weight), S, p_s, z_h, n_c, n_r, n_m, a_max
+        inten, Dz, Pz, aim_x, mode, float(params.blend_weight), S, p_s, z_h, n_c, n_r, n_m, a_max
     )
     bad = active & np.isnan(alpha0)
     if bad.any():
@@ -195,7 +211,7 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
         x0,
         w0,
         alpha0,
-        pixel_x,
+        aim_x,
         active,
         np.where(active, inten, 1.0),
         err_target,
@@ -247,6 +263,7 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
         initial_alpha=alpha0,
         history=res.history,
         disparity_scale=scale_info,
+        landing_x=None if landing is None else aim_x,
     )
 
 

@@ -96,6 +96,11 @@ class LensDesign:
     disparity_scale : dict
         How the input's second image was mapped onto physical targets (input range,
         physical range, screen depth, whether it was rescaled).
+    landing_x : ndarray of shape (H, W) or None
+        Where each prism's mean centre ray is aimed on the screen (m): ``None`` for the
+        pixel centres (the paper's design); a traced refinement's per-prism aim points
+        otherwise (:mod:`anaglyph_caustics.refine`). The relaxation's offsets Δx (Eq. 5)
+        and the geometry's angles are solved for it.
     """
 
     params: DesignParameters
@@ -121,11 +126,22 @@ class LensDesign:
     initial_alpha: np.ndarray
     history: RelaxationHistory
     disparity_scale: dict = field(default_factory=dict)
+    landing_x: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
         """``(H, W)`` of the image."""
         return self.target_intensity.shape
+
+    @property
+    def aim_x(self) -> np.ndarray:
+        """Aim point of every prism's light on the screen, ndarray of shape (H, W), metres.
+
+        ``landing_x`` where set, else the pixel centres ``pixel_x`` on every row.
+        """
+        if self.landing_x is not None:
+            return np.asarray(self.landing_x, float)
+        return np.broadcast_to(np.asarray(self.pixel_x, float), self.shape)
 
     @property
     def screen_distance(self) -> float:

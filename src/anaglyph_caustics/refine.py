@@ -279,7 +279,7 @@ def _with_true_targets(new, truth):
 
 
 def refine(design, *, build_geometry, params=None, simulation=None, material=None,
-           redesign=None, geometry=None, echo=None) -> Refinement:
+           redesign=None, geometry=None, echo=None, traced_outline=None) -> Refinement:
     """Refine a design against its traced caustic (see the module notes).
 
     Parameters
@@ -302,6 +302,11 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         The design's geometry if already built.
     echo : callable, optional
         Called with one line per round.
+    traced_outline : callable, optional
+        ``traced_outline(geometry) -> LensGeometry``: the outline that is traced for a
+        built geometry, e.g. the as-fabricated one a fabrication process's tool leaves
+        (:func:`anaglyph_caustics.geometry.as_fabricated`), so that what is measured and
+        corrected is the lens as it will be cut; default: the geometry itself.
 
     Returns
     -------
@@ -329,6 +334,9 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
 
     n_c, n_r, _ = design.params.indices
     reach = (1.0 - 1e-6) * _kp.disparity_mag(design.params.max_angle, 0.0, z_h, n_c, n_r)
+    aim_x = np.array(np.broadcast_to(np.asarray(truth.aim_x, float), aim_i.shape))
+    pitch = float(design.params.setup.pixel_size)
+    outline = traced_outline if traced_outline is not None else (lambda g: g)
     cur = design
     geom = geometry if geometry is not None else build_geometry(cur)
     records = []
@@ -338,16 +346,31 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         t0, c0 = time.perf_counter(), time.process_time()
         sim = sim0.replace(photons=int(p.photons), seed=int(p.seed) + k,
                            screen_distances=(z_h,))
-        res = _trace(cur, geom, sim, mat)
+        traced = outline(geom)
+        res = _trace(cur, traced, sim, mat)
         t_trace = time.perf_counter() - t0
-        summary, m, i_sigma = round_errors(res, cur, geom)
+        summary, m, i_sigma = round_errors(res, cur, traced)
+        # where the delivered light lands: the centre of its red and cyan spots against
+        # the pixel centre (what the ideal views of the target hold)
+        xr, xc = _spot_centroids(res, truth, m)
+        ok = active & m.valid
+        pos_err = np.where(ok, 0.5 * (xr + xc) - x_pix, np.nan)
+        # photon noise of that centre: half the disparity's (the two spots independent)
+        pos_sigma = np.where(ok, np.maximum(0.5 * m.disparity_stderr, 1e-4 * pitch), np.nan)
+        n_x = int(ok.sum())
+        summary["position_error"] = (float(np.mean(np.abs(pos_err[ok]))) / pitch
+                                     if n_x else float("nan"))
+        summary["position_error_noise"] = (float(np.sqrt(np.sum(pos_sigma[ok] ** 2))) / n_x
+                                           / pitch if n_x else float("nan"))
         t_measure = time.perf_counter() - t0 - t_trace
         rec = {
             "round": k,
             "seed": int(p.seed) + k,
             "photons": int(p.photons),
+            "outline": "as-designed" if traced is geom else "as-fabricated",
             **{key: summary[key] for key in ("disparity_error", "disparity_error_noise",
                                             "intensity_error", "intensity_error_noise",
+                                            "position_error", "position_error_noise",
                                             "valid_fraction",
                                             "disparity_measured_vs_target_slope")},
             "screen": summary["metrics"].get("screen"),
@@ -359,7 +382,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
             "measure_seconds": t_measure,
         }
         aims_now = {"intensity": aim_i.copy(), "disparity": aim_d.copy(),
-                    "parallax": aim_p.copy()}
+                    "parallax": aim_p.copy(), "landing_x": aim_x.copy()}
         if best is None or _score(rec) < _score(best[0]):
             best = (rec, cur, geom, aims_now)
         if k >= 1:
@@ -368,9 +391,12 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
             gain_i = prev["intensity_error"] - rec["intensity_error"]
             noise_d = 2 * math.hypot(prev["disparity_error_noise"], rec["disparity_error_noise"])
             noise_i = 2 * math.hypot(prev["intensity_error_noise"], rec["intensity_error_noise"])
+            gain_x = prev["position_error"] - rec["position_error"]
+            noise_x = 2 * math.hypot(prev["position_error_noise"], rec["position_error_noise"])
             rec["improvement"] = {"disparity": gain_d, "disparity_noise": noise_d,
-                                  "intensity": gain_i, "intensity_noise": noise_i}
-            if not (gain_d > noise_d or gain_i > noise_i):
+                                  "intensity": gain_i, "intensity_noise": noise_i,
+                                  "position": gain_x, "position_noise": noise_x}
+            if not (gain_d > noise_d or gain_i > noise_i or gain_x > noise_x):
                 rec["seconds"] = time.perf_counter() - t0
                 rec["cpu_seconds"] = time.process_time() - c0
                 records.append(rec)
@@ -384,7 +410,6 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         # slope, M and b per prism); the aims are that map inverted at the targets,
         # I_aim = I / M and D_aim = (D - b) / s, so the relaxation's own compromise
         # between intensity and disparity is made afresh for them
-        ok = active & m.valid
         i_o = np.asarray(cur.designed_intensity, float)
         lit = active & (m.intensity > 0) & (i_o > 0)
         # photon noise of the larger of the traced and the designed energy
@@ -427,10 +452,25 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
             aim_i[active] / truth.target_intensity[active]))
         rec["disparity_aim_minus_target_mean_abs_m"] = float(np.mean(np.abs(
             aim_d[active] - truth.target_disparity[active])))
-        xr, xc = _spot_centroids(res, truth, m)
-        pos = np.where(ok, 0.5 * (xr + xc) - x_pix, np.nan)
-        rec["position_error_mean_abs_m"] = float(np.nanmean(np.abs(pos))) if ok.any() else None
-        new = redesign(StoredTargets(aim_i, aim_d, aim_p, dict(truth.disparity_scale)))
+        # position (Eq. 5): the design aims each prism's mean centre ray at x_aim, the
+        # traced spots land at x_aim + b_x; the new aim is x_pix - b_x, so that the
+        # delivered centroid lands on the pixel centre. b_x pooled over the facet angle
+        # (filters, Fresnel and a wrong index or screen distance act through α), plus
+        # each prism's own residual (a facet shadowed in part by its neighbour) shrunk by
+        # its photon noise
+        off = np.where(ok, 0.5 * (xr + xc) - np.asarray(cur.aim_x, float), 0.0)
+        w_x = np.where(ok, 1.0 / np.where(ok, pos_sigma, 1.0) ** 2, 0.0)
+        b_pool = _pooled(alpha, off, w_x, ok)
+        f_x = _shrink(np.where(ok, off - b_pool, 0.0), np.where(ok, pos_sigma, 0.0))
+        b_x = np.where(ok, b_pool + f_x * (off - b_pool), b_pool)
+        # at most one pixel from the pixel centre: a prism whose light is a pixel off is
+        # not chased (its light is lost to a neighbour's shadow, not misaimed)
+        new_x = np.clip(x_pix - p.gain * b_x, x_pix - pitch, x_pix + pitch)
+        aim_x = np.where(active, new_x, x_pix)
+        rec["position_aim_minus_pixel_mean_abs_px"] = float(np.mean(np.abs(
+            aim_x[active] - x_pix[active]))) / pitch if active.any() else 0.0
+        new = redesign(StoredTargets(aim_i, aim_d, aim_p, dict(truth.disparity_scale),
+                                     landing_x=aim_x))
         new = _with_true_targets(new, truth)
         cur = new
         geom = build_geometry(cur)
@@ -442,7 +482,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
     else:
         # the last correction has not been traced: keep it (every round so far improved)
         best = None
-    aims = {"intensity": aim_i, "disparity": aim_d, "parallax": aim_p}
+    aims = {"intensity": aim_i, "disparity": aim_d, "parallax": aim_p, "landing_x": aim_x}
     if best is not None:
         _, cur, geom, aims = best
     return Refinement(design=cur, geometry=geom, rounds=records, aims=aims, stopped=stopped)
@@ -456,7 +496,8 @@ def _score(rec):
 def _line(rec):
     return (f"refine round {rec['round']}: disparity error {100 * rec['disparity_error']:.3f} "
             f"± {100 * rec['disparity_error_noise']:.3f} % of range, intensity error "
-            f"{rec['intensity_error']:.4f} ± {rec['intensity_error_noise']:.4f}, "
+            f"{rec['intensity_error']:.4f} ± {rec['intensity_error_noise']:.4f}, position "
+            f"error {rec['position_error']:.4f} ± {rec['position_error_noise']:.4f} px, "
             f"{rec.get('seconds', 0.0):.1f} s")
 
 

@@ -170,8 +170,11 @@ def relax(
     ----------
     prism_x, prism_width, alpha : ndarray of shape (H, W)
         Initial facet-centre positions (m), facet widths (m), signed angles (rad).
-    pixel_x : ndarray of shape (W,)
-        Pixel-column centres on the screen, metres.
+    pixel_x : ndarray of shape (W,) or (H, W)
+        Where each prism's light is aimed on the screen, metres: the pixel-column
+        centres, or one aim point per prism (a traced refinement's, see
+        :mod:`anaglyph_caustics.refine`). The offset ``Δx = x_aim - x`` of Eq. 5 is taken
+        from it.
     active : ndarray of shape (H, W), bool
         Pixels that have a prism.
     intensity : ndarray of shape (H, W)
@@ -227,9 +230,13 @@ def relax(
             raise InputError(
                 f"relaxation arrays have shapes {a.shape} and {shape}; give equal shapes"
             )
-    pixel_x = np.ascontiguousarray(pixel_x, dtype=float)
-    if pixel_x.shape != (shape[1],):
-        raise InputError(f"pixel_x has shape {pixel_x.shape}, expected ({shape[1]},)")
+    pixel_x = np.asarray(pixel_x, dtype=float)
+    if pixel_x.shape not in ((shape[1],), shape):
+        raise InputError(f"pixel_x has shape {pixel_x.shape}, expected ({shape[1]},) or {shape}")
+    if np.any(~np.isfinite(np.broadcast_to(pixel_x, shape)[active])):
+        raise InputError("an active prism has a non-finite aim point; check pixel_x")
+    # the kernels take one aim point per prism
+    pixel_x = np.ascontiguousarray(np.broadcast_to(pixel_x, shape))
     x0, w0, a0, it, tq = arrays
     if np.any(~np.isfinite(x0[active])) or np.any(~np.isfinite(a0[active])):
         raise InputError(

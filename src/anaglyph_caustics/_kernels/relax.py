@@ -292,8 +292,9 @@ def init_prisms(intensity, t_disp, t_par, pix_x, mode, blend_w, S, p_s, z_h, n_c
         Target intensity in [0, 1]; 0 means no prism.
     t_disp, t_par : ndarray (H, W)
         Target disparity (m) and parallax motion per unit Δz.
-    pix_x : ndarray (W,)
-        Pixel centres, m.
+    pix_x : ndarray (H, W)
+        Where each prism's mean centre ray is aimed, m: the pixel centres, or a traced
+        refinement's per-prism aim points.
     mode : int
         ``TARGET_DISPARITY``, ``TARGET_PARALLAX`` or ``TARGET_BLEND``.
 
@@ -334,7 +335,7 @@ def init_prisms(intensity, t_disp, t_par, pix_x, mode, blend_w, S, p_s, z_h, n_c
             width[r, c] = w
             if not math.isnan(a):
                 s = 1.0 if a >= 0.0 else -1.0
-                x[r, c] = pix_x[c] - s * _k.shift_mean_mag(abs(a), w, z_h, n_c, n_r)
+                x[r, c] = pix_x[r, c] - s * _k.shift_mean_mag(abs(a), w, z_h, n_c, n_r)
     return alpha, width, x
 
 
@@ -635,8 +636,9 @@ def relax_rows(
     ----------
     x0, w0, alpha0 : ndarray (H, W)
         Initial facet-centre positions (m), widths (m) and signed angles (rad).
-    pix_x : ndarray (W,)
-        Pixel centres, m.
+    pix_x : ndarray (H, W)
+        Aim point of each prism's mean centre ray (the pixel centres, or a traced
+        refinement's aims), m.
     active : ndarray (H, W) of bool
         Pixels with a prism.
     intensity : ndarray (H, W)
@@ -711,7 +713,7 @@ def relax_rows(
             order[r, k] = c
             X[r, k] = x0[r, c]
             Wd[r, k] = w0[r, c]
-            XP[r, k] = pix_x[c]
+            XP[r, k] = pix_x[r, c]
             A[r, k] = alpha0[r, c]
             IT[r, k] = intensity[r, c]
             TQ[r, k] = target[r, c]

@@ -240,7 +240,7 @@ def build_geometry(design: LensDesign, params: GeometryParameters | None = None)
     z_snap = max(Z_SNAP, seg_tol)
     rows, cols, xl, xr = _prisms(design, max(GAP_TOLERANCE, seg_tol))
     n_p = xl.size
-    px = np.asarray(design.pixel_x, float)[cols]
+    px = design.aim_x[rows, cols]  # the pixel centres, or a refinement's aims
     d_design = np.asarray(design.designed_disparity, float)[rows, cols]
     d_for_ls = np.nan_to_num(d_design)
     k = _pieces(xl, xr, params)
@@ -397,7 +397,7 @@ def _reports(design, params, rows, cols, xl, xr, k, b_start, at_zh, sol, vk, v_s
     target = target[np.isfinite(target)]
     d_range = float(target.max() - target.min()) if target.size else 0.0
     scale = d_range if d_range > 0 else math.nan
-    px = np.asarray(design.pixel_x, float)[cols]
+    px = design.aim_x[rows, cols]  # the pixel centres, or a refinement's aims
 
     def rel_err(solved):
         e = np.abs(solved.disp - d_design[prism_of_piece]) / scale
