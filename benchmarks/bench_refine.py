@@ -96,8 +96,12 @@ def main(argv=None):
                 print(f"   round {r['round']}: facet disparity error "
                       f"{100 * r['disparity_error']:.2f} ± {100 * r['disparity_error_noise']:.2f}"
                       f" %, intensity error {r['intensity_error']:.4f} ± "
-                      f"{r['intensity_error_noise']:.4f}, screen disparity error "
-                      f"{100 * r['screen']['disparity_error_fraction_of_range']['mean']:.2f} %")
+                      f"{r['intensity_error_noise']:.4f}, position error "
+                      f"{r['position_error']:.4f} ± {r['position_error_noise']:.4f} px, "
+                      f"screen disparity error "
+                      f"{100 * r['screen']['disparity_error_fraction_of_range']['mean']:.2f} %, "
+                      f"view correlation {r['screen']['view_correlation']['red']:.4f} / "
+                      f"{r['screen']['view_correlation']['cyan']:.4f}")
             out = {}
             for name, folder in (("before", plain), ("after --refine 3", refined)):
                 t0 = time.perf_counter()

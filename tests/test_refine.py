@@ -1,6 +1,7 @@
 """Traced refinement (refine.refine) and its folder records (api, cli)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -103,3 +104,95 @@ def test_refinement_is_recorded_in_the_lens_folder_and_refine_command(tmp_path):
     assert "traced refinement" in (out / "report.html").read_text()
     # a folder without lens.json is refused with exit code 2
     assert cli.main(["refine", str(tmp_path / "nothing"), "--quiet"]) == 2
+
+
+def _offset_design(offset_px):
+    """The 32-px circle with every prism's light deliberately aimed ``offset_px`` right."""
+    from anaglyph_caustics.design import StoredTargets, design_from_targets
+
+    des = _circle()
+    aim = des.pixel_x[None, :] + offset_px * des.params.setup.pixel_size + 0 * des.alpha
+    t = StoredTargets(des.target_intensity, des.target_disparity, des.target_parallax,
+                      {k: v for k, v in des.disparity_scale.items()
+                       if not k.startswith("disparity_error_")}, landing_x=aim)
+    return des, design_from_targets(t, des.params)
+
+
+def test_a_landing_aim_moves_the_prisms_by_eq_5_and_the_geometry_follows():
+    des, off = _offset_design(0.3)
+    a = des.active
+    shift = 0.3 * des.params.setup.pixel_size
+    # the same offsets Δx (Eq. 5) from the aim: every prism moved by the shift, angles and
+    # widths untouched, where no relaxation move differs (rows relax the same way)
+    np.testing.assert_allclose(off.prism_x[a] - des.prism_x[a], shift, atol=1e-12)
+    np.testing.assert_allclose(off.alpha[a], des.alpha[a], atol=1e-12)
+    np.testing.assert_allclose(off.landing_x[a], (des.pixel_x[None, :] + shift + 0 * des.alpha)[a])
+    # the geometry solves each facet for its aim: its mean centre ray lands there
+    g = build_geometry(off, GeometryParameters())
+    f = g.reports["facets"]
+    land = np.asarray(f["landing_x"])
+    aim = off.aim_x[np.asarray(f["row"]), np.asarray(f["pixel_column"])]
+    np.testing.assert_allclose(land, aim, atol=1e-9)
+    with pytest.raises(InputError, match="landing"):
+        from anaglyph_caustics.design import StoredTargets, design_from_targets
+
+        bad = np.full(des.shape, np.nan)
+        design_from_targets(StoredTargets(des.target_intensity, des.target_disparity,
+                                          des.target_parallax, landing_x=bad), des.params)
+
+
+@pytest.mark.slow
+def test_refinement_corrects_a_lens_whose_light_lands_off_its_pixels():
+    des, off = _offset_design(0.3)
+    gp = GeometryParameters()
+    out = R.refine(off, build_geometry=lambda d: build_geometry(d, gp),
+                   params=R.RefineParameters(rounds=2, photons=3_000_000, seed=3))
+    first = out.rounds[0]
+    # the traced spots' centre lands where the lens aims, 0.3 px right of the pixels: the
+    # measurement finds the offset that was put in (pixels, mean |error|)
+    assert first["position_error"] == pytest.approx(0.3, abs=0.03)
+    # one round moves the aims back by what it measured and the light lands on the pixels
+    assert out.rounds[1]["position_error"] < 0.25 * first["position_error"]
+    a = des.active
+    moved = (out.aims["landing_x"] - des.pixel_x[None, :])[a] / des.params.setup.pixel_size
+    assert abs(float(np.mean(moved))) < 0.05
+    # and the disparity is not made worse by it
+    assert out.rounds[1]["disparity_error"] < first["disparity_error"] + 3 * math.hypot(
+        first["disparity_error_noise"], out.rounds[1]["disparity_error_noise"])
+
+
+@pytest.mark.slow
+def test_a_process_lens_refines_its_as_fabricated_outline(tmp_path):
+    from anaglyph_caustics.geometry import as_fabricated
+    from anaglyph_caustics.process import get_process
+
+    des = _circle(16)
+    proc = get_process("laser")
+    gp = GeometryParameters().for_process(proc)
+    built, traced = [], []
+
+    def build(d):
+        g = build_geometry(d, gp)
+        built.append(g)
+        return g
+
+    def outline(g):
+        f = as_fabricated(g, proc)
+        traced.append((g, f))
+        return f
+
+    out = R.refine(des, build_geometry=build, traced_outline=outline,
+                   params=R.RefineParameters(rounds=2, photons=500_000, seed=1))
+    # every traced round traced the as-fabricated outline of the geometry built for it
+    assert len(traced) == len(out.rounds)
+    assert all(r["outline"] == "as-fabricated" for r in out.rounds)
+    assert all(any(g is b for b in built) for g, _ in traced)
+    # (the tool's outline is not the designed one: its concave corners are rounded)
+    assert all(not np.array_equal(f.rows[0].vertices, g.rows[0].vertices) for g, f in traced)
+    # and the command line does the same with --process
+    folder = tmp_path / "lens"
+    assert cli.main(["design", "--example", "circle", "--width", "16", "-o", str(folder),
+                     "--process", "laser", "--refine", "1", "--refine-photons", "300000",
+                     "--formats", "none", "--quiet"]) == 0
+    rec = json.loads((folder / "refinement" / "refinement.json").read_text())
+    assert [r["outline"] for r in rec["rounds"]] == ["as-fabricated"]

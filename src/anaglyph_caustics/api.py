@@ -368,14 +368,17 @@ def _write_refinement(folder, refinement, refine, simulation) -> dict:
         "stopped": refinement.stopped,
         "rounds": refinement.rounds,
         "aims": "aims.npz: the intensity, disparity and parallax the final design was "
-                "relaxed for (the true targets are lens.json's)",
+                "relaxed for, and landing_x, where each prism's light was aimed (metres; "
+                "the true targets and the pixel centres are lens.json's)",
     }
     Path(d / "refinement.json").write_text(
         json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n")
     np.savez(d / "aims.npz", **{k: np.asarray(v, float) for k, v in refinement.aims.items()})
     refine_mod.error_figure(refinement.rounds, d / "error_vs_round.png")
     last = refinement.rounds[-1] if refinement.rounds else {}
+    kept = next((r["round"] for r in refinement.rounds if r.get("kept")), None)
     return {"rounds": len(refinement.rounds), "stopped": refinement.stopped,
+            "kept_round": kept,
             "last_traced_disparity_error": last.get("disparity_error"),
             "last_traced_intensity_error": last.get("intensity_error"),
             "folder": REFINEMENT_DIR}

@@ -35,23 +35,34 @@ Each round:
    noise. The map is the *model's* error (traced against designed), not the error
    against the target: the relaxation's compromise between intensity and disparity
    (Eqs. 10-11) depends on the aims and is made afresh each round;
-   * position: the measured centre of the two spots ``(x̄_red + x̄_cyan)/2`` against the
-     pixel's centre is measured and recorded (``position_error_mean_abs_m``), not
-     corrected: the geometry stage solves each facet's angle so that its light lands on
-     its pixel's centre from wherever the facet lies, so moving a prism does not move
-     its light; a correction needs a per-prism aim point, which the design does not
-     hold;
+   * position (Eq. 5): the design aims each prism's mean centre ray at a point
+     ``x_aim`` (the pixel centre at first) and takes the prism's offset
+     ``Δx = x_aim − x`` from it, in the relaxation and in the geometry, which solves each
+     facet's angle for that aim at its real height. The traced lens delivers the centre
+     of its red and cyan spots, ``(x̄_red + x̄_cyan)/2``, at ``x_aim + b_x``; the new aim
+     is ``x_aim = x_pix − b_x``, so that the delivered centre lands on the pixel centre
+     ``x_pix``, where the ideal views of the target hold it. b_x is pooled over the facet
+     angle like b (the filters' spread and a wrong index or screen distance act through
+     α; a prism's own residual is mostly photon noise and is not fed back); an aim
+     stays within one pixel of the pixel centre;
 
 4. **re-runs** the relaxation (:func:`anaglyph_caustics.design.design_from_targets`, or
    the caller's ``redesign``) and the geometry (the caller's ``build_geometry``: the one
-   design → geometry path of :mod:`anaglyph_caustics.api`, so a fabrication process that
-   builds an as-fabricated outline is what gets traced and refined).
+   design → geometry path of :mod:`anaglyph_caustics.api`). With a fabrication process
+   the outline traced is the as-fabricated one (``traced_outline``:
+   :func:`anaglyph_caustics.geometry.as_fabricated` of the built geometry), so what is
+   measured and corrected is the lens its tool will cut.
 
-The loop stops early when a round's traced errors improve on the previous round's by
-less than their photon noise (twice the standard error of the difference of the two
-means), and keeps the better of the two lenses (by the sum of the two mean errors). The
-design that comes out has the true targets in ``target_*``, so every metric compares
-with what the user asked for.
+``rounds`` corrections are made, and each corrected lens is traced: round k traces the
+lens of k corrections (round 0 the design as given, round ``rounds`` the check of the
+last correction). The loop stops early when a round's traced errors (disparity,
+intensity, landing position) all improve on the previous round's by less than their
+photon noise (twice the standard error of the difference of the two means). Of the
+traced lenses the one kept is the one whose views correlate best with the ideal views
+of the target (what a viewer sees), among those whose facet-labelled disparity error is
+within its photon noise of the smallest, so the lens that comes out is one that has
+been traced. The design that comes out has the true targets in ``target_*``, so every
+metric compares with what the user asked for.
 """
 
 from __future__ import annotations
@@ -75,7 +86,8 @@ class RefineParameters:
     Parameters
     ----------
     rounds : int
-        Most rounds (each one trace and one redesign; default 3).
+        Most corrections (default 3); each corrected lens is traced, so up to
+        ``rounds + 1`` traces in all (the first of the lens as given).
     photons : int
         Photons traced per round (default 20 000 000: on the 200-px demo lens the
         per-prism noise of the mean errors is then well below the corrections).
@@ -340,9 +352,10 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
     cur = design
     geom = geometry if geometry is not None else build_geometry(cur)
     records = []
-    best = None  # (score tuple, design, geometry, aims)
+    traced_lenses = []  # (record, design, geometry, aims) of every traced round
     stopped = f"ran {p.rounds} rounds"
-    for k in range(p.rounds):
+    # round k traces the lens of k corrections; round ``rounds`` traces the last one's
+    for k in range(p.rounds + 1):
         t0, c0 = time.perf_counter(), time.process_time()
         sim = sim0.replace(photons=int(p.photons), seed=int(p.seed) + k,
                            screen_distances=(z_h,))
@@ -383,8 +396,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         }
         aims_now = {"intensity": aim_i.copy(), "disparity": aim_d.copy(),
                     "parallax": aim_p.copy(), "landing_x": aim_x.copy()}
-        if best is None or _score(rec) < _score(best[0]):
-            best = (rec, cur, geom, aims_now)
+        traced_lenses.append((rec, cur, geom, aims_now))
         if k >= 1:
             prev = records[-1]
             gain_d = prev["disparity_error"] - rec["disparity_error"]
@@ -400,11 +412,17 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                 rec["seconds"] = time.perf_counter() - t0
                 rec["cpu_seconds"] = time.process_time() - c0
                 records.append(rec)
-                stopped = (f"round {k} improved less than its photon noise; kept round "
-                           f"{best[0]['round']}")
+                stopped = f"round {k} improved less than its photon noise"
                 if echo:
                     echo(_line(rec))
                 break
+        if k == p.rounds:  # the last correction's check: no further correction
+            rec["seconds"] = time.perf_counter() - t0
+            rec["cpu_seconds"] = time.process_time() - c0
+            records.append(rec)
+            if echo:
+                echo(_line(rec))
+            break
         # new aims from this round's measurement: the traced lens maps the designed
         # values to the traced ones, I_meas = M I_o and D_meas = s D_o + b (s the round's
         # slope, M and b per prism); the aims are that map inverted at the targets,
@@ -455,14 +473,13 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         # position (Eq. 5): the design aims each prism's mean centre ray at x_aim, the
         # traced spots land at x_aim + b_x; the new aim is x_pix - b_x, so that the
         # delivered centroid lands on the pixel centre. b_x pooled over the facet angle
-        # (filters, Fresnel and a wrong index or screen distance act through α), plus
-        # each prism's own residual (a facet shadowed in part by its neighbour) shrunk by
-        # its photon noise
+        # (filters, Fresnel and a wrong index or screen distance act through α); a
+        # prism's own residual is not fed back (it is mostly photon noise: fed back, it
+        # made the traced landing error larger on the planes example)
         off = np.where(ok, 0.5 * (xr + xc) - np.asarray(cur.aim_x, float), 0.0)
         w_x = np.where(ok, 1.0 / np.where(ok, pos_sigma, 1.0) ** 2, 0.0)
         b_pool = _pooled(alpha, off, w_x, ok)
-        f_x = _shrink(np.where(ok, off - b_pool, 0.0), np.where(ok, pos_sigma, 0.0))
-        b_x = np.where(ok, b_pool + f_x * (off - b_pool), b_pool)
+        b_x = b_pool
         # at most one pixel from the pixel centre: a prism whose light is a pixel off is
         # not chased (its light is lost to a neighbour's shadow, not misaimed)
         new_x = np.clip(x_pix - p.gain * b_x, x_pix - pitch, x_pix + pitch)
@@ -479,18 +496,39 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         records.append(rec)
         if echo:
             echo(_line(rec))
-    else:
-        # the last correction has not been traced: keep it (every round so far improved)
-        best = None
-    aims = {"intensity": aim_i, "disparity": aim_d, "parallax": aim_p, "landing_x": aim_x}
-    if best is not None:
-        _, cur, geom, aims = best
+    kept = _pick([t[0] for t in traced_lenses])
+    rec, cur, geom, aims = traced_lenses[kept]
+    rec["kept"] = True
+    stopped += f"; kept round {kept}"
     return Refinement(design=cur, geometry=geom, rounds=records, aims=aims, stopped=stopped)
 
 
-def _score(rec):
-    """One figure to rank rounds: mean |disparity error| (of range) + mean |intensity error|."""
-    return rec["disparity_error"] + rec["intensity_error"]
+def _pick(recs):
+    """Index of the traced round to keep.
+
+    What a viewer sees decides: the round whose views correlate best with the ideal views
+    of the target (mean of red and cyan), among the rounds whose facet-labelled
+    disparity error is within its photon noise (twice the standard error of the
+    difference) of the smallest. Without screen metrics, the smallest sum of the mean
+    disparity error (of range) and the mean intensity error.
+    """
+    d_min = min(range(len(recs)), key=lambda i: recs[i]["disparity_error"])
+
+    def near(i):
+        a, b = recs[i], recs[d_min]
+        return a["disparity_error"] - b["disparity_error"] <= 2 * math.hypot(
+            a["disparity_error_noise"], b["disparity_error_noise"])
+
+    def corr(i):
+        v = (recs[i].get("screen") or {}).get("view_correlation") or {}
+        c = [v.get("red"), v.get("cyan")]
+        return float(np.mean(c)) if all(x is not None and np.isfinite(x) for x in c) else None
+
+    ok = [i for i in range(len(recs)) if near(i)]
+    if all(corr(i) is not None for i in ok):
+        return max(ok, key=corr)
+    return min(range(len(recs)), key=lambda i: recs[i]["disparity_error"]
+               + recs[i]["intensity_error"])
 
 
 def _line(rec):
@@ -517,6 +555,9 @@ def _spot_centroids(result, design, m):
 def error_figure(rounds, path):
     """Plot the traced errors against the round (PNG), with their photon noise.
 
+    Three panels: the disparity errors (facet-labelled and screen), the intensity error,
+    and the landing error of the spots' centre with the views' correlation beside it.
+
     Parameters
     ----------
     rounds : list of dict
@@ -526,8 +567,8 @@ def error_figure(rounds, path):
     from matplotlib.figure import Figure
 
     k = [r["round"] for r in rounds]
-    fig = Figure(figsize=(7, 3.6), dpi=100)
-    ax1, ax2 = fig.subplots(1, 2)
+    fig = Figure(figsize=(10, 3.6), dpi=100)
+    ax1, ax2, ax3 = fig.subplots(1, 3)
     d = [100 * r["disparity_error"] for r in rounds]
     dn = [200 * r["disparity_error_noise"] for r in rounds]
     ax1.errorbar(k, d, yerr=dn, marker="o", label="facet-labelled")
@@ -542,7 +583,19 @@ def error_figure(rounds, path):
     ax2.errorbar(k, ii, yerr=inn, marker="o", color="C2")
     ax2.set_xlabel("round")
     ax2.set_ylabel("mean |intensity error| (units of I)")
-    for ax in (ax1, ax2):
+    xx = [r.get("position_error", float("nan")) for r in rounds]
+    xn = [2 * r.get("position_error_noise", float("nan")) for r in rounds]
+    ax3.errorbar(k, xx, yerr=xn, marker="o", color="C3", label="spot centre − pixel centre")
+    ax3.set_xlabel("round")
+    ax3.set_ylabel("mean |landing error|, pixels")
+    vc = [(r.get("screen") or {}).get("view_correlation") or {} for r in rounds]
+    ax3b = ax3.twinx()
+    for name, colour in (("red", "tab:red"), ("cyan", "tab:cyan")):
+        ax3b.plot(k, [v.get(name, float("nan")) for v in vc], marker="s", ls="--",
+                  color=colour, label=f"{name} view correlation")
+    ax3b.set_ylabel("view correlation with the ideal view")
+    ax3b.legend(fontsize=7, loc="lower right")
+    for ax in (ax1, ax2, ax3):
         ax.set_xticks(k)
         ax.grid(alpha=0.3)
     fig.tight_layout()
