@@ -81,7 +81,9 @@ def test_refinement_is_recorded_in_the_lens_folder_and_refine_command(tmp_path):
     assert cli.main(["design", "--example", "circle", "--width", "16", "-o", str(out),
                      "--refine", "2", "--refine-photons", "1000000", "--quiet"]) == 0
     rec = json.loads((out / "refinement" / "refinement.json").read_text())
-    assert 1 <= len(rec["rounds"]) <= 2 and rec["parameters"]["photons"] == 1_000_000
+    # two corrections: up to three traced lenses (the first, each correction's), one kept
+    assert 2 <= len(rec["rounds"]) <= 3 and rec["parameters"]["photons"] == 1_000_000
+    assert sum(bool(r.get("kept")) for r in rec["rounds"]) == 1
     for r in rec["rounds"]:
         assert {"disparity_error", "disparity_error_noise", "intensity_error",
                 "screen", "seed"} <= set(r)
@@ -96,7 +98,7 @@ def test_refinement_is_recorded_in_the_lens_folder_and_refine_command(tmp_path):
     assert cli.main(["refine", str(out), "--rounds", "1", "--photons", "1000000",
                      "--seed", "7", "--quiet"]) == 0
     rec2 = json.loads((out / "refinement" / "refinement.json").read_text())
-    assert [r["seed"] for r in rec2["rounds"]] == [7]
+    assert [r["seed"] for r in rec2["rounds"]] == [7, 8]
     assert (out / "rows.svg").is_file() and (out / "inputs" / "cue.npy").is_file()
     src = json.loads((out / "run.json").read_text())["source"]
     assert src["intensity_file"] == str((out / "inputs" / "intensity.npy").absolute())
@@ -195,4 +197,4 @@ def test_a_process_lens_refines_its_as_fabricated_outline(tmp_path):
                      "--process", "laser", "--refine", "1", "--refine-photons", "300000",
                      "--formats", "none", "--quiet"]) == 0
     rec = json.loads((folder / "refinement" / "refinement.json").read_text())
-    assert [r["outline"] for r in rec["rounds"]] == ["as-fabricated"]
+    assert [r["outline"] for r in rec["rounds"]] == ["as-fabricated"] * 2
