@@ -631,7 +631,8 @@ def _add_refine(p):
     g.add_argument("--refine", type=_count, metavar="N",
                    help="refine the design against its own photon-traced caustic for up to N "
                         "rounds (each: trace, measure every prism behind the real filters, "
-                        "correct the widths and angles the design aims for, relax again); "
+                        "correct the widths, angles and landing points the design aims "
+                        "for, relax again); "
                         "stops early when a round improves less than its photon noise "
                         "(default off)")
     g.add_argument("--refine-photons", type=_count, metavar="N",
