@@ -362,6 +362,7 @@ def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6,
     w = np.array(design.prism_width, dtype=float)
     a = np.array(design.alpha, dtype=float)
     act = np.asarray(design.active, bool) & (w > 0)
+    aim = design.aim_x  # (H, W): the pixel centres, or a traced refinement's aims
     px = np.asarray(design.pixel_x, float)
     inten = np.where(act, design.target_intensity, 1.0)
     hair = 1e-6 * p.setup.pixel_size
@@ -383,7 +384,7 @@ def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6,
             shift = np.zeros(px.size)
             shift[order] = np.concatenate([[0.0], np.cumsum(np.maximum(need, 0.0))])
             res = relax(
-                (x[r] - shift)[None], w[r][None], a[r][None], px - shift, act[r][None],
+                (x[r] - shift)[None], w[r][None], a[r][None], aim[r] - shift, act[r][None],
                 inten[r][None], target[r][None], quantity=quantity, target_scale=norm,
                 overall_intensity=p.overall_intensity, pixel_size=p.setup.pixel_size,
                 screen_distance=p.setup.screen_distance, n_cyan=design.n_cyan,
