@@ -585,7 +585,7 @@ def error_figure(rounds, path):
     ax2.set_ylabel("mean |intensity error| (units of I)")
     xx = [r.get("position_error", float("nan")) for r in rounds]
     xn = [2 * r.get("position_error_noise", float("nan")) for r in rounds]
-    ax3.errorbar(k, xx, yerr=xn, marker="o", color="C3", label="spot centre − pixel centre")
+    ax3.errorbar(k, xx, yerr=xn, marker="o", color="k", label="landing error")
     ax3.set_xlabel("round")
     ax3.set_ylabel("mean |landing error|, pixels")
     vc = [(r.get("screen") or {}).get("view_correlation") or {} for r in rounds]
@@ -594,8 +594,13 @@ def error_figure(rounds, path):
         ax3b.plot(k, [v.get(name, float("nan")) for v in vc], marker="s", ls="--",
                   color=colour, label=f"{name} view correlation")
     ax3b.set_ylabel("view correlation with the ideal view")
-    ax3b.legend(fontsize=7, loc="lower right")
+    h1, l1 = ax3.get_legend_handles_labels()
+    h2, l2 = ax3b.get_legend_handles_labels()
+    ax3b.legend(h1 + h2, l1 + l2, fontsize=7, loc="best")
+    kept = [r["round"] for r in rounds if r.get("kept")]
     for ax in (ax1, ax2, ax3):
+        for kk in kept:  # the traced lens that was kept
+            ax.axvline(kk, color="0.6", ls=":", lw=1)
         ax.set_xticks(k)
         ax.grid(alpha=0.3)
     fig.tight_layout()
