@@ -139,8 +139,8 @@ def test_bad_arguments_raise_input_error(geometry, tmp_path):
 def test_a_broken_solid_is_not_written(geometry, tmp_path, monkeypatch):
     real = mesh_mod.lens_solid
 
-    def broken(g, *, check=True):
-        m = real(g, check=False)
+    def broken(g, *, check=True, simple=False):
+        m = real(g, check=False, simple=simple)
         return trimesh.Trimesh(m.vertices, m.faces[:-1], process=False)
 
     monkeypatch.setattr(mesh_mod, "lens_solid", broken)
@@ -183,3 +183,17 @@ def test_files_written_piecewise_equal_the_exporters_bytes(written, geometry):
     for fmt, (name, writer) in MESH_WRITERS.items():
         data = writer(mesh, 3) if fmt in ("3mf", "obj") else writer(mesh)
         assert (folder / name).read_bytes() == data, fmt
+
+
+def test_mesh_files_made_in_small_pieces_have_the_same_bytes(geometry, monkeypatch):
+    """The writers make every file a fixed number of rows at a time; the bytes do not
+    depend on that number (here 7 rows a piece against the default)."""
+    from anaglyph_caustics.exchange import mesh_io
+
+    mesh = lens_solid(geometry)
+    whole = {f: w(mesh) for f, (_, w) in mesh_io.MESH_WRITERS.items()}
+    monkeypatch.setattr(mesh_io, "CHUNK_ROWS", 7)
+    n_pieces = sum(1 for _ in mesh_io.stl_parts(mesh))
+    assert n_pieces == 2 + -(-len(mesh.faces) // 7)  # header, count, the record pieces
+    for f, (_, w) in mesh_io.MESH_WRITERS.items():
+        assert w(mesh) == whole[f], f

@@ -135,8 +135,9 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     t = time.perf_counter()
     mesh, volume, grid_info = _solid_on_grid(geometry, grid, notes)
     decimals = grid_decimals(grid * 1e3) if grid_info["on_grid"] else 9
-    v_mm = np.asarray(mesh.vertices) * 1e3
-    n_degenerate = int(float32_degenerate(v_mm, mesh.faces).sum())
+    # (snap_solid has refused a solid on the grid with any such triangle)
+    n_degenerate = 0 if grid_info["on_grid"] else int(
+        float32_degenerate(np.asarray(mesh.vertices) * 1e3, mesh.faces).sum())
     if n_degenerate:
         notes.append(f"lens.stl and lens.3mf hold {n_degenerate} triangles that a float32 "
                      "reader (slicers, admesh) sees with zero area")
@@ -237,7 +238,8 @@ def _solid_on_grid(geometry, grid, notes):
             dataclasses.replace(r, vertices=np.rint(r.vertices / grid),
                                 y_min=round(r.y_min / grid), y_max=round(r.y_max / grid))
             for r in g.rows))
-        mesh = lens_solid(gi, check=False)
+        # (snap_outline checked every outline simple: lens_solid need not again)
+        mesh = lens_solid(gi, check=False, simple=True)
         # (its closure is checked once, on the grid, by snap_solid; the volume here)
         vol_units = float(_km.signed_volume(np.ascontiguousarray(mesh.vertices),
                                             np.ascontiguousarray(mesh.faces, dtype=np.int64)))

@@ -233,8 +233,9 @@ def _split_collinear(P, f):
                                           np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
-    touched = np.unique(f[flat])
-    cand = np.nonzero(np.isin(f, touched).any(axis=1))[0]
+    touched = np.zeros(len(P), dtype=bool)
+    touched[f[flat]] = True
+    cand = np.nonzero(touched[f].any(axis=1))[0]
     faces = {int(i): tuple(int(x) for x in f[i]) for i in cand}
     edge = {}
     for i, (a, b, c) in faces.items():
@@ -382,14 +383,33 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
 
 
 def _snap_to(b, a, tol):
-    """Move every corner of ``b`` within ``tol`` of a corner of ``a`` onto the nearest one."""
-    from scipy.spatial import cKDTree
+    """Move every corner of ``b`` closer than ``tol`` to a corner of ``a`` onto the nearest.
 
-    d, j = cKDTree(a).query(b, distance_upper_bound=tol)
-    near = np.isfinite(d)
-    if near.any():
-        b = b.copy()
-        b[near] = a[j[near]]
+    A sort on x and a window of ``tol`` either side (the corners of one outline are far
+    apart against ``tol``, so a window holds a corner or two): the answer of a k-d tree
+    query, at a fraction of its cost on outlines of thousands of corners.
+    """
+    order = np.argsort(a[:, 0], kind="stable")
+    ax = a[order, 0]
+    lo = np.searchsorted(ax, b[:, 0] - tol, side="left")
+    hi = np.searchsorted(ax, b[:, 0] + tol, side="right")
+    cnt = hi - lo
+    if not cnt.any():
+        return b
+    jb = np.repeat(np.arange(len(b)), cnt)
+    ja = order[np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)]
+    d = np.hypot(b[jb, 0] - a[ja, 0], b[jb, 1] - a[ja, 1])
+    near = d < tol
+    if not near.any():
+        return b
+    jb, ja, d = jb[near], ja[near], d[near]
+    # the nearest corner of a for every corner of b (ties: the first of a in x order)
+    best = np.lexsort((d, jb))
+    first = np.ones(len(best), dtype=bool)
+    first[1:] = jb[best][1:] != jb[best][:-1]
+    pick = best[first]
+    b = b.copy()
+    b[jb[pick]] = a[ja[pick]]
     return b
 
 
@@ -421,17 +441,18 @@ def snap_geometry(geometry, grid: float):
     from ..geometry_types import SEG_OTHER
 
     rows = sorted(geometry.rows, key=lambda r: r.y_min)
-    out, prev, prev_orig = [], None, None
+    out, prev, prev_orig, prev_steps = [], None, None, None
     for r in rows:
         orig = np.asarray(r.vertices, dtype=np.float64)
         v = orig if prev is None else _snap_to(orig, prev, 0.5 * grid)
         v = snap_outline(v, grid)
+        steps = None
         if prev is not None:
-            v = _keep_steps_apart(v, orig, prev, prev_orig, grid)
+            v, steps = _keep_steps_apart(v, orig, prev, prev_orig, grid, prev_steps)
         out.append(dataclasses.replace(
             r, vertices=v, segment_kind=np.full(len(v), SEG_OTHER, dtype=np.int8),
             segment_pixel=np.full(len(v), -1, dtype=np.int32)))
-        prev, prev_orig = v, orig
+        prev, prev_orig, prev_steps = v, orig, steps
     return dataclasses.replace(geometry, rows=tuple(out))
 
 
@@ -451,13 +472,17 @@ def _vertical_steps(ring, orig, grid):
                                  z1 > z0, xo])
 
 
-def _keep_steps_apart(ring, orig, below, below_orig, grid):
+def _keep_steps_apart(ring, orig, below, below_orig, grid, below_steps=None):
     """Move vertical steps that the grid put onto an opposite step of the row below.
 
     Two neighbouring rows with opposite vertical steps (one up, one down, overlapping in
     z) a fraction of the grid apart in x are a manifold solid (a thin strip joins them),
     but on the grid the steps coincide and the rows meet along an edge only. The step of
     this row is then moved by one grid cell to the side it was on before snapping.
+
+    ``below_steps``: :func:`_vertical_steps` of ``below`` when known (what this function
+    returned for the row below). Returns the ring and its :func:`_vertical_steps` (None
+    when not computed or the ring changed).
     """
     # cheap first: only steps of this row at an x where the row below has a step (the
     # row ends, where every row has its sides, never conflict: same directions)
@@ -467,25 +492,33 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid):
     nb = np.roll(below, -1, axis=0)
     xa_steps = below[(below[:, 0] == nb[:, 0]) & (below[:, 1] != nb[:, 1]), 0]
     if not (vert_b.any() and len(xa_steps)) or not np.isin(ring[vert_b, 0], xa_steps).any():
-        return ring
-    idx_b, sb = _vertical_steps(ring, orig, grid)
-    _, sa = _vertical_steps(below, below_orig, grid)
-    moved = False
-    ring = ring.copy()
-    n = len(ring)
+        return ring, None
+    steps = _vertical_steps(ring, orig, grid)
+    idx_b, sb = steps
+    _, sa = below_steps if below_steps is not None else _vertical_steps(below, below_orig, grid)
     order = np.argsort(sa[:, 0], kind="stable")
     sa = sa[order]
     lo = np.searchsorted(sa[:, 0], sb[:, 0], side="left")
     hi = np.searchsorted(sa[:, 0], sb[:, 0], side="right")
-    for k, (x, zlo, zhi, up, xo), i0, i1 in zip(idx_b, sb, lo, hi, strict=True):
-        for _, zlo_a, zhi_a, up_a, xa in sa[i0:i1]:
-            # opposite directions, overlapping in z, apart before snapping
-            if up_a != up and min(zhi_a, zhi) > max(zlo_a, zlo) and xo != xa:
-                shift = grid if xo > xa else -grid
-                ring[k, 0] = ring[(k + 1) % n, 0] = x + shift
-                moved = True
-                break
-    if not moved:
-        return ring
-    return snap_outline(ring, grid)
-
+    # every (step of this row, step of the row below at the same x) pair, in the order
+    # of this row's steps and, for each, of the row below's
+    cnt = hi - lo
+    kb = np.repeat(np.arange(len(sb)), cnt)
+    ka = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)
+    b_, a_ = sb[kb], sa[ka]
+    # opposite directions, overlapping in z, apart before snapping
+    clash = ((a_[:, 3] != b_[:, 3]) & (np.minimum(a_[:, 2], b_[:, 2]) > np.maximum(a_[:, 1], b_[:, 1]))
+             & (b_[:, 4] != a_[:, 4]))
+    if not clash.any():
+        return ring, steps
+    kb, ka = kb[clash], ka[clash]
+    first = np.ones(len(kb), dtype=bool)
+    first[1:] = kb[1:] != kb[:-1]  # the first step below that clashes, for each step
+    ring = ring.copy()
+    n = len(ring)
+    for k, j in zip(kb[first], ka[first], strict=True):
+        x, xo, xa = sb[k, 0], sb[k, 4], sa[j, 4]
+        shift = grid if xo > xa else -grid
+        i = idx_b[k]
+        ring[i, 0] = ring[(i + 1) % n, 0] = x + shift
+    return snap_outline(ring, grid), None

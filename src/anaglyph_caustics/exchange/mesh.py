@@ -52,8 +52,16 @@ def expected_volume(geometry: LensGeometry) -> float:
     return float(sum(r.area * r.height for r in geometry.rows))
 
 
-def validate_geometry(geometry: LensGeometry) -> list:
+def validate_geometry(geometry: LensGeometry, *, simple: bool = False) -> list:
     """Check the outlines and return the rows sorted by ``y_min``.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+    simple : bool
+        The caller knows every outline to be a simple ring (e.g. from
+        :func:`.grid.snap_outline`, which checks it): skip that test (GEOS, the
+        costliest one). Every other test is made.
 
     Raises
     ------
@@ -77,7 +85,7 @@ def validate_geometry(geometry: LensGeometry) -> list:
             )
         if np.any(np.all(v == np.roll(v, -1, axis=0), axis=1)):
             raise GeometryError(f"row {r.row}: outline has repeated consecutive vertices")
-        if not shapely.LinearRing(v).is_simple:
+        if not simple and not shapely.LinearRing(v).is_simple:
             raise GeometryError(f"row {r.row}: outline intersects itself")
     for lo, hi in zip(rows[:-1], rows[1:], strict=True):
         if hi.y_min < lo.y_max - _PLANE_TOL:
@@ -449,7 +457,7 @@ def _plane_vertices(y, rings, offset):
     return xyz, ids
 
 
-def lens_solid(geometry: LensGeometry, *, check: bool = True):
+def lens_solid(geometry: LensGeometry, *, check: bool = True, simple: bool = False):
     """Build the union of all row extrusions as one triangle mesh, metres.
 
     Parameters
@@ -458,6 +466,8 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
         Row outlines ``(x, z)`` (counter-clockwise) and their y ranges, metres.
     check : bool
         Run :func:`check_solid` on the result (default True).
+    simple : bool
+        The outlines are known to be simple rings (:func:`validate_geometry`).
 
     Returns
     -------
@@ -471,7 +481,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
     """
     import trimesh
 
-    rows = validate_geometry(geometry)
+    rows = validate_geometry(geometry, simple=simple)
     verts = [np.asarray(r.vertices, dtype=np.float64) for r in rows]
     n = len(rows)
     # neighbours: touching[k] is True when rows k and k+1 share a plane

@@ -19,6 +19,7 @@ output (the 3MF zip has fixed time stamps).
 from __future__ import annotations
 
 import io
+import itertools
 import os
 import struct
 import zipfile
@@ -33,6 +34,9 @@ from ..errors import GeometryError
 __all__ = ["export_stl", "export_3mf", "export_ply", "export_obj", "MESH_WRITERS", "MESH_PARTS"]
 
 _HEADER = b"anaglyph-caustics lens solid, millimetres"
+#: Triangles (or vertices) per piece of a file as it is made: a piece of binary STL is
+#: then 13 MB, of OBJ or 3MF text 10-15 MB. The files' bytes do not depend on it.
+CHUNK_ROWS = 1 << 18
 
 
 def _mm(mesh):
@@ -55,14 +59,21 @@ def export_stl(mesh) -> bytes:
     return b"".join(stl_parts(mesh))
 
 
-def stl_parts(mesh) -> list:
-    """:func:`export_stl` as a list of bytes-like pieces (written one after the other)."""
+def stl_parts(mesh):
+    """:func:`export_stl` as bytes-like pieces, made one after the other (a generator).
+
+    The records are built :data:`CHUNK_ROWS` triangles at a time, so a writer that
+    writes every piece before asking for the next holds one piece in memory.
+    """
     v, f = _mm(mesh)
     # the normal from the corners as stored (float32), so that a reader that recomputes
     # it (admesh, slicers) finds the same one even on slim triangles
     v = v.astype(np.float32).astype(np.float64)
     head = _HEADER.ljust(80, b" ")
-    return [head, np.uint32(len(f)).tobytes(), _k.stl_records(v, f)]
+    yield head
+    yield np.uint32(len(f)).tobytes()
+    for i in range(0, len(f), CHUNK_ROWS):
+        yield _k.stl_records(v, f[i:i + CHUNK_ROWS])
 
 
 def export_ply(mesh) -> bytes:
@@ -79,8 +90,8 @@ def export_ply(mesh) -> bytes:
     return b"".join(ply_parts(mesh))
 
 
-def ply_parts(mesh) -> list:
-    """:func:`export_ply` as a list of bytes-like pieces."""
+def ply_parts(mesh):
+    """:func:`export_ply` as bytes-like pieces (a generator, as :func:`stl_parts`)."""
     v, f = _mm(mesh)
     head = (
         "ply\nformat binary_little_endian 1.0\n"
@@ -88,10 +99,14 @@ def ply_parts(mesh) -> list:
         f"element vertex {len(v)}\nproperty double x\nproperty double y\nproperty double z\n"
         f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
     ).encode("ascii")
-    fr = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
-    fr["n"] = 3
-    fr["i"] = f
-    return [head, np.ascontiguousarray(v, dtype="<f8"), fr]
+    yield head
+    yield np.ascontiguousarray(v, dtype="<f8")
+    for i in range(0, len(f), CHUNK_ROWS):
+        fi = f[i:i + CHUNK_ROWS]
+        fr = np.zeros(len(fi), dtype=[("n", "u1"), ("i", "<i4", 3)])
+        fr["n"] = 3
+        fr["i"] = fi
+        yield fr
 
 
 #: Decimals of the coordinates in OBJ and 3MF (millimetres): 9, i.e. 1 pm.
@@ -131,6 +146,15 @@ def _format_rows(pieces, values, decimals=0):
     return _k.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
 
 
+def _format_chunks(pieces, values, decimals=0):
+    """:func:`_format_rows` of ``values`` :data:`CHUNK_ROWS` rows at a time (a generator).
+
+    The concatenation of the pieces is :func:`_format_rows` of all rows.
+    """
+    for i in range(0, len(values), CHUNK_ROWS):
+        yield _format_rows(pieces, values[i:i + CHUNK_ROWS], decimals)
+
+
 def fixed_text(pieces, values, decimals) -> str:
     """:func:`_format_rows` as ``str`` (for the SVG and DXF writers)."""
     return _format_rows(pieces, values, decimals).tobytes().decode("ascii")
@@ -152,8 +176,8 @@ def export_obj(mesh, decimals: int = 9) -> bytes:
     return b"".join(obj_parts(mesh, decimals))
 
 
-def obj_parts(mesh, decimals: int = 9) -> list:
-    """:func:`export_obj` as a list of bytes-like pieces.
+def obj_parts(mesh, decimals: int = 9):
+    """:func:`export_obj` as bytes-like pieces (a generator, as :func:`stl_parts`).
 
     ``decimals``: digits after the point of the millimetre coordinates (default 9, 1 pm;
     3 for corners on a 1 µm grid, see :mod:`.grid`).
@@ -163,11 +187,10 @@ def obj_parts(mesh, decimals: int = 9) -> list:
         "# anaglyph-caustics lens solid, units: millimetres\n"
         f"# {len(v)} vertices, {len(f)} triangles\no lens\n"
     ).encode("ascii")
-    return [
-        head,
-        _format_rows(("v ", " ", " ", "\n"), v, decimals),
-        _format_rows(("f ", " ", " ", "\n"), f + 1),
-    ]
+    yield head
+    yield from _format_chunks(("v ", " ", " ", "\n"), v, decimals)
+    for i in range(0, len(f), CHUNK_ROWS):
+        yield _format_rows(("f ", " ", " ", "\n"), f[i:i + CHUNK_ROWS] + 1)
 
 
 _CONTENT_TYPES = (
@@ -203,25 +226,34 @@ def export_3mf(mesh, decimals: int = 9) -> bytes:
 
 
 def threemf_parts(mesh, decimals: int = 9) -> list:
-    """:func:`export_3mf` as a list of bytes-like pieces (``decimals`` as :func:`obj_parts`)."""
+    """:func:`export_3mf` as a list of bytes-like pieces (``decimals`` as :func:`obj_parts`).
+
+    The model's XML is made :data:`CHUNK_ROWS` rows at a time and deflated as it is
+    made, so that only the deflated package is held in memory.
+    """
     v, f = _mm(mesh)
-    model = [
-        b'<?xml version="1.0" encoding="UTF-8"?>\n'
-        b'<model unit="millimeter" xml:lang="en-US" '
-        b'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
-        b'<metadata name="Title">anaglyph-caustics lens</metadata>\n'
-        b'<resources>\n<object id="1" type="model" name="lens">\n<mesh>\n<vertices>\n',
-        _format_rows(('<vertex x="', '" y="', '" z="', '"/>\n'), v, decimals),
-        b"</vertices>\n<triangles>\n",
-        _format_rows(('<triangle v1="', '" v2="', '" v3="', '"/>\n'), f),
-        b"</triangles>\n</mesh>\n</object>\n</resources>\n"
-        b'<build>\n<item objectid="1"/>\n</build>\n</model>\n',
-    ]
-    return _zip_deflated([
+    model = itertools.chain(
+        [b'<?xml version="1.0" encoding="UTF-8"?>\n'
+         b'<model unit="millimeter" xml:lang="en-US" '
+         b'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
+         b'<metadata name="Title">anaglyph-caustics lens</metadata>\n'
+         b'<resources>\n<object id="1" type="model" name="lens">\n<mesh>\n<vertices>\n'],
+        _format_chunks(('<vertex x="', '" y="', '" z="', '"/>\n'), v, decimals),
+        [b"</vertices>\n<triangles>\n"],
+        _format_chunks(('<triangle v1="', '" v2="', '" v3="', '"/>\n'), f),
+        [b"</triangles>\n</mesh>\n</object>\n</resources>\n"
+         b'<build>\n<item objectid="1"/>\n</build>\n</model>\n'],
+    )
+    members = [
         ("[Content_Types].xml", [_CONTENT_TYPES.encode("utf-8")]),
         ("_rels/.rels", [_RELS.encode("utf-8")]),
         ("3D/3dmodel.model", model),
-    ])
+    ]
+    # the most text the model can have: at most 21 + decimals characters a number
+    bound = 1024 + len(v) * (40 + 3 * (21 + decimals)) + len(f) * (40 + 3 * 21)
+    if bound >= 0xFFFFFFFF:  # pragma: no cover - a model of over 4 GiB needs ZIP64
+        return _zip_deflated_zip64([(n, [b"".join(p)]) for n, p in members])
+    return _zip_streamed(members)
 
 
 #: Deflate level of the 3MF package: 1, the fastest (the XML is very repetitive, so
@@ -303,6 +335,72 @@ def _zip_deflated(members) -> list:
                       offset, 0)
     if offset >= 0xFFFFFFFF:  # pragma: no cover - a > 4 GiB package
         return _zip_deflated_zip64(members)
+    return [*local, cd, end]
+
+
+def _deflate_stream(parts):
+    """Deflate the concatenation of ``parts`` (any iterable) as it comes.
+
+    The stream :func:`_deflate` makes of the concatenation as one part: pieces of
+    :data:`ZIP_CHUNK` bytes of the input, each deflated on its own and sync-flushed, the
+    last one finished, so the bytes do not depend on how the input is cut into parts.
+    Only one piece of input is held at a time.
+
+    Returns
+    -------
+    (list of bytes, int, int)
+        The deflated pieces, the CRC-32 and the size of the input.
+    """
+    zl = _deflate_backend()
+
+    def one(piece, final):
+        c = zl.compressobj(ZIP_LEVEL, zl.DEFLATED, -15)
+        return c.compress(piece) + c.flush(zl.Z_FINISH if final else zl.Z_SYNC_FLUSH)
+
+    out, buf, pending, crc, size = [], bytearray(), None, 0, 0
+    for part in parts:
+        view = memoryview(part).cast("B")
+        crc = zlib.crc32(view, crc)
+        size += view.nbytes
+        buf += view
+        while len(buf) >= ZIP_CHUNK:
+            if pending is not None:
+                out.append(one(pending, False))
+            pending = bytes(buf[:ZIP_CHUNK])
+            del buf[:ZIP_CHUNK]
+    if buf:
+        if pending is not None:
+            out.append(one(pending, False))
+        pending = bytes(buf)
+    out.append(one(pending if pending is not None else b"", True))
+    return out, crc, size
+
+
+def _zip_streamed(members) -> list:
+    """:func:`_zip_deflated` of members whose parts are made one after the other.
+
+    Every member's parts (any iterable, e.g. a generator) are deflated as they come
+    (:func:`_deflate_stream`), so that only the deflated archive is held in memory; the
+    layout is :func:`_zip_deflated`'s. Members must stay below 4 GiB.
+    """
+    dos_time, dos_date = 0, (0 << 9) | (1 << 5) | 1  # 1980-01-01 00:00:00
+    local, central, offset = [], [], 0
+    for name, parts in members:
+        fname = name.encode("ascii")
+        comp, crc, size = _deflate_stream(parts)
+        if size >= 0xFFFFFFFF:  # pragma: no cover - guarded by the callers
+            raise GeometryError(f"{name} is 4 GiB or more; ZIP64 is needed")
+        n_comp = sum(len(c) for c in comp)
+        head = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, dos_time, dos_date,
+                           crc, n_comp, size, len(fname), 0) + fname
+        central.append(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", (3 << 8) | 20, 20,
+                                   0, 8, dos_time, dos_date, crc, n_comp, size,
+                                   len(fname), 0, 0, 0, 0, 0o644 << 16, offset) + fname)
+        local += [head, *comp]
+        offset += len(head) + n_comp
+    cd = b"".join(central)
+    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(members), len(members), len(cd),
+                      offset, 0)
     return [*local, cd, end]
 
 
