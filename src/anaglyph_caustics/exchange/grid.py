@@ -44,7 +44,7 @@ import numpy as np
 
 from ..errors import GeometryError
 
-__all__ = ["grid_decimals", "snap_outline", "snap_solid", "float32_degenerate"]
+__all__ = ["grid_decimals", "snap_outline", "snap_solid", "snap_arrays", "float32_degenerate"]
 
 
 def grid_decimals(grid_mm: float) -> int:
@@ -162,6 +162,35 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
 
     return _km.float32_zero_area(np.ascontiguousarray(vertices_mm, dtype=np.float64),
                                  np.ascontiguousarray(faces, dtype=np.int64))
+
+
+#: Rows per block of the in-place array operations (a block's temporaries: 6 MB).
+_BLOCK = 1 << 18
+
+
+def _take_in_place(table, f):
+    """``table[f]`` written over ``f`` (a copy if ``f`` is not writeable), block by block."""
+    if not f.flags.writeable or not f.flags.c_contiguous:
+        return table[f]
+    for i in range(0, len(f), _BLOCK):
+        f[i:i + _BLOCK] = table[f[i:i + _BLOCK]]
+    return f
+
+
+def _compress_in_place(f, keep):
+    """``f[keep]`` compacted to the front of ``f`` block by block; the first rows of ``f``.
+
+    The rows kept never move back, so a block is read before anything is written over
+    it.
+    """
+    if not f.flags.writeable:
+        return f[keep]
+    n = 0
+    for i in range(0, len(f), _BLOCK):
+        blk = f[i:i + _BLOCK][keep[i:i + _BLOCK]]
+        f[n:n + len(blk)] = blk
+        n += len(blk)
+    return f[:n]
 
 
 def _weld(ig):
@@ -328,22 +357,62 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
     """
     import trimesh
 
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.array(mesh.faces, dtype=np.int64)  # (a copy: snap_arrays overwrites it)
+    del mesh
+    verts, f, stats = snap_arrays([v, f], grid, volume_rtol=volume_rtol)
+    out = trimesh.Trimesh(vertices=verts, faces=f, process=False, validate=False)
+    return out, stats
+
+
+def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
+    """:func:`snap_solid` on the arrays of the mesh: ``(vertices, faces, stats)``.
+
+    For the caller that can give up its arrays (a 740-pixel lens's are 0.4 GB): the
+    list is emptied, every array let go as soon as it is no longer needed and the
+    faces array overwritten (when writeable), so the mesh before and the mesh after
+    are never held at once. The vertices array is not modified.
+
+    Parameters
+    ----------
+    arrays : list [vertices, faces]
+        ``vertices``, ndarray of shape (V, 3), float64, corners in metres; ``faces``,
+        ndarray of shape (F, 3), int64, overwritten. Emptied.
+    grid, volume_rtol : float
+        As :func:`snap_solid`.
+
+    Returns
+    -------
+    vertices : ndarray of shape (V', 3), float64
+        Whole multiples of ``grid``, metres.
+    faces : ndarray of shape (F', 3), int64
+    stats : dict
+        As :func:`snap_solid`.
+    """
     from .._kernels import mesh as _km
 
     if not (isinstance(grid, float) and math.isfinite(grid) and grid > 0):
         raise GeometryError(f"the grid spacing must be a positive number of metres, got {grid!r}")
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    vol0 = float(_km.signed_volume(v, np.ascontiguousarray(f)))
+    f = np.ascontiguousarray(arrays.pop(), dtype=np.int64)
+    v = np.ascontiguousarray(arrays.pop(), dtype=np.float64)
+    vol0 = float(_km.signed_volume(v, f))
+    if volume_rtol is None:
+        volume_rtol = grid * float(_km.surface_area(v, f)) / abs(vol0)
     ig = np.rint(v / grid).astype(np.int64)
+    del v
     P, inv = _weld(ig)
     welded = len(ig) - len(P)
-    f = inv[f]
+    del ig
+    f = _take_in_place(inv, f)
     rep = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
     collapsed = int(rep.sum())
-    f = f[~rep]
+    if collapsed:
+        f = _compress_in_place(f, ~rep)
+    del rep
     merged = np.bincount(inv, minlength=len(P)) > 1
+    del inv
     f, fins = _drop_fins(f, merged) if collapsed else (f, 0)
+    del merged
     f, splits = _split_collinear(P, f)
     # vertices no face uses any more (welded edges leave none, but a removed fin can)
     used = np.zeros(len(P), dtype=bool)
@@ -351,35 +420,34 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
     if not used.all():
         remap = np.cumsum(used) - 1
         P, f = P[used], remap[f]
+        del remap
+    del used
     f = np.ascontiguousarray(f, dtype=np.int64)
     verts = P.astype(np.float64) * grid
+    del P
     code = _km.edge_check(f, len(verts))
     if code != _km.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
             "a feature of the outline is finer than the grid: use a smaller segment tolerance"
         )
-    bad = float32_degenerate(verts * 1e3, f)
-    if bad.any():
+    bad = int(float32_degenerate(verts * 1e3, f).sum())
+    if bad:
         raise GeometryError(
-            f"{int(bad.sum())} triangles of the solid have zero area in float32 millimetres "
+            f"{bad} triangles of the solid have zero area in float32 millimetres "
             f"on the {grid * 1e6:g} µm grid"
         )
     vol = float(_km.signed_volume(verts, f))
     if not vol > 0:
         raise GeometryError(f"the solid on the grid has non-positive volume {vol:.3g} m³")
-    if volume_rtol is None:
-        area = float(_km.surface_area(v, np.ascontiguousarray(mesh.faces, dtype=np.int64)))
-        volume_rtol = grid * area / abs(vol0)
     if abs(vol - vol0) > volume_rtol * abs(vol0):
         raise GeometryError(
             f"the solid's volume changed by {abs(vol - vol0) / abs(vol0):.3g} (relative) on "
             f"the fabrication grid, more than the {volume_rtol:.3g} its corners' moves allow"
         )
-    out = trimesh.Trimesh(vertices=verts, faces=f, process=False, validate=False)
     stats = {"grid_m": grid, "vertices_welded": int(welded), "triangles_collapsed": collapsed,
              "fins_removed": int(fins), "collinear_split": int(splits), "volume_m3": vol}
-    return out, stats
+    return verts, f, stats
 
 
 def _snap_to(b, a, tol):
