@@ -39,9 +39,14 @@ _HEADER = b"anaglyph-caustics lens solid, millimetres"
 CHUNK_ROWS = 1 << 18
 
 
-def _mm(mesh):
-    return np.asarray(mesh.vertices, dtype=np.float64) * 1e3, np.asarray(mesh.faces,
-                                                                          dtype=np.int64)
+def _metres(mesh):
+    """The mesh's vertices (metres, float64) and faces (int64), copied only if needed.
+
+    The writers convert to millimetres a piece at a time (``v[i:j] * 1e3``, the same
+    numbers as converting all at once), so that no writer holds a second copy of the
+    vertices.
+    """
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
 def export_stl(mesh) -> bytes:
@@ -65,15 +70,17 @@ def stl_parts(mesh):
     The records are built :data:`CHUNK_ROWS` triangles at a time, so a writer that
     writes every piece before asking for the next holds one piece in memory.
     """
-    v, f = _mm(mesh)
-    # the normal from the corners as stored (float32), so that a reader that recomputes
-    # it (admesh, slicers) finds the same one even on slim triangles
-    v = v.astype(np.float32).astype(np.float64)
+    v, f = _metres(mesh)
     head = _HEADER.ljust(80, b" ")
     yield head
     yield np.uint32(len(f)).tobytes()
     for i in range(0, len(f), CHUNK_ROWS):
-        yield _k.stl_records(v, f[i:i + CHUNK_ROWS])
+        fc = f[i:i + CHUNK_ROWS]
+        # the corners of these triangles in millimetres as stored (float32), so that the
+        # normal is the one a reader that recomputes it (admesh, slicers) finds, even on
+        # slim triangles
+        corners = (v[fc] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
+        yield _k.stl_records(corners, np.arange(len(corners), dtype=np.int64).reshape(-1, 3))
 
 
 def export_ply(mesh) -> bytes:
@@ -92,7 +99,7 @@ def export_ply(mesh) -> bytes:
 
 def ply_parts(mesh):
     """:func:`export_ply` as bytes-like pieces (a generator, as :func:`stl_parts`)."""
-    v, f = _mm(mesh)
+    v, f = _metres(mesh)
     head = (
         "ply\nformat binary_little_endian 1.0\n"
         "comment anaglyph-caustics lens solid, units: millimetres\n"
@@ -100,7 +107,8 @@ def ply_parts(mesh):
         f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
     ).encode("ascii")
     yield head
-    yield np.ascontiguousarray(v, dtype="<f8")
+    for i in range(0, len(v), CHUNK_ROWS):
+        yield np.ascontiguousarray(v[i:i + CHUNK_ROWS] * 1e3, dtype="<f8")
     for i in range(0, len(f), CHUNK_ROWS):
         fi = f[i:i + CHUNK_ROWS]
         fr = np.zeros(len(fi), dtype=[("n", "u1"), ("i", "<i4", 3)])
@@ -146,13 +154,15 @@ def _format_rows(pieces, values, decimals=0):
     return _k.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
 
 
-def _format_chunks(pieces, values, decimals=0):
+def _format_chunks(pieces, values, decimals=0, scale=None):
     """:func:`_format_rows` of ``values`` :data:`CHUNK_ROWS` rows at a time (a generator).
 
-    The concatenation of the pieces is :func:`_format_rows` of all rows.
+    The concatenation of the pieces is :func:`_format_rows` of all rows (times
+    ``scale`` if given: metres to millimetres, a piece at a time).
     """
     for i in range(0, len(values), CHUNK_ROWS):
-        yield _format_rows(pieces, values[i:i + CHUNK_ROWS], decimals)
+        rows = values[i:i + CHUNK_ROWS]
+        yield _format_rows(pieces, rows if scale is None else rows * scale, decimals)
 
 
 def fixed_text(pieces, values, decimals) -> str:
@@ -182,13 +192,13 @@ def obj_parts(mesh, decimals: int = 9):
     ``decimals``: digits after the point of the millimetre coordinates (default 9, 1 pm;
     3 for corners on a 1 µm grid, see :mod:`.grid`).
     """
-    v, f = _mm(mesh)
+    v, f = _metres(mesh)
     head = (
         "# anaglyph-caustics lens solid, units: millimetres\n"
         f"# {len(v)} vertices, {len(f)} triangles\no lens\n"
     ).encode("ascii")
     yield head
-    yield from _format_chunks(("v ", " ", " ", "\n"), v, decimals)
+    yield from _format_chunks(("v ", " ", " ", "\n"), v, decimals, 1e3)
     for i in range(0, len(f), CHUNK_ROWS):
         yield _format_rows(("f ", " ", " ", "\n"), f[i:i + CHUNK_ROWS] + 1)
 
@@ -231,14 +241,14 @@ def threemf_parts(mesh, decimals: int = 9) -> list:
     The model's XML is made :data:`CHUNK_ROWS` rows at a time and deflated as it is
     made, so that only the deflated package is held in memory.
     """
-    v, f = _mm(mesh)
+    v, f = _metres(mesh)
     model = itertools.chain(
         [b'<?xml version="1.0" encoding="UTF-8"?>\n'
          b'<model unit="millimeter" xml:lang="en-US" '
          b'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
          b'<metadata name="Title">anaglyph-caustics lens</metadata>\n'
          b'<resources>\n<object id="1" type="model" name="lens">\n<mesh>\n<vertices>\n'],
-        _format_chunks(('<vertex x="', '" y="', '" z="', '"/>\n'), v, decimals),
+        _format_chunks(('<vertex x="', '" y="', '" z="', '"/>\n'), v, decimals, 1e3),
         [b"</vertices>\n<triangles>\n"],
         _format_chunks(('<triangle v1="', '" v2="', '" v3="', '"/>\n'), f),
         [b"</triangles>\n</mesh>\n</object>\n</resources>\n"
@@ -366,7 +376,7 @@ def _deflate_stream(parts):
         while len(buf) >= ZIP_CHUNK:
             if pending is not None:
                 out.append(one(pending, False))
-            pending = bytes(buf[:ZIP_CHUNK])
+            pending = bytes(memoryview(buf)[:ZIP_CHUNK])
             del buf[:ZIP_CHUNK]
     if buf:
         if pending is not None:
