@@ -13,18 +13,30 @@ The solid's writers run in worker threads while the SVG/DXF are written, so the 
 times overlap: their sum exceeds the wall time. CPU time (all threads) is printed next
 to the wall time because other jobs may share the machine.
 
+With ``--command 400,740`` the whole command a user waits for is measured too:
+``anaglyph-caustics design --example motorcycle --width W`` with all default files, in a
+fresh process each (a wrapper process reads its child's wall time, CPU time of all
+threads and peak resident memory), then its stage times from ``run.json`` and the size
+of every file it wrote.
+
 Usage::
 
     python benchmarks/bench_fabrication.py [--width 400] [--repeat 2] [--synthetic]
+                                           [--command 400,740]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_files
 from anaglyph_caustics.exchange.testing import synthetic_geometry
@@ -70,7 +82,10 @@ def _report(name, geometry, build, params, repeat):
         print(f"{k:22s} {v:8.3f}")
     print(f"{'files total':22s} {wall:8.3f}   (CPU {cpu:.3f} s, best of {repeat})")
     if build is not None:
-        print(f"{'geometry + files':22s} {build[0] + wall:8.3f}   (budget: 1 s)")
+        print(f"{'geometry + files':22s} {build[0] + wall:8.3f}   (CPU {build[1] + cpu:.3f} s; "
+              "target: 1.5 s)")
+    print(f"peak RSS of this process so far: "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB")
     print(f"{'file':22s} {'MB':>8s}")
     for k, v in info["files"].items():
         if not k.startswith("rows-sheet"):
@@ -82,11 +97,56 @@ def _report(name, geometry, build, params, repeat):
     print(f"{'all files':22s} {sum(info['files'].values()) / 1e6:8.2f}")
 
 
+#: Runs one command and prints its wall s, CPU s (user + system, all threads) and peak
+#: resident memory in bytes (Linux reports ru_maxrss in KiB).
+_WRAPPER = (
+    "import resource, subprocess, sys, time\n"
+    "t = time.perf_counter()\n"
+    "rc = subprocess.run(sys.argv[1:]).returncode\n"
+    "w = time.perf_counter() - t\n"
+    "u = resource.getrusage(resource.RUSAGE_CHILDREN)\n"
+    "print(rc, w, u.ru_utime + u.ru_stime, u.ru_maxrss * 1024)\n"
+)
+
+
+def _whole_command(width):
+    """Time ``design --example motorcycle --width W`` (all default files), fresh process."""
+    out = Path(tempfile.mkdtemp(prefix="bench-cmd-")) / f"m{width}"
+    cmd = [sys.executable, "-m", "anaglyph_caustics.cli", "design", "--example", "motorcycle",
+           "--width", str(width), "-o", str(out), "-q"]
+    try:
+        res = subprocess.run([sys.executable, "-c", _WRAPPER, *cmd], capture_output=True,
+                             text=True, check=True)
+        rc, wall, cpu, rss = res.stdout.split()[-4:]
+        if int(rc) != 0:
+            raise SystemExit(f"the command failed ({rc}): {' '.join(cmd)}")
+        run = json.loads((out / "run.json").read_text())
+        sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
+    finally:
+        shutil.rmtree(out.parent)
+    print(f"\n== whole command, motorcycle {width} px: `anaglyph-caustics design --example "
+          f"motorcycle --width {width} -o DIR` (all default files)")
+    print(f"wall {float(wall):.2f} s, CPU {float(cpu):.2f} s, peak RSS {int(rss) / 1e9:.2f} GB "
+          f"(load average {os.getloadavg()[0]:.2f})")
+    print("stages (wall s): " + ", ".join(f"{k} {v:.2f}"
+                                           for k, v in run["stage_seconds"].items()))
+    print(f"{'file':22s} {'MB':>8s}")
+    sheets = {k: v for k, v in sizes.items() if k.startswith("rows-sheet")}
+    for k, v in sizes.items():
+        if k not in sheets:
+            print(f"{k:22s} {v / 1e6:8.2f}")
+    if sheets:
+        print(f"{'rows-sheetNN.svg':22s} {sum(sheets.values()) / 1e6:8.2f}  ({len(sheets)} files)")
+    print(f"{'all files':22s} {sum(sizes.values()) / 1e6:8.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--width", type=int, default=400, help="image width in pixels")
     ap.add_argument("--repeat", type=int, default=2, help="runs of the files; best is shown")
     ap.add_argument("--synthetic", action="store_true", help="also the random stress lens")
+    ap.add_argument("--command", default="", metavar="WIDTHS",
+                    help="also the whole design command at these widths, e.g. 400,740")
     a = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores; load average "
           + " ".join(f"{x:.2f}" for x in os.getloadavg()))
@@ -111,6 +171,8 @@ def main():
         g = synthetic_geometry(270, 1000, seed=1, width=0.4, margin=0.02)
         _report("synthetic stress lens", g, None,
                 FabricationParameters(sheet_width_mm=600, sheet_height_mm=400), a.repeat)
+    for w in (int(x) for x in a.command.split(",") if x.strip()):
+        _whole_command(w)
 
 
 if __name__ == "__main__":

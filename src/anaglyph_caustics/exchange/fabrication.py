@@ -220,32 +220,16 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     return out
 
 
-def _release_freed_memory():
-    """Give the heap's free pages back to the system (glibc ``malloc_trim``; else nothing).
-
-    The solid is built from thousands of per-row arrays below glibc's mmap threshold;
-    freed, they leave the heap fragmented, and the process would keep their pages (about
-    0.4 GB on a 740-pixel lens) while the mesh files are written.
-    """
-    import ctypes
-    import sys
-
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL("libc.so.6").malloc_trim(0)
-        except (OSError, AttributeError):  # pragma: no cover - not glibc
-            pass
-
-
 def _solid_on_grid(geometry, grid, notes):
     """Build the checked solid with its corners on the grid, or as designed where that fails.
 
     Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
     and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
     """
-    from .._kernels import mesh as _km
     import trimesh
 
+    from .._kernels import mesh as _km
+    from ._memory import release_freed_memory
     from .grid import snap_arrays, snap_geometry
     from .mesh import check_solid, expected_volume, lens_solid
 
@@ -267,11 +251,11 @@ def _solid_on_grid(geometry, grid, notes):
         # (its arrays handed over: the mesh in grid units is not held while snapping)
         arrays = [np.asarray(mesh.vertices) * grid, np.asarray(mesh.faces)]
         del mesh
-        _release_freed_memory()
+        release_freed_memory()
         v_m, faces, stats = snap_arrays(arrays, grid)  # (checks it closed again)
         mesh = trimesh.Trimesh(vertices=v_m, faces=faces, process=False, validate=False)
         del v_m, faces
-        _release_freed_memory()
+        release_freed_memory()
         volume = stats.pop("volume_m3")
         return mesh, volume, {"on_grid": True, **stats}
     except GeometryError as exc:

@@ -575,8 +575,8 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid, below_steps=None):
     ka = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)
     b_, a_ = sb[kb], sa[ka]
     # opposite directions, overlapping in z, apart before snapping
-    clash = ((a_[:, 3] != b_[:, 3]) & (np.minimum(a_[:, 2], b_[:, 2]) > np.maximum(a_[:, 1], b_[:, 1]))
-             & (b_[:, 4] != a_[:, 4]))
+    overlap = np.minimum(a_[:, 2], b_[:, 2]) > np.maximum(a_[:, 1], b_[:, 1])
+    clash = (a_[:, 3] != b_[:, 3]) & overlap & (b_[:, 4] != a_[:, 4])
     if not clash.any():
         return ring, steps
     kb, ka = kb[clash], ka[clash]

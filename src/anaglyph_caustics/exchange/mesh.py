@@ -550,8 +550,14 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True, simple: bool = Fal
         tri_list.append(_km.zip_walls(verts[k], np.arange(len(verts[k]), dtype=np.int64),
                                       rl, ol, sl, il, rh, oh, sh, ih))
 
+    # the per-row arrays freed, their pages given back, then one array at a time
+    from ._memory import release_freed_memory
+
+    release_freed_memory()
     vertices = np.concatenate(all_xyz)
+    all_xyz.clear()
     faces = np.concatenate(tri_list).astype(np.int64, copy=False)
+    tri_list.clear()
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
     if check:
         check_solid(mesh, expected_volume(geometry))

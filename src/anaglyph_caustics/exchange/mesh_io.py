@@ -40,7 +40,7 @@ CHUNK_ROWS = 1 << 18
 
 
 def _metres(mesh):
-    """The mesh's vertices (metres, float64) and faces (int64), copied only if needed.
+    """Return the mesh's vertices (metres, float64) and faces (int64), copied only if needed.
 
     The writers convert to millimetres a piece at a time (``v[i:j] * 1e3``, the same
     numbers as converting all at once), so that no writer holds a second copy of the
