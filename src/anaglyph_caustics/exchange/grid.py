@@ -221,7 +221,7 @@ def _drop_fins(f, merged):
     if removed == 0:
         return f, 0
     keep_all[cand[~sub]] = False
-    return f[keep_all], removed
+    return _compress_in_place(f, keep_all), removed
 
 
 def _drop_fins_all(f):
@@ -318,12 +318,21 @@ def _split_collinear(P, f):
     keep[cand] = False
     old_kept = [fid for fid in faces if fid < len(f)]
     new = [faces[fid] for fid in sorted(faces) if fid >= len(f)]
-    out = [f[keep]]
-    if old_kept:
-        out.append(f[np.asarray(sorted(old_kept), dtype=np.int64)])
+    # the faces left untouched, then the candidates kept, then the new ones: a split
+    # replaces two triangles by two, so they fill f exactly (written in place, the kept
+    # candidates read first)
+    tail = [f[np.asarray(sorted(old_kept), dtype=np.int64)]] if old_kept else []
     if new:
-        out.append(np.asarray(new, dtype=np.int64))
-    return np.concatenate(out), splits
+        tail.append(np.asarray(new, dtype=np.int64))
+    if not f.flags.writeable:
+        return np.concatenate([f[keep], *tail]), splits
+    n = len(_compress_in_place(f, keep))
+    for t in tail:
+        f[n:n + len(t)] = t
+        n += len(t)
+    if n != len(f):  # pragma: no cover - a split replaces two triangles by two
+        raise GeometryError("splitting the zero-area triangles changed the triangle count")
+    return f, splits
 
 
 def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
