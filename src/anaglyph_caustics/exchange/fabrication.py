@@ -217,6 +217,12 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     out.setdefault("sheets", None)
     if not timings:
         del out["seconds"]
+    # the solid and the files' pieces are gone: give their heap pages back before the
+    # caller goes on (the preview of a large lens would otherwise top them)
+    mesh = v = None
+    from ._memory import release_freed_memory
+
+    release_freed_memory()
     return out
 
 
