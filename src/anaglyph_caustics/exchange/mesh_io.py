@@ -269,9 +269,10 @@ def threemf_parts(mesh, decimals: int = 9) -> list:
 #: Deflate level of the 3MF package: 1, the fastest (the XML is very repetitive, so
 #: level 1 already shrinks it about 6x; higher levels gain ~10 % for 2-3x the time).
 ZIP_LEVEL = 1
-#: The 3MF model is deflated in independent pieces of this many bytes, in parallel
-#: threads, and the pieces joined into one deflate stream (as pigz does). The piece size
-#: is fixed, so the bytes do not depend on the number of threads.
+#: Zip members are deflated in independent pieces of this many bytes, joined into one
+#: deflate stream (as pigz does): the 3MF model piece by piece as its XML is made (its
+#: writer runs beside the other mesh writers), ``lens.npz`` in parallel threads. The
+#: piece size is fixed, so the bytes do not depend on the number of threads.
 ZIP_CHUNK = 1 << 24
 
 
