@@ -393,3 +393,24 @@ def test_face_kernels_agree_with_numpy():
                              v32[faces[:, 2]] - v32[faces[:, 0]]) != 0, axis=1)
     np.testing.assert_array_equal(float32_degenerate(v, faces), ref32)
     assert list(ref32) == [True, False]
+
+
+@pytest.mark.parametrize("block", [None, 2])
+def test_snap_arrays_in_place_equals_snap_solid_and_leaves_the_mesh_alone(block, monkeypatch):
+    """snap_arrays overwrites the faces it is handed (remapped, compacted, split in place);
+    snap_solid copies them first: the input mesh is unchanged and both give the same
+    solid, also when the in-place work goes 2 rows a block."""
+    from anaglyph_caustics.exchange import grid as grid_mod
+
+    if block is not None:
+        monkeypatch.setattr(grid_mod, "_BLOCK", block)
+    mesh, _ = _tent(np.array([0.3e-6, 0.3e-6, 0.3e-6]) / 3 ** 0.5)
+    v0, f0 = np.array(mesh.vertices), np.array(mesh.faces)
+    out, stats = snap_solid(mesh, GRID)
+    np.testing.assert_array_equal(mesh.faces, f0)  # the caller's mesh is not touched
+    np.testing.assert_array_equal(mesh.vertices, v0)
+    arrays = [v0.copy(), f0.copy()]
+    verts, faces, stats2 = grid_mod.snap_arrays(arrays, GRID)
+    assert arrays == [] and stats2 == stats and stats["collinear_split"] >= 1
+    np.testing.assert_array_equal(verts, out.vertices)
+    np.testing.assert_array_equal(faces, out.faces)
