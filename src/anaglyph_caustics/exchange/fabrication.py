@@ -135,8 +135,9 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     t = time.perf_counter()
     mesh, volume, grid_info = _solid_on_grid(geometry, grid, notes)
     decimals = grid_decimals(grid * 1e3) if grid_info["on_grid"] else 9
-    v_mm = np.asarray(mesh.vertices) * 1e3
-    n_degenerate = int(float32_degenerate(v_mm, mesh.faces).sum())
+    # (snap_solid has refused a solid on the grid with any such triangle)
+    n_degenerate = 0 if grid_info["on_grid"] else int(
+        float32_degenerate(np.asarray(mesh.vertices) * 1e3, mesh.faces).sum())
     if n_degenerate:
         notes.append(f"lens.stl and lens.3mf hold {n_degenerate} triangles that a float32 "
                      "reader (slicers, admesh) sees with zero area")
@@ -216,6 +217,12 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     out.setdefault("sheets", None)
     if not timings:
         del out["seconds"]
+    # the solid and the files' pieces are gone: give their heap pages back before the
+    # caller goes on (the preview of a large lens would otherwise top them)
+    mesh = v = None
+    from ._memory import release_freed_memory
+
+    release_freed_memory()
     return out
 
 
@@ -225,8 +232,11 @@ def _solid_on_grid(geometry, grid, notes):
     Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
     and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
     """
+    import trimesh
+
     from .._kernels import mesh as _km
-    from .grid import snap_geometry, snap_solid
+    from ._memory import release_freed_memory
+    from .grid import snap_arrays, snap_geometry
     from .mesh import check_solid, expected_volume, lens_solid
 
     try:
@@ -237,14 +247,21 @@ def _solid_on_grid(geometry, grid, notes):
             dataclasses.replace(r, vertices=np.rint(r.vertices / grid),
                                 y_min=round(r.y_min / grid), y_max=round(r.y_max / grid))
             for r in g.rows))
-        mesh = lens_solid(gi, check=False)
+        # (snap_outline checked every outline simple: lens_solid need not again)
+        mesh = lens_solid(gi, check=False, simple=True)
         # (its closure is checked once, on the grid, by snap_solid; the volume here)
         vol_units = float(_km.signed_volume(np.ascontiguousarray(mesh.vertices),
                                             np.ascontiguousarray(mesh.faces, dtype=np.int64)))
         if abs(vol_units - expected_volume(gi)) > 1e-9 * expected_volume(gi):
             raise GeometryError("the solid on the grid has the wrong volume")
-        mesh.vertices = np.asarray(mesh.vertices) * grid
-        mesh, stats = snap_solid(mesh, grid)  # (checks it closed again)
+        # (its arrays handed over: the mesh in grid units is not held while snapping)
+        arrays = [np.asarray(mesh.vertices) * grid, np.asarray(mesh.faces)]
+        del mesh
+        release_freed_memory()
+        v_m, faces, stats = snap_arrays(arrays, grid)  # (checks it closed again)
+        mesh = trimesh.Trimesh(vertices=v_m, faces=faces, process=False, validate=False)
+        del v_m, faces
+        release_freed_memory()
         volume = stats.pop("volume_m3")
         return mesh, volume, {"on_grid": True, **stats}
     except GeometryError as exc:

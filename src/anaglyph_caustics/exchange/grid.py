@@ -44,7 +44,7 @@ import numpy as np
 
 from ..errors import GeometryError
 
-__all__ = ["grid_decimals", "snap_outline", "snap_solid", "float32_degenerate"]
+__all__ = ["grid_decimals", "snap_outline", "snap_solid", "snap_arrays", "float32_degenerate"]
 
 
 def grid_decimals(grid_mm: float) -> int:
@@ -164,6 +164,35 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
                                  np.ascontiguousarray(faces, dtype=np.int64))
 
 
+#: Rows per block of the in-place array operations (a block's temporaries: 6 MB).
+_BLOCK = 1 << 18
+
+
+def _take_in_place(table, f):
+    """``table[f]`` written over ``f`` (a copy if ``f`` is not writeable), block by block."""
+    if not f.flags.writeable or not f.flags.c_contiguous:
+        return table[f]
+    for i in range(0, len(f), _BLOCK):
+        f[i:i + _BLOCK] = table[f[i:i + _BLOCK]]
+    return f
+
+
+def _compress_in_place(f, keep):
+    """``f[keep]`` compacted to the front of ``f`` block by block; the first rows of ``f``.
+
+    The rows kept never move back, so a block is read before anything is written over
+    it.
+    """
+    if not f.flags.writeable:
+        return f[keep]
+    n = 0
+    for i in range(0, len(f), _BLOCK):
+        blk = f[i:i + _BLOCK][keep[i:i + _BLOCK]]
+        f[n:n + len(blk)] = blk
+        n += len(blk)
+    return f[:n]
+
+
 def _weld(ig):
     """Find the unique grid points of (V, 3) int64 ``ig``: (points, inverse index)."""
     lo = ig.min(axis=0)
@@ -192,7 +221,7 @@ def _drop_fins(f, merged):
     if removed == 0:
         return f, 0
     keep_all[cand[~sub]] = False
-    return f[keep_all], removed
+    return _compress_in_place(f, keep_all), removed
 
 
 def _drop_fins_all(f):
@@ -233,8 +262,9 @@ def _split_collinear(P, f):
                                           np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
-    touched = np.unique(f[flat])
-    cand = np.nonzero(np.isin(f, touched).any(axis=1))[0]
+    touched = np.zeros(len(P), dtype=bool)
+    touched[f[flat]] = True
+    cand = np.nonzero(touched[f].any(axis=1))[0]
     faces = {int(i): tuple(int(x) for x in f[i]) for i in cand}
     edge = {}
     for i, (a, b, c) in faces.items():
@@ -288,12 +318,21 @@ def _split_collinear(P, f):
     keep[cand] = False
     old_kept = [fid for fid in faces if fid < len(f)]
     new = [faces[fid] for fid in sorted(faces) if fid >= len(f)]
-    out = [f[keep]]
-    if old_kept:
-        out.append(f[np.asarray(sorted(old_kept), dtype=np.int64)])
+    # the faces left untouched, then the candidates kept, then the new ones: a split
+    # replaces two triangles by two, so they fill f exactly (written in place, the kept
+    # candidates read first)
+    tail = [f[np.asarray(sorted(old_kept), dtype=np.int64)]] if old_kept else []
     if new:
-        out.append(np.asarray(new, dtype=np.int64))
-    return np.concatenate(out), splits
+        tail.append(np.asarray(new, dtype=np.int64))
+    if not f.flags.writeable:
+        return np.concatenate([f[keep], *tail]), splits
+    n = len(_compress_in_place(f, keep))
+    for t in tail:
+        f[n:n + len(t)] = t
+        n += len(t)
+    if n != len(f):  # pragma: no cover - a split replaces two triangles by two
+        raise GeometryError("splitting the zero-area triangles changed the triangle count")
+    return f, splits
 
 
 def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
@@ -327,22 +366,62 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
     """
     import trimesh
 
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.array(mesh.faces, dtype=np.int64)  # (a copy: snap_arrays overwrites it)
+    del mesh
+    verts, f, stats = snap_arrays([v, f], grid, volume_rtol=volume_rtol)
+    out = trimesh.Trimesh(vertices=verts, faces=f, process=False, validate=False)
+    return out, stats
+
+
+def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
+    """:func:`snap_solid` on the arrays of the mesh: ``(vertices, faces, stats)``.
+
+    For the caller that can give up its arrays (a 740-pixel lens's are 0.4 GB): the
+    list is emptied, every array let go as soon as it is no longer needed and the
+    faces array overwritten (when writeable), so the mesh before and the mesh after
+    are never held at once. The vertices array is not modified.
+
+    Parameters
+    ----------
+    arrays : list [vertices, faces]
+        ``vertices``, ndarray of shape (V, 3), float64, corners in metres; ``faces``,
+        ndarray of shape (F, 3), int64, overwritten. Emptied.
+    grid, volume_rtol : float
+        As :func:`snap_solid`.
+
+    Returns
+    -------
+    vertices : ndarray of shape (V', 3), float64
+        Whole multiples of ``grid``, metres.
+    faces : ndarray of shape (F', 3), int64
+    stats : dict
+        As :func:`snap_solid`.
+    """
     from .._kernels import mesh as _km
 
     if not (isinstance(grid, float) and math.isfinite(grid) and grid > 0):
         raise GeometryError(f"the grid spacing must be a positive number of metres, got {grid!r}")
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    vol0 = float(_km.signed_volume(v, np.ascontiguousarray(f)))
+    f = np.ascontiguousarray(arrays.pop(), dtype=np.int64)
+    v = np.ascontiguousarray(arrays.pop(), dtype=np.float64)
+    vol0 = float(_km.signed_volume(v, f))
+    if volume_rtol is None:
+        volume_rtol = grid * float(_km.surface_area(v, f)) / abs(vol0)
     ig = np.rint(v / grid).astype(np.int64)
+    del v
     P, inv = _weld(ig)
     welded = len(ig) - len(P)
-    f = inv[f]
+    del ig
+    f = _take_in_place(inv, f)
     rep = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
     collapsed = int(rep.sum())
-    f = f[~rep]
+    if collapsed:
+        f = _compress_in_place(f, ~rep)
+    del rep
     merged = np.bincount(inv, minlength=len(P)) > 1
+    del inv
     f, fins = _drop_fins(f, merged) if collapsed else (f, 0)
+    del merged
     f, splits = _split_collinear(P, f)
     # vertices no face uses any more (welded edges leave none, but a removed fin can)
     used = np.zeros(len(P), dtype=bool)
@@ -350,46 +429,64 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
     if not used.all():
         remap = np.cumsum(used) - 1
         P, f = P[used], remap[f]
+        del remap
+    del used
     f = np.ascontiguousarray(f, dtype=np.int64)
     verts = P.astype(np.float64) * grid
+    del P
     code = _km.edge_check(f, len(verts))
     if code != _km.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
             "a feature of the outline is finer than the grid: use a smaller segment tolerance"
         )
-    bad = float32_degenerate(verts * 1e3, f)
-    if bad.any():
+    bad = int(float32_degenerate(verts * 1e3, f).sum())
+    if bad:
         raise GeometryError(
-            f"{int(bad.sum())} triangles of the solid have zero area in float32 millimetres "
+            f"{bad} triangles of the solid have zero area in float32 millimetres "
             f"on the {grid * 1e6:g} µm grid"
         )
     vol = float(_km.signed_volume(verts, f))
     if not vol > 0:
         raise GeometryError(f"the solid on the grid has non-positive volume {vol:.3g} m³")
-    if volume_rtol is None:
-        area = float(_km.surface_area(v, np.ascontiguousarray(mesh.faces, dtype=np.int64)))
-        volume_rtol = grid * area / abs(vol0)
     if abs(vol - vol0) > volume_rtol * abs(vol0):
         raise GeometryError(
             f"the solid's volume changed by {abs(vol - vol0) / abs(vol0):.3g} (relative) on "
             f"the fabrication grid, more than the {volume_rtol:.3g} its corners' moves allow"
         )
-    out = trimesh.Trimesh(vertices=verts, faces=f, process=False, validate=False)
     stats = {"grid_m": grid, "vertices_welded": int(welded), "triangles_collapsed": collapsed,
              "fins_removed": int(fins), "collinear_split": int(splits), "volume_m3": vol}
-    return out, stats
+    return verts, f, stats
 
 
 def _snap_to(b, a, tol):
-    """Move every corner of ``b`` within ``tol`` of a corner of ``a`` onto the nearest one."""
-    from scipy.spatial import cKDTree
+    """Move every corner of ``b`` closer than ``tol`` to a corner of ``a`` onto the nearest.
 
-    d, j = cKDTree(a).query(b, distance_upper_bound=tol)
-    near = np.isfinite(d)
-    if near.any():
-        b = b.copy()
-        b[near] = a[j[near]]
+    A sort on x and a window of ``tol`` either side (the corners of one outline are far
+    apart against ``tol``, so a window holds a corner or two): the answer of a k-d tree
+    query, at a fraction of its cost on outlines of thousands of corners.
+    """
+    order = np.argsort(a[:, 0], kind="stable")
+    ax = a[order, 0]
+    lo = np.searchsorted(ax, b[:, 0] - tol, side="left")
+    hi = np.searchsorted(ax, b[:, 0] + tol, side="right")
+    cnt = hi - lo
+    if not cnt.any():
+        return b
+    jb = np.repeat(np.arange(len(b)), cnt)
+    ja = order[np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)]
+    d = np.hypot(b[jb, 0] - a[ja, 0], b[jb, 1] - a[ja, 1])
+    near = d < tol
+    if not near.any():
+        return b
+    jb, ja, d = jb[near], ja[near], d[near]
+    # the nearest corner of a for every corner of b (ties: the first of a in x order)
+    best = np.lexsort((d, jb))
+    first = np.ones(len(best), dtype=bool)
+    first[1:] = jb[best][1:] != jb[best][:-1]
+    pick = best[first]
+    b = b.copy()
+    b[jb[pick]] = a[ja[pick]]
     return b
 
 
@@ -421,17 +518,18 @@ def snap_geometry(geometry, grid: float):
     from ..geometry_types import SEG_OTHER
 
     rows = sorted(geometry.rows, key=lambda r: r.y_min)
-    out, prev, prev_orig = [], None, None
+    out, prev, prev_orig, prev_steps = [], None, None, None
     for r in rows:
         orig = np.asarray(r.vertices, dtype=np.float64)
         v = orig if prev is None else _snap_to(orig, prev, 0.5 * grid)
         v = snap_outline(v, grid)
+        steps = None
         if prev is not None:
-            v = _keep_steps_apart(v, orig, prev, prev_orig, grid)
+            v, steps = _keep_steps_apart(v, orig, prev, prev_orig, grid, prev_steps)
         out.append(dataclasses.replace(
             r, vertices=v, segment_kind=np.full(len(v), SEG_OTHER, dtype=np.int8),
             segment_pixel=np.full(len(v), -1, dtype=np.int32)))
-        prev, prev_orig = v, orig
+        prev, prev_orig, prev_steps = v, orig, steps
     return dataclasses.replace(geometry, rows=tuple(out))
 
 
@@ -451,13 +549,17 @@ def _vertical_steps(ring, orig, grid):
                                  z1 > z0, xo])
 
 
-def _keep_steps_apart(ring, orig, below, below_orig, grid):
+def _keep_steps_apart(ring, orig, below, below_orig, grid, below_steps=None):
     """Move vertical steps that the grid put onto an opposite step of the row below.
 
     Two neighbouring rows with opposite vertical steps (one up, one down, overlapping in
     z) a fraction of the grid apart in x are a manifold solid (a thin strip joins them),
     but on the grid the steps coincide and the rows meet along an edge only. The step of
     this row is then moved by one grid cell to the side it was on before snapping.
+
+    ``below_steps``: :func:`_vertical_steps` of ``below`` when known (what this function
+    returned for the row below). Returns the ring and its :func:`_vertical_steps` (None
+    when not computed or the ring changed).
     """
     # cheap first: only steps of this row at an x where the row below has a step (the
     # row ends, where every row has its sides, never conflict: same directions)
@@ -467,25 +569,33 @@ def _keep_steps_apart(ring, orig, below, below_orig, grid):
     nb = np.roll(below, -1, axis=0)
     xa_steps = below[(below[:, 0] == nb[:, 0]) & (below[:, 1] != nb[:, 1]), 0]
     if not (vert_b.any() and len(xa_steps)) or not np.isin(ring[vert_b, 0], xa_steps).any():
-        return ring
-    idx_b, sb = _vertical_steps(ring, orig, grid)
-    _, sa = _vertical_steps(below, below_orig, grid)
-    moved = False
-    ring = ring.copy()
-    n = len(ring)
+        return ring, None
+    steps = _vertical_steps(ring, orig, grid)
+    idx_b, sb = steps
+    _, sa = below_steps if below_steps is not None else _vertical_steps(below, below_orig, grid)
     order = np.argsort(sa[:, 0], kind="stable")
     sa = sa[order]
     lo = np.searchsorted(sa[:, 0], sb[:, 0], side="left")
     hi = np.searchsorted(sa[:, 0], sb[:, 0], side="right")
-    for k, (x, zlo, zhi, up, xo), i0, i1 in zip(idx_b, sb, lo, hi, strict=True):
-        for _, zlo_a, zhi_a, up_a, xa in sa[i0:i1]:
-            # opposite directions, overlapping in z, apart before snapping
-            if up_a != up and min(zhi_a, zhi) > max(zlo_a, zlo) and xo != xa:
-                shift = grid if xo > xa else -grid
-                ring[k, 0] = ring[(k + 1) % n, 0] = x + shift
-                moved = True
-                break
-    if not moved:
-        return ring
-    return snap_outline(ring, grid)
-
+    # every (step of this row, step of the row below at the same x) pair, in the order
+    # of this row's steps and, for each, of the row below's
+    cnt = hi - lo
+    kb = np.repeat(np.arange(len(sb)), cnt)
+    ka = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(lo, cnt)
+    b_, a_ = sb[kb], sa[ka]
+    # opposite directions, overlapping in z, apart before snapping
+    overlap = np.minimum(a_[:, 2], b_[:, 2]) > np.maximum(a_[:, 1], b_[:, 1])
+    clash = (a_[:, 3] != b_[:, 3]) & overlap & (b_[:, 4] != a_[:, 4])
+    if not clash.any():
+        return ring, steps
+    kb, ka = kb[clash], ka[clash]
+    first = np.ones(len(kb), dtype=bool)
+    first[1:] = kb[1:] != kb[:-1]  # the first step below that clashes, for each step
+    ring = ring.copy()
+    n = len(ring)
+    for k, j in zip(kb[first], ka[first], strict=True):
+        x, xo, xa = sb[k, 0], sb[k, 4], sa[j, 4]
+        shift = grid if xo > xa else -grid
+        i = idx_b[k]
+        ring[i, 0] = ring[(i + 1) % n, 0] = x + shift
+    return snap_outline(ring, grid), None
