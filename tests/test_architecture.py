@@ -13,7 +13,7 @@ import anaglyph_caustics
 
 PKG = Path(anaglyph_caustics.__file__).parent
 KERNELS = sorted((PKG / "_kernels").glob("*.py"))
-ALLOWED_TOP = {"__future__", "math", "numpy", "numba", "cmath"}
+ALLOWED_TOP = {"__future__", "math", "typing", "numpy", "numba", "cmath"}
 
 
 def _imports(path):
@@ -44,4 +44,4 @@ def test_the_checker_sees_a_forbidden_import(tmp_path):
 
 
 def test_there_are_kernels_to_check():
-    assert {p.name for p in KERNELS} >= {"prism.py", "relax.py", "trace.py"}
+    assert {p.name for p in KERNELS} >= {"prism.py", "relax.py", "photon.py", "hits.py"}

@@ -25,7 +25,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anaglyph_caustics._kernels import trace as K
+from anaglyph_caustics._kernels import binning as kb
+from anaglyph_caustics._kernels import hits as kh
+from anaglyph_caustics._kernels import photon as kp
+from anaglyph_caustics._kernels import rng as kr
 from anaglyph_caustics.geometry_types import (
     SEG_FACET,
     SEG_SIDE,
@@ -34,7 +37,7 @@ from anaglyph_caustics.geometry_types import (
     LensGeometry,
 )
 from anaglyph_caustics.simulation import SimulationParameters
-from anaglyph_caustics.simulation.tracer import _KERNEL_GEOMETRY_KEYS, prepare_geometry
+from anaglyph_caustics.simulation.tracer import _kernel_tables, prepare_geometry
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_tracer_geometries import (  # noqa: E402
@@ -66,7 +69,7 @@ def _brute_hit(geo, segs, px, pz, dx, dz, last, tmax):
         qx, qz = ax - px, az - pz
         t = (qx * ez - qz * ex) / den
         u = (qx * dz - qz * dx) / den
-        if 0.0 <= u <= 1.0 and K._T_EPS < t < best_t:
+        if 0.0 <= u <= 1.0 and kh._T_EPS < t < best_t:
             best, best_t = s, t
     return best, best_t
 
@@ -102,7 +105,7 @@ def test_flat_tops_are_out_of_the_bin_lists(geo):
     tops = geo["row_top_seg"]
     assert np.all(tops >= 0), "these rows all have a full-width flat top at z_top"
     assert not np.isin(tops, geo["cell_seg"]).any()
-    assert np.all(geo["seg_kind"][tops] == K._KIND_TOP)
+    assert np.all(geo["seg_kind"][tops] == kp._KIND_TOP)
     # every other segment is still listed
     others = np.setdiff1d(np.arange(len(geo["seg4"])), tops)
     assert np.isin(others, geo["cell_seg"]).all()
@@ -124,7 +127,7 @@ def test_find_hit_matches_brute_force(geo):
         dx, dz = math.cos(a), math.sin(a)
         last = int(rng.choice(segs)) if rng.uniform() < 0.3 else -1
         tmax = math.inf if rng.uniform() < 0.7 else rng.uniform(0, 2 * (z1 - z0))
-        s, t, _ = K._find_hit(r, px, pz, dx, dz, last, tmax, *args)
+        s, t, _ = kh._find_hit(r, px, pz, dx, dz, last, tmax, *args)
         sb, tb = _brute_hit(geo, segs, px, pz, dx, dz, last, tmax)
         assert s == sb
         if s >= 0:
@@ -143,7 +146,7 @@ def test_find_hit_from_the_top_downwards_skips_it(geo):
     top = int(geo["row_top_seg"][r])
     segs = _row_segments(geo, r)
     for px in np.linspace(geo["row_xmin"][r], geo["row_xmax"][r], 41)[1:-1]:
-        s, t, _ = K._find_hit(r, px, geo["z_top"], 0.01, -1.0, top, math.inf, *args)
+        s, t, _ = kh._find_hit(r, px, geo["z_top"], 0.01, -1.0, top, math.inf, *args)
         sb, tb = _brute_hit(geo, segs, px, geo["z_top"], 0.01, -1.0, top, math.inf)
         assert s == sb and s != top and s >= 0
         assert t == pytest.approx(tb, rel=1e-9)
@@ -160,7 +163,7 @@ def test_point_in_row_matches_brute_force(geo):
         z0, z1 = geo["row_zmin"][r], geo["z_top"]
         px = rng.uniform(x0 - 0.05 * (x1 - x0), x1 + 0.05 * (x1 - x0))
         pz = rng.uniform(z0 - 0.1 * (z1 - z0), z1 + 0.1 * (z1 - z0))
-        got = K.point_in_row(r, px, pz, geo["row_nb"], geo["row_x0"], geo["row_inv_bw"],
+        got = kh.point_in_row(r, px, pz, geo["row_nb"], geo["row_x0"], geo["row_inv_bw"],
                              geo["row_cell0"], geo["row_xmin"], geo["row_xmax"],
                              geo["cell_ptr"], geo["cell_seg"], geo["seg4"],
                              geo["row_top_seg"], geo["z_top"])
@@ -253,11 +256,11 @@ def test_bin_lists_are_the_segments_overlapping_each_bin(geo):
     # every block's z-range covers its segments
     z = geo["seg4"][:, 1]
     z2 = z + geo["seg4"][:, 3]
-    blk = np.arange(z.size) // K.BLOCK
+    blk = np.arange(z.size) // kh.BLOCK
     assert np.all(geo["blk_z"][blk, 0] == np.minimum.reduceat(np.minimum(z, z2),
-                                                             np.arange(0, z.size, K.BLOCK))[blk])
+                                                             np.arange(0, z.size, kh.BLOCK))[blk])
     assert np.all(geo["blk_z"][blk, 1] == np.maximum.reduceat(np.maximum(z, z2),
-                                                             np.arange(0, z.size, K.BLOCK))[blk])
+                                                             np.arange(0, z.size, kh.BLOCK))[blk])
 
 
 def test_a_row_whose_labels_do_not_match_its_vertices_is_refused():
@@ -300,10 +303,10 @@ def _chain_hit(geo, r, px, pz, dx, dz, last, tmax):
     if k_lo <= last < k_hi:
         kg = last
     else:
-        kg = geo["hf_first"][geo["row_cell0"][r] + K._bin_of(
+        kg = geo["hf_first"][geo["row_cell0"][r] + kh._bin_of(
             px, geo["row_x0"][r], geo["row_inv_bw"][r], geo["row_nb"][r])]
-    kg = K._chain_start(kg, px, dx, k_lo, k_hi, geo["seg4"])
-    return K._chain_hit(kg, k_lo, k_hi, px, pz, dx, dz, last, tmax, geo["seg4"],
+    kg = kh._chain_start(kg, px, dx, k_lo, k_hi, geo["seg4"])
+    return kh._chain_hit(kg, k_lo, k_hi, px, pz, dx, dz, last, tmax, geo["seg4"],
                         geo["blk_z"], top, geo["z_top"], geo["row_xmin"][r],
                         geo["row_xmax"][r])
 
@@ -362,15 +365,35 @@ def _trace(geo, n, seed=3, edge_radius=0.0, glued=False):
     grid = np.arange(400, 701) * 1e-9
     n_of_k = np.asarray(PMMA.refractive_index(grid, check=False), float)
     cdf = np.cumsum(np.ones(grid.size))
-    pos, dirn = np.empty((n, 3)), np.empty((n, 3))
-    kk, st = np.empty(n, np.int32), np.empty(n, np.int8)
-    lr, lc = np.empty(n, np.int32), np.empty(n, np.int32)
-    K.trace_batch(0, n, n, seed, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
-                  math.cos(0.5 * params.sun_diameter), 0.0, cdf, K.make_guide(cdf), False,
-                  n_of_k,
-                  params.max_bounces, glued, edge_radius, 0.0, 1.0, geo["seg_pixel"],
-                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc, np.empty(n))
-    return pos, dirn, kk, st, lr, lc
+    source = kp.Source(geo["em_cdf"], geo["em_guide"], geo["em_row"], geo["em_x0"],
+                       geo["em_inv_h"], geo["em_weight"],
+                       cos_sun=math.cos(0.5 * params.sun_diameter), sun_tilt=0.0,
+                       wl_cdf=cdf, wl_guide=kr.make_guide(cdf), mono=False)
+    model = kp.Model(n_of_k, max_bounces=params.max_bounces, glued=glued,
+                     edge_radius=edge_radius, ripple_slope=0.0, ripple_k=1.0)
+    out = kp.Outputs(*(np.full(shape, _UNSET, dtype) for shape, dtype in (
+        ((n, 3), float), ((n, 3), float), (n, np.int32), (n, np.int8), (n, np.int32),
+        (n, np.int32), (n, float))))
+    kp.trace_batch(0, n, n, seed, _kernel_tables(geo), source, model, out)
+    return out
+
+
+#: What the outputs hold before the kernel writes them (no photon gets this value).
+_UNSET = -7
+
+
+def test_the_kernel_writes_every_output_of_every_photon():
+    geo = prepare_geometry(synthetic_lens(12, 3, mean_shift=0.1, inactive=0.3, seed=4))
+    n = 5000
+    out = _trace(geo, n)
+    for name, a in zip(out._fields, out, strict=True):
+        assert not np.any(a == _UNSET), name
+    assert np.all((out.fate >= kp.STATUS_DIRECT) & (out.fate <= kp.STATUS_STRAY))
+    assert np.all((out.wl_index >= 0) & (out.wl_index < 301))
+    assert np.all((out.lab_row >= -1) & (out.lab_row < 3))
+    assert np.all(out.weight == 1.0)  # uniform emission
+    direct = out.fate == kp.STATUS_DIRECT
+    assert direct.any() and np.all(out.lab_col[direct] >= 0)
 
 
 @pytest.mark.parametrize("which", ["prisms", "zigzag", "tilted"])
@@ -384,17 +407,17 @@ def test_fast_path_traces_exactly_what_the_general_loop_traces(which):
     geo = prepare_geometry(g)
     assert np.all(geo["row_hf"])
     n = 30_000
-    fast = _trace(geo, n)
-    general = _trace({**geo, "row_hf": np.zeros_like(geo["row_hf"])}, n)
+    fast = _trace(geo, n)[:6]
+    general = _trace({**geo, "row_hf": np.zeros_like(geo["row_hf"])}, n)[:6]
     for a, b in zip(fast[2:], general[2:], strict=True):  # wavelengths, fates, labels
         np.testing.assert_array_equal(a, b)
     st = fast[3]
     if which == "zigzag":
-        assert np.all(st == K.STATUS_RETURNED)  # the fill sends everything back up
+        assert np.all(st == kp.STATUS_RETURNED)  # the fill sends everything back up
         return
     fates = np.bincount(st, minlength=5)
-    assert fates[K.STATUS_DIRECT] > n // 10 and fates[K.STATUS_GHOST] > 0
-    land = st <= K.STATUS_GHOST
+    assert fates[kp.STATUS_DIRECT] > n // 10 and fates[kp.STATUS_GHOST] > 0
+    land = st <= kp.STATUS_GHOST
     # positions: y is folded once instead of at every side face (rounding only)
     np.testing.assert_allclose(fast[0][land], general[0][land], rtol=0, atol=1e-13)
     np.testing.assert_allclose(fast[1][land], general[1][land], rtol=0, atol=1e-13)
@@ -459,31 +482,21 @@ def test_tooth_shortcut_traces_exactly_what_the_general_loop_traces(shape):
     np.testing.assert_allclose(fast[1], general[1], rtol=0, atol=1e-13)
     fates = np.bincount(fast[3], minlength=5)
     if shape == (45.0, 45.0):
-        assert fates[K.STATUS_RETURNED] == n
+        assert fates[kp.STATUS_RETURNED] == n
     if shape == (15.0, 15.0):
-        assert fates[K.STATUS_GHOST] + fates[K.STATUS_DIRECT] > n // 2
+        assert fates[kp.STATUS_GHOST] + fates[kp.STATUS_DIRECT] > n // 2
 
 
 @pytest.mark.parametrize("edge_radius", [0.0, 30e-6])
 def test_recorded_directions_are_unit(edge_radius):
     g = synthetic_lens(10, 3, mean_shift=0.1, inactive=0.3, seed=4)
     geo = prepare_geometry(g, edge_radius)
-    params = SimulationParameters()
-    grid = np.arange(400, 701) * 1e-9
-    n_of_k = np.asarray(PMMA.refractive_index(grid, check=False), float)
-    cdf = np.cumsum(np.ones(grid.size))
     n = 20_000
-    pos, dirn = np.empty((n, 3)), np.empty((n, 3))
-    kk, st = np.empty(n, np.int32), np.empty(n, np.int8)
-    lr, lc = np.empty(n, np.int32), np.empty(n, np.int32)
-    K.trace_batch(0, n, n, 3, *[geo[k] for k in _KERNEL_GEOMETRY_KEYS],
-                  math.cos(0.5 * params.sun_diameter), 0.0, cdf, K.make_guide(cdf), False,
-                  n_of_k,
-                  params.max_bounces, False, edge_radius, 0.0, 1.0, geo["seg_pixel"],
-                  geo["seg_row_image"], pos, dirn, kk, st, lr, lc, np.empty(n))
+    out = _trace(geo, n, seed=3, edge_radius=edge_radius)
+    dirn, st = out.dirn, out.fate
     norm = np.linalg.norm(dirn, axis=1)
     assert np.max(np.abs(norm - 1.0)) < 1e-14
-    assert np.count_nonzero(st == K.STATUS_DIRECT) > n // 4
+    assert np.count_nonzero(st == kp.STATUS_DIRECT) > n // 4
 
 
 def test_guided_search_is_the_binary_search():
@@ -492,7 +505,7 @@ def test_guided_search_is_the_binary_search():
     rng = np.random.default_rng(8)
     for size in (1, 7, 301):
         cdf = np.cumsum(rng.uniform(0.0, 2.0, size) ** 3)
-        guide = K.make_guide(cdf)
+        guide = kr.make_guide(cdf)
         v = np.concatenate([
             rng.uniform(0.0, cdf[-1], 3000),
             cdf[:-1],  # exactly at a step
@@ -501,7 +514,7 @@ def test_guided_search_is_the_binary_search():
             np.nextafter(np.arange(1, guide.size) * (cdf[-1] / guide.size), 0.0),
         ])
         want = np.minimum(np.searchsorted(cdf, v, side="right"), size - 1)
-        got = np.array([K._guided_search(cdf, guide, x, guide.size / cdf[-1]) for x in v])
+        got = np.array([kr._guided_search(cdf, guide, x, guide.size / cdf[-1]) for x in v])
         np.testing.assert_array_equal(got, want)
 
 
@@ -514,8 +527,8 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
     d[:50, 2] = 0.3  # going up: never on a screen
     d /= np.linalg.norm(d, axis=1)[:, None]
     k = rng.integers(0, n_k, n).astype(np.int32)
-    status = rng.choice([K.STATUS_DIRECT, K.STATUS_GHOST, K.STATUS_RETURNED, K.STATUS_SIDE,
-                         K.STATUS_STRAY], n, p=[0.6, 0.2, 0.1, 0.05, 0.05]).astype(np.int8)
+    status = rng.choice([kp.STATUS_DIRECT, kp.STATUS_GHOST, kp.STATUS_RETURNED, kp.STATUS_SIDE,
+                         kp.STATUS_STRAY], n, p=[0.6, 0.2, 0.1, 0.05, 0.05]).astype(np.int8)
     lab_r = rng.integers(-1, h, n).astype(np.int32)
     lab_c = np.where(lab_r >= 0, rng.integers(0, w, n), -1).astype(np.int32)
     screen_z = np.array([0.03, 0.0, -0.04])
@@ -530,18 +543,18 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
     lw = np.empty(n)
     tally = np.zeros(5, np.int64)
     tally_w = np.zeros(5)
-    m = K.landing_lines(pos, d, k, status, lab_r, lab_c, wgt, 3, line, lk, lr, lc, lw, tally,
+    m = kb.landing_lines(pos, d, k, status, lab_r, lab_c, wgt, 3, line, lk, lr, lc, lw, tally,
                         tally_w)
     np.testing.assert_array_equal(tally, np.bincount(status, minlength=5))
     np.testing.assert_allclose(tally_w, np.bincount(status, weights=wgt, minlength=5))
     images = np.zeros((3, hs, ws, 2))
     lm = np.zeros((h, w, 3, 8))
-    K.deposit(line, lk, lr, lc, lw, m, screen_z, x0, y1, 1 / bx, 1 / by, chan_e, label_e, 2, 2,
+    kb.deposit(line, lk, lr, lc, lw, m, screen_z, x0, y1, 1 / bx, 1 / by, chan_e, label_e, 2, 2,
               images, lm)
     moments = np.empty((3, h, w, 3, 4))
-    K.screen_moments(lm, screen_z, moments)
+    kb.screen_moments(lm, screen_z, moments)
 
-    keep = (status <= K.STATUS_GHOST) & (d[:, 2] < 0)
+    keep = (status <= kp.STATUS_GHOST) & (d[:, 2] < 0)
     assert m == np.count_nonzero(keep)
     want_img = np.zeros_like(images)
     want_mom = np.zeros_like(moments)
@@ -553,7 +566,7 @@ def test_binning_by_landing_lines_is_screen_by_screen_binning():
         gj = np.floor((xs - x0) / bx).astype(int)
         on = keep & (gi >= 0) & (gi < hs) & (gj >= 0) & (gj < ws)
         np.add.at(want_img[s], (gi[on], gj[on]), wgt[on, None] * chan_e[k[on]])
-        lab = keep & (status == K.STATUS_DIRECT) & (lab_r >= 0)
+        lab = keep & (status == kp.STATUS_DIRECT) & (lab_r >= 0)
         for wt in range(3):
             e = wgt[lab] * label_e[k[lab], wt]
             at = (s, lab_r[lab], lab_c[lab], wt)

@@ -20,7 +20,7 @@ from test_tracer_geometries import (
 )
 
 from anaglyph_caustics import optics
-from anaglyph_caustics._kernels import trace as K
+from anaglyph_caustics._kernels import interface as K
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_OTHER, LensGeometry
 from anaglyph_caustics.simulation import SimulationParameters
 from anaglyph_caustics.simulation.tracer import trace

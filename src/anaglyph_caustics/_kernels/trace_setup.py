@@ -1,10 +1,11 @@
 """Numba kernels that turn lens row outlines into the tracer's tables.
 
 Called by :func:`anaglyph_caustics.simulation.tracer.prepare_geometry`, which validates
-the input and documents the tables; see :mod:`anaglyph_caustics._kernels.trace` for how
-the tracer uses them. Rows own disjoint ranges of segments and of bins, so every kernel
-here runs over rows (or blocks) in parallel without races, and fills each row's lists in
-segment order: the results do not depend on the number of threads.
+the input and documents the tables; see :mod:`anaglyph_caustics._kernels.hits` and
+:mod:`anaglyph_caustics._kernels.photon` for how the tracer uses them. Rows own disjoint
+ranges of segments and of bins, so every kernel here runs over rows (or blocks) in
+parallel without races, and fills each row's lists in segment order: the results do not
+depend on the number of threads.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ A run of N photons is cut into *units* of consecutive photon indices
 (:func:`photon_units`); each unit is one call of
 :func:`~anaglyph_caustics.simulation.tracer.trace` with ``photon_range`` and returns its
 part of every image, moment and count. The tracer's random numbers are counter-based
-(photon i of seed S has its own stream, ``_kernels.trace.photon_stream``) and its
+(photon i of seed S has its own stream, ``_kernels.rng.photon_stream``) and its
 emission strip depends on i alone, so a unit gives the same numbers on whatever worker,
 thread count or machine it runs, and a unit lost with a worker is simply run again.
 :func:`combine` adds the parts in unit order, so a run on a cluster gives, bit for bit,

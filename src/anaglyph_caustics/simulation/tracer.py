@@ -42,7 +42,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._kernels import trace as _k
+from .._kernels import binning as _kb
+from .._kernels import hits as _kh
+from .._kernels import photon as _k
+from .._kernels import rng as _kr
 from .._kernels import trace_setup as _ks
 from ..errors import InputError
 from ..geometry_types import SEG_FACET, SEG_TOP, SEG_ZIGZAG, LensGeometry
@@ -113,7 +116,7 @@ class TraceResult:
         :data:`LABEL_WEIGHT_NAMES`: ``[Σw, Σw·x, Σw·y, Σw·x²]`` (W, W·m, W·m, W·m²) with
         (x, y) the landing point on each screen. Accumulated once for all screens: a
         photon lands at ``(A + z_s B)`` on the screen at height z_s, so eight sums per
-        label (of A, B and their products, :func:`~anaglyph_caustics._kernels.trace.deposit`)
+        label (of A, B and their products, :func:`~anaglyph_caustics._kernels.binning.deposit`)
         give every screen's moments exactly (up to rounding).
     emitted, to_screen_direct, to_screen_ghost, returned_up, lost_side, stray_max_bounces : int
         Photon counts; ``emitted`` is exactly the sum of the other five.
@@ -271,7 +274,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     Returns
     -------
     dict
-        Keyword arrays for :func:`anaglyph_caustics._kernels.trace.trace_batch` plus
+        The tables of :class:`anaglyph_caustics._kernels.photon.GeometryTables` and
+        :class:`~anaglyph_caustics._kernels.photon.Source` (see :func:`_kernel_tables`) plus
         ``seg_row_image`` / ``seg_pixel`` (label of each segment), ``top_area``.
         A row with one flat-top segment is stored from that segment on (the same
         polygon). ``row_hf[r]`` marks a *height-field* row: a full-width top (its
@@ -389,10 +393,10 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
                   cell_seg)
     hf_first = np.zeros(n_cells, dtype=np.int64)
     _ks.chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_first)
-    # z-range of every block of _k.BLOCK consecutive segments (the chain walk skips a block
+    # z-range of every block of _kh.BLOCK consecutive segments (the chain walk skips a block
     # that a ray passes wholly above or below)
-    blk_z = np.empty((-(-m // _k.BLOCK), 2))
-    _ks.block_z_range(seg4, _k.BLOCK, blk_z)
+    blk_z = np.empty((-(-m // _kh.BLOCK), 2))
+    _ks.block_z_range(seg4, _kh.BLOCK, blk_z)
     # zigzag teeth of height-field rows: a descending flank followed by an ascending one
     # (a V, glass above) are each other's partner (the kernel's two-reflection shortcut)
     seg_tooth = np.empty(m, dtype=np.int32)  # int32: less memory traffic, as cell_seg
@@ -464,7 +468,7 @@ def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin) 
     n_rows = xmin.size
     if fill_weight == 1.0:
         cdf = np.cumsum((xmax - xmin) * h)
-        return {"em_cdf": cdf, "em_guide": _k.make_guide(cdf),
+        return {"em_cdf": cdf, "em_guide": _kr.make_guide(cdf),
                 "em_row": np.arange(n_rows, dtype=np.int64), "em_x0": xmin.copy(),
                 "em_inv_h": 1.0 / h, "em_weight": np.ones(n_rows)}
     rows, x0s, x1s, imps = [], [], [], []
@@ -500,7 +504,7 @@ def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin) 
     hr = h[row]
     cdf = np.cumsum((np.concatenate(x1s) - x0) * hr * imp)
     top_area = float(np.sum((xmax - xmin) * h))
-    return {"em_cdf": cdf, "em_guide": _k.make_guide(cdf), "em_row": row, "em_x0": x0,
+    return {"em_cdf": cdf, "em_guide": _kr.make_guide(cdf), "em_row": row, "em_x0": x0,
             "em_inv_h": 1.0 / (imp * hr), "em_weight": (float(cdf[-1]) / top_area) / imp}
 
 
@@ -513,15 +517,20 @@ _FATES = (
     ("stray_max_bounces", _k.STATUS_STRAY),
 )
 
-_KERNEL_GEOMETRY_KEYS = (
-    "seg4", "nx", "nz", "seg_len", "seg_kind", "seg_prev", "seg_next",
-    "vtx_turn", "vtx_tlen", "row_y0", "row_y1", "row_xmin", "row_xmax", "row_zmin",
-    "row_zmax", "row_up", "row_down", "row_nb", "row_x0", "row_bw", "row_inv_bw", "row_cell0",
-    "cell_ptr",
-    "cell_seg", "em_cdf", "em_guide", "em_row", "em_x0", "em_inv_h", "em_weight",
-    "row_top_seg", "row_hf", "row_end", "hf_first",
-    "blk_z", "seg_tooth", "z_top", "z_low",
-)
+def _kernel_tables(geo: dict) -> _k.GeometryTables:
+    """Return the geometry tables of :func:`~anaglyph_caustics._kernels.photon.trace_batch`.
+
+    Parameters
+    ----------
+    geo : dict
+        :func:`prepare_geometry`'s arrays.
+
+    Returns
+    -------
+    GeometryTables
+        The named tuple of the kernel's geometry inputs, taken from ``geo`` by name.
+    """
+    return _k.GeometryTables(**{name: geo[name] for name in _k.GeometryTables._fields})
 
 
 try:
@@ -686,7 +695,7 @@ def trace(
         if not np.sum(spec) > 0:
             raise InputError(f"spectrum {params.spectrum} is zero over the wavelength range")
         wl_cdf = np.cumsum(spec)
-    wl_guide = _k.make_guide(wl_cdf)
+    wl_guide = _kr.make_guide(wl_cdf)
     irradiance = solar_irradiance(params.wavelength_range)
     # a sun off the normal lights the top with cos(tilt) of the normal irradiance
     energy = irradiance * geo["top_area"] * math.cos(params.sun_tilt) / params.photons
@@ -744,12 +753,17 @@ def trace(
     line_col = _zeroed(nb, dtype=np.int32)
     tally = np.zeros(5, dtype=np.int64)
     tally_w = np.zeros(5)
-    kargs = [geo[k] for k in _KERNEL_GEOMETRY_KEYS]
-    cos_sun = math.cos(0.5 * params.sun_diameter)
-    ripple_slope = params.ripple_amplitude * 2 * math.pi / params.ripple_period
-    ripple_k = 2 * math.pi / params.ripple_period
-    seg_row_image = geo["seg_row_image"]
-    seg_pixel = geo["seg_pixel"]
+    tables = _kernel_tables(geo)
+    source = _k.Source(geo["em_cdf"], geo["em_guide"], geo["em_row"], geo["em_x0"],
+                       geo["em_inv_h"], geo["em_weight"],
+                       cos_sun=math.cos(0.5 * params.sun_diameter),
+                       sun_tilt=float(params.sun_tilt), wl_cdf=wl_cdf, wl_guide=wl_guide,
+                       mono=mono)
+    model = _k.Model(n_of_k, max_bounces=params.max_bounces,
+                     glued=params.side_faces == "glued",
+                     edge_radius=float(params.edge_radius),
+                     ripple_slope=params.ripple_amplitude * 2 * math.pi / params.ripple_period,
+                     ripple_k=2 * math.pi / params.ripple_period)
     outs = (out_pos, out_dir, out_k, out_status, out_lab_row, out_lab_col, out_w)
     chan_e = np.ascontiguousarray(energy * table.T)  # (L, C): W per photon and channel
     label_e = np.ascontiguousarray(energy * label_w.T)
@@ -764,18 +778,12 @@ def trace(
     while done < stop:
         cnt = min(nb, stop - done)
         pos, dirn, kk, stt, lab_row, lab_col, wgt = (a[:cnt] for a in outs)
-        _k.trace_batch(
-            done, cnt, params.photons, params.seed, *kargs, cos_sun, float(params.sun_tilt),
-            wl_cdf, wl_guide, mono,
-            n_of_k,
-            params.max_bounces, params.side_faces == "glued", float(params.edge_radius),
-            ripple_slope, ripple_k, seg_pixel, seg_row_image, pos, dirn, kk, stt, lab_row,
-            lab_col, wgt,
-        )
-        m = _k.landing_lines(pos, dirn, kk, stt, lab_row, lab_col, wgt, 2 * nthreads, line,
-                             line_k, line_row, line_col, line_w, tally, tally_w)
-        _k.deposit(line, line_k, line_row, line_col, line_w, m, screen_z, x0, y1, 1.0 / bx,
-                   1.0 / by, chan_e, label_e, groups, stripes, images, line_moments)
+        _k.trace_batch(done, cnt, params.photons, params.seed, tables, source, model,
+                       _k.Outputs(pos, dirn, kk, stt, lab_row, lab_col, wgt))
+        m = _kb.landing_lines(pos, dirn, kk, stt, lab_row, lab_col, wgt, 2 * nthreads, line,
+                              line_k, line_row, line_col, line_w, tally, tally_w)
+        _kb.deposit(line, line_k, line_row, line_col, line_w, m, screen_z, x0, y1, 1.0 / bx,
+                    1.0 / by, chan_e, label_e, groups, stripes, images, line_moments)
         if done == start and eta is not None and cnt < stop - start:
             rate = cnt / max(time.perf_counter() - t0, 1e-9)
             eta((stop - done - cnt) / rate)
@@ -783,7 +791,7 @@ def trace(
         if bar is not None:
             bar.update(cnt)
     moments = _zeroed((sd.size, h_img, w_img, 3, 4))
-    _k.screen_moments(line_moments, screen_z, moments)
+    _kb.screen_moments(line_moments, screen_z, moments)
     elapsed = time.perf_counter() - t0
     if bar is not None:
         bar.close()
