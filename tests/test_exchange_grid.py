@@ -377,14 +377,14 @@ def test_opposite_steps_a_fraction_of_the_grid_apart_stay_apart(tmp_path):
 
 
 def test_face_kernels_agree_with_numpy():
-    from anaglyph_caustics._kernels import mesh as _km
+    from anaglyph_caustics._kernels import mesh_check as _kc
 
     rng = np.random.default_rng(7)
     P = rng.integers(-3, 4, size=(40, 3)).astype(np.int64)  # small range: many collinear
     f = np.array([rng.choice(40, 3, replace=False) for _ in range(2000)], dtype=np.int64)
     ref = ~np.any(np.cross(P[f[:, 1]] - P[f[:, 0]], P[f[:, 2]] - P[f[:, 0]]) != 0, axis=1)
     assert ref.any() and not ref.all()
-    np.testing.assert_array_equal(_km.collinear_faces(P, f), ref)
+    np.testing.assert_array_equal(_kc.zero_area_faces(P, f), ref)
     # float32: corners 5 nm apart at 200 mm collapse, 5 µm apart do not
     v = np.array([[200.0, 0, 0], [200.000005, 0, 0], [200.0, 1.0, 0], [200.005, 0, 0]])
     faces = np.array([[0, 1, 2], [0, 3, 2]], dtype=np.int64)

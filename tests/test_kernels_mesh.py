@@ -1,4 +1,4 @@
-"""Kernels of the solid and its files (_kernels.mesh) against independent numpy/Python."""
+"""Mesh-check, number-writer, triangulation and noding kernels against numpy/Python."""
 
 from __future__ import annotations
 
@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from anaglyph_caustics._kernels import mesh as km
+from anaglyph_caustics._kernels import mesh_check as kc
+from anaglyph_caustics._kernels import noding as kno
+from anaglyph_caustics._kernels import numfmt as kn
+from anaglyph_caustics._kernels import triangulate as kt
 
 
 def _reference_closed(f):
@@ -28,18 +31,18 @@ def sphere():
 
 def test_edge_check_accepts_closed_and_refuses_broken_meshes(sphere):
     v, f = sphere
-    assert km.edge_check(f, len(v)) == km.CHECK_OK
-    assert km.edge_check(f[1:], len(v)) == km.CHECK_OPEN  # a hole
+    assert kc.edge_check(f, len(v)) == kc.CHECK_OK
+    assert kc.edge_check(f[1:], len(v)) == kc.CHECK_OPEN  # a hole
     one = f.copy()
     one[3] = one[3, ::-1]
-    assert km.edge_check(one, len(v)) == km.CHECK_OPEN  # inconsistent winding
-    assert km.edge_check(np.concatenate([f, f[:1]]), len(v)) == km.CHECK_OPEN  # repeated
+    assert kc.edge_check(one, len(v)) == kc.CHECK_OPEN  # inconsistent winding
+    assert kc.edge_check(np.concatenate([f, f[:1]]), len(v)) == kc.CHECK_OPEN  # repeated
     deg = f.copy()
     deg[5, 1] = deg[5, 0]
-    assert km.edge_check(deg, len(v)) == km.CHECK_DEGENERATE
+    assert kc.edge_check(deg, len(v)) == kc.CHECK_DEGENERATE
     bad = f.copy()
     bad[0, 0] = len(v)
-    assert km.edge_check(bad, len(v)) == km.CHECK_OPEN
+    assert kc.edge_check(bad, len(v)) == kc.CHECK_OPEN
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -54,19 +57,19 @@ def test_edge_check_agrees_with_sorted_edge_reference(sphere, seed):
         else:
             g[i, 2] = (g[i, 2] + 1 + rng.integers(len(v) - 1)) % len(v)
     if np.any((g[:, 0] == g[:, 1]) | (g[:, 1] == g[:, 2]) | (g[:, 0] == g[:, 2])):
-        assert km.edge_check(g, len(v)) == km.CHECK_DEGENERATE
+        assert kc.edge_check(g, len(v)) == kc.CHECK_DEGENERATE
     else:
-        assert (km.edge_check(g, len(v)) == km.CHECK_OK) == _reference_closed(g)
+        assert (kc.edge_check(g, len(v)) == kc.CHECK_OK) == _reference_closed(g)
 
 
 def test_signed_volume_of_boxes_and_spheres(sphere):
     box = trimesh.creation.box(extents=(0.3, 0.002, 0.004))
     box.apply_translation((0.25, 1.0, 0.2))
-    vb = km.signed_volume(np.asarray(box.vertices), np.asarray(box.faces, dtype=np.int64))
+    vb = kc.signed_volume(np.asarray(box.vertices), np.asarray(box.faces, dtype=np.int64))
     assert vb == pytest.approx(0.3 * 0.002 * 0.004, rel=1e-12)
     v, f = sphere
-    assert km.signed_volume(v, f) == pytest.approx(trimesh.Trimesh(v, f).volume, rel=1e-12)
-    assert km.signed_volume(v, f[:, ::-1].copy()) == pytest.approx(-km.signed_volume(v, f))
+    assert kc.signed_volume(v, f) == pytest.approx(trimesh.Trimesh(v, f).volume, rel=1e-12)
+    assert kc.signed_volume(v, f[:, ::-1].copy()) == pytest.approx(-kc.signed_volume(v, f))
 
 
 @pytest.mark.parametrize("decimals", [0, 1, 9])
@@ -92,7 +95,7 @@ def test_format_fixed_matches_exact_python_formatting(decimals):
     enc = [p.encode() for p in pieces]
     lit = np.frombuffer(b"".join(enc), dtype=np.uint8)
     start = np.concatenate([[0], np.cumsum([len(e) for e in enc])]).astype(np.int64)
-    got = km.format_fixed(vals, decimals, lit, start).tobytes().decode()
+    got = kn.format_fixed(vals, decimals, lit, start).tobytes().decode()
     assert got == expect
 
 
@@ -101,7 +104,7 @@ def test_format_fixed_of_rounded_floats_reads_back_within_half_a_unit():
     x = rng.uniform(-700.0, 700.0, size=(200, 3))
     lit = np.frombuffer(b"v   \n", dtype=np.uint8)
     start = np.array([0, 2, 3, 4, 5], dtype=np.int64)
-    text = km.format_fixed(np.rint(x * 1e9).astype(np.int64), 9, lit, start).tobytes()
+    text = kn.format_fixed(np.rint(x * 1e9).astype(np.int64), 9, lit, start).tobytes()
     back = np.array([[float(t) for t in ln.split()[1:]] for ln in text.decode().splitlines()])
     np.testing.assert_allclose(back, x, rtol=0, atol=0.5e-9 + 1e-12)
     assert text.decode().splitlines()[0] == "v " + " ".join("%.9f" % t for t in x[0])
@@ -111,7 +114,7 @@ def test_stl_records_match_numpy(sphere):
     v, f = sphere
     v = v * 123.0 + np.array([10.0, -5.0, 2.0])
     f = np.concatenate([f, np.array([[0, 0, 1]])])  # a zero-area triangle: normal 0
-    rec = np.frombuffer(km.stl_records(v, f).tobytes(),
+    rec = np.frombuffer(kn.stl_records(v, f).tobytes(),
                         dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
     tri = v[f]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -141,7 +144,7 @@ def test_ear_clip_tiles_random_simple_polygons(seed):
     start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
     pts = np.concatenate(rings)
     faces = np.arange(len(rings), dtype=np.int64)
-    tri, owner, ok = km.ear_clip_faces(pts, start, size, faces, 256)
+    tri, owner, ok = kt.ear_clip_faces(pts, start, size, faces, 256)
     assert ok.all()
     assert np.array_equal(np.bincount(owner, minlength=len(rings)), size - 2)
     for j, ring in enumerate(rings):
@@ -164,10 +167,10 @@ def test_ear_clip_leaves_degenerate_or_large_polygons_to_the_caller():
     pts = np.concatenate([line, sq])
     start = np.array([0, 6], dtype=np.int64)
     size = np.array([6, 5], dtype=np.int64)
-    tri, owner, ok = km.ear_clip_faces(pts, start, size, np.array([0, 1]), 256)
+    tri, owner, ok = kt.ear_clip_faces(pts, start, size, np.array([0, 1]), 256)
     assert ok.tolist() == [False, True]
     assert np.all(owner == 1) and len(tri) == 3
-    _, _, ok = km.ear_clip_faces(pts, start, size, np.array([1]), 4)
+    _, _, ok = kt.ear_clip_faces(pts, start, size, np.array([1]), 4)
     assert ok.tolist() == [False]
 
 
@@ -182,7 +185,7 @@ def test_zip_walls_cover_each_strip_once():
     pieces_hi = np.array([3, 1, 1], dtype=np.int64)
     g_lo = np.arange(5, dtype=np.int64)
     g_hi = np.arange(5, 10, dtype=np.int64)
-    tri = km.zip_walls(outline, np.array([0], dtype=np.int64), ring_lo, orig, pieces, g_lo,
+    tri = kt.zip_walls(outline, np.array([0], dtype=np.int64), ring_lo, orig, pieces, g_lo,
                        ring_hi, orig, pieces_hi, g_hi)
     assert len(tri) == 3 + 3 + 2 - 2  # p + q - 2 with p = q = 4
     # unfold the strip: bottom points at (t, 0), top points at (t, 1)
@@ -206,11 +209,11 @@ def test_cap_faces_orients_each_face_and_marks_its_side():
     ga = np.array([0, 1, 2, 3, 4, 5])
     gb = np.array([0, 1, 2, 4, 5])
     i64 = lambda *x: np.array(x, dtype=np.int64)  # noqa: E731
-    pts, gid, start, length, up = km.cap_faces(ra, rb, ga, gb, i64(2), i64(2), i64(2), i64(1))
+    pts, gid, start, length, up = kt.cap_faces(ra, rb, ga, gb, i64(2), i64(2), i64(2), i64(1))
     assert length.tolist() == [3] and up.tolist() == [True]
     assert gid.tolist() == [2, 3, 4]
     # the other way round the same region is B \ A: clockwise, reversed, not "up"
-    pts2, gid2, _, length2, up2 = km.cap_faces(rb, ra, gb, ga, i64(2), i64(2), i64(1), i64(2))
+    pts2, gid2, _, length2, up2 = kt.cap_faces(rb, ra, gb, ga, i64(2), i64(2), i64(1), i64(2))
     assert length2.tolist() == [3] and up2.tolist() == [False]
     x, z = pts2[:, 0], pts2[:, 1]
     area = 0.5 * np.sum(x * np.roll(z, -1) - np.roll(x, -1) * z)
@@ -219,7 +222,7 @@ def test_cap_faces_orients_each_face_and_marks_its_side():
     # a face of zero area (A and B along the same line) is dropped
     flat_a = np.array([[0, 1], [0, 0], [1, 0], [2, 0], [2, 1]], dtype=float)
     flat_b = np.array([[0, 1], [0, 0], [2, 0], [2, 1]], dtype=float)
-    out = km.cap_faces(flat_a, flat_b, np.arange(5), np.array([0, 1, 3, 4]),
+    out = kt.cap_faces(flat_a, flat_b, np.arange(5), np.array([0, 1, 3, 4]),
                        i64(1), i64(1), i64(2), i64(1))
     assert len(out[2]) == 0
 
@@ -228,7 +231,7 @@ def test_unique_points_matches_numpy_unique():
     rng = np.random.default_rng(8)
     base = np.round(rng.uniform(0, 1, size=(300, 2)), 2)  # many repeats, equal-x runs
     pts = np.concatenate([base, base[::3], np.array([[0.5, -0.0], [0.5, 0.0]])])
-    uniq, inv = km.unique_points(pts, 7)
+    uniq, inv = kno.unique_points(pts, 7)
     expect, expect_inv = np.unique(pts + 0.0, axis=0, return_inverse=True)  # + 0.0: -0 -> 0
     np.testing.assert_array_equal(uniq, expect)
     np.testing.assert_array_equal(inv - 7, expect_inv.ravel())
@@ -246,7 +249,7 @@ def test_node_rings_equals_the_numpy_reference(seed):
         a = np.asarray(lo.vertices, dtype=np.float64)
         b = mesh_mod._snap(np.asarray(hi.vertices, dtype=np.float64), a, hi)
         (ra, oa), (rb, ob) = mesh_mod._node_pair(a, b)
-        ka, koa, kb, kob = km.node_rings(a, np.ascontiguousarray(b), mesh_mod._ON_SEGMENT_TOL)
+        ka, koa, kb, kob = kno.node_rings(a, np.ascontiguousarray(b), mesh_mod._ON_SEGMENT_TOL)
         np.testing.assert_array_equal(ka, ra)
         np.testing.assert_array_equal(koa, oa)
         np.testing.assert_array_equal(kb, rb)
@@ -258,7 +261,7 @@ def test_node_rings_equals_the_numpy_reference(seed):
 def test_node_rings_inserts_a_crossing_into_both_and_a_touching_corner():
     a = np.array([[0.0, 1.0], [0.0, 0.0], [2.0, 0.0], [2.0, 1.0]])  # square-ish, CCW
     b = np.array([[0.0, 1.0], [0.0, 0.5], [1.0, -0.5], [2.0, 0.5], [2.0, 1.0]])
-    ra, oa, rb, ob = km.node_rings(a, b, 1e-12)
+    ra, oa, rb, ob = kno.node_rings(a, b, 1e-12)
     # b's corners (0, 0.5) and (2, 0.5) lie on a's sides; b crosses a's bottom twice
     np.testing.assert_allclose(ra, [[0, 1], [0, 0.5], [0, 0], [0.5, 0], [1.5, 0], [2, 0],
                                     [2, 0.5], [2, 1]], atol=1e-15)

@@ -225,7 +225,7 @@ def _solid_on_grid(geometry, grid, notes):
     Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
     and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
     """
-    from .._kernels import mesh as _km
+    from .._kernels import mesh_check as _kc
     from .grid import snap_geometry, snap_solid
     from .mesh import check_solid, expected_volume, lens_solid
 
@@ -239,7 +239,7 @@ def _solid_on_grid(geometry, grid, notes):
             for r in g.rows))
         mesh = lens_solid(gi, check=False)
         # (its closure is checked once, on the grid, by snap_solid; the volume here)
-        vol_units = float(_km.signed_volume(np.ascontiguousarray(mesh.vertices),
+        vol_units = float(_kc.signed_volume(np.ascontiguousarray(mesh.vertices),
                                             np.ascontiguousarray(mesh.faces, dtype=np.int64)))
         if abs(vol_units - expected_volume(gi)) > 1e-9 * expected_volume(gi):
             raise GeometryError("the solid on the grid has the wrong volume")

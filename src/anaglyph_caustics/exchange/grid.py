@@ -158,10 +158,11 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
         True where two corners are equal in float32 or the three are collinear there
         (cross product of the float32 edge vectors, computed exactly in float64, zero).
     """
-    from .._kernels import mesh as _km
+    from .._kernels import mesh_check as _kc
 
-    return _km.float32_zero_area(np.ascontiguousarray(vertices_mm, dtype=np.float64),
-                                 np.ascontiguousarray(faces, dtype=np.int64))
+    v32 = np.asarray(vertices_mm, dtype=np.float64).astype(np.float32).astype(np.float64)
+    return _kc.zero_area_faces(np.ascontiguousarray(v32),
+                               np.ascontiguousarray(faces, dtype=np.int64))
 
 
 def _weld(ig):
@@ -227,9 +228,9 @@ def _split_collinear(P, f):
 
     See the module notes, step 2. Returns the new faces and the number of splits.
     """
-    from .._kernels import mesh as _km
+    from .._kernels import mesh_check as _kc
 
-    flat = np.nonzero(_km.collinear_faces(np.ascontiguousarray(P, dtype=np.int64),
+    flat = np.nonzero(_kc.zero_area_faces(np.ascontiguousarray(P, dtype=np.int64),
                                           np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
@@ -327,13 +328,13 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
     """
     import trimesh
 
-    from .._kernels import mesh as _km
+    from .._kernels import mesh_check as _kc
 
     if not (isinstance(grid, float) and math.isfinite(grid) and grid > 0):
         raise GeometryError(f"the grid spacing must be a positive number of metres, got {grid!r}")
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
-    vol0 = float(_km.signed_volume(v, np.ascontiguousarray(f)))
+    vol0 = float(_kc.signed_volume(v, np.ascontiguousarray(f)))
     ig = np.rint(v / grid).astype(np.int64)
     P, inv = _weld(ig)
     welded = len(ig) - len(P)
@@ -352,8 +353,8 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
         P, f = P[used], remap[f]
     f = np.ascontiguousarray(f, dtype=np.int64)
     verts = P.astype(np.float64) * grid
-    code = _km.edge_check(f, len(verts))
-    if code != _km.CHECK_OK:
+    code = _kc.edge_check(f, len(verts))
+    if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
             "a feature of the outline is finer than the grid: use a smaller segment tolerance"
@@ -364,11 +365,11 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
             f"{int(bad.sum())} triangles of the solid have zero area in float32 millimetres "
             f"on the {grid * 1e6:g} µm grid"
         )
-    vol = float(_km.signed_volume(verts, f))
+    vol = float(_kc.signed_volume(verts, f))
     if not vol > 0:
         raise GeometryError(f"the solid on the grid has non-positive volume {vol:.3g} m³")
     if volume_rtol is None:
-        area = float(_km.surface_area(v, np.ascontiguousarray(mesh.faces, dtype=np.int64)))
+        area = float(_kc.surface_area(v, np.ascontiguousarray(mesh.faces, dtype=np.int64)))
         volume_rtol = grid * area / abs(vol0)
     if abs(vol - vol0) > volume_rtol * abs(vol0):
         raise GeometryError(

@@ -32,7 +32,9 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from .._kernels import mesh as _km
+from .._kernels import mesh_check as _kc
+from .._kernels import noding as _kno
+from .._kernels import triangulate as _kt
 from ..errors import GeometryError
 from ..geometry_types import LensGeometry
 
@@ -137,7 +139,7 @@ def _box_pairs(a0, a1, b0, b1, tol):
 def _node_pair(a, b):
     """Insert the mutual crossings and touching vertices of rings ``a`` and ``b``.
 
-    The numpy reference of :func:`anaglyph_caustics._kernels.mesh.node_rings`, which
+    The numpy reference of :func:`anaglyph_caustics._kernels.noding.node_rings`, which
     :func:`lens_solid` uses; the tests compare the two.
 
     Parameters
@@ -344,7 +346,7 @@ def _cap_faces(ra, rb, ga, gb):
         return _Faces.empty()
     # face k: A's arc pa0[k] .. pa0[k] + da[k], then B's arc back from pb0[k] + db[k] - 1
     # to pb0[k] + 1; oriented counter-clockwise, zero-area faces dropped (kernel)
-    pts, gid, start, length, up = _km.cap_faces(
+    pts, gid, start, length, up = _kt.cap_faces(
         ra, rb, ga.astype(np.int64, copy=False), gb.astype(np.int64, copy=False),
         pa0.astype(np.int64), pb0.astype(np.int64), da.astype(np.int64), db.astype(np.int64))
     return _Faces(pts, start, length, up, gid)
@@ -393,7 +395,7 @@ def _ear_clip_batch(pts, start, size, big):
 def _triangulate_faces(faces):
     """Triangulate counter-clockwise rings without Steiner points.
 
-    Faces are ear-clipped (:func:`anaglyph_caustics._kernels.mesh.ear_clip_faces`: only
+    Faces are ear-clipped (:func:`anaglyph_caustics._kernels.triangulate.ear_clip_faces`: only
     strictly convex ears with no corner inside or on them, so every triangle is
     counter-clockwise and inside its face); faces it cannot clip or with more than
     ``_EAR_CLIP_MAX`` corners go to manifold3d's ear-clipping triangulator. Both use
@@ -416,7 +418,7 @@ def _triangulate_faces(faces):
     # numba ear clipping (clean ears only) of every face up to _EAR_CLIP_MAX corners;
     # what it leaves goes to manifold3d
     every = np.arange(len(size), dtype=np.int64)
-    li, own, ok = _km.ear_clip_faces(pts, start.astype(np.int64), size.astype(np.int64),
+    li, own, ok = _kt.ear_clip_faces(pts, start.astype(np.int64), size.astype(np.int64),
                                      every, _EAR_CLIP_MAX)
     rest = every[~ok]
     if len(rest):
@@ -443,7 +445,7 @@ def _plane_vertices(y, rings, offset):
     ids : list of ndarray of shape (len(ring),), int64
         Mesh vertex index (``offset`` + position in ``xyz``) of every point of each ring.
     """
-    u, inv = _km.unique_points(np.ascontiguousarray(np.concatenate(rings)), offset)
+    u, inv = _kno.unique_points(np.ascontiguousarray(np.concatenate(rings)), offset)
     xyz = np.column_stack([u[:, 0], np.full(len(u), y), u[:, 1]])
     ids = np.split(inv, np.cumsum([len(r) for r in rings])[:-1])
     return xyz, ids
@@ -512,7 +514,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
             (g,) = _plane(rows[k].y_max, [(k, "hi")], [verts[k]])
             _caps(_Faces.single(verts[k], True, g))
         else:
-            ra, oa, rb, ob = _km.node_rings(
+            ra, oa, rb, ob = _kno.node_rings(
                 verts[k], _snap(verts[k + 1], verts[k], rows[k + 1]), _ON_SEGMENT_TOL)
             ring_hi[k] = (ra, oa)
             ring_lo[k + 1] = (rb, ob)
@@ -537,7 +539,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True):
         # every wall quad as a zipped strip: 2 triangles (b0, t0, b1), (b1, t0, t1) for a
         # plain quad, more where the neighbours' noding put extra points on its edges;
         # outward, since the CCW outline has the interior left of (v_i -> v_i+1)
-        tri_list.append(_km.zip_walls(verts[k], np.arange(len(verts[k]), dtype=np.int64),
+        tri_list.append(_kt.zip_walls(verts[k], np.arange(len(verts[k]), dtype=np.int64),
                                       rl, ol, sl, il, rh, oh, sh, ih))
 
     vertices = np.concatenate(all_xyz)
@@ -572,16 +574,16 @@ def check_solid(mesh, volume=None, *, rtol=1e-9):
         raise GeometryError("the solid has no faces")
     # every directed edge once, and its reverse once: each undirected edge is shared by
     # exactly two faces in opposite directions (kernel: outgoing-edge lists per vertex)
-    code = _km.edge_check(f, len(v))
-    if code == _km.CHECK_DEGENERATE:
+    code = _kc.edge_check(f, len(v))
+    if code == _kc.CHECK_DEGENERATE:
         raise GeometryError("the solid has degenerate triangles")
-    if code != _km.CHECK_OK:
+    if code != _kc.CHECK_OK:
         raise GeometryError(
             "the solid is not watertight or its winding is inconsistent (an edge is not "
             "shared by exactly two faces in opposite directions)"
         )
     # signed volume Σ p0 · (p1 × p2) / 6, about the bounding-box centre for accuracy
-    vol = float(_km.signed_volume(v, f))
+    vol = float(_kc.signed_volume(v, f))
     if not vol > 0:
         raise GeometryError(f"the solid has non-positive volume {vol:.3g} (inward normals)")
     if volume is not None and abs(vol - volume) > rtol * abs(volume):

@@ -27,7 +27,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .._kernels import mesh as _k
+from .._kernels import numfmt as _kn
 from ..errors import GeometryError
 
 __all__ = ["export_stl", "export_3mf", "export_ply", "export_obj", "MESH_WRITERS", "MESH_PARTS"]
@@ -62,7 +62,7 @@ def stl_parts(mesh) -> list:
     # it (admesh, slicers) finds the same one even on slim triangles
     v = v.astype(np.float32).astype(np.float64)
     head = _HEADER.ljust(80, b" ")
-    return [head, np.uint32(len(f)).tobytes(), _k.stl_records(v, f)]
+    return [head, np.uint32(len(f)).tobytes(), _kn.stl_records(v, f)]
 
 
 def export_ply(mesh) -> bytes:
@@ -128,7 +128,7 @@ def _format_rows(pieces, values, decimals=0):
     enc = [p.encode("ascii") for p in pieces]
     lit = np.frombuffer(b"".join(enc), dtype=np.uint8)
     start = np.concatenate([[0], np.cumsum([len(e) for e in enc])]).astype(np.int64)
-    return _k.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
+    return _kn.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
 
 
 def fixed_text(pieces, values, decimals) -> str:

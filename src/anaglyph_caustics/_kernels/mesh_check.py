@@ -1,0 +1,207 @@
+"""Numba checks of a triangle mesh: closed and oriented, volume, area, zero-area faces.
+
+Integer and float arrays only; the validated interface is
+:func:`anaglyph_caustics.exchange.mesh.check_solid` and the writers of
+:mod:`anaglyph_caustics.exchange`. All kernels are ``nogil`` so that writers can run them
+in parallel threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "CHECK_OK",
+    "CHECK_DEGENERATE",
+    "CHECK_OPEN",
+    "edge_check",
+    "signed_volume",
+    "surface_area",
+    "zero_area_faces",
+]
+
+CHECK_OK = 0
+CHECK_DEGENERATE = 1  # a triangle repeats a vertex index
+CHECK_OPEN = 2  # a directed edge is repeated or has no opposite edge
+
+
+@njit(cache=True, nogil=True)
+def edge_check(faces, n_vertices):
+    """Check that every directed edge occurs once and its reverse occurs once.
+
+    Equivalent to "every undirected edge is shared by exactly two triangles, in opposite
+    directions" (a closed, consistently oriented 2-manifold edge structure).
+
+    Parameters
+    ----------
+    faces : ndarray of shape (F, 3), int64
+        Vertex indices in ``[0, n_vertices)``.
+    n_vertices : int
+
+    Returns
+    -------
+    int
+        :data:`CHECK_OK`, :data:`CHECK_DEGENERATE` or :data:`CHECK_OPEN`.
+    """
+    nf = faces.shape[0]
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        if a == b or b == c or a == c:
+            return CHECK_DEGENERATE
+        if a < 0 or b < 0 or c < 0 or a >= n_vertices or b >= n_vertices or c >= n_vertices:
+            return CHECK_OPEN
+    # outgoing edges of every vertex (CSR)
+    cnt = np.zeros(n_vertices + 1, dtype=np.int64)
+    for i in range(nf):
+        for j in range(3):
+            cnt[faces[i, j] + 1] += 1
+    for v in range(n_vertices):
+        cnt[v + 1] += cnt[v]
+    fill = cnt[:-1].copy()
+    dst = np.empty(3 * nf, dtype=np.int64)
+    for i in range(nf):
+        for j in range(3):
+            a = faces[i, j]
+            b = faces[i, (j + 1) % 3]
+            dst[fill[a]] = b
+            fill[a] += 1
+    # no directed edge twice
+    for v in range(n_vertices):
+        lo, hi = cnt[v], cnt[v + 1]
+        for p in range(lo, hi):
+            for q in range(p + 1, hi):
+                if dst[p] == dst[q]:
+                    return CHECK_OPEN
+    # every directed edge a -> b has b -> a (then exactly one, by the test above)
+    for a in range(n_vertices):
+        for p in range(cnt[a], cnt[a + 1]):
+            b = dst[p]
+            found = False
+            for q in range(cnt[b], cnt[b + 1]):
+                if dst[q] == a:
+                    found = True
+                    break
+            if not found:
+                return CHECK_OPEN
+    return CHECK_OK
+
+
+@njit(cache=True, nogil=True)
+def signed_volume(vertices, faces):
+    """Signed volume Σ p0 · (p1 × p2) / 6 of a closed triangle mesh (divergence theorem).
+
+    Coordinates are taken relative to the bounding-box centre (smaller terms, less
+    cancellation); the terms are summed in blocks of 1024 and the block sums with
+    Kahan compensation, so the rounding error stays far below 1e-12 relative.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    float
+        Volume in the cube of the vertices' unit (positive for outward normals).
+    """
+    nv = vertices.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = np.inf
+        hi[k] = -np.inf
+    for i in range(nv):
+        for k in range(3):
+            x = vertices[i, k]
+            if x < lo[k]:
+                lo[k] = x
+            if x > hi[k]:
+                hi[k] = x
+    cx = 0.5 * (lo[0] + hi[0])
+    cy = 0.5 * (lo[1] + hi[1])
+    cz = 0.5 * (lo[2] + hi[2])
+    total = 0.0
+    comp = 0.0
+    block = 0.0
+    nf = faces.shape[0]
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        x0, y0, z0 = vertices[a, 0] - cx, vertices[a, 1] - cy, vertices[a, 2] - cz
+        x1, y1, z1 = vertices[b, 0] - cx, vertices[b, 1] - cy, vertices[b, 2] - cz
+        x2, y2, z2 = vertices[c, 0] - cx, vertices[c, 1] - cy, vertices[c, 2] - cz
+        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
+                  + z0 * (x1 * y2 - y1 * x2))
+        if (i & 1023) == 1023 or i == nf - 1:
+            yk = block - comp
+            t = total + yk
+            comp = (t - total) - yk
+            total = t
+            block = 0.0
+    return total / 6.0
+
+
+@njit(cache=True, nogil=True)
+def surface_area(vertices, faces):
+    """Total area of the triangles, in the vertices' unit squared.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    float
+    """
+    total = 0.0
+    for i in range(faces.shape[0]):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ux = vertices[b, 0] - vertices[a, 0]
+        uy = vertices[b, 1] - vertices[a, 1]
+        uz = vertices[b, 2] - vertices[a, 2]
+        vx = vertices[c, 0] - vertices[a, 0]
+        vy = vertices[c, 1] - vertices[a, 1]
+        vz = vertices[c, 2] - vertices[a, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        total += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
+    return total
+
+
+@njit(cache=True, nogil=True)
+def zero_area_faces(points, faces):
+    """Mask of the triangles whose edge vectors' cross product is zero.
+
+    ``(p1 - p0) × (p2 - p0)`` is computed in the corners' own arithmetic: exactly for
+    int64 grid points (|coordinate| below 2**31, so no product overflows), in float64
+    for float64 corners. The triangles an STL file makes degenerate are found by passing
+    the corners rounded to float32 and back (``v.astype(np.float32).astype(np.float64)``).
+
+    Parameters
+    ----------
+    points : ndarray of shape (V, 3), int64 or float64
+        Corners (grid units, or e.g. millimetres).
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    ndarray of shape (F,), bool
+        True where the cross product is zero: two corners equal, or the three collinear.
+    """
+    nf = faces.shape[0]
+    out = np.zeros(nf, dtype=np.bool_)
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ux = points[b, 0] - points[a, 0]
+        uy = points[b, 1] - points[a, 1]
+        uz = points[b, 2] - points[a, 2]
+        vx = points[c, 0] - points[a, 0]
+        vy = points[c, 1] - points[a, 1]
+        vz = points[c, 2] - points[a, 2]
+        out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
+            ux * vy - uy * vx == 0)
+    return out
