@@ -234,7 +234,7 @@ def _solid_on_grid(geometry, grid, notes):
     """
     import trimesh
 
-    from .._kernels import mesh as _km
+    from .._kernels import mesh_check as _kc
     from ._memory import release_freed_memory
     from .grid import snap_arrays, snap_geometry
     from .mesh import check_solid, expected_volume, lens_solid
@@ -250,7 +250,7 @@ def _solid_on_grid(geometry, grid, notes):
         # (snap_outline checked every outline simple: lens_solid need not again)
         mesh = lens_solid(gi, check=False, simple=True)
         # (its closure is checked once, on the grid, by snap_solid; the volume here)
-        vol_units = float(_km.signed_volume(np.ascontiguousarray(mesh.vertices),
+        vol_units = float(_kc.signed_volume(np.ascontiguousarray(mesh.vertices),
                                             np.ascontiguousarray(mesh.faces, dtype=np.int64)))
         if abs(vol_units - expected_volume(gi)) > 1e-9 * expected_volume(gi):
             raise GeometryError("the solid on the grid has the wrong volume")

@@ -28,7 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .._kernels import mesh as _k
+from .._kernels import numfmt as _kn
 from ..errors import GeometryError
 
 __all__ = ["export_stl", "export_3mf", "export_ply", "export_obj", "MESH_WRITERS", "MESH_PARTS"]
@@ -80,7 +80,7 @@ def stl_parts(mesh):
         # normal is the one a reader that recomputes it (admesh, slicers) finds, even on
         # slim triangles
         corners = (v[fc] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
-        yield _k.stl_records(corners, np.arange(len(corners), dtype=np.int64).reshape(-1, 3))
+        yield _kn.stl_records(corners, np.arange(len(corners), dtype=np.int64).reshape(-1, 3))
 
 
 def export_ply(mesh) -> bytes:
@@ -151,7 +151,7 @@ def _format_rows(pieces, values, decimals=0):
     enc = [p.encode("ascii") for p in pieces]
     lit = np.frombuffer(b"".join(enc), dtype=np.uint8)
     start = np.concatenate([[0], np.cumsum([len(e) for e in enc])]).astype(np.int64)
-    return _k.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
+    return _kn.format_fixed(np.ascontiguousarray(ints), decimals, lit, start)
 
 
 def _format_chunks(pieces, values, decimals=0, scale=None):
