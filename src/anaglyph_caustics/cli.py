@@ -25,6 +25,7 @@ import traceback
 import warnings
 from pathlib import Path
 
+from ._choices import CUE_KINDS, FORMATS
 from .errors import InputError
 
 __all__ = ["main", "build_parser", "PROG"]
@@ -175,10 +176,6 @@ def parse_screens_mm(text):
     if any(v <= 0 for v in vals):
         raise argparse.ArgumentTypeError(f"screen distances {text!r} must be positive millimetres")
     return [v * 1e-3 for v in vals]
-
-
-#: Fabrication file formats (``exchange.FORMATS``).
-FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
 
 
 def parse_tilts_deg(text):
@@ -346,7 +343,7 @@ def _add_design(p, *, demo=False):
     g.add_argument("--blend-weight", type=_finite, metavar="W",
                    help="in blend mode, weight of the parallax angle, 0..1 "
                         f"(default {_fmt(_dp('blend_weight'))})")
-    g.add_argument("--cue-kind", choices=("disparity", "depth", "parallax"),
+    g.add_argument("--cue-kind", choices=CUE_KINDS,
                    help="what the second image holds (default disparity, or the example's kind)")
     g.add_argument("--intensity-encoding", choices=("linear", "srgb"),
                    help="linear: the intensity values are the wanted light on the wall (as in "

@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._choices import check_cue_kind
 from .errors import InputError
 
 __all__ = [
@@ -71,8 +72,6 @@ PHOTO_EXTENSIONS = INTENSITY_EXTENSIONS + (".jpg", ".jpeg")
 
 #: Rec. 709 / sRGB luminance weights of R, G, B.
 LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
-
-_CUE_KINDS = ("disparity", "depth", "parallax")
 
 
 # --------------------------------------------------------------------------- files
@@ -272,8 +271,7 @@ def load_cue(path, *, invalid_zero: bool = False, cue_kind: str = "disparity") -
         format) or +inf outside ``.pfm``, colour channels that differ, no valid pixel.
     """
     what = "cue"
-    if cue_kind not in _CUE_KINDS:
-        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(_CUE_KINDS)}")
+    check_cue_kind(cue_kind)
     p, ext = _check_path(path, what, CUE_EXTENSIONS)
     raw = _channels(_read_raw(p, ext, what), p, what)
     arr = raw.astype(np.float64)
@@ -424,8 +422,7 @@ def fill_invalid(cue, invalid=None, *, cue_kind: str = "disparity") -> np.ndarra
         If the shapes differ, the cue is not 2-D, no pixel is valid, or the valid values
         are not finite.
     """
-    if cue_kind not in _CUE_KINDS:
-        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(_CUE_KINDS)}")
+    check_cue_kind(cue_kind)
     cue = np.asarray(cue, dtype=np.float64)
     if cue.ndim != 2:
         raise InputError(

@@ -58,12 +58,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import optics
+from ._choices import CUE_KINDS, check_cue_kind
 from .errors import InputError
 from .parameters import DesignParameters
 
 __all__ = ["CUE_KINDS", "PhysicalTargets", "physical_targets", "depth_fraction"]
 
-CUE_KINDS = ("disparity", "depth", "parallax")
 
 
 @dataclass(frozen=True)
@@ -165,8 +165,7 @@ def depth_fraction(cue, active, *, cue_kind: str = "disparity", screen_depth: fl
         ``input_min``, ``input_max`` (over active pixels, input units) and
         ``constant_cue``.
     """
-    if cue_kind not in CUE_KINDS:
-        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(CUE_KINDS)}")
+    check_cue_kind(cue_kind)
     vals = cue[active]
     vmin, vmax = float(vals.min()), float(vals.max())
     if cue_kind == "depth":
@@ -232,8 +231,7 @@ def physical_targets(intensity, cue, params: DesignParameters, *, cue_kind: str 
             f"params must be DesignParameters, got {type(params).__name__}; build one with "
             "anaglyph_caustics.parameters.DesignParameters(...)"
         )
-    if cue_kind not in CUE_KINDS:
-        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(CUE_KINDS)}")
+    check_cue_kind(cue_kind)
     inten = _as_image(intensity, "intensity")
     cue = _as_image(cue, "cue")
     if inten.shape != cue.shape:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._choices import check_cue_kind
 from ..errors import InputError
 
 __all__ = [
@@ -477,8 +478,7 @@ class Session:
         """Load the two uploaded images as the inputs (``cue_kind``: disparity or depth)."""
         from .. import api
 
-        if cue_kind not in ("disparity", "depth", "parallax"):
-            raise InputError(f"cue kind must be disparity, depth or parallax, got {cue_kind!r}")
+        check_cue_kind(cue_kind)
         missing = [r for r in ("intensity", "cue") if r not in self.uploads]
         if missing:
             raise InputError(f"upload the {' and the '.join(missing)} image first")

@@ -20,14 +20,13 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import shapely
 
+from .._choices import FORMATS
 from ..errors import InputError
 from ..geometry_types import SEG_FACET, LensGeometry
 
 __all__ = ["FabricationParameters", "FORMATS", "Part", "SheetLayout", "layout_rows", "bottom_floor",
            "optical_x_range"]
 
-#: File formats :func:`~anaglyph_caustics.exchange.write_fabrication_files` can write.
-FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
 #: Widest kerf accepted, mm: laser cuts in acrylic are 0.1-0.5 mm wide.
 MAX_KERF_MM = 2.0
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_file
+from .._stats import abs_summary
 from .._version import __version__
 from ..design_types import LensDesign, RelaxationHistory
 from ..errors import InputError
@@ -199,10 +200,8 @@ def _column(a):
 
 
 def _stats(a):
-    a = np.abs(np.asarray(a, dtype=float))
-    if a.size == 0:
-        return {"mean": None, "p95": None, "max": None}
-    return {"mean": float(a.mean()), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+    s = abs_summary(a, empty=None)
+    return {k: s[k] for k in ("mean", "p95", "max")}
 
 
 def history_dict(design: LensDesign) -> dict:

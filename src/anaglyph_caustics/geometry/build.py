@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from .._kernels import geometry as _kg
+from .._stats import summary
 from ..design_types import LensDesign
 from ..errors import InputError
 from ..geometry_types import (
@@ -371,11 +372,8 @@ def _group_report(group_key, b_start, bz):
 
 
 def _stat(a):
-    a = np.asarray(a, float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"mean": None, "max": None}
-    return {"mean": float(a.mean()), "max": float(a.max())}
+    s = summary(a, empty=None)
+    return {"mean": s["mean"], "max": s["max"]}
 
 
 def _per_prism_max(values, k, n_p):

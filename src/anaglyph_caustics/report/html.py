@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_file, final_name
+from .._stats import abs_summary
 from ..errors import InputError
 from . import plots
 
@@ -264,14 +265,6 @@ def _load(lens_dir: Path):
     if (sim_dir / "metrics.json").is_file():
         metrics = json.loads((sim_dir / "metrics.json").read_text())
     return lens, design, geometry, run, metrics
-
-
-def _stats(err, mask):
-    a = np.abs(np.asarray(err, float)[np.asarray(mask, bool)])
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return (0.0, 0.0, 0.0)
-    return (float(a.mean()), float(np.percentile(a, 95)), float(a.max()))
 
 
 def lens_dimensions(geometry, density) -> dict:
@@ -653,10 +646,12 @@ def _sec_errors(lens_dir, design, metrics):
                                       unit="% of max |D|", symmetric=True, mask=act),
                      "design disparity error", small=True))
     out.append("</div>")
-    si, sd = _stats(design.intensity_error, act), _stats(design.disparity_error, act)
+    stats = ("mean", "p95", "max")
+    si = abs_summary(design.intensity_error, act, empty=0.0)
+    sd = abs_summary(design.disparity_error, act, empty=0.0)
     out.append(_table([
-        ("|e_i| intensity (Eq. 10)", *[f"{100 * v:.3f} %" for v in si]),
-        ("|e_d| disparity (Eq. 11)", *[f"{100 * v:.3f} %" for v in sd]),
+        ("|e_i| intensity (Eq. 10)", *[f"{100 * si[k]:.3f} %" for k in stats]),
+        ("|e_d| disparity (Eq. 11)", *[f"{100 * sd[k]:.3f} %" for k in stats]),
     ], ("error over the prisms' pixels", "mean", "95th percentile", "maximum")))
     out.append("<h3>simulation (photon traced)</h3>")
     sim = lens_dir / "simulation"

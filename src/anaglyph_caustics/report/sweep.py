@@ -22,6 +22,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .._atomic import PACKAGE_NAME, atomic_folder
+from .._stats import abs_summary
 from .._version import __version__
 from ..errors import InputError
 from . import plots
@@ -49,14 +50,6 @@ def _check_values(intensities, balances):
     return s, w
 
 
-def _stats(err, mask):
-    a = np.abs(np.asarray(err, float)[np.asarray(mask, bool)])
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return 0.0, 0.0, 0.0
-    return float(a.mean()), float(np.percentile(a, 95)), float(a.max())
-
-
 def sweep_tile(images, overall_intensity):
     """Anaglyph tile (H, W, 3) in [0, 1] at the caustic's physical brightness.
 
@@ -77,14 +70,14 @@ def _sweep_cell(design, s, w):
     from ..exchange.preview import ideal_caustic
 
     d = relax_again(design, overall_intensity=s, error_balance=w)
-    ei = _stats(d.intensity_error, d.active)
-    ed = _stats(d.disparity_error, d.active)
+    ei = abs_summary(d.intensity_error, d.active, empty=0.0)
+    ed = abs_summary(d.disparity_error, d.active, empty=0.0)
     ov = np.asarray(d.history.overlaps)
     entry = {
         "overall_intensity": s,
         "error_balance": w,
-        "intensity_error": dict(zip(("mean", "p95", "max"), ei, strict=True)),
-        "disparity_error": dict(zip(("mean", "p95", "max"), ed, strict=True)),
+        "intensity_error": {k: ei[k] for k in ("mean", "p95", "max")},
+        "disparity_error": {k: ed[k] for k in ("mean", "p95", "max")},
         "initial_overlaps": int(ov[0]) if ov.size else 0,
         "iterations": int(ov.size - 1),
     }

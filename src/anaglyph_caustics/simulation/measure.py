@@ -32,7 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._stats import abs_summary
 from ..errors import InputError
+from ..record_types import ErrorSummary
 
 __all__ = [
     "Measurement",
@@ -228,25 +230,15 @@ def measure(
     )
 
 
-def error_stats(error, mask=None) -> dict:
+def error_stats(error, mask=None) -> ErrorSummary:
     """Mean, 95th percentile and maximum of ``|error|`` over ``mask`` (NaNs ignored).
 
     Returns
     -------
-    dict
+    ErrorSummary
         ``{"mean", "p95", "max", "count"}``; values NaN (JSON: null) when nothing is counted.
     """
-    e = np.abs(np.asarray(error, dtype=float))
-    sel = np.isfinite(e) if mask is None else (np.asarray(mask, bool) & np.isfinite(e))
-    v = e[sel]
-    if v.size == 0:
-        return {"mean": float("nan"), "p95": float("nan"), "max": float("nan"), "count": 0}
-    return {
-        "mean": float(v.mean()),
-        "p95": float(np.percentile(v, 95)),
-        "max": float(v.max()),
-        "count": int(v.size),
-    }
+    return abs_summary(error, mask)
 
 
 def pearson(a, b, mask=None) -> float:
