@@ -11,7 +11,7 @@ from anaglyph_caustics import optics
 from anaglyph_caustics._kernels import relax as kr
 from anaglyph_caustics.errors import InputError
 from anaglyph_caustics.materials import MATERIALS, Glasses
-from anaglyph_caustics.relaxation import OVERLAP_TOLERANCE, relax
+from anaglyph_caustics.relaxation import RELAXATION_OVERLAP_TOLERANCE, relax
 
 N_C, N_R, N_M = Glasses().indices(MATERIALS["pmma"])
 P_S = 1e-3
@@ -65,8 +65,8 @@ def _check_row_invariants(pix, init, res, inten, r):
     # no overlap, in the initial order (this also implies the order is kept)
     delta = (x[:-1] + w[:-1] / 2) - (x[1:] - w[1:] / 2)
     if delta.size:
-        assert delta.max() <= OVERLAP_TOLERANCE
-    assert np.all(np.diff(x) >= -OVERLAP_TOLERANCE)
+        assert delta.max() <= RELAXATION_OVERLAP_TOLERANCE
+    assert np.all(np.diff(x) >= -RELAXATION_OVERLAP_TOLERANCE)
     # angles within the maximum, widths never grown
     a = res.alpha[r, order]
     assert np.all(np.abs(a) <= A_MAX * (1 + 1e-12))
@@ -176,7 +176,8 @@ def test_history_starts_with_the_initial_overlaps_and_decreases_to_zero():
     for r in range(5):
         xs = np.sort(x0[r])
         ws = w0[r][np.argsort(x0[r], kind="stable")]
-        n0 += int(np.sum((xs[:-1] + ws[:-1] / 2) - (xs[1:] - ws[1:] / 2) > OVERLAP_TOLERANCE))
+        overlap = (xs[:-1] + ws[:-1] / 2) - (xs[1:] - ws[1:] / 2)
+        n0 += int(np.sum(overlap > RELAXATION_OVERLAP_TOLERANCE))
     h = res.history
     assert h.overlaps[0] == n0 > 0
     assert h.overlaps[-1] == 0
@@ -311,7 +312,7 @@ def test_blocked_pair_is_scaled_exactly_enough():
     delta = (res.prism_x[0, cA] + res.prism_width[0, cA] / 2) - (
         res.prism_x[0, cB] - res.prism_width[0, cB] / 2
     )
-    assert -1e-12 < delta <= OVERLAP_TOLERANCE  # touching: scaled no more than needed
+    assert -1e-12 < delta <= RELAXATION_OVERLAP_TOLERANCE  # touching: scaled no more than needed
     np.testing.assert_allclose(np.abs(res.alpha[0, [cA, cB]]), A_MAX, rtol=1e-12)
     _check_row_invariants(pix, (a0, w0, x0), res, inten, 0)
 

@@ -48,6 +48,7 @@ from ._kernels import prism as _kp
 from ._kernels import relax as _kr
 from .design_types import LensDesign
 from .errors import InputError
+from .relaxation import ACCEPTED_OVERLAP_TOLERANCE
 
 __all__ = [
     "PostprocessParameters",
@@ -61,8 +62,6 @@ __all__ = [
 TOUCH_TOLERANCE = 1e-12
 #: A prism's light may miss its pixel centre by at most this much (m) after a move.
 LANDING_TOLERANCE = 1e-9
-#: Largest overlap (m) accepted between neighbours (the geometry stage's tolerance).
-OVERLAP_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -685,7 +684,7 @@ def _check_rows(design: LensDesign):
                 abs(a), design.prism_width[r, c], opt.z_h, opt.n_c, opt.n_r
             )
             worst_miss = max(worst_miss, abs(design.prism_x[r, c] + shift - design.pixel_x[c]))
-    if worst_overlap > OVERLAP_TOLERANCE or worst_miss > LANDING_TOLERANCE:
+    if worst_overlap > ACCEPTED_OVERLAP_TOLERANCE or worst_miss > LANDING_TOLERANCE:
         raise RuntimeError(
             f"postprocessing broke the lens (overlap {worst_overlap:.3g} m, landing miss "
             f"{worst_miss:.3g} m); please report this"

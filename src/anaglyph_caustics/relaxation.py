@@ -56,10 +56,23 @@ from ._kernels import relax as _kr
 from .design_types import RelaxationHistory
 from .errors import InputError
 
-__all__ = ["RelaxationResult", "relax", "METHODS", "OVERLAP_TOLERANCE", "overlaps_of_row"]
+__all__ = [
+    "RelaxationResult",
+    "relax",
+    "METHODS",
+    "RELAXATION_OVERLAP_TOLERANCE",
+    "ACCEPTED_OVERLAP_TOLERANCE",
+    "overlaps_of_row",
+]
 
-#: Overlap below which two prisms count as touching, not overlapping, metres.
-OVERLAP_TOLERANCE = 1e-12
+#: The relaxation's goal: it stops a row when no two neighbours overlap by more than this,
+#: metres (the default ``tol`` of :func:`relax`).
+RELAXATION_OVERLAP_TOLERANCE = 1e-12
+#: Largest overlap (m) between neighbours that the stages after the relaxation accept in a
+#: finished design (the post-processing's final check, the geometry build). A nanometre: far
+#: above the round-off of moving millimetre-wide prisms (~1e-16 m), far below what any
+#: fabrication can resolve.
+ACCEPTED_OVERLAP_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -161,7 +174,7 @@ def relax(
     error_balance,
     step_cap=0.48,
     max_iterations=20000,
-    tol=OVERLAP_TOLERANCE,
+    tol=RELAXATION_OVERLAP_TOLERANCE,
     method="paper",
 ) -> RelaxationResult:
     """Relax the prisms of every row until no two overlap (Algorithm A1, lines 5-10).

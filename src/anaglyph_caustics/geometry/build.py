@@ -35,12 +35,11 @@ from ..geometry_types import (
     LensGeometry,
     RowProfile,
 )
+from ..relaxation import ACCEPTED_OVERLAP_TOLERANCE
 from .parameters import GeometryParameters
 
-__all__ = ["build_geometry", "OVERLAP_TOLERANCE", "ALIGNMENT_TOLERANCE"]
+__all__ = ["build_geometry", "ALIGNMENT_TOLERANCE"]
 
-#: Overlaps of neighbouring facets up to this (m) are treated as touching facets.
-OVERLAP_TOLERANCE = 1e-9
 #: Gaps up to this (m) between neighbouring facets are closed (the facets touch).
 GAP_TOLERANCE = 1e-12
 #: Vertical steps up to this (m) are closed (the prisms join continuously).
@@ -141,7 +140,7 @@ def _prisms(design, gap_tolerance=GAP_TOLERANCE):
     rows, cols, xl, xr = rows[order], cols[order], xl[order], xr[order]
     same = rows[1:] == rows[:-1]
     overlap = xr[:-1] - xl[1:]
-    bad = same & (overlap > OVERLAP_TOLERANCE)
+    bad = same & (overlap > ACCEPTED_OVERLAP_TOLERANCE)
     if np.any(bad):
         i = int(np.nonzero(bad)[0][0])
         raise InputError(
