@@ -268,3 +268,22 @@ def test_design_from_images_through_physical_targets():
     assert des.shape == intensity.shape
     assert des.history.overlaps[-1] == 0
     assert "max_disparity_m" in des.disparity_scale
+
+
+def test_disparity_error_normaliser_is_max_target_or_the_reach_at_max_angle():
+    from anaglyph_caustics import optics
+
+    t = np.array([[0.002, -0.004, 0.009]])
+    kw = dict(max_angle=0.6, screen_distance=Z_H, n_cyan=1.49, n_red=1.48)
+    # max|target| over the active pixels only (the 9 mm pixel is inactive)
+    assert dz.disparity_error_normaliser(t, t < 0.005, "disparity", **kw) == 0.004
+    # a target zero everywhere: the disparity at α_max by Snell's law, sin β = n sin α,
+    # |d| = z_h (tan(β_c - α) - tan(β_r - α)) for a facet of no width
+    a = 0.6
+    reach = Z_H * (math.tan(math.asin(1.49 * math.sin(a)) - a)
+                   - math.tan(math.asin(1.48 * math.sin(a)) - a))
+    zero = np.zeros((1, 3))
+    got = dz.disparity_error_normaliser(zero, zero == 0, "disparity", **kw)
+    assert got == pytest.approx(reach, rel=1e-12)
+    got_p = dz.disparity_error_normaliser(zero, zero == 0, "parallax", **kw)
+    assert got_p == pytest.approx(abs(optics.parallax_motion(a, 1.49, 1.48)), rel=1e-12)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from anaglyph_caustics.errors import InputError
+from anaglyph_caustics.parameters import DesignParameters
 from anaglyph_caustics.simulation import measure as M
 
 E_PHOTON = 1e-6  # joules per photon in the fake runs
@@ -157,7 +158,11 @@ def test_error_stats_and_pearson_against_numpy():
 
 
 def fake_design(meas_like, d_target, d_design, i_target, i_design, p_design, active):
+    # params and indices: for the normaliser's fallback when the target disparity is zero
     return SimpleNamespace(
+        params=DesignParameters(),
+        n_cyan=1.49,
+        n_red=1.48,
         target_intensity=i_target,
         designed_intensity=i_design,
         target_disparity=d_target,

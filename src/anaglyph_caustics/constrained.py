@@ -52,6 +52,7 @@ import math
 import numpy as np
 
 from ._kernels import relax as _kr
+from .design import disparity_error_reference
 from .design_types import LensDesign
 from .errors import InputError
 from .process import FabricationProcess
@@ -144,18 +145,6 @@ def resample_to_grid(intensity, cue, rows: int, columns: int):
 # --------------------------------------------------------------------------- the optics
 
 
-def _quantity(design: LensDesign):
-    scale = design.disparity_scale or {}
-    q = scale.get("disparity_error_quantity",
-                  "parallax" if design.params.mode == "parallax" else "disparity")
-    target = design.target_parallax if q == "parallax" else design.target_disparity
-    norm = scale.get("disparity_error_normaliser")
-    if norm is None or not norm > 0:
-        a = np.abs(np.asarray(target, float)[np.asarray(design.active, bool)])
-        norm = float(a.max()) if a.size and a.max() > 0 else 1.0
-    return q, np.asarray(target, float), float(norm)
-
-
 def _with_prisms(design: LensDesign, x, w, alpha, active) -> LensDesign:
     """Return the design with new prisms, its designed quantities and errors recomputed.
 
@@ -171,7 +160,7 @@ def _with_prisms(design: LensDesign, x, w, alpha, active) -> LensDesign:
     i_o, d_o, p_o = _kr.evaluate_prisms(alpha, w, active, S, p_s, z_h, design.n_cyan,
                                         design.n_red, design.n_mean)
     inten = np.asarray(design.target_intensity, float)
-    quantity, target, norm = _quantity(design)
+    quantity, target, norm = disparity_error_reference(design)
     with np.errstate(divide="ignore", invalid="ignore"):
         e_i = np.where(active, 1.0 - i_o / np.where(active, inten, 1.0), 0.0)
     q_o = p_o if quantity == "parallax" else d_o
@@ -202,7 +191,7 @@ def _dither_targets(design: LensDesign, min_feature: float, tolerance: float):
     w = np.asarray(design.prism_width, float)
     act = np.asarray(design.active, bool)
     narrow = _narrow(design, min_feature)
-    _, target, norm = _quantity(design)
+    _, target, norm = disparity_error_reference(design)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(act & (w > 0), inten / w, np.nan)  # intensity per metre of facet
     original = np.asarray(design.target_intensity, float)
@@ -357,7 +346,7 @@ def _relax_with_clearance(design: LensDesign, r_tool: float, rounds: int = 6,
     from .relaxation import relax
 
     p = design.params
-    quantity, target, norm = _quantity(design)
+    quantity, target, norm = disparity_error_reference(design)
     x = np.array(design.prism_x, dtype=float)
     w = np.array(design.prism_width, dtype=float)
     a = np.array(design.alpha, dtype=float)

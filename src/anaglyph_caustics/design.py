@@ -44,7 +44,14 @@ from .errors import InputError
 from .parameters import DesignParameters
 from .relaxation import relax
 
-__all__ = ["design", "design_from_targets", "relax_again", "StoredTargets"]
+__all__ = [
+    "design",
+    "design_from_targets",
+    "relax_again",
+    "StoredTargets",
+    "disparity_error_normaliser",
+    "disparity_error_reference",
+]
 
 _MODE_CODE = {
     "anaglyph": _kr.TARGET_DISPARITY,
@@ -117,6 +124,83 @@ def _unreachable_message(bad, params, n_c, n_r, widths):
     )
 
 
+def disparity_error_normaliser(target, active, quantity: str, *, max_angle: float,
+                               screen_distance: float, n_cyan: float, n_red: float) -> float:
+    """Return the normaliser of the disparity error e_d (Eq. 11 as corrected), max|target|.
+
+    Parameters
+    ----------
+    target : ndarray of shape (H, W)
+        Target disparity (metres) or parallax motion (dimensionless), per ``quantity``.
+    active : ndarray of bool, shape (H, W)
+        Pixels with a prism; the maximum is taken over these.
+    quantity : {"disparity", "parallax"}
+        What ``target`` holds.
+    max_angle : float
+        α_max, radians.
+    screen_distance : float
+        z_h, metres.
+    n_cyan, n_red : float
+        Refractive indices at the two filters' wavelengths.
+
+    Returns
+    -------
+    float
+        ``max|target|`` over the active pixels; where the target is zero everywhere (or no
+        pixel is active), the largest magnitude reachable at the maximum angle (Eqs. 1-4 for
+        disparity, §3.1 for parallax), so that e_d stays a finite fraction.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.array([[0.002, -0.004, 0.009]])
+    >>> disparity_error_normaliser(t, t != 0.009, "disparity", max_angle=0.6,
+    ...                            screen_distance=1.0, n_cyan=1.49, n_red=1.48)
+    0.004
+    """
+    act = np.asarray(active, bool)
+    a = np.abs(np.asarray(target, float)[act])
+    q = float(a.max()) if a.size else 0.0
+    if q > 0.0:
+        return q
+    if quantity == "parallax":
+        return float(_kp.parallax_mag(max_angle, n_cyan, n_red))
+    return float(_kp.disparity_mag(max_angle, 0.0, screen_distance, n_cyan, n_red))
+
+
+def disparity_error_reference(design: LensDesign):
+    """Return what a design's disparity error e_d is measured against (Eq. 11, corrected).
+
+    Parameters
+    ----------
+    design : LensDesign
+
+    Returns
+    -------
+    quantity : {"disparity", "parallax"}
+        The quantity e_d is computed on (parallax in the ``parallax`` and ``rotation``
+        modes).
+    target : ndarray of shape (H, W)
+        The design's target of that quantity.
+    normaliser : float
+        As recorded in ``design.disparity_scale`` by :func:`design_from_targets`; computed
+        by :func:`disparity_error_normaliser` for a design that lacks the record.
+    """
+    p = design.params
+    scale = design.disparity_scale or {}
+    quantity = scale.get("disparity_error_quantity",
+                         "parallax" if p.mode in ("parallax", "rotation") else "disparity")
+    target = np.asarray(
+        design.target_parallax if quantity == "parallax" else design.target_disparity, float)
+    norm = scale.get("disparity_error_normaliser")
+    if norm is None or not norm > 0:
+        norm = disparity_error_normaliser(
+            target, design.active, quantity, max_angle=float(p.max_angle),
+            screen_distance=float(p.setup.screen_distance), n_cyan=float(design.n_cyan),
+            n_red=float(design.n_red))
+    return quantity, target, float(norm)
+
+
 def design_from_targets(targets, params: DesignParameters) -> LensDesign:
     """Design the lens for physical targets (Algorithm A1, lines 3-10).
 
@@ -183,13 +267,10 @@ def design_from_targets(targets, params: DesignParameters) -> LensDesign:
         t_disp, t_par = Dz, Pz
     if params.mode in ("parallax", "rotation"):
         err_target, quantity = t_par, "parallax"
-        fallback = _kp.parallax_mag(a_max, n_c, n_r)
     else:
         err_target, quantity = t_disp, "disparity"
-        fallback = _kp.disparity_mag(a_max, 0.0, z_h, n_c, n_r)
-    q_scale = float(np.max(np.abs(err_target[active]))) if active.any() else 0.0
-    if q_scale == 0.0:
-        q_scale = fallback
+    q_scale = disparity_error_normaliser(err_target, active, quantity, max_angle=a_max,
+                                         screen_distance=z_h, n_cyan=n_c, n_red=n_r)
 
     res = relax(
         x0,

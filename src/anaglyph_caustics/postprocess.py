@@ -46,6 +46,7 @@ import numpy as np
 
 from ._kernels import prism as _kp
 from ._kernels import relax as _kr
+from .design import disparity_error_reference
 from .design_types import LensDesign
 from .errors import InputError
 from .relaxation import ACCEPTED_OVERLAP_TOLERANCE
@@ -332,24 +333,7 @@ class _Optics:
         self.n_c = float(design.n_cyan)
         self.n_r = float(design.n_red)
         self.a_max = float(p.max_angle)
-        scale = design.disparity_scale or {}
-        self.quantity = scale.get(
-            "disparity_error_quantity",
-            "parallax" if p.mode in ("parallax", "rotation") else "disparity",
-        )
-        target = design.target_parallax if self.quantity == "parallax" else design.target_disparity
-        self.target = np.asarray(target, float)
-        q = scale.get("disparity_error_normaliser")
-        if q is None or not q > 0:
-            act = np.asarray(design.active, bool)
-            q = float(np.max(np.abs(self.target[act]))) if act.any() else 0.0
-            if q == 0.0:
-                q = (
-                    _kp.parallax_mag(self.a_max, self.n_c, self.n_r)
-                    if self.quantity == "parallax"
-                    else _kp.disparity_mag(self.a_max, 0.0, self.z_h, self.n_c, self.n_r)
-                )
-        self.q_scale = float(q)
+        self.quantity, self.target, self.q_scale = disparity_error_reference(design)
 
     def alpha(self, dx, w):
         """Signed α sending a facet's light to offset ``dx`` (Eq. 5); NaN if out of reach.

@@ -62,7 +62,7 @@ import time
 
 import numpy as np
 
-from .design import StoredTargets, design_from_targets
+from .design import StoredTargets, design_from_targets, disparity_error_reference
 from .errors import InputError
 
 __all__ = ["RefineParameters", "Refinement", "refine", "round_errors", "error_figure"]
@@ -265,12 +265,9 @@ def _with_true_targets(new, truth):
     inten = np.asarray(truth.target_intensity, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         e_i = np.where(active, 1.0 - new.designed_intensity / np.where(active, inten, 1.0), 0.0)
-    q = truth.disparity_scale.get("disparity_error_quantity", "disparity")
-    scale = float(truth.disparity_scale.get("disparity_error_normaliser") or 1.0)
-    if q == "parallax":
-        e_d = np.where(active, (new.designed_parallax - truth.target_parallax) / scale, 0.0)
-    else:
-        e_d = np.where(active, (new.designed_disparity - truth.target_disparity) / scale, 0.0)
+    q, target, scale = disparity_error_reference(truth)
+    designed = new.designed_parallax if q == "parallax" else new.designed_disparity
+    e_d = np.where(active, (designed - target) / scale, 0.0)
     return dataclasses.replace(
         new, target_intensity=truth.target_intensity, target_disparity=truth.target_disparity,
         target_parallax=truth.target_parallax, intensity_error=e_i, disparity_error=e_d,

@@ -23,7 +23,8 @@ and for every screen ``s`` the moments ``[Σw, Σw·x, Σw·y, Σw·x²]`` of th
   ``designed_parallax``.
 
 Errors are differences: intensity in units of I; disparity as a fraction of the disparity
-range ``max|D|`` over active pixels of the target (the normalisation of Eq. 11).
+range ``max|D|`` over active pixels of the target (the normalisation of Eq. 11, computed by
+:func:`~anaglyph_caustics.design.disparity_error_normaliser`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._stats import abs_summary
+from ..design import disparity_error_normaliser
 from ..errors import InputError
 from ..record_types import ErrorSummary
 
@@ -295,10 +297,12 @@ def compare_with_design(measurement: Measurement, design) -> tuple[dict, dict]:
     active = np.asarray(design.active, bool)
     d_t = np.asarray(design.target_disparity, float)
     d_o = np.asarray(design.designed_disparity, float)
-    rng = float(np.nanmax(np.abs(d_t[active]))) if active.any() else 0.0
-    if not rng > 0 and active.any():
-        rng = float(np.nanmax(np.abs(d_o[active])))
-    inv = 1.0 / rng if rng > 0 else np.nan
+    prm = design.params
+    rng = disparity_error_normaliser(
+        d_t, active, "disparity", max_angle=float(prm.max_angle),
+        screen_distance=float(prm.setup.screen_distance), n_cyan=float(design.n_cyan),
+        n_red=float(design.n_red))
+    inv = 1.0 / rng
     ok = active & meas.valid
     i_t = np.where(active, design.target_intensity, 0.0)
     i_o = np.where(active, design.designed_intensity, 0.0)
