@@ -128,8 +128,9 @@ def demo_figure(folder):
 
     folder = Path(folder)
     sim = iio.imread(folder / "simulation" / "anaglyph.png")
+    from anaglyph_caustics.caustic import ideal_caustic
     from anaglyph_caustics.exchange.lens_json import design_from_dict, read_lens_json
-    from anaglyph_caustics.exchange.preview import _srgb_encode, ideal_caustic
+    from anaglyph_caustics.exchange.preview import _srgb_encode
 
     images = ideal_caustic(design_from_dict(read_lens_json(folder / "lens.json")))
     h, w = sim.shape[:2]

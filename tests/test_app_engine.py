@@ -117,15 +117,15 @@ def test_parallax_moves_the_prisms_light_by_the_prism_formula(session):
     """Lens raised by Δz: each ray lands sign(α) Δz tan(β − |α|) farther (Eqs. 1-4)."""
     import dataclasses
 
-    from anaglyph_caustics.exchange import preview
+    from anaglyph_caustics import caustic
 
     des = session.design
-    x0, _ = preview.landing_positions(des)
+    x0, _ = caustic.landing_positions(des)
     z_h = des.screen_distance
     sp = des.params.setup
     moved = dataclasses.replace(des, params=des.params.replace(
         setup=Setup(z_h + 0.03, sp.pixel_size, sp.row_height)))
-    x1, _ = preview.landing_positions(moved)
+    x1, _ = caustic.landing_positions(moved)
     a = np.abs(des.alpha)
     beta = np.arcsin(des.n_red * np.sin(a))
     expect = np.sign(des.alpha) * 0.03 * np.tan(beta - a)

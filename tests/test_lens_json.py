@@ -328,15 +328,16 @@ def test_missing_output_folder_is_refused(lens, tmp_path):
                 write(lens, tmp_path / "no" / "file.json")
 
 
-# --------------------------------------------------------------------------- preview.png
-# (the preview writer lives in exchange/ beside lens.json; its tests are kept here)
+# ------------------------------------------------- the ideal caustic and preview.png
+# (caustic.ideal_caustic is what preview.png shows; its tests are kept beside the writer's)
 
+from anaglyph_caustics import caustic  # noqa: E402
 from anaglyph_caustics.exchange import preview  # noqa: E402
 
 
 def test_ideal_caustic_places_red_and_cyan_light_where_snell_says(lens):
     s = 5
-    im = preview.ideal_caustic(lens, supersample=s)
+    im = caustic.ideal_caustic(lens, supersample=s)
     H, W = lens.shape
     assert im["red"].shape == im["cyan"].shape == im["target"].shape == (H * s, W * s)
     assert im["anaglyph"].shape == (H * s, W * s, 3)
@@ -348,7 +349,7 @@ def test_ideal_caustic_places_red_and_cyan_light_where_snell_says(lens):
     p_s = lens.params.setup.pixel_size
     h = lens.params.setup.pixel_height
     cell_area = (p_s / s) * (h / s)
-    x_red, x_cyan = preview.landing_positions(lens)
+    x_red, x_cyan = caustic.landing_positions(lens)
     inside = lens.active & (np.abs(x_red) < W * p_s / 2 - p_s / 2)
     expect = lens.designed_intensity[inside].sum() * p_s * h
     assert im["red"].sum() * cell_area <= lens.designed_intensity.sum() * p_s * h * (1 + 1e-12)
@@ -373,7 +374,7 @@ def test_single_prism_spot_is_centred_on_its_ray():
     D[1, 4] = -1.7e-3
     des = dz.design_from_targets(FakeTargets(inten, D, np.zeros_like(D)), params)
     s = 8
-    im = preview.ideal_caustic(des, supersample=s)
+    im = caustic.ideal_caustic(des, supersample=s)
     xs = (np.arange(W * s) + 0.5) * (1e-3 / s) - W * 1e-3 / 2
     for r, c in ((0, 10), (1, 4)):
         for view, sign in (("red", -1), ("cyan", 1)):
@@ -396,9 +397,9 @@ def test_preview_png_is_deterministic(lens, tmp_path):
 
 def test_preview_refuses_bad_input(lens):
     with pytest.raises(InputError, match="supersample"):
-        preview.ideal_caustic(lens, supersample=0)
+        caustic.ideal_caustic(lens, supersample=0)
     with pytest.raises(InputError, match="LensDesign"):
-        preview.ideal_caustic({"red": 1})
+        caustic.ideal_caustic({"red": 1})
 
 
 def test_dumps_writes_strict_json_with_null_for_non_finite_numbers():

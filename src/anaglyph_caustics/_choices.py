@@ -28,8 +28,9 @@ def check_cue_kind(cue_kind: str) -> str:
     >>> check_cue_kind("height")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    anaglyph_caustics.errors.InputError: cue kind 'height' is unknown; use one of disparity, ...
+    anaglyph_caustics.errors.InputError: cue kind 'height' is unknown; use disparity, depth or ...
     """
     if cue_kind not in CUE_KINDS:
-        raise InputError(f"cue kind {cue_kind!r} is unknown; use one of {', '.join(CUE_KINDS)}")
+        names = ", ".join(CUE_KINDS[:-1]) + " or " + CUE_KINDS[-1]
+        raise InputError(f"cue kind {cue_kind!r} is unknown; use {names}")
     return cue_kind

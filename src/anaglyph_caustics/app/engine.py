@@ -3,7 +3,7 @@
 Nothing here knows about HTTP. A session holds the inputs of one tab, its current design
 and geometry, and a working folder of its own; every step calls the functions the command
 line calls (``api._load_inputs``, ``design.design``, ``design.relax_again``,
-``exchange.preview.ideal_caustic``, ``geometry.build_geometry``, ``simulation.tracer.trace``,
+``caustic.ideal_caustic``, ``geometry.build_geometry``, ``simulation.tracer.trace``,
 ``simulation.run.analyse``, ``api._write_lens``, ``report.write_report``), so the app and
 the command line cannot drift apart.
 
@@ -561,9 +561,9 @@ class Session:
         return out
 
     def _preview(self, des, same_targets=False) -> dict:
-        from ..exchange import preview
+        from ..caustic import ideal_caustic
 
-        im = preview.ideal_caustic(des, supersample=2)
+        im = ideal_caustic(des, supersample=2)
         if not (same_targets and self._target_png):  # S and ω^l leave the target as it is
             self._target_png = _png(_srgb(im["target"]))
         red, cyan = _srgb(im["red"]), _srgb(im["cyan"])
@@ -614,9 +614,9 @@ class Session:
         """Return the ideal anaglyph with the lens ``distance_mm`` above the screen (JSON).
 
         The design's prisms, unchanged, with their lowest points at the new height: the
-        landing positions of Eqs. 1-4 at that height (:func:`.preview.ideal_caustic`).
+        landing positions of Eqs. 1-4 at that height (:func:`.caustic.ideal_caustic`).
         """
-        from ..exchange import preview
+        from ..caustic import ideal_caustic
         from ..parameters import Setup
 
         des = self._need_design()
@@ -624,7 +624,7 @@ class Session:
         sp = des.params.setup
         moved = dataclasses.replace(des, params=des.params.replace(
             setup=Setup(s, sp.pixel_size, sp.row_height)))
-        im = preview.ideal_caustic(moved, supersample=2)
+        im = ideal_caustic(moved, supersample=2)
         return {"distance_mm": s * 1e3, "anaglyph": _png(_srgb(im["anaglyph"]))}
 
     def _need_design(self):

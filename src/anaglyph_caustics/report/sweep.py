@@ -66,8 +66,8 @@ def sweep_tile(images, overall_intensity):
 
 def _sweep_cell(design, s, w):
     """One cell of the sweep: ``(entry, tile)`` of the design relaxed again with S, ω^l."""
+    from ..caustic import ideal_caustic
     from ..design import relax_again
-    from ..exchange.preview import ideal_caustic
 
     d = relax_again(design, overall_intensity=s, error_balance=w)
     ei = abs_summary(d.intensity_error, d.active, empty=0.0)
