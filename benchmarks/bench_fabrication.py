@@ -6,7 +6,7 @@ the built-in ``motorcycle`` example at 400 px width, designed with 0.5 mm pixels
 rows built by :func:`anaglyph_caustics.geometry.build_geometry` with the default
 parameters, then :func:`anaglyph_caustics.exchange.write_fabrication_files` (all
 formats, on 1000 × 600 mm sheets). With ``--synthetic`` a random stress lens
-(:func:`anaglyph_caustics.exchange.testing.synthetic_geometry`, 270 rows of ~2,000 to
+(:func:`anaglyph_caustics.testing.geometry.synthetic_geometry`, 270 rows of ~2,000 to
 3,000 vertices whose neighbours cross everywhere) is measured too.
 
 The solid's writers run in worker threads while the SVG/DXF are written, so the step
@@ -27,7 +27,7 @@ import tempfile
 import time
 
 from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_files
-from anaglyph_caustics.exchange.testing import synthetic_geometry
+from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 
 def _clock():

@@ -5,7 +5,7 @@ per pass) from the same sun disc over the same top area, with the same cap of 16
 surface interactions, through the same lens: ours
 through the row outlines (side faces "glued", as the exported union solid), Mitsuba
 through the solid from ``exchange.mesh.lens_solid`` with ``scene.ray_intersect`` and the
-dielectric BSDF's sampling (see ``simulation/mitsuba_check.py``). Each renderer first
+dielectric BSDF's sampling (see ``testing/mitsuba.py``). Each renderer first
 runs a small warm-up pass (numba's cached kernels load, Mitsuba's LLVM kernels compile),
 then the timed passes, alternating between the two (``--repeat``, default 3); the best
 and the median of each are printed, since other work on the machine slows single runs.
@@ -48,9 +48,9 @@ def main(argv=None):
     from anaglyph_caustics.exchange.mesh import lens_solid
     from anaglyph_caustics.materials import Glasses
     from anaglyph_caustics.parameters import DesignParameters, Setup
-    from anaglyph_caustics.simulation import mitsuba_check as mc
     from anaglyph_caustics.simulation.parameters import SUN_DIAMETER, SimulationParameters
     from anaglyph_caustics.simulation.tracer import trace
+    from anaglyph_caustics.testing import mitsuba as mc
 
     inten, cue, _ = examples.load_example(a.example, width=a.width)
     des = D.design(inten, cue, DesignParameters(setup=Setup(screen_distance=a.screen_distance)))

@@ -13,7 +13,7 @@ from anaglyph_caustics.exchange import FORMATS, FabricationParameters, write_fab
 from anaglyph_caustics.exchange import mesh as mesh_mod
 from anaglyph_caustics.exchange.mesh import expected_volume, lens_solid
 from anaglyph_caustics.exchange.mesh_io import export_ply, export_stl
-from anaglyph_caustics.exchange.testing import synthetic_geometry
+from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 
 @pytest.fixture(scope="module")

@@ -30,8 +30,8 @@ from anaglyph_caustics.exchange.grid import (
 )
 from anaglyph_caustics.exchange.layout import layout_rows
 from anaglyph_caustics.exchange.mesh import lens_solid
-from anaglyph_caustics.exchange.testing import synthetic_geometry
 from anaglyph_caustics.process import get_process
+from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 GRID = 1e-6
 

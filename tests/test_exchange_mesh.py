@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from anaglyph_caustics.errors import GeometryError
 from anaglyph_caustics.exchange.mesh import check_solid, expected_volume, lens_solid
-from anaglyph_caustics.exchange.testing import synthetic_geometry
 from anaglyph_caustics.geometry_types import SEG_OTHER, SEG_SIDE, SEG_TOP, LensGeometry, RowProfile
+from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 REL_VOLUME = 1e-9
 

@@ -21,7 +21,7 @@ from anaglyph_caustics.exchange.layout import (
     optical_x_range,
 )
 from anaglyph_caustics.exchange.svg import export_svg
-from anaglyph_caustics.exchange.testing import synthetic_geometry
+from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 UM = 1e-3  # one micrometre in millimetres
 SVG = "{http://www.w3.org/2000/svg}"
@@ -235,7 +235,7 @@ def test_dxf_bytes_do_not_depend_on_the_hash_seed():
 
     code = ("import hashlib, sys\n"
             "from anaglyph_caustics.exchange.dxf import export_dxf\n"
-            "from anaglyph_caustics.exchange.testing import synthetic_geometry\n"
+            "from anaglyph_caustics.testing.geometry import synthetic_geometry\n"
             "sys.stdout.write(hashlib.sha256(export_dxf(synthetic_geometry(2, 4, seed=5))"
             ".encode()).hexdigest())\n")
     digests = set()

@@ -237,7 +237,7 @@ def test_unique_points_matches_numpy_unique():
 @pytest.mark.parametrize("seed", range(5))
 def test_node_rings_equals_the_numpy_reference(seed):
     from anaglyph_caustics.exchange import mesh as mesh_mod
-    from anaglyph_caustics.exchange.testing import synthetic_geometry
+    from anaglyph_caustics.testing.geometry import synthetic_geometry
 
     g = synthetic_geometry(4, 30, seed=seed)
     rows = mesh_mod.validate_geometry(g)

@@ -1,4 +1,4 @@
-"""Cross-check of the photon tracer against Mitsuba 3 (simulation.mitsuba_check).
+"""Cross-check of the photon tracer against Mitsuba 3 (testing.mitsuba).
 
 These tests need the ``mitsuba`` extra and libLLVM 19; without them they FAIL (CI installs
 both): nothing here is skipped.
@@ -13,7 +13,7 @@ import trimesh
 from anaglyph_caustics import optics
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_SIDE, SEG_TOP, LensGeometry, RowProfile
 from anaglyph_caustics.materials import MATERIALS, Glasses
-from anaglyph_caustics.simulation import mitsuba_check as mc
+from anaglyph_caustics.testing import mitsuba as mc
 
 pytestmark = pytest.mark.mitsuba
 

@@ -88,7 +88,7 @@ def test_relaxation_history_plot_shows_the_arrays():
 
 
 def test_row_profiles_drawn_to_scale_in_mm():
-    from anaglyph_caustics.exchange.testing import synthetic_geometry
+    from anaglyph_caustics.testing.geometry import synthetic_geometry
 
     geom = synthetic_geometry(n_rows=4, seed=3)
     fig, ax = plots.plot_row_profiles(geom, rows=[0, 2])
@@ -313,9 +313,9 @@ def test_report_without_simulation_renders_in_chromium(lens_dir, tmp_path):
 
 def test_fabrication_section_shows_cutting_time_and_bill_of_material(tmp_path):
     from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_files
-    from anaglyph_caustics.exchange.testing import synthetic_geometry
     from anaglyph_caustics.process import get_process
     from anaglyph_caustics.report.html import _sec_fabrication
+    from anaglyph_caustics.testing.geometry import synthetic_geometry
 
     g = synthetic_geometry(3, 10, seed=2)
     fab = write_fabrication_files(g, tmp_path, params=FabricationParameters(formats=("svg",)),

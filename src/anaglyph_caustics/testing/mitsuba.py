@@ -559,9 +559,9 @@ def crosscheck(
         ``mesh_source``, ``triangles``, ``counts`` (per renderer and wavelength).
     """
     from ..materials import Glasses
-    from .measure import pearson
-    from .parameters import SimulationParameters
-    from .tracer import trace
+    from ..simulation.measure import pearson
+    from ..simulation.parameters import SimulationParameters
+    from ..simulation.tracer import trace
 
     if wavelengths is None:
         g = Glasses()
