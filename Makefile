@@ -20,8 +20,9 @@ bench:
 	scripts/setup.sh --test
 	for b in benchmarks/bench_*.py; do echo "== $$b"; .venv/bin/python $$b || exit 1; done
 
-# ruff and import-linter come pinned with the dev extra that setup.sh --test installs
+# ruff, import-linter and mypy come pinned with the dev extra that setup.sh --test installs
 lint:
 	scripts/setup.sh --test
 	.venv/bin/ruff check src tests benchmarks docs scripts
 	.venv/bin/lint-imports
+	.venv/bin/mypy

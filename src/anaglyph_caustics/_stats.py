@@ -7,13 +7,14 @@ percentile and maximum of |e|" counts the same pixels the same way.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from .record_types import ErrorSummary
 
 __all__ = ["abs_summary", "summary"]
 
 
-def summary(values, mask=None, *, absolute: bool = False,
+def summary(values: npt.ArrayLike, mask: npt.ArrayLike | None = None, *, absolute: bool = False,
             empty: float | None = float("nan")) -> ErrorSummary:
     """Mean, 95th percentile, maximum and count of ``values`` over ``mask``.
 
@@ -58,7 +59,8 @@ def summary(values, mask=None, *, absolute: bool = False,
     }
 
 
-def abs_summary(values, mask=None, *, empty: float | None = float("nan")) -> ErrorSummary:
+def abs_summary(values: npt.ArrayLike, mask: npt.ArrayLike | None = None, *,
+                empty: float | None = float("nan")) -> ErrorSummary:
     """:func:`summary` of ``|values|``: the error statistics of the lens record and report.
 
     Examples

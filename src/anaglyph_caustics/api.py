@@ -33,6 +33,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -40,6 +41,27 @@ from ._atomic import atomic_folder
 from ._jsonutil import jsonable
 from .errors import InputError
 from .parameters import DesignParameters
+
+if TYPE_CHECKING:  # the types of the signatures, imported only for type checkers
+    import os
+    from collections.abc import Callable, Iterator, Sequence
+
+    import numpy.typing as npt
+
+    from .exchange.layout import FabricationParameters
+    from .geometry.parameters import GeometryParameters
+    from .postprocess import PostprocessParameters
+    from .process import FabricationProcess
+    from .record_types import SimulationMetrics
+    from .refine import RefineParameters
+    from .scene import Camera, SceneParameters
+    from .simulation.parameters import SimulationParameters
+    from .stereo import StereoParameters
+
+    #: A file or folder argument.
+    PathArg = str | os.PathLike[str]
+    #: An input image: a file, or an array.
+    ImageArg = str | os.PathLike[str] | npt.ArrayLike
 
 __all__ = [
     "design_lens",
@@ -93,7 +115,8 @@ class Stages:
         a steadier figure than the wall clock.
     """
 
-    def __init__(self, names=(), *, echo=None, bar=False):
+    def __init__(self, names: Sequence[str] = (), *,
+                 echo: Callable[[str], object] | None = None, bar: bool = False) -> None:
         self.names = list(names)
         self.echo = echo
         self.times: dict[str, float] = {}
@@ -107,7 +130,7 @@ class Stages:
                              bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")
 
     @contextlib.contextmanager
-    def stage(self, name: str):
+    def stage(self, name: str) -> Iterator[None]:
         """Context manager timing one stage called ``name``."""
         if self._bar is not None:
             self._bar.set_description_str(name)
@@ -122,7 +145,7 @@ class Stages:
             if self._bar is not None:
                 self._bar.update(1)
 
-    def close(self):
+    def close(self) -> None:
         """Close the progress bar, if any."""
         if self._bar is not None:
             self._bar.close()
@@ -133,7 +156,7 @@ def _stages(stages):
     return stages if stages is not None else Stages()
 
 
-def list_examples() -> dict:
+def list_examples() -> dict[str, str]:
     """Return the built-in examples: name → one-line description."""
     from . import examples
 
@@ -364,7 +387,8 @@ def _write_refinement(folder, refinement, refine, simulation) -> dict:
     }
     Path(d / "refinement.json").write_text(
         json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n")
-    np.savez(d / "aims.npz", **{k: np.asarray(v, float) for k, v in refinement.aims.items()})
+    aims: dict[str, Any] = {k: np.asarray(v, float) for k, v in refinement.aims.items()}
+    np.savez(d / "aims.npz", **aims)
     refine_mod.error_figure(refinement.rounds, d / "error_vs_round.png")
     last = refinement.rounds[-1] if refinement.rounds else {}
     return {"rounds": len(refinement.rounds), "stopped": refinement.stopped,
@@ -373,12 +397,21 @@ def _write_refinement(folder, refinement, refine, simulation) -> dict:
             "folder": REFINEMENT_DIR}
 
 
-def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
-                params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
-                overwrite=False, progress=False, stages=None, command=None,
-                example_pixel_size=True, postprocess=None, stereo=None, scene=None,
-                camera=None, stereo_params=None, scene_params=None, process=None,
-                caustic_width=None, refine=None, refine_simulation=None) -> Path:
+def design_lens(intensity: ImageArg | None = None, disparity: ImageArg | None = None, *,
+                example: str | None = None, width: int | None = None, out: PathArg,
+                params: DesignParameters | None = None, cue_kind: str | None = None,
+                geometry: GeometryParameters | None = None,
+                fabrication: FabricationParameters | None = None,
+                formats: Sequence[str] | None = None, overwrite: bool = False,
+                progress: bool = False, stages: Stages | None = None,
+                command: Sequence[str] | None = None, example_pixel_size: bool = True,
+                postprocess: PostprocessParameters | None = None,
+                stereo: tuple[ImageArg, ImageArg] | None = None, scene: object = None,
+                camera: Camera | None = None, stereo_params: StereoParameters | None = None,
+                scene_params: SceneParameters | None = None,
+                process: FabricationProcess | None = None, caustic_width: float | None = None,
+                refine: RefineParameters | None = None,
+                refine_simulation: SimulationParameters | None = None) -> Path:
     """Design a lens and write its folder (the ``design`` command).
 
     Parameters
@@ -474,7 +507,9 @@ def _sources(stereo, scene, camera, stereo_params, scene_params):
     return {k: v for k, v in kw.items() if v is not None}
 
 
-def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None) -> Path:
+def refine(lens_dir: PathArg, *, params: RefineParameters | None = None,
+           simulation: SimulationParameters | None = None, stages: Stages | None = None,
+           command: Sequence[str] | None = None) -> Path:
     """Refine a lens folder against its traced caustic (the ``refine`` command).
 
     The folder is designed again from its own ``inputs/`` and the parameters recorded in
@@ -513,8 +548,9 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
         pp = rp.get("postprocess")
         pparams = None if pp is None else PostprocessParameters.from_dict(pp)
         fp = rp.get("fabrication")
-        fparams = None if fp is None else FabricationParameters(
-            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in fp.items()})
+        fkw: dict[str, Any] = {} if fp is None else {
+            k: (tuple(v) if isinstance(v, list) else v) for k, v in fp.items()}
+        fparams = None if fp is None else FabricationParameters(**fkw)
         formats = rp.get("formats")
         proc = rp.get("process")
         process = None if proc is None else FabricationProcess.from_dict(proc)
@@ -567,8 +603,11 @@ def _check_lens_dir(lens_dir) -> Path:
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
-             scheduler=None, unit_photons=None, eta=None, compare=False) -> dict:
+def simulate(lens_dir: PathArg, params: SimulationParameters | None = None, *,
+             progress: bool = False, stages: Stages | None = None,
+             tilts: Sequence[float] | None = None, scheduler: object = None,
+             unit_photons: int | None = None, eta: Callable[[float], object] | None = None,
+             compare: bool = False) -> SimulationMetrics:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -597,13 +636,14 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
 
     Returns
     -------
-    dict
+    SimulationMetrics
         The metrics also written to ``lens_dir/simulation/metrics.json`` (with ``"tilt"``,
         the summary of ``tilt/tilt.json``, when ``tilts`` are given).
     """
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
-    kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
+    kw: dict[str, Any] = ({} if scheduler is None
+                          else {"scheduler": scheduler, "unit_photons": unit_photons})
     from .simulation import run as simulation_run
 
     with stages.stage("simulation"):
@@ -611,7 +651,8 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
             kw["eta"] = eta
         if compare:
             kw["compare"] = True
-        metrics = simulation_run.simulate(p, params, progress=progress, **kw)
+        metrics = cast("SimulationMetrics",
+                       simulation_run.simulate(p, params, progress=progress, **kw))
     if tilts is not None:
         from .simulation.tilt import simulate_tilts
 
@@ -620,7 +661,7 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
     return metrics
 
 
-def report(lens_dir, *, stages=None) -> Path:
+def report(lens_dir: PathArg, *, stages: Stages | None = None) -> Path:
     """Write ``report.html`` into a lens folder (the ``report`` command); returns its path."""
     from ._atomic import check_writable
     from .report import write_report
@@ -632,10 +673,16 @@ def report(lens_dir, *, stages=None) -> Path:
         return write_report(p)
 
 
-def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
-          params=None, cue_kind=None, out=None, overall_intensities=None,
-          error_balances=None, overwrite=False, stages=None, stereo=None, scene=None,
-          camera=None, stereo_params=None, scene_params=None, scheduler=None):
+def sweep(lens_dir: PathArg | None = None, *, intensity: ImageArg | None = None,
+          disparity: ImageArg | None = None, example: str | None = None,
+          width: int | None = None, params: DesignParameters | None = None,
+          cue_kind: str | None = None, out: PathArg | None = None,
+          overall_intensities: Sequence[float] | None = None,
+          error_balances: Sequence[float] | None = None, overwrite: bool = False,
+          stages: Stages | None = None, stereo: tuple[ImageArg, ImageArg] | None = None,
+          scene: object = None, camera: Camera | None = None,
+          stereo_params: StereoParameters | None = None,
+          scene_params: SceneParameters | None = None, scheduler: object = None) -> Path:
     """Run the parameter study of Fig. 14: previews over S × ω^l (``sweep`` command).
 
     Parameters
@@ -669,12 +716,21 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
                      **({} if scheduler is None else {"scheduler": scheduler}))
 
 
-def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
-         width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
-         formats=None, simulation=None, overwrite=False, progress=False, stages=None,
-         command=None, example_pixel_size=True, postprocess=None, stereo=None, scene=None,
-         camera=None, stereo_params=None, scene_params=None, process=None,
-         caustic_width=None, refine=None) -> Path:
+def demo(out: PathArg = "anaglyph-demo", *, example: str | None = "motorcycle",
+         intensity: ImageArg | None = None, disparity: ImageArg | None = None,
+         width: int | None = None, params: DesignParameters | None = None,
+         cue_kind: str | None = None, geometry: GeometryParameters | None = None,
+         fabrication: FabricationParameters | None = None,
+         formats: Sequence[str] | None = None,
+         simulation: SimulationParameters | None = None, overwrite: bool = False,
+         progress: bool = False, stages: Stages | None = None,
+         command: Sequence[str] | None = None, example_pixel_size: bool = True,
+         postprocess: PostprocessParameters | None = None,
+         stereo: tuple[ImageArg, ImageArg] | None = None, scene: object = None,
+         camera: Camera | None = None, stereo_params: StereoParameters | None = None,
+         scene_params: SceneParameters | None = None,
+         process: FabricationProcess | None = None, caustic_width: float | None = None,
+         refine: RefineParameters | None = None) -> Path:
     """Design, fabrication files, simulation and report in one atomic folder (``demo``).
 
     Parameters

@@ -44,11 +44,21 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ._choices import check_cue_kind
 from .errors import InputError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from .scene import Camera, SceneParameters
+    from .stereo import StereoParameters
+
+    #: A file argument.
+    PathArg = str | os.PathLike[str]
 
 __all__ = [
     "INTENSITY_EXTENSIONS",
@@ -168,7 +178,7 @@ def _first_index(mask: np.ndarray) -> tuple[int, int]:
     return int(r), int(c)
 
 
-def luminance(rgb) -> np.ndarray:
+def luminance(rgb: npt.ArrayLike) -> np.ndarray:
     """Rec. 709 luminance of an RGB image.
 
     Parameters
@@ -187,7 +197,7 @@ def luminance(rgb) -> np.ndarray:
     return wr * rgb[..., 0] + wg * rgb[..., 1] + wb * rgb[..., 2]
 
 
-def load_intensity(path) -> np.ndarray:
+def load_intensity(path: PathArg) -> np.ndarray:
     """Read the target intensity image I(u, v).
 
     Parameters
@@ -242,7 +252,8 @@ def load_intensity(path) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def load_cue(path, *, invalid_zero: bool = False, cue_kind: str = "disparity") -> np.ndarray:
+def load_cue(path: PathArg, *, invalid_zero: bool = False,
+             cue_kind: str = "disparity") -> np.ndarray:
     """Read the depth cue: a disparity, depth or parallax image, in any unit.
 
     Parameters
@@ -323,7 +334,7 @@ def load_cue(path, *, invalid_zero: bool = False, cue_kind: str = "disparity") -
 _PFM_HEADER = re.compile(rb"\A(P[Ff])\s+(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s")
 
 
-def read_pfm(path) -> np.ndarray:
+def read_pfm(path: PathArg) -> np.ndarray:
     """Read a Portable Float Map (the format of Middlebury's disparities).
 
     The header is three whitespace-separated text fields: ``Pf`` (one channel) or
@@ -391,7 +402,8 @@ def read_pfm(path) -> np.ndarray:
 # --------------------------------------------------------------------------- filling
 
 
-def fill_invalid(cue, invalid=None, *, cue_kind: str = "disparity") -> np.ndarray:
+def fill_invalid(cue: npt.ArrayLike, invalid: npt.ArrayLike | None = None, *,
+                 cue_kind: str = "disparity") -> np.ndarray:
     """Fill invalid pixels of a cue by the farther of the nearest valid row neighbours.
 
     In each row an invalid pixel takes, of the nearest valid value to its left and the
@@ -479,7 +491,7 @@ def fill_invalid(cue, invalid=None, *, cue_kind: str = "disparity") -> np.ndarra
 # --------------------------------------------------------------------------- photos
 
 
-def read_photo(path, what: str = "photo") -> np.ndarray:
+def read_photo(path: PathArg, what: str = "photo") -> np.ndarray:
     """Read a photograph as stored: (H, W) or (H, W, 3) integers or floats in [0, 1].
 
     Parameters
@@ -577,9 +589,12 @@ def _check_width(width, lo=8, hi=4000):
     return int(width)
 
 
-def resolve_inputs(intensity=None, cue=None, *, example=None, stereo=None, scene=None,
-                   width=None, cue_kind=None, stereo_params=None, camera=None,
-                   scene_params=None) -> ResolvedInputs:
+def resolve_inputs(intensity: PathArg | None = None, cue: PathArg | None = None, *,
+                   example: str | None = None,
+                   stereo: tuple[PathArg | npt.ArrayLike, PathArg | npt.ArrayLike] | None = None,
+                   scene: object = None, width: int | None = None, cue_kind: str | None = None,
+                   stereo_params: StereoParameters | None = None, camera: Camera | None = None,
+                   scene_params: SceneParameters | None = None) -> ResolvedInputs:
     """Turn whatever the user has into an intensity image and a depth cue.
 
     Exactly one source is given:

@@ -10,9 +10,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, cast
 
 from .errors import InputError
 from .materials import Glasses, Material, get_material
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["Setup", "DesignParameters", "MODES"]
 
@@ -77,7 +81,7 @@ class Setup:
         """Vertical pixel pitch = lens row height, metres."""
         return self.pixel_size if self.row_height is None else self.row_height
 
-    def pixel_centres(self, shape):
+    def pixel_centres(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
         """``(x, y)`` centres of the pixel columns (W,) and rows (H,), metres."""
         import numpy as np
 
@@ -253,18 +257,23 @@ class DesignParameters:
             raise InputError(f"texture amount must lie in [0, 1], got {self.texture}")
 
     @property
+    def _material(self) -> Material:
+        # ``material`` is a Material once __post_init__ has looked a name up
+        return cast(Material, self.material)
+
+    @property
     def indices(self) -> tuple[float, float, float]:
         """``(n_cyan, n_red, n_mean)`` of the material at the design wavelengths."""
-        return self.glasses.indices(self.material)
+        return self.glasses.indices(self._material)
 
-    def replace(self, **changes) -> "DesignParameters":
+    def replace(self, **changes: Any) -> DesignParameters:
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
         """JSON-ready description of every parameter, with units."""
         return {
-            "material": self.material.to_dict(),
+            "material": self._material.to_dict(),
             "glasses": self.glasses.to_dict(),
             "setup": self.setup.to_dict(),
             "mode": self.mode,

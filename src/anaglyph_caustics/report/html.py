@@ -20,6 +20,7 @@ import numpy as np
 from .._atomic import atomic_file, final_name
 from .._stats import abs_summary
 from ..errors import InputError
+from ..record_types import LensDimensions
 from . import plots
 
 __all__ = ["write_report", "build_report_html", "FILE_USES", "REPORT_FILE"]
@@ -267,7 +268,7 @@ def _load(lens_dir: Path):
     return lens, design, geometry, run, metrics
 
 
-def lens_dimensions(geometry, density) -> dict:
+def lens_dimensions(geometry, density) -> LensDimensions:
     """Physical size of a lens from its row outlines.
 
     Parameters
@@ -279,7 +280,7 @@ def lens_dimensions(geometry, density) -> dict:
 
     Returns
     -------
-    dict
+    LensDimensions
         ``width_m`` (x extent), ``depth_m`` (y extent), ``thickness_m`` (top to the lowest
         point), ``z_top_m``, ``z_bottom_m``, ``volume_m3`` (Σ row area × row height),
         ``mass_kg``, ``rows``.
