@@ -113,6 +113,15 @@ class Stages:
     cpu_times : dict
         CPU seconds of this process (all threads) in each stage; on a busy machine this is
         a steadier figure than the wall clock.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics.api import Stages
+    >>> stages = Stages()
+    >>> with stages.stage("design"):
+    ...     pass
+    >>> list(stages.times)
+    ['design']
     """
 
     def __init__(self, names: Sequence[str] = (), *,
@@ -157,7 +166,14 @@ def _stages(stages):
 
 
 def list_examples() -> dict[str, str]:
-    """Return the built-in examples: name → one-line description."""
+    """Return the built-in examples: name → one-line description.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import api
+    >>> sorted(api.list_examples())
+    ['circle', 'motorcycle', 'planes']
+    """
     from . import examples
 
     return dict(examples.EXAMPLES)
@@ -488,6 +504,19 @@ def design_lens(intensity: ImageArg | None = None, disparity: ImageArg | None = 
         Missing or unreadable inputs, images of different sizes, invalid values, an
         unreachable disparity, impossible parameters, an existing folder without
         ``overwrite``. Nothing is left behind.
+
+    Examples
+    --------
+    A small lens from the built-in circle example, with its SVG cutting file only:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> tmp = Path(tempfile.mkdtemp())
+    >>> lens = api.design_lens(example="circle", width=16, out=tmp / "circle",
+    ...                        formats=("svg",))
+    >>> sorted(p.name for p in lens.iterdir())
+    ['history.json', 'inputs', 'lens.json', 'lens.npz', 'preview.png', 'rows.svg', 'run.json']
     """
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
@@ -532,6 +561,18 @@ def refine(lens_dir: PathArg, *, params: RefineParameters | None = None,
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> from anaglyph_caustics.refine import RefineParameters
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> lens = api.refine(lens, params=RefineParameters(rounds=1, photons=20_000))
+    >>> sorted(p.name for p in (lens / "refinement").iterdir())
+    ['aims.npz', 'error_vs_round.png', 'refinement.json']
     """
     from . import refine as refine_mod
     from .exchange.layout import FabricationParameters
@@ -639,6 +680,20 @@ def simulate(lens_dir: PathArg, params: SimulationParameters | None = None, *,
     SimulationMetrics
         The metrics also written to ``lens_dir/simulation/metrics.json`` (with ``"tilt"``,
         the summary of ``tilt/tilt.json``, when ``tilts`` are given).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> from anaglyph_caustics.simulation import SimulationParameters
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> metrics = api.simulate(lens, SimulationParameters(photons=20_000, seed=1))
+    >>> metrics["photons"]["emitted"], 0 < metrics["light_throughput"] <= 1
+    (20000, True)
+    >>> (lens / "simulation" / "metrics.json").is_file()
+    True
     """
     p = _check_lens_dir(lens_dir)
     stages = _stages(stages)
@@ -662,7 +717,18 @@ def simulate(lens_dir: PathArg, params: SimulationParameters | None = None, *,
 
 
 def report(lens_dir: PathArg, *, stages: Stages | None = None) -> Path:
-    """Write ``report.html`` into a lens folder (the ``report`` command); returns its path."""
+    """Write ``report.html`` into a lens folder (the ``report`` command); returns its path.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> api.report(lens).name
+    'report.html'
+    """
     from ._atomic import check_writable
     from .report import write_report
 
@@ -705,6 +771,17 @@ def sweep(lens_dir: PathArg | None = None, *, intensity: ImageArg | None = None,
     -------
     Path
         The sweep folder with ``sweep.png``, ``sweep_errors.png`` and ``sweep.json``.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> out = api.sweep(lens, overall_intensities=(1.0, 2.0), error_balances=(0.9,))
+    >>> sorted(p.name for p in out.iterdir())
+    ['sweep.json', 'sweep.png', 'sweep_errors.png']
     """
     from .report.sweep import run_sweep
 
@@ -758,6 +835,17 @@ def demo(out: PathArg = "anaglyph-demo", *, example: str | None = "motorcycle",
     -------
     Path
         The folder; open ``report.html`` in it first.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> from anaglyph_caustics.simulation import SimulationParameters
+    >>> out = api.demo(Path(tempfile.mkdtemp()) / "demo", example="circle", width=16,
+    ...                formats=(), simulation=SimulationParameters(photons=20_000, seed=1))
+    >>> [n for n in ("lens.json", "simulation", "report.html") if (out / n).exists()]
+    ['lens.json', 'simulation', 'report.html']
     """
     from . import simulation as sim_mod
     from .report import write_report
