@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import dataclasses
 import errno
+import functools
 import math
 import shlex
 import signal
@@ -524,9 +525,7 @@ def process_parameters(args):
         return None
     from .process import get_process
 
-    def mm(name):
-        v = getattr(args, name, None)
-        return None if v is None else v * 1e-3
+    mm = functools.partial(_metres, args)
 
     return get_process(
         args.process,
@@ -801,6 +800,12 @@ def _given(args, name):
     return getattr(args, name, None) is not None
 
 
+def _metres(args, name):
+    """Return the option ``name`` (a ``--...-mm`` value) in metres; None if not given."""
+    v = getattr(args, name, None)
+    return None if v is None else v * 1e-3
+
+
 def _make(cls, **kw):
     """Build a parameter dataclass from the options the user gave (None = default)."""
     kw = {k: v for k, v in kw.items() if v is not None}
@@ -821,9 +826,7 @@ def design_parameters(args):
     from .materials import Glasses
     from .parameters import DesignParameters, Setup
 
-    def mm(name):
-        v = getattr(args, name, None)
-        return None if v is None else v * 1e-3
+    mm = functools.partial(_metres, args)
 
     setup = _make(Setup, screen_distance=mm("screen_distance_mm"),
                   pixel_size=mm("pixel_size_mm"), row_height=mm("row_height_mm"))
@@ -872,10 +875,7 @@ def design_parameters(args):
 
 def geometry_parameters(args):
     """``GeometryParameters`` from parsed arguments (mm → m); None if none was given."""
-
-    def mm(name):
-        v = getattr(args, name, None)
-        return None if v is None else v * 1e-3
+    mm = functools.partial(_metres, args)
 
     return _make("geometry:GeometryParameters", profile=args.profile,
                  subdivisions=args.subdivisions, alignment=args.alignment,
