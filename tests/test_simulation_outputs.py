@@ -127,10 +127,15 @@ def one_row_geometry(w=2e-3, alpha=None, z_h=0.2):
 
 def fake_design(H=1, W=3, z_h=0.2):
     active = np.ones((H, W), bool)
+    # max_angle, the setup's screen distance and the indices: Eq. 11's normaliser falls back
+    # on the reach at α_max for a target disparity zero everywhere
     return SimpleNamespace(
         params=SimpleNamespace(
-            overall_intensity=1.0, setup=SimpleNamespace(pixel_size=1e-3, pixel_height=1e-3)
+            overall_intensity=1.0, max_angle=0.6,
+            setup=SimpleNamespace(pixel_size=1e-3, pixel_height=1e-3, screen_distance=z_h),
         ),
+        n_cyan=1.49,
+        n_red=1.48,
         screen_distance=z_h,
         pixel_x=(np.arange(W) + 0.5 - W / 2) * 1e-3,
         pixel_y=(H / 2 - np.arange(H) - 0.5) * 1e-3,
