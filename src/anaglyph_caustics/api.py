@@ -31,6 +31,7 @@ import json
 import platform
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +41,27 @@ from .errors import InputError
 from .exchange.lens_folder import RUN_FILE  # the record of how a lens folder was made
 from .parameters import DesignParameters
 from .stages import Stages
+
+if TYPE_CHECKING:  # the types of the signatures, imported only for type checkers
+    import os
+    from collections.abc import Callable, Sequence
+
+    import numpy.typing as npt
+
+    from .exchange.layout import FabricationParameters
+    from .geometry.parameters import GeometryParameters
+    from .postprocess import PostprocessParameters
+    from .process import FabricationProcess
+    from .record_types import SimulationMetrics
+    from .refine import RefineParameters
+    from .scene import Camera, SceneParameters
+    from .simulation.parameters import SimulationParameters
+    from .stereo import StereoParameters
+
+    #: A file or folder argument.
+    PathArg = str | os.PathLike[str]
+    #: An input image: a file, or an array.
+    ImageArg = str | os.PathLike[str] | npt.ArrayLike
 
 __all__ = [
     "design_lens",
@@ -74,8 +96,15 @@ def _stages(stages):
     return stages if stages is not None else Stages()
 
 
-def list_examples() -> dict:
-    """Return the built-in examples: name → one-line description."""
+def list_examples() -> dict[str, str]:
+    """Return the built-in examples: name → one-line description.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import api
+    >>> sorted(api.list_examples())
+    ['circle', 'motorcycle', 'planes']
+    """
     from . import examples
 
     return dict(examples.EXAMPLES)
@@ -288,7 +317,8 @@ def _write_refinement(folder, refinement, refine, simulation) -> dict:
     }
     Path(d / "refinement.json").write_text(
         json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n")
-    np.savez(d / "aims.npz", **{k: np.asarray(v, float) for k, v in refinement.aims.items()})
+    aims: dict[str, Any] = {k: np.asarray(v, float) for k, v in refinement.aims.items()}
+    np.savez(d / "aims.npz", **aims)
     refine_mod.error_figure(refinement.rounds, d / "error_vs_round.png")
     last = refinement.rounds[-1] if refinement.rounds else {}
     kept = next((r["round"] for r in refinement.rounds if r.get("kept")), None)
@@ -299,12 +329,21 @@ def _write_refinement(folder, refinement, refine, simulation) -> dict:
             "folder": REFINEMENT_DIR}
 
 
-def design_lens(intensity=None, disparity=None, *, example=None, width=None, out,
-                params=None, cue_kind=None, geometry=None, fabrication=None, formats=None,
-                overwrite=False, progress=False, stages=None, command=None,
-                example_pixel_size=True, postprocess=None, stereo=None, scene=None,
-                camera=None, stereo_params=None, scene_params=None, process=None,
-                caustic_width=None, refine=None, refine_simulation=None) -> Path:
+def design_lens(intensity: ImageArg | None = None, disparity: ImageArg | None = None, *,
+                example: str | None = None, width: int | None = None, out: PathArg,
+                params: DesignParameters | None = None, cue_kind: str | None = None,
+                geometry: GeometryParameters | None = None,
+                fabrication: FabricationParameters | None = None,
+                formats: Sequence[str] | None = None, overwrite: bool = False,
+                progress: bool = False, stages: Stages | None = None,
+                command: Sequence[str] | None = None, example_pixel_size: bool = True,
+                postprocess: PostprocessParameters | None = None,
+                stereo: tuple[ImageArg, ImageArg] | None = None, scene: object = None,
+                camera: Camera | None = None, stereo_params: StereoParameters | None = None,
+                scene_params: SceneParameters | None = None,
+                process: FabricationProcess | None = None, caustic_width: float | None = None,
+                refine: RefineParameters | None = None,
+                refine_simulation: SimulationParameters | None = None) -> Path:
     """Design a lens and write its folder (the ``design`` command).
 
     Parameters
@@ -381,6 +420,19 @@ def design_lens(intensity=None, disparity=None, *, example=None, width=None, out
         Missing or unreadable inputs, images of different sizes, invalid values, an
         unreachable disparity, impossible parameters, an existing folder without
         ``overwrite``. Nothing is left behind.
+
+    Examples
+    --------
+    A small lens from the built-in circle example, with its SVG cutting file only:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> tmp = Path(tempfile.mkdtemp())
+    >>> lens = api.design_lens(example="circle", width=16, out=tmp / "circle",
+    ...                        formats=("svg",))
+    >>> sorted(p.name for p in lens.iterdir())
+    ['history.json', 'inputs', 'lens.json', 'lens.npz', 'preview.png', 'rows.svg', 'run.json']
     """
     if stages is None:
         stages = Stages(echo=(lambda s: print(s, file=sys.stderr)) if progress else None)
@@ -400,7 +452,9 @@ def _sources(stereo, scene, camera, stereo_params, scene_params):
     return {k: v for k, v in kw.items() if v is not None}
 
 
-def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None) -> Path:
+def refine(lens_dir: PathArg, *, params: RefineParameters | None = None,
+           simulation: SimulationParameters | None = None, stages: Stages | None = None,
+           command: Sequence[str] | None = None) -> Path:
     """Refine a lens folder against its traced caustic (the ``refine`` command).
 
     The folder is designed again from its own ``inputs/`` and the parameters recorded in
@@ -423,6 +477,18 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> from anaglyph_caustics.refine import RefineParameters
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> lens = api.refine(lens, params=RefineParameters(rounds=1, photons=20_000))
+    >>> sorted(p.name for p in (lens / "refinement").iterdir())
+    ['aims.npz', 'error_vs_round.png', 'refinement.json']
     """
     from . import refine as refine_mod
     from .exchange.layout import FabricationParameters
@@ -444,8 +510,9 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
         pp = rp.get("postprocess")
         pparams = None if pp is None else PostprocessParameters.from_dict(pp)
         fp = rp.get("fabrication")
-        fparams = None if fp is None else FabricationParameters(
-            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in fp.items()})
+        fkw: dict[str, Any] = {} if fp is None else {
+            k: (tuple(v) if isinstance(v, list) else v) for k, v in fp.items()}
+        fparams = None if fp is None else FabricationParameters(**fkw)
         formats = rp.get("formats")
         proc = rp.get("process")
         process = None if proc is None else FabricationProcess.from_dict(proc)
@@ -487,8 +554,11 @@ def refine(lens_dir, *, params=None, simulation=None, stages=None, command=None)
     return p
 
 
-def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
-             scheduler=None, unit_photons=None, eta=None, compare=False) -> dict:
+def simulate(lens_dir: PathArg, params: SimulationParameters | None = None, *,
+             progress: bool = False, stages: Stages | None = None,
+             tilts: Sequence[float] | None = None, scheduler: object = None,
+             unit_photons: int | None = None, eta: Callable[[float], object] | None = None,
+             compare: bool = False) -> SimulationMetrics:
     """Photon-trace a lens folder (the ``simulate`` command).
 
     Parameters
@@ -517,7 +587,7 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
 
     Returns
     -------
-    dict
+    SimulationMetrics
         The metrics also written to ``lens_dir/simulation/metrics.json`` (with ``"tilt"``,
         the summary of ``tilt/tilt.json``, when ``tilts`` are given).
 
@@ -525,6 +595,20 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
     -----
     The same as ``Lens.load(lens_dir).simulate(params, ...)``
     (:meth:`anaglyph_caustics.Lens.simulate`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> from anaglyph_caustics.simulation import SimulationParameters
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> metrics = api.simulate(lens, SimulationParameters(photons=20_000, seed=1))
+    >>> metrics["photons"]["emitted"], 0 < metrics["light_throughput"] <= 1
+    (20000, True)
+    >>> (lens / "simulation" / "metrics.json").is_file()
+    True
     """
     from .lens import Lens
 
@@ -533,21 +617,39 @@ def simulate(lens_dir, params=None, *, progress=False, stages=None, tilts=None,
                                         eta=eta, compare=compare, stages=stages)
 
 
-def report(lens_dir, *, stages=None) -> Path:
+def report(lens_dir: PathArg, *, stages: Stages | None = None) -> Path:
     """Write ``report.html`` into a lens folder (the ``report`` command); returns its path.
 
+    Notes
+    -----
     The same as ``Lens.load(lens_dir).report(stages=stages)``
     (:meth:`anaglyph_caustics.Lens.report`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> api.report(lens).name
+    'report.html'
     """
     from .lens import Lens
 
     return Lens.load(lens_dir).report(stages=stages)
 
 
-def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=None,
-          params=None, cue_kind=None, out=None, overall_intensities=None,
-          error_balances=None, overwrite=False, stages=None, stereo=None, scene=None,
-          camera=None, stereo_params=None, scene_params=None, scheduler=None):
+def sweep(lens_dir: PathArg | None = None, *, intensity: ImageArg | None = None,
+          disparity: ImageArg | None = None, example: str | None = None,
+          width: int | None = None, params: DesignParameters | None = None,
+          cue_kind: str | None = None, out: PathArg | None = None,
+          overall_intensities: Sequence[float] | None = None,
+          error_balances: Sequence[float] | None = None, overwrite: bool = False,
+          stages: Stages | None = None, stereo: tuple[ImageArg, ImageArg] | None = None,
+          scene: object = None, camera: Camera | None = None,
+          stereo_params: StereoParameters | None = None,
+          scene_params: SceneParameters | None = None, scheduler: object = None) -> Path:
     """Run the parameter study of Fig. 14: previews over S × ω^l (``sweep`` command).
 
     Parameters
@@ -570,6 +672,17 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
     -------
     Path
         The sweep folder with ``sweep.png``, ``sweep_errors.png`` and ``sweep.json``.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> lens = api.design_lens(example="circle", width=16, out=Path(tempfile.mkdtemp()) / "c",
+    ...                        formats=())
+    >>> out = api.sweep(lens, overall_intensities=(1.0, 2.0), error_balances=(0.9,))
+    >>> sorted(p.name for p in out.iterdir())
+    ['sweep.json', 'sweep.png', 'sweep_errors.png']
     """
     from .report.sweep import run_sweep
 
@@ -581,12 +694,21 @@ def sweep(lens_dir=None, *, intensity=None, disparity=None, example=None, width=
                      **({} if scheduler is None else {"scheduler": scheduler}))
 
 
-def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity=None,
-         width=None, params=None, cue_kind=None, geometry=None, fabrication=None,
-         formats=None, simulation=None, overwrite=False, progress=False, stages=None,
-         command=None, example_pixel_size=True, postprocess=None, stereo=None, scene=None,
-         camera=None, stereo_params=None, scene_params=None, process=None,
-         caustic_width=None, refine=None) -> Path:
+def demo(out: PathArg = "anaglyph-demo", *, example: str | None = "motorcycle",
+         intensity: ImageArg | None = None, disparity: ImageArg | None = None,
+         width: int | None = None, params: DesignParameters | None = None,
+         cue_kind: str | None = None, geometry: GeometryParameters | None = None,
+         fabrication: FabricationParameters | None = None,
+         formats: Sequence[str] | None = None,
+         simulation: SimulationParameters | None = None, overwrite: bool = False,
+         progress: bool = False, stages: Stages | None = None,
+         command: Sequence[str] | None = None, example_pixel_size: bool = True,
+         postprocess: PostprocessParameters | None = None,
+         stereo: tuple[ImageArg, ImageArg] | None = None, scene: object = None,
+         camera: Camera | None = None, stereo_params: StereoParameters | None = None,
+         scene_params: SceneParameters | None = None,
+         process: FabricationProcess | None = None, caustic_width: float | None = None,
+         refine: RefineParameters | None = None) -> Path:
     """Design, fabrication files, simulation and report in one atomic folder (``demo``).
 
     Parameters
@@ -614,6 +736,17 @@ def demo(out="anaglyph-demo", *, example="motorcycle", intensity=None, disparity
     -------
     Path
         The folder; open ``report.html`` in it first.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from anaglyph_caustics import api
+    >>> from anaglyph_caustics.simulation import SimulationParameters
+    >>> out = api.demo(Path(tempfile.mkdtemp()) / "demo", example="circle", width=16,
+    ...                formats=(), simulation=SimulationParameters(photons=20_000, seed=1))
+    >>> [n for n in ("lens.json", "simulation", "report.html") if (out / n).exists()]
+    ['lens.json', 'simulation', 'report.html']
     """
     from . import simulation as sim_mod
 

@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import dataclasses
 import errno
+import functools
 import math
 import shlex
 import signal
@@ -25,6 +26,7 @@ import traceback
 import warnings
 from pathlib import Path
 
+from ._choices import CUE_KINDS, FORMATS
 from .errors import InputError
 
 __all__ = ["main", "build_parser", "PROG"]
@@ -175,10 +177,6 @@ def parse_screens_mm(text):
     if any(v <= 0 for v in vals):
         raise argparse.ArgumentTypeError(f"screen distances {text!r} must be positive millimetres")
     return [v * 1e-3 for v in vals]
-
-
-#: Fabrication file formats (``exchange.FORMATS``).
-FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
 
 
 def parse_tilts_deg(text):
@@ -346,7 +344,7 @@ def _add_design(p, *, demo=False):
     g.add_argument("--blend-weight", type=_finite, metavar="W",
                    help="in blend mode, weight of the parallax angle, 0..1 "
                         f"(default {_fmt(_dp('blend_weight'))})")
-    g.add_argument("--cue-kind", choices=("disparity", "depth", "parallax"),
+    g.add_argument("--cue-kind", choices=CUE_KINDS,
                    help="what the second image holds (default disparity, or the example's kind)")
     g.add_argument("--intensity-encoding", choices=("linear", "srgb"),
                    help="linear: the intensity values are the wanted light on the wall (as in "
@@ -530,9 +528,7 @@ def process_parameters(args):
         return None
     from .process import get_process
 
-    def mm(name):
-        v = getattr(args, name, None)
-        return None if v is None else v * 1e-3
+    mm = functools.partial(_metres, args)
 
     return get_process(
         args.process,
@@ -812,6 +808,12 @@ def _given(args, name):
     return getattr(args, name, None) is not None
 
 
+def _metres(args, name):
+    """Return the option ``name`` (a ``--...-mm`` value) in metres; None if not given."""
+    v = getattr(args, name, None)
+    return None if v is None else v * 1e-3
+
+
 def _make(cls, **kw):
     """Build a parameter dataclass from the options the user gave (None = default)."""
     kw = {k: v for k, v in kw.items() if v is not None}
@@ -832,9 +834,7 @@ def design_parameters(args):
     from .materials import Glasses
     from .parameters import DesignParameters, Setup
 
-    def mm(name):
-        v = getattr(args, name, None)
-        return None if v is None else v * 1e-3
+    mm = functools.partial(_metres, args)
 
     setup = _make(Setup, screen_distance=mm("screen_distance_mm"),
                   pixel_size=mm("pixel_size_mm"), row_height=mm("row_height_mm"))
@@ -883,10 +883,7 @@ def design_parameters(args):
 
 def geometry_parameters(args):
     """``GeometryParameters`` from parsed arguments (mm → m); None if none was given."""
-
-    def mm(name):
-        v = getattr(args, name, None)
-        return None if v is None else v * 1e-3
+    mm = functools.partial(_metres, args)
 
     return _make("geometry:GeometryParameters", profile=args.profile,
                  subdivisions=args.subdivisions, alignment=args.alignment,

@@ -30,11 +30,25 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 from .design_types import LensDesign
 from .errors import InputError
 from .exchange.lens_folder import LensFolder, read_lens_folder
 from .geometry_types import LensGeometry
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+
+    from numpy.typing import ArrayLike
+
+    from .exchange.layout import FabricationParameters
+    from .geometry import GeometryParameters
+    from .parameters import DesignParameters
+    from .process import FabricationProcess
+    from .record_types import SimulationMetrics
+    from .simulation.parameters import SimulationParameters
+    from .stages import Stages
 
 __all__ = ["Lens", "EXPORT_FORMATS"]
 
@@ -78,10 +92,16 @@ class Lens:
 
     Examples
     --------
+    >>> import tempfile, numpy as np
+    >>> from pathlib import Path
     >>> from anaglyph_caustics import Lens
-    >>> lens = Lens.load("anaglyph-demo")                     # doctest: +SKIP
-    >>> lens.simulate()["light_throughput"]                   # doctest: +SKIP
-    0.83...
+    >>> from anaglyph_caustics.simulation import SimulationParameters
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     folder = Lens.from_arrays(np.full((2, 6), 0.5), np.zeros((2, 6))).save(
+    ...         Path(tmp) / "lens", formats=())
+    ...     m = Lens.load(folder).simulate(SimulationParameters(photons=20_000, seed=1))
+    >>> 0 < m["light_throughput"] <= 1
+    True
     """
 
     def __init__(self, design: LensDesign, geometry: LensGeometry, *,
@@ -98,20 +118,21 @@ class Lens:
         self.as_fabricated = as_fabricated
         self.records = dict(records or {})
         self.folder = None if folder is None else Path(folder)
-        self._document = None
+        self._document: dict | None = None
 
     def __repr__(self) -> str:
         h, w = self.shape
         where = f", folder={str(self.folder)!r}" if self.folder is not None else ""
         return (f"<Lens {w}×{h} px, {len(self.geometry.rows)} rows, "
-                f"{self.design.params.material.name}{where}>")
+                f"{self.design.params._material.name}{where}>")
 
     # ----------------------------------------------------------------------------------
     # making and reading
 
     @classmethod
-    def from_arrays(cls, intensity, cue, params=None, *, cue_kind: str = "disparity",
-                    geometry=None) -> Lens:
+    def from_arrays(cls, intensity: ArrayLike, cue: ArrayLike,
+                    params: DesignParameters | None = None, *, cue_kind: str = "disparity",
+                    geometry: GeometryParameters | None = None) -> Lens:
         """Design a lens from an intensity image and a depth cue, in memory.
 
         Parameters
@@ -152,7 +173,7 @@ class Lens:
         return cls(des, geo, records={"cue_kind": cue_kind})
 
     @classmethod
-    def load(cls, folder) -> Lens:
+    def load(cls, folder: str | os.PathLike) -> Lens:
         """Read a lens folder (``lens.json`` and its sidecar ``lens.npz``).
 
         Parameters
@@ -184,6 +205,8 @@ class Lens:
 
     @classmethod
     def _from_folder(cls, f: LensFolder) -> Lens:
+        if f.geometry is None:
+            raise InputError(f"{f.path} holds no lens geometry; run anaglyph-caustics design again")
         lens = cls(f.design, f.geometry, as_fabricated=f.as_fabricated, records=f.records,
                    folder=f.path)
         lens._document = f.document
@@ -206,7 +229,8 @@ class Lens:
     @property
     def shape(self) -> tuple[int, int]:
         """The image shape ``(H, W)``: rows of prisms and prisms per row."""
-        return tuple(int(n) for n in self.design.shape)
+        h, w = self.design.shape
+        return int(h), int(w)
 
     @property
     def params(self):
@@ -247,8 +271,10 @@ class Lens:
     # ----------------------------------------------------------------------------------
     # writing
 
-    def save(self, folder, *, overwrite: bool = False, formats=None, fabrication=None,
-             process=None) -> Path:
+    def save(self, folder: str | os.PathLike, *, overwrite: bool = False,
+             formats: Sequence[str] | None = None,
+             fabrication: FabricationParameters | None = None,
+             process: FabricationProcess | None = None) -> Path:
         """Write the lens as a lens folder that :meth:`load` reads back.
 
         The folder (written atomically) holds ``lens.json`` with its sidecar
@@ -297,7 +323,7 @@ class Lens:
         with atomic_folder(out, overwrite=overwrite) as tmp:
             fab = write_fabrication_files(self.geometry, tmp, params=fabrication,
                                           formats=formats, process=process,
-                                          density=self.design.params.material.density)
+                                          density=self.design.params._material.density)
             extra = {**self.records, "fabrication": jsonable(fab, max_array_size=64),
                      "fabrication_parameters": None if fabrication is None
                      else fabrication.to_dict()}
@@ -326,7 +352,9 @@ class Lens:
             process = FabricationProcess.from_dict(self.records["process"])
         return fabrication, process
 
-    def export(self, path, *, fabrication=None, process=None) -> Path:
+    def export(self, path: str | os.PathLike, *,
+               fabrication: FabricationParameters | None = None,
+               process: FabricationProcess | None = None) -> Path:
         """Write one fabrication file; its suffix picks the format.
 
         ``.stl``, ``.3mf``, ``.ply``, ``.obj``: the watertight solid, millimetres;
@@ -379,7 +407,7 @@ class Lens:
                                          dir=path.parent) as tmp:
             write_fabrication_files(self.geometry, tmp, params=fabrication, formats=(fmt,),
                                     process=process,
-                                    density=self.design.params.material.density)
+                                    density=self.design.params._material.density)
             with atomic_file(path) as dst:
                 shutil.move(os.path.join(tmp, name), dst)
         return path
@@ -387,9 +415,10 @@ class Lens:
     # ----------------------------------------------------------------------------------
     # the steps that follow the design
 
-    def simulate(self, params=None, *, progress: bool = False, tilts=None, scheduler=None,
-                 unit_photons: int | None = None, eta=None, compare: bool = False,
-                 stages=None) -> dict:
+    def simulate(self, params: SimulationParameters | None = None, *, progress: bool = False,
+                 tilts: Sequence[float] | None = None, scheduler: object = None,
+                 unit_photons: int | None = None, eta: Callable[[float], object] | None = None,
+                 compare: bool = False, stages: Stages | None = None) -> SimulationMetrics:
         """Photon-trace the lens and write ``simulation/`` into its folder.
 
         Parameters
@@ -429,21 +458,28 @@ class Lens:
 
         Examples
         --------
+        >>> import tempfile, numpy as np
+        >>> from pathlib import Path
         >>> from anaglyph_caustics.simulation import SimulationParameters
-        >>> lens = Lens.load("anaglyph-demo")                          # doctest: +SKIP
-        >>> m = lens.simulate(SimulationParameters(photons=10**6))     # doctest: +SKIP
-        >>> sorted(m["files"])[:2]                                     # doctest: +SKIP
-        ['anaglyph.png', 'caustic.png']
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     lens = Lens.load(Lens.from_arrays(np.full((2, 6), 0.5), np.zeros((2, 6)))
+        ...                      .save(Path(tmp) / "lens", formats=()))
+        ...     m = lens.simulate(SimulationParameters(photons=20_000, seed=1))
+        ...     (lens.folder / "simulation" / "metrics.json").is_file()
+        True
+        >>> m["photons"]["emitted"]
+        20000
         """
         from .simulation import run as simulation_run
         from .stages import Stages
 
         lens = self._as_folder()
         stages = stages if stages is not None else Stages()
-        kw = {} if scheduler is None else {"scheduler": scheduler, "unit_photons": unit_photons}
+        kw: dict[str, Any] = ({} if scheduler is None
+                              else {"scheduler": scheduler, "unit_photons": unit_photons})
         with stages.stage("simulation"):
-            metrics = simulation_run.simulate(lens, params, progress=progress, eta=eta,
-                                              compare=compare, **kw)
+            metrics = cast("SimulationMetrics", simulation_run.simulate(
+                lens, params, progress=progress, eta=eta, compare=compare, **kw))
         if tilts is not None:
             from .simulation.tilt import simulate_tilts
 
@@ -451,7 +487,7 @@ class Lens:
                 metrics["tilt"] = simulate_tilts(lens, tilts, params)
         return metrics
 
-    def report(self, *, stages=None) -> Path:
+    def report(self, *, stages: Stages | None = None) -> Path:
         """Write ``report.html`` into the lens folder (works before a simulation too).
 
         Parameters
@@ -472,8 +508,13 @@ class Lens:
 
         Examples
         --------
-        >>> Lens.load("anaglyph-demo").report()     # doctest: +SKIP
-        PosixPath('anaglyph-demo/report.html')
+        >>> import tempfile, numpy as np
+        >>> from pathlib import Path
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     lens = Lens.load(Lens.from_arrays(np.full((2, 6), 0.5), np.zeros((2, 6)))
+        ...                      .save(Path(tmp) / "lens", formats=()))
+        ...     lens.report().name
+        'report.html'
         """
         from ._atomic import check_writable
         from .report import write_report

@@ -46,8 +46,10 @@ import numpy as np
 
 from ._kernels import prism as _kp
 from ._kernels import relax as _kr
+from .design import disparity_error_reference
 from .design_types import LensDesign
 from .errors import InputError
+from .relaxation import ACCEPTED_OVERLAP_TOLERANCE
 
 __all__ = [
     "PostprocessParameters",
@@ -61,8 +63,6 @@ __all__ = [
 TOUCH_TOLERANCE = 1e-12
 #: A prism's light may miss its pixel centre by at most this much (m) after a move.
 LANDING_TOLERANCE = 1e-9
-#: Largest overlap (m) accepted between neighbours (the geometry stage's tolerance).
-OVERLAP_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -333,24 +333,7 @@ class _Optics:
         self.n_c = float(design.n_cyan)
         self.n_r = float(design.n_red)
         self.a_max = float(p.max_angle)
-        scale = design.disparity_scale or {}
-        self.quantity = scale.get(
-            "disparity_error_quantity",
-            "parallax" if p.mode in ("parallax", "rotation") else "disparity",
-        )
-        target = design.target_parallax if self.quantity == "parallax" else design.target_disparity
-        self.target = np.asarray(target, float)
-        q = scale.get("disparity_error_normaliser")
-        if q is None or not q > 0:
-            act = np.asarray(design.active, bool)
-            q = float(np.max(np.abs(self.target[act]))) if act.any() else 0.0
-            if q == 0.0:
-                q = (
-                    _kp.parallax_mag(self.a_max, self.n_c, self.n_r)
-                    if self.quantity == "parallax"
-                    else _kp.disparity_mag(self.a_max, 0.0, self.z_h, self.n_c, self.n_r)
-                )
-        self.q_scale = float(q)
+        self.quantity, self.target, self.q_scale = disparity_error_reference(design)
 
     def alpha(self, dx, w):
         """Signed α sending a facet's light to offset ``dx`` (Eq. 5); NaN if out of reach.
@@ -685,7 +668,7 @@ def _check_rows(design: LensDesign):
                 abs(a), design.prism_width[r, c], opt.z_h, opt.n_c, opt.n_r
             )
             worst_miss = max(worst_miss, abs(design.prism_x[r, c] + shift - design.pixel_x[c]))
-    if worst_overlap > OVERLAP_TOLERANCE or worst_miss > LANDING_TOLERANCE:
+    if worst_overlap > ACCEPTED_OVERLAP_TOLERANCE or worst_miss > LANDING_TOLERANCE:
         raise RuntimeError(
             f"postprocessing broke the lens (overlap {worst_overlap:.3g} m, landing miss "
             f"{worst_miss:.3g} m); please report this"

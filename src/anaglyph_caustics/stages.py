@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
+from collections.abc import Callable, Iterator, Sequence
 
 __all__ = ["Stages"]
 
@@ -32,9 +33,19 @@ class Stages:
     cpu_times : dict
         CPU seconds of this process (all threads) in each stage; on a busy machine this is
         a steadier figure than the wall clock.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics.stages import Stages
+    >>> stages = Stages()
+    >>> with stages.stage("design"):
+    ...     pass
+    >>> list(stages.times)
+    ['design']
     """
 
-    def __init__(self, names=(), *, echo=None, bar=False):
+    def __init__(self, names: Sequence[str] = (), *,
+                 echo: Callable[[str], object] | None = None, bar: bool = False) -> None:
         self.names = list(names)
         self.echo = echo
         self.times: dict[str, float] = {}
@@ -48,7 +59,7 @@ class Stages:
                              bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]")
 
     @contextlib.contextmanager
-    def stage(self, name: str):
+    def stage(self, name: str) -> Iterator[None]:
         """Context manager timing one stage called ``name``."""
         if self._bar is not None:
             self._bar.set_description_str(name)
@@ -63,7 +74,7 @@ class Stages:
             if self._bar is not None:
                 self._bar.update(1)
 
-    def close(self):
+    def close(self) -> None:
         """Close the progress bar, if any."""
         if self._bar is not None:
             self._bar.close()

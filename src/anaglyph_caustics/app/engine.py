@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._choices import check_cue_kind
 from ..errors import InputError
 from ..inputs import resolve_inputs
 
@@ -472,8 +473,7 @@ class Session:
 
     def set_uploaded(self, cue_kind: str = "disparity") -> dict:
         """Load the two uploaded images as the inputs (``cue_kind``: disparity or depth)."""
-        if cue_kind not in ("disparity", "depth", "parallax"):
-            raise InputError(f"cue kind must be disparity, depth or parallax, got {cue_kind!r}")
+        check_cue_kind(cue_kind)
         missing = [r for r in ("intensity", "cue") if r not in self.uploads]
         if missing:
             raise InputError(f"upload the {' and the '.join(missing)} image first")
@@ -556,9 +556,9 @@ class Session:
         return out
 
     def _preview(self, des, same_targets=False) -> dict:
-        from ..exchange import preview
+        from ..caustic import ideal_caustic
 
-        im = preview.ideal_caustic(des, supersample=2)
+        im = ideal_caustic(des, supersample=2)
         if not (same_targets and self._target_png):  # S and ω^l leave the target as it is
             self._target_png = _png(_srgb(im["target"]))
         red, cyan = _srgb(im["red"]), _srgb(im["cyan"])
@@ -609,9 +609,9 @@ class Session:
         """Return the ideal anaglyph with the lens ``distance_mm`` above the screen (JSON).
 
         The design's prisms, unchanged, with their lowest points at the new height: the
-        landing positions of Eqs. 1-4 at that height (:func:`.preview.ideal_caustic`).
+        landing positions of Eqs. 1-4 at that height (:func:`.caustic.ideal_caustic`).
         """
-        from ..exchange import preview
+        from ..caustic import ideal_caustic
         from ..parameters import Setup
 
         des = self._need_design()
@@ -619,7 +619,7 @@ class Session:
         sp = des.params.setup
         moved = dataclasses.replace(des, params=des.params.replace(
             setup=Setup(s, sp.pixel_size, sp.row_height)))
-        im = preview.ideal_caustic(moved, supersample=2)
+        im = ideal_caustic(moved, supersample=2)
         return {"distance_mm": s * 1e3, "anaglyph": _png(_srgb(im["anaglyph"]))}
 
     def _need_design(self):

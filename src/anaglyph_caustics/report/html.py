@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_file, final_name
+from .._stats import abs_summary
+from ..record_types import LensDimensions
 from . import plots
 
 __all__ = ["write_report", "build_report_html", "FILE_USES", "REPORT_FILE"]
@@ -259,15 +261,7 @@ def _load(lens_dir):
             read_run_record(lens_dir), read_simulation_metrics(lens_dir))
 
 
-def _stats(err, mask):
-    a = np.abs(np.asarray(err, float)[np.asarray(mask, bool)])
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return (0.0, 0.0, 0.0)
-    return (float(a.mean()), float(np.percentile(a, 95)), float(a.max()))
-
-
-def lens_dimensions(geometry, density) -> dict:
+def lens_dimensions(geometry, density) -> LensDimensions:
     """Physical size of a lens from its row outlines.
 
     Parameters
@@ -279,7 +273,7 @@ def lens_dimensions(geometry, density) -> dict:
 
     Returns
     -------
-    dict
+    LensDimensions
         ``width_m`` (x extent), ``depth_m`` (y extent), ``thickness_m`` (top to the lowest
         point), ``z_top_m``, ``z_bottom_m``, ``volume_m3`` (Σ row area × row height),
         ``mass_kg``, ``rows``.
@@ -644,10 +638,12 @@ def _sec_errors(lens_dir, design, metrics):
                                       unit="% of max |D|", symmetric=True, mask=act),
                      "design disparity error", small=True))
     out.append("</div>")
-    si, sd = _stats(design.intensity_error, act), _stats(design.disparity_error, act)
+    stats = ("mean", "p95", "max")
+    si = abs_summary(design.intensity_error, act, empty=0.0)
+    sd = abs_summary(design.disparity_error, act, empty=0.0)
     out.append(_table([
-        ("|e_i| intensity (Eq. 10)", *[f"{100 * v:.3f} %" for v in si]),
-        ("|e_d| disparity (Eq. 11)", *[f"{100 * v:.3f} %" for v in sd]),
+        ("|e_i| intensity (Eq. 10)", *[f"{100 * si[k]:.3f} %" for k in stats]),
+        ("|e_d| disparity (Eq. 11)", *[f"{100 * sd[k]:.3f} %" for k in stats]),
     ], ("error over the prisms' pixels", "mean", "95th percentile", "maximum")))
     out.append("<h3>simulation (photon traced)</h3>")
     sim = lens_dir / "simulation"

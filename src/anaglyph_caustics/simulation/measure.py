@@ -32,7 +32,8 @@ and for every screen ``s`` the moments ``[Σw, Σw·x, Σw·y, Σw·x²]`` of th
   ``designed_parallax``.
 
 Errors are differences: intensity in units of I; disparity as a fraction of the disparity
-range ``max|D|`` over active pixels of the target (the normalisation of Eq. 11).
+range ``max|D|`` over active pixels of the target (the normalisation of Eq. 11, computed by
+:func:`~anaglyph_caustics.design.disparity_error_normaliser`).
 """
 
 from __future__ import annotations
@@ -41,7 +42,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._stats import abs_summary
+from ..design import disparity_error_normaliser
 from ..errors import InputError
+from ..record_types import ErrorSummary
 
 __all__ = [
     "Measurement",
@@ -277,25 +281,15 @@ def measure(
     )
 
 
-def error_stats(error, mask=None) -> dict:
+def error_stats(error, mask=None) -> ErrorSummary:
     """Mean, 95th percentile and maximum of ``|error|`` over ``mask`` (NaNs ignored).
 
     Returns
     -------
-    dict
+    ErrorSummary
         ``{"mean", "p95", "max", "count"}``; values NaN (JSON: null) when nothing is counted.
     """
-    e = np.abs(np.asarray(error, dtype=float))
-    sel = np.isfinite(e) if mask is None else (np.asarray(mask, bool) & np.isfinite(e))
-    v = e[sel]
-    if v.size == 0:
-        return {"mean": float("nan"), "p95": float("nan"), "max": float("nan"), "count": 0}
-    return {
-        "mean": float(v.mean()),
-        "p95": float(np.percentile(v, 95)),
-        "max": float(v.max()),
-        "count": int(v.size),
-    }
+    return abs_summary(error, mask)
 
 
 def pearson(a, b, mask=None) -> float:
@@ -352,10 +346,12 @@ def compare_with_design(measurement: Measurement, design) -> tuple[dict, dict]:
     active = np.asarray(design.active, bool)
     d_t = np.asarray(design.target_disparity, float)
     d_o = np.asarray(design.designed_disparity, float)
-    rng = float(np.nanmax(np.abs(d_t[active]))) if active.any() else 0.0
-    if not rng > 0 and active.any():
-        rng = float(np.nanmax(np.abs(d_o[active])))
-    inv = 1.0 / rng if rng > 0 else np.nan
+    prm = design.params
+    rng = disparity_error_normaliser(
+        d_t, active, "disparity", max_angle=float(prm.max_angle),
+        screen_distance=float(prm.setup.screen_distance), n_cyan=float(design.n_cyan),
+        n_red=float(design.n_red))
+    inv = 1.0 / rng
     ok = active & meas.valid
     i_t = np.where(active, design.target_intensity, 0.0)
     i_o = np.where(active, design.designed_intensity, 0.0)
