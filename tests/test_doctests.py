@@ -25,6 +25,15 @@ MODULES = [
     "anaglyph_caustics._stats",
     "anaglyph_caustics._choices",
     "anaglyph_caustics.process",
+    # the parameter classes the package exports
+    "anaglyph_caustics.parameters",
+    "anaglyph_caustics.scene",
+    "anaglyph_caustics.stereo",
+    "anaglyph_caustics.refine",
+    "anaglyph_caustics.postprocess",
+    "anaglyph_caustics.exchange.layout",
+    "anaglyph_caustics.geometry.parameters",
+    "anaglyph_caustics.simulation.parameters",
 ]
 
 

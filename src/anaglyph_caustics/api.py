@@ -103,7 +103,7 @@ def list_examples() -> dict[str, str]:
     --------
     >>> from anaglyph_caustics import api
     >>> sorted(api.list_examples())
-    ['circle', 'motorcycle', 'planes']
+    ['circle', 'motorcycle', 'planes', 'shapes']
     """
     from . import examples
 

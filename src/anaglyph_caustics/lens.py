@@ -106,7 +106,7 @@ class Lens:
 
     def __init__(self, design: LensDesign, geometry: LensGeometry, *,
                  as_fabricated: LensGeometry | None = None, records: dict | None = None,
-                 folder=None):
+                 folder: str | os.PathLike | None = None) -> None:
         if not isinstance(design, LensDesign):
             raise InputError(f"design must be a LensDesign, got {type(design).__name__}")
         if not isinstance(geometry, LensGeometry):

@@ -58,6 +58,13 @@ class Setup:
     -z, x is to the viewer's right and y up. Pixel (row r, column c) of an H × W image has
     its centre at ``x = (c + 1/2 - W/2) p_s``, ``y = (H/2 - r - 1/2) row_height``: the image
     is centred on the origin and row 0 is at the top.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import Setup
+    >>> s = Setup(screen_distance=0.2, pixel_size=1e-3)
+    >>> s.pixel_height  # square pixels unless row_height is given
+    0.001
     """
 
     screen_distance: float = 0.2
@@ -173,6 +180,15 @@ class DesignParameters:
         A in [0, 1]: high frequencies added to flat intensity areas (§6.3; default 0).
     texture_seed : int
         Seed of the texture pattern (default 0).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import DesignParameters, Setup
+    >>> p = DesignParameters(setup=Setup(screen_distance=0.5, pixel_size=0.5e-3))
+    >>> p.material.name, p.setup.screen_distance
+    ('pmma', 0.5)
+    >>> p.replace(overall_intensity=1.5).overall_intensity
+    1.5
     """
 
     material: str | Material = "pmma"

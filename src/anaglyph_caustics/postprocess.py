@@ -97,6 +97,12 @@ class PostprocessParameters:
     max_passes : int
         Passes of the swap over a row (each swap lowers the row's angle variation, so it
         stops earlier). Default 20.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import PostprocessParameters
+    >>> PostprocessParameters().replace(swap=False).swap
+    False
     """
 
     swap: bool = True
@@ -163,7 +169,7 @@ class PostprocessParameters:
         """``swap_angle_deg`` in radians."""
         return math.radians(self.swap_angle_deg)
 
-    def replace(self, **changes) -> "PostprocessParameters":
+    def replace(self, **changes: object) -> "PostprocessParameters":
         """Copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 

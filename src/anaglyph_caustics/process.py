@@ -109,6 +109,13 @@ class FabricationProcess:
         Shortest outline segment, metres (at most :data:`SEGMENT_TOLERANCE_MAX`, 1 µm):
         shorter ones are merged into their neighbours, and vertices are written no finer
         than it.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics.process import get_process
+    >>> laser = get_process("laser")
+    >>> round(laser.tool_radius * 1e3, 6), laser.replace(tool_radius=0.1e-3).tool_radius
+    (0.15, 0.0001)
     """
 
     name: str = "ideal"
@@ -178,7 +185,7 @@ class FabricationProcess:
         """True when no tool shapes the outline (no radius, no edge rounding)."""
         return self.tool_radius == 0 and self.edge_radius == 0
 
-    def replace(self, **changes) -> "FabricationProcess":
+    def replace(self, **changes: object) -> "FabricationProcess":
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 

@@ -96,6 +96,12 @@ class RefineParameters:
     gain : float
         Fraction of each measured correction applied (default 1: Newton steps; the
         noise shrinkage does the damping).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import RefineParameters
+    >>> RefineParameters(rounds=2, photons=5_000_000).rounds
+    2
     """
 
     rounds: int = 3

@@ -73,6 +73,14 @@ class Camera:
         Point looked at; ``None``: the centre of the model's bounding box.
     position : tuple of 3 float or None
         Explicit camera position; overrides azimuth, elevation and distance.
+
+    Examples
+    --------
+    >>> import math
+    >>> from anaglyph_caustics import Camera
+    >>> cam = Camera(elevation=math.radians(20.0))
+    >>> round(math.degrees(cam.elevation), 6), round(math.degrees(cam.fov), 6)
+    (20.0, 50.0)
     """
 
     azimuth: float = 0.0
@@ -124,6 +132,12 @@ class SceneParameters:
         Image height / width (default 0.75).
     supersample : int
         Rays per pixel side for the intensity (default 2).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import SceneParameters
+    >>> SceneParameters(ambient=0.3).ambient
+    0.3
     """
 
     light_azimuth: float = math.radians(-35.0)

@@ -98,6 +98,12 @@ class StereoParameters:
     min_valid_fraction : float
         Fewest left-right consistent pixels, as a fraction of the image, before the pair
         is refused as lacking texture or overlap (default 0.2).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import StereoParameters
+    >>> StereoParameters(block_size=7).block_size
+    7
     """
 
     block_size: int = 5

@@ -79,6 +79,12 @@ class FabricationParameters:
         the margin).
     formats : tuple of str
         Files to write, from :data:`FORMATS` (default all).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import FabricationParameters
+    >>> FabricationParameters(sheet_width_mm=1000.0, sheet_height_mm=600.0).sheet_width_mm
+    1000.0
     """
 
     sheet_width_mm: float = 600.0

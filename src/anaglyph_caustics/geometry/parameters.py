@@ -8,8 +8,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from ..process import FabricationProcess
 
 __all__ = ["GeometryParameters", "PROFILES", "ALIGNMENTS", "ZIGZAG_TOOL_FACTOR"]
 
@@ -90,6 +94,14 @@ class GeometryParameters:
         thin fin; where the fin is longer than it is wide, the prism is raised until one
         of the steps vanishes, and its angle re-solved at the new height, which removes
         the long thin structure (paper §5, Fig. 11).
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import GeometryParameters
+    >>> from anaglyph_caustics.process import get_process
+    >>> g = GeometryParameters().for_process(get_process("laser"))
+    >>> g.profile, g.min_feature >= 0.15e-3
+    ('single-curved', True)
     """
 
     profile: str = "single-curved"
@@ -140,7 +152,7 @@ class GeometryParameters:
                 f"{self.min_feature * 1e3:.3f} mm; use at least the feature size"
             )
 
-    def replace(self, **changes) -> "GeometryParameters":
+    def replace(self, **changes: object) -> "GeometryParameters":
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
@@ -180,7 +192,7 @@ class GeometryParameters:
             min_wall=float(d.get("min_wall_m", 0.0)),
         )
 
-    def for_process(self, process) -> "GeometryParameters":
+    def for_process(self, process: FabricationProcess) -> "GeometryParameters":
         """Return these parameters fitted to a process (``process.FabricationProcess``).
 
         The smallest feature, the segment tolerance and the thinnest wall are the

@@ -101,6 +101,13 @@ class SimulationParameters:
         (default): the as-fabricated outline when the lens has one, else the designed
         one. Tracing an as-fabricated outline, leave ``edge_radius`` at 0: its edges are
         rounded in the outline itself.
+
+    Examples
+    --------
+    >>> from anaglyph_caustics import SimulationParameters
+    >>> p = SimulationParameters(photons=1_000_000, seed=7)
+    >>> p.replace(seed=8).seed, p.spectrum
+    (8, 'astm-g173')
     """
 
     photons: int = 20_000_000
@@ -200,7 +207,7 @@ class SimulationParameters:
             if f is not None and not isinstance(f, FilterCurve):
                 raise InputError(f"{name} must be a FilterCurve or None, got {type(f).__name__}")
 
-    def replace(self, **changes) -> "SimulationParameters":
+    def replace(self, **changes: object) -> "SimulationParameters":
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
