@@ -66,7 +66,8 @@ def noise(lens, geometry, params):
     i_err = float(np.median(1.0 / np.sqrt(n_pix[lit]))) * 100  # % of the pixel's intensity
     d_range = float(stats["disparity_range_m"])
     se = m.disparity_stderr[lit]
-    d_err = float(np.median(se[np.isfinite(se)])) / d_range * 100  # % of the range
+    se = se[np.isfinite(se)]  # (none in the short warm-up run: too few photons a pixel)
+    d_err = float(np.median(se)) / d_range * 100 if se.size else float("nan")  # % of range
     return {"wall": res.elapsed_s, "call": wall, "cpu": cpu,
             "rate": params.photons / res.elapsed_s,
             "direct": res.to_screen_direct / params.photons,
