@@ -325,15 +325,34 @@ def _zip_deflated(members) -> list:
     sizes = [sum(memoryview(p).nbytes for p in parts) for _, parts in members]
     if any(n >= 0xFFFFFFFF for n in sizes):
         return _zip_deflated_zip64(members)
+    pieces, offset = _zip_layout(
+        (name, _deflate(parts), _crc32(parts), size)
+        for (name, parts), size in zip(members, sizes, strict=True))
+    if offset >= 0xFFFFFFFF:  # pragma: no cover - a > 4 GiB package
+        return _zip_deflated_zip64(members)
+    return pieces
+
+
+def _crc32(parts) -> int:
+    """CRC-32 of the concatenated bytes-like ``parts``."""
+    crc = 0
+    for p in parts:
+        crc = zlib.crc32(p, crc)
+    return crc
+
+
+def _zip_layout(entries):
+    """Lay deflated members out as a ZIP archive dated 1980-01-01: its pieces and size.
+
+    ``entries`` yields ``(name, deflated pieces, crc32, uncompressed size)`` per member
+    (the layout of APPNOTE 4.3.7 / 4.3.12 / 4.3.16); returns ``(pieces, offset)``, where
+    ``offset`` is where the central directory starts.
+    """
     dos_time, dos_date = 0, (0 << 9) | (1 << 5) | 1  # 1980-01-01 00:00:00
-    local, central, offset = [], [], 0
-    for (name, parts), size in zip(members, sizes, strict=True):
+    local, central, offset, count = [], [], 0, 0
+    for name, comp, crc, size in entries:
         fname = name.encode("ascii")
-        comp = _deflate(parts)
         n_comp = sum(len(c) for c in comp)
-        crc = 0
-        for p in parts:
-            crc = zlib.crc32(p, crc)
         head = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, dos_time, dos_date,
                            crc, n_comp, size, len(fname), 0) + fname
         central.append(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", (3 << 8) | 20, 20,
@@ -341,12 +360,10 @@ def _zip_deflated(members) -> list:
                                    len(fname), 0, 0, 0, 0, 0o644 << 16, offset) + fname)
         local += [head, *comp]
         offset += len(head) + n_comp
+        count += 1
     cd = b"".join(central)
-    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(members), len(members), len(cd),
-                      offset, 0)
-    if offset >= 0xFFFFFFFF:  # pragma: no cover - a > 4 GiB package
-        return _zip_deflated_zip64(members)
-    return [*local, cd, end]
+    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, count, count, len(cd), offset, 0)
+    return [*local, cd, end], offset
 
 
 def _deflate_stream(parts):
@@ -394,25 +411,15 @@ def _zip_streamed(members) -> list:
     (:func:`_deflate_stream`), so that only the deflated archive is held in memory; the
     layout is :func:`_zip_deflated`'s. Members must stay below 4 GiB.
     """
-    dos_time, dos_date = 0, (0 << 9) | (1 << 5) | 1  # 1980-01-01 00:00:00
-    local, central, offset = [], [], 0
-    for name, parts in members:
-        fname = name.encode("ascii")
-        comp, crc, size = _deflate_stream(parts)
-        if size >= 0xFFFFFFFF:  # pragma: no cover - guarded by the callers
-            raise GeometryError(f"{name} is 4 GiB or more; ZIP64 is needed")
-        n_comp = sum(len(c) for c in comp)
-        head = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 8, dos_time, dos_date,
-                           crc, n_comp, size, len(fname), 0) + fname
-        central.append(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", (3 << 8) | 20, 20,
-                                   0, 8, dos_time, dos_date, crc, n_comp, size,
-                                   len(fname), 0, 0, 0, 0, 0o644 << 16, offset) + fname)
-        local += [head, *comp]
-        offset += len(head) + n_comp
-    cd = b"".join(central)
-    end = struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(members), len(members), len(cd),
-                      offset, 0)
-    return [*local, cd, end]
+
+    def entries():
+        for name, parts in members:
+            comp, crc, size = _deflate_stream(parts)
+            if size >= 0xFFFFFFFF:  # pragma: no cover - guarded by the callers
+                raise GeometryError(f"{name} is 4 GiB or more; ZIP64 is needed")
+            yield name, comp, crc, size
+
+    return _zip_layout(entries())[0]
 
 
 def _zip_deflated_zip64(members):
