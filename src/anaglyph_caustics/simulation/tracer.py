@@ -760,45 +760,9 @@ def _trace_pixels(
 ) -> TraceResult:
     """Trace the outlines ``geometry`` over the given pixel grid (:func:`trace`'s body).
 
-    Parameters
-    ----------
-    geometry : LensGeometry
-        Row outlines (metres, screen plane z = 0).
-    params : SimulationParameters, optional
-        Run settings (default: ``SimulationParameters()``).
-    material : Material
-        Lens material, for n(λ).
-    pixel_x : ndarray of shape (W,)
-        x of the image's pixel columns on the design screen, metres.
-    pixel_y : ndarray of shape (H,)
-        y of the image's pixel rows, metres (row 0 at the top).
-    pixel_size, pixel_height : float
-        Pixel pitch along x and y, metres.
-    screen_distance : float
-        z_h, the lens's reference height above the design screen (z = 0), metres.
-    channels : ndarray of shape (C, L) or dict of str to (L,), optional
-        Weight table over :func:`wavelength_grid`; default :func:`default_channels`.
-    progress : bool
-        Show a progress bar (tqdm) over the batches.
-    photon_range : tuple of int, optional
-        ``(start, stop)``: trace only the photons with these global indices of the
-        ``params.photons`` of the run (a unit of work of a distributed run,
-        :mod:`.cluster`); the result holds their part of every sum and count, and
-        ``emitted = stop - start``. Each photon's random stream and emission strip depend
-        on its index alone, so the parts of a run add up to the whole run.
-    eta : callable, optional
-        Called once, after the first of several batches, with the estimated seconds the
-        remaining batches take (at the first batch's rate, compilation included).
-
-    Returns
-    -------
-    TraceResult
-
-    Raises
-    ------
-    InputError
-        Bad arguments, or screens whose arrays would not fit in memory
-        (:func:`anaglyph_caustics.limits.check_memory`, checked before any allocation).
+    ``material``, ``pixel_x`` (W,), ``pixel_y`` (H,), ``pixel_size``, ``pixel_height`` and
+    ``screen_distance`` (metres) are the fields of a :class:`TraceLens`; the other
+    arguments, the result and the errors are :func:`trace`'s.
     """
     from ..materials import Material
 
