@@ -13,6 +13,7 @@ import trimesh
 from anaglyph_caustics import optics
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_SIDE, SEG_TOP, LensGeometry, RowProfile
 from anaglyph_caustics.materials import MATERIALS, Glasses
+from anaglyph_caustics.simulation.tracer import TraceLens
 from anaglyph_caustics.testing import mitsuba as mc
 
 pytestmark = pytest.mark.mitsuba
@@ -118,15 +119,8 @@ def circle_lens():
 
 def test_tracer_agrees_with_mitsuba_on_the_circle_lens(circle_lens):
     des, geo = circle_lens
-    sp = des.params.setup
     r = mc.crosscheck(
-        geo,
-        des.params.material,
-        pixel_x=des.pixel_x,
-        pixel_y=des.pixel_y,
-        pixel_size=sp.pixel_size,
-        pixel_height=sp.pixel_height,
-        screen_distance=sp.screen_distance,
+        TraceLens.from_design(des, geo),
         photons=1_000_000,
         seed=7,
         sun_diameter=0.0,

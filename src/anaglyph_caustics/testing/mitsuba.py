@@ -502,14 +502,8 @@ def _centroid_x(m, photon_weight):
 
 
 def crosscheck(
-    geometry,
-    material,
+    lens,
     *,
-    pixel_x,
-    pixel_y,
-    pixel_size: float,
-    pixel_height: float,
-    screen_distance: float,
     wavelengths=None,
     photons: int = 1_000_000,
     seed: int = 0,
@@ -530,10 +524,10 @@ def crosscheck(
 
     Parameters
     ----------
-    geometry : LensGeometry
-    material : Material
-    pixel_x, pixel_y, pixel_size, pixel_height, screen_distance
-        The design's pixel grid (as for :func:`~anaglyph_caustics.simulation.tracer.trace`).
+    lens : TraceLens
+        The outlines, the material and the design's pixel grid
+        (:class:`~anaglyph_caustics.simulation.tracer.TraceLens`, e.g.
+        ``TraceLens.from_design(design, geometry)``).
     wavelengths : sequence of float, optional
         Metres; the first is taken as "red" and the last as "cyan" for the disparity.
     photons, seed, sun_diameter, side_faces, max_bounces
@@ -561,8 +555,9 @@ def crosscheck(
     from ..materials import Glasses
     from ..simulation.measure import pearson
     from ..simulation.parameters import SimulationParameters
-    from ..simulation.tracer import TraceLens, trace
+    from ..simulation.tracer import trace
 
+    geometry, material = lens.geometry, lens.material
     if wavelengths is None:
         g = Glasses()
         wavelengths = (g.wavelength_red, g.wavelength_cyan)
@@ -570,8 +565,8 @@ def crosscheck(
     if len(wavelengths) < 2:
         raise InputError("the cross-check needs two wavelengths (red, cyan) for the disparity")
     v, f, source = solid_arrays(geometry, mesh)
-    px = np.asarray(pixel_x, dtype=float)
-    py = np.asarray(pixel_y, dtype=float)
+    px = np.asarray(lens.pixel_x, dtype=float)
+    py = np.asarray(lens.pixel_y, dtype=float)
     shape = (py.size, px.size)
     out = {
         "wavelengths_m": list(wavelengths),
@@ -598,7 +593,7 @@ def crosscheck(
             batch_size=min(int(photons), 2_000_000),
         )
         ours = trace(
-            TraceLens(geometry, material, px, py, pixel_size, pixel_height, screen_distance),
+            lens,
             params,
         )
         mit = trace_mitsuba(
