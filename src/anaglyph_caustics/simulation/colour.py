@@ -29,6 +29,7 @@ transformation from [SG31]" (§5), i.e. the CIE 1931 2° standard observer. Here
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -185,9 +186,15 @@ def xyz_to_linear_srgb_matrix(white_xy=None) -> np.ndarray:
 
 def grey_to_srgb(linear) -> np.ndarray:
     """Linear grey values (1 = reference white) → sRGB-encoded grey in [0, 1], same shape."""
-    v = np.clip(np.nan_to_num(np.asarray(linear, dtype=float), nan=0.0), 0.0, 1.0)
-    # IEC 61966-2-1 transfer function
-    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1 / 2.4) - 0.055)
+    x = np.asarray(linear, dtype=float)
+    v = np.clip(x.reshape(-1), 0.0, 1.0)  # a copy; ±inf → 1, 0; NaN stays NaN
+    v[np.isnan(v)] = 0.0
+    # IEC 61966-2-1 transfer function; the power only where it applies (most of a
+    # caustic is dark), element by element the same values as on the whole array
+    out = 12.92 * v
+    bright = v > 0.0031308
+    out[bright] = 1.055 * np.power(v[bright], 1 / 2.4) - 0.055
+    return out.reshape(x.shape)
 
 
 def anaglyph(view_red, view_cyan) -> np.ndarray:
@@ -215,7 +222,9 @@ def anaglyph(view_red, view_cyan) -> np.ndarray:
 
 def to_uint8(img) -> np.ndarray:
     """Image in [0, 1] → uint8 (rounded), same shape."""
-    return np.round(np.clip(np.asarray(img, dtype=float), 0.0, 1.0) * 255.0).astype(np.uint8)
+    v = np.clip(np.asarray(img, dtype=float), 0.0, 1.0)  # a copy, scaled and rounded in place
+    v *= 255.0
+    return np.rint(v, out=v).astype(np.uint8)
 
 
 def write_png(path, img) -> Path:
@@ -231,14 +240,21 @@ def write_png(path, img) -> Path:
     return path
 
 
+#: Most pixels of the sample that :func:`write_gif` computes its palette from.
+GIF_PALETTE_SAMPLE = 40_000
+
+
 def write_gif(path, frames, *, duration_s: float = 0.25) -> Path:
     """Write an animated GIF that loops forever, with a fixed frame duration.
 
-    All frames share one palette of 256 colours: the median cut (Pillow) of every third
-    pixel, in both directions, of the distinct frames, to which each frame is then mapped
-    without dithering. One palette keeps the colours from flickering between frames, and
-    quantising a sample once costs milliseconds where an adaptive palette per frame costs
-    a large part of a second.
+    All frames share one palette of 256 colours: the median cut (Pillow) of a sample of
+    the distinct frames, every k-th pixel in both directions with the smallest k that
+    keeps the sample within :data:`GIF_PALETTE_SAMPLE` pixels, to which each frame is
+    then mapped without dithering. One palette keeps the colours from flickering between
+    frames; the median cut's time grows with the sample (on the demo's 9 frames of
+    286 × 532: 0.3 s for every third pixel, 0.06 s for every sixth, for a mean error of
+    5.93 against 5.99 levels of 255), where an adaptive palette per frame costs a large
+    part of a second.
 
     Parameters
     ----------
@@ -265,7 +281,11 @@ def write_gif(path, frames, *, duration_s: float = 0.25) -> Path:
     shapes = {img.shape for img in distinct.values()}
     if len(shapes) != 1:
         raise InputError(f"GIF frames differ in shape ({sorted(shapes)}); give equal frames")
-    sample = np.concatenate([img[::3, ::3] for img in distinct.values()], axis=0)
+    h, w = next(iter(shapes))[:2]
+    k = max(1, math.ceil(math.sqrt(len(distinct) * h * w / GIF_PALETTE_SAMPLE)))
+    while len(distinct) * -(-h // k) * -(-w // k) > GIF_PALETTE_SAMPLE:
+        k += 1
+    sample = np.concatenate([img[::k, ::k] for img in distinct.values()], axis=0)
     palette = Image.fromarray(np.ascontiguousarray(sample)).quantize(
         256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
     )

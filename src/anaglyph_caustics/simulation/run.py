@@ -82,6 +82,9 @@ GIF_FRAME_S = 0.15
 COMPARISON_FOLDER = {"as_designed": "simulation-as-designed",
                      "as_fabricated": "simulation-as-fabricated"}
 
+#: Threads that encode the pictures of :func:`write_outputs` beside the arrays' writer.
+_WRITERS = 2
+
 #: The tracer's default channels (``tracer.DEFAULT_CHANNEL_NAMES``) that the pictures use.
 _CHANNELS = ("energy", "X", "Y", "Z", "red", "cyan")
 
@@ -236,6 +239,13 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
 
     view_red = view("red", 4)
     view_cyan = view("cyan", 5)
+    # the screen-space metrics (mostly OpenCV and SciPy, which release the GIL) run in a
+    # thread beside the pictures and the facet-labelled measurement; the same numbers
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=1)
+    screen_job = pool.submit(_screen_metrics, view_red, view_cyan, design, result)
+    pool.shutdown(wait=False)  # the job runs on; its result (or error) is taken below
     frames = [caustic(s) for s in range(len(z))]
     images = {
         "caustic": frames[s_design],
@@ -338,7 +348,7 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         },
         "parameters": params.to_dict(),
     }
-    screen, screen_maps = _screen_metrics(view_red, view_cyan, design, result)
+    screen, screen_maps = screen_job.result()
     metrics["screen"] = screen
     arrays.update({f"screen_{k}": v for k, v in screen_maps.items()})
     return images, arrays, _finite(metrics)
@@ -373,24 +383,33 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     dict
         File name → size in bytes.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     folder = Path(folder)
-    col.write_png(folder / "caustic.png", images["caustic"])
-    col.write_png(folder / "view_red.png", images["view_red"])
-    col.write_png(folder / "view_cyan.png", images["view_cyan"])
-    col.write_png(folder / "anaglyph.png", images["anaglyph"])
-    col.write_gif(folder / "parallax.gif", images["parallax_frames"], duration_s=GIF_FRAME_S)
-    _error_figure(arrays, folder / "error_maps.png")
+    # the pictures are encoded side by side in threads (Pillow's encoders and zlib
+    # release the GIL) while this thread writes the arrays: each file's bytes are what a
+    # serial writer makes
+    jobs = [(col.write_gif, folder / "parallax.gif", images["parallax_frames"])]
     if "screen_perceived_disparity" in arrays:
         from .screen import depth_figure
 
-        depth_figure(arrays, folder / "screen_depth.png")
-    for name, v in arrays.items():
-        np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
-    if screen_image is not None:
-        np.save(folder / "screen_image.npy", np.asarray(screen_image, dtype=np.float32))
-    # "package" marks the folder as this tool's (_atomic.written_by_this_tool)
-    record = {"package": {"name": PACKAGE_NAME, "version": __version__}, **metrics}
-    (folder / "metrics.json").write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
+        jobs.append((depth_figure, arrays, folder / "screen_depth.png"))
+    jobs += [(_error_figure, arrays, folder / "error_maps.png")]
+    jobs += [(col.write_png, folder / f"{k}.png", images[k])
+             for k in ("caustic", "view_red", "view_cyan", "anaglyph")]
+    with ThreadPoolExecutor(max_workers=_WRITERS) as pool:
+        done = [pool.submit(f, *a, **({"duration_s": GIF_FRAME_S} if f is col.write_gif
+                                       else {})) for f, *a in jobs]
+        for name, v in arrays.items():
+            np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
+        if screen_image is not None:
+            np.save(folder / "screen_image.npy", np.asarray(screen_image, dtype=np.float32))
+        # "package" marks the folder as this tool's (_atomic.written_by_this_tool)
+        record = {"package": {"name": PACKAGE_NAME, "version": __version__}, **metrics}
+        (folder / "metrics.json").write_text(
+            json.dumps(record, indent=2, allow_nan=False) + "\n")
+        for job in done:
+            job.result()  # a writer's error, raised here
     return {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
 
 

@@ -463,8 +463,14 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         return bin_x * match_disparity(left, right, max_disparity=max_bins, scale=scale,
                                        block_size=bs, window_sigma=sigma_w)
 
-    d_ideal = matched(s_red, s_cyan)
-    d_meas = matched(m_red, m_cyan)
+    # the two pairs are independent: matched side by side (OpenCV's matcher and SciPy's
+    # spline interpolation, most of the time, release the GIL); the same numbers
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        ideal_job = pool.submit(matched, s_red, s_cyan)
+        d_meas = matched(m_red, m_cyan)
+        d_ideal = ideal_job.result()
     inv = 1.0 / rng if rng > 0 else float("nan")
     lit_all = np.isfinite(d_red) & (s_red > 0.05 * (scale or 1.0)) & area
     # one target disparity per bin: not where the light of different depths overlaps
