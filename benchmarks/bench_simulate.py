@@ -8,7 +8,10 @@ command, the tracing time that the command itself records in ``metrics.json``
 CPU seconds of the command (all threads, steadier on a shared machine). Then one run
 with the stages timed inside the process (wall and CPU: imports, the lens, numba loading
 its cached kernels, the tracing, the screen-space metrics, the files) shows where the
-rest goes, and one more run under ``cProfile`` prints the functions that cost most.
+rest goes, and one more run under ``cProfile`` prints the functions that cost most. The
+screen-space metrics run in a thread beside the rest of ``analyse``, and the pictures are
+encoded in threads: a stage's CPU seconds are the whole process's while it runs, and
+cProfile sees the main thread only.
 It never passes or fails on time.
 
     python benchmarks/bench_simulate.py [--width 200] [--photons 10000000] [--repeat 3]
@@ -50,13 +53,13 @@ def wrap(mod, name, label):
     setattr(m, name, g)
 for mod, name, label in [
         ("cli", "build_parser", "argument parser (imports numba)"),
-        ("simulation.run", "_prepare", "read lens.json + lens.npz"),
+        ("lens", "read_lens_folder", "read lens.json + lens.npz"),
         ("simulation.tracer", "prepare_geometry", "  numba loads its cached kernels"),
         ("simulation.tracer", "trace", "tracer.trace (whole call)"),
         ("simulation.screen", "ideal_views", "  ideal views"),
         ("simulation.screen", "match_disparity", "  stereo matcher (per pair)"),
         ("simulation.screen", "view_metrics", "  correlation, SSIM (per view)"),
-        ("simulation.run", "_screen_metrics", "screen-space metrics"),
+        ("simulation.run", "_screen_metrics", "screen-space metrics (thread)"),
         ("simulation.run", "analyse", "analyse (pictures, maps, metrics)"),
         ("simulation.run", "write_outputs", "write the files")]:
     wrap(mod, name, label)

@@ -144,8 +144,8 @@ def xyz_to_srgb(xyz, white_xyz, *, adapt: bool = True) -> np.ndarray:
         )
     xyz = np.asarray(xyz, dtype=float) / white[1]
     m = xyz_to_linear_srgb_matrix(xyz_to_xy(white) if adapt else None)
-    rgb = grey_to_srgb(np.einsum("ij,...j->...i", m, xyz))
-    return np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0)
+    rgb = grey_to_srgb(np.einsum("ij,...j->...i", m, xyz))  # a new array, no NaN
+    return np.clip(rgb, 0.0, 1.0, out=rgb)
 
 
 def _xy_to_xyz(xy) -> np.ndarray:
