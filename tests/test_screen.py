@@ -238,3 +238,31 @@ def test_matcher_with_a_wide_refinement_window_keeps_subpixel_precision():
     ok = np.isfinite(got[inner])
     err = np.abs(got[inner][ok] - truth[inner][ok])
     assert ok.mean() > 0.98 and err.mean() < 0.1 and np.percentile(err, 95) < 0.1
+
+
+def test_screen_metrics_in_threads_equal_those_of_one_thread(request):
+    # the two stereo pairs are matched side by side: the numbers must be those of one
+    # thread, bit for bit (traced views: the ideal ones with a shift and noise)
+    des = _circle_design()
+    ss, mg = 2, 6
+    h, w = des.shape
+    p = des.params.setup.pixel_size
+    x0 = float(des.pixel_x.min() - 0.5 * p - mg * p)
+    y1 = float(des.pixel_y.max() + 0.5 * p + mg * p)
+    extent = (x0, x0 + (w + 2 * mg) * p, y1 - (h + 2 * mg) * p, y1)
+    shape = ((h + 2 * mg) * ss, (w + 2 * mg) * ss)
+    red, cyan, _ = SC.ideal_views(des, extent, shape, blur_diameter=SC.sun_blur_diameter(0.2, SUN))
+    rng = np.random.default_rng(3)
+    m_red = np.roll(red, 1, axis=1) * (1 + 0.2 * rng.standard_normal(red.shape))
+    m_cyan = cyan * (1 + 0.2 * rng.standard_normal(cyan.shape))
+    threaded, t_maps = SC.screen_metrics(m_red, m_cyan, des, extent, sun_diameter=SUN)
+    request.getfixturevalue("one_thread")
+    serial, s_maps = SC.screen_metrics(m_red, m_cyan, des, extent, sun_diameter=SUN)
+    assert np.isfinite(t_maps["ideal_disparity"]).any()
+    assert np.isfinite(t_maps["perceived_disparity"]).any()
+    assert not np.array_equal(t_maps["ideal_disparity"], t_maps["perceived_disparity"],
+                              equal_nan=True)
+    np.testing.assert_equal(threaded, serial)
+    assert t_maps.keys() == s_maps.keys()
+    for k in t_maps:
+        np.testing.assert_array_equal(t_maps[k], s_maps[k])

@@ -364,3 +364,25 @@ def test_a_filter_that_passes_nothing_gives_a_black_view(traced):
     images, _, _ = run.analyse(result, design, geometry)
     assert np.all(images["view_red"] == 0.0)
     np.testing.assert_allclose(images["view_cyan"], 1.0, atol=1e-9)
+
+
+def test_files_written_in_threads_are_those_of_one_thread(traced, tmp_path, request):
+    # the pictures are encoded in threads beside the arrays and the screen-space metrics
+    # beside the pictures: every file must have the bytes of a run without threads
+    params, result, design, geometry = traced
+    rng = np.random.default_rng(5)
+    result.images *= rng.uniform(0.2, 1.2, result.images.shape)  # frames and views differ
+    threaded = tmp_path / "threads"
+    threaded.mkdir()
+    run.write_outputs(threaded, *run.analyse(result, design, geometry),
+                      screen_image=result.images[4])
+    request.getfixturevalue("one_thread")
+    serial = tmp_path / "serial"
+    serial.mkdir()
+    run.write_outputs(serial, *run.analyse(result, design, geometry),
+                      screen_image=result.images[4])
+    names = sorted(p.name for p in threaded.iterdir())
+    assert names == sorted(p.name for p in serial.iterdir())
+    assert {"parallax.gif", "error_maps.png", "caustic.png", "metrics.json"} <= set(names)
+    for name in names:
+        assert (threaded / name).read_bytes() == (serial / name).read_bytes(), name
