@@ -122,15 +122,18 @@ def _box_coverage_rows(edges, starts, ends, values):
 
     def ramps(points):
         order = np.argsort(points, axis=1)
-        pt = np.take_along_axis(points, order, axis=1)
+        n_p = order.shape[1]
+        # gathers by flat index (np.take): the elements of take_along_axis, faster
+        flat = (order + n_p * np.arange(n_rows)[:, None]).ravel()
+        pt = np.take(points, flat).reshape(order.shape)
         k = np.stack([np.searchsorted(pt[r], edges, side="left") for r in range(n_rows)])
+        k += (n_p + 1) * np.arange(n_rows)[:, None]
         out = []
         for vals in values:
-            v = np.take_along_axis(vals, order, axis=1)
+            v = np.take(vals, flat).reshape(order.shape)
             c0 = np.concatenate([zero, np.cumsum(v, axis=1)], axis=1)
             c1 = np.concatenate([zero, np.cumsum(v * pt, axis=1)], axis=1)
-            out.append(edges * np.take_along_axis(c0, k, axis=1)
-                       - np.take_along_axis(c1, k, axis=1))
+            out.append(edges * np.take(c0, k) - np.take(c1, k))
         return out
 
     return [np.diff(fa - fb, axis=1) / width
