@@ -189,8 +189,8 @@ def grey_to_srgb(linear) -> np.ndarray:
     x = np.asarray(linear, dtype=float)
     v = np.clip(x.reshape(-1), 0.0, 1.0)  # a copy; ±inf → 1, 0; NaN stays NaN
     v[np.isnan(v)] = 0.0
-    # IEC 61966-2-1 transfer function; the power only where it applies (most of a
-    # caustic is dark), element by element the same values as on the whole array
+    # IEC 61966-2-1 transfer function; the power only where it applies (the dark bins
+    # take the linear segment), element by element the values of the whole array's
     out = 12.92 * v
     bright = v > 0.0031308
     out[bright] = 1.055 * np.power(v[bright], 1 / 2.4) - 0.055

@@ -389,17 +389,16 @@ def write_outputs(folder, images, arrays, metrics, screen_image=None) -> dict:
     # the pictures are encoded side by side in threads (Pillow's encoders and zlib
     # release the GIL) while this thread writes the arrays: each file's bytes are what a
     # serial writer makes
-    jobs = [(col.write_gif, folder / "parallax.gif", images["parallax_frames"])]
-    if "screen_perceived_disparity" in arrays:
-        from .screen import depth_figure
-
-        jobs.append((depth_figure, arrays, folder / "screen_depth.png"))
-    jobs += [(_error_figure, arrays, folder / "error_maps.png")]
-    jobs += [(col.write_png, folder / f"{k}.png", images[k])
-             for k in ("caustic", "view_red", "view_cyan", "anaglyph")]
     with ThreadPoolExecutor(max_workers=_WRITERS) as pool:
-        done = [pool.submit(f, *a, **({"duration_s": GIF_FRAME_S} if f is col.write_gif
-                                       else {})) for f, *a in jobs]
+        done = [pool.submit(col.write_gif, folder / "parallax.gif", images["parallax_frames"],
+                            duration_s=GIF_FRAME_S)]
+        if "screen_perceived_disparity" in arrays:
+            from .screen import depth_figure
+
+            done.append(pool.submit(depth_figure, arrays, folder / "screen_depth.png"))
+        done.append(pool.submit(_error_figure, arrays, folder / "error_maps.png"))
+        done += [pool.submit(col.write_png, folder / f"{k}.png", images[k])
+                 for k in ("caustic", "view_red", "view_cyan", "anaglyph")]
         for name, v in arrays.items():
             np.save(folder / f"{name}.npy", np.asarray(v, dtype=np.float64))
         if screen_image is not None:

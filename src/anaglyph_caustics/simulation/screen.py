@@ -470,7 +470,7 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     # spline interpolation, most of the time, release the GIL); the same numbers
     from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(max_workers=2) as pool:
+    with ThreadPoolExecutor(max_workers=1) as pool:
         ideal_job = pool.submit(matched, s_red, s_cyan)
         d_meas = matched(m_red, m_cyan)
         d_ideal = ideal_job.result()
