@@ -122,15 +122,18 @@ def _box_coverage_rows(edges, starts, ends, values):
 
     def ramps(points):
         order = np.argsort(points, axis=1)
-        pt = np.take_along_axis(points, order, axis=1)
+        n_p = order.shape[1]
+        # gathers by flat index (np.take): the elements of take_along_axis, faster
+        flat = (order + n_p * np.arange(n_rows)[:, None]).ravel()
+        pt = np.take(points, flat).reshape(order.shape)
         k = np.stack([np.searchsorted(pt[r], edges, side="left") for r in range(n_rows)])
+        k += (n_p + 1) * np.arange(n_rows)[:, None]
         out = []
         for vals in values:
-            v = np.take_along_axis(vals, order, axis=1)
+            v = np.take(vals, flat).reshape(order.shape)
             c0 = np.concatenate([zero, np.cumsum(v, axis=1)], axis=1)
             c1 = np.concatenate([zero, np.cumsum(v * pt, axis=1)], axis=1)
-            out.append(edges * np.take_along_axis(c0, k, axis=1)
-                       - np.take_along_axis(c1, k, axis=1))
+            out.append(edges * np.take(c0, k) - np.take(c1, k))
         return out
 
     return [np.diff(fa - fb, axis=1) / width
@@ -463,8 +466,14 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         return bin_x * match_disparity(left, right, max_disparity=max_bins, scale=scale,
                                        block_size=bs, window_sigma=sigma_w)
 
-    d_ideal = matched(s_red, s_cyan)
-    d_meas = matched(m_red, m_cyan)
+    # the two pairs are independent: matched side by side (OpenCV's matcher and SciPy's
+    # spline interpolation, most of the time, release the GIL); the same numbers
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        ideal_job = pool.submit(matched, s_red, s_cyan)
+        d_meas = matched(m_red, m_cyan)
+        d_ideal = ideal_job.result()
     inv = 1.0 / rng if rng > 0 else float("nan")
     lit_all = np.isfinite(d_red) & (s_red > 0.05 * (scale or 1.0)) & area
     # one target disparity per bin: not where the light of different depths overlaps
