@@ -1,5 +1,6 @@
 """Screen-space metrics: ideal views, the stereo matcher, what a viewer sees (simulation.screen)."""
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 from scipy.ndimage import gaussian_filter, map_coordinates
 
 from anaglyph_caustics.design import design
+from anaglyph_caustics.errors import InputError
 from anaglyph_caustics.examples import load_example
 from anaglyph_caustics.parameters import DesignParameters, Setup
 from anaglyph_caustics.simulation import measure as M
@@ -238,3 +240,134 @@ def test_matcher_with_a_wide_refinement_window_keeps_subpixel_precision():
     ok = np.isfinite(got[inner])
     err = np.abs(got[inner][ok] - truth[inner][ok])
     assert ok.mean() > 0.98 and err.mean() < 0.1 and np.percentile(err, 95) < 0.1
+
+
+# ---- the material's floor: dispersed ideal views ---------------------------------------
+
+def _one_prism_design(alpha_deg=38.0, intensity=0.8):
+    """One active pixel (row 1, column 2 of 3 × 5) whose prism has the given facet angle."""
+    from anaglyph_caustics.materials import get_material
+
+    setup = Setup(0.2, 1e-3)
+    shape = (3, 5)
+    px, py = setup.pixel_centres(shape)
+    active = np.zeros(shape, bool)
+    active[1, 2] = True
+    alpha = np.where(active, math.radians(alpha_deg), np.nan)
+    width = np.where(active, 0.6e-3, 0.0)
+    return SimpleNamespace(
+        params=SimpleNamespace(setup=setup, overall_intensity=1.0,
+                               material=get_material("pmma")),
+        screen_distance=0.2, target_intensity=np.where(active, intensity, 0.0),
+        target_disparity=np.where(active, 2.5e-3, 0.0), active=active,
+        pixel_x=px, pixel_y=py, alpha=alpha, prism_width=width,
+    )
+
+
+def test_dispersed_ideal_view_has_the_closed_form_centroid_and_spread():
+    """A pixel's dispersed view: its centroid at x ∓ D/2 and its variance the box's plus
+    the dispersion's, Σ_λ w_λ (Δx_λ − Δx̄)², with Δx_λ from optics.mean_shift (Eq. 5 at
+    n_cyan = n_red = n(λ)) on the full 1-nm grid."""
+    from anaglyph_caustics import optics
+    from anaglyph_caustics.simulation import spectra
+
+    des = _one_prism_design()
+    mat = des.params.material
+    wl = np.arange(400e-9, 700.5e-9, 1e-9)
+    sun = spectra.solar_spectrum("astm-g173", wl)
+    ss, mg = 40, 6e-3
+    extent = (des.pixel_x[0] - mg, des.pixel_x[-1] + mg, -2e-3, 2e-3)
+    shape = (4 * 4, int(round((extent[1] - extent[0]) / 1e-3)) * ss)
+    curves = {"red": spectra.DEFAULT_FILTER_RED, "cyan": spectra.DEFAULT_FILTER_CYAN}
+    samples = {k: SC.spectral_samples(wl, sun * f(wl)) for k, f in curves.items()}
+    red, cyan, spread = SC.dispersed_ideal_views(des, extent, shape, blur_diameter=0.0,
+                                                 spectra=samples)
+    xc = extent[0] + (np.arange(shape[1]) + 0.5) * (extent[1] - extent[0]) / shape[1]
+    x_pix = des.pixel_x[2]
+    for name, view, sign in (("red", red, -1), ("cyan", cyan, 1)):
+        w = sun * curves[name](wl)
+        n = np.asarray(mat.refractive_index(wl, check=False))
+        dx = np.array([optics.mean_shift(des.alpha[1, 2], v, v, 0.2, des.prism_width[1, 2])
+                       for v in n])
+        mean = np.sum(w * dx) / np.sum(w)
+        var_disp = np.sum(w * (dx - mean) ** 2) / np.sum(w)
+        prof = view.sum(axis=0)
+        c = np.sum(prof * xc) / prof.sum()
+        var = np.sum(prof * (xc - c) ** 2) / prof.sum()
+        # centre where the design aims it; spread = box (p_s²/12) + dispersion
+        assert c == pytest.approx(x_pix + sign * 0.5 * 2.5e-3, abs=2e-6)
+        assert var == pytest.approx(1e-6 / 12 + var_disp, rel=0.02)
+        assert spread[name][1, 2] ** 2 == pytest.approx(var_disp, rel=0.02)
+    # the cyan band spreads a pixel more than the red (the index falls faster in the blue)
+    assert spread["cyan"][1, 2] > 2 * spread["red"][1, 2] > 0
+    # energy: S I p_s h_row of light behind each filter, none lost at 38° (below TIR)
+    bin_area = (extent[1] - extent[0]) / shape[1] * (extent[3] - extent[2]) / shape[0]
+    for view in (red, cyan):
+        assert view.sum() * bin_area == pytest.approx(0.8 * 1e-6, rel=1e-9)
+
+
+def test_spectral_samples_keep_discrete_passes_and_quantiles_of_a_spectrum():
+    wl = np.array([486e-9, 500e-9, 656e-9])
+    got_wl, got_w = SC.spectral_samples(wl, np.array([1.0, 0.0, 3.0]))
+    np.testing.assert_allclose(got_wl, [486e-9, 656e-9])
+    np.testing.assert_allclose(got_w, [0.25, 0.75])
+    grid = np.arange(400e-9, 700.5e-9, 1e-9)
+    flat_wl, flat_w = SC.spectral_samples(grid, np.ones_like(grid), samples=10)
+    # a flat spectrum on 399.5-700.5 nm: midpoint quantiles are evenly spaced
+    np.testing.assert_allclose(flat_wl, 399.5e-9 + (np.arange(10) + 0.5) * 30.1e-9, rtol=1e-9)
+    assert flat_w.sum() == pytest.approx(1.0)
+    assert SC.spectral_samples(grid, np.zeros_like(grid))[0].size == 0  # passes nothing
+    with pytest.raises(InputError, match="spectral weights"):
+        SC.spectral_samples(grid, np.ones(3))
+
+
+@pytest.fixture(scope="module")
+def traced_circle():
+    """A 24-px circle traced under the sun and, as a baseline, at its two design
+    wavelengths only (each filter then sees one wavelength: no dispersion)."""
+    from anaglyph_caustics.geometry import GeometryParameters, build_geometry
+    from anaglyph_caustics.simulation import SimulationParameters, spectra
+    from anaglyph_caustics.simulation.tracer import TraceLens, trace
+
+    inten, cue, info = load_example("circle", width=24)
+    p = DesignParameters(setup=Setup(0.2, 0.2 / 24),
+                         glasses=spectra.glasses_from_filters("pmma"))
+    des = design(inten, cue, p, cue_kind=info["cue_kind"])
+    lens = TraceLens.from_design(des, build_geometry(des, GeometryParameters()))
+    sim = SimulationParameters(photons=3_000_000, seed=4, screen_distances=(0.2,))
+    g = p.glasses
+    full = trace(lens, sim)
+    mono = trace(lens, sim.replace(wavelengths=(g.wavelength_cyan, g.wavelength_red)))
+    return des, full, mono
+
+
+@pytest.mark.slow
+def test_dispersed_spots_match_the_tracer_per_pixel(traced_circle):
+    """Per pixel and filter, the tracer's filtered spot (label moments) against the closed
+    form: its centroid at prism_x + Σ w Δx_λ, and its variance grown over the
+    monochromatic spot's by the dispersion's Σ w (Δx_λ − Δx̄)² (on average over the
+    pixels: one pixel's variance is too noisy at this photon count)."""
+    from anaglyph_caustics.simulation.run import filter_spectra
+
+    des, full, mono = traced_circle
+    spec = filter_spectra(full.params, wavelength_grid=full.wavelength_grid,
+                          channels=full.channels, names=full.channel_names)
+    px = des.params.setup.pixel_size
+    for name, k in (("red", M.WEIGHT_RED), ("cyan", M.WEIGHT_CYAN)):
+        _, _, centroid, var_disp = SC.spectral_landing(des, *spec[name])
+        m, m0 = full.label_moments[0, :, :, k], mono.label_moments[0, :, :, k]
+        ok = des.active & (m[..., 0] > 0) & (m0[..., 0] > 0)
+        x = m[..., 1] / np.where(ok, m[..., 0], 1)
+        var = m[..., 3] / np.where(ok, m[..., 0], 1) - x * x
+        x0 = m0[..., 1] / np.where(ok, m0[..., 0], 1)
+        var0 = m0[..., 3] / np.where(ok, m0[..., 0], 1) - x0 * x0
+        pred = des.prism_x + centroid
+        # centroids: within a few hundredths of a pixel (photon noise and the facet's
+        # finite width around its centre ray)
+        dc = (x - pred)[ok] / px
+        assert ok.sum() > 300 and abs(np.mean(dc)) < 0.02 and np.percentile(np.abs(dc), 90) < 0.1
+        # the growth of the spot's variance is the dispersion's, pixel by pixel
+        grow = (var - var0)[ok]
+        ref = var_disp[ok]
+        noise = np.std(grow) / np.sqrt(grow.size)  # the photon noise of the mean
+        assert abs(np.mean(grow) - np.mean(ref)) < 4 * noise + 0.02 * np.mean(ref)

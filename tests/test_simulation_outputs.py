@@ -11,6 +11,7 @@ import pytest
 
 from anaglyph_caustics.errors import InputError
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_SIDE, SEG_TOP, LensGeometry, RowProfile
+from anaglyph_caustics.materials import get_material
 from anaglyph_caustics.simulation import colour as col
 from anaglyph_caustics.simulation import run
 from anaglyph_caustics.simulation.parameters import SimulationParameters
@@ -131,7 +132,7 @@ def fake_design(H=1, W=3, z_h=0.2):
     # on the reach at α_max for a target disparity zero everywhere
     return SimpleNamespace(
         params=SimpleNamespace(
-            overall_intensity=1.0, max_angle=0.6,
+            overall_intensity=1.0, max_angle=0.6, material=get_material("pmma"),
             setup=SimpleNamespace(pixel_size=1e-3, pixel_height=1e-3, screen_distance=z_h),
         ),
         n_cyan=1.49,
@@ -145,6 +146,9 @@ def fake_design(H=1, W=3, z_h=0.2):
         designed_disparity=np.array([[1e-3, 2e-3, -1e-3]]),
         designed_parallax=np.array([[0.1, 0.2, -0.1]]),
         active=active,
+        # the prisms (for the dispersed ideal views): angles of that disparity's sign
+        alpha=np.array([[0.5, 0.55, -0.5]]),
+        prism_width=np.full((H, W), 0.8e-3),
     )
 
 

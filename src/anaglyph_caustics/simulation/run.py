@@ -62,6 +62,7 @@ __all__ = [
     "default_screen_distances",
     "with_design_screen",
     "sun_reference",
+    "filter_spectra",
     "analyse",
     "write_outputs",
     "write_simulation_folder",
@@ -339,6 +340,9 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         "parameters": params.to_dict(),
     }
     screen, screen_maps = _screen_metrics(view_red, view_cyan, design, result)
+    floor, floor_maps = _material_floor(screen, screen_maps, design, result, names)
+    screen.update(floor)
+    screen_maps.update(floor_maps)
     metrics["screen"] = screen
     arrays.update({f"screen_{k}": v for k, v in screen_maps.items()})
     return images, arrays, _finite(metrics)
@@ -350,6 +354,51 @@ def _screen_metrics(view_red, view_cyan, design, result):
 
     return screen_metrics(view_red, view_cyan, design, tuple(result.extent),
                           sun_diameter=float(result.params.sun_diameter))
+
+
+def filter_spectra(params, *, wavelength_grid=None, channels=None, names=None) -> dict:
+    """Describe the light behind each filter as the tracer draws it: photons × T(λ).
+
+    The same weights as :func:`sun_reference`'s ``T_red`` and ``T_cyan`` channels
+    (the spectrum on the tracer's grid, or equal shares of the monochromatic passes),
+    represented by :func:`.screen.spectral_samples`.
+
+    Returns
+    -------
+    dict
+        ``"red"``, ``"cyan"``: ``(wavelengths, weights)``, arrays of shape (K,), metres.
+    """
+    from . import spectra
+    from .screen import spectral_samples
+
+    if params.wavelengths is not None:
+        wl = np.asarray(params.wavelengths, dtype=float)
+        p = np.ones_like(wl)
+    else:
+        if wavelength_grid is None:
+            lo, hi = params.wavelength_range
+            wavelength_grid = np.arange(lo, hi + 0.5e-9, 1e-9)
+        wl = np.asarray(wavelength_grid, dtype=float)
+        p = spectra.solar_spectrum(params.spectrum, wl)
+    if channels is not None and names is not None:
+        tab = np.asarray(channels, dtype=float)
+        t = {k: tab[list(names).index(k)] for k in ("red", "cyan")}
+    else:
+        t = {"red": (params.filter_red or spectra.DEFAULT_FILTER_RED)(wl),
+             "cyan": (params.filter_cyan or spectra.DEFAULT_FILTER_CYAN)(wl)}
+    order = np.argsort(wl)
+    return {k: spectral_samples(wl[order], (p * v)[order]) for k, v in t.items()}
+
+
+def _material_floor(screen, maps, design, result, names):
+    """:func:`.screen.material_floor` with the tracer's own spectral weights."""
+    from .screen import material_floor
+
+    spec = filter_spectra(result.params,
+                          wavelength_grid=getattr(result, "wavelength_grid", None),
+                          channels=getattr(result, "channels", None), names=names)
+    return material_floor(screen, maps, design, tuple(result.extent),
+                          sun_diameter=float(result.params.sun_diameter), spectra=spec)
 
 
 def _error_figure(arrays, path):

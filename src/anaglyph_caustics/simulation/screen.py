@@ -59,6 +59,10 @@ __all__ = [
     "match_disparity",
     "screen_metrics",
     "depth_figure",
+    "spectral_samples",
+    "spectral_landing",
+    "dispersed_ideal_views",
+    "material_floor",
 ]
 
 
@@ -540,3 +544,264 @@ def depth_figure(arrays, path):
     img = error_figure([(v, f"{title} (fraction of range)", cmap, lim)
                         for v, title, cmap, lim in panels])
     col.write_png(path, img.astype(float) / 255.0)
+
+
+# --- the material's floor: ideal views with the spread of the filters' bands -----------
+
+#: Equal-weight wavelength samples per filter that :func:`spectral_samples` takes from a
+#: continuous spectrum (quantiles of the filtered light's distribution).
+DISPERSION_SAMPLES = 48
+
+
+def spectral_samples(wavelengths, weights, *, samples: int = DISPERSION_SAMPLES):
+    """Wavelengths and weights that represent the light behind one filter.
+
+    A continuous spectrum (more lit wavelengths than ``samples``) is represented by the
+    midpoint quantiles ``(k + 1/2) / samples`` of its cumulative distribution, each of
+    weight ``1 / samples``; a few discrete wavelengths (the tracer's monochromatic
+    passes) are kept as they are.
+
+    Parameters
+    ----------
+    wavelengths : ndarray of shape (L,)
+        Increasing vacuum wavelengths, metres.
+    weights : ndarray of shape (L,)
+        Non-negative spectral weights (source power × filter transmittance).
+    samples : int
+        Samples taken from a continuous spectrum.
+
+    Returns
+    -------
+    (ndarray of shape (K,), ndarray of shape (K,))
+        Wavelengths (metres) and weights summing to 1; both empty if no light passes.
+    """
+    wl = np.asarray(wavelengths, float)
+    w = np.clip(np.asarray(weights, float), 0.0, None)
+    if wl.shape != w.shape or wl.ndim != 1 or wl.size < 1:
+        raise InputError("give spectral weights as one array per wavelength, of one shape")
+    if not w.sum() > 0:  # a filter that passes none of the light
+        return np.zeros(0), np.zeros(0)
+    lit = w > 0
+    if lit.sum() <= int(samples):
+        return wl[lit], w[lit] / w[lit].sum()
+    # the cumulative distribution of a piecewise-constant density on the grid's cells
+    edges = np.concatenate([[wl[0] - 0.5 * (wl[1] - wl[0])], 0.5 * (wl[1:] + wl[:-1]),
+                            [wl[-1] + 0.5 * (wl[-1] - wl[-2])]])
+    cdf = np.concatenate([[0.0], np.cumsum(w)]) / w.sum()
+    q = (np.arange(int(samples)) + 0.5) / int(samples)
+    return np.interp(q, cdf, edges), np.full(int(samples), 1.0 / int(samples))
+
+
+def spectral_landing(design, wavelengths, weights):
+    """Where each prism sends each wavelength of one filter's light (Eqs. 1-2).
+
+    The centre ray of pixel ``(r, c)``'s facet (angle α, width w_p) lands
+    ``Δx_λ = sign(α) z_c tan(asin(n(λ) sin|α|) − |α|)`` sideways of the facet centre,
+    ``z_c = z_h + (w_p/2) tan|α|`` (Fig. 8a), with n(λ) the design's material. Light of
+    a wavelength that meets the facet beyond its critical angle is totally reflected and
+    gets weight 0.
+
+    Parameters
+    ----------
+    design : LensDesign
+        Supplies ``alpha``, ``prism_width``, ``active``, the screen distance and material.
+    wavelengths, weights : ndarray of shape (K,)
+        The filter's light (:func:`spectral_samples`), metres and weights.
+
+    Returns
+    -------
+    shift : ndarray of shape (H, W, K)
+        Δx_λ, metres (0 where the light does not leave).
+    weight : ndarray of shape (H, W, K)
+        The samples' weights, 0 where totally reflected or the pixel is inactive.
+    centroid, variance : ndarray of shape (H, W)
+        Weighted mean of Δx_λ (metres) and its weighted variance (m²); NaN where no light
+        leaves.
+    """
+    mat = design.params.material
+    n = np.asarray(mat.refractive_index(np.asarray(wavelengths, float), check=False), float)
+    wts = np.asarray(weights, float)
+    active = np.asarray(design.active, bool)
+    alpha = np.where(active, np.asarray(design.alpha, float), 0.0)
+    a = np.abs(alpha)[..., None]
+    z_c = float(design.screen_distance) + 0.5 * np.where(
+        active, np.asarray(design.prism_width, float), 0.0)[..., None] * np.tan(a)
+    s = n[None, None, :] * np.sin(a)
+    leaves = (s < 1.0) & active[..., None]
+    beta = np.arcsin(np.where(leaves, s, 0.0))
+    shift = np.where(leaves, np.sign(alpha)[..., None] * z_c * np.tan(beta - a), 0.0)
+    weight = np.where(leaves, wts[None, None, :], 0.0)
+    tot = weight.sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = np.where(tot > 0, (weight * shift).sum(axis=-1) / tot, np.nan)
+        variance = np.where(
+            tot > 0, (weight * (shift - centroid[..., None]) ** 2).sum(axis=-1) / tot, np.nan)
+    return shift, weight, centroid, variance
+
+
+def dispersed_ideal_views(design, extent, grid_shape, *, blur_diameter: float, spectra):
+    """Render the ideal views with the spread that every prism of the material gives.
+
+    :func:`ideal_views` puts pixel ``(r, c)``'s light, behind each filter, in one box at
+    ``x ∓ D/2``. A prism cannot: its dispersion sends each wavelength λ the filter passes
+    to its own place, ``Δx_λ`` (:func:`spectral_landing`, Eqs. 1-2 with the pixel's own
+    facet angle). Here the box is spread over those places, each with the weight of its
+    light (sun spectrum × filter transmittance, the tracer's channel weights), and moved
+    so that the filtered centroid lies at ``x ∓ D/2``, where the design aims it. The sun's
+    blur is then applied as in :func:`ideal_views`. Any lens of this material seen
+    through these filters casts at best these views.
+
+    Parameters
+    ----------
+    design : LensDesign
+        As for :func:`ideal_views`, and ``alpha``, ``prism_width``, the material.
+    extent, grid_shape, blur_diameter
+        As for :func:`ideal_views`.
+    spectra : dict
+        ``"red"`` and ``"cyan"``: each a pair ``(wavelengths, weights)`` of arrays of
+        shape (K,) (:func:`spectral_samples`).
+
+    Returns
+    -------
+    red, cyan : ndarray of shape (Hs, Ws)
+        Dispersed ideal views, units of the direct sun behind the same filter.
+    spread : dict
+        ``"red"``, ``"cyan"``: ndarray of shape (H, W), the rms spread of each pixel's
+        filtered light by dispersion, metres (NaN where inactive).
+    """
+    from scipy.ndimage import convolve
+
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    hs, ws = (int(v) for v in grid_shape)
+    sp = design.params.setup
+    p_s, h_row = sp.pixel_size, sp.pixel_height
+    S = float(design.params.overall_intensity)
+    active = np.asarray(design.active, bool)
+    inten = np.where(active, np.asarray(design.target_intensity, float), 0.0)
+    disp = np.where(active, np.asarray(design.target_disparity, float), 0.0)
+    xe = np.linspace(x0, x1, ws + 1)
+    ye = np.linspace(y1, y0, hs + 1)
+    cy = np.stack([
+        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
+                      np.ones(1))
+        for y in np.asarray(design.pixel_y, float)
+    ], axis=1)  # (Hs, H)
+    px = np.asarray(design.pixel_x, float)
+    views, spread = [], {}
+    for name, sign in (("red", -1.0), ("cyan", 1.0)):
+        wl, wt = spectra[name]
+        if len(wl) == 0:  # the filter passes nothing: a dark view
+            views.append(np.zeros((hs, ws)))
+            spread[name] = np.full(active.shape, np.nan)
+            continue
+        shift, weight, centroid, var = spectral_landing(design, wl, wt)
+        spread[name] = np.where(active, np.sqrt(var), np.nan)
+        offset = shift - np.nan_to_num(centroid)[..., None]
+        c = (px[None, :] + sign * 0.5 * disp)[..., None] + offset  # (H, W, K)
+        h, w, k = c.shape
+        (v,) = _box_coverage_rows(xe, (c - 0.5 * p_s).reshape(h, w * k),
+                                  (c + 0.5 * p_s).reshape(h, w * k),
+                                  ((S * inten)[..., None] * weight).reshape(h, w * k)[None])
+        views.append(cy @ v)
+    red, cyan = views
+    if blur_diameter > 0:
+        kern = _disc_kernel(blur_diameter / ((x1 - x0) / ws))
+        red, cyan = (convolve(v, kern, mode="constant") for v in (red, cyan))
+    return red, cyan, spread
+
+
+def _abs_stats(e, mask):
+    """:func:`.measure.error_stats` of ``e`` over ``mask`` with the median of ``|e|``."""
+    from .measure import error_stats
+
+    out = error_stats(e, mask)
+    v = np.abs(e[mask & np.isfinite(e)])
+    out["median"] = float(np.median(v)) if v.size else float("nan")
+    return out
+
+
+def _finite_mean(v) -> float:
+    """Mean of the finite entries of ``v``; NaN if there are none."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
+def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra) -> tuple:
+    """Match the dispersed ideal views: the floor of the error that the material sets.
+
+    Parameters
+    ----------
+    screen, maps : dict
+        What :func:`screen_metrics` returned for the traced views (its ``maps`` give the
+        target disparity, the pixels the matcher resolves on the ideal views and the
+        perceived disparity; ``screen`` the range, smoothing and block).
+    design : LensDesign
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the views' grid, metres.
+    sun_diameter : float
+        Angular diameter of the sun, radians.
+    spectra : dict
+        ``"red"``, ``"cyan"``: ``(wavelengths, weights)`` of the light behind each filter
+        (:func:`spectral_samples` of the tracer's source spectrum × filter).
+
+    Returns
+    -------
+    metrics : dict
+        JSON-ready, to be merged into ``screen``:
+        ``disparity_floor_dispersed_fraction_of_range``
+        {mean, p95, max, count, median} (the matcher on :func:`dispersed_ideal_views`
+        against the target, on the bins it resolves in the ideal views and in these),
+        ``disparity_error_on_dispersed_pixels_fraction_of_range`` (the traced error on
+        the bins resolved in both and in the traced views),
+        ``disparity_floor_dispersed_on_same_pixels_fraction_of_range`` (the dispersed
+        floor on those bins), ``disparity_error_above_dispersed_floor`` (difference of their means),
+        ``perceived_vs_dispersed_fraction_of_range`` (traced perceived disparity minus
+        the matcher's on the dispersed views), ``dispersion_rms_fraction_of_range``
+        {red, cyan} (mean rms spread of a pixel's filtered light, Eqs. 1-2).
+    maps : dict of ndarray of shape (Hs, Ws)
+        ``dispersed_red``, ``dispersed_cyan`` (the dispersed ideal views) and
+        ``dispersed_disparity`` (the matcher on them, fraction of the range).
+    """
+    red_t = np.asarray(maps["target_disparity"], float)
+    hs, ws = red_t.shape
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    bin_x = (x1 - x0) / ws
+    blur = sun_blur_diameter(float(design.screen_distance), sun_diameter)
+    d_red, d_cyan, spread = dispersed_ideal_views(design, extent, (hs, ws),
+                                                  blur_diameter=blur, spectra=spectra)
+    sigma = float(screen["smoothing_sigma_m"]) / bin_x
+    s_red, s_cyan = smooth(d_red, sigma), smooth(d_cyan, sigma)
+    rng = float(screen["disparity_range_m"])
+    inv = 1.0 / rng if rng > 0 else float("nan")
+    lit = np.isfinite(red_t)
+    vals = np.concatenate([s_red[lit], s_cyan[lit]])
+    scale = float(np.percentile(vals, 99.5)) if vals.size else 0.0
+    bpp = float(screen["bins_per_pixel"])
+    bs = 2 * max(int(round(bpp)), 1) + 1  # as screen_metrics' default block
+    d_disp = inv * bin_x * match_disparity(
+        s_red, s_cyan, max_disparity=rng / bin_x, scale=scale if scale > 0 else None,
+        block_size=bs, window_sigma=max(bpp, 1.0))
+    resolved = np.isfinite(np.asarray(maps["ideal_disparity"], float))
+    perceived = np.asarray(maps["perceived_disparity"], float)
+    both = resolved & np.isfinite(d_disp)
+    common = both & np.isfinite(perceived)
+    floor = d_disp - red_t
+    err = perceived - red_t
+    e_c, f_c = _abs_stats(err, common), _abs_stats(floor, common)
+    active = np.asarray(design.active, bool)
+    metrics = {
+        "disparity_floor_dispersed_fraction_of_range": _abs_stats(floor, both),
+        "disparity_error_on_dispersed_pixels_fraction_of_range": e_c,
+        "disparity_floor_dispersed_on_same_pixels_fraction_of_range": f_c,
+        "disparity_error_above_dispersed_floor": e_c["mean"] - f_c["mean"],
+        "perceived_vs_dispersed_fraction_of_range": _abs_stats(perceived - d_disp, common),
+        "dispersed_matched_fraction": float(both.sum() / resolved.sum()) if resolved.any()
+        else float("nan"),
+        "dispersion_rms_fraction_of_range": {
+            k: _finite_mean(v[active]) * inv for k, v in spread.items()},
+        "dispersion_samples": {k: int(len(v[0])) for k, v in spectra.items()},
+    }
+    out_maps = {"dispersed_red": d_red, "dispersed_cyan": d_cyan,
+                "dispersed_disparity": np.where(both, d_disp, np.nan)}
+    return metrics, out_maps
