@@ -78,3 +78,42 @@ def test_filter_curve_validation_and_csv(tmp_path):
     assert sp.FilterCurve(tuple(d["wavelengths_m"]), tuple(d["transmittance"]), d["name"]) == c
     with pytest.raises(InputError, match="cannot read"):
         sp.FilterCurve.from_csv(tmp_path / "missing.csv")
+
+
+def test_bandpass_filter_has_its_stated_width_and_edges():
+    f = sp.bandpass_filter(656.3e-9, 10e-9)
+    c, w = 656.3e-9, 10e-9
+    np.testing.assert_allclose(f(np.array([c, c - w / 2, c + w / 2])), [0.9, 0.45, 0.45],
+                               rtol=1e-3)
+    # three cavities: 1 % of the peak at ±99^(1/6) FWHM/2 = ±10.8 nm, nothing at ±30 nm
+    assert f(c + 99 ** (1 / 6) * w / 2) == pytest.approx(0.009, rel=0.05)
+    assert f(np.array([c - 30e-9, c + 30e-9, 400e-9])).max() < 1e-4
+    with pytest.raises(InputError, match="band-pass"):
+        sp.bandpass_filter(656.3e-9, -1e-9)
+
+
+def test_narrowband_glasses_put_the_design_wavelengths_on_their_centres():
+    """The mean index behind a narrow, symmetric band is that of its centre, to the
+    curvature of n(λ) over ±5 nm and the sun's slope: within 0.3 nm of the C and F lines."""
+    red, cyan = sp.FILTER_SETS["narrowband"]
+    g = sp.glasses_from_filters("pmma", red, cyan)
+    assert g.wavelength_red == pytest.approx(656.3e-9, abs=0.3e-9)
+    assert g.wavelength_cyan == pytest.approx(486.1e-9, abs=0.3e-9)
+    assert sp.FILTER_SETS["wratten"] == (sp.DEFAULT_FILTER_RED, sp.DEFAULT_FILTER_CYAN)
+
+
+def test_cli_filters_choice_and_csv_override(tmp_path):
+    from anaglyph_caustics import cli
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["simulate", str(tmp_path), "--filters", "narrowband"])
+    assert cli._filter_curves(args) == sp.FILTER_SETS["narrowband"]
+    csv = tmp_path / "red.csv"
+    csv.write_text("wavelength_nm,transmittance\n600,0\n650,80\n700,80\n")
+    args = parser.parse_args(["simulate", str(tmp_path), "--filters", "narrowband",
+                              "--filter-red-csv", str(csv)])
+    red, cyan = cli._filter_curves(args)
+    assert red.name == "red" and red(650e-9) == pytest.approx(0.8)
+    assert cyan == sp.FILTER_SETS["narrowband"][1]
+    args = parser.parse_args(["simulate", str(tmp_path)])
+    assert cli._filter_curves(args) == (None, None)  # the defaults, recorded as such

@@ -567,6 +567,12 @@ def _add_fabrication(p):
 
 
 def _add_filters(g):
+    g.add_argument("--filters", choices=("wratten", "narrowband"),
+                   help="the glasses' filters: wratten, Wratten #25 / #44A-shaped curves; "
+                        "narrowband, 10 nm interference band-pass filters on the C and F "
+                        "lines (656.3 / 486.1 nm), which keep the prisms' dispersion from "
+                        "spreading each pixel over the filter's band (default wratten; a "
+                        "--filter-*-csv replaces that colour's curve)")
     for colour, default in (("red", "Wratten #25"), ("cyan", "Wratten #44A")):
         g.add_argument(f"--filter-{colour}-csv", metavar="CSV",
                        help=f"the {colour} filter's measured transmittance, a CSV of "
@@ -577,11 +583,14 @@ def _add_filters(g):
 def _filter_curves(args):
     """Read ``(filter_red, filter_cyan)`` from ``--filter-*-csv`` (None = the default curve)."""
     paths = (getattr(args, "filter_red_csv", None), getattr(args, "filter_cyan_csv", None))
-    if paths == (None, None):
+    named = getattr(args, "filters", None)
+    if paths == (None, None) and named in (None, "wratten"):
         return None, None
-    from .simulation.spectra import FilterCurve
+    from .simulation.spectra import FILTER_SETS, FilterCurve
 
-    return tuple(None if p is None else FilterCurve.from_csv(p) for p in paths)
+    base = (None, None) if named in (None, "wratten") else FILTER_SETS[named]
+    return tuple(b if p is None else FilterCurve.from_csv(p) for p, b in zip(paths, base,
+                                                                            strict=True))
 
 
 def _add_simulation(p, *, demo=False):

@@ -43,6 +43,9 @@ __all__ = [
     "DEFAULT_FILTER_CYAN",
     "WRATTEN_25_POINTS",
     "WRATTEN_44A_POINTS",
+    "bandpass_filter",
+    "NARROWBAND_FWHM",
+    "FILTER_SETS",
     "DESIGN_WAVELENGTH_RANGE",
     "transmitted_index",
     "glasses_from_filters",
@@ -267,6 +270,62 @@ class FilterCurve:
 DEFAULT_FILTER_RED = FilterCurve.from_points_nm(WRATTEN_25_POINTS, "Wratten #25 (shape)")
 #: Default cyan filter (Wratten #44A shape).
 DEFAULT_FILTER_CYAN = FilterCurve.from_points_nm(WRATTEN_44A_POINTS, "Wratten #44A (shape)")
+
+
+def bandpass_filter(centre, fwhm, *, peak=0.9, cavities=3, name=None) -> FilterCurve:
+    """Make an interference band-pass filter: a flat-topped pass band of given width.
+
+    A filter of ``m`` coupled Fabry-Pérot cavities has, to a good approximation, the
+    Butterworth response ``T(λ) = T_peak / (1 + (2 (λ − λ_c) / FWHM)^(2m))``: ``T_peak / 2``
+    at ``λ_c ± FWHM/2`` and 1 % of the peak at ``λ_c ± 99^(1/2m) FWHM/2``. With the
+    default three cavities that width ratio is 2.15, as catalogue three-cavity filters
+    state (Knight Optical's standard range: 1 % bandwidth / half bandwidth 1.99); the
+    default peak 0.9 is what hard-coated visible filters give at their centre
+    (Thorlabs' FBH series: > 90 % for 355-694 nm centres, 10 nm FWHM among them).
+
+    Parameters
+    ----------
+    centre : float
+        Centre wavelength λ_c, metres.
+    fwhm : float
+        Full width at half maximum, metres.
+    peak : float
+        Transmittance at the centre, in (0, 1].
+    cavities : int
+        Number of cavities m (the steepness of the edges).
+    name : str, optional
+        Label (default e.g. ``"band-pass 656.3/10 nm"``).
+
+    Returns
+    -------
+    FilterCurve
+        Tabulated every 0.1 FWHM out to ±5 FWHM, zero beyond.
+    """
+    c, w = float(centre), float(fwhm)
+    if not (c > 0 and w > 0 and 0 < float(peak) <= 1 and int(cavities) >= 1):
+        raise InputError(
+            f"band-pass filter centre {c!r} m, FWHM {w!r} m, peak {peak!r}, "
+            f"cavities {cavities!r}: give positive metres, a peak in (0, 1], one cavity or more")
+    u = np.linspace(-5.0, 5.0, 101)
+    t = float(peak) / (1.0 + np.abs(2.0 * u) ** (2 * int(cavities)))
+    wl = np.concatenate([[c - 6.0 * w], c + u * w, [c + 6.0 * w]])
+    t = np.concatenate([[0.0], t, [0.0]])
+    return FilterCurve(tuple(wl), tuple(t),
+                       name or f"band-pass {c * 1e9:.1f}/{w * 1e9:.0f} nm")
+
+
+#: FWHM of the built-in narrow-band filters, metres.
+NARROWBAND_FWHM = 10e-9
+
+#: Named filter pairs ``(red, cyan)`` of the glasses. ``"wratten"``: the defaults;
+#: ``"narrowband"``: interference band-pass filters of :data:`NARROWBAND_FWHM` centred on
+#: the Fraunhofer C (656.3 nm) and F (486.1 nm) lines, the default design wavelengths, so
+#: that a prism's dispersion spreads each pixel's light over a narrow band only.
+FILTER_SETS = {
+    "wratten": (DEFAULT_FILTER_RED, DEFAULT_FILTER_CYAN),
+    "narrowband": (bandpass_filter(656.3e-9, NARROWBAND_FWHM),
+                   bandpass_filter(486.1e-9, NARROWBAND_FWHM)),
+}
 
 
 def filter_red(wavelengths):

@@ -1,0 +1,118 @@
+"""Benchmark of the screen disparity error against the floors the matcher and the material set.
+
+For each example: design it (``design --example NAME --design-wavelengths filters``, with
+``--refine 3`` unless ``--refine 0``), trace it with a fresh seed (as ``simulate --seed``)
+through the chosen filters, and print the screen-space disparity error beside the
+matcher's error on the ideal views (the sun-blur floor) and on the dispersed ideal views
+(the material's floor: each pixel's light spread over the landing places of the
+wavelengths its filter passes, Eqs. 1-2), all as fractions of the disparity range, and
+the rms spread of a pixel's light by dispersion. Never passes or fails.
+
+    python benchmarks/bench_material_floor.py [--examples circle,planes,motorcycle]
+        [--filters wratten|narrowband] [--photons 20000000] [--refine 3]
+        [--refine-photons 20000000] [--supersample 2] [--seed 11] [--passes-nm 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from anaglyph_caustics import api
+from anaglyph_caustics import refine as R
+from anaglyph_caustics.parameters import DesignParameters
+from anaglyph_caustics.simulation import SimulationParameters, spectra
+
+WIDTHS = {"motorcycle": 200}  # the demo's lens; the others at their default size
+
+
+def _pct(v):
+    return "nan" if v is None else f"{100 * v:.1f}"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--examples", default="circle,planes,motorcycle")
+    p.add_argument("--filters", choices=sorted(spectra.FILTER_SETS), default="wratten")
+    p.add_argument("--photons", type=int, default=20_000_000)
+    p.add_argument("--refine", type=int, default=3)
+    p.add_argument("--refine-photons", type=int, default=20_000_000)
+    p.add_argument("--supersample", type=int, default=None)
+    p.add_argument("--seed", type=int, default=11)
+    p.add_argument("--passes-nm", type=float, default=None,
+                   help="trace monochromatic passes this many nm apart over the filters' "
+                        "bands (where T ≥ 1 %% of its peak) instead of the whole sun's spectrum: "
+                        "the photons go where the filters pass light (narrow filters)")
+    a = p.parse_args(argv)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}; load {os.getloadavg()}")
+    red, cyan = spectra.FILTER_SETS[a.filters]
+    kw = {"filter_red": red, "filter_cyan": cyan, "photons": a.photons, "seed": a.seed,
+          "screen_distances": (0.2,)}
+    if a.supersample:
+        kw["supersample"] = a.supersample
+    if a.passes_nm:
+        grid = np.arange(400.0, 700.0 + 1e-9, a.passes_nm) * 1e-9
+        keep = np.zeros(grid.size, bool)
+        for f in (red, cyan):
+            t = f(grid)
+            keep |= t >= 0.01 * t.max()
+        kw["wavelengths"] = tuple(float(v) for v in grid[keep])
+    sim = SimulationParameters(**kw)
+    passes = {k: kw[k] for k in ("wavelengths",) if k in kw}
+    print(f"filters {a.filters}: {red.name} / {cyan.name}; {a.photons:.3g} photons, "
+          f"seed {a.seed}, supersample {sim.supersample}, refine {a.refine}"
+          + (f"; {len(sim.wavelengths)} monochromatic passes" if sim.wavelengths else ""))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for ex in a.examples.split(","):
+            params = DesignParameters(glasses=spectra.glasses_from_filters("pmma", red, cyan))
+            if ex == "motorcycle":  # as the demo: a photograph, decoded from sRGB
+                params = params.replace(intensity_encoding="srgb")
+            folder = Path(tmp) / ex
+            t0 = time.perf_counter()
+            rp = R.RefineParameters(rounds=a.refine, photons=a.refine_photons) \
+                if a.refine else None
+            api.design_lens(example=ex, width=WIDTHS.get(ex), out=folder, params=params,
+                            refine=rp, overwrite=True,
+                            refine_simulation=SimulationParameters(
+                                filter_red=red, filter_cyan=cyan, **passes))
+            t1 = time.perf_counter()
+            s = api.simulate(folder, sim)["screen"]
+            t2 = time.perf_counter()
+            same = s["disparity_floor_dispersed_on_same_pixels_fraction_of_range"]
+            err_same = s["disparity_error_on_dispersed_pixels_fraction_of_range"]
+            rows.append((ex, s, same, err_same))
+            print(f"\n== {ex}: design {t1 - t0:.1f} s, simulate {t2 - t1:.1f} s; "
+                  f"{s['bins_per_pixel']:.3g} bins per pixel")
+            print(f"   screen error {_pct(s['disparity_error_fraction_of_range']['mean'])} % "
+                  f"(median {_pct(s['disparity_error_fraction_of_range']['median'])}), "
+                  f"sun-blur floor {_pct(s['matcher_floor_fraction_of_range']['mean'])} %, "
+                  f"matched {s['matched_fraction']:.2f}")
+            print(f"   on the pixels resolved in both ideal views and the trace "
+                  f"({err_same['count']}): error {_pct(err_same['mean'])} %, material floor "
+                  f"{_pct(same['mean'])} %, gap {_pct(s['disparity_error_above_dispersed_floor'])}"
+                  f" %; dispersed views resolved {s['dispersed_matched_fraction']:.2f}")
+            d = s["dispersion_rms_fraction_of_range"]
+            print(f"   rms spread by dispersion red / cyan: {_pct(d['red'])} / {_pct(d['cyan'])}"
+                  " % of the range")
+    print("\n| example | screen error | sun-blur floor | material floor (same pixels) | "
+          "error on those pixels | rms spread red / cyan |")
+    for ex, s, same, err_same in rows:
+        d = s["dispersion_rms_fraction_of_range"]
+        print(f"| {ex} | {_pct(s['disparity_error_fraction_of_range']['mean'])} % | "
+              f"{_pct(s['matcher_floor_fraction_of_range']['mean'])} % | "
+              f"{_pct(same['mean'])} % | {_pct(err_same['mean'])} % | "
+              f"{_pct(d['red'])} / {_pct(d['cyan'])} % |")
+    print(json.dumps({"filters": a.filters, "photons": a.photons}))
+
+
+if __name__ == "__main__":
+    main()
