@@ -33,6 +33,14 @@ the design screen by the tracer, with the views the target asks for:
   floor of the measurement. Bins where the red view mixes light of different target
   disparities (spread above :data:`MAX_DEPTH_MIX` of the range: depth edges, widened
   by the sun's blur) have no single target disparity and are left out of both.
+* **The material's floor.** A prism's dispersion spreads each pixel's light over the
+  landing places of the wavelengths its filter passes (Eqs. 1-2 at its facet angle);
+  :func:`dispersed_ideal_views` puts that spread, weighted by sun × filter and centred
+  where the design aims each filter's light, into the ideal views, and
+  :func:`material_floor` reports the matcher's error on them. The rms spread is about
+  ``σ_n / (n_cyan − n_red)`` of the disparity (σ_n the rms index of the filtered light):
+  11 % and 34 % for the Wratten-shaped filters in PMMA, 1.3 % and 3.4 % for 10 nm
+  band-pass filters.
 * **Sampling.** A prism casts its pixel's light in a spot narrower than the pixel (its
   width grows with the intensity). With fewer than :data:`MIN_BINS_PER_PIXEL` bins per
   pixel the bins alias those spots and the matcher is biased even on a lens that puts
