@@ -65,7 +65,7 @@ def main(argv=None):
             t = f(grid)
             keep |= t >= 0.01 * t.max()
         kw["wavelengths"] = tuple(float(v) for v in grid[keep])
-    sim = SimulationParameters(**kw)
+    sim = SimulationParameters(material_floor=True, **kw)
     passes = {k: kw[k] for k in ("wavelengths",) if k in kw}
     print(f"filters {a.filters}: {red.name} / {cyan.name}; {a.photons:.3g} photons, "
           f"seed {a.seed}, supersample {sim.supersample}, refine {a.refine}"

@@ -264,6 +264,23 @@ def test_metrics_content(traced):
     json.dumps(m, allow_nan=False)  # strict JSON
 
 
+def test_material_floor_only_when_asked(traced):
+    # the material floor (the matcher on dispersed ideal views) is a diagnostic: its
+    # figures and maps are in the screen section only with material_floor=True
+    params, result, design, geometry = traced
+    _, arrays, m = run.analyse(result, design, geometry)
+    assert "disparity_floor_dispersed_fraction_of_range" not in m["screen"]
+    assert not any(k.startswith("screen_dispersed") for k in arrays)
+    result.params = params.replace(material_floor=True)
+    _, arrays, m = run.analyse(result, design, geometry)
+    floor = m["screen"]["disparity_floor_dispersed_fraction_of_range"]
+    assert set(floor) >= {"mean", "p95", "max", "count"}
+    assert arrays["screen_dispersed_red"].shape == arrays["screen_ideal_red"].shape
+    assert m["parameters"]["material_floor"] is True
+    with pytest.raises(InputError, match="material_floor"):
+        params.replace(material_floor="yes")
+
+
 def test_simulation_folder_written_and_replaced_atomically(traced, tmp_path, monkeypatch):
     params, result, design, geometry = traced
     result.images *= np.linspace(0.2, 0.6, 9)[:, None, None, None]  # frames differ

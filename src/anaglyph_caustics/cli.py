@@ -632,6 +632,10 @@ def _add_simulation(p, *, demo=False):
                    help="screen bins per pixel along x and y; the screen-space disparity "
                         "(metrics.json 'screen') wants at least 4, fewer alias the prisms' "
                         f"spots (default {_fmt(_sp('supersample'))})")
+    g.add_argument("--material-floor", action="store_true", default=None,
+                   help="also measure the screen disparity's material floor: the stereo "
+                        "matcher on ideal views spread by each filter's dispersion "
+                        "(metrics.json 'screen'; adds about a sixth to the run)")
 
 
 def _rp(name):
@@ -924,7 +928,8 @@ def simulation_parameters(args, *, photons_default=None):
                  screen_distances=None if args.screens is None else tuple(args.screens),
                  side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None),
                  supersample=getattr(args, "supersample", None),
-                 outline=getattr(args, "outline", None))
+                 outline=getattr(args, "outline", None),
+                 material_floor=getattr(args, "material_floor", None))
 
 
 def source_arguments(args) -> dict:

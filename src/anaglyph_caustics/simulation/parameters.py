@@ -101,6 +101,11 @@ class SimulationParameters:
         (default): the as-fabricated outline when the lens has one, else the designed
         one. Tracing an as-fabricated outline, leave ``edge_radius`` at 0: its edges are
         rounded in the outline itself.
+    material_floor : bool
+        Also measure the screen disparity's material floor: the stereo matcher on ideal
+        views spread by each filter's dispersion (:func:`~anaglyph_caustics.simulation.
+        screen.material_floor`), in ``metrics.json["screen"]``. A diagnostic of the
+        measurement, off by default (it adds about a sixth to a 10 M-photon run).
 
     Examples
     --------
@@ -129,6 +134,7 @@ class SimulationParameters:
     sun_tilt: float = 0.0
     fill_weight: float = 1.0
     outline: str | None = None
+    material_floor: bool = False
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -202,6 +208,8 @@ class SimulationParameters:
                 "relative to that over the facets"
             )
         object.__setattr__(self, "fill_weight", float(fw))
+        if not isinstance(self.material_floor, bool):
+            raise InputError(f"material_floor must be True or False, got {self.material_floor!r}")
         for name in ("filter_red", "filter_cyan"):
             f = getattr(self, name)
             if f is not None and not isinstance(f, FilterCurve):
@@ -235,6 +243,7 @@ class SimulationParameters:
             "sun_tilt_rad": self.sun_tilt,
             "fill_weight": self.fill_weight,
             "outline": self.outline,
+            "material_floor": bool(self.material_floor),
         }
 
     @classmethod
@@ -268,6 +277,7 @@ class SimulationParameters:
             sun_tilt=d.get("sun_tilt_rad", 0.0),
             fill_weight=d.get("fill_weight", 1.0),
             outline=d.get("outline"),
+            material_floor=d.get("material_floor", False),
         )
 
 

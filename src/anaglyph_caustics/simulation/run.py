@@ -350,9 +350,10 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         "parameters": params.to_dict(),
     }
     screen, screen_maps = screen_job.result()
-    floor, floor_maps = _material_floor(screen, screen_maps, design, result, names)
-    screen.update(floor)
-    screen_maps.update(floor_maps)
+    if params.material_floor:
+        floor, floor_maps = _material_floor(screen, screen_maps, design, result, names)
+        screen.update(floor)
+        screen_maps.update(floor_maps)
     metrics["screen"] = screen
     arrays.update({f"screen_{k}": v for k, v in screen_maps.items()})
     return images, arrays, _finite(metrics)
