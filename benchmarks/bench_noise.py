@@ -50,7 +50,8 @@ def noise(lens, geometry, params):
     t0, c0 = time.perf_counter(), time.process_time()
     res = trace(TraceLens.from_design(lens, geometry), params)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    e_direct = res.energy_per_photon * res.facet_weight
+    # a direct photon's energy, per pixel label: the weight of its pixel's facets
+    e_direct = res.energy_per_photon * res.pixel_weight
     patch = res.irradiance * sp.pixel_size * sp.pixel_height
     ref = sun_reference(params, wavelength_grid=res.wavelength_grid, channels=res.channels,
                         names=res.channel_names)
@@ -63,15 +64,18 @@ def noise(lens, geometry, params):
     s = int(np.argmin(np.abs(res.screen_distances - sp.screen_distance)))
     n_pix = res.label_moments[s, ..., 0, 0] / e_direct  # direct photons per pixel
     lit = np.asarray(lens.active, bool) & (n_pix > 0)
-    i_err = float(np.median(1.0 / np.sqrt(n_pix[lit]))) * 100  # % of the pixel's intensity
+    rel = 1.0 / np.sqrt(n_pix[lit]) * 100  # % of the pixel's intensity
+    i_err, i_p90 = float(np.median(rel)), float(np.percentile(rel, 90))
     d_range = float(stats["disparity_range_m"])
     se = m.disparity_stderr[lit]
     se = se[np.isfinite(se)]  # (none in the short warm-up run: too few photons a pixel)
     d_err = float(np.median(se)) / d_range * 100 if se.size else float("nan")  # % of range
+    d_p90 = float(np.percentile(se, 90)) / d_range * 100 if se.size else float("nan")
     return {"wall": res.elapsed_s, "call": wall, "cpu": cpu,
             "rate": params.photons / res.elapsed_s,
             "direct": res.to_screen_direct / params.photons,
-            "valid": float(stats["valid_fraction"]), "i_err": i_err, "d_err": d_err}
+            "valid": float(stats["valid_fraction"]), "i_err": i_err, "d_err": d_err,
+            "i_p90": i_p90, "d_p90": d_p90}
 
 
 def main(argv=None):
@@ -94,7 +98,8 @@ def main(argv=None):
         print(f"\n== {name}: {int(lens.active.sum())} prisms, max |alpha| "
               f"{np.degrees(np.nanmax(np.abs(lens.alpha))):.1f} deg")
         print("fill_weight  trace s  CPU s  M photons/s  direct  I stderr %  D stderr %  "
-              "s to 1 % I (wall, CPU)  s to 1 % D (wall, CPU)  less time I, D (CPU)")
+              "s to 1 % I (wall, CPU)  s to 1 % D (wall, CPU)  less time I, D (CPU)  "
+              "p90 I %, D %  less time at p90 I, D (CPU)")
         base = None
         # a first short run compiles nothing (cached) but warms the page cache and threads
         noise(lens, geometry, SimulationParameters(photons=200_000, screen_distances=(0.2,)))
@@ -105,12 +110,15 @@ def main(argv=None):
             r = noise(lens, geometry, params)
             t_i = [t * r["i_err"] ** 2 for t in (r["wall"], r["cpu"])]
             t_d = [t * r["d_err"] ** 2 for t in (r["wall"], r["cpu"])]
+            t90 = (r["cpu"] * r["i_p90"] ** 2, r["cpu"] * r["d_p90"] ** 2)
             if base is None:
-                base = (t_i[1], t_d[1])
+                base = (t_i[1], t_d[1], *t90)
             print(f"{fw:11.3g}  {r['wall']:7.2f}  {r['cpu']:5.1f}  {r['rate'] / 1e6:11.2f}  "
                   f"{r['direct']:6.3f}  {r['i_err']:10.2f}  {r['d_err']:9.3f}  "
                   f"{t_i[0]:10.0f} {t_i[1]:10.0f}  {t_d[0]:11.1f} {t_d[1]:11.1f}  "
                   f"x{base[0] / t_i[1]:.2f}, x{base[1] / t_d[1]:.2f}  "
+                  f"{r['i_p90']:.2f}, {r['d_p90']:.3f}  "
+                  f"x{base[2] / t90[0]:.2f}, x{base[3] / t90[1]:.2f}  "
                   f"(load {os.getloadavg()[0]:.1f})")
 
 if __name__ == "__main__":

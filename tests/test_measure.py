@@ -269,3 +269,28 @@ def test_bad_moments_raise_input_error():
             patch_energy=0.0,
             energy_per_photon=1.0,
         )
+
+
+def test_a_photon_energy_per_pixel_counts_weighted_photons(setup):
+    """Photons of importance-sampled emission carry their pixel's weight: doubling a
+    pixel's photon energy (its moments ×2) with the energy per photon doubled there
+    leaves its counts, validity and standard error as they were."""
+    w = np.ones(setup.xr.shape)
+    w[1:, ::2] = 2.0
+    kw = dict(screen_distances=setup.screens, design_distance=0.2, patch_energy=1.7e-3)
+    ref = M.measure(setup.m, energy_per_photon=E_PHOTON, **kw)
+    scaled = setup.m * w[None, :, :, None, None]
+    got = M.measure(scaled, energy_per_photon=E_PHOTON * w, **kw)
+    np.testing.assert_array_equal(got.valid, ref.valid)
+    np.testing.assert_allclose(got.photons_red, ref.photons_red, rtol=1e-12)
+    ok = ref.valid
+    np.testing.assert_allclose(got.disparity_stderr[ok], ref.disparity_stderr[ok], rtol=1e-9)
+    # a scalar energy would count the doubled pixels' photons twice: a √2 smaller error
+    naive = M.measure(scaled, energy_per_photon=E_PHOTON, **kw)
+    sel = ok & (w == 2.0)
+    assert sel.any()
+    assert np.all(naive.disparity_stderr[sel] < 0.75 * ref.disparity_stderr[sel])
+    with pytest.raises(InputError, match="energy per photon"):
+        M.measure(setup.m, energy_per_photon=np.full((2, 2), E_PHOTON), **kw)
+    with pytest.raises(InputError, match="energy per photon"):
+        M.measure(setup.m, energy_per_photon=-E_PHOTON * w, **kw)

@@ -176,7 +176,7 @@ def measure(
     screen_distances,
     design_distance: float,
     patch_energy: float,
-    energy_per_photon: float,
+    energy_per_photon: float | np.ndarray,
     overall_intensity: float = 1.0,
     min_photons: float = 2.0,
     filter_sample_fraction=None,
@@ -195,8 +195,10 @@ def measure(
         intensity and disparity.
     patch_energy : float
         Energy a ``p_s × h_row`` patch receives from the direct sun in this run, joules.
-    energy_per_photon : float
-        Joules carried by one emitted photon.
+    energy_per_photon : float or ndarray of shape (H, W)
+        Joules carried by one photon, or by one direct photon of each pixel label (with
+        importance-sampled emission, ``TraceResult.energy_per_photon ·
+        TraceResult.pixel_weight``): what a photon's worth means for the counts.
     overall_intensity : float
         The design's S (Eq. 7).
     min_photons : float
@@ -228,11 +230,18 @@ def measure(
         )
     for name, v in (
         ("patch energy", patch_energy),
-        ("energy per photon", energy_per_photon),
         ("overall intensity", overall_intensity),
     ):
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"{name} must be a positive number, got {v!r}")
+    e_ph = np.asarray(energy_per_photon, dtype=float)
+    if not (e_ph.ndim == 0 or e_ph.shape == m.shape[1:3]) or not (
+            np.all(np.isfinite(e_ph)) and np.all(e_ph > 0)):
+        raise InputError(
+            f"energy per photon must be a positive number or an {m.shape[1:3]} array of "
+            f"them (one per pixel label), got shape {e_ph.shape}"
+        )
+    energy_per_photon = float(e_ph) if e_ph.ndim == 0 else e_ph
     s = int(np.argmin(np.abs(z - design_distance)))
     md = m[s]
     energy = md[..., WEIGHT_ENERGY, _SW]

@@ -128,9 +128,14 @@ class TraceResult:
         unbiased number of photons of uniform emission that would have had each fate.
         Equal to the counts for uniform emission (``fill_weight = 1``).
     facet_weight : float
-        Weight of a photon emitted over a facet (the smallest weight; 1 for uniform
-        emission): the energy of a direct photon is about ``facet_weight ·
-        energy_per_photon``.
+        The smallest weight of a photon (1 for uniform emission), that of the pixel
+        whose facets get the most photons.
+    pixel_weight : ndarray of shape (H, W)
+        Weight of the photons emitted over each pixel's facets (their mean over its
+        facets' areas where they lie in cells of different weights; 1 for uniform
+        emission and where a pixel has no facet): a direct photon labelled (row, column)
+        carries ``pixel_weight[row, column] · energy_per_photon``, what a photon's worth
+        means for that pixel's photon counts.
     energy_per_photon : float
         W per photon: ``irradiance · top_area / emitted``.
     irradiance : float
@@ -164,6 +169,7 @@ class TraceResult:
     stray_max_bounces: int
     weighted_fates: dict
     facet_weight: float
+    pixel_weight: np.ndarray
     energy_per_photon: float
     irradiance: float
     top_area: float
@@ -413,7 +419,8 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     area = (xmax - xmin) * (y1 - y0)
     row_cdf = np.cumsum(area)
     margin = (z_top - float(zmin.min())) * math.tan(0.5 * sun_diameter) + 1e-9
-    em = emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin)
+    em = emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin,
+                        seg_pixel=pix)
     return {
         **em,
         "seg4": seg4,
@@ -433,20 +440,27 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     }
 
 
-def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin) -> dict:
+def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin,
+                   seg_pixel=None) -> dict:
     """Emission cells of the tracer: where photons start, and the weight they carry.
 
     Importance sampling of the sunlit top (an unbiased estimator with fewer photons
     wasted): every row's x-range is cut into cells, those over its facets (each facet's
-    x-interval widened by ``margin``) of importance 1, the rest (the zigzag fill, steps,
-    the ends) of importance ``fill_weight``. Photons are emitted with a density ∝
-    importance, stratified over the cells' sampled areas (area × importance) laid end to
-    end, and a photon from cell c carries the weight ``W / (A · w_c)`` (W the summed
-    sampled area, A the top area): the expected weight per unit area is 1 everywhere, so
-    every image and moment keeps its expectation, ghosts included; only the noise moves,
-    from the facets, where the light reaches the screen, to the fill, whose light mostly
-    goes back up. With ``fill_weight = 1`` the cells are the rows and every weight is 1,
-    the uniform emission.
+    x-interval widened by ``margin``, overlapping ones merged into one run) and the rest
+    (the zigzag fill, steps, the ends) of importance ``fill_weight``. The facets are
+    weighted so that every pixel gets the same expected number of photons: pixel p,
+    whose facets cover the area a_p (margins included), has the importance ``ā / a_p``
+    (ā the mean of a_p over the lens's pixels; unlabelled facets count as pixels of
+    their own), at least ``fill_weight``; a run holding facets of several pixels has
+    their area-weighted mean. The per-pixel relative noise of the direct light is then
+    the same everywhere instead of ∝ 1/√a_p (a small facet, a dim pixel, got few
+    photons). Photons are emitted with a density ∝ importance, stratified over the
+    cells' sampled areas (area × importance) laid end to end, and a photon from cell c
+    carries the weight ``W / (A · imp_c)`` (W the summed sampled area, A the top area):
+    the expected weight per unit area is 1 everywhere, so every image and moment keeps
+    its expectation, ghosts included; only the noise moves, from the fill, whose light
+    mostly goes back up, to the facets, and between pixels. With ``fill_weight = 1``
+    the cells are the rows and every weight is 1, the uniform emission.
 
     Parameters
     ----------
@@ -459,44 +473,82 @@ def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin) 
         Importance outside the facets, in (0, 1].
     margin : float
         Widening of each facet's cell on both sides, metres.
+    seg_pixel : ndarray of shape (M,), optional
+        Pixel column of each segment within its row (-1: none); facets of one row with
+        the same column belong to one pixel. Without it every facet is its own pixel.
 
     Returns
     -------
     dict
         ``em_cdf`` (cumulative sampled area, m²), ``em_guide``, ``em_row``, ``em_x0`` (m),
         ``em_inv_h`` (1 / (importance · row height), 1/m) and ``em_weight`` (photon
-        weight) per cell.
+        weight) per cell; ``em_seg_weight`` (M,): the weight of the photons emitted over
+        each facet segment (its run's; 0 for other segments).
     """
     h = y1 - y0
     n_rows = xmin.size
+    m = seg4.shape[0]
     if fill_weight == 1.0:
         cdf = np.cumsum((xmax - xmin) * h)
         return {"em_cdf": cdf, "em_guide": _kr.make_guide(cdf),
                 "em_row": np.arange(n_rows, dtype=np.int64), "em_x0": xmin.copy(),
-                "em_inv_h": 1.0 / h, "em_weight": np.ones(n_rows)}
-    rows, x0s, x1s, imps = [], [], [], []
+                "em_inv_h": 1.0 / h, "em_weight": np.ones(n_rows),
+                "em_seg_weight": np.where(kind == SEG_FACET, 1.0, 0.0)}
+    pix_all = np.full(m, -1, dtype=np.int64) if seg_pixel is None else np.asarray(
+        seg_pixel, dtype=np.int64)
+    # pass 1: every row's facet intervals and the area of each pixel's facets
+    per_row = []
+    pix_area = []  # one entry per pixel of the lens (a row's column, or a bare facet)
     for r in range(n_rows):
         sl = slice(int(starts[r]), int(starts[r + 1]))
-        fac = kind[sl] == SEG_FACET
+        fac = np.flatnonzero(kind[sl] == SEG_FACET)
         ax = seg4[sl, 0][fac]
         bx = ax + seg4[sl, 2][fac]
         lo = np.clip(np.minimum(ax, bx) - margin, xmin[r], xmax[r])
         hi = np.clip(np.maximum(ax, bx) + margin, xmin[r], xmax[r])
+        col = pix_all[sl][fac]
+        # a pixel index per facet: its column's within the row, or its own if unlabelled
+        key = np.where(col >= 0, col, -1 - np.arange(fac.size))
+        uniq, inv = np.unique(key, return_inverse=True)
+        area = np.bincount(inv, weights=(hi - lo) * h[r], minlength=uniq.size)
+        per_row.append((fac + int(starts[r]), lo, hi, inv.ravel(), len(pix_area)))
+        pix_area.extend(area.tolist())
+    pix_area = np.asarray(pix_area, dtype=float)
+    pos = pix_area > 0
+    mean_area = float(pix_area[pos].mean()) if pos.any() else 1.0
+    pix_imp = np.where(pos, mean_area / np.where(pos, pix_area, 1.0), 1.0)
+    pix_imp = np.maximum(pix_imp, fill_weight)
+    # pass 2: the cells of each row, fill and facet runs, and each facet's run
+    rows, x0s, x1s, imps, seg_cell = [], [], [], [], np.full(m, -1, dtype=np.int64)
+    n_cells = 0
+    for r, (segs, lo, hi, inv, p0) in enumerate(per_row):
+        f_imp = pix_imp[p0 + inv] if segs.size else np.zeros(0)
         order = np.argsort(lo, kind="stable")
-        lo, hi = lo[order], np.maximum.accumulate(hi[order]) if hi.size else hi[order]
+        lo, hi, segs, f_imp = lo[order], hi[order], segs[order], f_imp[order]
+        hi_run = np.maximum.accumulate(hi) if hi.size else hi
         # merge overlapping facet intervals: a new run starts where lo passes the
         # furthest end so far
         new = np.ones(lo.size, dtype=bool)
-        new[1:] = lo[1:] > hi[:-1]
+        new[1:] = lo[1:] > hi_run[:-1]
+        run_of = np.cumsum(new) - 1
         run_lo = lo[new]
-        run_hi = np.append(hi[np.flatnonzero(new)[1:] - 1], hi[-1:]) if lo.size else hi
+        run_hi = np.append(hi_run[np.flatnonzero(new)[1:] - 1], hi_run[-1:]) if lo.size else hi
+        # a run's importance: its facets' area-weighted mean (a facet of zero width counts)
+        fa = hi - lo + 1e-300
+        run_imp = (np.bincount(run_of, weights=fa * f_imp, minlength=run_lo.size)
+                   / np.bincount(run_of, weights=fa, minlength=run_lo.size))
         # cells between consecutive edges: fill, facet run, fill, ..., fill; empty ones go
         e = np.concatenate([[xmin[r]], np.column_stack([run_lo, run_hi]).ravel(), [xmax[r]]])
         imp = np.full(e.size - 1, fill_weight)
-        imp[1::2] = 1.0
+        imp[1::2] = run_imp
         keep = e[1:] > e[:-1]
+        # the cell index of each kept cell, in the concatenation below
+        new_idx = np.cumsum(keep) - 1 + n_cells
+        run_cell = np.where(keep[1::2], new_idx[1::2], -1)  # -1: a run of zero width
+        seg_cell[segs] = run_cell[run_of]
         imp = imp[keep]
         e = np.concatenate([e[:1], e[1:][keep]])
+        n_cells += imp.size
         rows.append(np.full(len(imp), r, dtype=np.int64))
         x0s.append(e[:-1])
         x1s.append(e[1:])
@@ -507,8 +559,29 @@ def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin) 
     hr = h[row]
     cdf = np.cumsum((np.concatenate(x1s) - x0) * hr * imp)
     top_area = float(np.sum((xmax - xmin) * h))
+    weight = (float(cdf[-1]) / top_area) / imp
+    seg_weight = np.where(seg_cell >= 0, weight[np.maximum(seg_cell, 0)], 0.0)
     return {"em_cdf": cdf, "em_guide": _kr.make_guide(cdf), "em_row": row, "em_x0": x0,
-            "em_inv_h": 1.0 / (imp * hr), "em_weight": (float(cdf[-1]) / top_area) / imp}
+            "em_inv_h": 1.0 / (imp * hr), "em_weight": weight, "em_seg_weight": seg_weight}
+
+
+def _pixel_weight(geo: dict, h_img: int, w_img: int) -> np.ndarray:
+    """Weight of the photons emitted over each pixel's facets, shape (H, W).
+
+    The facets' run weights (``em_seg_weight``) averaged over each pixel's facets by
+    their widths (the same weight wherever a pixel's facets share its importance); 1
+    where a pixel has no facet.
+    """
+    lab = (geo["seg_kind"] == SEG_FACET) & (geo["seg_pixel"] >= 0)
+    w = geo["em_seg_weight"][lab]
+    if np.all(w == 1.0):
+        return np.ones((h_img, w_img))
+    flat = geo["seg_row_image"][lab].astype(np.int64) * w_img + geo["seg_pixel"][lab]
+    width = np.abs(geo["seg4"][lab, 2]) + 1e-300
+    num = np.bincount(flat, weights=width * w, minlength=h_img * w_img)
+    den = np.bincount(flat, weights=width, minlength=h_img * w_img)
+    out = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
+    return out.reshape(h_img, w_img)
 
 
 #: Fates of TraceResult's counts and their kernel codes.
@@ -930,6 +1003,7 @@ def _trace_pixels(
         stray_max_bounces=int(tally[_k.STATUS_STRAY]),
         weighted_fates={name: float(tally_w[code]) for name, code in _FATES},
         facet_weight=float(geo["em_weight"][np.argmin(geo["em_weight"])]),
+        pixel_weight=_pixel_weight(geo, h_img, w_img),
         energy_per_photon=float(energy),
         irradiance=float(irradiance),
         top_area=float(geo["top_area"]),
