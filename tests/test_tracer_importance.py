@@ -10,7 +10,7 @@ bounded by ``w_max · E · e`` (its variance), which the z-scores use.
 import numpy as np
 import pytest
 from test_tracer import run
-from test_tracer_geometries import synthetic_lens
+from test_tracer_geometries import PMMA, synthetic_lens
 
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_TOP, SEG_ZIGZAG
 from anaglyph_caustics.simulation.tracer import emission_cells, prepare_geometry
@@ -32,7 +32,9 @@ def pair():
 def w_max():
     """The largest photon weight of the importance-sampled run (the fill's)."""
     g = synthetic_lens(width_px=W, height_px=H, mean_shift=0.6, inactive=0.4, seed=2)
-    return float(prepare_geometry(g, fill_weight=0.1, sun_diameter=9.3e-3)["em_weight"].max())
+    n_min = float(PMMA.refractive_index(700e-9))  # the run's lowest index
+    geo = prepare_geometry(g, fill_weight=0.1, sun_diameter=9.3e-3, n_min=n_min)
+    return float(geo["em_weight"].max())
 
 
 def _z(a, var_a, b, var_b):

@@ -265,7 +265,8 @@ def _max_deviation_tan(geo: dict, n_max: float) -> float:
 
 
 def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
-                     fill_weight: float = 1.0, sun_diameter: float = 0.0) -> dict:
+                     fill_weight: float = 1.0, sun_diameter: float = 0.0,
+                     n_min: float = 1.0) -> dict:
     """Arrays of the kernels: segments, rows sorted by y, per-row x-grids, emission cells.
 
     Parameters
@@ -279,6 +280,10 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     sun_diameter : float
         Angular diameter of the sun, radians: widens the facets' emission cells by the
         sideways drift of sunlight through the lens's thickness.
+    n_min : float
+        Lowest refractive index of the run: sunlight refracted at the flat top drifts
+        at most ``tan(asin(sin(sun radius) / n_min))`` per unit depth (1: the drift in
+        air, an upper bound).
 
     Returns
     -------
@@ -418,7 +423,9 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     row_down[1:][touch] = np.arange(n_rows - 1)[touch]
     area = (xmax - xmin) * (y1 - y0)
     row_cdf = np.cumsum(area)
-    margin = (z_top - float(zmin.min())) * math.tan(0.5 * sun_diameter) + 1e-9
+    # the farthest a sun ray drifts sideways in the glass (Snell at the flat top)
+    margin = (z_top - float(zmin.min())) * math.tan(
+        math.asin(math.sin(0.5 * sun_diameter) / max(1.0, n_min))) + 1e-9
     em = emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin,
                         seg_pixel=pix)
     return {
@@ -857,8 +864,12 @@ def _trace_pixels(
                     ("screen distance", screen_distance)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise InputError(f"{name} must be a positive number of metres, got {v!r}")
+    grid = wavelength_grid(params)
+    n_of_k = np.asarray(material.refractive_index(grid, check=False), dtype=float).ravel()
+    if not np.all(n_of_k > 1.0):
+        raise InputError(f"material {material.name} has n ≤ 1 on the wavelength grid")
     geo = prepare_geometry(geometry, params.edge_radius, fill_weight=params.fill_weight,
-                           sun_diameter=params.sun_diameter)
+                           sun_diameter=params.sun_diameter, n_min=float(np.min(n_of_k)))
     h_img, w_img = py.size, px.size
     bad = (geo["seg_pixel"] >= w_img) | ((geo["seg_pixel"] >= 0) & (
         (geo["seg_row_image"] < 0) | (geo["seg_row_image"] >= h_img)))
@@ -867,10 +878,6 @@ def _trace_pixels(
             f"the geometry labels facets outside the {h_img}×{w_img} image; pass the "
             "design's pixel_x and pixel_y"
         )
-    grid = wavelength_grid(params)
-    n_of_k = np.asarray(material.refractive_index(grid, check=False), dtype=float).ravel()
-    if not np.all(n_of_k > 1.0):
-        raise InputError(f"material {material.name} has n ≤ 1 on the wavelength grid")
     names, table = _channel_table(channels, params, grid)
     red = params.filter_red or DEFAULT_FILTER_RED
     cyan = params.filter_cyan or DEFAULT_FILTER_CYAN
