@@ -75,7 +75,39 @@ def noise(lens, geometry, params):
             "rate": params.photons / res.elapsed_s,
             "direct": res.to_screen_direct / params.photons,
             "valid": float(stats["valid_fraction"]), "i_err": i_err, "d_err": d_err,
-            "i_p90": i_p90, "d_p90": d_p90}
+            "i_p90": i_p90, "d_p90": d_p90, "i_map": res.label_moments[s, ..., 0, 0],
+            "d_map": m.disparity, "d_range": d_range}
+
+
+def seed_noise(lens, geometry, weights, photons, seeds):
+    """The noise measured, not modelled, for each fill weight of ``weights``.
+
+    Per pixel, the standard deviation over ``seeds`` independent runs (``photons`` each,
+    4× as many for uniform emission) of the direct intensity (relative to its mean) and
+    of the disparity (% of the disparity range), on the pixels lit (disparity valid) in
+    every run of every emission; medians and 90th percentiles over those pixels, and the
+    mean CPU seconds of a run.
+    """
+    out = {}
+    for fw in weights:
+        runs = [noise(lens, geometry, SimulationParameters(
+            photons=4 * photons if fw == 1.0 else photons, fill_weight=fw, seed=100 + k,
+            screen_distances=(0.16, 0.2, 0.24))) for k in range(seeds)]
+        out[fw] = (np.stack([r["i_map"] for r in runs]), np.stack([r["d_map"] for r in runs]),
+                   float(np.mean([r["cpu"] for r in runs])), runs[0]["d_range"])
+    lit = np.asarray(lens.active, bool)
+    ok = lit.copy()
+    for i, d, _, _ in out.values():
+        lit &= np.all(i > 0, axis=0)
+        ok &= np.all(np.isfinite(d), axis=0)
+    res = {}
+    for fw, (i, d, cpu, d_range) in out.items():
+        rel = np.std(i[:, lit], axis=0, ddof=1) / np.mean(i[:, lit], axis=0) * 100
+        dsd = np.std(d[:, ok], axis=0, ddof=1) / d_range * 100
+        res[fw] = {"cpu": cpu, "i": float(np.median(rel)), "i90": float(np.percentile(rel, 90)),
+                   "d": float(np.median(dsd)), "d90": float(np.percentile(dsd, 90)),
+                   "lit": int(lit.sum()), "valid": int(ok.sum())}
+    return res
 
 
 def main(argv=None):
@@ -86,6 +118,11 @@ def main(argv=None):
     p.add_argument("--uniform-photons", type=int, default=None,
                    help="photons of the uniform run (default --photons): more, so that its "
                         "noise estimate is in the 1/sqrt(N) regime too")
+    p.add_argument("--seeds", type=int, default=0,
+                   help="also measure the noise from this many independent runs of each "
+                        "emission (0: only the photon-count model)")
+    p.add_argument("--seed-photons", type=int, default=2_000_000,
+                   help="photons of each seeded run (4x as many for uniform emission)")
     args = p.parse_args(argv)
     weights = [1.0] + [float(v) for v in args.fill_weights.split(",")]
     print(f"noise benchmark: motorcycle {args.width} px, {args.photons:,} photons per run "
@@ -120,6 +157,21 @@ def main(argv=None):
                   f"{r['i_p90']:.2f}, {r['d_p90']:.3f}  "
                   f"x{base[2] / t90[0]:.2f}, x{base[3] / t90[1]:.2f}  "
                   f"(load {os.getloadavg()[0]:.1f})")
+        if args.seeds >= 2:
+            print(f"measured over {args.seeds} seeds ({args.seed_photons:,} photons a run, "
+                  f"{4 * args.seed_photons:,} uniform): fill_weight  CPU s a run  I sd % "
+                  "(median, p90)  D sd % (median, p90)  pixels  s to 1 % I, D (CPU)  "
+                  "less time I, D (median), I, D (p90)")
+            sbase = None
+            for fw, q in seed_noise(lens, geometry, weights, args.seed_photons,
+                                    args.seeds).items():
+                t = [q["cpu"] * q[k] ** 2 for k in ("i", "d", "i90", "d90")]
+                sbase = sbase or t
+                print(f"{fw:11.3g}  {q['cpu']:5.2f}  {q['i']:6.2f} {q['i90']:6.2f}  "
+                      f"{q['d']:6.3f} {q['d90']:6.3f}  {q['lit']} / {q['valid']}  "
+                      f"{t[0]:8.0f} {t[1]:7.1f}  "
+                      + "  ".join(f"x{b / v:.2f}" for b, v in zip(sbase, t, strict=True))
+                      + f"  (load {os.getloadavg()[0]:.1f})", flush=True)
 
 if __name__ == "__main__":
     main()

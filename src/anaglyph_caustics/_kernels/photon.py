@@ -60,7 +60,14 @@ from .hits import (
     _tooth_span,
     point_in_row,
 )
-from .interface import _rotate_xz, _surface_event, fresnel_unpolarised, refract
+from .interface import (
+    _fresnel_eta,
+    _rotate_xz,
+    _surface_event,
+    fresnel_unpolarised,
+    reflect,
+    refract,
+)
 from .rng import _guided_search, _next, photon_stream
 
 __all__ = [
@@ -202,6 +209,14 @@ class Source(NamedTuple):
         Guide table of ``wl_cdf``.
     mono : bool
         Monochromatic wavelengths: photon i gets wavelength ``i mod L`` (no draw).
+    qmc_shift : ndarray of shape (5,) or (0,), uint64
+        Empty: every random number comes from the photon's stream. Five words: the sun
+        direction (2), the wavelength and the Fresnel roulette of the first two surface
+        events of the fast path come from a randomly shifted Kronecker sequence over
+        the photon index instead (:data:`QMC_STEP`; the shifts, drawn once per run, make
+        every photon's five numbers jointly uniform), so that the consecutive photons of
+        one emission cell spread evenly over the sun disc and the spectrum, and are
+        reflected at the top and at the facet in the proportions R.
     """
 
     em_cdf: np.ndarray
@@ -215,6 +230,46 @@ class Source(NamedTuple):
     wl_cdf: np.ndarray
     wl_guide: np.ndarray
     mono: bool
+    qmc_shift: np.ndarray = np.zeros(0, dtype=np.uint64)
+
+
+#: Steps of the Kronecker sequence of the sun direction (2), the wavelength (1) and two
+#: Fresnel decisions: the R5 sequence's 1/φ₅ᵏ, k = 1 ... 5 (φ₅ ≈ 1.1347241384, the
+#: positive root of x⁶ = x + 1; Roberts 2018), as fractions of 2⁶⁴, so that photon i's
+#: point is exact integer arithmetic: ``(i · step + shift) mod 2⁶⁴``.
+QMC_PHI = 1.1347241384015194
+QMC_STEP = np.array([int(2**64 / QMC_PHI**k) & (2**64 - 1) for k in range(1, 6)],
+                    dtype=np.uint64)
+
+
+@njit(cache=True, inline="always")
+def _kronecker(index, step, shift):
+    """Return the point ``(index · step + shift) / 2⁶⁴`` in [0, 1) (the words wrap)."""
+    w = np.uint64(index) * step + shift
+    return float(w >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, inline="always")
+def _ideal_event(dx, dy, dz, gx, gz, cg, entering, ng, inv_ng, u):
+    """Play :func:`.interface._surface_event` with the roulette's number ``u`` given.
+
+    On an ideal surface: the shading normal is the geometric normal (gx, 0, gz), cg = d·g.
+    Returns the new direction and whether the photon was reflected.
+    """
+    if entering:
+        n1, n2, eta = 1.0, ng, inv_ng
+    else:
+        n1, n2, eta = ng, 1.0, ng
+    if cg < 0.0:
+        fx, fz, ci = gx, gz, -cg
+    else:
+        fx, fz, ci = -gx, -gz, cg
+    rr, ct = _fresnel_eta(ci, n1, n2, eta)
+    if rr < 1.0 and u >= rr:
+        ox, oy, oz = refract(dx, dy, dz, fx, 0.0, fz, ci, ct, eta)
+        return ox, oy, oz, False
+    ox, oy, oz = reflect(dx, dy, dz, fx, 0.0, fz, ci)
+    return ox, oy, oz, True
 
 
 class Model(NamedTuple):
@@ -319,6 +374,9 @@ def trace_batch(first_index, count, total, seed, geometry, source, model, out):
     em_x0, em_inv_h, em_weight = source.em_x0, source.em_inv_h, source.em_weight
     cos_sun, sun_tilt = source.cos_sun, source.sun_tilt
     wl_cdf, wl_guide, mono = source.wl_cdf, source.wl_guide, source.mono
+    qmc_shift = source.qmc_shift
+    qmc = qmc_shift.size == 5
+    q_step = QMC_STEP
     n_of_k, max_bounces, glued = model.n_of_k, model.max_bounces, model.glued
     edge_radius, ripple_slope, ripple_k = model.edge_radius, model.ripple_slope, model.ripple_k
     # the outputs one per statement: numba's parfor pass keeps the writes to an array it
@@ -367,14 +425,22 @@ def trace_batch(first_index, count, total, seed, geometry, source, model, out):
         # uniform in solid angle over the cone of half-angle ρ: a point (a, b) uniform
         # in the unit disc (rejection) gives the azimuth and q = a² + b², uniform in
         # [0, 1), gives cos θ = 1 - q (1 - cos ρ)
-        while True:
-            st, u = _next(st)
-            a = 2.0 * u - 1.0
-            st, u = _next(st)
-            b = 2.0 * u - 1.0
-            q = a * a + b * b
-            if q < 1.0 and q > 0.0:
-                break
+        if qmc:
+            # the same disc point from the sequence: q and the azimuth, in polar form
+            q = _kronecker(first_index + i, q_step[0], qmc_shift[0])
+            phi = 2.0 * math.pi * _kronecker(first_index + i, q_step[1], qmc_shift[1])
+            rq = math.sqrt(q)
+            a = rq * math.cos(phi)
+            b = rq * math.sin(phi)
+        else:
+            while True:
+                st, u = _next(st)
+                a = 2.0 * u - 1.0
+                st, u = _next(st)
+                b = 2.0 * u - 1.0
+                q = a * a + b * b
+                if q < 1.0 and q > 0.0:
+                    break
         cz = 1.0 - q * sun_c
         # sin θ / √q, as sqrt(1 − cz²)/√q = sqrt((1 − cos ρ)(1 + cz)): no cancellation,
         # one square root and no division
@@ -388,7 +454,10 @@ def trace_batch(first_index, count, total, seed, geometry, source, model, out):
         if mono:
             k = (first_index + i) % n_of_k.size
         else:
-            st, u = _next(st)
+            if qmc:
+                u = _kronecker(first_index + i, q_step[2], qmc_shift[2])
+            else:
+                st, u = _next(st)
             k = _guided_search(wl_cdf, wl_guide, u * wl_cdf[-1], wl_gs)
             if k >= n_of_k.size:
                 k = n_of_k.size - 1
@@ -441,8 +510,15 @@ def trace_batch(first_index, count, total, seed, geometry, source, model, out):
                 gz = nz[seg]
                 cg = dx * gx + dz * gz
                 entering = cg < 0.0
-                ox, oy, oz, refl, st = _surface_event(dx, dy, dz, gx, 0.0, gz, cg, gx, gz,
-                                                      entering, ng, inv_ng, st)
+                if qmc and n_int <= 2:
+                    # the top and (mostly) the facet: the roulette's number from the
+                    # sequence, so that a cell's photons split in the proportion R
+                    uq = _kronecker(first_index + i, q_step[2 + n_int], qmc_shift[2 + n_int])
+                    ox, oy, oz, refl = _ideal_event(dx, dy, dz, gx, gz, cg, entering, ng,
+                                                    inv_ng, uq)
+                else:
+                    ox, oy, oz, refl, st = _surface_event(dx, dy, dz, gx, 0.0, gz, cg, gx,
+                                                          gz, entering, ng, inv_ng, st)
                 if refl:
                     reflected = True
                 elif not entering:

@@ -572,6 +572,22 @@ def emission_cells(seg4, kind, starts, xmin, xmax, y0, y1, fill_weight, margin,
             "em_inv_h": 1.0 / (imp * hr), "em_weight": weight, "em_seg_weight": seg_weight}
 
 
+def _qmc_shift(params: SimulationParameters) -> np.ndarray:
+    """Random shifts of the sun-direction and wavelength sequence, or none.
+
+    Importance-sampled emission (``fill_weight < 1``) takes each photon's sun direction,
+    wavelength and first two Fresnel decisions from a Kronecker sequence over the photon
+    index (:data:`~anaglyph_caustics._kernels.photon.QMC_STEP`) shifted by five random
+    words drawn from the run's seed (Cranley-Patterson rotation: each photon's five
+    numbers are jointly uniform, so the estimate stays unbiased); uniform emission
+    draws them from the photon's stream (an empty array).
+    """
+    if params.fill_weight == 1.0:
+        return np.zeros(0, dtype=np.uint64)
+    rng = np.random.default_rng([int(params.seed), 0x51A7])
+    return rng.integers(0, 2**64, size=5, dtype=np.uint64)
+
+
 def _pixel_weight(geo: dict, h_img: int, w_img: int) -> np.ndarray:
     """Weight of the photons emitted over each pixel's facets, shape (H, W).
 
@@ -953,7 +969,7 @@ def _trace_pixels(
                        geo["em_inv_h"], geo["em_weight"],
                        cos_sun=math.cos(0.5 * params.sun_diameter),
                        sun_tilt=float(params.sun_tilt), wl_cdf=wl_cdf, wl_guide=wl_guide,
-                       mono=mono)
+                       mono=mono, qmc_shift=_qmc_shift(params))
     model = _k.Model(n_of_k, max_bounces=params.max_bounces,
                      glued=params.side_faces == "glued",
                      edge_radius=float(params.edge_radius),
