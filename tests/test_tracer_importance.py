@@ -9,11 +9,17 @@ bounded by ``w_max · E · e`` (its variance), which the z-scores use.
 
 import numpy as np
 import pytest
-from test_tracer import run
+from test_tracer import PX, run
 from test_tracer_geometries import PMMA, synthetic_lens
 
 from anaglyph_caustics.geometry_types import SEG_FACET, SEG_TOP, SEG_ZIGZAG
-from anaglyph_caustics.simulation.tracer import emission_cells, prepare_geometry
+from anaglyph_caustics.simulation import SimulationParameters
+from anaglyph_caustics.simulation.tracer import (
+    TraceLens,
+    emission_cells,
+    prepare_geometry,
+    trace,
+)
 
 W, H = 10, 3
 N = 240_000
@@ -174,10 +180,28 @@ def test_screen_images_equal_within_noise_ghosts_included(pair, w_max):
 
 def test_fill_weight_is_validated_and_recorded():
     from anaglyph_caustics.errors import InputError
-    from anaglyph_caustics.simulation import SimulationParameters
 
     for bad in (0.0, -0.1, 1.5, float("nan")):
         with pytest.raises(InputError, match="fill weight"):
             SimulationParameters(fill_weight=bad)
     p = SimulationParameters(fill_weight=0.25)
     assert SimulationParameters.from_dict(p.to_dict()) == p
+
+
+def test_quasi_random_runs_split_into_photon_ranges_that_add_up():
+    """Each photon's quasi-random numbers depend on (seed, index) alone: two halves of a
+    run (as the cluster's units trace them) add up to the whole run."""
+    g = synthetic_lens(width_px=W, height_px=H, mean_shift=0.6, inactive=0.4, seed=2)
+    px = (np.arange(W) + 0.5 - W / 2) * PX
+    py = (H / 2 - np.arange(H) - 0.5) * PX
+    lens = TraceLens(g, PMMA, px, py, PX, PX, 0.2)
+    p = SimulationParameters(photons=40_000, seed=5, fill_weight=0.1, batch_size=7_000)
+    whole = trace(lens, p)
+    a = trace(lens, p, photon_range=(0, 17_000))
+    b = trace(lens, p, photon_range=(17_000, 40_000))
+    for name in ("to_screen_direct", "to_screen_ghost", "returned_up"):
+        assert getattr(a, name) + getattr(b, name) == getattr(whole, name), name
+    np.testing.assert_allclose(a.images + b.images, whole.images, rtol=1e-12, atol=1e-30)
+    # another seed shifts the sequence: another run
+    other = trace(lens, SimulationParameters(photons=40_000, seed=6, fill_weight=0.1))
+    assert not np.array_equal(other.images, whole.images)

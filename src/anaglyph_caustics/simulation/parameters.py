@@ -94,7 +94,10 @@ class SimulationParameters:
         times more energy, so every image keeps its expectation (importance sampling,
         :func:`~anaglyph_caustics.simulation.tracer.emission_cells`). Default 1: uniform
         emission. Light over the fill mostly goes back up, so a small value spends the
-        photons where light reaches the screen.
+        photons where light reaches the screen. Below 1 every pixel's facets also get
+        the same expected number of photons (the density over the facets is relative
+        to their mean), and the sun direction, wavelength and first two Fresnel
+        decisions are quasi-random (see ``docs/simulation.md``).
     outline : {"as-fabricated", "as-designed"} or None
         Which outline of a lens folder to trace: the one the process's tool leaves
         (``geometry.as_fabricated`` of ``lens.json``), or the ideal designed one. ``None``

@@ -7,7 +7,11 @@ The model (details and units in ``docs/simulation.md``):
   a disc of angular diameter ``sun_diameter`` around −z (0: parallel light), and a
   wavelength drawn from the chosen spectrum on a 1-nm grid over ``wavelength_range`` by
   inverse CDF (photons carry equal energy, so their number per nanometre follows the
-  spectral power), or split equally among monochromatic ``wavelengths``.
+  spectral power), or split equally among monochromatic ``wavelengths``. With
+  ``fill_weight < 1`` the emission is importance-sampled (:func:`emission_cells`: every
+  pixel's facets get the same expected photons, the fill few) and the sun direction,
+  the wavelength and the first two Fresnel decisions come from a randomly shifted
+  Kronecker sequence over the photon index (:func:`_qmc_shift`); both unbiased.
 * **Material.** n(λ) = ``material.refractive_index(λ, check=False)`` on that grid; the
   PMMA formula is valid from 404.7 nm, so 400-404.7 nm is a slight extrapolation of the
   Sellmeier formula (smooth, ≈ 1e-4 in n).
