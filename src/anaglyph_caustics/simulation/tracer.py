@@ -137,9 +137,9 @@ class TraceResult:
     pixel_weight : ndarray of shape (H, W)
         Weight of the photons emitted over each pixel's facets (their mean over its
         facets' areas where they lie in cells of different weights; 1 for uniform
-        emission and where a pixel has no facet): a direct photon labelled (row, column)
-        carries ``pixel_weight[row, column] · energy_per_photon``, what a photon's worth
-        means for that pixel's photon counts.
+        emission; the fill's weight where a pixel has no facet): a direct photon
+        labelled (row, column) carries ``pixel_weight[row, column] · energy_per_photon``,
+        what a photon's worth means for that pixel's photon counts.
     energy_per_photon : float
         W per photon: ``irradiance · top_area / emitted``.
     irradiance : float
@@ -596,18 +596,20 @@ def _pixel_weight(geo: dict, h_img: int, w_img: int) -> np.ndarray:
     """Weight of the photons emitted over each pixel's facets, shape (H, W).
 
     The facets' run weights (``em_seg_weight``) averaged over each pixel's facets by
-    their widths (the same weight wherever a pixel's facets share its importance); 1
-    where a pixel has no facet.
+    their widths (the same weight wherever a pixel's facets share its importance); the
+    largest weight (the fill's, whence any direct light of such a pixel comes) where a
+    pixel has no facet with photons emitted over it.
     """
-    lab = (geo["seg_kind"] == SEG_FACET) & (geo["seg_pixel"] >= 0)
+    w_fill = float(np.max(geo["em_weight"]))
+    lab = (geo["seg_kind"] == SEG_FACET) & (geo["seg_pixel"] >= 0) & (geo["em_seg_weight"] > 0)
     w = geo["em_seg_weight"][lab]
-    if np.all(w == 1.0):
+    if np.all(w == 1.0) and w_fill == 1.0:
         return np.ones((h_img, w_img))
     flat = geo["seg_row_image"][lab].astype(np.int64) * w_img + geo["seg_pixel"][lab]
     width = np.abs(geo["seg4"][lab, 2]) + 1e-300
     num = np.bincount(flat, weights=width * w, minlength=h_img * w_img)
     den = np.bincount(flat, weights=width, minlength=h_img * w_img)
-    out = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
+    out = np.where(den > 0, num / np.where(den > 0, den, 1.0), w_fill)
     return out.reshape(h_img, w_img)
 
 
