@@ -12,10 +12,15 @@ disparity in percent of the disparity range, counting every pixel with at least 
 photons' worth of light behind each filter), and the time each would need for 1 %
 standard error (noise ∝ 1/√photons), from the wall time and from the CPU time of all
 threads (steadier on a shared machine). The ratio of those times is the speed-up that
-matters. It never passes or fails on time.
+matters. Those standard errors count photons (1/√n): an upper bound of the noise of
+stratified emission, whose photons are not independent, so ``--seeds K`` also measures
+the noise itself, as the standard deviation over K independent runs of each pixel's
+intensity and disparity, and the time to 1 % from it. Medians and 90th percentiles over
+the pixels. It never passes or fails on time.
 
     python benchmarks/bench_noise.py [--photons 8000000] [--uniform-photons 32000000]
                                      [--fill-weights 0.1,0.03,0.01]
+                                     [--seeds 4] [--seed-photons 2000000]
 """
 
 from __future__ import annotations
