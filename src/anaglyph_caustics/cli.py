@@ -635,7 +635,7 @@ def _add_simulation(p, *, demo=False):
     g.add_argument("--material-floor", action="store_true", default=None,
                    help="also measure the screen disparity's material floor: the stereo "
                         "matcher on ideal views spread by each filter's dispersion "
-                        "(metrics.json 'screen'; adds about a sixth to the run)")
+                        "(metrics.json 'screen'; adds about a sixth to the run; default off)")
 
 
 def _rp(name):
