@@ -9,11 +9,10 @@ installation (cached on disk afterwards); ``--repeat 2`` shows the cold and warm
     python benchmarks/bench_demo.py [--example motorcycle] [--width 200] [--photons N]
                                     [--fill-weight W]
 
-``--fill-weight`` traces with importance-sampled emission (``SimulationParameters.
-fill_weight``, the demo's own default is uniform emission): with ``--photons 8000000
---fill-weight 0.03`` the direct light on the screen has about the noise of the default
-60 M uniform photons (``bench_noise.py``), which shows what the simulation stage would
-cost at equal noise.
+The demo traces with importance-sampled emission (``SimulationParameters.fill_weight``
+``api.DEMO_FILL_WEIGHT``, 8 M photons): the direct light on the screen has about the noise
+of 60 M uniformly emitted photons (``bench_noise.py``). ``--photons 60000000
+--fill-weight 1`` runs the demo with uniform emission at that noise, for comparison.
 """
 
 from __future__ import annotations
@@ -33,7 +32,7 @@ def _mib(n):
     return n / 2**20
 
 
-def run_once(example, width, photons, folder, fill_weight=1.0):
+def run_once(example, width, photons, folder, fill_weight=api.DEMO_FILL_WEIGHT):
     stages = api.Stages()
     t0, c0 = time.perf_counter(), time.process_time()
     sim = SimulationParameters(photons=photons, fill_weight=fill_weight)
@@ -48,7 +47,7 @@ def main(argv=None):
     p.add_argument("--width", type=int, default=api.DEMO_WIDTH)
     p.add_argument("--photons", type=int, default=api.DEMO_PHOTONS)
     p.add_argument("--repeat", type=int, default=1)
-    p.add_argument("--fill-weight", type=float, default=1.0)
+    p.add_argument("--fill-weight", type=float, default=api.DEMO_FILL_WEIGHT)
     args = p.parse_args(argv)
     print(f"demo benchmark: example {args.example}, width {args.width} px, "
           f"{args.photons:,} photons, fill weight {args.fill_weight:g}; "

@@ -119,6 +119,19 @@ def test_simulation_parameters_convert_units_to_si():
     assert cli.simulation_parameters(args).supersample == 4
 
 
+def test_the_demo_samples_the_facets_first_unless_told():
+    from anaglyph_caustics import api
+
+    p = cli.build_parser()
+    kw = dict(photons_default=api.DEMO_PHOTONS, fill_weight_default=api.DEMO_FILL_WEIGHT)
+    sp = cli.simulation_parameters(p.parse_args(["demo"]), **kw)
+    assert (sp.photons, sp.fill_weight) == (8_000_000, 0.03)
+    sp = cli.simulation_parameters(p.parse_args(["demo", "--fill-weight", "1"]), **kw)
+    assert sp.fill_weight == 1.0  # uniform emission on request
+    # simulate keeps uniform emission as its default
+    assert cli.simulation_parameters(p.parse_args(["simulate", "lens"])).fill_weight == 1.0
+
+
 # ------------------------------------------------------------------- bad input
 
 
@@ -344,6 +357,8 @@ def test_demo_writes_design_simulation_and_report(tmp_path, capsys):
     assert "not simulated yet" not in (out / "report.html").read_text()
     metrics = json.loads((out / "simulation" / "metrics.json").read_text())
     assert metrics["photons"]["emitted"] == 20000  # --photons reached the tracer
+    # the demo's importance-sampled emission is recorded with the simulation
+    assert metrics["parameters"]["fill_weight"] == 0.03
 
 
 def test_demo_failure_leaves_no_folder(tmp_path, capsys, monkeypatch):

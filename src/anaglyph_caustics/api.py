@@ -74,14 +74,23 @@ __all__ = [
     "Stages",
     "DEMO_WIDTH",
     "DEMO_PHOTONS",
+    "DEMO_FILL_WEIGHT",
     "RUN_FILE",
 ]
 
 #: Default image width of the demo, pixels (chosen so the whole demo fits in 2 minutes on
 #: a 2-core machine; see ``benchmarks/bench_demo.py``).
 DEMO_WIDTH = 200
-#: Default photon count of the demo's simulation.
-DEMO_PHOTONS = 60_000_000
+#: Default photon count of the demo's simulation, traced with importance-sampled emission
+#: (:data:`DEMO_FILL_WEIGHT`): 8 M photons give the direct light on the screen about the
+#: noise of 60 M uniformly emitted ones (``benchmarks/bench_noise.py``), and the
+#: facet-labelled disparity is measured on 97 % of the lit pixels, as at 60 M uniform.
+DEMO_PHOTONS = 8_000_000
+#: Default ``SimulationParameters.fill_weight`` of the demo: the zigzag fill, whose light
+#: mostly misses the views, gets 0.03 times the photon density of the facets, each photon
+#: carrying 1/0.03 of the energy, so the pictures keep their expectation (the fill's
+#: ghost light included, with about 17 times fewer photons than 60 M uniform ones give it).
+DEMO_FILL_WEIGHT = 0.03
 #: Relaxation history file in the lens folder.
 HISTORY_FILE = "history.json"
 
@@ -721,7 +730,8 @@ def demo(out: PathArg = "anaglyph-demo", *, example: str | None = "motorcycle",
     width : int, optional
         Example width in pixels (default :data:`DEMO_WIDTH`).
     simulation : SimulationParameters, optional
-        Tracer parameters (default: :data:`DEMO_PHOTONS` photons).
+        Tracer parameters (default: :data:`DEMO_PHOTONS` photons with ``fill_weight``
+        :data:`DEMO_FILL_WEIGHT`).
     params : DesignParameters, optional
         Design parameters (default: the defaults with ``intensity_encoding="srgb"``, since
         the demo's pictures are photographs).
@@ -756,7 +766,8 @@ def demo(out: PathArg = "anaglyph-demo", *, example: str | None = "motorcycle",
     elif width is None:
         width = DEMO_WIDTH
     if simulation is None:
-        simulation = sim_mod.SimulationParameters(photons=DEMO_PHOTONS)
+        simulation = sim_mod.SimulationParameters(photons=DEMO_PHOTONS,
+                                                  fill_weight=DEMO_FILL_WEIGHT)
     if params is None:  # the demo's pictures are photographs: design for their linear light
         params = DesignParameters(intensity_encoding="srgb")
     if stages is None:

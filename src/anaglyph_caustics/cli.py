@@ -618,7 +618,8 @@ def _add_simulation(p, *, demo=False):
                    help="photon density over the zigzag fill relative to that over the "
                         "facets, in (0, 1]; those photons carry 1/W times the energy, so the "
                         "pictures keep their expectation with fewer photons wasted (default "
-                        f"{_fmt(_sp('fill_weight'))}: uniform)")
+                        + (f"{_demo_const('DEMO_FILL_WEIGHT')} for the demo" if demo
+                           else f"{_fmt(_sp('fill_weight'))}: uniform") + ")")
     g.add_argument("--supersample", type=int, metavar="N",
                    help="screen bins per pixel along x and y; the screen-space disparity "
                         "(metrics.json 'screen') wants at least 4, fewer alias the prisms' "
@@ -900,7 +901,7 @@ def fabrication_parameters(args):
                  kerf_mm=args.kerf_mm, bolt_diameter_mm=args.bolt_diameter_mm)
 
 
-def simulation_parameters(args, *, photons_default=None):
+def simulation_parameters(args, *, photons_default=None, fill_weight_default=None):
     """``SimulationParameters`` from parsed arguments (degrees, mm → SI)."""
     from .simulation import SimulationParameters
 
@@ -913,7 +914,9 @@ def simulation_parameters(args, *, photons_default=None):
                  sun_diameter=None if args.sun_deg is None else math.radians(args.sun_deg),
                  spectrum=args.spectrum,
                  screen_distances=None if args.screens is None else tuple(args.screens),
-                 side_faces=args.side_faces, fill_weight=getattr(args, "fill_weight", None),
+                 side_faces=args.side_faces,
+                 fill_weight=(fill_weight_default if getattr(args, "fill_weight", None) is None
+                              else args.fill_weight),
                  supersample=getattr(args, "supersample", None),
                  outline=getattr(args, "outline", None))
 
@@ -1134,7 +1137,8 @@ def _run(args, argv) -> None:
         intensity, disparity = _images(args)
         dp = design_parameters(args)
         proc = process_parameters(args)
-        sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS)
+        sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS,
+                                   fill_weight_default=api.DEMO_FILL_WEIGHT)
         names = _with_postprocess(args, ["read inputs", "design", "geometry",
                                          "fabrication files", "lens.json and preview",
                                          "simulation", "report"])
