@@ -77,6 +77,25 @@ def test_motorcycle_width_and_full_resolution():
     assert np.isfinite(cue_full).all()
 
 
+def test_motorcycle_files_read_directly_are_scikit_images_arrays(tmp_path, monkeypatch):
+    from skimage import data
+
+    from anaglyph_caustics.examples import _motorcycle_left_and_disparity
+
+    left, _, disp = data.stereo_motorcycle()
+    got_left, got_disp = _motorcycle_left_and_disparity()
+    assert got_left.dtype == left.dtype and got_disp.dtype == disp.dtype
+    np.testing.assert_array_equal(got_left, left)
+    np.testing.assert_array_equal(got_disp, disp)  # NaN and inf in the same places
+    # without the shipped files: through stereo_motorcycle itself
+    calls = []
+    monkeypatch.setattr(data, "data_dir", str(tmp_path))
+    monkeypatch.setattr(data, "stereo_motorcycle",
+                        lambda: calls.append(1) or (left, left, disp))
+    again_left, again_disp = _motorcycle_left_and_disparity()
+    assert calls == [1] and again_left is left and again_disp is disp
+
+
 def test_circle_disc_in_front_of_background(loaded):
     inten, cue, info = loaded["circle"]
     t = physical_targets(inten, cue, DesignParameters(), cue_kind=info["cue_kind"])

@@ -25,6 +25,8 @@ dimensions of the actual caustic image").
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .errors import InputError
@@ -91,12 +93,35 @@ def _box_mean(a, n):
 # --------------------------------------------------------------------------- motorcycle
 
 
+def _motorcycle_left_and_disparity():
+    """Return the left view (uint8, (500, 741, 3)) and its disparity (float32, NaN unknown).
+
+    The arrays of ``skimage.data.stereo_motorcycle()`` without decoding the right view it
+    also loads (and without importing ``skimage.io``, which scans its plug-ins): the files
+    are read from ``skimage.data.data_dir``, where scikit-image ships them; where they are
+    not, through ``stereo_motorcycle`` itself.
+    """
+    from skimage import data
+
+    folder = Path(data.data_dir)
+    left_png, disp_npz = folder / "motorcycle_left.png", folder / "motorcycle_disp.npz"
+    if not (left_png.is_file() and disp_npz.is_file()):
+        left, _right, disp = data.stereo_motorcycle()
+        return left, disp
+    from PIL import Image
+
+    with Image.open(left_png) as im:
+        left = np.asarray(im)
+    with np.load(disp_npz) as z:
+        disp = z["arr_0"]
+    return left, disp
+
+
 def _motorcycle(width):
     width = _check_width(width, 400, 1, _MOTORCYCLE_WIDTH, "motorcycle")
-    from skimage import data
     from skimage.transform import resize
 
-    left, _right, disp = data.stereo_motorcycle()
+    left, disp = _motorcycle_left_and_disparity()
     h0, w0 = disp.shape
     inten = luminance(left.astype(np.float64) / 255.0)
     disp = np.asarray(disp, dtype=np.float64)

@@ -124,6 +124,9 @@ def write_preview(design: LensDesign, path, *, supersample: int = 2) -> Path:
         family="monospace",
     )
     fig.tight_layout()
+    # laid out: no engine left, so that savefig does not draw every artist once more
+    # (unrendered) to lay the figure out again
+    fig.set_layout_engine(None)
     with atomic_file(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
     return path
