@@ -123,6 +123,24 @@ def test_fig_to_png_is_deterministic():
     assert a == b and a[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.parametrize("make", [
+    lambda: plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, 0.6),
+    lambda: plots.plot_image(np.arange(12.0).reshape(3, 4), title="t", unit="mm"),
+])
+def test_fig_to_png_lays_out_once_to_the_bytes_savefig_gives(make):
+    import io
+
+    fig = make()[0]
+    assert fig.get_layout_engine() is not None  # constrained: the case laid out once
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    assert plots.fig_to_png(make()[0]) == buf.getvalue()
+    # another resolution than the figure's: savefig lays it out itself, as before
+    buf = io.BytesIO()
+    make()[0].savefig(buf, format="png", dpi=50, metadata={"Software": None})
+    assert plots.fig_to_png(make()[0], dpi=50) == buf.getvalue()
+
+
 # ------------------------------------------------------------------- the report
 
 
