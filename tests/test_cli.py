@@ -357,8 +357,10 @@ def test_demo_writes_design_simulation_and_report(tmp_path, capsys):
     assert "not simulated yet" not in (out / "report.html").read_text()
     metrics = json.loads((out / "simulation" / "metrics.json").read_text())
     assert metrics["photons"]["emitted"] == 20000  # --photons reached the tracer
-    # the demo's importance-sampled emission is recorded with the simulation
+    # the demo's importance-sampled emission is recorded with the simulation, and the
+    # report says how to read its photon counts
     assert metrics["parameters"]["fill_weight"] == 0.03
+    assert "Importance-sampled emission (fill_weight 0.03)" in (out / "report.html").read_text()
 
 
 def test_demo_failure_leaves_no_folder(tmp_path, capsys, monkeypatch):

@@ -123,6 +123,15 @@ def test_fig_to_png_is_deterministic():
     assert a == b and a[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_importance_note_appears_only_for_importance_sampled_emission():
+    from anaglyph_caustics.report.html import _importance_note
+
+    note = _importance_note({"parameters": {"fill_weight": 0.1}})
+    assert "fill_weight 0.1" in note and "1/0.1 of the energy" in note
+    for uniform in ({"parameters": {"fill_weight": 1.0}}, {"parameters": {}}, {}, None):
+        assert _importance_note(uniform) == ""
+
+
 @pytest.mark.parametrize("make", [
     lambda: plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, 0.6),
     lambda: plots.plot_image(np.arange(12.0).reshape(3, 4), title="t", unit="mm"),

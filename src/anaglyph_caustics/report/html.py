@@ -662,6 +662,7 @@ def _sec_errors(lens_dir, design, metrics):
     else:
         out.append(_missing("simulation/metrics.json is missing"))
     out.append("</div>")
+    out.append(_importance_note(metrics))
     out.append(_sec_comparison(metrics))
     return "".join(out)
 
@@ -717,6 +718,19 @@ def _sec_plots(design, geometry):
     else:
         out.append(_missing("no geometry in lens.json: no row profiles to draw"))
     return "".join(out)
+
+
+def _importance_note(metrics) -> str:
+    """Say how to read the photon counts of an importance-sampled simulation (if it is)."""
+    w = ((metrics or {}).get("parameters") or {}).get("fill_weight", 1.0)
+    if not isinstance(w, (int, float)) or w >= 1:
+        return ""
+    return (f"<p>Importance-sampled emission (fill_weight {_num(w)}): the zigzag fill was "
+            f"sampled with {_num(w)} times the photon density of the facets, each of its "
+            f"photons carrying 1/{_num(w)} of the energy. <code>photons.*</code> count the "
+            "traced photons; the fractions (<code>light_throughput</code>, "
+            "<code>direct_fraction</code>, <code>stray_light_fraction</code>) and every "
+            "picture are energy-weighted, as uniform emission would give them.</p>")
 
 
 def _file_use(rel: str) -> str:
