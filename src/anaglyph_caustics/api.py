@@ -86,10 +86,11 @@ DEMO_WIDTH = 200
 #: noise of 60 M uniformly emitted ones (``benchmarks/bench_noise.py``), and the
 #: facet-labelled disparity is measured on 97 % of the lit pixels, as at 60 M uniform.
 DEMO_PHOTONS = 8_000_000
-#: Default ``SimulationParameters.fill_weight`` of the demo: the zigzag fill, whose light
-#: mostly misses the views, gets 0.03 times the photon density of the facets, each photon
-#: carrying 1/0.03 of the energy, so the pictures keep their expectation (the fill's
-#: ghost light included, with about 17 times fewer photons than 60 M uniform ones give it).
+#: Default ``SimulationParameters.fill_weight`` of the demo: the zigzag fill, whose photons
+#: mostly go back up, gets 0.03 times the photon density of the facets, each photon
+#: carrying 1/0.03 of the energy, so the pictures keep their expectation (the ghost light
+#: included: 0.43 M photons reach the screen as ghosts against 0.51 M of 60 M uniform
+#: ones, those from the fill 33 times as bright, so it is grainier; docs/simulation.md).
 DEMO_FILL_WEIGHT = 0.03
 #: Relaxation history file in the lens folder.
 HISTORY_FILE = "history.json"
