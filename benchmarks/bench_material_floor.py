@@ -11,6 +11,7 @@ the rms spread of a pixel's light by dispersion. Never passes or fails.
     python benchmarks/bench_material_floor.py [--examples circle,planes,motorcycle]
         [--filters wratten|narrowband] [--photons 20000000] [--refine 3]
         [--refine-photons 20000000] [--supersample 2] [--seed 11] [--passes-nm 2]
+        [--fill-weight 1]
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ def main(argv=None):
     p.add_argument("--refine-photons", type=int, default=20_000_000)
     p.add_argument("--supersample", type=int, default=None)
     p.add_argument("--seed", type=int, default=11)
+    p.add_argument("--fill-weight", type=float, default=1.0,
+                   help="the check's importance-sampled emission (simulate --fill-weight); "
+                        "the refinement rounds keep uniform emission")
     p.add_argument("--passes-nm", type=float, default=None,
                    help="trace monochromatic passes this many nm apart over the filters' "
                         "bands (where T ≥ 1 %% of its peak) instead of the whole sun's spectrum: "
@@ -55,7 +59,7 @@ def main(argv=None):
           f"Python {platform.python_version()}; load {os.getloadavg()}")
     red, cyan = spectra.FILTER_SETS[a.filters]
     kw = {"filter_red": red, "filter_cyan": cyan, "photons": a.photons, "seed": a.seed,
-          "screen_distances": (0.2,)}
+          "screen_distances": (0.2,), "fill_weight": a.fill_weight}
     if a.supersample:
         kw["supersample"] = a.supersample
     if a.passes_nm:
@@ -68,7 +72,8 @@ def main(argv=None):
     sim = SimulationParameters(material_floor=True, **kw)
     passes = {k: kw[k] for k in ("wavelengths",) if k in kw}
     print(f"filters {a.filters}: {red.name} / {cyan.name}; {a.photons:.3g} photons, "
-          f"seed {a.seed}, supersample {sim.supersample}, refine {a.refine}"
+          f"seed {a.seed}, supersample {sim.supersample}, refine {a.refine}, "
+          f"fill weight {sim.fill_weight:g}"
           + (f"; {len(sim.wavelengths)} monochromatic passes" if sim.wavelengths else ""))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
