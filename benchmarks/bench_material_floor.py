@@ -48,8 +48,8 @@ def main(argv=None):
     p.add_argument("--supersample", type=int, default=None)
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--fill-weight", type=float, default=1.0,
-                   help="the check's importance-sampled emission (simulate --fill-weight); "
-                        "the refinement rounds keep uniform emission")
+                   help="importance-sampled emission (simulate --fill-weight) of the check "
+                        "and of the refinement rounds")
     p.add_argument("--passes-nm", type=float, default=None,
                    help="trace monochromatic passes this many nm apart over the filters' "
                         "bands (where T ≥ 1 %% of its peak) instead of the whole sun's spectrum: "
@@ -70,7 +70,7 @@ def main(argv=None):
             keep |= t >= 0.01 * t.max()
         kw["wavelengths"] = tuple(float(v) for v in grid[keep])
     sim = SimulationParameters(material_floor=True, **kw)
-    passes = {k: kw[k] for k in ("wavelengths",) if k in kw}
+    passes = {k: kw[k] for k in ("wavelengths", "fill_weight") if k in kw}
     print(f"filters {a.filters}: {red.name} / {cyan.name}; {a.photons:.3g} photons, "
           f"seed {a.seed}, supersample {sim.supersample}, refine {a.refine}, "
           f"fill weight {sim.fill_weight:g}"

@@ -186,9 +186,13 @@ def round_errors(result, design, geometry) -> tuple:
                             wavelength_grid=getattr(result, "wavelength_grid", None),
                             channels=getattr(result, "channels", None),
                             names=getattr(result, "channel_names", None))
+    # a labelled photon's energy: the run's, times its pixel's weight when the emission
+    # was importance-sampled (TraceResult.pixel_weight; 1 for uniform emission)
+    e_photon = float(result.energy_per_photon) * np.asarray(
+        getattr(result, "pixel_weight", 1.0), dtype=float)
     m = meas.measure(result.label_moments, screen_distances=result.screen_distances,
                      design_distance=z_h, patch_energy=e_per_area * sp.pixel_size
-                     * sp.pixel_height, energy_per_photon=float(result.energy_per_photon),
+                     * sp.pixel_height, energy_per_photon=e_photon,
                      overall_intensity=float(design.params.overall_intensity),
                      min_photons=5.0, filter_sample_fraction=ref["filter_sample_fraction"])
     active = np.asarray(design.active, bool)
@@ -196,8 +200,7 @@ def round_errors(result, design, geometry) -> tuple:
     ok = active & m.valid
     de = (m.disparity - design.target_disparity) / rng
     n_all = np.where(active, m.intensity * e_per_area * sp.pixel_size * sp.pixel_height
-                     * float(design.params.overall_intensity)
-                     / float(result.energy_per_photon), 0.0)
+                     * float(design.params.overall_intensity) / e_photon, 0.0)
     i_sigma = np.where(n_all > 0, m.intensity / np.sqrt(np.maximum(n_all, 1.0)), 0.0)
     ie = m.intensity - design.target_intensity
     n_d, n_i = int(ok.sum()), int(active.sum())

@@ -130,7 +130,10 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
         sw = m[..., 0]
         with np.errstate(invalid="ignore", divide="ignore"):
             cx.append(m[..., 1] / sw)
-        ok &= sw / res.energy_per_photon >= min_photons
+        # photons behind each pixel: its energy over a labelled photon's (the run's energy
+        # per photon times the pixel's weight under importance-sampled emission)
+        e_photon = res.energy_per_photon * np.asarray(getattr(res, "pixel_weight", 1.0), float)
+        ok &= sw / e_photon >= min_photons
     cx = np.asarray(cx)
     tt = np.asarray(t)
     tm = tt - tt.mean()
