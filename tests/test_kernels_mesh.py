@@ -271,3 +271,103 @@ def test_node_rings_inserts_a_crossing_into_both_and_a_touching_corner():
     assert ob.tolist() == [0, 1, 3, 5, 6]
     # the crossings are bit-identical in both rings
     assert {tuple(p) for p in ra} & {tuple(p) for p in rb} >= {tuple(ra[3]), tuple(ra[4])}
+
+
+def _fan_mesh(n):
+    """A closed double cone over an n-gon: two apex vertices with n corners each."""
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    v = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(n)])
+    v = np.vstack([v, [[0, 0, 1], [0, 0, -1]]])
+    i = np.arange(n)
+    top = np.column_stack([i, (i + 1) % n, np.full(n, n)])
+    bottom = np.column_stack([(i + 1) % n, i, np.full(n, n + 1)])
+    return v, np.vstack([top, bottom]).astype(np.int64)
+
+
+@pytest.mark.parametrize("n", [5, 40])  # a vertex of 5 or 40 corners (both sort paths)
+def test_edge_check_of_high_degree_vertices_agrees_with_the_reference(n):
+    v, f = _fan_mesh(n)
+    assert kc.edge_check(f, len(v)) == kc.CHECK_OK and _reference_closed(f)
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        g = f.copy()
+        i = rng.integers(len(g))
+        g[i, rng.integers(3)] = rng.integers(len(v))
+        if np.any((g[:, 0] == g[:, 1]) | (g[:, 1] == g[:, 2]) | (g[:, 0] == g[:, 2])):
+            assert kc.edge_check(g, len(v)) == kc.CHECK_DEGENERATE
+        else:
+            assert (kc.edge_check(g, len(v)) == kc.CHECK_OK) == _reference_closed(g)
+    # the same edge twice in one direction, with its reverse twice as well
+    two = np.vstack([f, f[:1], f[:1, ::-1]])
+    assert kc.edge_check(two, len(v)) == kc.CHECK_OPEN
+
+
+def test_volume_and_area_equal_the_separate_kernels_to_the_bit(sphere):
+    v, f = sphere
+    v = v * 0.01 + np.array([0.2, 1.0, 0.3])
+    vol, area = kc.volume_and_area(v, f)
+    assert vol == kc.signed_volume(v, f) and area == kc.surface_area(v, f)
+
+
+def test_float32_zero_area_kernel_equals_the_rounded_copy():
+    rng = np.random.default_rng(3)
+    # metres near 0.2 m, some corners a few nanometres apart (collapse in float32 mm)
+    base = 0.2 + rng.integers(0, 4, size=(60, 3)) * 1e-6
+    v = base + rng.choice([0.0, 3e-12, 2e-9], size=(60, 3))
+    f = np.array([rng.choice(60, 3, replace=False) for _ in range(3000)], dtype=np.int64)
+    ref = kc.zero_area_faces((v * 1e3).astype(np.float32).astype(np.float64), f)
+    assert ref.any() and not ref.all()
+    np.testing.assert_array_equal(kc.zero_area_faces_f32(v, 1e3, f), ref)
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 5000])
+def test_radix_argsort_is_numpys_stable_argsort(n):
+    from anaglyph_caustics._kernels import mesh_grid as kg
+
+    rng = np.random.default_rng(n)
+    for hi in (3, 2**20, 2**62):  # many ties, some, hardly any; 1 to 6 digit passes
+        k = rng.integers(0, hi, size=n, dtype=np.int64)
+        np.testing.assert_array_equal(kg.radix_argsort(k), np.argsort(k, kind="stable"))
+
+
+def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
+    from anaglyph_caustics._kernels import mesh_grid as kg
+
+    rng = np.random.default_rng(11)
+    v = rng.integers(-50, 50, size=(3000, 3)) * 1e-6 + rng.normal(0, 2e-7, size=(3000, 3))
+    ig, lo, hi = kg.grid_points(v, 1e-6)
+    ref = np.rint(v / 1e-6).astype(np.int64)
+    np.testing.assert_array_equal(ig, ref)
+    np.testing.assert_array_equal(lo, ref.min(axis=0))
+    np.testing.assert_array_equal(hi, ref.max(axis=0))
+    span = hi - lo + 1
+    key = ((ig[:, 0] - lo[0]) * span[1] + (ig[:, 1] - lo[1])) * span[2] + (ig[:, 2] - lo[2])
+    uk, first, inv_ref = np.unique(key, return_index=True, return_inverse=True)
+    nu, pts, inv = kg.weld_sorted(ig, lo, span)
+    assert nu == len(uk) < len(ig)  # some points welded
+    np.testing.assert_array_equal(pts, ig[first])
+    np.testing.assert_array_equal(inv, inv_ref.reshape(-1))
+    np.testing.assert_array_equal(kg.shared_corner_mask(inv, nu),
+                                  np.bincount(inv_ref, minlength=nu) > 1)
+    f = rng.integers(0, len(v), size=(4000, 3)).astype(np.int64)
+    g = inv_ref[f]
+    rep = (g[:, 0] == g[:, 1]) | (g[:, 1] == g[:, 2]) | (g[:, 0] == g[:, 2])
+    assert rep.any()
+    h = f.copy()
+    n = kg.remap_drop_repeated(h, inv)
+    np.testing.assert_array_equal(h[:n], g[~rep])
+    mask = rng.random(nu) < 0.01
+    np.testing.assert_array_equal(kg.faces_touching(g, mask),
+                                  np.nonzero(mask[g].any(axis=1))[0])
+    # compacting: drop the points no face uses
+    k = g[~rep][:50].copy()
+    used_ref = np.zeros(nu, dtype=bool)
+    used_ref[k] = True
+    remap = np.cumsum(used_ref) - 1
+    k_ref = remap[k]
+    used, n_used = kg.compact_vertices(k, nu)
+    np.testing.assert_array_equal(used, used_ref)
+    assert n_used == used_ref.sum()
+    np.testing.assert_array_equal(k, k_ref)
+    np.testing.assert_array_equal(kg.scale_points(pts, used, n_used, 1e-6),
+                                  pts[used_ref].astype(np.float64) * 1e-6)

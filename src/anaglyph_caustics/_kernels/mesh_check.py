@@ -21,6 +21,8 @@ __all__ = [
     "signed_volume",
     "surface_area",
     "zero_area_faces",
+    "zero_area_faces_f32",
+    "volume_and_area",
 ]
 
 CHECK_OK = 0
@@ -34,6 +36,13 @@ def edge_check(faces, n_vertices):
 
     Equivalent to "every undirected edge is shared by exactly two triangles, in opposite
     directions" (a closed, consistently oriented 2-manifold edge structure).
+
+    Every corner ``a`` of a triangle ``(.., p, a, n, ..)`` gives ``a`` one outgoing edge
+    (to ``n``) and one incoming edge (from ``p``), so both lists of a vertex have as many
+    entries as it has corners and share one CSR layout, filled in one pass. The test is
+    then local to each vertex: its outgoing targets have no repeat and are, sorted, its
+    incoming sources (``a -> b`` has its reverse iff ``b`` is among ``a``'s sources; equal
+    counts make the inclusion an equality).
 
     Parameters
     ----------
@@ -53,7 +62,53 @@ def edge_check(faces, n_vertices):
             return CHECK_DEGENERATE
         if a < 0 or b < 0 or c < 0 or a >= n_vertices or b >= n_vertices or c >= n_vertices:
             return CHECK_OPEN
-    # outgoing edges of every vertex (CSR)
+    if n_vertices >= 2**31:  # pragma: no cover - 50 GB of mesh; int32 lists below
+        return _edge_check_wide(faces, n_vertices)
+    cnt = np.zeros(n_vertices + 1, dtype=np.int64)
+    for i in range(nf):
+        for j in range(3):
+            cnt[faces[i, j] + 1] += 1
+    for v in range(n_vertices):
+        cnt[v + 1] += cnt[v]
+    fill = cnt[:-1].copy()
+    dst = np.empty(3 * nf, dtype=np.int32)  # outgoing edges' targets
+    src = np.empty(3 * nf, dtype=np.int32)  # incoming edges' sources
+    for i in range(nf):
+        for j in range(3):
+            a = faces[i, j]
+            p = fill[a]
+            dst[p] = faces[i, (j + 1) % 3]
+            src[p] = faces[i, (j + 2) % 3]
+            fill[a] = p + 1
+    for v in range(n_vertices):
+        lo, hi = cnt[v], cnt[v + 1]
+        _sort_small(dst, lo, hi)
+        _sort_small(src, lo, hi)
+        for p in range(lo, hi):
+            if dst[p] != src[p] or (p > lo and dst[p] == dst[p - 1]):
+                return CHECK_OPEN
+    return CHECK_OK
+
+
+@njit(cache=True, nogil=True)
+def _sort_small(x, lo, hi):
+    """Sort ``x[lo:hi]`` in place (insertion sort: a vertex has a handful of corners)."""
+    if hi - lo > 32:
+        x[lo:hi] = np.sort(x[lo:hi])
+        return
+    for p in range(lo + 1, hi):
+        t = x[p]
+        q = p - 1
+        while q >= lo and x[q] > t:
+            x[q + 1] = x[q]
+            q -= 1
+        x[q + 1] = t
+
+
+@njit(cache=True, nogil=True)
+def _edge_check_wide(faces, n_vertices):  # pragma: no cover - meshes of 2**31 vertices
+    """:func:`edge_check` with int64 lists (the faces already checked for repeats)."""
+    nf = faces.shape[0]
     cnt = np.zeros(n_vertices + 1, dtype=np.int64)
     for i in range(nf):
         for j in range(3):
@@ -62,29 +117,20 @@ def edge_check(faces, n_vertices):
         cnt[v + 1] += cnt[v]
     fill = cnt[:-1].copy()
     dst = np.empty(3 * nf, dtype=np.int64)
+    src = np.empty(3 * nf, dtype=np.int64)
     for i in range(nf):
         for j in range(3):
             a = faces[i, j]
-            b = faces[i, (j + 1) % 3]
-            dst[fill[a]] = b
-            fill[a] += 1
-    # no directed edge twice
+            p = fill[a]
+            dst[p] = faces[i, (j + 1) % 3]
+            src[p] = faces[i, (j + 2) % 3]
+            fill[a] = p + 1
     for v in range(n_vertices):
         lo, hi = cnt[v], cnt[v + 1]
-        for p in range(lo, hi):
-            for q in range(p + 1, hi):
-                if dst[p] == dst[q]:
-                    return CHECK_OPEN
-    # every directed edge a -> b has b -> a (then exactly one, by the test above)
-    for a in range(n_vertices):
-        for p in range(cnt[a], cnt[a + 1]):
-            b = dst[p]
-            found = False
-            for q in range(cnt[b], cnt[b + 1]):
-                if dst[q] == a:
-                    found = True
-                    break
-            if not found:
+        d = np.sort(dst[lo:hi])
+        s = np.sort(src[lo:hi])
+        for p in range(hi - lo):
+            if d[p] != s[p] or (p > 0 and d[p] == d[p - 1]):
                 return CHECK_OPEN
     return CHECK_OK
 
@@ -205,3 +251,93 @@ def zero_area_faces(points, faces):
         out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
             ux * vy - uy * vx == 0)
     return out
+
+
+@njit(cache=True, nogil=True)
+def zero_area_faces_f32(vertices, scale, faces):
+    """:func:`zero_area_faces` of the corners ``vertices * scale`` rounded to float32.
+
+    The same mask as ``zero_area_faces((vertices * scale).astype(np.float32)
+    .astype(np.float64), faces)`` without the two (V, 3) copies.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+    scale : float
+        E.g. 1e3, metres to the millimetres an STL holds.
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    ndarray of shape (F,), bool
+    """
+    nf = faces.shape[0]
+    out = np.zeros(nf, dtype=np.bool_)
+    p = np.empty((3, 3))
+    for i in range(nf):
+        for j in range(3):
+            for k in range(3):
+                p[j, k] = np.float64(np.float32(vertices[faces[i, j], k] * scale))
+        ux = p[1, 0] - p[0, 0]
+        uy = p[1, 1] - p[0, 1]
+        uz = p[1, 2] - p[0, 2]
+        vx = p[2, 0] - p[0, 0]
+        vy = p[2, 1] - p[0, 1]
+        vz = p[2, 2] - p[0, 2]
+        out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
+            ux * vy - uy * vx == 0)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def volume_and_area(vertices, faces):
+    """Compute ``signed_volume`` and ``surface_area`` of the mesh in one pass.
+
+    Both sums are taken in the same order as by the two kernels, so the numbers are the
+    same to the bit.
+    """
+    nv = vertices.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = np.inf
+        hi[k] = -np.inf
+    for i in range(nv):
+        for k in range(3):
+            x = vertices[i, k]
+            if x < lo[k]:
+                lo[k] = x
+            if x > hi[k]:
+                hi[k] = x
+    cx = 0.5 * (lo[0] + hi[0])
+    cy = 0.5 * (lo[1] + hi[1])
+    cz = 0.5 * (lo[2] + hi[2])
+    total = 0.0
+    comp = 0.0
+    block = 0.0
+    area = 0.0
+    nf = faces.shape[0]
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        x0, y0, z0 = vertices[a, 0] - cx, vertices[a, 1] - cy, vertices[a, 2] - cz
+        x1, y1, z1 = vertices[b, 0] - cx, vertices[b, 1] - cy, vertices[b, 2] - cz
+        x2, y2, z2 = vertices[c, 0] - cx, vertices[c, 1] - cy, vertices[c, 2] - cz
+        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
+                  + z0 * (x1 * y2 - y1 * x2))
+        if (i & 1023) == 1023 or i == nf - 1:
+            yk = block - comp
+            t = total + yk
+            comp = (t - total) - yk
+            total = t
+            block = 0.0
+        ux = vertices[b, 0] - vertices[a, 0]
+        uy = vertices[b, 1] - vertices[a, 1]
+        uz = vertices[b, 2] - vertices[a, 2]
+        vx = vertices[c, 0] - vertices[a, 0]
+        vy = vertices[c, 1] - vertices[a, 1]
+        vz = vertices[c, 2] - vertices[a, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        area += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
+    return total / 6.0, area

@@ -169,15 +169,6 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
 _BLOCK = 1 << 18
 
 
-def _take_in_place(table, f):
-    """``table[f]`` written over ``f`` (a copy if ``f`` is not writeable), block by block."""
-    if not f.flags.writeable or not f.flags.c_contiguous:
-        return table[f]
-    for i in range(0, len(f), _BLOCK):
-        f[i:i + _BLOCK] = table[f[i:i + _BLOCK]]
-    return f
-
-
 def _compress_in_place(f, keep):
     """``f[keep]`` compacted to the front of ``f`` block by block; the first rows of ``f``.
 
@@ -194,16 +185,21 @@ def _compress_in_place(f, keep):
     return f[:n]
 
 
-def _weld(ig):
-    """Find the unique grid points of (V, 3) int64 ``ig``: (points, inverse index)."""
-    lo = ig.min(axis=0)
-    span = ig.max(axis=0) - lo + 1
+def _weld(ig, lo, hi):
+    """Find the unique grid points of (V, 3) int64 ``ig``: (points, inverse index).
+
+    ``lo``, ``hi``: per-axis minimum and maximum of ``ig``. The points come in the order
+    of ``np.unique`` on their linear keys (all of ``ig``, unchanged, when no two are
+    equal).
+    """
+    from .._kernels import mesh_grid as _kg
+
+    span = hi - lo + 1
     if float(span[0]) * float(span[1]) * float(span[2]) < 2.0**62:
-        key = ((ig[:, 0] - lo[0]) * span[1] + (ig[:, 1] - lo[1])) * span[2] + (ig[:, 2] - lo[2])
-        uk, first, inv = np.unique(key, return_index=True, return_inverse=True)
-        if len(uk) == len(ig):
+        nu, pts, inv = _kg.weld_sorted(ig, lo, span)
+        if nu == len(ig):
             return ig, np.arange(len(ig))
-        return ig[first], inv.reshape(-1)
+        return pts, inv
     u, inv = np.unique(ig, axis=0, return_inverse=True)  # pragma: no cover - huge lenses
     return u, inv.reshape(-1)
 
@@ -214,7 +210,9 @@ def _drop_fins(f, merged):
     Only triangles with a corner in ``merged`` (vertex mask: several corners welded
     into it) can have become such a pair, so only those are compared.
     """
-    cand = np.nonzero(merged[f].any(axis=1))[0]
+    from .._kernels import mesh_grid as _kg
+
+    cand = _kg.faces_touching(f, merged)
     if len(cand) < 2:
         return f, 0
     keep_all = np.ones(len(f), dtype=bool)
@@ -263,9 +261,11 @@ def _split_collinear(P, f):
                                           np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
+    from .._kernels import mesh_grid as _kg
+
     touched = np.zeros(len(P), dtype=bool)
     touched[f[flat]] = True
-    cand = np.nonzero(touched[f].any(axis=1))[0]
+    cand = _kg.faces_touching(f, touched)
     faces = {int(i): tuple(int(x) for x in f[i]) for i in cand}
     edge = {}
     for i, (a, b, c) in faces.items():
@@ -403,45 +403,46 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
 
     if not (isinstance(grid, float) and math.isfinite(grid) and grid > 0):
         raise GeometryError(f"the grid spacing must be a positive number of metres, got {grid!r}")
+    from .._kernels import mesh_grid as _kg
+
     f = np.ascontiguousarray(arrays.pop(), dtype=np.int64)
+    if not f.flags.writeable:
+        f = f.copy()
     v = np.ascontiguousarray(arrays.pop(), dtype=np.float64)
-    vol0 = float(_kc.signed_volume(v, f))
+    vol0, area0 = _kc.volume_and_area(v, f)
+    vol0 = float(vol0)
     if volume_rtol is None:
-        volume_rtol = grid * float(_kc.surface_area(v, f)) / abs(vol0)
-    ig = np.rint(v / grid).astype(np.int64)
+        volume_rtol = grid * float(area0) / abs(vol0)
+    ig, lo, hi = _kg.grid_points(v, grid)
     del v
-    P, inv = _weld(ig)
+    P, inv = _weld(ig, lo, hi)
     welded = len(ig) - len(P)
     del ig
-    f = _take_in_place(inv, f)
-    rep = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    collapsed = int(rep.sum())
+    # f = inv[f] and the triangles with a repeated corner (an edge collapsed) dropped
+    n_kept = _kg.remap_drop_repeated(f, inv)
+    collapsed = len(f) - n_kept
+    f = f[:n_kept]
     if collapsed:
-        f = _compress_in_place(f, ~rep)
-    del rep
-    merged = np.bincount(inv, minlength=len(P)) > 1
-    del inv
-    f, fins = _drop_fins(f, merged) if collapsed else (f, 0)
-    del merged
+        merged = _kg.shared_corner_mask(inv, len(P))
+        del inv
+        f, fins = _drop_fins(f, merged)
+        del merged
+    else:
+        del inv
+        fins = 0
     f, splits = _split_collinear(P, f)
     # vertices no face uses any more (welded edges leave none, but a removed fin can)
-    used = np.zeros(len(P), dtype=bool)
-    used[f] = True
-    if not used.all():
-        remap = np.cumsum(used) - 1
-        P, f = P[used], remap[f]
-        del remap
-    del used
     f = np.ascontiguousarray(f, dtype=np.int64)
-    verts = P.astype(np.float64) * grid
-    del P
+    used, n_used = _kg.compact_vertices(f, len(P))
+    verts = _kg.scale_points(P, used, n_used, grid)
+    del P, used
     code = _kc.edge_check(f, len(verts))
     if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
             "a feature of the outline is finer than the grid: use a smaller segment tolerance"
         )
-    bad = int(float32_degenerate(verts * 1e3, f).sum())
+    bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
     if bad:
         raise GeometryError(
             f"{bad} triangles of the solid have zero area in float32 millimetres "
