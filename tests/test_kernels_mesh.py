@@ -371,3 +371,11 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
     np.testing.assert_array_equal(k, k_ref)
     np.testing.assert_array_equal(kg.scale_points(pts, used, n_used, 1e-6),
                                   pts[used_ref].astype(np.float64) * 1e-6)
+
+
+def test_scaled_stl_records_equal_the_records_of_the_rounded_corners(sphere):
+    v, f = sphere
+    v = v * 0.01 + np.array([0.2, 1.0, 0.3])  # metres, 200 mm to 1 m from the origin
+    c = (v[f] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
+    ref = kn.stl_records(c, np.arange(len(c), dtype=np.int64).reshape(-1, 3))
+    np.testing.assert_array_equal(kn.stl_records_scaled(v, f, 1e3), ref)

@@ -16,6 +16,7 @@ from numba import njit
 __all__ = [
     "format_fixed",
     "stl_records",
+    "stl_records_scaled",
 ]
 
 
@@ -143,6 +144,67 @@ def stl_records(vertices, faces):
             rec[3 + 3 * j] = vertices[p, 0]
             rec[4 + 3 * j] = vertices[p, 1]
             rec[5 + 3 * j] = vertices[p, 2]
+        o = i * 50
+        for q in range(48):
+            out[o + q] = rec_b[q]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def stl_records_scaled(vertices, faces, scale):
+    """:func:`stl_records` of the corners ``vertices * scale`` as float32 stores them.
+
+    The same bytes as ``stl_records(c, arange(3 F).reshape(F, 3))`` with
+    ``c = (vertices[faces] * scale).astype(np.float32).astype(np.float64)``: every
+    corner is scaled and rounded to float32 where it is read, and the normal computed
+    from the rounded corners, without the (3 F, 3) copies.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+        E.g. metres.
+    faces : ndarray of shape (F, 3), int64
+    scale : float
+        E.g. 1e3 (metres to millimetres).
+
+    Returns
+    -------
+    ndarray of shape (F * 50,), uint8
+    """
+    nf = faces.shape[0]
+    out = np.zeros(nf * 50, dtype=np.uint8)
+    rec = np.empty(12, dtype=np.float32)
+    rec_b = rec.view(np.uint8)
+    p = np.empty((3, 3))
+    for i in range(nf):
+        for j in range(3):
+            for k in range(3):
+                p[j, k] = np.float64(np.float32(vertices[faces[i, j], k] * scale))
+        ux = p[1, 0] - p[0, 0]
+        uy = p[1, 1] - p[0, 1]
+        uz = p[1, 2] - p[0, 2]
+        vx = p[2, 0] - p[0, 0]
+        vy = p[2, 1] - p[0, 1]
+        vz = p[2, 2] - p[0, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if ln > 0:
+            nx /= ln
+            ny /= ln
+            nz /= ln
+        else:
+            nx = 0.0
+            ny = 0.0
+            nz = 0.0
+        rec[0] = nx
+        rec[1] = ny
+        rec[2] = nz
+        for j in range(3):
+            rec[3 + 3 * j] = p[j, 0]
+            rec[4 + 3 * j] = p[j, 1]
+            rec[5 + 3 * j] = p[j, 2]
         o = i * 50
         for q in range(48):
             out[o + q] = rec_b[q]

@@ -75,12 +75,10 @@ def stl_parts(mesh):
     yield head
     yield np.uint32(len(f)).tobytes()
     for i in range(0, len(f), CHUNK_ROWS):
-        fc = f[i:i + CHUNK_ROWS]
         # the corners of these triangles in millimetres as stored (float32), so that the
         # normal is the one a reader that recomputes it (admesh, slicers) finds, even on
-        # slim triangles
-        corners = (v[fc] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
-        yield _kn.stl_records(corners, np.arange(len(corners), dtype=np.int64).reshape(-1, 3))
+        # slim triangles (rounded where the kernel reads them)
+        yield _kn.stl_records_scaled(v, np.ascontiguousarray(f[i:i + CHUNK_ROWS]), 1e3)
 
 
 def export_ply(mesh) -> bytes:
@@ -385,21 +383,27 @@ def _deflate_stream(parts):
         c = zl.compressobj(ZIP_LEVEL, zl.DEFLATED, -15)
         return c.compress(piece) + c.flush(zl.Z_FINISH if final else zl.Z_SYNC_FLUSH)
 
-    out, buf, pending, crc, size = [], bytearray(), None, 0, 0
+    # the input is gathered as views (no copy) until a piece is full; a piece is joined
+    # once (one copy), the rest of the last view carried over as a view
+    out, views, n_buf, pending, crc, size = [], [], 0, None, 0, 0
     for part in parts:
         view = memoryview(part).cast("B")
         crc = zlib.crc32(view, crc)
         size += view.nbytes
-        buf += view
-        while len(buf) >= ZIP_CHUNK:
-            if pending is not None:
-                out.append(one(pending, False))
-            pending = bytes(memoryview(buf)[:ZIP_CHUNK])
-            del buf[:ZIP_CHUNK]
-    if buf:
+        while view.nbytes:
+            take = min(view.nbytes, ZIP_CHUNK - n_buf)
+            views.append(view[:take])
+            n_buf += take
+            view = view[take:]
+            if n_buf == ZIP_CHUNK:
+                if pending is not None:
+                    out.append(one(pending, False))
+                pending = b"".join(views)
+                views, n_buf = [], 0
+    if n_buf:
         if pending is not None:
             out.append(one(pending, False))
-        pending = bytes(buf)
+        pending = b"".join(views)
     out.append(one(pending if pending is not None else b"", True))
     return out, crc, size
 
