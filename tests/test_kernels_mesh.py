@@ -379,3 +379,81 @@ def test_scaled_stl_records_equal_the_records_of_the_rounded_corners(sphere):
     c = (v[f] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
     ref = kn.stl_records(c, np.arange(len(c), dtype=np.int64).reshape(-1, 3))
     np.testing.assert_array_equal(kn.stl_records_scaled(v, f, 1e3), ref)
+
+
+def _drop_collinear_reference(g):
+    """The numpy rounds of the outline kernel: mark, drop the first of each run."""
+    while len(g) >= 3:
+        prev, nxt = np.roll(g, 1, axis=0), np.roll(g, -1, axis=0)
+        u, v = g - prev, nxt - g
+        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        drop = np.all(u == 0, axis=1) | ((cross == 0) & ((u * v).sum(axis=1) > 0))
+        if not drop.any():
+            break
+        idx = np.nonzero(drop)[0]
+        keep_drop = np.ones(len(idx), dtype=bool)
+        keep_drop[1:] = np.diff(idx) > 1
+        if len(idx) > 1 and idx[0] == 0 and idx[-1] == len(g) - 1:
+            keep_drop[-1] = False
+        mask = np.ones(len(g), dtype=bool)
+        mask[idx[keep_drop]] = False
+        g = g[mask]
+    return g
+
+
+def _random_ring(rng, n, span):
+    """A ring of n integer corners: a star-shaped polygon or, half the time, any points."""
+    if rng.random() < 0.5:
+        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        r = rng.uniform(0.3, 1.0, n) * span
+        g = np.rint(np.column_stack([r * np.cos(ang), r * np.sin(ang)])).astype(np.int64)
+    else:
+        g = rng.integers(-span, span + 1, size=(n, 2)).astype(np.int64)
+    return g[::-1].copy() if rng.random() < 0.5 else g
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_drop_collinear_kernel_equals_the_numpy_rounds(seed):
+    from anaglyph_caustics._kernels import outline as ko
+
+    rng = np.random.default_rng(seed)
+    for _ in range(300):
+        g = _random_ring(rng, int(rng.integers(3, 30)), int(rng.integers(1, 6)))
+        # repeated and collinear corners: duplicate some, insert midpoints of others
+        if rng.random() < 0.5:
+            g = np.repeat(g, rng.integers(1, 3, size=len(g)), axis=0)
+        np.testing.assert_array_equal(ko.drop_collinear(g), _drop_collinear_reference(g))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ring_proved_simple_only_where_geos_finds_it_simple(seed):
+    """Where the kernel proves a ring simple, GEOS agrees on the ring in metres (the
+    grid's coordinates, as snap_outline passes them), its area is positive and the
+    orientation is GEOS's; most star-shaped rings are proved, so the fast path is used."""
+    import shapely
+
+    from anaglyph_caustics._kernels import outline as ko
+
+    rng = np.random.default_rng(seed)
+    proved = 0
+    for _ in range(1500):
+        n = int(rng.integers(3, 40))
+        g = _random_ring(rng, n, int(rng.choice([2, 4, 50, 10**5])))
+        code = ko.ring_simple_orientation(g)
+        m = g.astype(np.float64) * 1e-6
+        if code != 0:
+            ring = shapely.LinearRing(m)
+            assert ring.is_simple and shapely.Polygon(m).area > 0
+            assert ring.is_ccw == (code > 0)
+            proved += 1
+    assert proved > 300
+    # a simple star polygon of distinct corners with turns everywhere is proved
+    ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    r = np.where(np.arange(24) % 2, 40000, 100000)
+    star = np.rint(np.column_stack([r * np.cos(ang), r * np.sin(ang)])).astype(np.int64)
+    assert ko.ring_simple_orientation(star) == 1
+    assert ko.ring_simple_orientation(star[::-1].copy()) == -1
+    bow = np.array([[0, 0], [10, 10], [10, 0], [0, 10]], dtype=np.int64)  # crosses itself
+    assert ko.ring_simple_orientation(bow) == 0 and not shapely.LinearRing(bow).is_simple
+    touch = np.array([[0, 0], [10, 0], [10, 10], [5, 0], [0, 10]], dtype=np.int64)
+    assert ko.ring_simple_orientation(touch) == 0  # a corner on another segment

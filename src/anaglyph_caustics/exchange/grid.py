@@ -94,10 +94,18 @@ def snap_outline(vertices, grid: float):
     """
     import shapely
 
+    from .._kernels import outline as _ko
+
     v = np.asarray(vertices, dtype=np.float64)
-    # plain rounding first: it keeps most outlines simple, and is much cheaper than GEOS
-    fast = _drop_collinear(np.rint(v / grid) * grid, grid)
+    # plain rounding first: it keeps most outlines simple, and is much cheaper than GEOS;
+    # the exact test on the grid proves most rings simple (the same answer as GEOS's, see
+    # ring_simple_orientation), GEOS decides the rest
+    g = _ko.drop_collinear(np.rint(v / grid).astype(np.int64))
+    fast = g.astype(np.float64) * grid
     if len(fast) >= 3:
+        orientation = _ko.ring_simple_orientation(g)
+        if orientation != 0:
+            return fast if orientation > 0 else fast[::-1]
         ring = shapely.LinearRing(fast)
         if ring.is_simple and shapely.Polygon(fast).area > 0:
             return fast if ring.is_ccw else fast[::-1]
@@ -119,27 +127,9 @@ def snap_outline(vertices, grid: float):
 
 def _drop_collinear(ring, grid):
     """Remove repeated corners and corners on the line through their neighbours."""
-    g = np.rint(ring / grid).astype(np.int64)
-    while len(g) >= 3:
-        prev, nxt = np.roll(g, 1, axis=0), np.roll(g, -1, axis=0)
-        u, v = g - prev, nxt - g
-        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-        dup = np.all(u == 0, axis=1)
-        # collinear and going on in the same direction (a spike back would be a cross of
-        # zero too, but with a negative dot product; precision reduction leaves none)
-        straight = (cross == 0) & ((u * v).sum(axis=1) > 0)
-        drop = dup | straight
-        if not drop.any():
-            break
-        # never drop two neighbours at once (each test used the other)
-        idx = np.nonzero(drop)[0]
-        keep_drop = np.ones(len(idx), dtype=bool)
-        keep_drop[1:] = np.diff(idx) > 1
-        if len(idx) > 1 and idx[0] == 0 and idx[-1] == len(g) - 1:
-            keep_drop[-1] = False
-        mask = np.ones(len(g), dtype=bool)
-        mask[idx[keep_drop]] = False
-        g = g[mask]
+    from .._kernels import outline as _ko
+
+    g = _ko.drop_collinear(np.rint(np.asarray(ring) / grid).astype(np.int64))
     return g.astype(np.float64) * grid
 
 

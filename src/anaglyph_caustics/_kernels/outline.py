@@ -1,0 +1,172 @@
+"""Numba kernels for row outlines on an integer grid: collinear corners, simplicity.
+
+The validated interface is :func:`anaglyph_caustics.exchange.grid.snap_outline`. All
+arithmetic is on int64 grid coordinates, so every orientation test is exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["drop_collinear", "ring_simple_orientation"]
+
+
+@njit(cache=True, nogil=True)
+def drop_collinear(g):
+    """Remove repeated corners and corners on the line through their neighbours.
+
+    Rounds of: mark every corner equal to its predecessor or on the straight line from
+    its predecessor to its successor, going on in the same direction (cross product 0,
+    dot product > 0); drop the first of every run of consecutive marked corners (the
+    ring is cyclic: the last is kept when the first is dropped), until none is marked
+    or fewer than 3 are left.
+
+    Parameters
+    ----------
+    g : ndarray of shape (N, 2), int64
+        The ring's corners (not closed), grid units.
+
+    Returns
+    -------
+    ndarray of shape (M, 2), int64
+    """
+    g = g.copy()
+    n = g.shape[0]
+    drop = np.zeros(n, dtype=np.bool_)
+    while n >= 3:
+        any_drop = False
+        for i in range(n):
+            p = (i - 1) % n
+            q = (i + 1) % n
+            ux = g[i, 0] - g[p, 0]
+            uy = g[i, 1] - g[p, 1]
+            vx = g[q, 0] - g[i, 0]
+            vy = g[q, 1] - g[i, 1]
+            dup = ux == 0 and uy == 0
+            straight = ux * vy - uy * vx == 0 and ux * vx + uy * vy > 0
+            drop[i] = dup or straight
+            any_drop = any_drop or drop[i]
+        if not any_drop:
+            break
+        first = -1
+        last = -1
+        prev_marked = False
+        keep = np.ones(n, dtype=np.bool_)
+        for i in range(n):
+            if drop[i]:
+                if first < 0:
+                    first = i
+                last = i
+                if not prev_marked:
+                    keep[i] = False
+                prev_marked = True
+            else:
+                prev_marked = False
+        if first == 0 and last == n - 1 and last != first and not keep[last]:
+            keep[last] = True
+        k = 0
+        for i in range(n):
+            if keep[i]:
+                g[k, 0] = g[i, 0]
+                g[k, 1] = g[i, 1]
+                k += 1
+        n = k
+    return g[:n].copy()
+
+
+@njit(cache=True, nogil=True)
+def _orient(ax, ay, bx, by, cx, cy):
+    """Sign of the cross product (b - a) × (c - a): 1, -1 or 0 (collinear)."""
+    d = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    if d > 0:
+        return 1
+    if d < 0:
+        return -1
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def ring_simple_orientation(g):
+    """Prove a ring simple with non-zero area: its orientation, or 0 when not proved.
+
+    Sweeps the segments by their smallest x; every pair whose bounding boxes meet is
+    tested with exact orientations. The ring is proved simple when every such pair of
+    non-neighbouring segments is separated by strictly non-zero orientations and every
+    pair of neighbours turns (non-zero orientation at their shared corner). Any zero
+    orientation (a corner on another segment's line: touching, collinear overlap, a
+    spike, a repeated corner) gives 0, as does a crossing or a zero area: the caller
+    decides those cases another way. Since a non-zero orientation of integer corners
+    keeps its sign when they are scaled by the grid spacing and rounded, any exact
+    predicate on the scaled ring (GEOS's ``is_simple``) finds the same.
+
+    Parameters
+    ----------
+    g : ndarray of shape (N, 2), int64
+        Corners (not closed), |coordinate| below 2**30.
+
+    Returns
+    -------
+    int
+        1 (simple, counter-clockwise), -1 (simple, clockwise) or 0 (not proved).
+    """
+    n = g.shape[0]
+    if n < 3:
+        return 0
+    lim = 1 << 30
+    for i in range(n):
+        if abs(g[i, 0]) >= lim or abs(g[i, 1]) >= lim:
+            return 0
+    # neighbours: a turn at every corner
+    for i in range(n):
+        p = (i - 1) % n
+        q = (i + 1) % n
+        if _orient(g[p, 0], g[p, 1], g[i, 0], g[i, 1], g[q, 0], g[q, 1]) == 0:
+            return 0
+    x0 = np.empty(n, dtype=np.int64)
+    x1 = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        j = (i + 1) % n
+        x0[i] = min(g[i, 0], g[j, 0])
+        x1[i] = max(g[i, 0], g[j, 0])
+    order = np.argsort(x0)
+    active = np.empty(n, dtype=np.int64)
+    n_active = 0
+    for r in range(n):
+        s = order[r]
+        sa = (s + 1) % n
+        ax, ay, bx, by = g[s, 0], g[s, 1], g[sa, 0], g[sa, 1]
+        ylo, yhi = min(ay, by), max(ay, by)
+        k = 0
+        for t in range(n_active):
+            o = active[t]
+            if x1[o] < x0[s]:
+                continue  # ended before this one starts: drop from the active set
+            active[k] = o
+            k += 1
+            if o == (s + 1) % n or s == (o + 1) % n:
+                continue  # neighbours: tested by their turn above
+            oa = (o + 1) % n
+            cx, cy, dx, dy = g[o, 0], g[o, 1], g[oa, 0], g[oa, 1]
+            if max(cy, dy) < ylo or min(cy, dy) > yhi:
+                continue
+            o1 = _orient(ax, ay, bx, by, cx, cy)
+            o2 = _orient(ax, ay, bx, by, dx, dy)
+            o3 = _orient(cx, cy, dx, dy, ax, ay)
+            o4 = _orient(cx, cy, dx, dy, bx, by)
+            if o1 == 0 or o2 == 0 or o3 == 0 or o4 == 0:
+                return 0
+            if o1 != o2 and o3 != o4:
+                return 0  # a proper crossing
+        n_active = k
+        active[n_active] = s
+        n_active += 1
+    area2 = 0
+    for i in range(n):
+        j = (i + 1) % n
+        area2 += g[i, 0] * g[j, 1] - g[j, 0] * g[i, 1]
+    if area2 > 0:
+        return 1
+    if area2 < 0:
+        return -1
+    return 0
