@@ -453,6 +453,10 @@ def test_ring_proved_simple_only_where_geos_finds_it_simple(seed):
     star = np.rint(np.column_stack([r * np.cos(ang), r * np.sin(ang)])).astype(np.int64)
     assert ko.ring_simple_orientation(star) == 1
     assert ko.ring_simple_orientation(star[::-1].copy()) == -1
+    # teeth of one height: corners on other segments' lines that do not touch them
+    comb = np.array([[0, 0], [10, 0], [10, 5], [8, 5], [8, 2], [6, 2], [6, 5], [4, 5],
+                     [4, 2], [2, 2], [2, 5], [0, 5]], dtype=np.int64)
+    assert ko.ring_simple_orientation(comb) == 1 and shapely.LinearRing(comb).is_simple
     bow = np.array([[0, 0], [10, 10], [10, 0], [0, 10]], dtype=np.int64)  # crosses itself
     assert ko.ring_simple_orientation(bow) == 0 and not shapely.LinearRing(bow).is_simple
     touch = np.array([[0, 0], [10, 0], [10, 10], [5, 0], [0, 10]], dtype=np.int64)

@@ -87,18 +87,30 @@ def _orient(ax, ay, bx, by, cx, cy):
 
 
 @njit(cache=True, nogil=True)
+def _on_box(ax, ay, bx, by, px, py):
+    """Whether ``p`` (collinear with ``a`` and ``b``) lies in the box of the segment ab."""
+    return min(ax, bx) <= px <= max(ax, bx) and min(ay, by) <= py <= max(ay, by)
+
+
+@njit(cache=True, nogil=True)
 def ring_simple_orientation(g):
     """Prove a ring simple with non-zero area: its orientation, or 0 when not proved.
 
     Sweeps the segments by their smallest x; every pair whose bounding boxes meet is
-    tested with exact orientations. The ring is proved simple when every such pair of
-    non-neighbouring segments is separated by strictly non-zero orientations and every
-    pair of neighbours turns (non-zero orientation at their shared corner). Any zero
-    orientation (a corner on another segment's line: touching, collinear overlap, a
-    spike, a repeated corner) gives 0, as does a crossing or a zero area: the caller
-    decides those cases another way. Since a non-zero orientation of integer corners
-    keeps its sign when they are scaled by the grid spacing and rounded, any exact
-    predicate on the scaled ring (GEOS's ``is_simple``) finds the same.
+    tested exactly (integer orientations, and for a corner on the other segment's line
+    whether it lies on that segment). The ring is proved simple when no two
+    non-neighbouring segments meet and every corner turns (a non-zero orientation with
+    its neighbours: neighbouring segments then meet only at their shared corner); a
+    contact, a spike or a zero area gives 0 and the caller decides another way.
+
+    Why the answer is GEOS's ``is_simple`` on the ring scaled by the grid spacing (as
+    :func:`~anaglyph_caustics.exchange.grid.snap_outline` passes it, metres): GEOS
+    decides whether two segments meet with exact orientation predicates on the doubles.
+    Two segments of integer corners that do not meet are at least ``1 / L`` apart
+    (``L`` the longer one's length, below 2**31 units), while scaling and rounding move
+    a corner by about 1e-16 of its coordinate (below 2**30 units): far less, so the
+    scaled segments do not meet either; and a turn (an orientation of at least 1 unit²)
+    keeps its sign.
 
     Parameters
     ----------
@@ -154,10 +166,14 @@ def ring_simple_orientation(g):
             o2 = _orient(ax, ay, bx, by, dx, dy)
             o3 = _orient(cx, cy, dx, dy, ax, ay)
             o4 = _orient(cx, cy, dx, dy, bx, by)
-            if o1 == 0 or o2 == 0 or o3 == 0 or o4 == 0:
-                return 0
             if o1 != o2 and o3 != o4:
-                return 0  # a proper crossing
+                return 0  # they cross or touch
+            # a corner on the other segment's line: contact iff it lies on the segment
+            if ((o1 == 0 and _on_box(ax, ay, bx, by, cx, cy))
+                    or (o2 == 0 and _on_box(ax, ay, bx, by, dx, dy))
+                    or (o3 == 0 and _on_box(cx, cy, dx, dy, ax, ay))
+                    or (o4 == 0 and _on_box(cx, cy, dx, dy, bx, by))):
+                return 0
         n_active = k
         active[n_active] = s
         n_active += 1
