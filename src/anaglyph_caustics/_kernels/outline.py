@@ -141,7 +141,7 @@ def ring_simple_orientation(g):
         j = (i + 1) % n
         x0[i] = min(g[i, 0], g[j, 0])
         x1[i] = max(g[i, 0], g[j, 0])
-    order = np.argsort(x0)
+    order = np.argsort(x0, kind="mergesort")  # (numba's quicksort is slow on runs)
     active = np.empty(n, dtype=np.int64)
     n_active = 0
     for r in range(n):
