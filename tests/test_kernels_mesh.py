@@ -72,7 +72,7 @@ def test_signed_volume_of_boxes_and_spheres(sphere):
     assert kc.signed_volume(v, f[:, ::-1].copy()) == pytest.approx(-kc.signed_volume(v, f))
 
 
-@pytest.mark.parametrize("decimals", [0, 1, 9])
+@pytest.mark.parametrize("decimals", [0, 1, 3, 9, 18])
 def test_format_fixed_matches_exact_python_formatting(decimals):
     rng = np.random.default_rng(decimals)
     vals = np.concatenate([
@@ -378,7 +378,7 @@ def test_scaled_stl_records_equal_the_records_of_the_rounded_corners(sphere):
     v = v * 0.01 + np.array([0.2, 1.0, 0.3])  # metres, 200 mm to 1 m from the origin
     c = (v[f] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
     ref = kn.stl_records(c, np.arange(len(c), dtype=np.int64).reshape(-1, 3))
-    np.testing.assert_array_equal(kn.stl_records_scaled(v, f, 1e3), ref)
+    np.testing.assert_array_equal(kn.stl_records_f32((v * 1e3).astype(np.float32), f), ref)
 
 
 def _drop_collinear_reference(g):

@@ -16,40 +16,61 @@ from numba import njit
 __all__ = [
     "format_fixed",
     "stl_records",
-    "stl_records_scaled",
+    "stl_records_f32",
 ]
 
 
+#: "00" "01" ... "99": two digits per division by 100.
+_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode("ascii"),
+                       dtype=np.uint8).copy()
+#: 10**0 .. 10**19 (uint64).
+_POW10 = np.array([10**i for i in range(20)], dtype=np.uint64)
+
+
 @njit(cache=True)
-def _write_number(out, pos, v, decimals, tmp):
+def _write_number(out, pos, v, decimals, pairs, pow10):
     """Write integer ``v`` at ``out[pos:]`` as a fixed-point decimal; return the end.
 
-    ``decimals`` digits after the point; ``tmp`` is scratch of at least 40 bytes.
+    ``decimals`` digits after the point and at least one before it. The length is
+    counted first and the digits written from the last one backwards, the integer part
+    two at a time (``pairs``: the 200 characters "00" to "99"; ``pow10``: 10**0 to
+    10**19).
     """
     if v < 0:
         out[pos] = 45  # '-'
         pos += 1
         v = -v
-    # digits from the last one backwards into tmp (unsigned: cheap division by 10)
     u = np.uint64(v)
+    nd = 1
+    while nd < 20 and u >= pow10[nd]:
+        nd += 1
+    n_int = nd - decimals if nd > decimals else 1
+    end = pos + n_int + (decimals + 1 if decimals > 0 else 0)
     ten = np.uint64(10)
-    n = 0
+    hundred = np.uint64(100)
+    p = end
     for _ in range(decimals):
-        tmp[n] = np.uint8(48 + u % ten)
+        p -= 1
+        out[p] = np.uint8(48 + u % ten)
         u //= ten
-        n += 1
     if decimals > 0:
-        tmp[n] = 46  # '.'
-        n += 1
-    while True:
-        tmp[n] = np.uint8(48 + u % ten)
-        u //= ten
-        n += 1
-        if u == 0:
-            break
-    for q in range(n):
-        out[pos + q] = tmp[n - 1 - q]
-    return pos + n
+        p -= 1
+        out[p] = 46  # '.'
+    while u >= hundred:
+        q = u // hundred
+        r = 2 * (u - q * hundred)
+        p -= 2
+        out[p] = pairs[r]
+        out[p + 1] = pairs[r + 1]
+        u = q
+    if u >= ten:
+        p -= 2
+        out[p] = pairs[2 * u]
+        out[p + 1] = pairs[2 * u + 1]
+    else:
+        p -= 1
+        out[p] = np.uint8(48 + u)
+    return end
 
 
 @njit(cache=True, nogil=True)
@@ -82,7 +103,8 @@ def format_fixed(values, decimals, literals, literal_start):
     lit_total = literal_start[k + 1] - literal_start[0]
     # at most 19 digits, a sign and a point per number
     out = np.empty(n * (lit_total + k * (21 + decimals)), dtype=np.uint8)
-    tmp = np.empty(64, dtype=np.uint8)
+    pairs = _PAIRS
+    pow10 = _POW10
     pos = 0
     for i in range(n):
         for j in range(k + 1):
@@ -90,7 +112,7 @@ def format_fixed(values, decimals, literals, literal_start):
                 out[pos] = literals[c]
                 pos += 1
             if j < k:
-                pos = _write_number(out, pos, values[i, j], decimals, tmp)
+                pos = _write_number(out, pos, values[i, j], decimals, pairs, pow10)
     return out[:pos]
 
 
@@ -151,35 +173,33 @@ def stl_records(vertices, faces):
 
 
 @njit(cache=True, nogil=True)
-def stl_records_scaled(vertices, faces, scale):
-    """:func:`stl_records` of the corners ``vertices * scale`` as float32 stores them.
+def stl_records_f32(vertices32, faces):
+    """:func:`stl_records` of the float32 corners ``vertices32[faces]``.
 
     The same bytes as ``stl_records(c, arange(3 F).reshape(F, 3))`` with
-    ``c = (vertices[faces] * scale).astype(np.float32).astype(np.float64)``: every
-    corner is scaled and rounded to float32 where it is read, and the normal computed
-    from the rounded corners, without the (3 F, 3) copies.
+    ``c = vertices32[faces].astype(np.float64)`` (the normal computed in float64 from
+    the corners as stored), without the (3 F, 3) copy; the float32 table is half the
+    size of a float64 one, so the gathers of the corners miss the cache less.
 
     Parameters
     ----------
-    vertices : ndarray of shape (V, 3), float64
-        E.g. metres.
+    vertices32 : ndarray of shape (V, 3), float32
+        E.g. ``(vertices_m * 1e3).astype(np.float32)``.
     faces : ndarray of shape (F, 3), int64
-    scale : float
-        E.g. 1e3 (metres to millimetres).
 
     Returns
     -------
     ndarray of shape (F * 50,), uint8
     """
     nf = faces.shape[0]
-    out = np.zeros(nf * 50, dtype=np.uint8)
+    out = np.empty(nf * 50, dtype=np.uint8)
     rec = np.empty(12, dtype=np.float32)
     rec_b = rec.view(np.uint8)
     p = np.empty((3, 3))
     for i in range(nf):
         for j in range(3):
             for k in range(3):
-                p[j, k] = np.float64(np.float32(vertices[faces[i, j], k] * scale))
+                p[j, k] = np.float64(vertices32[faces[i, j], k])
         ux = p[1, 0] - p[0, 0]
         uy = p[1, 1] - p[0, 1]
         uz = p[1, 2] - p[0, 2]
@@ -208,4 +228,6 @@ def stl_records_scaled(vertices, faces, scale):
         o = i * 50
         for q in range(48):
             out[o + q] = rec_b[q]
+        out[o + 48] = 0  # attribute byte count
+        out[o + 49] = 0
     return out

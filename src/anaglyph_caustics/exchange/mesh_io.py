@@ -74,11 +74,13 @@ def stl_parts(mesh):
     head = _HEADER.ljust(80, b" ")
     yield head
     yield np.uint32(len(f)).tobytes()
+    # the corners in millimetres as stored (float32), so that the normal is the one a
+    # reader that recomputes it (admesh, slicers) finds, even on slim triangles
+    # (multiplied in float64 and rounded into the float32 table, without a float64 copy)
+    v32 = np.empty(v.shape, dtype=np.float32)
+    np.multiply(v, 1e3, out=v32, casting="same_kind")
     for i in range(0, len(f), CHUNK_ROWS):
-        # the corners of these triangles in millimetres as stored (float32), so that the
-        # normal is the one a reader that recomputes it (admesh, slicers) finds, even on
-        # slim triangles (rounded where the kernel reads them)
-        yield _kn.stl_records_scaled(v, np.ascontiguousarray(f[i:i + CHUNK_ROWS]), 1e3)
+        yield _kn.stl_records_f32(v32, np.ascontiguousarray(f[i:i + CHUNK_ROWS]))
 
 
 def export_ply(mesh) -> bytes:
