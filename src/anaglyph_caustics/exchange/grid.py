@@ -426,19 +426,26 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
     used, n_used = _kg.compact_vertices(f, len(P))
     verts = _kg.scale_points(P, used, n_used, grid)
     del P, used
-    code = _kc.edge_check(f, len(verts))
+    # the three checks are independent kernels without the GIL: the closure in a second
+    # thread while this one finds zero-area triangles and the volume (the errors are
+    # raised in this order, whichever finishes first)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        closed = pool.submit(_kc.edge_check, f, len(verts))
+        bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
+        vol = float(_kc.signed_volume(verts, f))
+        code = closed.result()
     if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
             "a feature of the outline is finer than the grid: use a smaller segment tolerance"
         )
-    bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
     if bad:
         raise GeometryError(
             f"{bad} triangles of the solid have zero area in float32 millimetres "
             f"on the {grid * 1e6:g} µm grid"
         )
-    vol = float(_kc.signed_volume(verts, f))
     if not vol > 0:
         raise GeometryError(f"the solid on the grid has non-positive volume {vol:.3g} m³")
     if abs(vol - vol0) > volume_rtol * abs(vol0):
