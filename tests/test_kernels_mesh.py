@@ -284,7 +284,7 @@ def _fan_mesh(n):
     return v, np.vstack([top, bottom]).astype(np.int64)
 
 
-@pytest.mark.parametrize("n", [5, 40])  # a vertex of 5 or 40 corners (both sort paths)
+@pytest.mark.parametrize("n", [5, 40, 100])  # a vertex of 5 to 100 corners (both sorts)
 def test_edge_check_of_high_degree_vertices_agrees_with_the_reference(n):
     v, f = _fan_mesh(n)
     assert kc.edge_check(f, len(v)) == kc.CHECK_OK and _reference_closed(f)

@@ -71,35 +71,44 @@ def edge_check(faces, n_vertices):
     for v in range(n_vertices):
         cnt[v + 1] += cnt[v]
     fill = cnt[:-1].copy()
-    dst = np.empty(3 * nf, dtype=np.int32)  # outgoing edges' targets
-    src = np.empty(3 * nf, dtype=np.int32)  # incoming edges' sources
+    # (target, source) side by side: one cache line written per corner
+    pair = np.empty((3 * nf, 2), dtype=np.int32)
     for i in range(nf):
         for j in range(3):
             a = faces[i, j]
             p = fill[a]
-            dst[p] = faces[i, (j + 1) % 3]
-            src[p] = faces[i, (j + 2) % 3]
+            pair[p, 0] = faces[i, (j + 1) % 3]
+            pair[p, 1] = faces[i, (j + 2) % 3]
             fill[a] = p + 1
+    dst = np.empty(64, dtype=np.int32)
+    src = np.empty(64, dtype=np.int32)
     for v in range(n_vertices):
         lo, hi = cnt[v], cnt[v + 1]
-        _sort_small(dst, lo, hi)
-        _sort_small(src, lo, hi)
-        for p in range(lo, hi):
-            if dst[p] != src[p] or (p > lo and dst[p] == dst[p - 1]):
+        m = hi - lo
+        if m > 64:  # a vertex of many corners (a fan): sorted copies
+            d = np.sort(pair[lo:hi, 0])
+            s = np.sort(pair[lo:hi, 1])
+        else:
+            for q in range(m):
+                dst[q] = pair[lo + q, 0]
+                src[q] = pair[lo + q, 1]
+            _sort_small(dst, m)
+            _sort_small(src, m)
+            d = dst
+            s = src
+        for q in range(m):
+            if d[q] != s[q] or (q > 0 and d[q] == d[q - 1]):
                 return CHECK_OPEN
     return CHECK_OK
 
 
 @njit(cache=True, nogil=True)
-def _sort_small(x, lo, hi):
-    """Sort ``x[lo:hi]`` in place (insertion sort: a vertex has a handful of corners)."""
-    if hi - lo > 32:
-        x[lo:hi] = np.sort(x[lo:hi])
-        return
-    for p in range(lo + 1, hi):
+def _sort_small(x, m):
+    """Sort ``x[:m]`` in place (insertion sort: a vertex has a handful of corners)."""
+    for p in range(1, m):
         t = x[p]
         q = p - 1
-        while q >= lo and x[q] > t:
+        while q >= 0 and x[q] > t:
             x[q + 1] = x[q]
             q -= 1
         x[q + 1] = t
