@@ -59,8 +59,8 @@ def grid_points(v, grid):
 def radix_argsort(keys):
     """Sort non-negative int64 ``keys`` stably (LSD radix, 11-bit digits): the order.
 
-    Equal to ``np.argsort(keys, kind="stable")``. The keys travel with the order, so
-    every pass reads both in sequence.
+    Equal to ``np.argsort(keys, kind="stable")``; ``keys`` is left unchanged (see
+    :func:`_radix_sort_in_place`).
 
     Parameters
     ----------
@@ -70,12 +70,23 @@ def radix_argsort(keys):
     -------
     ndarray of shape (N,), int64
     """
+    return _radix_sort_in_place(keys.copy())[0]
+
+
+@njit(cache=True, nogil=True)
+def _radix_sort_in_place(keys):
+    """Sort ``keys`` (non-negative int64) stably: ``(order, sorted keys)``.
+
+    ``keys`` is overwritten (it is one of the two buffers the passes alternate between;
+    the sorted keys are the other or it). The keys travel with the order, so every pass
+    reads both in sequence.
+    """
     n = keys.shape[0]
     order = np.arange(n)
     if n < 2:
-        return order
+        return order, keys
     top = keys.max()
-    k_cur = keys.copy()
+    k_cur = keys
     k_tmp = np.empty(n, dtype=np.int64)
     o_tmp = np.empty(n, dtype=np.int64)
     cnt = np.empty(2049, dtype=np.int64)
@@ -96,7 +107,7 @@ def radix_argsort(keys):
         order, o_tmp = o_tmp, order
         k_cur, k_tmp = k_tmp, k_cur
         shift += 11
-    return order
+    return order, k_cur
 
 
 @njit(cache=True, nogil=True)
@@ -125,16 +136,13 @@ def weld_sorted(ig, lo, span):
     for i in range(n):
         key[i] = ((ig[i, 0] - lo[0]) * span[1] + (ig[i, 1] - lo[1])) * span[2] + (
             ig[i, 2] - lo[2])
-    order = radix_argsort(key)
+    order, skey = _radix_sort_in_place(key)
     inv = np.empty(n, dtype=np.int64)
     u = -1
-    prev = -1
     for r in range(n):
-        o = order[r]
-        if r == 0 or key[o] != prev:
+        if r == 0 or skey[r] != skey[r - 1]:
             u += 1
-            prev = key[o]
-        inv[o] = u
+        inv[order[r]] = u
     nu = u + 1
     pts = np.empty((nu, 3), dtype=np.int64)
     u = -1
