@@ -426,16 +426,11 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
     used, n_used = _kg.compact_vertices(f, len(P))
     verts = _kg.scale_points(P, used, n_used, grid)
     del P, used
-    # the three checks are independent kernels without the GIL: the closure in a second
-    # thread while this one finds zero-area triangles and the volume (the errors are
-    # raised in this order, whichever finishes first)
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        closed = pool.submit(_kc.edge_check, f, len(verts))
-        bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
-        vol = float(_kc.signed_volume(verts, f))
-        code = closed.result()
+    # (one after the other: the closure check in a second thread saves 0.3 s on a
+    # 400-pixel lens but left the 740-pixel command's peak memory 0.05 GB higher)
+    code = _kc.edge_check(f, len(verts))
+    bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
+    vol = float(_kc.signed_volume(verts, f))
     if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
