@@ -426,8 +426,8 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
     used, n_used = _kg.compact_vertices(f, len(P))
     verts = _kg.scale_points(P, used, n_used, grid)
     del P, used
-    # (one after the other: the closure check in a second thread saves 0.3 s on a
-    # 400-pixel lens but left the 740-pixel command's peak memory 0.05 GB higher)
+    # (one after the other: in a second thread the closure check would save about 0.3 s
+    # on a 400-pixel lens but raise the 740-pixel command's peak memory by about 0.05 GB)
     code = _kc.edge_check(f, len(verts))
     bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
     vol = float(_kc.signed_volume(verts, f))
