@@ -6,7 +6,9 @@ through the chosen filters, and print the screen-space disparity error beside th
 matcher's error on the ideal views (the sun-blur floor) and on the dispersed ideal views
 (the material's floor: each pixel's light spread over the landing places of the
 wavelengths its filter passes, Eqs. 1-2), all as fractions of the disparity range, and
-the rms spread of a pixel's light by dispersion. Never passes or fails.
+the rms spread of a pixel's light by dispersion; then the same trace without its ghost
+light (``simulate --no-ghost-light``: only photons that went top → one facet → screen),
+to show what the light of every other path does to the views. Never passes or fails.
 
     python benchmarks/bench_material_floor.py [--examples circle,planes,motorcycle]
         [--filters wratten|narrowband] [--photons 20000000] [--refine 3]
@@ -90,11 +92,15 @@ def main(argv=None):
                             refine_simulation=SimulationParameters(
                                 filter_red=red, filter_cyan=cyan, **passes))
             t1 = time.perf_counter()
-            s = api.simulate(folder, sim)["screen"]
+            full = api.simulate(folder, sim)
+            s = full["screen"]
             t2 = time.perf_counter()
+            direct = api.simulate(folder, sim.replace(ghost_light=False))["screen"]
+            # the ghosts' share of the light on the screens (energy-weighted)
+            ghost_share = 1.0 - full["direct_fraction"] / full["light_throughput"]
             same = s["disparity_floor_dispersed_on_same_pixels_fraction_of_range"]
             err_same = s["disparity_error_on_dispersed_pixels_fraction_of_range"]
-            rows.append((ex, s, same, err_same))
+            rows.append((ex, s, same, err_same, direct, ghost_share))
             print(f"\n== {ex}: design {t1 - t0:.1f} s, simulate {t2 - t1:.1f} s; "
                   f"{s['bins_per_pixel']:.3g} bins per pixel")
             print(f"   screen error {_pct(s['disparity_error_fraction_of_range']['mean'])} % "
@@ -108,14 +114,24 @@ def main(argv=None):
             d = s["dispersion_rms_fraction_of_range"]
             print(f"   rms spread by dispersion red / cyan: {_pct(d['red'])} / {_pct(d['cyan'])}"
                   " % of the range")
+            print(f"   ghost light {100 * ghost_share:.1f} % of the screen's; without it "
+                  f"(--no-ghost-light): screen error "
+                  f"{_pct(direct['disparity_error_fraction_of_range']['mean'])} % (median "
+                  f"{_pct(direct['disparity_error_fraction_of_range']['median'])}), matched "
+                  f"{direct['matched_fraction']:.2f}, views' correlation "
+                  f"{direct['view_correlation']['red']:.4f} / "
+                  f"{direct['view_correlation']['cyan']:.4f} against "
+                  f"{s['view_correlation']['red']:.4f} / {s['view_correlation']['cyan']:.4f}")
     print("\n| example | screen error | sun-blur floor | material floor (same pixels) | "
-          "error on those pixels | rms spread red / cyan |")
-    for ex, s, same, err_same in rows:
+          "error on those pixels | rms spread red / cyan | ghost light | screen error "
+          "without it |")
+    for ex, s, same, err_same, direct, ghost_share in rows:
         d = s["dispersion_rms_fraction_of_range"]
         print(f"| {ex} | {_pct(s['disparity_error_fraction_of_range']['mean'])} % | "
               f"{_pct(s['matcher_floor_fraction_of_range']['mean'])} % | "
               f"{_pct(same['mean'])} % | {_pct(err_same['mean'])} % | "
-              f"{_pct(d['red'])} / {_pct(d['cyan'])} % |")
+              f"{_pct(d['red'])} / {_pct(d['cyan'])} % | {100 * ghost_share:.1f} % | "
+              f"{_pct(direct['disparity_error_fraction_of_range']['mean'])} % |")
     print(json.dumps({"filters": a.filters, "photons": a.photons}))
 
 

@@ -117,6 +117,9 @@ def test_simulation_parameters_convert_units_to_si():
     assert sp.supersample == 2  # the default
     args = p.parse_args(["simulate", "lens", "--supersample", "4"])
     assert cli.simulation_parameters(args).supersample == 4
+    assert sp.ghost_light is True  # the default: all light
+    args = p.parse_args(["simulate", "lens", "--no-ghost-light"])
+    assert cli.simulation_parameters(args).ghost_light is False
 
 
 def test_the_demo_samples_the_facets_first_unless_told():

@@ -281,6 +281,17 @@ def test_material_floor_only_when_asked(traced):
         params.replace(material_floor="yes")
 
 
+def test_direct_light_only_is_recorded_and_said_in_the_report():
+    from anaglyph_caustics.report.html import _ghost_note
+
+    p = SimulationParameters(ghost_light=False)
+    d = p.to_dict()
+    assert d["ghost_light"] is False and SimulationParameters.from_dict(d) == p
+    assert SimulationParameters.from_dict({**d, "ghost_light": True}).ghost_light
+    assert "Direct light only" in _ghost_note({"parameters": d})
+    assert _ghost_note({"parameters": SimulationParameters().to_dict()}) == ""
+
+
 def test_simulation_folder_written_and_replaced_atomically(traced, tmp_path, monkeypatch):
     params, result, design, geometry = traced
     result.images *= np.linspace(0.2, 0.6, 9)[:, None, None, None]  # frames differ

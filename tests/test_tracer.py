@@ -77,6 +77,7 @@ def test_parameters_defaults_and_round_trip():
         (dict(ripple_period=0.0), "ripple period"),
         (dict(batch_size=0), "batch size"),
         (dict(filter_cyan="wratten"), "filter_cyan"),
+        (dict(ghost_light="no"), "ghost_light"),
     ],
 )
 def test_bad_parameters_raise_input_error(kw, word):
@@ -126,6 +127,29 @@ def test_energies_conserve(lens_run):
     # direct photons' label moments carry exactly their energy, on every screen
     for s in range(3):
         assert res.label_moments[s, :, :, 0, 0].sum() / e == pytest.approx(res.to_screen_direct)
+
+
+def test_without_ghost_light_the_images_hold_the_direct_light_alone(lens_run):
+    g, res = lens_run
+    nog = run(g, 12, 3, photons=120_000, seed=3, batch_size=50_000,
+              screen_distances=(0.18, 0.2, 0.25), ghost_light=False)
+    # the same photons: counts, energy-weighted fates and the facet-labelled moments
+    for k in ("emitted", "to_screen_direct", "to_screen_ghost", "returned_up"):
+        assert getattr(nog, k) == getattr(res, k)
+    for k, v in res.weighted_fates.items():
+        assert nog.weighted_fates[k] == pytest.approx(v, rel=1e-12)
+    np.testing.assert_array_equal(nog.label_moments, res.label_moments)
+    # the images: only the direct photons' energy, which the labelled moments also hold,
+    # and nowhere more light than with the ghosts
+    e = res.energy_per_photon
+    for s in range(3):
+        assert nog.images[s, ..., 0].sum() / e == pytest.approx(res.to_screen_direct,
+                                                                abs=0.002 * res.to_screen)
+        assert nog.images[s, ..., 0].sum() == pytest.approx(
+            res.label_moments[s, :, :, 0, 0].sum(), rel=0.002)
+    removed = (res.images[1, ..., 0].sum() - nog.images[1, ..., 0].sum()) / e
+    assert removed == pytest.approx(res.to_screen_ghost, abs=0.002 * res.to_screen)
+    assert np.all(nog.images <= res.images)
 
 
 def test_channels_are_weighted_sums(lens_run):

@@ -637,6 +637,11 @@ def _add_simulation(p, *, demo=False):
                    help="also measure the screen disparity's material floor: the stereo "
                         "matcher on ideal views spread by each filter's dispersion "
                         "(metrics.json 'screen'; adds about a sixth to the run; default off)")
+    g.add_argument("--no-ghost-light", dest="ghost_light", action="store_false", default=None,
+                   help="leave out of the pictures and metrics the light that reaches the "
+                        "screen by any other path than top, one facet, screen (reflections "
+                        "inside the lens, light through the fill): the direct light's "
+                        "caustic, to see what the ghost light does (default: all light)")
 
 
 def _rp(name):
@@ -932,7 +937,8 @@ def simulation_parameters(args, *, photons_default=None, fill_weight_default=Non
                               else args.fill_weight),
                  supersample=getattr(args, "supersample", None),
                  outline=getattr(args, "outline", None),
-                 material_floor=getattr(args, "material_floor", None))
+                 material_floor=getattr(args, "material_floor", None),
+                 ghost_light=getattr(args, "ghost_light", None))
 
 
 def source_arguments(args) -> dict:

@@ -663,6 +663,7 @@ def _sec_errors(lens_dir, design, metrics):
         out.append(_missing("simulation/metrics.json is missing"))
     out.append("</div>")
     out.append(_importance_note(metrics))
+    out.append(_ghost_note(metrics))
     out.append(_sec_comparison(metrics))
     return "".join(out)
 
@@ -731,6 +732,16 @@ def _importance_note(metrics) -> str:
             "traced photons; the fractions (<code>light_throughput</code>, "
             "<code>direct_fraction</code>, <code>stray_light_fraction</code>) and every "
             "picture are energy-weighted, as uniform emission would give them.</p>")
+
+
+def _ghost_note(metrics) -> str:
+    """Say that the pictures hold the direct light only, if the simulation left ghosts out."""
+    if ((metrics or {}).get("parameters") or {}).get("ghost_light", True) is not False:
+        return ""
+    return ("<p><strong>Direct light only</strong> (<code>--no-ghost-light</code>): the "
+            "pictures and screen metrics leave out the light that reached the screen by any "
+            "other path than top, one facet, screen; a real lens casts it too. The "
+            "fractions count it.</p>")
 
 
 def _file_use(rel: str) -> str:

@@ -109,6 +109,15 @@ class SimulationParameters:
         views spread by each filter's dispersion (:func:`~anaglyph_caustics.simulation.
         screen.material_floor`), in ``metrics.json["screen"]``. A diagnostic of the
         measurement, off by default (it adds about a sixth to a 10 M-photon run).
+    ghost_light : bool
+        Default True. False leaves out of every image the photons that reach a screen by
+        any other path than top → one facet → screen (reflections inside the lens,
+        re-entry through a neighbouring prism, light through the zigzag fill or the
+        steps): the caustic of the direct light alone, a diagnostic of what the ghost
+        light does to the views and the screen metrics. The photon counts and the
+        energy-weighted fates (``light_throughput``, ``stray_light_fraction``) still
+        count those photons; the facet-labelled moments, which hold direct light only,
+        do not change.
 
     Examples
     --------
@@ -138,6 +147,7 @@ class SimulationParameters:
     fill_weight: float = 1.0
     outline: str | None = None
     material_floor: bool = False
+    ghost_light: bool = True
 
     def __post_init__(self):
         _integer("photons", self.photons, 1)
@@ -213,6 +223,8 @@ class SimulationParameters:
         object.__setattr__(self, "fill_weight", float(fw))
         if not isinstance(self.material_floor, bool):
             raise InputError(f"material_floor must be True or False, got {self.material_floor!r}")
+        if not isinstance(self.ghost_light, bool):
+            raise InputError(f"ghost_light must be True or False, got {self.ghost_light!r}")
         for name in ("filter_red", "filter_cyan"):
             f = getattr(self, name)
             if f is not None and not isinstance(f, FilterCurve):
@@ -247,6 +259,7 @@ class SimulationParameters:
             "fill_weight": self.fill_weight,
             "outline": self.outline,
             "material_floor": bool(self.material_floor),
+            "ghost_light": bool(self.ghost_light),
         }
 
     @classmethod
@@ -281,6 +294,7 @@ class SimulationParameters:
             fill_weight=d.get("fill_weight", 1.0),
             outline=d.get("outline"),
             material_floor=d.get("material_floor", False),
+            ghost_light=d.get("ghost_light", True),
         )
 
 

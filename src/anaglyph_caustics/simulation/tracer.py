@@ -992,11 +992,16 @@ def _trace_pixels(
         bar = tqdm(total=stop - start, unit="photon", unit_scale=True, desc="tracing")
     t0 = time.perf_counter()
     done = start
+    ghost_w = 0.0
     while done < stop:
         cnt = min(nb, stop - done)
         pos, dirn, kk, stt, lab_row, lab_col, wgt = (a[:cnt] for a in outs)
         _k.trace_batch(done, cnt, params.photons, params.seed, tables, source, model,
                        _k.Outputs(pos, dirn, kk, stt, lab_row, lab_col, wgt))
+        if not params.ghost_light:  # the direct light alone: ghosts weigh nothing in the
+            ghost = stt == _k.STATUS_GHOST  # images, their weight is kept for the fates
+            ghost_w += float(wgt[ghost].sum())
+            wgt[ghost] = 0.0
         m = _kb.landing_lines(pos, dirn, kk, stt, lab_row, lab_col, wgt, 2 * nthreads, line,
                               line_k, line_row, line_col, line_w, tally, tally_w)
         _kb.deposit(line, line_k, line_row, line_col, line_w, m, screen_z, x0, y1, 1.0 / bx,
@@ -1007,6 +1012,7 @@ def _trace_pixels(
         done += cnt
         if bar is not None:
             bar.update(cnt)
+    tally_w[_k.STATUS_GHOST] += ghost_w
     moments = _zeroed((sd.size, h_img, w_img, 3, 4))
     _kb.screen_moments(line_moments, screen_z, moments)
     elapsed = time.perf_counter() - t0
