@@ -10,7 +10,7 @@ the rms spread of a pixel's light by dispersion; then the same trace without its
 light (``simulate --no-ghost-light``: only photons that went top → one facet → screen),
 to show what the light of every other path does to the views. Never passes or fails.
 
-    python benchmarks/bench_material_floor.py [--examples circle,planes,motorcycle]
+    python benchmarks/bench_material_floor.py [--examples circle,planes,motorcycle,shapes]
         [--filters wratten|narrowband] [--photons 20000000] [--refine 3]
         [--refine-photons 20000000] [--supersample 2] [--seed 11] [--passes-nm 2]
         [--fill-weight 1]
@@ -42,7 +42,7 @@ def _pct(v):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--examples", default="circle,planes,motorcycle")
+    p.add_argument("--examples", default="circle,planes,motorcycle,shapes")
     p.add_argument("--filters", choices=sorted(spectra.FILTER_SETS), default="wratten")
     p.add_argument("--photons", type=int, default=20_000_000)
     p.add_argument("--refine", type=int, default=3)
@@ -114,24 +114,43 @@ def main(argv=None):
             d = s["dispersion_rms_fraction_of_range"]
             print(f"   rms spread by dispersion red / cyan: {_pct(d['red'])} / {_pct(d['cyan'])}"
                   " % of the range")
+            mag = s["sun_image_magnification"]
+            print(f"   the sun's image through the prisms (m_x light-weighted mean red / cyan "
+                  f"{mag['red_x_mean']:.2f} / {mag['cyan_x_mean']:.2f}, largest "
+                  f"{mag['cyan_x_max']:.2f}): floor "
+                  f"{_pct(s['disparity_floor_sun_image_fraction_of_range']['mean'])} %, on the "
+                  f"bins matched there and in the trace "
+                  f"{_pct(s['disparity_floor_sun_image_on_same_pixels_fraction_of_range']['mean'])}"
+                  f" % against a traced "
+                  f"{_pct(s['disparity_error_on_sun_image_pixels_fraction_of_range']['mean'])} %")
             print(f"   ghost light {100 * ghost_share:.1f} % of the screen's; without it "
                   f"(--no-ghost-light): screen error "
                   f"{_pct(direct['disparity_error_fraction_of_range']['mean'])} % (median "
-                  f"{_pct(direct['disparity_error_fraction_of_range']['median'])}), matched "
+                  f"{_pct(direct['disparity_error_fraction_of_range']['median'])}; "
+                  f"{_pct(direct['disparity_error_on_sun_image_pixels_fraction_of_range']['mean'])}"
+                  " % against the sun-image floor's "
+                  f"{_pct(direct['disparity_floor_sun_image_on_same_pixels_fraction_of_range']['mean'])}"
+                  " % on their bins), matched "
                   f"{direct['matched_fraction']:.2f}, views' correlation "
                   f"{direct['view_correlation']['red']:.4f} / "
                   f"{direct['view_correlation']['cyan']:.4f} against "
                   f"{s['view_correlation']['red']:.4f} / {s['view_correlation']['cyan']:.4f}")
-    print("\n| example | screen error | sun-blur floor | material floor (same pixels) | "
-          "error on those pixels | rms spread red / cyan | ghost light | screen error "
-          "without it |")
+    print("\n| example | screen error | sun-blur floor | material floor / traced error "
+          "on its bins | rms spread red / cyan | sun-image floor / traced error on its bins "
+          "| ghost light | without it: screen error, and against the sun-image floor |")
     for ex, s, same, err_same, direct, ghost_share in rows:
         d = s["dispersion_rms_fraction_of_range"]
+
+        def si(m):
+            f = m["disparity_floor_sun_image_on_same_pixels_fraction_of_range"]["mean"]
+            e = m["disparity_error_on_sun_image_pixels_fraction_of_range"]["mean"]
+            return f"{_pct(f)} / {_pct(e)} %"
+
         print(f"| {ex} | {_pct(s['disparity_error_fraction_of_range']['mean'])} % | "
               f"{_pct(s['matcher_floor_fraction_of_range']['mean'])} % | "
-              f"{_pct(same['mean'])} % | {_pct(err_same['mean'])} % | "
-              f"{_pct(d['red'])} / {_pct(d['cyan'])} % | {100 * ghost_share:.1f} % | "
-              f"{_pct(direct['disparity_error_fraction_of_range']['mean'])} % |")
+              f"{_pct(same['mean'])} / {_pct(err_same['mean'])} % | "
+              f"{_pct(d['red'])} / {_pct(d['cyan'])} % | {si(s)} | {100 * ghost_share:.1f} % | "
+              f"{_pct(direct['disparity_error_fraction_of_range']['mean'])} %; {si(direct)} |")
     print(json.dumps({"filters": a.filters, "photons": a.photons}))
 
 

@@ -34,6 +34,8 @@ MODULES = [
     "anaglyph_caustics.exchange.layout",
     "anaglyph_caustics.geometry.parameters",
     "anaglyph_caustics.simulation.parameters",
+    # closed forms with their values
+    "anaglyph_caustics.simulation.screen",
 ]
 
 

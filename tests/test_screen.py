@@ -399,3 +399,121 @@ def test_dispersed_spots_match_the_tracer_per_pixel(traced_circle):
         ref = var_disp[ok]
         noise = np.std(grow) / np.sqrt(grow.size)  # the photon noise of the mean
         assert abs(np.mean(grow) - np.mean(ref)) < 4 * noise + 0.02 * np.mean(ref)
+
+
+# ---- the sun's image through a prism ---------------------------------------------------
+
+def _refract(d, nrm, eta):
+    """Vector Snell: the unit direction ``d`` through a surface of unit normal ``nrm`` (on
+    the incoming side), index ratio ``eta`` = n_in / n_out."""
+    cos_i = -float(np.dot(nrm, d))
+    cos_t = math.sqrt(1.0 - eta * eta * (1.0 - cos_i * cos_i))
+    return eta * d + (eta * cos_i - cos_t) * nrm
+
+
+@pytest.mark.parametrize("alpha_deg", [0.0, 15.0, 30.0, 38.0, 41.5])
+def test_sun_image_magnification_is_the_derivative_of_vector_snell(alpha_deg):
+    """m_x and m_y against finite differences of a ray refracted by vector Snell's law at
+    the flat top and at the facet (tilted by α about y), landing z below the facet."""
+    n, z, h = 1.49, 0.2, 1e-7
+    a = math.radians(alpha_deg)
+    facet = np.array([math.sin(a), 0.0, math.cos(a)])  # the facet's normal, glass side
+
+    def land(ux, uy):
+        d = np.array([ux, uy, -1.0])
+        d = _refract(d / np.linalg.norm(d), np.array([0.0, 0.0, 1.0]), 1.0 / n)
+        t = _refract(d, facet, n)
+        return z * t[0] / -t[2], z * t[1] / -t[2]
+
+    mx = (land(h, 0)[0] - land(-h, 0)[0]) / (2 * h * z)
+    my = (land(0, h)[1] - land(0, -h)[1]) / (2 * h * z)
+    got_x, got_y = SC.sun_image_magnification(a, n)
+    assert float(got_x) == pytest.approx(mx, rel=1e-6)
+    assert float(got_y) == pytest.approx(my, rel=1e-6)
+    # beyond the critical angle no light leaves
+    assert np.isnan(SC.sun_image_magnification(math.radians(43.0), n)[0])
+
+
+@pytest.mark.parametrize("alpha_deg", [0.0, 25.0, 38.0])
+def test_the_tracers_spot_is_the_sun_disc_magnified_by_the_prism(alpha_deg):
+    """A thin, narrow prism at one wavelength: the spread of its direct light on the
+    screen (label moments) is the sun's disc, x-variance (z ρ)²/4 for angular radius ρ,
+    times m_x² (the facet's own 40 µm add 0.01 % of that)."""
+    from test_tracer_geometries import PMMA, prism
+
+    from anaglyph_caustics.simulation import SimulationParameters
+    from anaglyph_caustics.simulation.tracer import TraceLens, trace
+
+    a = math.radians(alpha_deg)
+    w = 40e-6
+    g = prism(a, width=w, thickness=0.2e-3, height=w)
+    sim = SimulationParameters(photons=200_000, seed=5, wavelengths=(589.3e-9,),
+                               screen_distances=(0.2,))
+    res = trace(TraceLens(g, PMMA, np.array([0.0]), np.array([0.0]), 1e-3, 1e-3, 0.2), sim)
+    m = res.label_moments[0, 0, 0, 0]
+    x = m[1] / m[0]
+    var = m[3] / m[0] - x * x
+    n = float(PMMA.refractive_index(589.3e-9))
+    z_f = 0.2 + 0.5 * w * math.tan(a)  # the facet's centre
+    rho = 0.5 * sim.sun_diameter
+    m_x, _ = SC.sun_image_magnification(a, n)
+    assert math.sqrt(var) == pytest.approx(0.5 * z_f * rho * float(m_x), rel=0.01)
+
+
+@pytest.mark.slow
+def test_each_pixels_spot_is_the_sun_image_through_its_prism(traced_circle):
+    """The circle's curved prisms, traced at the two design wavelengths (no dispersion):
+    each pixel's spot behind each filter (label moments) has the x-spread of the sun's
+    disc magnified by m_x at its facet angle and that filter's index."""
+    des, _, mono = traced_circle
+    rho = 0.5 * mono.params.sun_diameter
+    for k, n in ((M.WEIGHT_RED, des.n_red), (M.WEIGHT_CYAN, des.n_cyan)):
+        m = mono.label_moments[0, :, :, k]
+        ok = des.active & (m[..., 0] > 0)
+        x = m[..., 1] / np.where(ok, m[..., 0], 1)
+        sd = np.sqrt(np.maximum(m[..., 3] / np.where(ok, m[..., 0], 1) - x * x, 0.0))
+        m_x, _ = SC.sun_image_magnification(np.where(des.active, des.alpha, 0.0), n)
+        ratio = (sd / (0.5 * 0.2 * rho * m_x))[ok & np.isfinite(m_x)]
+        assert ratio.size > 300
+        assert np.median(ratio) == pytest.approx(1.0, abs=0.02)
+
+
+def test_ideal_views_of_a_focusing_lens_keep_energy_and_centre_and_widen_in_x():
+    """A pixel's light focused across the row and blurred by the sun's image: its
+    x-variance is the disc's (D/4)² times m_x² (no box), its y-variance the row's box
+    plus (D/4)² m_y², the energy and the centroid those of the target's box."""
+    des = _one_prism_design()
+    ss, mg = 20, 8e-3
+    extent = (des.pixel_x[0] - mg, des.pixel_x[-1] + mg, -6e-3, 6e-3)
+    nb_x = int(round((extent[1] - extent[0]) / 1e-3)) * ss
+    shape = (12 * ss, nb_x)
+    blur = 1.86e-3
+    one = np.ones(des.active.shape)
+    base = SC.ideal_views(des, extent, shape, blur_diameter=blur, views_only=True)
+    same = SC.ideal_views(des, extent, shape, blur_diameter=blur, views_only=True,
+                          sun_image={"red": (one, one), "cyan": (one, one)})
+    wide = SC.ideal_views(des, extent, shape, blur_diameter=blur, views_only=True,
+                          sun_image={"red": (2.5 * one, 1.2 * one), "cyan": (2.5 * one, one)})
+    xc = extent[0] + (np.arange(shape[1]) + 0.5) * (extent[1] - extent[0]) / shape[1]
+    yc = extent[3] - (np.arange(shape[0]) + 0.5) * (extent[3] - extent[2]) / shape[0]
+
+    def moments(v):
+        px_, py_ = v.sum(axis=0), v.sum(axis=1)
+        cx, cy = np.sum(px_ * xc) / px_.sum(), np.sum(py_ * yc) / py_.sum()
+        return (v.sum(), cx, np.sum(px_ * (xc - cx) ** 2) / px_.sum(),
+                np.sum(py_ * (yc - cy) ** 2) / py_.sum())
+
+    box = 1e-6 / 12  # a 1 mm pixel's box, each way
+    for b, s_, w_, my in zip(base, same, wide, (1.2, 1.0), strict=True):
+        e0, c0, vx0, vy0 = moments(b)
+        e1, c1, vx1, vy1 = moments(s_)
+        e2, c2, vx2, vy2 = moments(w_)
+        assert e1 == pytest.approx(e0, rel=1e-9) and e2 == pytest.approx(e0, rel=1e-9)
+        assert c1 == pytest.approx(c0, abs=1e-7) and c2 == pytest.approx(c0, abs=1e-7)
+        bin_x = (extent[1] - extent[0]) / shape[1]
+        # the target's box and the disc, each way; focused, the box is gone across
+        assert vx0 - box == pytest.approx(blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
+        assert vx1 == pytest.approx(blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
+        assert vy1 == pytest.approx(vy0, rel=0.01)
+        assert vx2 == pytest.approx(2.5 ** 2 * blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
+        assert vy2 - box == pytest.approx(my ** 2 * blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)

@@ -634,9 +634,10 @@ def _add_simulation(p, *, demo=False):
                         "(metrics.json 'screen') wants at least 4, fewer alias the prisms' "
                         f"spots (default {_fmt(_sp('supersample'))})")
     g.add_argument("--material-floor", action="store_true", default=None,
-                   help="also measure the screen disparity's material floor: the stereo "
-                        "matcher on ideal views spread by each filter's dispersion "
-                        "(metrics.json 'screen'; adds about a sixth to the run; default off)")
+                   help="also measure the floors of the screen disparity that the material "
+                        "and the prisms set: the stereo matcher on ideal views spread by each "
+                        "filter's dispersion, and on ideal views blurred by the sun's image "
+                        "through each prism (metrics.json 'screen'; default off)")
     g.add_argument("--no-ghost-light", dest="ghost_light", action="store_false", default=None,
                    help="leave out of the pictures and metrics the light that reaches the "
                         "screen by any other path than top, one facet, screen (reflections "

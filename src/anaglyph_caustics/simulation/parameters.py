@@ -105,10 +105,12 @@ class SimulationParameters:
         one. Tracing an as-fabricated outline, leave ``edge_radius`` at 0: its edges are
         rounded in the outline itself.
     material_floor : bool
-        Also measure the screen disparity's material floor: the stereo matcher on ideal
-        views spread by each filter's dispersion (:func:`~anaglyph_caustics.simulation.
-        screen.material_floor`), in ``metrics.json["screen"]``. A diagnostic of the
-        measurement, off by default (it adds about a sixth to a 10 M-photon run).
+        Also measure the floors of the screen disparity that the material and the prisms
+        set: the stereo matcher on ideal views spread by each filter's dispersion and on
+        ideal views blurred by the sun's image through each prism
+        (:func:`~anaglyph_caustics.simulation.screen.material_floor`), in
+        ``metrics.json["screen"]``. A diagnostic of the measurement, off by default (it
+        about doubles the analysis).
     ghost_light : bool
         Default True. False leaves out of every image the photons that reach a screen by
         any other path than top → one facet → screen (reflections inside the lens,

@@ -41,6 +41,13 @@ the design screen by the tracer, with the views the target asks for:
   ``σ_n / (n_cyan − n_red)`` of the disparity (σ_n the rms index of the filtered light):
   11 % and 34 % for the Wratten-shaped filters in PMMA, 1.3 % and 3.4 % for 10 nm
   band-pass filters.
+* **The sun's image through a prism.** A prism images the sun's disc magnified: by
+  ``m_x = cos α / (cos β cos²(β − α))`` across the row and ``m_y = 1 / cos(β − α)``
+  along it (:func:`sun_image_magnification`, α the facet angle, ``sin β = n sin α``):
+  3.77 and 1.19 at 40° in PMMA. :func:`ideal_views` with ``sun_image`` renders the
+  views of a lens whose curved prisms focus each pixel's light at x ∓ D/2, spread by
+  that ellipse, and :func:`material_floor` reports the matcher's error on them too: the
+  floor of a lens whose prisms are that steep.
 * **Sampling.** A prism casts its pixel's light in a spot narrower than the pixel (its
   width grows with the intensity). With fewer than :data:`MIN_BINS_PER_PIXEL` bins per
   pixel the bins alias those spots and the matcher is biased even on a lens that puts
@@ -62,6 +69,7 @@ from ..errors import InputError
 __all__ = [
     "ideal_views",
     "sun_blur_diameter",
+    "sun_image_magnification",
     "smooth",
     "view_metrics",
     "match_disparity",
@@ -77,6 +85,70 @@ __all__ = [
 def sun_blur_diameter(screen_distance: float, sun_diameter: float) -> float:
     """Diameter of the sun's image on the screen, ``z_h tan θ_sun``, metres."""
     return float(screen_distance) * math.tan(float(sun_diameter))
+
+
+def sun_image_magnification(alpha, n):
+    """Magnification of the sun's image on the screen through a prism, across and along.
+
+    A ray of the sun's disc, off the vertical by the small angles ``(u_x, u_y)``, enters
+    the flat top (its tangential components divided by n), meets the facet, tilted by α
+    about the y axis, at ``α + u_x / n`` inside and leaves at ``β + δβ`` (Snell:
+    ``n sin α = sin β``, so ``δβ = u_x cos α / cos β``). The ray, ``β − α`` off the
+    vertical, lands ``z tan(β − α + δβ)`` sideways: ``dx = z u_x cos α / (cos β
+    cos²(β − α))``. Along y the facet keeps the tangential direction cosine ``u_y``,
+    which lands ``dy = z u_y / cos(β − α)``. Against a vertical ray's ``(z u_x, z u_y)``
+    the disc is stretched into an ellipse by
+
+    ``m_x = cos α / (cos β cos²(β − α))``,  ``m_y = 1 / cos(β − α)``
+
+    (1 and 1 at α = 0; 3.77 and 1.19 at 40° in PMMA, n = 1.489). The tracer's spots
+    agree (``tests/test_screen.py``).
+
+    Parameters
+    ----------
+    alpha : array_like
+        Facet angles, radians (the sign does not matter).
+    n : float or array_like
+        Refractive index.
+
+    Returns
+    -------
+    m_x, m_y : ndarray
+        The magnifications (NaN where the light is totally reflected, ``n sin|α| ≥ 1``).
+
+    Examples
+    --------
+    >>> import math
+    >>> m_x, m_y = sun_image_magnification(math.radians(40.0), 1.489)
+    >>> round(float(m_x), 2), round(float(m_y), 2)
+    (3.77, 1.19)
+    """
+    a = np.abs(np.asarray(alpha, float))
+    s = np.asarray(n, float) * np.sin(a)
+    with np.errstate(invalid="ignore"):
+        b = np.where(s < 1.0, np.arcsin(np.minimum(s, 1.0)), np.nan)
+        c = np.cos(b - a)
+        return np.cos(a) / (np.cos(b) * c * c), 1.0 / c
+
+
+def _ellipse_kernel(dx_bins: float, dy_bins: float, oversample: int = 8) -> np.ndarray:
+    """Normalised uniform ellipse of the given diameters in bins, area-sampled, odd-sized.
+
+    Odd-sized and centred on its middle bin, so that a convolution with ``mode="same"``
+    does not shift the image whichever way it is computed.
+    """
+    rx, ry = 0.5 * float(dx_bins), 0.5 * float(dy_bins)
+    nx, ny = int(math.ceil(rx)), int(math.ceil(ry))
+    # sub-sample centres across 2n + 1 bins, the middle bin centred on 0
+    tx = (np.arange((2 * nx + 1) * oversample) + 0.5) / oversample - (nx + 0.5)
+    ty = (np.arange((2 * ny + 1) * oversample) + 0.5) / oversample - (ny + 0.5)
+    xx, yy = np.meshgrid(tx, ty)
+    inside = ((xx / max(rx, 1e-12)) ** 2 + (yy / max(ry, 1e-12)) ** 2 <= 1.0).astype(float)
+    k = inside.reshape(2 * ny + 1, oversample, 2 * nx + 1, oversample).sum(axis=(1, 3))
+    if k.sum() == 0:  # smaller than a bin: no blur
+        k = np.zeros((1, 1))
+        k[0, 0] = 1.0
+    return k / k.sum()
 
 
 def _box_coverage(edges, starts, ends, values):
@@ -153,21 +225,20 @@ def _box_coverage_rows(edges, starts, ends, values):
 
 
 def _disc_kernel(diameter_bins: float, oversample: int = 8) -> np.ndarray:
-    """Normalised uniform disc of the given diameter in bins, area-sampled."""
-    r = 0.5 * float(diameter_bins)
-    n = int(math.ceil(r)) + 1
-    t = (np.arange(-n * oversample, n * oversample) + 0.5) / oversample
-    xx, yy = np.meshgrid(t, t)
-    inside = (xx * xx + yy * yy <= r * r).astype(float)
-    k = inside.reshape(2 * n, oversample, 2 * n, oversample).sum(axis=(1, 3))
-    if k.sum() == 0:  # a disc smaller than a bin: no blur
-        k = np.zeros((1, 1))
-        k[0, 0] = 1.0
-    k = k[~np.all(k == 0, axis=1)][:, ~np.all(k == 0, axis=0)]
-    return k / k.sum()
+    """Normalised uniform disc of the given diameter in bins, area-sampled.
+
+    Odd-sized and centred on its middle bin (:func:`_ellipse_kernel` with equal diameters).
+    """
+    return _ellipse_kernel(diameter_bins, diameter_bins, oversample)
 
 
-def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: bool = False):
+#: Relative width of the classes of sun-image magnification that :func:`ideal_views`
+#: blurs with one ellipse each (the diameters within ±2.5 % of each pixel's own).
+SUN_IMAGE_STEP = 0.05
+
+
+def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: bool = False,
+                sun_image=None, views_only: bool = False):
     """Render the target's red and cyan views on the screen grid, and its disparity there.
 
     Parameters
@@ -183,6 +254,18 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
         Diameter of the sun's image on the screen, metres (0: no blur).
     spread : bool
         Also return the spread of the target disparity within each bin of the red view.
+    sun_image : dict, optional
+        ``"red"`` and ``"cyan"``: each a pair ``(m_x, m_y)`` of arrays of shape (H, W),
+        the magnification of the sun's image through each pixel's prism
+        (:func:`sun_image_magnification` at that filter's index). The views are then
+        those of a lens that focuses each pixel's light across its row at x ∓ D/2, as
+        the curved profiles do (every piece aims at the pixel's centre): a line as tall
+        as the row, blurred by a uniform ellipse of diameters ``blur_diameter · (m_x,
+        m_y)``, the sun's image through the prism (pixels in classes of
+        :data:`SUN_IMAGE_STEP` relative width, one ellipse per class; FFT convolution).
+        Default: the target's boxes, blurred by the disc.
+    views_only : bool
+        Return only ``red, cyan`` (with ``sun_image``, a third of the work).
 
     Returns
     -------
@@ -217,19 +300,30 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
         for y in py
     ], axis=1)  # (Hs, H)
     px = np.asarray(design.pixel_x, float)
-    out = []
-    for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
-        c = px[None, :] + sign * 0.5 * disp
-        a, b = c - 0.5 * p_s, c + 0.5 * p_s
-        views, wdisp, wdisp2 = _box_coverage_rows(
-            xe, a, b, (S * inten, S * inten * disp, S * inten * disp ** 2))
-        out.append((cy @ views, cy @ wdisp, cy @ wdisp2))
-    (red, red_d, red_d2), (cyan, _, _) = out
     bin_x = (x1 - x0) / ws
+    if sun_image is not None:
+        red, cyan, red_d, red_d2 = _sun_image_views(
+            px, inten, disp, S, p_s, cy, xe, sun_image, blur_diameter, bin_x,
+            (y1 - y0) / hs, active, disparity=not views_only)
+        if views_only:
+            return red, cyan
+        blur_diameter = 0.0  # applied, pixel by pixel
+    else:
+        out = []
+        for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
+            c = px[None, :] + sign * 0.5 * disp
+            a, b = c - 0.5 * p_s, c + 0.5 * p_s
+            views, wdisp, wdisp2 = _box_coverage_rows(
+                xe, a, b, (S * inten, S * inten * disp, S * inten * disp ** 2))
+            out.append((cy @ views, cy @ wdisp, cy @ wdisp2))
+        (red, red_d, red_d2), (cyan, _, _) = out
     if blur_diameter > 0:
         k = _disc_kernel(blur_diameter / bin_x)
-        red, cyan, red_d, red_d2 = (convolve(v, k, mode="constant")
-                                    for v in (red, cyan, red_d, red_d2))
+        red, cyan = (convolve(v, k, mode="constant") for v in (red, cyan))
+        if not views_only:
+            red_d, red_d2 = (convolve(v, k, mode="constant") for v in (red_d, red_d2))
+    if views_only:
+        return red, cyan
     with np.errstate(invalid="ignore", divide="ignore"):
         lit = red > 1e-6 * max(float(red.max()), 1e-300)
         d_red = np.where(lit, red_d / red, np.nan)
@@ -237,6 +331,52 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
             return red, cyan, d_red
         s_red = np.where(lit, np.sqrt(np.maximum(red_d2 / red - d_red**2, 0.0)), np.nan)
     return red, cyan, d_red, s_red
+
+
+def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, blur, bin_x, bin_y, active,
+                     disparity=True):
+    """:func:`ideal_views` of a focusing lens, blurred by the sun's image in each prism.
+
+    Each pixel's light is focused across the row at x ∓ D/2 and as tall as its row.
+    Returns the red and cyan views and, with ``disparity``, the red view's D- and
+    D²-weighted light (else None for both).
+    """
+    from scipy.signal import fftconvolve
+
+    # a box a thousandth of a bin wide, as bright as the pixel's box is in all: the
+    # pixel's light at one point across the row, area-sampled into the bins
+    narrow = 1e-3 * bin_x
+    gain = p_s / narrow
+    out = []
+    for name, sign in (("red", -1.0), ("cyan", 1.0)):
+        m_x, m_y = (np.asarray(v, float) for v in sun_image[name])
+        ok = active & np.isfinite(m_x) & np.isfinite(m_y) & (inten > 0)
+        # classes of equal log m_x (m_y grows with m_x: one α per class)
+        cls = np.where(ok, np.floor(np.log(np.where(ok, m_x, 1.0)) / math.log1p(SUN_IMAGE_STEP)
+                                    + 0.5), -1).astype(np.int64)
+        labels = np.unique(cls[ok])
+        c = px[None, :] + sign * 0.5 * disp
+        a, b = c - 0.5 * narrow, c + 0.5 * narrow
+        vals = []
+        for g in labels:
+            w = np.where(cls == g, gain * S * inten, 0.0)
+            vals.extend([w, w * disp, w * disp ** 2] if name == "red" and disparity else [w])
+        rows = _box_coverage_rows(xe, a, b, vals) if vals else []
+        per = 3 if name == "red" and disparity else 1
+        acc = [np.zeros((cy.shape[0], xe.size - 1)) for _ in range(per)]
+        for j, g in enumerate(labels):
+            sel = cls == g
+            kern = _ellipse_kernel(blur * float(np.mean(m_x[sel])) / bin_x,
+                                   blur * float(np.mean(m_y[sel])) / bin_y)
+            for q in range(per):
+                acc[q] += fftconvolve(cy @ rows[per * j + q], kern, mode="same")
+        out.append(acc)
+    # FFT rounding leaves ~1e-17 of either sign where there is no light; the weighted
+    # disparity red_d has a sign of its own
+    red, cyan = np.maximum(out[0][0], 0.0), np.maximum(out[1][0], 0.0)
+    if not disparity:
+        return red, cyan, None, None
+    return red, cyan, out[0][1], np.maximum(out[0][2], 0.0)
 
 
 def smooth(view, sigma_bins: float) -> np.ndarray:
@@ -745,7 +885,9 @@ def _finite_mean(v) -> float:
 
 
 def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra) -> tuple:
-    """Match the dispersed ideal views: the floor of the error that the material sets.
+    """Match the dispersed ideal views, and those blurred by the sun's image in each prism.
+
+    The floors of the error that the material and the prisms' steepness set.
 
     Parameters
     ----------
@@ -775,10 +917,19 @@ def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra
         floor on those bins), ``disparity_error_above_dispersed_floor`` (difference of their means),
         ``perceived_vs_dispersed_fraction_of_range`` (traced perceived disparity minus
         the matcher's on the dispersed views), ``dispersion_rms_fraction_of_range``
-        {red, cyan} (mean rms spread of a pixel's filtered light, Eqs. 1-2).
+        {red, cyan} (mean rms spread of a pixel's filtered light, Eqs. 1-2); the same
+        for the ideal views blurred by the sun's image through each prism
+        (:func:`ideal_views` with ``sun_image``, no dispersion):
+        ``disparity_floor_sun_image_fraction_of_range``,
+        ``disparity_error_on_sun_image_pixels_fraction_of_range``,
+        ``disparity_floor_sun_image_on_same_pixels_fraction_of_range``,
+        ``disparity_error_above_sun_image_floor``, ``sun_image_matched_fraction``, and
+        ``sun_image_magnification`` (``{red,cyan}_{x,y}_{mean,max}``: the magnification
+        of :func:`sun_image_magnification`, its mean weighted by the target intensity).
     maps : dict of ndarray of shape (Hs, Ws)
         ``dispersed_red``, ``dispersed_cyan`` (the dispersed ideal views) and
-        ``dispersed_disparity`` (the matcher on them, fraction of the range).
+        ``dispersed_disparity`` (the matcher on them, fraction of the range);
+        ``sun_image_red``, ``sun_image_cyan`` and ``sun_image_disparity`` likewise.
     """
     red_t = np.asarray(maps["target_disparity"], float)
     hs, ws = red_t.shape
@@ -788,17 +939,21 @@ def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra
     d_red, d_cyan, spread = dispersed_ideal_views(design, extent, (hs, ws),
                                                   blur_diameter=blur, spectra=spectra)
     sigma = float(screen["smoothing_sigma_m"]) / bin_x
-    s_red, s_cyan = smooth(d_red, sigma), smooth(d_cyan, sigma)
     rng = float(screen["disparity_range_m"])
     inv = 1.0 / rng if rng > 0 else float("nan")
     lit = np.isfinite(red_t)
-    vals = np.concatenate([s_red[lit], s_cyan[lit]])
-    scale = float(np.percentile(vals, 99.5)) if vals.size else 0.0
     bpp = float(screen["bins_per_pixel"])
     bs = 2 * max(int(round(bpp)), 1) + 1  # as screen_metrics' default block
-    d_disp = inv * bin_x * match_disparity(
-        s_red, s_cyan, max_disparity=rng / bin_x, scale=scale if scale > 0 else None,
-        block_size=bs, window_sigma=max(bpp, 1.0))
+
+    def matched(v_red, v_cyan):  # the matcher as screen_metrics runs it, fraction of range
+        s_red, s_cyan = smooth(v_red, sigma), smooth(v_cyan, sigma)
+        vals = np.concatenate([s_red[lit], s_cyan[lit]])
+        scale = float(np.percentile(vals, 99.5)) if vals.size else 0.0
+        return inv * bin_x * match_disparity(
+            s_red, s_cyan, max_disparity=rng / bin_x, scale=scale if scale > 0 else None,
+            block_size=bs, window_sigma=max(bpp, 1.0))
+
+    d_disp = matched(d_red, d_cyan)
     resolved = np.isfinite(np.asarray(maps["ideal_disparity"], float))
     perceived = np.asarray(maps["perceived_disparity"], float)
     both = resolved & np.isfinite(d_disp)
@@ -807,6 +962,25 @@ def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra
     err = perceived - red_t
     e_c, f_c = _abs_stats(err, common), _abs_stats(floor, common)
     active = np.asarray(design.active, bool)
+    # the sun's image through each prism (its own index per filter)
+    mag = {k: sun_image_magnification(np.where(active, design.alpha, 0.0), n)
+           for k, n in (("red", design.n_red), ("cyan", design.n_cyan))}
+    i_red, i_cyan = ideal_views(design, extent, (hs, ws), blur_diameter=blur,
+                                sun_image=mag, views_only=True)
+    si_disp = matched(i_red, i_cyan)
+    si_both = resolved & np.isfinite(si_disp)
+    si_common = si_both & np.isfinite(perceived)
+    si_floor = si_disp - red_t
+    e_s, f_s = _abs_stats(err, si_common), _abs_stats(si_floor, si_common)
+    # each pixel's magnification weighted by its light
+    w = np.where(active, np.asarray(design.target_intensity, float), 0.0)
+    m_stats = {}
+    for k, (m_x, m_y) in mag.items():
+        ok = active & np.isfinite(m_x) & (w > 0)
+        for axis, m in (("x", m_x), ("y", m_y)):
+            m_stats[f"{k}_{axis}_mean"] = (float(np.sum(w[ok] * m[ok]) / np.sum(w[ok]))
+                                          if ok.any() else float("nan"))
+            m_stats[f"{k}_{axis}_max"] = float(m[ok].max()) if ok.any() else float("nan")
     metrics = {
         "disparity_floor_dispersed_fraction_of_range": _abs_stats(floor, both),
         "disparity_error_on_dispersed_pixels_fraction_of_range": e_c,
@@ -818,7 +992,16 @@ def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra
         "dispersion_rms_fraction_of_range": {
             k: _finite_mean(v[active]) * inv for k, v in spread.items()},
         "dispersion_samples": {k: int(len(v[0])) for k, v in spectra.items()},
+        "disparity_floor_sun_image_fraction_of_range": _abs_stats(si_floor, si_both),
+        "disparity_error_on_sun_image_pixels_fraction_of_range": e_s,
+        "disparity_floor_sun_image_on_same_pixels_fraction_of_range": f_s,
+        "disparity_error_above_sun_image_floor": e_s["mean"] - f_s["mean"],
+        "sun_image_matched_fraction": float(si_both.sum() / resolved.sum())
+        if resolved.any() else float("nan"),
+        "sun_image_magnification": m_stats,
     }
     out_maps = {"dispersed_red": d_red, "dispersed_cyan": d_cyan,
-                "dispersed_disparity": np.where(both, d_disp, np.nan)}
+                "dispersed_disparity": np.where(both, d_disp, np.nan),
+                "sun_image_red": i_red, "sun_image_cyan": i_cyan,
+                "sun_image_disparity": np.where(si_both, si_disp, np.nan)}
     return metrics, out_maps
