@@ -110,17 +110,36 @@ def test_format_fixed_of_rounded_floats_reads_back_within_half_a_unit():
     assert text.decode().splitlines()[0] == "v " + " ".join("%.9f" % t for t in x[0])
 
 
+def _stl_records_reference(corners):
+    """The 50-byte STL records of float64 corners (F, 3, 3), by numpy: the unit normal
+    from the same float64 products, then everything rounded to float32."""
+    u = corners[:, 1] - corners[:, 0]
+    v = corners[:, 2] - corners[:, 0]
+    n = np.column_stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+                         u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                         u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]])
+    ln = np.sqrt(n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1] + n[:, 2] * n[:, 2])[:, None]
+    n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+    rec = np.zeros(len(corners), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    rec["n"] = n
+    rec["v"] = corners
+    return rec.tobytes()
+
+
 def test_stl_records_match_numpy(sphere):
     v, f = sphere
     v = v * 123.0 + np.array([10.0, -5.0, 2.0])
     f = np.concatenate([f, np.array([[0, 0, 1]])])  # a zero-area triangle: normal 0
-    rec = np.frombuffer(kn.stl_records(v, f).tobytes(),
+    v32 = v.astype(np.float32)
+    got = kn.stl_records_f32(v32, f)
+    assert got.tobytes() == _stl_records_reference(v32[f].astype(np.float64))
+    rec = np.frombuffer(got.tobytes(),
                         dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
     tri = v[f]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
-    np.testing.assert_allclose(rec["n"], n.astype(np.float32), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(rec["n"], n.astype(np.float32), rtol=0, atol=1e-6)
     np.testing.assert_array_equal(rec["v"], tri.astype(np.float32))
     assert np.all(rec["a"] == 0)
     assert np.all(rec["n"][-1] == 0)
@@ -302,11 +321,15 @@ def test_edge_check_of_high_degree_vertices_agrees_with_the_reference(n):
     assert kc.edge_check(two, len(v)) == kc.CHECK_OPEN
 
 
-def test_volume_and_area_equal_the_separate_kernels_to_the_bit(sphere):
+def test_volume_and_area_give_the_volume_to_the_bit_and_the_numpy_area(sphere):
     v, f = sphere
     v = v * 0.01 + np.array([0.2, 1.0, 0.3])
     vol, area = kc.volume_and_area(v, f)
-    assert vol == kc.signed_volume(v, f) and area == kc.surface_area(v, f)
+    assert vol == kc.signed_volume(v, f)
+    tri = v[f]
+    ref = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                               axis=1).sum()
+    assert area == pytest.approx(ref, rel=1e-12)
 
 
 def test_float32_zero_area_kernel_equals_the_rounded_copy():
@@ -376,9 +399,9 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
 def test_scaled_stl_records_equal_the_records_of_the_rounded_corners(sphere):
     v, f = sphere
     v = v * 0.01 + np.array([0.2, 1.0, 0.3])  # metres, 200 mm to 1 m from the origin
-    c = (v[f] * 1e3).astype(np.float32).astype(np.float64).reshape(-1, 3)
-    ref = kn.stl_records(c, np.arange(len(c), dtype=np.int64).reshape(-1, 3))
-    np.testing.assert_array_equal(kn.stl_records_f32((v * 1e3).astype(np.float32), f), ref)
+    c = (v[f] * 1e3).astype(np.float32).astype(np.float64)
+    got = kn.stl_records_f32((v * 1e3).astype(np.float32), f)
+    assert got.tobytes() == _stl_records_reference(c)
 
 
 def _drop_collinear_reference(g):

@@ -19,7 +19,6 @@ __all__ = [
     "CHECK_OPEN",
     "edge_check",
     "signed_volume",
-    "surface_area",
     "zero_area_faces",
     "zero_area_faces_f32",
     "volume_and_area",
@@ -145,6 +144,24 @@ def _edge_check_wide(faces, n_vertices):  # pragma: no cover - meshes of 2**31 v
 
 
 @njit(cache=True, nogil=True)
+def _box_centre(vertices):
+    """Centre of the vertices' bounding box, ``(cx, cy, cz)``."""
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = np.inf
+        hi[k] = -np.inf
+    for i in range(vertices.shape[0]):
+        for k in range(3):
+            x = vertices[i, k]
+            if x < lo[k]:
+                lo[k] = x
+            if x > hi[k]:
+                hi[k] = x
+    return 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])
+
+
+@njit(cache=True, nogil=True)
 def signed_volume(vertices, faces):
     """Signed volume Σ p0 · (p1 × p2) / 6 of a closed triangle mesh (divergence theorem).
 
@@ -162,22 +179,7 @@ def signed_volume(vertices, faces):
     float
         Volume in the cube of the vertices' unit (positive for outward normals).
     """
-    nv = vertices.shape[0]
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for k in range(3):
-        lo[k] = np.inf
-        hi[k] = -np.inf
-    for i in range(nv):
-        for k in range(3):
-            x = vertices[i, k]
-            if x < lo[k]:
-                lo[k] = x
-            if x > hi[k]:
-                hi[k] = x
-    cx = 0.5 * (lo[0] + hi[0])
-    cy = 0.5 * (lo[1] + hi[1])
-    cz = 0.5 * (lo[2] + hi[2])
+    cx, cy, cz = _box_centre(vertices)
     total = 0.0
     comp = 0.0
     block = 0.0
@@ -196,35 +198,6 @@ def signed_volume(vertices, faces):
             total = t
             block = 0.0
     return total / 6.0
-
-
-@njit(cache=True, nogil=True)
-def surface_area(vertices, faces):
-    """Total area of the triangles, in the vertices' unit squared.
-
-    Parameters
-    ----------
-    vertices : ndarray of shape (V, 3), float64
-    faces : ndarray of shape (F, 3), int64
-
-    Returns
-    -------
-    float
-    """
-    total = 0.0
-    for i in range(faces.shape[0]):
-        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        ux = vertices[b, 0] - vertices[a, 0]
-        uy = vertices[b, 1] - vertices[a, 1]
-        uz = vertices[b, 2] - vertices[a, 2]
-        vx = vertices[c, 0] - vertices[a, 0]
-        vy = vertices[c, 1] - vertices[a, 1]
-        vz = vertices[c, 2] - vertices[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
-        total += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
-    return total
 
 
 @njit(cache=True, nogil=True)
@@ -300,27 +273,12 @@ def zero_area_faces_f32(vertices, scale, faces):
 
 @njit(cache=True, nogil=True)
 def volume_and_area(vertices, faces):
-    """Compute ``signed_volume`` and ``surface_area`` of the mesh in one pass.
+    """Compute ``signed_volume`` and the total area of the triangles in one pass.
 
-    Both sums are taken in the same order as by the two kernels, so the numbers are the
-    same to the bit.
+    The volume is summed in the same order as by :func:`signed_volume`, so it is the same
+    to the bit; the area is in the vertices' unit squared.
     """
-    nv = vertices.shape[0]
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for k in range(3):
-        lo[k] = np.inf
-        hi[k] = -np.inf
-    for i in range(nv):
-        for k in range(3):
-            x = vertices[i, k]
-            if x < lo[k]:
-                lo[k] = x
-            if x > hi[k]:
-                hi[k] = x
-    cx = 0.5 * (lo[0] + hi[0])
-    cy = 0.5 * (lo[1] + hi[1])
-    cz = 0.5 * (lo[2] + hi[2])
+    cx, cy, cz = _box_centre(vertices)
     total = 0.0
     comp = 0.0
     block = 0.0

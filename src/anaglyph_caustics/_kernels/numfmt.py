@@ -1,7 +1,7 @@
 """Numba writers of numbers as the fabrication files store them.
 
 Fixed-point decimal text for the text formats (:func:`format_fixed`) and the float32
-records of a binary STL (:func:`stl_records`); the validated interface is
+records of a binary STL (:func:`stl_records_f32`); the validated interface is
 :mod:`anaglyph_caustics.exchange.mesh_io`. ``nogil``, so that writers can run them in
 parallel threads.
 """
@@ -15,7 +15,6 @@ from numba import njit
 
 __all__ = [
     "format_fixed",
-    "stl_records",
     "stl_records_f32",
 ]
 
@@ -117,69 +116,14 @@ def format_fixed(values, decimals, literals, literal_start):
 
 
 @njit(cache=True, nogil=True)
-def stl_records(vertices, faces):
+def stl_records_f32(vertices32, faces):
     """Build the 50-byte records of a binary STL: normal, 3 corners (float32), attribute 0.
 
-    The unit normal is computed in float64 from the corners,
-    ``n = (p1 - p0) × (p2 - p0) / |…|`` (zero for a zero-area triangle), then rounded to
-    float32 like the corners.
-
-    Parameters
-    ----------
-    vertices : ndarray of shape (V, 3), float64
-    faces : ndarray of shape (F, 3), int64
-
-    Returns
-    -------
-    ndarray of shape (F * 50,), uint8
-        Little-endian records (the machine must be little-endian, as numba targets are).
-    """
-    nf = faces.shape[0]
-    out = np.zeros(nf * 50, dtype=np.uint8)
-    rec = np.empty(12, dtype=np.float32)
-    rec_b = rec.view(np.uint8)
-    for i in range(nf):
-        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        ux = vertices[b, 0] - vertices[a, 0]
-        uy = vertices[b, 1] - vertices[a, 1]
-        uz = vertices[b, 2] - vertices[a, 2]
-        vx = vertices[c, 0] - vertices[a, 0]
-        vy = vertices[c, 1] - vertices[a, 1]
-        vz = vertices[c, 2] - vertices[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
-        ln = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if ln > 0:
-            nx /= ln
-            ny /= ln
-            nz /= ln
-        else:
-            nx = 0.0
-            ny = 0.0
-            nz = 0.0
-        rec[0] = nx
-        rec[1] = ny
-        rec[2] = nz
-        for j in range(3):
-            p = faces[i, j]
-            rec[3 + 3 * j] = vertices[p, 0]
-            rec[4 + 3 * j] = vertices[p, 1]
-            rec[5 + 3 * j] = vertices[p, 2]
-        o = i * 50
-        for q in range(48):
-            out[o + q] = rec_b[q]
-    return out
-
-
-@njit(cache=True, nogil=True)
-def stl_records_f32(vertices32, faces):
-    """:func:`stl_records` of the float32 corners ``vertices32[faces]``.
-
-    The same bytes as ``stl_records(c, arange(3 F).reshape(F, 3))`` with
-    ``c = vertices32[faces].astype(np.float64)`` (the normal computed in float64 from
-    the corners as stored), without the (3 F, 3) copy; the float32 table is half the
-    size of a float64 one, so the gathers of the corners miss the cache less.
+    The corners are ``vertices32[faces]``, as stored; the unit normal is computed in
+    float64 from them, ``n = (p1 - p0) × (p2 - p0) / |…|`` (zero for a zero-area
+    triangle), then rounded to float32. Gathered from the float32 table, half the size
+    of a float64 one, without a (3 F, 3) copy of the corners. Little-endian records
+    (the machine must be little-endian, as numba targets are).
 
     Parameters
     ----------
