@@ -353,3 +353,28 @@ def test_fabrication_section_shows_cutting_time_and_bill_of_material(tmp_path):
     assert "1 × 600 × 400 × 4" in text and "laser" in text
     assert text.count("<tr>") >= 10 + 3  # the rows of the summary and one per lens row
     assert "no cutting time" in _sec_fabrication({}, {}).lower()
+
+
+def test_the_lens_table_gives_the_sun_image_through_the_prisms():
+    """The light-weighted magnification of the sun's image: 3.77 at 40° in PMMA (n 1.489),
+    the closed form's value; brighter pixels weigh more; nothing where no prism is lit."""
+    import math
+    from types import SimpleNamespace
+
+    from anaglyph_caustics.report.html import _sun_image_row
+
+    active = np.ones((2, 2), bool)
+    alpha = np.full((2, 2), math.radians(40.0))
+    des = SimpleNamespace(active=active, alpha=alpha, target_intensity=np.ones((2, 2)),
+                          n_mean=1.489, screen_distance=0.2)
+    label, value, _ = _sun_image_row(des)
+    assert "sun's image" in label and "3.77 ×" in value
+    # one dim pixel at 0° (m = 1) among bright ones at 40°: the mean stays near 3.77
+    alpha[0, 0] = 0.0
+    des.target_intensity = np.array([[0.01, 1.0], [1.0, 1.0]])
+    m = float(value.split(", ")[1].split(" ×")[0])
+    _, value, _ = _sun_image_row(des)
+    m2 = float(value.split(", ")[1].split(" ×")[0])
+    assert m2 == pytest.approx((0.01 * 1.0 + 3 * m) / 3.01, abs=0.01)
+    des.target_intensity = np.zeros((2, 2))
+    assert _sun_image_row(des) is None

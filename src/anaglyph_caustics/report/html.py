@@ -340,6 +340,31 @@ def _sec_tilt(lens_dir, design):
             + "</div>")
 
 
+def _sun_image_row(design):
+    """Give the sun's blur on the screen across the rows through the prisms, as a table row.
+
+    The disc's diameter at z_h times the light-weighted mean of the magnification
+    ``m_x`` of :func:`~anaglyph_caustics.simulation.screen.sun_image_magnification`
+    (the mean index), or None where it cannot be said (no lit prism below the critical
+    angle).
+    """
+    from ..simulation.parameters import SUN_DIAMETER
+    from ..simulation.screen import sun_blur_diameter, sun_image_magnification
+
+    active = np.asarray(design.active, bool)
+    w = np.where(active, np.asarray(design.target_intensity, float), 0.0)
+    m_x, _ = sun_image_magnification(np.where(active, design.alpha, 0.0), design.n_mean)
+    ok = active & np.isfinite(m_x) & (w > 0)
+    if not ok.any():
+        return None
+    m = float(np.sum(w[ok] * m_x[ok]) / np.sum(w[ok]))
+    disc = sun_blur_diameter(float(design.screen_distance), SUN_DIAMETER)
+    return ("sun's image across the rows (light-weighted)",
+            f"{1e3 * m * disc:.2f} mm, {m:.2f} × the disc's {1e3 * disc:.2f} mm",
+            "each prism magnifies the sun by cos α / (cos β cos²(β − α)); steep prisms "
+            "blur the caustic")
+
+
 def _sec_lens(design, geometry, run, lens):
     p = design.params
     rows = [
@@ -354,6 +379,9 @@ def _sec_lens(design, geometry, run, lens):
          f"{design.n_mean:.5f}", ""),
         ("prisms", int(design.active.sum()), ""),
     ]
+    blur = _sun_image_row(design)
+    if blur is not None:
+        rows.append(blur)
     if geometry is not None:
         dims = lens_dimensions(geometry, p.material.density)
         rows += [
