@@ -434,11 +434,12 @@ def test_sun_image_magnification_is_the_derivative_of_vector_snell(alpha_deg):
     assert np.isnan(SC.sun_image_magnification(math.radians(43.0), n)[0])
 
 
-@pytest.mark.parametrize("alpha_deg", [0.0, 25.0, 38.0])
+@pytest.mark.parametrize("alpha_deg", [0.0, 25.0, 38.0, 41.0])
 def test_the_tracers_spot_is_the_sun_disc_magnified_by_the_prism(alpha_deg):
     """A thin, narrow prism at one wavelength: the spread of its direct light on the
     screen (label moments) is the sun's disc, x-variance (z ρ)²/4 for angular radius ρ,
-    times m_x² (the facet's own 40 µm add 0.01 % of that)."""
+    times m_x² (the facet's own 40 µm add 0.01 % of that); and the sun's image that the
+    ideal views use, refracted ray by ray, has the tracer's centroid and spread."""
     from test_tracer_geometries import PMMA, prism
 
     from anaglyph_caustics.simulation import SimulationParameters
@@ -458,6 +459,16 @@ def test_the_tracers_spot_is_the_sun_disc_magnified_by_the_prism(alpha_deg):
     rho = 0.5 * sim.sun_diameter
     m_x, _ = SC.sun_image_magnification(a, n)
     assert math.sqrt(var) == pytest.approx(0.5 * z_f * rho * float(m_x), rel=0.01)
+    # the kernel of the ideal views, on 20 µm bins, against the tracer's spot about the
+    # centre ray's landing (the spot of a vertical ray through the facet's centre)
+    bx = 20e-6
+    k = SC._sun_image_kernel(a, n, sim.sun_diameter, z_f, bx, bx)
+    xs = (np.arange(k.shape[1]) - (k.shape[1] - 1) / 2) * bx
+    prof = k.sum(axis=0)
+    mean = float(np.sum(prof * xs))
+    assert math.sqrt(np.sum(prof * (xs - mean) ** 2)) == pytest.approx(math.sqrt(var), rel=0.01)
+    centre = 0.5 * w + z_f * math.tan(math.asin(n * math.sin(a)) - a)  # from the left end
+    assert mean == pytest.approx(x - (-0.5 * w + centre), abs=0.05 * math.sqrt(var))
 
 
 @pytest.mark.slow
@@ -479,21 +490,25 @@ def test_each_pixels_spot_is_the_sun_image_through_its_prism(traced_circle):
 
 
 def test_ideal_views_of_a_focusing_lens_keep_energy_and_centre_and_widen_in_x():
-    """A pixel's light focused across the row and blurred by the sun's image: its
-    x-variance is the disc's (D/4)² times m_x² (no box), its y-variance the row's box
-    plus (D/4)² m_y², the energy and the centroid those of the target's box."""
+    """A pixel's light focused across the row and blurred by the sun's image: flat, that
+    is the disc, x-variance (D/4)² (no box); through a 38° prism (either way round) the
+    x-variance is (D/4)² m_x², the y-variance the row's box plus (D/4)² m_y², the energy
+    that of the target's box and the centroid within 20 µm of it."""
     des = _one_prism_design()
     ss, mg = 20, 8e-3
     extent = (des.pixel_x[0] - mg, des.pixel_x[-1] + mg, -6e-3, 6e-3)
     nb_x = int(round((extent[1] - extent[0]) / 1e-3)) * ss
     shape = (12 * ss, nb_x)
     blur = 1.86e-3
-    one = np.ones(des.active.shape)
+    flat = np.zeros(des.active.shape)
+    steep = np.full(des.active.shape, math.radians(38.0))
+    n = 1.49
+    m_x, m_y = (float(v) for v in SC.sun_image_magnification(steep[0, 0], n))
     base = SC.ideal_views(des, extent, shape, blur_diameter=blur, views_only=True)
     same = SC.ideal_views(des, extent, shape, blur_diameter=blur, views_only=True,
-                          sun_image={"red": (one, one), "cyan": (one, one)})
+                          sun_image={"red": (flat, n), "cyan": (flat, n)})
     wide = SC.ideal_views(des, extent, shape, blur_diameter=blur, views_only=True,
-                          sun_image={"red": (2.5 * one, 1.2 * one), "cyan": (2.5 * one, one)})
+                          sun_image={"red": (steep, n), "cyan": (-steep, n)})
     xc = extent[0] + (np.arange(shape[1]) + 0.5) * (extent[1] - extent[0]) / shape[1]
     yc = extent[3] - (np.arange(shape[0]) + 0.5) * (extent[3] - extent[2]) / shape[0]
 
@@ -504,16 +519,17 @@ def test_ideal_views_of_a_focusing_lens_keep_energy_and_centre_and_widen_in_x():
                 np.sum(py_ * (yc - cy) ** 2) / py_.sum())
 
     box = 1e-6 / 12  # a 1 mm pixel's box, each way
-    for b, s_, w_, my in zip(base, same, wide, (1.2, 1.0), strict=True):
+    for b, s_, w_ in zip(base, same, wide, strict=True):
         e0, c0, vx0, vy0 = moments(b)
         e1, c1, vx1, vy1 = moments(s_)
         e2, c2, vx2, vy2 = moments(w_)
         assert e1 == pytest.approx(e0, rel=1e-9) and e2 == pytest.approx(e0, rel=1e-9)
-        assert c1 == pytest.approx(c0, abs=1e-7) and c2 == pytest.approx(c0, abs=1e-7)
+        # the centre ray lands at x ∓ D/2; the skewed image's centroid lies a little off
+        assert c1 == pytest.approx(c0, abs=1e-7) and c2 == pytest.approx(c0, abs=2e-5)
         bin_x = (extent[1] - extent[0]) / shape[1]
         # the target's box and the disc, each way; focused, the box is gone across
         assert vx0 - box == pytest.approx(blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
         assert vx1 == pytest.approx(blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
         assert vy1 == pytest.approx(vy0, rel=0.01)
-        assert vx2 == pytest.approx(2.5 ** 2 * blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
-        assert vy2 - box == pytest.approx(my ** 2 * blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
+        assert vx2 == pytest.approx(m_x ** 2 * blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)
+        assert vy2 - box == pytest.approx(m_y ** 2 * blur ** 2 / 16, rel=0.02, abs=bin_x ** 2)

@@ -46,8 +46,9 @@ the design screen by the tracer, with the views the target asks for:
   along it (:func:`sun_image_magnification`, α the facet angle, ``sin β = n sin α``):
   3.77 and 1.19 at 40° in PMMA. :func:`ideal_views` with ``sun_image`` renders the
   views of a lens whose curved prisms focus each pixel's light at x ∓ D/2, spread by
-  that ellipse, and :func:`material_floor` reports the matcher's error on them too: the
-  floor of a lens whose prisms are that steep.
+  the sun's image through the prism (that ellipse to first order, skewed near the
+  critical angle), and :func:`material_floor` reports the matcher's error on them too:
+  the floor of a lens whose prisms are that steep.
 * **Sampling.** A prism casts its pixel's light in a spot narrower than the pixel (its
   width grows with the intensity). With fewer than :data:`MIN_BINS_PER_PIXEL` bins per
   pixel the bins alias those spots and the matcher is biased even on a lens that puts
@@ -255,14 +256,15 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
     spread : bool
         Also return the spread of the target disparity within each bin of the red view.
     sun_image : dict, optional
-        ``"red"`` and ``"cyan"``: each a pair ``(m_x, m_y)`` of arrays of shape (H, W),
-        the magnification of the sun's image through each pixel's prism
-        (:func:`sun_image_magnification` at that filter's index). The views are then
-        those of a lens that focuses each pixel's light across its row at x ∓ D/2, as
-        the curved profiles do (every piece aims at the pixel's centre): a line as tall
-        as the row, blurred by a uniform ellipse of diameters ``blur_diameter · (m_x,
-        m_y)``, the sun's image through the prism (pixels in classes of
-        :data:`SUN_IMAGE_STEP` relative width, one ellipse per class; FFT convolution).
+        ``"red"`` and ``"cyan"``: each a pair ``(alpha, n)``, the facet angles (H, W) in
+        radians and that filter's refractive index. The views are then those of a lens
+        that focuses each pixel's light across its row at x ∓ D/2, as the curved
+        profiles do (every piece aims at the pixel's centre): a line as tall as the row,
+        blurred by the sun's image through the prism, the disc (angular diameter
+        ``atan(blur_diameter / z_h)``) refracted by vector Snell's law at the top and
+        the facet (:func:`sun_image_magnification` gives its widths to first order).
+        Pixels go in classes of :data:`SUN_IMAGE_STEP` relative width in m_x (and of the
+        sign of α), one image per class, at the class's mean |α|; FFT convolution.
         Default: the target's boxes, blurred by the disc.
     views_only : bool
         Return only ``red, cyan`` (with ``sun_image``, a third of the work).
@@ -302,9 +304,10 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
     px = np.asarray(design.pixel_x, float)
     bin_x = (x1 - x0) / ws
     if sun_image is not None:
+        z_h = float(design.screen_distance)
         red, cyan, red_d, red_d2 = _sun_image_views(
-            px, inten, disp, S, p_s, cy, xe, sun_image, blur_diameter, bin_x,
-            (y1 - y0) / hs, active, disparity=not views_only)
+            px, inten, disp, S, p_s, cy, xe, sun_image, math.atan(blur_diameter / z_h), z_h,
+            bin_x, (y1 - y0) / hs, active, disparity=not views_only)
         if views_only:
             return red, cyan
         blur_diameter = 0.0  # applied, pixel by pixel
@@ -333,8 +336,65 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
     return red, cyan, d_red, s_red
 
 
-def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, blur, bin_x, bin_y, active,
-                     disparity=True):
+def _sun_image_kernel(alpha: float, n: float, sun_diameter: float, z: float, bin_x: float,
+                      bin_y: float, samples: int = 96) -> np.ndarray:
+    """Render the sun's image on the screen through a planar facet, on the screen bins.
+
+    The sun's disc (angular diameter ``sun_diameter``, uniform) is sampled on a polar grid
+    of ``samples`` radii × ``2 samples`` angles of equal solid angle; each direction is
+    refracted by vector Snell's law at the flat top and at the facet (tilted by ``alpha``
+    about y, index ``n``) and landed ``z`` below it, relative to where the disc's centre
+    lands; rays beyond the critical angle are dropped. The landings are deposited with
+    bilinear weights into an odd-sized grid of bins centred on that landing, summing to
+    1. To first order in the sun's radius this is the ellipse of
+    :func:`sun_image_magnification`; near the critical angle it is skewed and peaked.
+    """
+    rho = 0.5 * float(sun_diameter)
+    nr, na = int(samples), 2 * int(samples)
+    r = rho * np.sqrt((np.arange(nr) + 0.5) / nr)  # equal areas of the disc
+    th = 2.0 * np.pi * (np.arange(na) + 0.5) / na
+    ux = (r[:, None] * np.cos(th)[None, :]).ravel()
+    uy = (r[:, None] * np.sin(th)[None, :]).ravel()
+    a = abs(float(alpha))
+
+    def land(dx, dy):
+        d = np.stack([dx, dy, -np.ones_like(dx)])
+        d /= np.linalg.norm(d, axis=0)
+        # the top: normal (0, 0, 1), from air into the glass
+        eta = 1.0 / n
+        ci = -d[2]  # cos of incidence against the upward normal
+        ct = np.sqrt(1.0 - eta * eta * (1.0 - ci * ci))
+        t = eta * d + (eta * ci - ct) * np.array([0.0, 0.0, 1.0])[:, None]
+        # the facet: normal (sin a, 0, cos a) on the glass side, into the air
+        nrm = np.array([math.sin(a), 0.0, math.cos(a)])[:, None]
+        ci = -(nrm * t).sum(axis=0)
+        k = 1.0 - n * n * (1.0 - ci * ci)
+        ok = k > 0.0
+        ct = np.sqrt(np.where(ok, k, 0.0))
+        o = n * t + (n * ci - ct) * nrm
+        return z * o[0] / -o[2], z * o[1] / -o[2], ok
+
+    x0, y0, ok0 = land(np.zeros(1), np.zeros(1))
+    if not ok0[0]:
+        return np.ones((1, 1))
+    x, y, ok = land(ux, uy)
+    px = (x[ok] - x0[0]) / bin_x * (1.0 if alpha >= 0 else -1.0)
+    py = -(y[ok] - y0[0]) / bin_y  # rows run downwards
+    hx = int(math.ceil(np.abs(px).max())) + 1 if px.size else 1
+    hy = int(math.ceil(np.abs(py).max())) + 1 if py.size else 1
+    kern = np.zeros((2 * hy + 1, 2 * hx + 1))
+    fx, fy = px + hx, py + hy
+    ix, iy = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
+    wx, wy = fx - ix, fy - iy
+    for dy_, wy_ in ((0, 1.0 - wy), (1, wy)):
+        for dx_, wx_ in ((0, 1.0 - wx), (1, wx)):
+            np.add.at(kern, (iy + dy_, ix + dx_), wy_ * wx_)
+    total = kern.sum()
+    return kern / total if total > 0 else np.ones((1, 1))
+
+
+def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, sun_diameter, z, bin_x,
+                     bin_y, active, disparity=True):
     """:func:`ideal_views` of a focusing lens, blurred by the sun's image in each prism.
 
     Each pixel's light is focused across the row at x ∓ D/2 and as tall as its row.
@@ -349,11 +409,13 @@ def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, blur, bin_x, bi
     gain = p_s / narrow
     out = []
     for name, sign in (("red", -1.0), ("cyan", 1.0)):
-        m_x, m_y = (np.asarray(v, float) for v in sun_image[name])
-        ok = active & np.isfinite(m_x) & np.isfinite(m_y) & (inten > 0)
-        # classes of equal log m_x (m_y grows with m_x: one α per class)
-        cls = np.where(ok, np.floor(np.log(np.where(ok, m_x, 1.0)) / math.log1p(SUN_IMAGE_STEP)
-                                    + 0.5), -1).astype(np.int64)
+        alpha, n = sun_image[name]
+        alpha = np.where(active, np.asarray(alpha, float), 0.0)
+        m_x, _ = sun_image_magnification(alpha, n)
+        ok = active & np.isfinite(m_x) & (inten > 0)
+        # classes of equal log m_x (one |α| per class), apart for each sign of α
+        step = np.floor(np.log(np.where(ok, m_x, 1.0)) / math.log1p(SUN_IMAGE_STEP) + 0.5)
+        cls = np.where(ok, 2 * step.astype(np.int64) + (alpha < 0), -1).astype(np.int64)
         labels = np.unique(cls[ok])
         c = px[None, :] + sign * 0.5 * disp
         a, b = c - 0.5 * narrow, c + 0.5 * narrow
@@ -366,8 +428,8 @@ def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, blur, bin_x, bi
         acc = [np.zeros((cy.shape[0], xe.size - 1)) for _ in range(per)]
         for j, g in enumerate(labels):
             sel = cls == g
-            kern = _ellipse_kernel(blur * float(np.mean(m_x[sel])) / bin_x,
-                                   blur * float(np.mean(m_y[sel])) / bin_y)
+            a_g = float(np.mean(np.abs(alpha[sel]))) * (-1.0 if g % 2 else 1.0)
+            kern = _sun_image_kernel(a_g, float(n), sun_diameter, z, bin_x, bin_y)
             for q in range(per):
                 acc[q] += fftconvolve(cy @ rows[per * j + q], kern, mode="same")
         out.append(acc)
@@ -963,10 +1025,12 @@ def material_floor(screen, maps, design, extent, *, sun_diameter: float, spectra
     e_c, f_c = _abs_stats(err, common), _abs_stats(floor, common)
     active = np.asarray(design.active, bool)
     # the sun's image through each prism (its own index per filter)
-    mag = {k: sun_image_magnification(np.where(active, design.alpha, 0.0), n)
-           for k, n in (("red", design.n_red), ("cyan", design.n_cyan))}
+    alpha = np.where(active, design.alpha, 0.0)
+    idx = {"red": float(design.n_red), "cyan": float(design.n_cyan)}
+    mag = {k: sun_image_magnification(alpha, n) for k, n in idx.items()}
     i_red, i_cyan = ideal_views(design, extent, (hs, ws), blur_diameter=blur,
-                                sun_image=mag, views_only=True)
+                                sun_image={k: (alpha, n) for k, n in idx.items()},
+                                views_only=True)
     si_disp = matched(i_red, i_cyan)
     si_both = resolved & np.isfinite(si_disp)
     si_common = si_both & np.isfinite(perceived)
