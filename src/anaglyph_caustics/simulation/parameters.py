@@ -110,7 +110,7 @@ class SimulationParameters:
         ideal views blurred by the sun's image through each prism
         (:func:`~anaglyph_caustics.simulation.screen.material_floor`), in
         ``metrics.json["screen"]``. A diagnostic of the measurement, off by default (it
-        about doubles the analysis).
+        adds about 6 s to the analysis of the 200-px motorcycle at 4 bins per pixel).
     ghost_light : bool
         Default True. False leaves out of every image the photons that reach a screen by
         any other path than top → one facet → screen (reflections inside the lens,
