@@ -119,6 +119,25 @@ def _emission_area(result, geometry) -> float:
     return float(area)
 
 
+def _photon_spectrum(params, wavelength_grid=None):
+    """Give the wavelengths the tracer's photons carry and their relative counts.
+
+    Equal shares of the monochromatic passes (``params.wavelengths``), or the source
+    spectrum on the tracer's grid (default: 1 nm over ``params.wavelength_range``).
+    Returns ``(wl, p)``, arrays of shape (L,), metres and unnormalised weights.
+    """
+    from . import spectra
+
+    if params.wavelengths is not None:
+        wl = np.asarray(params.wavelengths, dtype=float)
+        return wl, np.ones_like(wl)
+    if wavelength_grid is None:
+        lo, hi = params.wavelength_range
+        wavelength_grid = np.arange(lo, hi + 0.5e-9, 1e-9)
+    wl = np.asarray(wavelength_grid, dtype=float)
+    return wl, spectra.solar_spectrum(params.spectrum, wl)
+
+
 def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) -> dict:
     """Mean per-photon channel weights of the tracer's source, for the exposure.
 
@@ -147,15 +166,7 @@ def sun_reference(params, *, wavelength_grid=None, channels=None, names=None) ->
     """
     from . import spectra
 
-    if params.wavelengths is not None:
-        wl = np.asarray(params.wavelengths, dtype=float)
-        p = np.ones_like(wl)
-    else:
-        if wavelength_grid is None:
-            lo, hi = params.wavelength_range
-            wavelength_grid = np.arange(lo, hi + 0.5e-9, 1e-9)
-        wl = np.asarray(wavelength_grid, dtype=float)
-        p = spectra.solar_spectrum(params.spectrum, wl)
+    wl, p = _photon_spectrum(params, wavelength_grid)
     p = p / p.sum()
     fr = params.filter_red or spectra.DEFAULT_FILTER_RED
     fc = params.filter_cyan or spectra.DEFAULT_FILTER_CYAN
@@ -382,15 +393,7 @@ def filter_spectra(params, *, wavelength_grid=None, channels=None, names=None) -
     from . import spectra
     from .screen import spectral_samples
 
-    if params.wavelengths is not None:
-        wl = np.asarray(params.wavelengths, dtype=float)
-        p = np.ones_like(wl)
-    else:
-        if wavelength_grid is None:
-            lo, hi = params.wavelength_range
-            wavelength_grid = np.arange(lo, hi + 0.5e-9, 1e-9)
-        wl = np.asarray(wavelength_grid, dtype=float)
-        p = spectra.solar_spectrum(params.spectrum, wl)
+    wl, p = _photon_spectrum(params, wavelength_grid)
     if channels is not None and names is not None:
         tab = np.asarray(channels, dtype=float)
         t = {k: tab[list(names).index(k)] for k in ("red", "cyan")}
