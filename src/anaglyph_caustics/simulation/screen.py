@@ -62,6 +62,7 @@ are computed.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -233,6 +234,44 @@ def _disc_kernel(diameter_bins: float, oversample: int = 8) -> np.ndarray:
     return _ellipse_kernel(diameter_bins, diameter_bins, oversample)
 
 
+class _ViewGrid(NamedTuple):
+    """The target's pixels and the screen grid that the ideal views are rendered on."""
+
+    xe: np.ndarray  # (Ws + 1,) bin edges across, metres
+    cy: np.ndarray  # (Hs, H) coverage of each grid row by each image row
+    px: np.ndarray  # (W,) pixel centres across, metres
+    inten: np.ndarray  # (H, W) target intensity, 0 where inactive
+    disp: np.ndarray  # (H, W) target disparity, metres, 0 where inactive
+    active: np.ndarray  # (H, W) bool
+    S: float  # overall intensity
+    p_s: float  # pixel pitch, metres
+    bin_x: float  # bin width, metres
+    bin_y: float  # bin height, metres
+    shape: tuple  # (Hs, Ws)
+
+
+def _view_grid(design, extent, grid_shape) -> _ViewGrid:
+    """:class:`_ViewGrid` of ``design`` on the grid of ``extent`` (x0, x1, y0, y1) and shape."""
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    hs, ws = (int(v) for v in grid_shape)
+    sp = design.params.setup
+    h_row = sp.pixel_height
+    active = np.asarray(design.active, bool)
+    ye = np.linspace(y1, y0, hs + 1)  # top to bottom
+    # rows: coverage of each grid row by each image row (boxes of height h_row)
+    cy = np.stack([
+        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
+                      np.ones(1))
+        for y in np.asarray(design.pixel_y, float)
+    ], axis=1)
+    return _ViewGrid(
+        xe=np.linspace(x0, x1, ws + 1), cy=cy, px=np.asarray(design.pixel_x, float),
+        inten=np.where(active, np.asarray(design.target_intensity, float), 0.0),
+        disp=np.where(active, np.asarray(design.target_disparity, float), 0.0),
+        active=active, S=float(design.params.overall_intensity), p_s=float(sp.pixel_size),
+        bin_x=(x1 - x0) / ws, bin_y=(y1 - y0) / hs, shape=(hs, ws))
+
+
 #: Relative width of the classes of sun-image magnification that :func:`ideal_views`
 #: blurs with one ellipse each (the diameters within ±2.5 % of each pixel's own).
 SUN_IMAGE_STEP = 0.05
@@ -284,44 +323,26 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
     """
     from scipy.ndimage import convolve
 
-    x0, x1, y0, y1 = (float(v) for v in extent)
-    hs, ws = (int(v) for v in grid_shape)
-    sp = design.params.setup
-    p_s, h_row = sp.pixel_size, sp.pixel_height
-    S = float(design.params.overall_intensity)
-    active = np.asarray(design.active, bool)
-    inten = np.where(active, np.asarray(design.target_intensity, float), 0.0)
-    disp = np.where(active, np.asarray(design.target_disparity, float), 0.0)
-    xe = np.linspace(x0, x1, ws + 1)
-    ye = np.linspace(y1, y0, hs + 1)  # top to bottom
-    py = np.asarray(design.pixel_y, float)
-    # rows: coverage of each grid row by each image row (boxes of height h_row)
-    cy = np.stack([
-        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
-                      np.ones(1))
-        for y in py
-    ], axis=1)  # (Hs, H)
-    px = np.asarray(design.pixel_x, float)
-    bin_x = (x1 - x0) / ws
+    g = _view_grid(design, extent, grid_shape)
     if sun_image is not None:
         z_h = float(design.screen_distance)
         red, cyan, red_d, red_d2 = _sun_image_views(
-            px, inten, disp, S, p_s, cy, xe, sun_image, math.atan(blur_diameter / z_h), z_h,
-            bin_x, (y1 - y0) / hs, active, disparity=not views_only)
+            g, sun_image, math.atan(blur_diameter / z_h), z_h, disparity=not views_only)
         if views_only:
             return red, cyan
         blur_diameter = 0.0  # applied, pixel by pixel
     else:
+        S, inten, disp, p_s = g.S, g.inten, g.disp, g.p_s
         out = []
         for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
-            c = px[None, :] + sign * 0.5 * disp
+            c = g.px[None, :] + sign * 0.5 * disp
             a, b = c - 0.5 * p_s, c + 0.5 * p_s
             views, wdisp, wdisp2 = _box_coverage_rows(
-                xe, a, b, (S * inten, S * inten * disp, S * inten * disp ** 2))
-            out.append((cy @ views, cy @ wdisp, cy @ wdisp2))
+                g.xe, a, b, (S * inten, S * inten * disp, S * inten * disp ** 2))
+            out.append((g.cy @ views, g.cy @ wdisp, g.cy @ wdisp2))
         (red, red_d, red_d2), (cyan, _, _) = out
     if blur_diameter > 0:
-        k = _disc_kernel(blur_diameter / bin_x)
+        k = _disc_kernel(blur_diameter / g.bin_x)
         red, cyan = (convolve(v, k, mode="constant") for v in (red, cyan))
         if not views_only:
             red_d, red_d2 = (convolve(v, k, mode="constant") for v in (red_d, red_d2))
@@ -393,8 +414,7 @@ def _sun_image_kernel(alpha: float, n: float, sun_diameter: float, z: float, bin
     return kern / total if total > 0 else np.ones((1, 1))
 
 
-def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, sun_diameter, z, bin_x,
-                     bin_y, active, disparity=True):
+def _sun_image_views(g, sun_image, sun_diameter, z, disparity=True):
     """:func:`ideal_views` of a focusing lens, blurred by the sun's image in each prism.
 
     Each pixel's light is focused across the row at x ∓ D/2 and as tall as its row.
@@ -403,10 +423,11 @@ def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, sun_diameter, z
     """
     from scipy.signal import fftconvolve
 
+    inten, disp, active, cy, xe = g.inten, g.disp, g.active, g.cy, g.xe
     # a box a thousandth of a bin wide, as bright as the pixel's box is in all: the
     # pixel's light at one point across the row, area-sampled into the bins
-    narrow = 1e-3 * bin_x
-    gain = p_s / narrow
+    narrow = 1e-3 * g.bin_x
+    gain = g.p_s / narrow
     out = []
     for name, sign in (("red", -1.0), ("cyan", 1.0)):
         alpha, n = sun_image[name]
@@ -417,19 +438,19 @@ def _sun_image_views(px, inten, disp, S, p_s, cy, xe, sun_image, sun_diameter, z
         step = np.floor(np.log(np.where(ok, m_x, 1.0)) / math.log1p(SUN_IMAGE_STEP) + 0.5)
         cls = np.where(ok, 2 * step.astype(np.int64) + (alpha < 0), -1).astype(np.int64)
         labels = np.unique(cls[ok])
-        c = px[None, :] + sign * 0.5 * disp
+        c = g.px[None, :] + sign * 0.5 * disp
         a, b = c - 0.5 * narrow, c + 0.5 * narrow
         vals = []
-        for g in labels:
-            w = np.where(cls == g, gain * S * inten, 0.0)
+        for lab in labels:
+            w = np.where(cls == lab, gain * g.S * inten, 0.0)
             vals.extend([w, w * disp, w * disp ** 2] if name == "red" and disparity else [w])
         rows = _box_coverage_rows(xe, a, b, vals) if vals else []
         per = 3 if name == "red" and disparity else 1
         acc = [np.zeros((cy.shape[0], xe.size - 1)) for _ in range(per)]
-        for j, g in enumerate(labels):
-            sel = cls == g
-            a_g = float(np.mean(np.abs(alpha[sel]))) * (-1.0 if g % 2 else 1.0)
-            kern = _sun_image_kernel(a_g, float(n), sun_diameter, z, bin_x, bin_y)
+        for j, lab in enumerate(labels):
+            sel = cls == lab
+            a_g = float(np.mean(np.abs(alpha[sel]))) * (-1.0 if lab % 2 else 1.0)
+            kern = _sun_image_kernel(a_g, float(n), sun_diameter, z, g.bin_x, g.bin_y)
             for q in range(per):
                 acc[q] += fftconvolve(cy @ rows[per * j + q], kern, mode="same")
         out.append(acc)
@@ -890,22 +911,9 @@ def dispersed_ideal_views(design, extent, grid_shape, *, blur_diameter: float, s
     """
     from scipy.ndimage import convolve
 
-    x0, x1, y0, y1 = (float(v) for v in extent)
-    hs, ws = (int(v) for v in grid_shape)
-    sp = design.params.setup
-    p_s, h_row = sp.pixel_size, sp.pixel_height
-    S = float(design.params.overall_intensity)
-    active = np.asarray(design.active, bool)
-    inten = np.where(active, np.asarray(design.target_intensity, float), 0.0)
-    disp = np.where(active, np.asarray(design.target_disparity, float), 0.0)
-    xe = np.linspace(x0, x1, ws + 1)
-    ye = np.linspace(y1, y0, hs + 1)
-    cy = np.stack([
-        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
-                      np.ones(1))
-        for y in np.asarray(design.pixel_y, float)
-    ], axis=1)  # (Hs, H)
-    px = np.asarray(design.pixel_x, float)
+    g = _view_grid(design, extent, grid_shape)
+    hs, ws = g.shape
+    active, inten, disp, p_s = g.active, g.inten, g.disp, g.p_s
     views, spread = [], {}
     for name, sign in (("red", -1.0), ("cyan", 1.0)):
         wl, wt = spectra[name]
@@ -916,15 +924,15 @@ def dispersed_ideal_views(design, extent, grid_shape, *, blur_diameter: float, s
         shift, weight, centroid, var = spectral_landing(design, wl, wt)
         spread[name] = np.where(active, np.sqrt(var), np.nan)
         offset = shift - np.nan_to_num(centroid)[..., None]
-        c = (px[None, :] + sign * 0.5 * disp)[..., None] + offset  # (H, W, K)
+        c = (g.px[None, :] + sign * 0.5 * disp)[..., None] + offset  # (H, W, K)
         h, w, k = c.shape
-        (v,) = _box_coverage_rows(xe, (c - 0.5 * p_s).reshape(h, w * k),
+        (v,) = _box_coverage_rows(g.xe, (c - 0.5 * p_s).reshape(h, w * k),
                                   (c + 0.5 * p_s).reshape(h, w * k),
-                                  ((S * inten)[..., None] * weight).reshape(h, w * k)[None])
-        views.append(cy @ v)
+                                  ((g.S * inten)[..., None] * weight).reshape(h, w * k)[None])
+        views.append(g.cy @ v)
     red, cyan = views
     if blur_diameter > 0:
-        kern = _disc_kernel(blur_diameter / ((x1 - x0) / ws))
+        kern = _disc_kernel(blur_diameter / g.bin_x)
         red, cyan = (convolve(v, kern, mode="constant") for v in (red, cyan))
     return red, cyan, spread
 
