@@ -130,6 +130,17 @@ def _circle_design():
     return design(inten, cue, p, cue_kind=info["cue_kind"])
 
 
+def _grid(des, *, bins, margin):
+    """Extent and shape of a screen grid over the design's pixels and ``margin`` pixels
+    around them, ``bins`` bins per pixel each way."""
+    h, w = des.shape
+    p = des.params.setup.pixel_size
+    x0 = float(des.pixel_x.min() - 0.5 * p - margin * p)
+    y1 = float(des.pixel_y.max() + 0.5 * p + margin * p)
+    extent = (x0, x0 + (w + 2 * margin) * p, y1 - (h + 2 * margin) * p, y1)
+    return extent, ((h + 2 * margin) * bins, (w + 2 * margin) * bins)
+
+
 def _perfect_facet_moments(des):
     """Label moments whose every facet delivers I_o S and spots at x ∓ D_o/2, exactly."""
     h, w = des.shape
@@ -158,13 +169,7 @@ def test_screen_metrics_catch_light_that_lands_wrong_where_facet_metrics_are_per
     assert facet["intensity_error_design"]["max"] < 1e-9
     # the screen: the views the target asks for, and the same light landing wrong (the
     # red and cyan spots swapped, i.e. every disparity reversed) — the labels cannot tell
-    ss, mg = 2, 6
-    h, w = des.shape
-    p = des.params.setup.pixel_size
-    x0 = float(des.pixel_x.min() - 0.5 * p - mg * p)
-    y1 = float(des.pixel_y.max() + 0.5 * p + mg * p)
-    extent = (x0, x0 + (w + 2 * mg) * p, y1 - (h + 2 * mg) * p, y1)
-    shape = ((h + 2 * mg) * ss, (w + 2 * mg) * ss)
+    extent, shape = _grid(des, bins=2, margin=6)
     blur = SC.sun_blur_diameter(0.2, SUN)
     red, cyan, _ = SC.ideal_views(des, extent, shape, blur_diameter=blur)
     good, maps = SC.screen_metrics(red, cyan, des, extent, sun_diameter=SUN)
@@ -212,13 +217,7 @@ def _spot_views(des, extent, shape, blur):
 def test_a_right_lens_with_narrow_spots_is_measured_at_the_floor_when_sampled_finely(bins):
     """Spots narrower than a pixel alias on a grid of 2 bins per pixel; 4 resolve them."""
     des = _circle_design()
-    h, w = des.shape
-    p = des.params.setup.pixel_size
-    mg = 4
-    x0 = float(des.pixel_x.min() - 0.5 * p - mg * p)
-    y1 = float(des.pixel_y.max() + 0.5 * p + mg * p)
-    extent = (x0, x0 + (w + 2 * mg) * p, y1 - (h + 2 * mg) * p, y1)
-    shape = ((h + 2 * mg) * bins, (w + 2 * mg) * bins)
+    extent, shape = _grid(des, bins=bins, margin=4)
     red, cyan = _spot_views(des, extent, shape, SC.sun_blur_diameter(0.2, SUN))
     got, _ = SC.screen_metrics(red, cyan, des, extent, sun_diameter=SUN)
     err = got["disparity_error_fraction_of_range"]["mean"]
@@ -246,13 +245,7 @@ def test_screen_metrics_in_threads_equal_those_of_one_thread(request):
     # the two stereo pairs are matched side by side: the numbers must be those of one
     # thread, bit for bit (traced views: the ideal ones with a shift and noise)
     des = _circle_design()
-    ss, mg = 2, 6
-    h, w = des.shape
-    p = des.params.setup.pixel_size
-    x0 = float(des.pixel_x.min() - 0.5 * p - mg * p)
-    y1 = float(des.pixel_y.max() + 0.5 * p + mg * p)
-    extent = (x0, x0 + (w + 2 * mg) * p, y1 - (h + 2 * mg) * p, y1)
-    shape = ((h + 2 * mg) * ss, (w + 2 * mg) * ss)
+    extent, shape = _grid(des, bins=2, margin=6)
     red, cyan, _ = SC.ideal_views(des, extent, shape, blur_diameter=SC.sun_blur_diameter(0.2, SUN))
     rng = np.random.default_rng(3)
     m_red = np.roll(red, 1, axis=1) * (1 + 0.2 * rng.standard_normal(red.shape))
