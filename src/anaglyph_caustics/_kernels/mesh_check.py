@@ -161,6 +161,24 @@ def _box_centre(vertices):
     return 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _six_tet_volume(vertices, a, b, c, cx, cy, cz):
+    """Six times the signed volume of the tetrahedron (centre, a, b, c)."""
+    x0, y0, z0 = vertices[a, 0] - cx, vertices[a, 1] - cy, vertices[a, 2] - cz
+    x1, y1, z1 = vertices[b, 0] - cx, vertices[b, 1] - cy, vertices[b, 2] - cz
+    x2, y2, z2 = vertices[c, 0] - cx, vertices[c, 1] - cy, vertices[c, 2] - cz
+    return (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
+            + z0 * (x1 * y2 - y1 * x2))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _kahan_add(total, comp, value):
+    """Add ``value`` to the compensated sum ``(total, comp)``; the new pair."""
+    yk = value - comp
+    t = total + yk
+    return t, (t - total) - yk
+
+
 @njit(cache=True, nogil=True)
 def signed_volume(vertices, faces):
     """Signed volume Σ p0 · (p1 × p2) / 6 of a closed triangle mesh (divergence theorem).
@@ -186,16 +204,9 @@ def signed_volume(vertices, faces):
     nf = faces.shape[0]
     for i in range(nf):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        x0, y0, z0 = vertices[a, 0] - cx, vertices[a, 1] - cy, vertices[a, 2] - cz
-        x1, y1, z1 = vertices[b, 0] - cx, vertices[b, 1] - cy, vertices[b, 2] - cz
-        x2, y2, z2 = vertices[c, 0] - cx, vertices[c, 1] - cy, vertices[c, 2] - cz
-        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
-                  + z0 * (x1 * y2 - y1 * x2))
+        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz)
         if (i & 1023) == 1023 or i == nf - 1:
-            yk = block - comp
-            t = total + yk
-            comp = (t - total) - yk
-            total = t
+            total, comp = _kahan_add(total, comp, block)
             block = 0.0
     return total / 6.0
 
@@ -286,16 +297,9 @@ def volume_and_area(vertices, faces):
     nf = faces.shape[0]
     for i in range(nf):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        x0, y0, z0 = vertices[a, 0] - cx, vertices[a, 1] - cy, vertices[a, 2] - cz
-        x1, y1, z1 = vertices[b, 0] - cx, vertices[b, 1] - cy, vertices[b, 2] - cz
-        x2, y2, z2 = vertices[c, 0] - cx, vertices[c, 1] - cy, vertices[c, 2] - cz
-        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
-                  + z0 * (x1 * y2 - y1 * x2))
+        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz)
         if (i & 1023) == 1023 or i == nf - 1:
-            yk = block - comp
-            t = total + yk
-            comp = (t - total) - yk
-            total = t
+            total, comp = _kahan_add(total, comp, block)
             block = 0.0
         ux = vertices[b, 0] - vertices[a, 0]
         uy = vertices[b, 1] - vertices[a, 1]
