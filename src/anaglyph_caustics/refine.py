@@ -186,10 +186,7 @@ def round_errors(result, design, geometry) -> tuple:
                             wavelength_grid=getattr(result, "wavelength_grid", None),
                             channels=getattr(result, "channels", None),
                             names=getattr(result, "channel_names", None))
-    # a labelled photon's energy: the run's, times its pixel's weight when the emission
-    # was importance-sampled (TraceResult.pixel_weight; 1 for uniform emission)
-    e_photon = float(result.energy_per_photon) * np.asarray(
-        getattr(result, "pixel_weight", 1.0), dtype=float)
+    e_photon = meas.label_photon_energy(result)
     m = meas.measure(result.label_moments, screen_distances=result.screen_distances,
                      design_distance=z_h, patch_energy=e_per_area * sp.pixel_size
                      * sp.pixel_height, energy_per_photon=e_photon,

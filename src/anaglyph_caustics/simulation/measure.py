@@ -50,6 +50,7 @@ from ..record_types import ErrorSummary
 __all__ = [
     "Measurement",
     "measure",
+    "label_photon_energy",
     "parallax_slope",
     "error_stats",
     "pearson",
@@ -168,6 +169,18 @@ def parallax_slope(centroid_x, screen_distances) -> np.ndarray:
         return np.full(x.shape[1:], np.nan)
     xm = x.mean(axis=0)
     return np.tensordot(dz, x - xm, axes=(0, 0)) / denom
+
+
+def label_photon_energy(result) -> float | np.ndarray:
+    """Joules of one labelled direct photon of each pixel label, for the photon counts.
+
+    ``result.energy_per_photon`` times ``result.pixel_weight`` (the weight of the photons
+    emitted over each pixel's facets under importance-sampled emission, shape (H, W)); the
+    run's energy per photon alone where the result has no pixel weights (uniform
+    emission: every weight is 1).
+    """
+    return float(result.energy_per_photon) * np.asarray(
+        getattr(result, "pixel_weight", 1.0), dtype=float)
 
 
 def measure(

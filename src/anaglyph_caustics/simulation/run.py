@@ -273,10 +273,7 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
         screen_distances=z,
         design_distance=z_h,
         patch_energy=e_per_area * sp.pixel_size * sp.pixel_height,
-        # a direct photon carries its pixel's facet weight (1 for uniform emission): its
-        # energy is what a photon's worth means for the photon counts of measure()
-        energy_per_photon=float(result.energy_per_photon)
-        * np.asarray(getattr(result, "pixel_weight", 1.0), dtype=float),
+        energy_per_photon=meas.label_photon_energy(result),
         overall_intensity=float(design.params.overall_intensity),
         filter_sample_fraction=ref_all["filter_sample_fraction"],
     )

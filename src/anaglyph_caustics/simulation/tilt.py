@@ -109,7 +109,7 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
         ``offset_m``, ``median_relative_error``, ``parallax_gain`` (the same fit after
         subtracting the slope of undeviated light, z_c + glass term at α = 0).
     """
-    from .measure import WEIGHT_ENERGY
+    from .measure import WEIGHT_ENERGY, label_photon_energy
     from .parameters import SimulationParameters
     from .tracer import TraceLens, trace
 
@@ -130,10 +130,7 @@ def trace_tilts(design, geometry, tilts, params=None, *, min_photons: float = 50
         sw = m[..., 0]
         with np.errstate(invalid="ignore", divide="ignore"):
             cx.append(m[..., 1] / sw)
-        # photons behind each pixel: its energy over a labelled photon's (the run's energy
-        # per photon times the pixel's weight under importance-sampled emission)
-        e_photon = res.energy_per_photon * np.asarray(getattr(res, "pixel_weight", 1.0), float)
-        ok &= sw / e_photon >= min_photons
+        ok &= sw / label_photon_energy(res) >= min_photons  # photons behind each pixel
     cx = np.asarray(cx)
     tt = np.asarray(t)
     tm = tt - tt.mean()
