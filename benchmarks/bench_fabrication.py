@@ -4,8 +4,9 @@ Prints figures; never passes or fails on time. The lens is built by the real pip
 as the performance budget asks (geometry and all files within 1 s of the design):
 the built-in ``motorcycle`` example at 400 px width, designed with 0.5 mm pixels, its
 rows built by :func:`anaglyph_caustics.geometry.build_geometry` with the default
-parameters, then :func:`anaglyph_caustics.exchange.write_fabrication_files` (all
-formats, on 1000 × 600 mm sheets). With ``--synthetic`` a random stress lens
+parameters, then :func:`anaglyph_caustics.exchange.write_fabrication_files` on
+1000 × 600 mm sheets, with the default formats (svg, dxf, stl, 3mf) and with all six
+(``--formats all`` adds ply and obj). With ``--synthetic`` a random stress lens
 (:func:`anaglyph_caustics.testing.geometry.synthetic_geometry`, 270 rows of ~2,000 to
 3,000 vertices whose neighbours cross everywhere) is measured too.
 
@@ -38,7 +39,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from anaglyph_caustics.exchange import FabricationParameters, write_fabrication_files
+from anaglyph_caustics.exchange import FORMATS, FabricationParameters, write_fabrication_files
 from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 
@@ -165,8 +166,10 @@ def main():
     t0 = _clock()
     g = geometry.build_geometry(des, geometry.GeometryParameters())
     build = _since(t0)
-    _report(f"designed 'motorcycle' {inten.shape[1]} × {inten.shape[0]} px", g, build,
-            FabricationParameters(sheet_width_mm=1000, sheet_height_mm=600), a.repeat)
+    for label, kw in (("default formats", {}), ("all six formats", {"formats": FORMATS})):
+        _report(f"designed 'motorcycle' {inten.shape[1]} × {inten.shape[0]} px, {label}", g,
+                build, FabricationParameters(sheet_width_mm=1000, sheet_height_mm=600, **kw),
+                a.repeat)
     if a.synthetic:
         g = synthetic_geometry(270, 1000, seed=1, width=0.4, margin=0.02)
         _report("synthetic stress lens", g, None,

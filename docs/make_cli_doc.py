@@ -13,7 +13,8 @@ from pathlib import Path
 from anaglyph_caustics import cli
 
 DOC = Path(__file__).with_name("cli.md")
-ORDER = ["design", "simulate", "refine", "report", "sweep", "demo", "examples", "serve"]
+ORDER = ["design", "simulate", "refine", "report", "export", "sweep", "demo", "examples",
+         "serve"]
 
 
 def _usage(p: argparse.ArgumentParser) -> str:

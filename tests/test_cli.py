@@ -270,8 +270,7 @@ def test_input_error_type_maps_to_2(monkeypatch, capsys, tmp_path):
 
 
 EXPECTED = {"lens.json", "lens.npz", "run.json", "preview.png", "history.json", "rows.svg",
-            "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj", "inputs/intensity.npy",
-            "inputs/cue.npy"}
+            "rows.dxf", "lens.stl", "lens.3mf", "inputs/intensity.npy", "inputs/cue.npy"}
 
 
 @pytest.fixture(scope="module")
@@ -285,6 +284,7 @@ def tiny_lens(tmp_path_factory):
 def test_design_writes_expected_files(tiny_lens):
     files = {p.relative_to(tiny_lens).as_posix() for p in tiny_lens.rglob("*") if p.is_file()}
     assert EXPECTED <= files, EXPECTED - files
+    assert not {"lens.ply", "lens.obj"} & files  # on request only
     run_json = json.loads((tiny_lens / "run.json").read_text())
     assert run_json["command"][:2] == ["anaglyph-caustics", "design"]
     assert run_json["parameters"]["design"]["setup"]["screen_distance_m"] == 0.2
@@ -294,6 +294,29 @@ def test_design_writes_expected_files(tiny_lens):
 
     d = design_from_dict(read_lens_json(tiny_lens / "lens.json"))
     assert d.shape[1] == 12
+
+
+def test_formats_all_and_export_write_the_same_solid(tiny_lens, tmp_path, capsys):
+    out = tmp_path / "all"
+    rc, _, _ = run(["design", "--example", "circle", "--width", "12", "-o", str(out), "-q",
+                    "--formats", "all"], capsys)
+    assert rc == 0
+    assert {"lens.ply", "lens.obj"} <= {p.name for p in out.iterdir()}
+    obj, ply = tmp_path / "lens.obj", tmp_path / "lens.ply"
+    rc, o, _ = run(["export", str(tiny_lens), str(obj), str(ply)], capsys)
+    assert rc == 0 and "lens.obj" in o and "lens.ply" in o
+    assert obj.read_bytes() == (out / "lens.obj").read_bytes()
+    assert ply.read_bytes() == (out / "lens.ply").read_bytes()
+    # an existing file is kept without --force, and replaced with it
+    ply.write_bytes(b"mine")
+    rc, _, err = run(["export", str(tiny_lens), str(ply), "-q"], capsys)
+    assert rc == 2 and "already exists; give --force" in _one_line_error(err)
+    assert ply.read_bytes() == b"mine"
+    assert cli.main(["export", str(tiny_lens), str(ply), "-q", "--force"]) == 0
+    assert ply.read_bytes() == (out / "lens.ply").read_bytes()
+    rc, _, err = run(["export", str(tiny_lens), str(tmp_path / "lens.step"), "-q"], capsys)
+    assert rc == 2 and "cannot tell the format of lens.step" in _one_line_error(err)
+    assert not (tmp_path / "lens.step").exists()
 
 
 def test_quiet_prints_nothing(tmp_path, capsys):

@@ -9,7 +9,12 @@ import pytest
 import trimesh
 
 from anaglyph_caustics.errors import GeometryError, InputError
-from anaglyph_caustics.exchange import FORMATS, FabricationParameters, write_fabrication_files
+from anaglyph_caustics.exchange import (
+    DEFAULT_FORMATS,
+    FORMATS,
+    FabricationParameters,
+    write_fabrication_files,
+)
 from anaglyph_caustics.exchange import mesh as mesh_mod
 from anaglyph_caustics.exchange.mesh import expected_volume, lens_solid
 from anaglyph_caustics.exchange.mesh_io import export_ply, export_stl
@@ -35,7 +40,7 @@ def grid_rtol(geometry):
 @pytest.fixture(scope="module")
 def written(geometry, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fab")
-    info = write_fabrication_files(geometry, folder)
+    info = write_fabrication_files(geometry, folder, formats=FORMATS)
     return folder, info
 
 
@@ -80,7 +85,7 @@ def test_3mf_declares_millimetres_and_is_deterministic(written, geometry, tmp_pa
         model = z.read("3D/3dmodel.model").decode()
         assert 'unit="millimeter"' in model
         assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
-    write_fabrication_files(geometry, tmp_path)
+    write_fabrication_files(geometry, tmp_path, formats=FORMATS)
     for name in ("rows.svg", "rows.dxf", "lens.stl", "lens.3mf", "lens.ply", "lens.obj"):
         assert (tmp_path / name).read_bytes() == (folder / name).read_bytes(), name
 
@@ -114,6 +119,12 @@ def test_formats_subset_and_none(geometry, tmp_path):
     assert list(b.iterdir()) == [] and info["files"] == {}
     assert info["volume_m3"] > 0
     assert set(FORMATS) == {"svg", "dxf", "stl", "3mf", "ply", "obj"}
+    # by default the files a laser, a mill's CAM and a slicer take; ply and obj on request
+    c = tmp_path / "c"
+    c.mkdir()
+    info = write_fabrication_files(geometry, c)
+    assert FabricationParameters().formats == DEFAULT_FORMATS == ("svg", "dxf", "stl", "3mf")
+    assert set(info["files"]) == {"rows.svg", "rows.dxf", "lens.stl", "lens.3mf"}
 
 
 def test_several_sheets_also_get_one_svg_each(tmp_path):

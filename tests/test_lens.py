@@ -85,12 +85,36 @@ def test_save_and_load_give_back_the_same_lens(small_lens, tmp_path):
 
 def test_export_writes_the_bytes_design_writes(demo_folder, tmp_path):
     lens = Lens.load(demo_folder)
-    for suffix, name in ((".stl", "lens.stl"), (".svg", "rows.svg"), (".obj", "lens.obj")):
+    for suffix, name in ((".stl", "lens.stl"), (".svg", "rows.svg")):
         out = lens.export(tmp_path / f"x{suffix}")
         assert out.read_bytes() == (demo_folder / name).read_bytes(), suffix
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.obj", "x.stl", "x.svg"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.stl", "x.svg"]
     with pytest.raises(InputError, match="ending in"):
         lens.export(tmp_path / "x.step")
+
+
+def test_export_files_writes_the_formats_design_leaves_out(demo_folder, tmp_path):
+    from anaglyph_caustics.exchange import write_fabrication_files
+
+    lens = Lens.load(demo_folder)
+    assert not (demo_folder / "lens.obj").exists()  # not a default format
+    out = lens.export_files([tmp_path / "a.obj", tmp_path / "b.ply", tmp_path / "c.dxf"])
+    assert [p.name for p in out] == ["a.obj", "b.ply", "c.dxf"]
+    # the bytes of the same lens written with those formats in one folder
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    fab, proc = lens._fabrication(None, None)
+    write_fabrication_files(lens.geometry, ref, params=fab, formats=("obj", "ply"),
+                            process=proc, density=lens.design.params.material.density)
+    assert out[0].read_bytes() == (ref / "lens.obj").read_bytes()
+    assert out[1].read_bytes() == (ref / "lens.ply").read_bytes()
+    assert out[2].read_bytes() == (demo_folder / "rows.dxf").read_bytes()
+    with pytest.raises(InputError, match="one file per format"):
+        lens.export_files([tmp_path / "d.stl", tmp_path / "e.STL"])
+    with pytest.raises(InputError, match="ending in"):
+        lens.export_files([tmp_path / "f.stl", tmp_path / "g.step"])
+    # nothing written when one path is refused
+    assert not (tmp_path / "d.stl").exists() and not (tmp_path / "f.stl").exists()
 
 
 def test_solid_is_cached_and_holds_the_rows_volume(small_lens):

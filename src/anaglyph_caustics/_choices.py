@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from .errors import InputError
 
-__all__ = ["CUE_KINDS", "FORMATS", "check_cue_kind"]
+__all__ = ["CUE_KINDS", "DEFAULT_FORMATS", "FORMATS", "check_cue_kind"]
 
 #: What the second input image holds: a disparity map, a depth map or a parallax map.
 CUE_KINDS = ("disparity", "depth", "parallax")
@@ -16,6 +16,12 @@ CUE_KINDS = ("disparity", "depth", "parallax")
 #: Fabrication file formats :func:`~anaglyph_caustics.exchange.write_fabrication_files`
 #: can write.
 FORMATS = ("svg", "dxf", "stl", "3mf", "ply", "obj")
+
+#: The formats written unless others are asked for: the cut outlines for a laser or a
+#: mill's CAM (SVG, DXF) and the solid for a slicer (STL, 3MF). PLY and OBJ hold the
+#: same solid for renderers and CAD; they are written on request (``--formats all``,
+#: ``anaglyph-caustics export``, :meth:`~anaglyph_caustics.Lens.export`).
+DEFAULT_FORMATS = ("svg", "dxf", "stl", "3mf")
 
 
 def check_cue_kind(cue_kind: str) -> str:

@@ -26,7 +26,7 @@ import traceback
 import warnings
 from pathlib import Path
 
-from ._choices import CUE_KINDS, FORMATS
+from ._choices import CUE_KINDS, DEFAULT_FORMATS, FORMATS
 from .errors import InputError
 
 __all__ = ["main", "build_parser", "PROG"]
@@ -208,7 +208,7 @@ def _formats(text):
         raise argparse.ArgumentTypeError(
             f"give at least one format from {','.join(FORMATS)}, or all / none")
     if t == "all":
-        return None
+        return FORMATS
     if t == "none":
         return ()
     names = tuple(s.strip() for s in t.split(",") if s.strip())
@@ -563,7 +563,7 @@ def _add_fabrication(p):
                         f"for no holes (default {_fmt(_fp('bolt_diameter_mm'), 1, 'mm')})")
     g.add_argument("--formats", type=_formats, metavar="LIST",
                    help=f"fabrication files to write, comma-separated from {','.join(FORMATS)}, "
-                        "or all / none (default all)")
+                        f"or all / none (default {','.join(DEFAULT_FORMATS)})")
 
 
 def _add_filters(g):
@@ -704,7 +704,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Design a lens from INTENSITY DISPARITY (or --example NAME) "
                                    "and write its folder: lens.json (+ its arrays in lens.npz), "
                                    "preview.png, history.json, "
-                                   "rows.svg/dxf, lens.stl/3mf/ply/obj, run.json.")
+                                   "rows.svg/dxf, lens.stl/3mf (lens.ply/obj with --formats "
+                                   "all), run.json.")
     _add_inputs(p)
     _add_output(p, required=True)
     _add_design(p)
@@ -750,6 +751,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
     _common(p)
 
+    p = sub.add_parser("export", help="write more fabrication files of a lens folder",
+                       description="Write fabrication files of the lens in LENS_DIR, each in "
+                                   "the format its name ends in (.stl, .3mf, .ply, .obj: the "
+                                   "solid; .svg, .dxf: the rows on sheets), with the bytes "
+                                   "design writes for the lens: for example the lens.ply and "
+                                   "lens.obj that design leaves out unless --formats all. A file "
+                                   "that exists is kept unless --force.")
+    p.add_argument("lens_dir", metavar="LENS_DIR", help="a folder written by design")
+    p.add_argument("files", metavar="FILE", nargs="+",
+                   help="the files to write, e.g. LENS_DIR/lens.obj")
+    p.add_argument("--force", action="store_true",
+                   help="replace files that exist (each only once its new one is complete)")
+    _common(p)
+
     p = sub.add_parser("sweep", help="parameter study over S and ω^l (paper Fig. 14)",
                        description="Relax a design again over a grid of S and ω^l and write "
                                    "sweep.png (previews labelled with their errors), "
@@ -770,8 +785,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="design, fabrication files, simulation and report at once",
                        description="The whole pipeline on a built-in example (motorcycle by "
-                                   "default) or your own INTENSITY DISPARITY pair: design, every "
-                                   "fabrication file, simulation, report. Open report.html.")
+                                   "default) or your own INTENSITY DISPARITY pair: design, the "
+                                   "fabrication files, simulation, report. Open report.html.")
     _add_inputs(p, demo=True)
     _add_output(p, default="anaglyph-demo")
     _add_design(p, demo=True)
@@ -1126,6 +1141,25 @@ def _run(args, argv) -> None:
         if not args.quiet:
             print(f"Wrote {path} ({_size(path.stat().st_size)}); open it in a web browser "
                   f"[{stages.times.get('report', 0.0):.2f} s]", file=out)
+    elif args.command == "export":
+        files = [Path(f) for f in args.files]
+        there = [str(f) for f in files if f.exists()]
+        if there and not args.force:
+            verb = "exists" if len(there) == 1 else "exist"
+            raise _UsageError(f"{', '.join(there)} already {verb}; give --force to replace "
+                              "what is there, or other names")
+        stages = _make_stages(args, ["export"])
+        try:
+            from .lens import Lens
+
+            lens = Lens.load(args.lens_dir)
+            with stages.stage("export"):
+                written = lens.export_files(files)
+        finally:
+            stages.close()
+        if not args.quiet:
+            sizes = ", ".join(f"{w} ({_size(w.stat().st_size)})" for w in written)
+            print(f"Wrote {sizes} [{stages.times.get('export', 0.0):.2f} s]", file=out)
     elif args.command == "sweep":
         imgs = list(args.images or [])
         lens_dir = None

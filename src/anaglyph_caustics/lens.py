@@ -391,26 +391,64 @@ class Lens:
         ...     stl.read_bytes()[:26]
         b'anaglyph-caustics lens sol'
         """
+        return self.export_files([path], fabrication=fabrication, process=process)[0]
+
+    def export_files(self, paths: Sequence[str | os.PathLike], *,
+                     fabrication: FabricationParameters | None = None,
+                     process: FabricationProcess | None = None) -> list[Path]:
+        """Write several fabrication files at once; each one's suffix picks its format.
+
+        The files of :meth:`export`, with the solid built once for all the mesh formats.
+        Every path is checked before anything is written.
+
+        Parameters
+        ----------
+        paths : sequence of str or Path
+            The files to write (each replaced atomically if it exists); at most one per
+            format.
+        fabrication, process
+            As for :meth:`export`.
+
+        Returns
+        -------
+        list of Path
+            ``paths``, in their order.
+
+        Raises
+        ------
+        InputError
+            A suffix other than those of :meth:`export`, two files of one format, or a
+            folder that does not exist.
+        """
         from ._atomic import atomic_file
         from .exchange import write_fabrication_files
 
-        path = Path(path)
-        suffix = path.suffix.lower()
-        if suffix not in EXPORT_FORMATS:
-            raise InputError(f"cannot tell the format of {path.name}; give a file ending in "
-                             f"{', '.join(EXPORT_FORMATS)}")
-        if not path.parent.is_dir():
-            raise InputError(f"folder {path.parent} does not exist; create it first")
-        fmt, name = EXPORT_FORMATS[suffix]
+        out = [Path(p) for p in paths]
+        fmts = []
+        for path in out:
+            suffix = path.suffix.lower()
+            if suffix not in EXPORT_FORMATS:
+                raise InputError(f"cannot tell the format of {path.name}; give a file ending "
+                                 f"in {', '.join(EXPORT_FORMATS)}")
+            if not path.parent.is_dir():
+                raise InputError(f"folder {path.parent} does not exist; create it first")
+            fmts.append(EXPORT_FORMATS[suffix])
+        dup = sorted({f for f, _ in fmts if [g for g, _ in fmts].count(f) > 1})
+        if dup:
+            raise InputError(f"more than one {'/'.join(dup)} file asked for; give one file "
+                             "per format")
+        if not out:
+            return out
         fabrication, process = self._fabrication(fabrication, process)
         with tempfile.TemporaryDirectory(prefix=".anaglyph-caustics-export-",
-                                         dir=path.parent) as tmp:
-            write_fabrication_files(self.geometry, tmp, params=fabrication, formats=(fmt,),
-                                    process=process,
+                                         dir=out[0].parent) as tmp:
+            write_fabrication_files(self.geometry, tmp, params=fabrication,
+                                    formats=tuple(f for f, _ in fmts), process=process,
                                     density=self.design.params._material.density)
-            with atomic_file(path) as dst:
-                shutil.move(os.path.join(tmp, name), dst)
-        return path
+            for path, (_, name) in zip(out, fmts, strict=True):
+                with atomic_file(path) as dst:
+                    shutil.move(os.path.join(tmp, name), dst)
+        return out
 
     # ----------------------------------------------------------------------------------
     # the steps that follow the design

@@ -763,7 +763,7 @@ class Session:
         """
         from .. import api
         from .._atomic import atomic_folder
-        from ..exchange.fabrication import FabricationParameters
+        from ..exchange.fabrication import FORMATS, FabricationParameters
         from ..report import write_report
         from ..simulation.run import write_simulation_folder
 
@@ -782,7 +782,7 @@ class Session:
             example = width = None
         folder = self.folder / "lens"
         with ENGINE_LOCK, atomic_folder(folder, overwrite=True) as tmp:
-            fabrication = FabricationParameters()
+            fabrication = FabricationParameters(formats=FORMATS)
             api._write_lens(  # noqa: SLF001
                 tmp, inten, disp, example, width, self.design_params, self.cue_kind,
                 self.geometry_params, fabrication, None, api.Stages(),

@@ -25,10 +25,10 @@ import numpy as np
 from ..errors import GeometryError, InputError
 from ..geometry_types import LensGeometry
 from .grid import float32_degenerate, grid_decimals
-from .layout import FORMATS, FabricationParameters, layout_rows
+from .layout import DEFAULT_FORMATS, FORMATS, FabricationParameters, layout_rows
 
-__all__ = ["FabricationParameters", "FORMATS", "write_fabrication_files", "cutting_time",
-           "bill_of_material"]
+__all__ = ["FabricationParameters", "DEFAULT_FORMATS", "FORMATS", "write_fabrication_files",
+           "cutting_time", "bill_of_material"]
 
 #: Density of PMMA, kg/m³ (the default lens material).
 PMMA_DENSITY = 1180.0
@@ -60,7 +60,8 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
     params : FabricationParameters, optional
         Layout, kerf, holes, labels; default :class:`FabricationParameters`.
     formats : iterable of str, optional
-        Subset of :data:`FORMATS`; default ``params.formats`` (all). ``()`` writes none.
+        Subset of :data:`FORMATS`; default ``params.formats`` (svg, dxf, stl and 3mf).
+        ``()`` writes none.
     process : FabricationProcess, optional
         The process that makes the lens. Its kerf compensates the cut paths unless
         ``params.kerf_mm`` is given; every written coordinate lies on the grid of its

@@ -20,12 +20,12 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import shapely
 
-from .._choices import FORMATS
+from .._choices import DEFAULT_FORMATS, FORMATS
 from ..errors import InputError
 from ..geometry_types import SEG_FACET, LensGeometry
 
-__all__ = ["FabricationParameters", "FORMATS", "Part", "SheetLayout", "layout_rows", "bottom_floor",
-           "optical_x_range"]
+__all__ = ["FabricationParameters", "DEFAULT_FORMATS", "FORMATS", "Part", "SheetLayout",
+           "layout_rows", "bottom_floor", "optical_x_range"]
 
 #: Widest kerf accepted, mm: laser cuts in acrylic are 0.1-0.5 mm wide.
 MAX_KERF_MM = 2.0
@@ -78,7 +78,8 @@ class FabricationParameters:
         Largest cap height of the engraved numbers (default 2 mm; made smaller to fit
         the margin).
     formats : tuple of str
-        Files to write, from :data:`FORMATS` (default all).
+        Files to write, from :data:`FORMATS` (default :data:`DEFAULT_FORMATS`: svg, dxf,
+        stl and 3mf; ply and obj on request).
 
     Examples
     --------
@@ -98,7 +99,7 @@ class FabricationParameters:
     bolt_clearance_mm: float = 0.75
     engrave_labels: bool = True
     label_height_mm: float = 2.0
-    formats: tuple = FORMATS
+    formats: tuple = DEFAULT_FORMATS
 
     def __post_init__(self):
         _positive("sheet width", self.sheet_width_mm)
