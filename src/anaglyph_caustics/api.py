@@ -378,7 +378,8 @@ def design_lens(intensity: ImageArg | None = None, disparity: ImageArg | None = 
         Apply the fabrication post-processing of §5 (Fig. 11a/b, dark-pixel merging) to the
         relaxed design before the geometry; its report goes into ``lens.json``.
     formats : sequence of str, optional
-        Fabrication files to write (default: all).
+        Fabrication files to write (default: ``fabrication.formats``, svg, dxf, stl and
+        3mf; ply and obj on request).
     overwrite : bool
         Replace an existing folder (only once the new one is complete).
     progress : bool

@@ -290,7 +290,7 @@ class Lens:
             Replace an existing folder written by this tool.
         formats : iterable of str, optional
             Fabrication files to write (subset of ``svg, dxf, stl, 3mf, ply, obj``;
-            default all, ``()`` none).
+            default svg, dxf, stl and 3mf, ``()`` none).
         fabrication : FabricationParameters, optional
             Sheet layout, kerf, holes (default: those recorded with the lens, else the
             defaults).
