@@ -13,6 +13,7 @@ from anaglyph_caustics.exchange import FORMATS, FabricationParameters, write_fab
 from anaglyph_caustics.exchange import mesh as mesh_mod
 from anaglyph_caustics.exchange.mesh import expected_volume, lens_solid
 from anaglyph_caustics.exchange.mesh_io import export_ply, export_stl
+from anaglyph_caustics.exchange.solid import SolidMesh
 from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 
@@ -28,7 +29,7 @@ GRID = 1e-6
 def grid_rtol(geometry):
     """Largest relative volume change of putting the solid on the grid: every corner moves
     by at most half a grid diagonal, so the volume by at most the grid times the area."""
-    m = lens_solid(geometry)
+    m = lens_solid(geometry).to_trimesh()
     return GRID * m.area / m.volume
 
 
@@ -97,7 +98,7 @@ def test_stl_normals_point_outwards(geometry):
     np.testing.assert_allclose(rec["n"], n, atol=1e-6)
     # and outward: within a few milliradians of the exact normal (slim triangles turn a
     # little when their corners are rounded to float32)
-    assert np.einsum("ij,ij->i", rec["n"], mesh.face_normals).min() > 0.999
+    assert np.einsum("ij,ij->i", rec["n"], mesh.to_trimesh().face_normals).min() > 0.999
     ply = export_ply(mesh)
     assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n")
 
@@ -141,7 +142,7 @@ def test_a_broken_solid_is_not_written(geometry, tmp_path, monkeypatch):
 
     def broken(g, *, check=True, simple=False):
         m = real(g, check=False, simple=simple)
-        return trimesh.Trimesh(m.vertices, m.faces[:-1], process=False)
+        return SolidMesh(m.vertices, m.faces[:-1])
 
     monkeypatch.setattr(mesh_mod, "lens_solid", broken)
     with pytest.raises(GeometryError, match="watertight"):

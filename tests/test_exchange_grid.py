@@ -67,12 +67,13 @@ def _sliver_geometry(seed=3, nm=3e-9):
 
 def test_nanometre_slivers_are_degenerate_in_float32_but_not_on_the_grid():
     g = _sliver_geometry()
-    exact = lens_solid(g)
+    exact = lens_solid(g).to_trimesh()
     assert float32_degenerate(exact.vertices * 1e3, exact.faces).sum() > 0  # the problem
     snapped, _ = snap_solid(lens_solid(snap_geometry(g, GRID)), GRID)
     assert float32_degenerate(snapped.vertices * 1e3, snapped.faces).sum() == 0
     v = np.asarray(snapped.vertices)
     np.testing.assert_allclose(v / GRID, np.rint(v / GRID), atol=1e-6)
+    snapped = snapped.to_trimesh()
     assert snapped.is_watertight and snapped.is_winding_consistent
     np.testing.assert_allclose(snapped.volume, exact.volume, rtol=GRID * exact.area / exact.volume)
 
@@ -100,6 +101,7 @@ def test_snap_solid_splits_the_neighbour_of_a_collinear_triangle(offset):
     mesh, _ = _tent(np.array([0.0, 0.0, 0.0]) + offset * np.array([1.0, 1.0, 1.0]) / 3 ** 0.5)
     assert mesh.is_watertight
     out, stats = snap_solid(mesh, GRID)
+    out = out.to_trimesh()
     assert stats["collinear_split"] >= 1
     assert out.is_watertight and out.is_winding_consistent
     assert float32_degenerate(out.vertices * 1e3, out.faces).sum() == 0
@@ -119,6 +121,7 @@ def test_snap_solid_welds_corners_closer_than_the_grid():
     f.append([a, b, c])
     mesh = trimesh.Trimesh(v, np.array(f), process=False)
     out, stats = snap_solid(mesh, GRID)
+    out = out.to_trimesh()
     assert stats["vertices_welded"] == 1 and stats["triangles_collapsed"] == 2
     assert len(out.faces) == 12 and out.is_watertight and out.is_winding_consistent
 
@@ -360,7 +363,7 @@ def _step_rows(x_down, x_up):
 def test_opposite_steps_a_fraction_of_the_grid_apart_stay_apart(tmp_path):
     # 0.3 µm apart; both round to x = 1234 µm
     g = _step_rows(1.2341e-3, 1.2344e-3)
-    exact = lens_solid(g)  # a manifold: a 0.3 µm strip joins the rows
+    exact = lens_solid(g).to_trimesh()  # a manifold: a 0.3 µm strip joins the rows
     assert exact.is_watertight
     rounded = dataclasses.replace(g, rows=tuple(
         dataclasses.replace(r, vertices=np.rint(r.vertices / GRID) * GRID) for r in g.rows))

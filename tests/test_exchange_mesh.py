@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from anaglyph_caustics.errors import GeometryError
 from anaglyph_caustics.exchange.mesh import check_solid, expected_volume, lens_solid
+from anaglyph_caustics.exchange.solid import SolidMesh
 from anaglyph_caustics.geometry_types import SEG_OTHER, SEG_SIDE, SEG_TOP, LensGeometry, RowProfile
 from anaglyph_caustics.testing.geometry import synthetic_geometry
 
@@ -54,7 +55,7 @@ def _cap_areas(mesh, y):
 @example(seed=303, n_rows=3, n_pieces=2)
 def test_random_solid_is_watertight_with_exact_volume(seed, n_rows, n_pieces):
     g = synthetic_geometry(n_rows, n_pieces, seed=seed)
-    mesh = lens_solid(g)
+    mesh = lens_solid(g).to_trimesh()
     _assert_solid(mesh, g)
 
 
@@ -62,7 +63,7 @@ def test_random_solid_is_watertight_with_exact_volume(seed, n_rows, n_pieces):
 @given(seed=st.integers(0, 10_000))
 def test_caps_are_the_symmetric_difference_of_neighbouring_outlines(seed):
     g = synthetic_geometry(3, 15, seed=seed)
-    mesh = lens_solid(g)
+    mesh = lens_solid(g).to_trimesh()
     rows = sorted(g.rows, key=lambda r: r.y_min)
     for lo, hi in zip(rows[:-1], rows[1:], strict=True):
         a, b = shapely.Polygon(lo.vertices), shapely.Polygon(hi.vertices)
@@ -80,7 +81,7 @@ def test_caps_are_the_symmetric_difference_of_neighbouring_outlines(seed):
 @given(seed=st.integers(0, 10_000))
 def test_no_steiner_points_every_vertex_lies_on_an_outline(seed):
     g = synthetic_geometry(3, 12, seed=seed)
-    mesh = lens_solid(g)
+    mesh = lens_solid(g).to_trimesh()
     rows = sorted(g.rows, key=lambda r: r.y_min)
     for v in mesh.vertices:
         near = [r for r in rows if r.y_min - 1e-12 <= v[1] <= r.y_max + 1e-12]
@@ -95,13 +96,13 @@ def test_triangle_count_close_to_facet_count():
     g1 = synthetic_geometry(1, 20, seed=3)
     r = g1.rows[0]
     n = len(r.vertices)
-    mesh = lens_solid(g1)
+    mesh = lens_solid(g1).to_trimesh()
     assert len(mesh.faces) == 2 * n + 2 * (n - 2)
     rows = tuple(RowProfile(row=k, vertices=r.vertices, segment_kind=r.segment_kind,
                             segment_pixel=r.segment_pixel, y_min=k * 0.004,
                             y_max=(k + 1) * 0.004) for k in range(4))
     g4 = LensGeometry(rows=rows, z_top=g1.z_top)
-    mesh4 = lens_solid(g4)
+    mesh4 = lens_solid(g4).to_trimesh()
     _assert_solid(mesh4, g4)
     assert len(mesh4.faces) == 4 * 2 * n + 2 * (n - 2)
 
@@ -116,7 +117,7 @@ def test_rows_meeting_along_an_edge_only_are_refused():
     # the same steps shifted apart give a proper solid
     b2 = _row([(0, 4), (0, 1.5), (1.2, 1.5), (1.2, 2.5), (2, 2.5), (2, 4)], 1, 1.0, 2.0)
     g = LensGeometry(rows=(a, b2), z_top=4.0)
-    mesh = lens_solid(g)
+    mesh = lens_solid(g).to_trimesh()
     _assert_solid(mesh, g)
     assert len(mesh.split(only_watertight=False)) == 1
 
@@ -130,7 +131,7 @@ def test_corners_a_few_ulps_apart_are_welded():
     hi2 = RowProfile(row=hi.row, vertices=v, segment_kind=lo.segment_kind,
                      segment_pixel=lo.segment_pixel, y_min=hi.y_min, y_max=hi.y_max)
     g2 = LensGeometry(rows=(lo, hi2), z_top=g.z_top)
-    mesh = lens_solid(g2)
+    mesh = lens_solid(g2).to_trimesh()
     _assert_solid(mesh, g2)
     # nothing but the two end caps: the outlines coincide
     on_plane = np.all(np.abs(mesh.vertices[mesh.faces][:, :, 1] - lo.y_max) < 1e-12, axis=1)
@@ -144,7 +145,7 @@ def test_rows_with_a_gap_give_separate_closed_bodies():
                      segment_pixel=hi.segment_pixel, y_min=hi.y_min + 1e-3,
                      y_max=hi.y_max + 1e-3)
     g2 = LensGeometry(rows=(hi2, lo), z_top=g.z_top)
-    mesh = lens_solid(g2)
+    mesh = lens_solid(g2).to_trimesh()
     _assert_solid(mesh, g2)
     assert len(mesh.split(only_watertight=True)) == 2
 
@@ -161,7 +162,7 @@ def test_random_designs_through_the_geometry_stage(seed, profile, alignment, emp
 
     des = make_design((4, 10), seed=seed, empty_rows=(1,) if empty else ())
     g = build_geometry(des, GeometryParameters(profile=profile, alignment=alignment))
-    mesh = lens_solid(g)
+    mesh = lens_solid(g).to_trimesh()
     _assert_solid(mesh, g)
     np.testing.assert_allclose(mesh.bounds[1, 2], g.z_top)
     assert len(mesh.split(only_watertight=False)) == 1
@@ -171,18 +172,42 @@ def test_broken_solids_are_refused():
     g = synthetic_geometry(2, 8, seed=1)
     mesh = lens_solid(g)
     check_solid(mesh, expected_volume(g))
-    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)
+    check_solid(mesh.to_trimesh(), expected_volume(g))  # a trimesh.Trimesh is checked too
+    holed = SolidMesh(mesh.vertices, mesh.faces[1:])
     with pytest.raises(GeometryError, match="watertight"):
         check_solid(holed)
-    flipped = trimesh.Trimesh(mesh.vertices, mesh.faces[:, ::-1], process=False)
+    with pytest.raises(GeometryError, match="watertight"):
+        check_solid(trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False))
+    flipped = SolidMesh(mesh.vertices, mesh.faces[:, ::-1])
     with pytest.raises(GeometryError, match="volume"):
         check_solid(flipped)
     one_flipped = mesh.faces.copy()
     one_flipped[0] = one_flipped[0, ::-1]
     with pytest.raises(GeometryError, match="winding"):
-        check_solid(trimesh.Trimesh(mesh.vertices, one_flipped, process=False))
+        check_solid(SolidMesh(mesh.vertices, one_flipped))
     with pytest.raises(GeometryError, match="volume"):
         check_solid(mesh, 1.01 * expected_volume(g))
+
+
+def test_the_solid_is_two_arrays_and_trimesh_on_request():
+    g = synthetic_geometry(2, 8, seed=1)
+    mesh = lens_solid(g)
+    assert isinstance(mesh, SolidMesh)
+    assert mesh.vertices.dtype == np.float64 and mesh.vertices.flags.c_contiguous
+    assert mesh.faces.dtype == np.int64 and mesh.faces.flags.c_contiguous
+    assert mesh.vertices.shape[1] == mesh.faces.shape[1] == 3
+    with pytest.raises(AttributeError):
+        mesh.faces = mesh.faces[1:]  # frozen
+    tm = mesh.to_trimesh()
+    assert isinstance(tm, trimesh.Trimesh)
+    np.testing.assert_array_equal(tm.vertices, mesh.vertices)
+    np.testing.assert_array_equal(tm.faces, mesh.faces)
+    assert tm.is_watertight and tm.volume == pytest.approx(expected_volume(g), rel=REL_VOLUME)
+    # other dtypes are converted once, C-contiguous arrays of the right dtype kept as they are
+    f32 = SolidMesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.int32)[:, ::-1])
+    assert f32.vertices.dtype == np.float64 and f32.faces.dtype == np.int64
+    assert f32.faces.flags.c_contiguous
+    assert SolidMesh(mesh.vertices, mesh.faces).vertices is mesh.vertices
 
 
 def test_bad_outlines_are_refused():

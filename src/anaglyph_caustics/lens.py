@@ -253,7 +253,7 @@ class Lens:
         """
         from .exchange.mesh import lens_solid
 
-        return lens_solid(self.geometry)
+        return lens_solid(self.geometry).to_trimesh()
 
     @functools.cached_property
     def flat_arrays(self) -> tuple:

@@ -229,15 +229,15 @@ def write_fabrication_files(geometry: LensGeometry, folder, params=None, formats
 def _solid_on_grid(geometry, grid, notes):
     """Build the checked solid with its corners on the grid, or as designed where that fails.
 
-    Returns ``(mesh, volume, info)``; ``info`` is JSON-ready: ``grid_m``, ``on_grid``
+    Returns ``(mesh, volume, info)``: the :class:`.solid.SolidMesh` (metres), its volume
+    (m³); ``info`` is JSON-ready: ``grid_m``, ``on_grid``
     and the counts of :func:`.grid.snap_solid` (or ``reason`` when not on the grid).
     """
-    import trimesh
-
     from .._kernels import mesh_check as _kc
     from ._memory import release_freed_memory
     from .grid import snap_arrays, snap_geometry
     from .mesh import check_solid, expected_volume, lens_solid
+    from .solid import SolidMesh
 
     try:
         g = snap_geometry(geometry, grid)
@@ -259,7 +259,7 @@ def _solid_on_grid(geometry, grid, notes):
         del mesh
         release_freed_memory()
         v_m, faces, stats = snap_arrays(arrays, grid)  # (checks it closed again)
-        mesh = trimesh.Trimesh(vertices=v_m, faces=faces, process=False, validate=False)
+        mesh = SolidMesh(v_m, faces)
         del v_m, faces
         release_freed_memory()
         volume = stats.pop("volume_m3")

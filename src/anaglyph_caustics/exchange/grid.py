@@ -331,8 +331,9 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        A closed, consistently oriented solid, metres.
+    mesh : SolidMesh or trimesh.Trimesh
+        A closed, consistently oriented solid, metres (anything with ``vertices`` and
+        ``faces``).
     grid : float
         Grid spacing, metres (the process's segment tolerance, at most 1 µm).
     volume_rtol : float, optional
@@ -341,7 +342,7 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
 
     Returns
     -------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh
         The solid on the grid, metres (vertices are whole multiples of ``grid``), with
         no repeated corner, no zero-area triangle (also in float32 millimetres) and every
         edge shared by two triangles in opposite directions.
@@ -355,14 +356,13 @@ def snap_solid(mesh, grid: float, *, volume_rtol: float | None = None):
         If the repaired mesh is not closed, has zero-area triangles or changed its
         volume by more than ``volume_rtol``.
     """
-    import trimesh
+    from .solid import SolidMesh
 
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.array(mesh.faces, dtype=np.int64)  # (a copy: snap_arrays overwrites it)
     del mesh
     verts, f, stats = snap_arrays([v, f], grid, volume_rtol=volume_rtol)
-    out = trimesh.Trimesh(vertices=verts, faces=f, process=False, validate=False)
-    return out, stats
+    return SolidMesh(verts, f), stats
 
 
 def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):

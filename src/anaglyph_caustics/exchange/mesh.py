@@ -37,6 +37,7 @@ from .._kernels import noding as _kno
 from .._kernels import triangulate as _kt
 from ..errors import GeometryError
 from ..geometry_types import LensGeometry
+from .solid import SolidMesh
 
 __all__ = ["lens_solid", "check_solid", "expected_volume", "validate_geometry"]
 
@@ -473,16 +474,15 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True, simple: bool = Fal
 
     Returns
     -------
-    trimesh.Trimesh
-        Vertices (V, 3) in metres ``(x, y, z)``, faces (F, 3) with outward normals.
+    SolidMesh
+        Vertices (V, 3) in metres ``(x, y, z)``, faces (F, 3) with outward normals
+        (:meth:`.solid.SolidMesh.to_trimesh` gives it as a ``trimesh.Trimesh``).
 
     Raises
     ------
     GeometryError
         If the outlines are invalid or the solid fails the checks.
     """
-    import trimesh
-
     rows = validate_geometry(geometry, simple=simple)
     verts = [np.asarray(r.vertices, dtype=np.float64) for r in rows]
     n = len(rows)
@@ -560,7 +560,7 @@ def lens_solid(geometry: LensGeometry, *, check: bool = True, simple: bool = Fal
     all_xyz.clear()
     faces = np.concatenate(tri_list).astype(np.int64, copy=False)
     tri_list.clear()
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
+    mesh = SolidMesh(vertices, faces)
     if check:
         check_solid(mesh, expected_volume(geometry))
     return mesh
@@ -571,7 +571,8 @@ def check_solid(mesh, volume=None, *, rtol=1e-9):
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh or trimesh.Trimesh
+        Anything with ``vertices`` (V, 3) and ``faces`` (F, 3).
     volume : float or None
         Expected volume (same unit as the mesh, cubed); checked to ``rtol``.
     rtol : float

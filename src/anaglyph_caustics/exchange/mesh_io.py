@@ -1,9 +1,10 @@
 """Writers for the lens solid: binary STL, 3MF, binary PLY and OBJ (millimetres).
 
-Pure functions ``export_*(mesh) -> bytes`` on a :class:`trimesh.Trimesh` whose vertices
-are in metres; every writer converts to millimetres, the unit all four files use. They
-are written with numpy rather than trimesh's exporters, for speed and for bit-identical
-output (the 3MF zip has fixed time stamps).
+Pure functions ``export_*(mesh) -> bytes`` on a mesh whose vertices are in metres (a
+:class:`.solid.SolidMesh`, or anything with ``vertices`` and ``faces`` such as a
+``trimesh.Trimesh``); every writer converts to millimetres, the unit all four files use.
+They are written with numpy rather than trimesh's exporters, for speed and for
+bit-identical output (the 3MF zip has fixed time stamps).
 
 * STL: binary, 80-byte header, float32 normals and corners (float32 keeps ~15 nm at the
   lens's 200 mm distance from the screen plane); each normal is computed from the corners
@@ -54,7 +55,7 @@ def export_stl(mesh) -> bytes:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh or trimesh.Trimesh
         Vertices (V, 3) in metres, faces (F, 3) with outward orientation.
 
     Returns
@@ -88,7 +89,7 @@ def export_ply(mesh) -> bytes:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh or trimesh.Trimesh
 
     Returns
     -------
@@ -175,7 +176,7 @@ def export_obj(mesh, decimals: int = 9) -> bytes:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh or trimesh.Trimesh
     decimals : int
         Digits after the point of the millimetres (9, 1 pm; 3 on a 1 µm grid).
 
@@ -224,7 +225,7 @@ def export_3mf(mesh, decimals: int = 9) -> bytes:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh or trimesh.Trimesh
     decimals : int
         Digits after the point of the millimetres (9, 1 pm; 3 on a 1 µm grid).
 

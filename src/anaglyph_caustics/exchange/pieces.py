@@ -166,7 +166,7 @@ def split_for_bed(mesh, geometry, process, grid: float):
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : SolidMesh or trimesh.Trimesh
         The whole lens solid, metres, lens frame.
     geometry : LensGeometry
         Its rows (for the cut positions and the pin holes).
@@ -177,7 +177,7 @@ def split_for_bed(mesh, geometry, process, grid: float):
 
     Returns
     -------
-    pieces : list of trimesh.Trimesh
+    pieces : list of SolidMesh
         In print orientation, metres: X = lens x, Y = the lens's depth below its flat top
         (``z_top - z``), Z = lens y from the lowest row (rows stacked in the layers),
         each starting at 0; empty when the lens fits the bed whole (then nothing is cut).
@@ -188,10 +188,10 @@ def split_for_bed(mesh, geometry, process, grid: float):
         ``notes``.
     """
     import manifold3d
-    import trimesh
 
     from .grid import snap_solid
     from .mesh import check_solid
+    from .solid import SolidMesh
 
     bx, by, bz = process.bed_size
     v = np.asarray(mesh.vertices)
@@ -233,8 +233,7 @@ def split_for_bed(mesh, geometry, process, grid: float):
             pf = np.asarray(out.tri_verts, dtype=np.int64)
             if len(pf) == 0:
                 continue
-            tm = trimesh.Trimesh(pv, pf, process=False, validate=False)
-            tm, _ = snap_solid(tm, grid)
+            tm, _ = snap_solid(SolidMesh(pv, pf), grid)
             check_solid(tm)
             # print orientation: X = x, Y = z_top - z, Z = y - y_low (a proper rotation
             # about x followed by a shift; grid multiples stay grid multiples)
@@ -243,7 +242,7 @@ def split_for_bed(mesh, geometry, process, grid: float):
             q -= q.min(axis=0)
             q = np.rint(q / grid) * grid
             # (x, y, z) -> (x, -z, y) is a rotation (determinant +1): the winding stays
-            piece = trimesh.Trimesh(q, np.asarray(tm.faces), process=False, validate=False)
+            piece = SolidMesh(q, tm.faces)
             vol = check_solid(piece)
             size = q.max(axis=0)
             if np.any(size > np.array([bx, by, bz]) * (1 + 1e-9)):

@@ -148,7 +148,7 @@ def solid_arrays(geometry, mesh=None):
     Parameters
     ----------
     geometry : LensGeometry
-    mesh : trimesh.Trimesh or tuple, optional
+    mesh : SolidMesh, trimesh.Trimesh or tuple, optional
         The exported solid (metres); default ``exchange.mesh.lens_solid(geometry)``.
 
     Returns
@@ -305,7 +305,7 @@ def trace_mitsuba(
         Angular diameter of the sun, radians (0 = parallel light).
     max_bounces : int
         Surface interactions before a photon counts as stray.
-    mesh : trimesh.Trimesh or (vertices, faces), optional
+    mesh : SolidMesh, trimesh.Trimesh or (vertices, faces), optional
         The solid (metres); see :func:`solid_arrays`.
     variant : str
         Mitsuba variant.
