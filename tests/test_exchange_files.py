@@ -198,3 +198,25 @@ def test_mesh_files_made_in_small_pieces_have_the_same_bytes(geometry, monkeypat
     assert n_pieces == 2 + -(-len(mesh.faces) // 7)  # header, count, the record pieces
     for f, (_, w) in mesh_io.MESH_WRITERS.items():
         assert w(mesh) == whole[f], f
+
+
+def test_writing_every_file_does_not_import_trimesh(tmp_path):
+    """The fabrication path holds the solid as SolidMesh; trimesh is for Lens.solid."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from anaglyph_caustics.exchange import write_fabrication_files\n"
+        "from anaglyph_caustics.process import get_process\n"
+        "from anaglyph_caustics.testing.geometry import synthetic_geometry\n"
+        "g = synthetic_geometry(4, 15, seed=11)\n"
+        f"write_fabrication_files(g, {str(tmp_path)!r}, process=get_process('print', "
+        "bed_size=(0.04, 0.2, 0.2)))\n"
+        "import os; print(sorted(os.listdir(" + repr(str(tmp_path)) + ")))\n"
+        "print('trimesh' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    files, imported = out.stdout.strip().splitlines()
+    assert "lens-part01.stl" in files and "rows.dxf" in files  # printed in pieces too
+    assert imported == "False"
