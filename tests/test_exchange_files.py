@@ -18,6 +18,7 @@ from anaglyph_caustics.exchange import (
 from anaglyph_caustics.exchange import mesh as mesh_mod
 from anaglyph_caustics.exchange.mesh import expected_volume, lens_solid
 from anaglyph_caustics.exchange.mesh_io import export_ply, export_stl
+from anaglyph_caustics.exchange.solid import SolidMesh
 from anaglyph_caustics.testing.geometry import synthetic_geometry
 
 
@@ -33,7 +34,7 @@ GRID = 1e-6
 def grid_rtol(geometry):
     """Largest relative volume change of putting the solid on the grid: every corner moves
     by at most half a grid diagonal, so the volume by at most the grid times the area."""
-    m = lens_solid(geometry)
+    m = lens_solid(geometry).to_trimesh()
     return GRID * m.area / m.volume
 
 
@@ -102,7 +103,7 @@ def test_stl_normals_point_outwards(geometry):
     np.testing.assert_allclose(rec["n"], n, atol=1e-6)
     # and outward: within a few milliradians of the exact normal (slim triangles turn a
     # little when their corners are rounded to float32)
-    assert np.einsum("ij,ij->i", rec["n"], mesh.face_normals).min() > 0.999
+    assert np.einsum("ij,ij->i", rec["n"], mesh.to_trimesh().face_normals).min() > 0.999
     ply = export_ply(mesh)
     assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n")
 
@@ -152,7 +153,7 @@ def test_a_broken_solid_is_not_written(geometry, tmp_path, monkeypatch):
 
     def broken(g, *, check=True, simple=False):
         m = real(g, check=False, simple=simple)
-        return trimesh.Trimesh(m.vertices, m.faces[:-1], process=False)
+        return SolidMesh(m.vertices, m.faces[:-1])
 
     monkeypatch.setattr(mesh_mod, "lens_solid", broken)
     with pytest.raises(GeometryError, match="watertight"):
@@ -208,3 +209,25 @@ def test_mesh_files_made_in_small_pieces_have_the_same_bytes(geometry, monkeypat
     assert n_pieces == 2 + -(-len(mesh.faces) // 7)  # header, count, the record pieces
     for f, (_, w) in mesh_io.MESH_WRITERS.items():
         assert w(mesh) == whole[f], f
+
+
+def test_writing_every_file_does_not_import_trimesh(tmp_path):
+    """The fabrication path holds the solid as SolidMesh; trimesh is for Lens.solid."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from anaglyph_caustics.exchange import write_fabrication_files\n"
+        "from anaglyph_caustics.process import get_process\n"
+        "from anaglyph_caustics.testing.geometry import synthetic_geometry\n"
+        "g = synthetic_geometry(4, 15, seed=11)\n"
+        f"write_fabrication_files(g, {str(tmp_path)!r}, process=get_process('print', "
+        "bed_size=(0.04, 0.2, 0.2)))\n"
+        "import os; print(sorted(os.listdir(" + repr(str(tmp_path)) + ")))\n"
+        "print('trimesh' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    files, imported = out.stdout.strip().splitlines()
+    assert "lens-part01.stl" in files and "rows.dxf" in files  # printed in pieces too
+    assert imported == "False"
