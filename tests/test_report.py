@@ -132,22 +132,152 @@ def test_the_importance_note_appears_only_for_importance_sampled_emission():
         assert _importance_note(uniform) == ""
 
 
+def _constrained_figure():
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 3), layout="constrained")
+    ax = fig.subplots()
+    fig.colorbar(ax.imshow(np.arange(12.0).reshape(3, 4)), ax=ax, label="mm")
+    ax.set_title("t")
+    return fig, ax
+
+
 @pytest.mark.parametrize("make", [
     lambda: plots.plot_disparity_vs_alpha(N_C, N_R, 0.2, 0.6),
     lambda: plots.plot_image(np.arange(12.0).reshape(3, 4), title="t", unit="mm"),
+    _constrained_figure,
 ])
-def test_fig_to_png_lays_out_once_to_the_bytes_savefig_gives(make):
+def test_fig_to_png_gives_the_bytes_savefig_gives(make):
     import io
 
-    fig = make()[0]
-    assert fig.get_layout_engine() is not None  # constrained: the case laid out once
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    make()[0].savefig(buf, format="png", dpi=100, metadata={"Software": None})
     assert plots.fig_to_png(make()[0]) == buf.getvalue()
-    # another resolution than the figure's: savefig lays it out itself, as before
+    # another resolution than the figure's
     buf = io.BytesIO()
     make()[0].savefig(buf, format="png", dpi=50, metadata={"Software": None})
     assert plots.fig_to_png(make()[0], dpi=50) == buf.getvalue()
+
+
+_AWKWARD = ["image", "tall image", "wide image", "relaxation", "parallax", "disparity", "rows",
+            "fabricated", "sweep errors", "depth", "tilt slopes", "tilt tolerance", "pair",
+            "eye views"]
+
+
+def _plot_with_awkward_labels(name):
+    """One plot of the report, with data whose tick labels are long (counts, tiny %)."""
+    from anaglyph_caustics.design_types import RelaxationHistory
+    from anaglyph_caustics.report import inputs_section, tilt_section
+    from anaglyph_caustics.testing.geometry import synthetic_geometry
+
+    rng = np.random.default_rng(1)
+    d = rng.uniform(-2e-3, 2e-3, 300)
+    if name == "image":
+        return plots.plot_image(rng.normal(0, 1.3e-3, (40, 60)), symmetric=True,
+                                title="disparity error e_d (Eq. 11, rel. to max|D|)",
+                                unit="mm on the screen (d < 0: in front)")
+    if name == "tall image":
+        return plots.plot_image(rng.uniform(0, 1, (90, 20)), title="t", unit="x")
+    if name == "wide image":
+        return plots.plot_image(rng.uniform(0, 1e4, (5, 90)), title="t", unit="pixels")
+    if name == "relaxation":
+        return plots.plot_relaxation_history(RelaxationHistory(
+            overlaps=np.array([254000, 1200, 3, 0]),
+            intensity_error_mean=np.array([0.0, 1e-5, 2e-5, 3.3e-5]),
+            disparity_error_mean=np.array([0.0, 2e-6, 2.5e-6, 2.6e-6]),
+            rows_iterations=np.array([3, 1])))
+    if name == "parallax":
+        return plots.plot_parallax_vs_disparity(N_C, N_R, 1.2, math.radians(40),
+                                                disparity=d, parallax=100 * d)
+    if name == "disparity":
+        return plots.plot_disparity_vs_alpha(N_C, N_R, 2.5, math.radians(40), material="pmma")
+    if name == "rows":
+        return plots.plot_row_profiles(synthetic_geometry(n_rows=4, seed=3))
+    if name == "fabricated":
+        geom = synthetic_geometry(n_rows=4, seed=3)
+        return plots.plot_fabricated_profile(geom, geom)
+    if name == "sweep errors":
+        return plots.plot_sweep_errors([0.5, 1.0], [0.1, 0.9], rng.uniform(0, 1e-4, (2, 2)),
+                                       rng.uniform(0, 1e-4, (2, 2)))
+    if name == "depth":
+        return inputs_section.plot_depth_mappings(
+            "compress", 2.0, depth_fraction=rng.uniform(0, 1, 200000))
+    if name == "tilt tolerance":
+        from types import SimpleNamespace
+
+        alpha = rng.uniform(-0.7, 0.7, (8, 10))
+        return tilt_section.plot_tilt_tolerance(SimpleNamespace(
+            alpha=alpha, active=np.ones(alpha.shape, bool), n_cyan=N_C))
+    if name == "pair":
+        a = rng.normal(0, 3e-3, (30, 50))
+        return inputs_section._pair(a, 1.1 * a, ("occlusion none", "occlusion shift (a = 1)"),
+                                    "disparity, mm", cmap="coolwarm", symmetric=True)
+    if name == "eye views":
+        i0, d0 = rng.uniform(0, 1, (20, 30)), rng.uniform(-2, 2, (20, 30))
+        return inputs_section.eye_view_pair(i0, d0, np.repeat(i0, 2, 0) / 2,
+                                            np.repeat(d0, 2, 0))[0]
+    assert name == "tilt slopes"
+    summary = {"tilts_deg": [-4, 0, 4], "gain": 0.99, "parallax_gain": 1.01}
+    return tilt_section.plot_tilt_slopes(d, 1.02 * d, np.ones(d.size, bool), summary)
+
+
+def _drawn_texts(fig):
+    """``(kind, text)`` of every text a figure draws: titles, axis and tick labels, legends.
+
+    ``kind`` is ``"label"`` for titles and axis labels, the axis for its tick labels
+    (those of the ticks inside the view limits, as matplotlib draws them) and
+    ``"legend"``.
+    """
+    from matplotlib.legend import Legend
+
+    out = [("label", t) for t in fig.texts]
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        out += [("label", t) for t in (ax.title, ax._left_title, ax._right_title)]
+        for axis in (ax.xaxis, ax.yaxis):
+            if not axis.get_visible():
+                continue
+            out.append(("label", axis.label))
+            lo, hi = sorted(axis.get_view_interval())
+            eps = 1e-9 * (hi - lo)
+            for tick in axis.get_major_ticks():
+                if lo - eps <= tick.get_loc() <= hi + eps:
+                    out += [(axis, t) for t in (tick.label1, tick.label2)]
+    for lg in fig.findobj(Legend):
+        out += [("legend", t) for t in lg.get_texts()]
+    return [(k, t) for k, t in out if t.get_visible() and t.get_text()]
+
+
+@pytest.mark.parametrize("name", _AWKWARD)
+def test_every_label_of_a_plot_lies_inside_its_figure_and_clear_of_the_others(name):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.legend import Legend
+
+    fig = _plot_with_awkward_labels(name)[0]
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    w, h = canvas.get_width_height()
+
+    def inside(bb):
+        return bb.x0 >= -0.5 and bb.y0 >= -0.5 and bb.x1 <= w + 0.5 and bb.y1 <= h + 0.5
+
+    boxes = [(k, t.get_text(), t.get_window_extent(renderer)) for k, t in _drawn_texts(fig)]
+    assert sum(k == "label" for k, _, _ in boxes) >= 2
+    for _, text, bb in boxes:
+        assert inside(bb), (name, text, bb, (w, h))
+    for lg in fig.findobj(Legend):
+        assert inside(lg.get_window_extent(renderer)), name
+    # a title or an axis label overlaps no other text; an axis's tick labels do not
+    # overlap one another (legend texts sit in their frame, checked above)
+    for i, (k1, s1, b1) in enumerate(boxes):
+        for k2, s2, b2 in boxes[i + 1:]:
+            if "legend" in (k1, k2) or ("label" not in (k1, k2) and k1 is not k2):
+                continue
+            overlap = min(min(b1.x1, b2.x1) - max(b1.x0, b2.x0),
+                          min(b1.y1, b2.y1) - max(b1.y0, b2.y0))
+            assert overlap <= 0.5, (name, s1, s2, b1, b2)
 
 
 # ------------------------------------------------------------------- the report

@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..remedies import DEPTH_MAPPINGS, depth_curve
-from . import plots
+from . import layout, plots
 
 __all__ = ["plot_depth_mappings", "input_figures"]
 
@@ -43,8 +43,9 @@ def plot_depth_mappings(chosen="linear", strength=2.0, *, depth_fraction=None,
     -------
     fig, ax
     """
-    fig = Figure(figsize=(5.2, 3.6), layout="constrained")
+    fig = Figure(figsize=(5.2, 3.6))
     ax = fig.subplots()
+    ax2 = None
     t = np.linspace(-1, 1, 401)
     for m in DEPTH_MAPPINGS:
         bold = m == chosen
@@ -63,22 +64,26 @@ def plot_depth_mappings(chosen="linear", strength=2.0, *, depth_fraction=None,
     ax.axvline(0, color="0.6", lw=0.6)
     ax.set_xlabel("scene depth t (−1 nearest, 0 screen, +1 farthest)")
     ax.set_ylabel("disparity d / D_max")
-    ax.set_title("Depth mappings (§6.3, [DRE*12], [CHA*14])", fontsize=9)
+    ax.set_title("Depth mappings (§6.3, [DRE*12], [CHA*14])", fontsize=9, y=1.0)
     ax.legend(fontsize=7, loc="upper left")
+    layout.fit_axes(ax, twin=ax2, title_size=9)
     return fig, ax
 
 
 def _pair(a, b, titles, unit, cmap="gray", symmetric=False):
-    fig = Figure(figsize=(7.0, 2.8), layout="constrained")
+    fig = Figure(figsize=(7.0, 2.8))
     ax = fig.subplots(1, 2)
     lim = float(np.nanmax(np.abs([a, b]))) or 1.0
     for x, img, title in zip(ax, (a, b), titles, strict=True):
         kw = {"vmin": -lim, "vmax": lim} if symmetric else {"vmin": 0, "vmax": 1}
         im = x.imshow(img, cmap=cmap, interpolation="nearest", **kw)
-        x.set_title(title, fontsize=8)
+        x.set_title(title, fontsize=8, y=1.0)
         x.set_xticks([])
         x.set_yticks([])
-    fig.colorbar(im, ax=ax, shrink=0.8, label=unit)
+    cax = layout.axes_at(fig, 6.0, 0.1, 0.18, 2.2)
+    fig.colorbar(im, cax=cax, label=unit)
+    layout.place_images(fig, ax[None, :], cax, a.shape[0] / max(a.shape[1], 1), fig_w=7.0,
+                        title_size=8, min_height=1.6)
     return fig, ax
 
 
@@ -110,17 +115,20 @@ def eye_view_pair(intensity, disparity_px, layered_intensity, layered_disparity_
     inner = slice(m, max(m, w - m))
     unlit = {k: int(sum((v[:, inner] <= 0).sum() for v in views))
              for k, views in (("none", v0), ("background", v1))}
-    fig = Figure(figsize=(7.0, 4.6), layout="constrained")
+    fig = Figure(figsize=(7.0, 4.6))
     ax = fig.subplots(2, 2)
     lim = float(max(np.max(v) for v in (*v0, *v1))) or 1.0
     for j, (views, name) in enumerate(((v0, "occlusion none"), (v1, "occlusion background"))):
         for i, eye in enumerate(("red", "cyan")):
             im = ax[i, j].imshow(views[i], cmap="gray", vmin=0, vmax=lim,
                                  interpolation="nearest")
-            ax[i, j].set_title(f"{eye} view, {name}", fontsize=8)
+            ax[i, j].set_title(f"{eye} view, {name}", fontsize=8, y=1.0)
             ax[i, j].set_xticks([])
             ax[i, j].set_yticks([])
-    fig.colorbar(im, ax=ax, shrink=0.8, label="light per pixel (target intensity)")
+    cax = layout.axes_at(fig, 6.0, 0.1, 0.18, 3.6)
+    fig.colorbar(im, cax=cax, label="light per pixel (target intensity)")
+    layout.place_images(fig, ax, cax, v0[0].shape[0] / max(v0[0].shape[1], 1), fig_w=7.0,
+                        title_size=8, min_height=3.0)
     return (fig, ax), unlit
 
 

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from .. import optics
 from ..geometry_types import (
@@ -22,6 +23,7 @@ from ..geometry_types import (
     SEG_VERTICAL,
     SEG_ZIGZAG,
 )
+from . import layout
 
 __all__ = [
     "fig_to_png",
@@ -58,6 +60,9 @@ def fig_to_png(fig, *, dpi=100) -> bytes:
     return buf.getvalue()
 
 
+_IMAGE_FIG_W = 5.2  # inches, the width of plot_image's figures
+
+
 def plot_image(image, *, title="", cmap="gray", unit="", symmetric=False, mask=None,
                vmin=None, vmax=None):
     """Show one per-pixel map with a colour bar.
@@ -89,14 +94,17 @@ def plot_image(image, *, title="", cmap="gray", unit="", symmetric=False, mask=N
         m = m if m > 0 else 1.0
         vmin, vmax = -m, m
     h, w = img.shape
-    fig = Figure(figsize=(5.2, max(2.0, 5.2 * h / max(w, 1)) + 0.6), layout="constrained")
-    ax = fig.subplots()
+    fig = Figure(figsize=(_IMAGE_FIG_W, 4.0))
+    ax = layout.axes_at(fig, 0.1, 0.1, 3.6, 3.6)
     im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
-    ax.set_title(title)
+    ax.set_title(title, y=1.0)
     ax.set_xticks([])
     ax.set_yticks([])
-    cb = fig.colorbar(im, ax=ax, shrink=0.85)
+    cax = layout.axes_at(fig, 4.0, 0.1, 0.18, 3.0)
+    cb = fig.colorbar(im, cax=cax)
     cb.set_label(unit)
+    layout.place_images(fig, ax, cax, h / max(w, 1), fig_w=_IMAGE_FIG_W, label=bool(unit),
+                        title_size=12 if title else 0)
     return fig, ax
 
 
@@ -118,10 +126,11 @@ def plot_relaxation_history(history):
     ei = np.asarray(history.intensity_error_mean, dtype=float)
     ed = np.asarray(history.disparity_error_mean, dtype=float)
     it = np.arange(ov.size)
-    fig = Figure(figsize=(6.4, 3.6), layout="constrained")
+    fig = Figure(figsize=(6.4, 3.6))
     ax = fig.subplots()
     ax.plot(it, ov, color="black", label="overlapping pairs")
     ax.set_xlabel("relaxation iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("overlapping prism pairs")
     ax2 = ax.twinx()
     ax2.plot(it, 100 * ei, color="tab:orange", label="mean |e_i| (Eq. 10)")
@@ -129,7 +138,8 @@ def plot_relaxation_history(history):
     ax2.set_ylabel("mean local error, %")
     lines = ax.get_lines() + ax2.get_lines()
     ax.legend(lines, [ln.get_label() for ln in lines], loc="center right", fontsize=8)
-    ax.set_title("Relaxation: overlaps resolved, errors introduced (cf. Fig. 9)")
+    ax.set_title("Relaxation: overlaps resolved, errors introduced (cf. Fig. 9)", y=1.0)
+    layout.fit_axes(ax, twin=ax2)
     return fig, ax
 
 
@@ -160,7 +170,7 @@ def plot_parallax_vs_disparity(n_cyan, n_red, z_h, max_angle, *, disparity=None,
     a = np.linspace(-max_angle, max_angle, 401)
     d = np.asarray(optics.disparity(a, n_cyan, n_red, z_h))
     m = np.asarray(optics.parallax_motion(a, n_cyan, n_red))
-    fig = Figure(figsize=(5.6, 4.0), layout="constrained")
+    fig = Figure(figsize=(5.6, 4.0))
     ax = fig.subplots()
     if disparity is not None and parallax is not None:
         dd = np.asarray(disparity, float).ravel()
@@ -177,8 +187,9 @@ def plot_parallax_vs_disparity(n_cyan, n_red, z_h, max_angle, *, disparity=None,
     ax.axvline(0, color="0.8", lw=0.8)
     ax.set_xlabel(f"disparity d on the screen, mm (z_h = {z_h * 1e3:.0f} mm)")
     ax.set_ylabel("parallax motion per unit Δz, d_m/Δz")
-    ax.set_title("Parallax motion vs disparity (cf. Fig. 7 right)")
+    ax.set_title("Parallax motion vs disparity (cf. Fig. 7 right)", y=1.0)
     ax.legend(fontsize=8)
+    layout.fit_axes(ax)
     return fig, ax
 
 
@@ -206,7 +217,7 @@ def plot_disparity_vs_alpha(n_cyan, n_red, z_h, max_angle, *, material=""):
     a = np.linspace(0.0, crit * (1 - 1e-4), 500)
     d = np.asarray(optics.disparity(a, n_cyan, n_red, z_h))
     dtm = optics.max_theoretical_disparity(n_cyan, n_red, z_h)
-    fig = Figure(figsize=(5.6, 4.0), layout="constrained")
+    fig = Figure(figsize=(5.6, 4.0))
     ax = fig.subplots()
     ax.plot(np.degrees(a), 1e3 * d, color="black", label="d(α), Eqs. 1-4")
     ax.axvline(math.degrees(crit), color="tab:red", ls="--",
@@ -220,8 +231,9 @@ def plot_disparity_vs_alpha(n_cyan, n_red, z_h, max_angle, *, material=""):
     ax.set_ylabel(f"disparity d, mm (z_h = {z_h * 1e3:.0f} mm)")
     ax.set_ylim(0, 1.08e3 * dtm)
     ax.set_title(f"Disparity vs α{' for ' + material if material else ''} "
-                 f"(n_c={n_cyan:.4f}, n_r={n_red:.4f})", fontsize=10)
+                 f"(n_c={n_cyan:.4f}, n_r={n_red:.4f})", fontsize=10, y=1.0)
     ax.legend(fontsize=8, loc="upper left")
+    layout.fit_axes(ax, title_size=10)
     return fig, ax
 
 
@@ -278,9 +290,19 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
     if zoom_mm is None:
         allv = np.concatenate([np.asarray(r.vertices, float) for r in chosen])
         zoom_mm = float(np.clip(4e3 * np.ptp(allv[:, 1]), 5.0, 30.0))
-    fig = Figure(figsize=(10, 1.25 * len(chosen) + 0.7), layout="constrained")
-    ax = np.atleast_2d(fig.subplots(len(chosen), 2, squeeze=False,
-                                    gridspec_kw={"width_ratios": [2.2, 1]}))
+    n = len(chosen)
+    fig = Figure(figsize=(10, 1.25 * n + 0.7))
+    # margins in inches: the x tick labels overhang the panels' ends; between the columns
+    # the zoom's y label and tick labels; between the rows a panel's x tick labels and the
+    # next one's title; at the bottom the x label and the legend
+    title9 = (9 * 1.25 + 6) / 72
+    ticks = layout.TICK + layout.TICK_LABEL
+    legend_h = 0.32
+    margins = dict(left=0.3, right=0.35, top=0.05 + title9,
+                   bottom=0.05 + legend_h + layout.LABEL + ticks,
+                   hspace=ticks + title9 + 0.05, nrows=n, ncols=2)
+    ax = np.atleast_2d(fig.subplots(n, 2, squeeze=False, gridspec_kw=layout.grid_kw(
+        fig, wspace=1.0, width_ratios=[2.2, 1], **margins)))
     for k, row in enumerate(chosen):
         v = 1e3 * np.asarray(row.vertices, float)
         _draw_outline(ax[k, 0], row)
@@ -288,7 +310,7 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
         ax[k, 0].set_ylim(v[:, 1].min() - 1, v[:, 1].max() + 1)
         ax[k, 0].set_aspect("equal")
         ax[k, 0].set_title(f"row {row.row} (y = {1e3 * (row.y_min + row.y_max) / 2:.1f} mm), "
-                           "to scale", fontsize=9)
+                           "to scale", fontsize=9, y=1.0)
         ax[k, 0].set_yticks([])  # a thin strip at true scale: heights are in the zoom
         ax[k, 1].set_ylabel("z, mm")
         facet = np.asarray(row.segment_kind) == SEG_FACET
@@ -304,7 +326,12 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
         pad = 0.05 * (z_hi - z_lo + 1e-9)
         ax[k, 1].set_ylim(z_lo - pad, z_hi + pad)
         ax[k, 1].set_aspect("equal", adjustable="box")
-        ax[k, 1].set_title(f"{zoom_mm:.0f} mm around the prisms, to scale", fontsize=9)
+        ax[k, 1].set_title(f"{zoom_mm:.0f} mm around the prisms, to scale", fontsize=9, y=1.0)
+        ax[k, 1].xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 5, 10]))
+    # between the columns: the zoom's y label and its widest y tick label
+    gap = (layout.LABEL + layout.TICK + 0.15
+           + max(layout.tick_label_width(a.yaxis) for a in ax[:, 1]))
+    fig.subplots_adjust(**layout.grid_kw(fig, wspace=gap, **margins))
     ax[-1, 0].set_xlabel("x, mm")
     ax[-1, 1].set_xlabel("x, mm")
     handles, labels = ax[0, 0].get_legend_handles_labels()
@@ -313,7 +340,8 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8,
+               bbox_to_anchor=(0.5, 0.0))
     return fig, ax
 
 
@@ -337,17 +365,23 @@ def plot_sweep_errors(overall_intensities, error_balances, intensity_error, disp
     s = np.asarray(overall_intensities, float)
     ei = np.asarray(intensity_error, float)
     ed = np.asarray(disparity_error, float)
-    fig = Figure(figsize=(9, 3.6), layout="constrained")
+    fig = Figure(figsize=(9, 3.6))
     ax = fig.subplots(1, 2)
     for j, w in enumerate(error_balances):
         ax[0].plot(s, 100 * ei[j], "o-", label=f"ω^l = {w:g}")
         ax[1].plot(s, 100 * ed[j], "o-", label=f"ω^l = {w:g}")
-    ax[0].set_title("mean intensity error |e_i| (Eq. 10)")
-    ax[1].set_title("mean disparity error |e_d| (Eq. 11)")
+    ax[0].set_title("mean intensity error |e_i| (Eq. 10)", y=1.0)
+    ax[1].set_title("mean disparity error |e_d| (Eq. 11)", y=1.0)
     for a in ax:
         a.set_xlabel("overall intensity S")
         a.set_ylabel("%")
         a.legend(fontsize=8)
+    # two panels, each with its y tick labels and label on the left
+    y_room = layout.LABEL + layout.TICK + max(layout.tick_label_width(a.yaxis) for a in ax)
+    fig.subplots_adjust(**layout.grid_kw(
+        fig, left=0.1 + y_room, right=0.1 + 0.5 * layout.tick_label_width(ax[1].xaxis),
+        bottom=0.1 + layout.LABEL + layout.TICK + layout.TICK_LABEL, top=0.1 + layout.TITLE,
+        wspace=0.3 + y_room, ncols=2))
     return fig, ax
 
 
@@ -375,7 +409,7 @@ def plot_fabricated_profile(designed, fabricated, *, row_index=None, window_mm=4
     mid = 0.5 * (v[:, 0] + np.roll(v[:, 0], -1))
     xc = float(np.median(mid[facet])) if facet.any() else float(np.median(v[:, 0]))
     win = (xc - window_mm / 2, xc + window_mm / 2)
-    fig = Figure(figsize=(10, 3.2), layout="constrained")
+    fig = Figure(figsize=(10, 3.2))
     ax = fig.subplots()
     for row, colour, label, width in ((rd, "0.6", "as designed", 2.2),
                                       (rf, "C3", "as fabricated", 1.0)):
@@ -393,7 +427,8 @@ def plot_fabricated_profile(designed, fabricated, *, row_index=None, window_mm=4
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x, mm")
     ax.set_ylabel("z, mm")
-    ax.set_title(f"row {rd.row}: {window_mm:g} mm of its bottom, to scale", fontsize=9)
+    ax.set_title(f"row {rd.row}: {window_mm:g} mm of its bottom, to scale", fontsize=9, y=1.0)
     ax.legend(fontsize=8, loc="upper right")
+    layout.fit_axes(ax, title_size=9)
     return fig, ax
 

@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .. import optics
+from . import layout
 
 __all__ = ["plot_tilt_tolerance", "plot_tilt_slopes", "tilt_figures"]
 
@@ -39,7 +40,7 @@ def plot_tilt_tolerance(design):
     pos = np.where(a >= 0, lim, other)  # limit for positive tilts
     neg = np.where(a >= 0, other, lim)  # for negative tilts
     frac = [np.mean(np.where(p >= 0, pos > p, neg > -p)) for p in phi]
-    fig = Figure(figsize=(5.2, 3.4), layout="constrained")
+    fig = Figure(figsize=(5.2, 3.4))
     ax = fig.subplots()
     ax.plot(np.degrees(phi), 100 * np.asarray(frac))
     p_lim = float(pos.min()) if a.size else math.pi / 2
@@ -55,7 +56,8 @@ def plot_tilt_tolerance(design):
     ax.set_ylabel("lit pixels still refracting, %")
     ax.set_ylim(-2, 102)
     ax.set_title(f"Tilt tolerance: first total internal reflection at +{side(p_lim)} "
-                 f"and −{side(n_lim)}", fontsize=9)
+                 f"and −{side(n_lim)}", fontsize=9, y=1.0)
+    layout.fit_axes(ax, title_size=9)
     return fig, ax
 
 
@@ -68,7 +70,7 @@ def plot_tilt_slopes(designed, measured, valid, summary):
     """
     d = np.asarray(designed, float)[valid] * math.radians(1) * 1e3
     m = np.asarray(measured, float)[valid] * math.radians(1) * 1e3
-    fig = Figure(figsize=(5.2, 3.6), layout="constrained")
+    fig = Figure(figsize=(5.2, 3.6))
     ax = fig.subplots()
     ax.plot(d, m, ".", ms=2, alpha=0.6)
     lo, hi = float(min(d.min(), m.min())), float(max(d.max(), m.max()))
@@ -77,8 +79,9 @@ def plot_tilt_slopes(designed, measured, valid, summary):
     ax.set_ylabel("traced motion, mm per degree")
     ax.set_title(f"Traced tilt sequence {', '.join(f'{t:g}' for t in summary['tilts_deg'])}°: "
                  f"gain {summary['gain']:.3f}, parallax gain {summary['parallax_gain']:.3f}",
-                 fontsize=8)
+                 fontsize=8, y=1.0)
     ax.legend(fontsize=7)
+    layout.fit_axes(ax, title_size=8)
     return fig, ax
 
 
