@@ -95,16 +95,24 @@ def test_row_profiles_drawn_to_scale_in_mm():
     assert ax.shape == (2, 2)
     for k, r in enumerate([0, 2]):
         row = geom.rows[r]
-        pts = np.concatenate([np.concatenate(c.get_segments())
-                              for c in ax[k, 0].collections])
+        # each kind's line holds its segments, NaN between them
+        segs = []
+        for line in ax[k, 0].get_lines():
+            xy = line.get_xydata().reshape(-1, 3, 2)
+            assert np.isnan(xy[:, 2]).all() and np.isfinite(xy[:, :2]).all()
+            segs.append(xy[:, :2])
+        segs = np.concatenate(segs)
+        pts = segs.reshape(-1, 2)
         # every plotted point is a vertex of the outline, in mm, and all vertices are drawn
         v = 1e3 * row.vertices
         dist = np.min(np.linalg.norm(pts[:, None, :] - v[None], axis=2), axis=1)
         assert dist.max() < 1e-9
         assert len(np.unique(pts.round(9), axis=0)) == len(v)
-        # every segment of the outline is drawn exactly once, in the colour of its kind
-        n_seg = sum(len(c.get_segments()) for c in ax[k, 0].collections)
-        assert n_seg == len(v)
+        # every segment of the outline is drawn exactly once
+        assert len(segs) == len(v)
+        ends = {tuple(np.round(s.ravel(), 9)) for s in segs}
+        assert ends == {tuple(np.round(np.r_[v[i], v[(i + 1) % len(v)]], 9))
+                        for i in range(len(v))}
         assert ax[k, 0].get_aspect() == 1.0 and ax[k, 1].get_aspect() == 1.0
 
 
@@ -147,16 +155,24 @@ def _constrained_figure():
     lambda: plots.plot_image(np.arange(12.0).reshape(3, 4), title="t", unit="mm"),
     _constrained_figure,
 ])
-def test_fig_to_png_gives_the_bytes_savefig_gives(make):
+def test_fig_to_png_gives_the_pixels_savefig_gives(make):
     import io
 
-    buf = io.BytesIO()
-    make()[0].savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    assert plots.fig_to_png(make()[0]) == buf.getvalue()
-    # another resolution than the figure's
-    buf = io.BytesIO()
-    make()[0].savefig(buf, format="png", dpi=50, metadata={"Software": None})
-    assert plots.fig_to_png(make()[0], dpi=50) == buf.getvalue()
+    from PIL import Image
+
+    def pixels(data):
+        with Image.open(io.BytesIO(data)) as im:
+            return np.asarray(im.convert("RGBA"))
+
+    for dpi in (100, 50):  # the figure's resolution and another one
+        buf = io.BytesIO()
+        make()[0].savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+        want = pixels(buf.getvalue())
+        png = plots.fig_to_png(make()[0], dpi=dpi)
+        with Image.open(io.BytesIO(png)) as im:
+            assert im.mode == "RGB" and im.info["dpi"] == pytest.approx((dpi, dpi), abs=0.05)
+            assert not {k for k in im.info if k not in ("dpi",)}  # no text chunks
+        np.testing.assert_array_equal(pixels(png), want)
 
 
 _AWKWARD = ["image", "tall image", "wide image", "relaxation", "parallax", "disparity", "rows",

@@ -56,7 +56,8 @@ def plot_depth_mappings(chosen="linear", strength=2.0, *, depth_fraction=None,
         half = max(screen_depth, 1 - screen_depth)
         tt = (np.asarray(depth_fraction, float).ravel() - screen_depth) / half
         ax2 = ax.twinx()
-        ax2.hist(tt, bins=60, range=(-1, 1), color="0.8", zorder=0)
+        counts, edges = np.histogram(tt, bins=60, range=(-1, 1))
+        ax2.stairs(counts, edges, fill=True, color="0.8", zorder=0)  # one artist, not 60 bars
         ax2.set_ylabel("pixels", color="0.5")
         ax.set_zorder(ax2.get_zorder() + 1)
         ax.patch.set_visible(False)

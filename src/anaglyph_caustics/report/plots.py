@@ -47,16 +47,36 @@ _KIND_STYLE = {
 def fig_to_png(fig, *, dpi=100) -> bytes:
     """PNG bytes of a figure, without a software or date stamp (deterministic).
 
-    A figure with a layout engine (``layout="constrained"``) is laid out once here and
-    saved without it: ``savefig`` would otherwise draw every artist once more, without
-    rendering, only to run the same layout (the same bytes, about 15 % less time).
+    Drawn by Agg and encoded by Pillow: RGB where the figure is opaque (as every plot of
+    the report is), else RGBA, at zlib level 3, which is faster than Pillow's default level
+    and here also gives smaller files (the pixels are those of ``savefig``). A figure with
+    a layout engine is laid out while it is drawn.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        Its canvas becomes an Agg canvas.
+    dpi : float
+        Pixels per inch.
+
+    Returns
+    -------
+    bytes
     """
-    engine = fig.get_layout_engine()
-    if engine is not None and dpi == fig.dpi:
-        engine.execute(fig)
-        fig.set_layout_engine(None)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    old = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+    finally:
+        fig.set_dpi(old)
+    pixels = rgba[..., :3] if rgba[..., 3].min() == 255 else rgba
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    Image.fromarray(pixels).save(buf, format="png", compress_level=3, dpi=(dpi, dpi))
     return buf.getvalue()
 
 
@@ -238,7 +258,11 @@ def plot_disparity_vs_alpha(n_cyan, n_red, z_h, max_angle, *, material=""):
 
 
 def _draw_outline(ax, row, *, x_window=None):
-    """Draw one outline (mm) as one LineCollection per segment kind."""
+    """Draw one outline (mm) as one line per segment kind, its segments apart (NaN between).
+
+    One artist per kind rather than one path per segment: the same picture, made and drawn
+    in a fraction of the time for the thousands of segments of a row.
+    """
     v = 1e3 * np.asarray(row.vertices, float)
     kinds = np.asarray(row.segment_kind).astype(int)
     seg = np.stack([v, np.roll(v, -1, axis=0)], axis=1)  # (N, 2, 2): start, end
@@ -254,9 +278,9 @@ def _draw_outline(ax, row, *, x_window=None):
         if m.any():
             by_label.setdefault(label, [colour, []])[1].append(seg[m])
     for label, (colour, parts) in by_label.items():
-        ax.add_collection(LineCollection(np.concatenate(parts), colors=colour, linewidths=0.9,
-                                         label=label))
-    ax.autoscale_view()
+        segs = np.concatenate(parts)  # (M, 2, 2)
+        xy = np.concatenate([segs, np.full((len(segs), 1, 2), np.nan)], axis=1).reshape(-1, 2)
+        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=0.9, label=label, solid_capstyle="butt")
 
 
 def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
@@ -329,9 +353,11 @@ def plot_row_profiles(geometry, *, rows=None, count=3, zoom_mm=None):
         ax[k, 1].set_title(f"{zoom_mm:.0f} mm around the prisms, to scale", fontsize=9, y=1.0)
         ax[k, 1].xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 5, 10]))
     # between the columns: the zoom's y label and its widest y tick label
-    gap = (layout.LABEL + layout.TICK + 0.15
-           + max(layout.tick_label_width(a.yaxis) for a in ax[:, 1]))
+    y_ticks = max(layout.tick_label_width(a.yaxis) for a in ax[:, 1])
+    gap = layout.LABEL + layout.TICK + 0.15 + y_ticks
     fig.subplots_adjust(**layout.grid_kw(fig, wspace=gap, **margins))
+    for a in ax.ravel():
+        layout.label_offsets(a, left=layout.TICK + y_ticks, bottom=ticks)
     ax[-1, 0].set_xlabel("x, mm")
     ax[-1, 1].set_xlabel("x, mm")
     handles, labels = ax[0, 0].get_legend_handles_labels()
