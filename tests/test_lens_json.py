@@ -395,6 +395,41 @@ def test_preview_png_is_deterministic(lens, tmp_path):
     assert img.ndim == 3 and img.shape[1] > img.shape[0]
 
 
+def _design_of_shape(H, W):
+    params = DesignParameters(setup=Setup(screen_distance=0.2, pixel_size=1e-3))
+    rng = np.random.default_rng(2)
+    inten = rng.uniform(0.2, 1, (H, W))
+    D = rng.uniform(-3e-3, 3e-3, (H, W))
+    return dz.design_from_targets(FakeTargets(inten, D, np.zeros_like(D)), params)
+
+
+@pytest.mark.parametrize("shape", [None, (2, 21), (40, 9)])
+def test_preview_keeps_every_text_inside_and_clear_of_the_others(lens, shape):
+    design = lens if shape is None else _design_of_shape(*shape)
+    fig = preview.preview_figure(design)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    w, h = fig.canvas.get_width_height()
+    texts = [("label", t) for t in fig.texts]
+    for ax in fig.axes:
+        texts += [("label", t) for t in (ax.title, ax.xaxis.label, ax.yaxis.label)]
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            texts += [(axis, t.label1) for t in axis.get_major_ticks()
+                      if lo - 1e-9 <= t.get_loc() <= hi + 1e-9 and t.label1.get_visible()]
+    boxes = [(k, t.get_text(), t.get_window_extent(renderer)) for k, t in texts
+             if t.get_visible() and t.get_text()]
+    assert sum(k == "label" for k, _, _ in boxes) == 1 + 5 * 3  # the summary, the panels
+    for _, text, bb in boxes:
+        assert bb.x0 >= -0.5 and bb.y0 >= -0.5 and bb.x1 <= w + 0.5 and bb.y1 <= h + 0.5, text
+    for i, (k1, s1, b1) in enumerate(boxes):
+        for k2, s2, b2 in boxes[i + 1:]:
+            if "label" in (k1, k2) or k1 is k2:
+                overlap = min(min(b1.x1, b2.x1) - max(b1.x0, b2.x0),
+                              min(b1.y1, b2.y1) - max(b1.y0, b2.y0))
+                assert overlap <= 0.5, (s1, s2)
+
+
 def test_preview_refuses_bad_input(lens):
     with pytest.raises(InputError, match="supersample"):
         caustic.ideal_caustic(lens, supersample=0)
