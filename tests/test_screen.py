@@ -62,6 +62,34 @@ def test_matcher_leaves_a_blank_view_unresolved():
     assert np.all(np.isnan(SC.match_disparity(blank, blank, max_disparity=4)))
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (2, 3), (5, 2), (23, 41)])
+def test_row_samples_are_the_bits_of_scipy_map_coordinates(shape):
+    # the refinement's spline samples: SciPy's numbers, edges (mirrored coefficients,
+    # 0 outside the row) and NaN shifts included
+    from scipy.ndimage import spline_filter
+
+    from anaglyph_caustics._kernels.spline import row_samples
+
+    rng = np.random.default_rng(sum(shape))
+    view = rng.random(shape) * (rng.random(shape) > 0.3)
+    coef = spline_filter(view, 3, output=np.float64, mode="constant")
+    d = rng.normal(0.0, 0.4 * shape[1], shape)
+    d.flat[:: 3] = np.round(d.flat[:: 3])  # whole bins: knots exactly
+    d.flat[0] = np.nan
+    rows, cols = np.indices(shape, dtype=float)
+    x = cols + d
+
+    def mc(at):
+        return map_coordinates(coef, [rows, at], order=3, mode="constant", prefilter=False)
+
+    value, slope = np.empty(shape), np.empty(shape)
+    row_samples(coef, d, 0.1, value, slope)
+    assert np.array_equal(value, mc(x), equal_nan=True)
+    assert value.flat[0] == 0.0
+    np.testing.assert_array_equal(slope.view(np.int64),
+                                  ((mc(x + 0.1) - mc(x - 0.1)) / 0.2).view(np.int64))
+
+
 def _tiny_design():
     """A 3 × 4 design with known intensity and disparity, pixel 1 mm."""
     inten = np.array([[0.0, 0.5, 1.0, 0.2], [0.3, 0.0, 0.7, 0.9], [1.0, 0.4, 0.0, 0.6]])

@@ -552,7 +552,9 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
         screen), NaN where unresolved.
     """
     import cv2
-    from scipy.ndimage import gaussian_filter, map_coordinates, spline_filter
+    from scipy.ndimage import gaussian_filter, spline_filter
+
+    from .._kernels.spline import row_samples
 
     L = np.asarray(left, float)
     R = np.asarray(right, float)
@@ -581,17 +583,14 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     # the cubic spline's coefficients once (map_coordinates would filter R on every call;
     # in "constant" mode it filters the unpadded view exactly so)
     Rc = spline_filter(Rs, 3, output=np.float64, mode="constant")
-    rows, cols = np.indices(L.shape, dtype=float)
     d = np.where(valid, d0, 0.0)
     ok = valid.copy()
     ws_ = bs / 4.0 if window_sigma is None else float(window_sigma)
+    r_s, g = np.empty(L.shape), np.empty(L.shape)
     for _ in range(int(refine_iterations)):
-        xr = cols + d
-        r_s = map_coordinates(Rc, [rows, xr], order=3, mode="constant", cval=0.0,
-                              prefilter=False)
-        g = (map_coordinates(Rc, [rows, xr + 0.1], order=3, mode="constant", prefilter=False)
-             - map_coordinates(Rc, [rows, xr - 0.1], order=3, mode="constant",
-                               prefilter=False)) / 0.2
+        # R at x + d and its slope by central differences over ±0.1 bin: the numbers of
+        # scipy.ndimage.map_coordinates(Rc, ..., order=3, mode="constant", prefilter=False)
+        row_samples(Rc, d, 0.1, r_s, g)
         e = Ls - r_s
         num_w = gaussian_filter(e * g, ws_, mode="constant")
         den_w = gaussian_filter(g * g, ws_, mode="constant")

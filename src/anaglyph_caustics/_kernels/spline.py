@@ -1,0 +1,107 @@
+"""Cubic B-spline samples of a 2-D view along its rows, as SciPy's ``map_coordinates``.
+
+The stereo matcher's sub-pixel refinement (:func:`anaglyph_caustics.simulation.screen.
+match_disparity`) samples the right view at ``(row, column + d)`` for every pixel, and
+at ``± 0.1`` bins beside that for the slope. :func:`row_samples` gives the same numbers
+as ``scipy.ndimage.map_coordinates(coef, [rows, cols + d], order=3, mode="constant",
+prefilter=False)`` (SciPy's ``NI_GeometricTransform`` and
+``get_spline_interpolation_weights`` in ``ni_interpolation.c`` / ``ni_splines.c``):
+the same weights, the same mirrored coefficients at the edges, the same 16 products
+``(c · w_row) · w_col`` summed in the same order, 0 outside ``[0, W − 1]``; so the bits
+are SciPy's (``tests/test_screen.py`` compares them). Compiled without fast-math, so
+that no step is reordered or fused.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+__all__ = ["row_samples"]
+
+
+@njit(cache=True, inline="always")
+def _weights(x):
+    """Cubic B-spline weights of the 4 knots around ``x`` (SciPy's order-3 formulas)."""
+    x = x - math.floor(x)
+    y = x
+    z = 1.0 - x
+    w1 = (y * y * (y - 2.0) * 3.0 + 4.0) / 6.0
+    w2 = (z * z * (z - 2.0) * 3.0 + 4.0) / 6.0
+    w0 = z * z * z / 6.0
+    w3 = 1.0
+    w3 -= w0
+    w3 -= w1
+    w3 -= w2
+    return w0, w1, w2, w3
+
+
+@njit(cache=True, inline="always")
+def _mirror(idx, n):
+    """SciPy's mirror extension of the coefficient index ``idx`` into ``[0, n)``."""
+    if n <= 1:
+        return 0
+    s2 = 2 * n - 2
+    if idx < 0:
+        idx = s2 * (-idx // s2) + idx
+        return idx + s2 if idx <= 1 - n else -idx
+    if idx >= n:
+        idx -= s2 * (idx // s2)
+        if idx >= n:
+            idx = s2 - idx
+    return idx
+
+
+@njit(cache=True, inline="always")
+def _sample(coef, r, x):
+    """Spline value at row ``r`` (an integer), column ``x``; 0 outside ``[0, W − 1]``."""
+    h, w = coef.shape
+    if not (x >= 0.0 and x <= w - 1):  # NaN included
+        return 0.0
+    wr = _weights(float(r))
+    wc = _weights(x)
+    r0 = r - 1
+    c0 = int(math.floor(x)) - 1
+    t = 0.0
+    for i in range(4):
+        ri = r0 + i
+        if r0 < 0 or r0 + 3 >= h:
+            ri = _mirror(ri, h)
+        for j in range(4):
+            cj = c0 + j
+            if c0 < 0 or c0 + 3 >= w:
+                cj = _mirror(cj, w)
+            coeff = coef[ri, cj]
+            coeff *= wr[i]
+            coeff *= wc[j]
+            t += coeff
+    return t
+
+
+@njit(cache=True, nogil=True)
+def row_samples(coef, shift, delta, value, slope):
+    """Sample a view's cubic spline at every pixel moved along its row, and its slope.
+
+    Parameters
+    ----------
+    coef : ndarray of shape (H, W)
+        Cubic B-spline coefficients of the view (``scipy.ndimage.spline_filter`` of it,
+        order 3, mode ``"constant"``).
+    shift : ndarray of shape (H, W)
+        Shift ``d`` of each pixel along its row, bins: pixel ``(r, c)`` is sampled at
+        ``x = c + d[r, c]``.
+    delta : float
+        Half-step of the slope's central difference, bins.
+    value : ndarray of shape (H, W)
+        Out: the spline at ``(r, x)``.
+    slope : ndarray of shape (H, W)
+        Out: ``(S(r, x + delta) − S(r, x − delta)) / (2 delta)``, per bin.
+    """
+    h, w = coef.shape
+    two_delta = 2.0 * delta
+    for r in range(h):
+        for c in range(w):
+            x = float(c) + shift[r, c]
+            value[r, c] = _sample(coef, r, x)
+            slope[r, c] = (_sample(coef, r, x + delta) - _sample(coef, r, x - delta)) / two_delta
