@@ -14,8 +14,7 @@ import math
 
 from numba import njit, prange
 
-__all__ = ["outline_segments", "count_bins", "fill_bins", "chain_first", "tooth_pairs",
-           "block_z_range", "zero_fill"]
+__all__ = ["outline_segments", "count_bins", "row_tables", "zero_fill"]
 
 #: Error codes of :func:`outline_segments`, per row (0: valid).
 OUTLINE_NOT_FINITE = 1
@@ -162,11 +161,31 @@ def count_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cou
 
 
 @njit(parallel=True, cache=True)
-def fill_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cell_ptr,
-              cell_seg):
-    """Fill the CSR lists ``cell_seg[cell_ptr[c]:cell_ptr[c + 1]]``, in segment order."""
+def row_tables(seg4, kind, starts, row_top_seg, row_hf, row_x0, row_bw, row_nb, row_cell0,
+               cell_ptr, block, tooth_kind, cell_seg, hf_first, blk_z, seg_tooth):
+    """Fill the tables that follow from the bins' counts and the height-field rows.
+
+    The four tables come from one kernel: numba loads each cached kernel on its own
+    (index, object code, linking), a few milliseconds each, on its first call in a process.
+
+    * ``cell_seg``: the CSR lists ``cell_seg[cell_ptr[c]:cell_ptr[c + 1]]`` of the
+      segments overlapping each x-bin, in segment order (a row's full-width flat top,
+      ``row_top_seg[r]``, left out, as by :func:`count_bins`).
+    * ``hf_first``: per x-bin of a height-field row (``row_hf[r]``), the first chain
+      segment reaching the bin: the first k of the chain (segments ``starts[r] + 1 ...``)
+      whose right end, as a running maximum, is at or beyond the bin's left edge
+      ``x0 + b·bw`` (at most the chain's last segment). Other rows' bins are left as
+      they are.
+    * ``blk_z[b] = (z_min, z_max)`` over segments ``block·b ... block·(b + 1) − 1``.
+    * ``seg_tooth``: the flanks of the zigzag teeth of height-field rows. In a row's
+      chain (segments ``starts[r] + 1 ... starts[r + 1] − 1``), a segment of kind
+      ``tooth_kind`` going down to the right followed by one going up to the right (a V,
+      glass above it) are each other's partner: ``seg_tooth[d] = d + 1`` and
+      ``seg_tooth[d + 1] = d``. Every other entry is set to −1.
+    """
+    n_rows = starts.size - 1
     pos = cell_ptr[:-1].copy()
-    for r in prange(starts.size - 1):
+    for r in prange(n_rows):
         x0 = row_x0[r]
         bw = row_bw[r]
         nb = row_nb[r]
@@ -180,17 +199,7 @@ def fill_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cell
                 c = c0 + b
                 cell_seg[pos[c]] = s
                 pos[c] += 1
-
-
-@njit(parallel=True, cache=True)
-def chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_first):
-    """Per x-bin of a height-field row: the first chain segment reaching the bin.
-
-    The first k of the chain (segments ``starts[r] + 1 ...``) whose right end, as a
-    running maximum, is at or beyond the bin's left edge ``x0 + b·bw`` (at most the
-    chain's last segment). Other rows' bins are left as they are.
-    """
-    for r in prange(starts.size - 1):
+    for r in prange(n_rows):
         if not row_hf[r]:
             continue
         k0 = starts[r] + 1
@@ -204,18 +213,18 @@ def chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_firs
                 if k < k1:
                     acc = max(acc, seg4[k, 0] + seg4[k, 2])
             hf_first[row_cell0[r] + b] = min(k, k1 - 1)
-
-
-@njit(parallel=True, cache=True)
-def tooth_pairs(seg4, kind, starts, row_hf, tooth_kind, seg_tooth):
-    """Pair the flanks of the zigzag teeth of height-field rows.
-
-    In a row's chain (segments ``starts[r] + 1 ... starts[r + 1] − 1``), a segment of
-    kind ``tooth_kind`` going down to the right followed by one going up to the right (a
-    V, glass above it) are each other's partner: ``seg_tooth[d] = d + 1`` and
-    ``seg_tooth[d + 1] = d``. Every other entry is set to −1.
-    """
-    for r in prange(starts.size - 1):
+    m = seg4.shape[0]
+    for b in prange(blk_z.shape[0]):
+        lo_z = math.inf
+        hi_z = -math.inf
+        for s in range(b * block, min(m, (b + 1) * block)):
+            za = seg4[s, 1]
+            zb = za + seg4[s, 3]
+            lo_z = min(lo_z, min(za, zb))
+            hi_z = max(hi_z, max(za, zb))
+        blk_z[b, 0] = lo_z
+        blk_z[b, 1] = hi_z
+    for r in prange(n_rows):
         for s in range(starts[r], starts[r + 1]):
             seg_tooth[s] = -1
         if not row_hf[r]:
@@ -230,22 +239,6 @@ def tooth_pairs(seg4, kind, starts, row_hf, tooth_kind, seg_tooth):
                 s += 2
             else:
                 s += 1
-
-
-@njit(parallel=True, cache=True)
-def block_z_range(seg4, block, blk_z):
-    """``blk_z[b] = (z_min, z_max)`` over segments ``block·b ... block·(b + 1) − 1``."""
-    m = seg4.shape[0]
-    for b in prange(blk_z.shape[0]):
-        lo = math.inf
-        hi = -math.inf
-        for s in range(b * block, min(m, (b + 1) * block)):
-            za = seg4[s, 1]
-            zb = za + seg4[s, 3]
-            lo = min(lo, min(za, zb))
-            hi = max(hi, max(za, zb))
-        blk_z[b, 0] = lo
-        blk_z[b, 1] = hi
 
 
 @njit(parallel=True, cache=True)

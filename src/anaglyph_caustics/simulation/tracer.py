@@ -407,18 +407,15 @@ def prepare_geometry(geometry: LensGeometry, edge_radius: float = 0.0, *,
     cell_ptr = np.concatenate([[0], np.cumsum(cell_count)]).astype(np.int64)
     # int32: half the memory traffic; grouped by bin in segment order
     cell_seg = np.empty(int(cell_ptr[-1]), dtype=np.int32)
-    _ks.fill_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cell_ptr,
-                  cell_seg)
     hf_first = np.zeros(n_cells, dtype=np.int64)
-    _ks.chain_first(seg4, starts, row_hf, row_x0, row_bw, row_nb, row_cell0, hf_first)
     # z-range of every block of _kh.BLOCK consecutive segments (the chain walk skips a block
     # that a ray passes wholly above or below)
     blk_z = np.empty((-(-m // _kh.BLOCK), 2))
-    _ks.block_z_range(seg4, _kh.BLOCK, blk_z)
     # zigzag teeth of height-field rows: a descending flank followed by an ascending one
     # (a V, glass above) are each other's partner (the kernel's two-reflection shortcut)
     seg_tooth = np.empty(m, dtype=np.int32)  # int32: less memory traffic, as cell_seg
-    _ks.tooth_pairs(seg4, kind, starts, row_hf, SEG_ZIGZAG, seg_tooth)
+    _ks.row_tables(seg4, kind, starts, row_top_seg, row_hf, row_x0, row_bw, row_nb, row_cell0,
+                   cell_ptr, _kh.BLOCK, SEG_ZIGZAG, cell_seg, hf_first, blk_z, seg_tooth)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([y0, y1])))))
     row_up = np.full(n_rows, -1, dtype=np.int64)
     row_down = np.full(n_rows, -1, dtype=np.int64)
