@@ -68,7 +68,8 @@ def _map_rgb(v, lim, lut):
     finite = np.isfinite(v)
     idx = np.clip(np.round((np.where(finite, v, 0.0) / lim + 1.0) * 0.5 * (len(lut) - 1)),
                   0, len(lut) - 1).astype(np.intp)
-    rgb = np.round(lut[idx] * 255.0).astype(np.uint8)
+    # the table in 8 bits first: the same bytes as rounding every pixel's colour
+    rgb = np.round(lut * 255.0).astype(np.uint8)[idx]
     rgb[~finite] = _NAN_RGB
     return rgb
 
