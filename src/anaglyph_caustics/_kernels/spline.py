@@ -54,25 +54,24 @@ def _mirror(idx, n):
 
 
 @njit(cache=True, inline="always")
-def _sample(coef, r, x):
-    """Spline value at row ``r`` (an integer), column ``x``; 0 outside ``[0, W − 1]``."""
-    h, w = coef.shape
-    if not (x >= 0.0 and x <= w - 1):  # NaN included
+def _sample(coef, r0, r1, r2, r3, wr, x):
+    """Spline value at column ``x`` of the row whose 4 coefficient rows are ``r0..r3``.
+
+    ``wr``: the rows' weights. 0 outside ``[0, W − 1]`` (NaN included).
+    """
+    w = coef.shape[1]
+    if not (x >= 0.0 and x <= w - 1):
         return 0.0
-    wr = _weights(float(r))
     wc = _weights(x)
-    r0 = r - 1
     c0 = int(math.floor(x)) - 1
+    if c0 >= 0 and c0 + 3 < w:
+        c = (c0, c0 + 1, c0 + 2, c0 + 3)
+    else:
+        c = (_mirror(c0, w), _mirror(c0 + 1, w), _mirror(c0 + 2, w), _mirror(c0 + 3, w))
     t = 0.0
-    for i in range(4):
-        ri = r0 + i
-        if r0 < 0 or r0 + 3 >= h:
-            ri = _mirror(ri, h)
+    for i, ri in enumerate((r0, r1, r2, r3)):
         for j in range(4):
-            cj = c0 + j
-            if c0 < 0 or c0 + 3 >= w:
-                cj = _mirror(cj, w)
-            coeff = coef[ri, cj]
+            coeff = coef[ri, c[j]]
             coeff *= wr[i]
             coeff *= wc[j]
             t += coeff
@@ -100,8 +99,11 @@ def row_samples(coef, shift, delta, value, slope):
     """
     h, w = coef.shape
     two_delta = 2.0 * delta
+    wr = _weights(0.0)  # every row is sampled at a knot
     for r in range(h):
+        r0, r1, r2, r3 = _mirror(r - 1, h), _mirror(r, h), _mirror(r + 1, h), _mirror(r + 2, h)
         for c in range(w):
             x = float(c) + shift[r, c]
-            value[r, c] = _sample(coef, r, x)
-            slope[r, c] = (_sample(coef, r, x + delta) - _sample(coef, r, x - delta)) / two_delta
+            value[r, c] = _sample(coef, r0, r1, r2, r3, wr, x)
+            slope[r, c] = (_sample(coef, r0, r1, r2, r3, wr, x + delta)
+                           - _sample(coef, r0, r1, r2, r3, wr, x - delta)) / two_delta
