@@ -258,12 +258,12 @@ def _view_grid(design, extent, grid_shape) -> _ViewGrid:
     h_row = sp.pixel_height
     active = np.asarray(design.active, bool)
     ye = np.linspace(y1, y0, hs + 1)  # top to bottom
-    # rows: coverage of each grid row by each image row (boxes of height h_row)
-    cy = np.stack([
-        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
-                      np.ones(1))
-        for y in np.asarray(design.pixel_y, float)
-    ], axis=1)
+    # rows: coverage of each grid row by each image row (boxes of height h_row), all
+    # image rows at once; C order, as the matrix products that use it were written for
+    py = np.asarray(design.pixel_y, float)[:, None]
+    (cov,) = _box_coverage_rows(-ye, -(py + 0.5 * h_row), -(py - 0.5 * h_row),
+                                (np.ones(py.shape),))
+    cy = np.ascontiguousarray(cov.T)
     return _ViewGrid(
         xe=np.linspace(x0, x1, ws + 1), cy=cy, px=np.asarray(design.pixel_x, float),
         inten=np.where(active, np.asarray(design.target_intensity, float), 0.0),
@@ -337,10 +337,11 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
         for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
             c = g.px[None, :] + sign * 0.5 * disp
             a, b = c - 0.5 * p_s, c + 0.5 * p_s
-            views, wdisp, wdisp2 = _box_coverage_rows(
-                g.xe, a, b, (S * inten, S * inten * disp, S * inten * disp ** 2))
-            out.append((g.cy @ views, g.cy @ wdisp, g.cy @ wdisp2))
-        (red, red_d, red_d2), (cyan, _, _) = out
+            # the disparity-weighted light only of the red view, whose disparity is asked
+            weights = ((S * inten, S * inten * disp, S * inten * disp ** 2) if sign < 0
+                       else (S * inten,))
+            out.append([g.cy @ v for v in _box_coverage_rows(g.xe, a, b, weights)])
+        (red, red_d, red_d2), (cyan,) = out
     if blur_diameter > 0:
         k = _disc_kernel(blur_diameter / g.bin_x)
         red, cyan = (convolve(v, k, mode="constant") for v in (red, cyan))
