@@ -251,7 +251,7 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
 
     view_red = view("red", 4)
     view_cyan = view("cyan", 5)
-    # the screen-space metrics (mostly OpenCV and SciPy, which release the GIL) run in a
+    # the screen-space metrics (mostly OpenCV, SciPy and numba, which release the GIL) run in a
     # thread beside the pictures and the facet-labelled measurement; the same numbers
     from concurrent.futures import ThreadPoolExecutor
 

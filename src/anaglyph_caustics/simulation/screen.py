@@ -701,8 +701,8 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         return bin_x * match_disparity(left, right, max_disparity=max_bins, scale=scale,
                                        block_size=bs, window_sigma=sigma_w)
 
-    # the two pairs are independent: matched side by side (OpenCV's matcher and SciPy's
-    # spline interpolation, most of the time, release the GIL); the same numbers
+    # the two pairs are independent: matched side by side (OpenCV's matcher, the spline
+    # kernel and SciPy's filters, most of the time, release the GIL); the same numbers
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=1) as pool:
