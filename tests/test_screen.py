@@ -65,10 +65,10 @@ def test_matcher_leaves_a_blank_view_unresolved():
 @pytest.mark.parametrize("shape", [(1, 1), (1, 7), (2, 3), (5, 2), (23, 41)])
 def test_row_samples_are_the_bits_of_scipy_map_coordinates(shape):
     # the refinement's spline samples: SciPy's numbers, edges (mirrored coefficients,
-    # 0 outside the row) and NaN shifts included
+    # 0 outside the row) and NaN shifts included; its terms and step: numpy's
     from scipy.ndimage import spline_filter
 
-    from anaglyph_caustics._kernels.spline import row_samples
+    from anaglyph_caustics._kernels.spline import refine_step, refine_terms, row_samples
 
     rng = np.random.default_rng(sum(shape))
     view = rng.random(shape) * (rng.random(shape) > 0.3)
@@ -88,6 +88,20 @@ def test_row_samples_are_the_bits_of_scipy_map_coordinates(shape):
     assert value.flat[0] == 0.0
     np.testing.assert_array_equal(slope.view(np.int64),
                                   ((mc(x + 0.1) - mc(x - 0.1)) / 0.2).view(np.int64))
+    # the refinement's terms and step: the numbers of the numpy expressions
+    left = rng.random(shape)
+    num, den = np.empty(shape), np.empty(shape)
+    refine_terms(coef, left, d, 0.1, num, den)
+    np.testing.assert_array_equal(num.view(np.int64), ((left - value) * slope).view(np.int64))
+    np.testing.assert_array_equal(den.view(np.int64), (slope * slope).view(np.int64))
+    num_w, den_w = rng.normal(0.0, 1.0, shape), rng.random(shape) * 2e-8
+    shift, ok = rng.normal(0.0, 1.0, shape), rng.random(shape) < 0.8
+    flat = den_w <= 1e-8
+    want = shift + np.clip(np.where(flat, 0.0, num_w / np.where(flat, 1.0, den_w)), -0.5, 0.5)
+    want_ok = ok & ~flat
+    refine_step(num_w, den_w, 1e-8, 0.5, shift, ok)
+    np.testing.assert_array_equal(shift.view(np.int64), want.view(np.int64))
+    np.testing.assert_array_equal(ok, want_ok)
 
 
 def _tiny_design():

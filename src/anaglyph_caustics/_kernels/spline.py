@@ -18,7 +18,7 @@ import math
 
 from numba import njit
 
-__all__ = ["row_samples"]
+__all__ = ["row_samples", "refine_terms", "refine_step"]
 
 
 @njit(cache=True, inline="always")
@@ -107,3 +107,72 @@ def row_samples(coef, shift, delta, value, slope):
             value[r, c] = _sample(coef, r0, r1, r2, r3, wr, x)
             slope[r, c] = (_sample(coef, r0, r1, r2, r3, wr, x + delta)
                            - _sample(coef, r0, r1, r2, r3, wr, x - delta)) / two_delta
+
+
+@njit(cache=True, nogil=True)
+def refine_terms(coef, left, shift, delta, num, den):
+    """Lucas-Kanade terms of the stereo matcher's sub-pixel refinement, at every pixel.
+
+    With ``S`` and ``S'`` the right view's spline and slope at ``x = c + d`` as
+    :func:`row_samples` gives them, ``e = L − S``: ``num = e · S'`` and ``den = S'²``
+    (the numbers of those numpy expressions on :func:`row_samples`' arrays).
+
+    Parameters
+    ----------
+    coef : ndarray of shape (H, W)
+        Cubic B-spline coefficients of the right view.
+    left : ndarray of shape (H, W)
+        The left view, in the right view's units.
+    shift : ndarray of shape (H, W)
+        Disparity ``d`` of each pixel, bins.
+    delta : float
+        Half-step of the slope's central difference, bins.
+    num, den : ndarray of shape (H, W)
+        Out: ``e · S'`` and ``S'²``.
+    """
+    h, w = coef.shape
+    two_delta = 2.0 * delta
+    wr = _weights(0.0)
+    for r in range(h):
+        r0, r1, r2, r3 = _mirror(r - 1, h), _mirror(r, h), _mirror(r + 1, h), _mirror(r + 2, h)
+        for c in range(w):
+            x = float(c) + shift[r, c]
+            v = _sample(coef, r0, r1, r2, r3, wr, x)
+            g = (_sample(coef, r0, r1, r2, r3, wr, x + delta)
+                 - _sample(coef, r0, r1, r2, r3, wr, x - delta)) / two_delta
+            e = left[r, c] - v
+            num[r, c] = e * g
+            den[r, c] = g * g
+
+
+@njit(cache=True, nogil=True)
+def refine_step(num_w, den_w, flat_limit, max_step, shift, ok):
+    """One Lucas-Kanade step of every pixel's disparity, in place.
+
+    Where the windowed ``den_w`` exceeds ``flat_limit``:
+    ``shift += clip(num_w / den_w, −max_step, max_step)``; elsewhere (no gradient in the
+    window) ``shift`` stays and ``ok`` is cleared. The numbers of the same numpy steps.
+
+    Parameters
+    ----------
+    num_w, den_w : ndarray of shape (H, W)
+        The windowed sums of :func:`refine_terms`' ``num`` and ``den``.
+    flat_limit : float
+        Largest ``den_w`` of a window without gradient.
+    max_step : float
+        Largest step, bins.
+    shift : ndarray of shape (H, W)
+        Disparity, bins; updated.
+    ok : ndarray of shape (H, W), bool
+        Cleared where the window is flat; updated.
+    """
+    h, w = shift.shape
+    for r in range(h):
+        for c in range(w):
+            dn = den_w[r, c]
+            if dn <= flat_limit:
+                step = 0.0
+                ok[r, c] = False
+            else:
+                step = num_w[r, c] / dn
+            shift[r, c] += min(max(step, -max_step), max_step)

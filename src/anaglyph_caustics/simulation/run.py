@@ -255,8 +255,14 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
     # thread beside the pictures and the facet-labelled measurement; the same numbers
     from concurrent.futures import ThreadPoolExecutor
 
+    from .screen import screen_ideal_views
+
+    # the ideal views first, alone: their many small numpy steps, each a round trip of
+    # the GIL, crawl beside a busy main thread
+    ideal = screen_ideal_views(design, tuple(result.extent), view_red.shape,
+                               sun_diameter=float(params.sun_diameter))
     pool = ThreadPoolExecutor(max_workers=1)
-    screen_job = pool.submit(_screen_metrics, view_red, view_cyan, design, result)
+    screen_job = pool.submit(_screen_metrics, view_red, view_cyan, design, result, ideal)
     pool.shutdown(wait=False)  # the job runs on; its result (or error) is taken below
     frames = [caustic(s) for s in range(len(z))]
     images = {
@@ -367,12 +373,12 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
     return images, arrays, _finite(metrics)
 
 
-def _screen_metrics(view_red, view_cyan, design, result):
+def _screen_metrics(view_red, view_cyan, design, result, ideal=None):
     """:func:`.screen.screen_metrics` of the design screen's views (see that module)."""
     from .screen import screen_metrics
 
     return screen_metrics(view_red, view_cyan, design, tuple(result.extent),
-                          sun_diameter=float(result.params.sun_diameter))
+                          sun_diameter=float(result.params.sun_diameter), ideal=ideal)
 
 
 def filter_spectra(params, *, wavelength_grid=None, channels=None, names=None) -> dict:

@@ -555,7 +555,7 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     import cv2
     from scipy.ndimage import gaussian_filter, spline_filter
 
-    from .._kernels.spline import row_samples
+    from .._kernels.spline import refine_step, refine_terms
 
     L = np.asarray(left, float)
     R = np.asarray(right, float)
@@ -587,18 +587,16 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     d = np.where(valid, d0, 0.0)
     ok = valid.copy()
     ws_ = bs / 4.0 if window_sigma is None else float(window_sigma)
-    r_s, g = np.empty(L.shape), np.empty(L.shape)
+    num, den = np.empty(L.shape), np.empty(L.shape)
     for _ in range(int(refine_iterations)):
-        # R at x + d and its slope by central differences over ±0.1 bin: the numbers of
-        # scipy.ndimage.map_coordinates(Rc, ..., order=3, mode="constant", prefilter=False)
-        row_samples(Rc, d, 0.1, r_s, g)
-        e = Ls - r_s
-        num_w = gaussian_filter(e * g, ws_, mode="constant")
-        den_w = gaussian_filter(g * g, ws_, mode="constant")
-        flat = den_w <= 1e-8
-        step = np.where(flat, 0.0, num_w / np.where(flat, 1.0, den_w))
-        d = d + np.clip(step, -0.5, 0.5)
-        ok &= ~flat
+        # e = L - R(x + d) and the slope g of R by central differences over ±0.1 bin (R
+        # the numbers of scipy.ndimage.map_coordinates(Rc, ..., order=3, mode="constant",
+        # prefilter=False)): e g and g² at every pixel, then their window sums
+        refine_terms(Rc, Ls, d, 0.1, num, den)
+        num_w = gaussian_filter(num, ws_, mode="constant")
+        den_w = gaussian_filter(den, ws_, mode="constant")
+        # d += clip(num_w / den_w, ±0.5) where the window has a gradient; unresolved where not
+        refine_step(num_w, den_w, 1e-8, 0.5, d, ok)
     ok &= np.abs(d - np.where(valid, d0, 0.0)) <= 1.0
     return np.where(ok, d, np.nan)
 
@@ -611,9 +609,34 @@ MAX_DEPTH_MIX = 0.05
 MIN_BINS_PER_PIXEL = 4
 
 
+def screen_ideal_views(design, extent, grid_shape, *, sun_diameter: float) -> tuple:
+    """Render the ideal views that :func:`screen_metrics` compares a lens's views with.
+
+    :func:`ideal_views` of ``design`` on the grid, blurred by the sun's image at the design
+    distance (:func:`sun_blur_diameter`), with the spread of the red view's disparity.
+
+    Parameters
+    ----------
+    design : LensDesign
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the grid, metres.
+    grid_shape : tuple of int
+        ``(Hs, Ws)``.
+    sun_diameter : float
+        Angular diameter of the sun, radians.
+
+    Returns
+    -------
+    tuple of 4 ndarray of shape (Hs, Ws)
+        ``red, cyan, disparity_red, spread_red`` (see :func:`ideal_views`).
+    """
+    blur = sun_blur_diameter(float(design.screen_distance), sun_diameter)
+    return ideal_views(design, extent, tuple(grid_shape), blur_diameter=blur, spread=True)
+
+
 def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
                    block_size=None, smoothing: float = 0.25,
-                   max_depth_mix: float = MAX_DEPTH_MIX) -> tuple:
+                   max_depth_mix: float = MAX_DEPTH_MIX, ideal=None) -> tuple:
     """All screen-space metrics of the measured views of a lens (see the module notes).
 
     Parameters
@@ -638,6 +661,9 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         Bins of the red view whose light mixes target disparities with a spread above
         this fraction of the range (depth edges, blurred by the sun) have no single
         target disparity and are not counted (default :data:`MAX_DEPTH_MIX`).
+    ideal : tuple of 4 ndarray, optional
+        :func:`screen_ideal_views` of the same design, extent, grid and sun, if already
+        rendered (default: rendered here).
 
     Returns
     -------
@@ -668,8 +694,9 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     bin_x = (x1 - x0) / ws
     z_h = float(design.screen_distance)
     blur = sun_blur_diameter(z_h, sun_diameter)
-    i_red, i_cyan, d_red, mix_red = ideal_views(design, extent, (hs, ws), blur_diameter=blur,
-                                                spread=True)
+    if ideal is None:
+        ideal = screen_ideal_views(design, extent, (hs, ws), sun_diameter=sun_diameter)
+    i_red, i_cyan, d_red, mix_red = ideal
     sigma = float(smoothing) * blur / bin_x
     m_red, m_cyan, s_red, s_cyan = (smooth(v, sigma) for v in (red, cyan, i_red, i_cyan))
 
