@@ -1,4 +1,4 @@
-"""Cubic B-spline samples of a 2-D view along its rows, as SciPy's ``map_coordinates``.
+"""The stereo matcher's sub-pixel refinement: cubic B-spline samples along the rows.
 
 The stereo matcher's sub-pixel refinement (:func:`anaglyph_caustics.simulation.screen.
 match_disparity`) samples the right view at ``(row, column + d)`` for every pixel, and
@@ -8,8 +8,10 @@ prefilter=False)`` (SciPy's ``NI_GeometricTransform`` and
 ``get_spline_interpolation_weights`` in ``ni_interpolation.c`` / ``ni_splines.c``):
 the same weights, the same mirrored coefficients at the edges, the same 16 products
 ``(c · w_row) · w_col`` summed in the same order, 0 outside ``[0, W − 1]``; so the bits
-are SciPy's (``tests/test_screen.py`` compares them). Compiled without fast-math, so
-that no step is reordered or fused.
+are SciPy's (``tests/test_screen.py`` compares them, so a SciPy whose interpolation
+rounds differently shows up there). :func:`refine_terms` and :func:`refine_step` do the
+rest of each refinement step pixel by pixel, the numbers of the numpy expressions they
+stand for. Compiled without fast-math, so that no step is reordered or fused.
 """
 
 from __future__ import annotations
