@@ -251,14 +251,14 @@ def analyse(result, design, geometry) -> tuple[dict, dict, dict]:
 
     view_red = view("red", 4)
     view_cyan = view("cyan", 5)
-    # the screen-space metrics (mostly OpenCV, SciPy and numba, which release the GIL) run in a
-    # thread beside the pictures and the facet-labelled measurement; the same numbers
     from concurrent.futures import ThreadPoolExecutor
 
     from .screen import screen_ideal_views
 
-    # the ideal views first, alone: their many small numpy steps, each a round trip of
-    # the GIL, crawl beside a busy main thread
+    # the screen-space metrics' ideal views first, alone: their many small numpy steps,
+    # each a round trip of the GIL, crawl beside a busy main thread. The rest of the
+    # metrics (mostly OpenCV, SciPy and numba, which release the GIL) run in a thread
+    # beside the pictures and the facet-labelled measurement; the same numbers
     ideal = screen_ideal_views(design, tuple(result.extent), view_red.shape,
                                sun_diameter=float(params.sun_diameter))
     pool = ThreadPoolExecutor(max_workers=1)

@@ -259,7 +259,8 @@ def _view_grid(design, extent, grid_shape) -> _ViewGrid:
     active = np.asarray(design.active, bool)
     ye = np.linspace(y1, y0, hs + 1)  # top to bottom
     # rows: coverage of each grid row by each image row (boxes of height h_row), all
-    # image rows at once; C order, as the matrix products that use it were written for
+    # image rows at once; in C order (the rounding of the matrix products with it
+    # depends on the layout)
     py = np.asarray(design.pixel_y, float)[:, None]
     (cov,) = _box_coverage_rows(-ye, -(py + 0.5 * h_row), -(py - 0.5 * h_row),
                                 (np.ones(py.shape),))
