@@ -258,12 +258,13 @@ def _view_grid(design, extent, grid_shape) -> _ViewGrid:
     h_row = sp.pixel_height
     active = np.asarray(design.active, bool)
     ye = np.linspace(y1, y0, hs + 1)  # top to bottom
-    # rows: coverage of each grid row by each image row (boxes of height h_row)
-    cy = np.stack([
-        _box_coverage(-ye, np.array([-(y + 0.5 * h_row)]), np.array([-(y - 0.5 * h_row)]),
-                      np.ones(1))
-        for y in np.asarray(design.pixel_y, float)
-    ], axis=1)
+    # rows: coverage of each grid row by each image row (boxes of height h_row), all
+    # image rows at once; in C order (the rounding of the matrix products with it
+    # depends on the layout)
+    py = np.asarray(design.pixel_y, float)[:, None]
+    (cov,) = _box_coverage_rows(-ye, -(py + 0.5 * h_row), -(py - 0.5 * h_row),
+                                (np.ones(py.shape),))
+    cy = np.ascontiguousarray(cov.T)
     return _ViewGrid(
         xe=np.linspace(x0, x1, ws + 1), cy=cy, px=np.asarray(design.pixel_x, float),
         inten=np.where(active, np.asarray(design.target_intensity, float), 0.0),
@@ -337,10 +338,11 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
         for sign in (-1.0, 1.0):  # red at x - D/2, cyan at x + D/2
             c = g.px[None, :] + sign * 0.5 * disp
             a, b = c - 0.5 * p_s, c + 0.5 * p_s
-            views, wdisp, wdisp2 = _box_coverage_rows(
-                g.xe, a, b, (S * inten, S * inten * disp, S * inten * disp ** 2))
-            out.append((g.cy @ views, g.cy @ wdisp, g.cy @ wdisp2))
-        (red, red_d, red_d2), (cyan, _, _) = out
+            # the disparity-weighted light only of the red view, whose disparity is asked
+            weights = ((S * inten, S * inten * disp, S * inten * disp ** 2) if sign < 0
+                       else (S * inten,))
+            out.append([g.cy @ v for v in _box_coverage_rows(g.xe, a, b, weights)])
+        (red, red_d, red_d2), (cyan,) = out
     if blur_diameter > 0:
         k = _disc_kernel(blur_diameter / g.bin_x)
         red, cyan = (convolve(v, k, mode="constant") for v in (red, cyan))
@@ -552,7 +554,9 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
         screen), NaN where unresolved.
     """
     import cv2
-    from scipy.ndimage import gaussian_filter, map_coordinates, spline_filter
+    from scipy.ndimage import gaussian_filter, spline_filter
+
+    from .._kernels.spline import refine_step, refine_terms
 
     L = np.asarray(left, float)
     R = np.asarray(right, float)
@@ -581,24 +585,19 @@ def match_disparity(left, right, *, max_disparity: float, block_size: int = 5,
     # the cubic spline's coefficients once (map_coordinates would filter R on every call;
     # in "constant" mode it filters the unpadded view exactly so)
     Rc = spline_filter(Rs, 3, output=np.float64, mode="constant")
-    rows, cols = np.indices(L.shape, dtype=float)
     d = np.where(valid, d0, 0.0)
     ok = valid.copy()
     ws_ = bs / 4.0 if window_sigma is None else float(window_sigma)
+    num, den = np.empty(L.shape), np.empty(L.shape)
     for _ in range(int(refine_iterations)):
-        xr = cols + d
-        r_s = map_coordinates(Rc, [rows, xr], order=3, mode="constant", cval=0.0,
-                              prefilter=False)
-        g = (map_coordinates(Rc, [rows, xr + 0.1], order=3, mode="constant", prefilter=False)
-             - map_coordinates(Rc, [rows, xr - 0.1], order=3, mode="constant",
-                               prefilter=False)) / 0.2
-        e = Ls - r_s
-        num_w = gaussian_filter(e * g, ws_, mode="constant")
-        den_w = gaussian_filter(g * g, ws_, mode="constant")
-        flat = den_w <= 1e-8
-        step = np.where(flat, 0.0, num_w / np.where(flat, 1.0, den_w))
-        d = d + np.clip(step, -0.5, 0.5)
-        ok &= ~flat
+        # e = L - R(x + d) and the slope g of R by central differences over ±0.1 bin (R
+        # the numbers of scipy.ndimage.map_coordinates(Rc, ..., order=3, mode="constant",
+        # prefilter=False)): e g and g² at every pixel, then their window sums
+        refine_terms(Rc, Ls, d, 0.1, num, den)
+        num_w = gaussian_filter(num, ws_, mode="constant")
+        den_w = gaussian_filter(den, ws_, mode="constant")
+        # d += clip(num_w / den_w, ±0.5) where the window has a gradient; unresolved where not
+        refine_step(num_w, den_w, 1e-8, 0.5, d, ok)
     ok &= np.abs(d - np.where(valid, d0, 0.0)) <= 1.0
     return np.where(ok, d, np.nan)
 
@@ -611,9 +610,34 @@ MAX_DEPTH_MIX = 0.05
 MIN_BINS_PER_PIXEL = 4
 
 
+def screen_ideal_views(design, extent, grid_shape, *, sun_diameter: float) -> tuple:
+    """Render the ideal views that :func:`screen_metrics` compares a lens's views with.
+
+    :func:`ideal_views` of ``design`` on the grid, blurred by the sun's image at the design
+    distance (:func:`sun_blur_diameter`), with the spread of the red view's disparity.
+
+    Parameters
+    ----------
+    design : LensDesign
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the grid, metres.
+    grid_shape : tuple of int
+        ``(Hs, Ws)``.
+    sun_diameter : float
+        Angular diameter of the sun, radians.
+
+    Returns
+    -------
+    tuple of 4 ndarray of shape (Hs, Ws)
+        ``red, cyan, disparity_red, spread_red`` (see :func:`ideal_views`).
+    """
+    blur = sun_blur_diameter(float(design.screen_distance), sun_diameter)
+    return ideal_views(design, extent, tuple(grid_shape), blur_diameter=blur, spread=True)
+
+
 def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
                    block_size=None, smoothing: float = 0.25,
-                   max_depth_mix: float = MAX_DEPTH_MIX) -> tuple:
+                   max_depth_mix: float = MAX_DEPTH_MIX, ideal=None) -> tuple:
     """All screen-space metrics of the measured views of a lens (see the module notes).
 
     Parameters
@@ -638,6 +662,9 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         Bins of the red view whose light mixes target disparities with a spread above
         this fraction of the range (depth edges, blurred by the sun) have no single
         target disparity and are not counted (default :data:`MAX_DEPTH_MIX`).
+    ideal : tuple of 4 ndarray, optional
+        :func:`screen_ideal_views` of the same design, extent, grid and sun, if already
+        rendered (default: rendered here).
 
     Returns
     -------
@@ -668,8 +695,9 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     bin_x = (x1 - x0) / ws
     z_h = float(design.screen_distance)
     blur = sun_blur_diameter(z_h, sun_diameter)
-    i_red, i_cyan, d_red, mix_red = ideal_views(design, extent, (hs, ws), blur_diameter=blur,
-                                                spread=True)
+    if ideal is None:
+        ideal = screen_ideal_views(design, extent, (hs, ws), sun_diameter=sun_diameter)
+    i_red, i_cyan, d_red, mix_red = ideal
     sigma = float(smoothing) * blur / bin_x
     m_red, m_cyan, s_red, s_cyan = (smooth(v, sigma) for v in (red, cyan, i_red, i_cyan))
 
@@ -701,8 +729,8 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
         return bin_x * match_disparity(left, right, max_disparity=max_bins, scale=scale,
                                        block_size=bs, window_sigma=sigma_w)
 
-    # the two pairs are independent: matched side by side (OpenCV's matcher and SciPy's
-    # spline interpolation, most of the time, release the GIL); the same numbers
+    # the two pairs are independent: matched side by side (OpenCV's matcher, the spline
+    # kernel and SciPy's filters, most of the time, release the GIL); the same numbers
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=1) as pool:
