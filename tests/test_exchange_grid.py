@@ -395,15 +395,12 @@ def test_face_kernels_agree_with_numpy():
     assert list(ref32) == [True, False]
 
 
-@pytest.mark.parametrize("block", [None, 2])
-def test_snap_arrays_in_place_equals_snap_solid_and_leaves_the_mesh_alone(block, monkeypatch):
+def test_snap_arrays_in_place_equals_snap_solid_and_leaves_the_mesh_alone():
     """snap_arrays overwrites the faces it is handed (remapped, compacted, split in place);
     snap_solid copies them first: the input mesh is unchanged and both give the same
-    solid, also when the in-place work goes 2 rows a block."""
+    solid."""
     from anaglyph_caustics.exchange import grid as grid_mod
 
-    if block is not None:
-        monkeypatch.setattr(grid_mod, "_BLOCK", block)
     mesh, _ = _tent(np.array([0.3e-6, 0.3e-6, 0.3e-6]) / 3 ** 0.5)
     v0, f0 = np.array(mesh.vertices), np.array(mesh.faces)
     out, stats = snap_solid(mesh, GRID)

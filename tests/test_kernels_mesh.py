@@ -62,6 +62,30 @@ def test_edge_check_agrees_with_sorted_edge_reference(sphere, seed):
         assert (kc.edge_check(g, len(v)) == kc.CHECK_OK) == _reference_closed(g)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_edge_check_of_a_mesh_over_several_buckets_agrees_with_the_reference(seed):
+    # 40,962 vertices, numbered at random: every triangle's corners in other buckets of
+    # 4,096 vertices; damage anywhere in it is found
+    m = trimesh.creation.icosphere(subdivisions=6)
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(m.vertices))
+    f = perm[np.asarray(m.faces, dtype=np.int64)]
+    nv = len(m.vertices)
+    assert kc.edge_check(f, nv) == kc.CHECK_OK
+    for _ in range(3):
+        g = f.copy()
+        i = rng.integers(len(g))
+        if rng.random() < 0.5:
+            g[i] = g[i, [1, 0, 2]]
+        else:
+            g[i, 2] = perm[(np.flatnonzero(perm == g[i, 2])[0] + 1) % nv]
+        if np.any((g[:, 0] == g[:, 1]) | (g[:, 1] == g[:, 2]) | (g[:, 0] == g[:, 2])):
+            assert kc.edge_check(g, nv) == kc.CHECK_DEGENERATE
+        else:
+            assert kc.edge_check(g, nv) == kc.CHECK_OPEN and not _reference_closed(g)
+    assert kc.edge_check(f[:-1], nv) == kc.CHECK_OPEN  # a hole in the last bucket's lists
+
+
 def test_signed_volume_of_boxes_and_spheres(sphere):
     box = trimesh.creation.box(extents=(0.3, 0.002, 0.004))
     box.apply_translation((0.25, 1.0, 0.2))
@@ -332,6 +356,16 @@ def test_volume_and_area_give_the_volume_to_the_bit_and_the_numpy_area(sphere):
     assert area == pytest.approx(ref, rel=1e-12)
 
 
+def test_volume_and_float32_zero_area_in_one_pass_equal_the_two_kernels():
+    rng = np.random.default_rng(4)
+    base = 0.2 + rng.integers(0, 4, size=(60, 3)) * 1e-6
+    v = base + rng.choice([0.0, 3e-12, 2e-9], size=(60, 3))
+    f = np.array([rng.choice(60, 3, replace=False) for _ in range(3000)], dtype=np.int64)
+    vol, n_zero = kc.volume_and_zero_area_f32(v, 1e3, f)
+    assert vol == kc.signed_volume(v, f)  # to the bit
+    assert n_zero == kc.zero_area_faces_f32(v, 1e3, f).sum() > 0
+
+
 def test_float32_zero_area_kernel_equals_the_rounded_copy():
     rng = np.random.default_rng(3)
     # metres near 0.2 m, some corners a few nanometres apart (collapse in float32 mm)
@@ -358,6 +392,7 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
 
     rng = np.random.default_rng(11)
     v = rng.integers(-50, 50, size=(3000, 3)) * 1e-6 + rng.normal(0, 2e-7, size=(3000, 3))
+    v[:40, 1:] = rng.normal(0, 2e-7, size=(40, 2))  # 40 points on one grid line
     ig, lo, hi = kg.grid_points(v, 1e-6)
     ref = np.rint(v / 1e-6).astype(np.int64)
     np.testing.assert_array_equal(ig, ref)
@@ -373,12 +408,21 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
     np.testing.assert_array_equal(kg.shared_corner_mask(inv, nu),
                                   np.bincount(inv_ref, minlength=nu) > 1)
     f = rng.integers(0, len(v), size=(4000, 3)).astype(np.int64)
+    # and triangles of three points on one grid line (collinear, some welded)
+    f[::40] = rng.choice(40, size=(100, 3))
     g = inv_ref[f]
     rep = (g[:, 0] == g[:, 1]) | (g[:, 1] == g[:, 2]) | (g[:, 0] == g[:, 2])
     assert rep.any()
     h = f.copy()
-    n = kg.remap_drop_repeated(h, inv)
+    n, flat = kg.remap_drop_repeated(h, inv, ig)
     np.testing.assert_array_equal(h[:n], g[~rep])
+    flat_ref = np.nonzero(kc.zero_area_faces(pts, g[~rep]))[0]
+    assert 0 < len(flat_ref) < n  # some kept triangles collinear (small coordinates)
+    np.testing.assert_array_equal(flat, flat_ref)
+    keep = rng.random(n) < 0.7
+    k = h[:n].copy()
+    assert kg.compress_rows(k, keep) == keep.sum()
+    np.testing.assert_array_equal(k[:keep.sum()], h[:n][keep])
     mask = rng.random(nu) < 0.01
     np.testing.assert_array_equal(kg.faces_touching(g, mask),
                                   np.nonzero(mask[g].any(axis=1))[0])

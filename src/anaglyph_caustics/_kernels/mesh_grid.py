@@ -15,6 +15,7 @@ __all__ = [
     "grid_points",
     "weld_sorted",
     "remap_drop_repeated",
+    "compress_rows",
     "shared_corner_mask",
     "faces_touching",
     "compact_vertices",
@@ -157,30 +158,76 @@ def weld_sorted(ig, lo, span):
 
 
 @njit(cache=True, nogil=True)
-def remap_drop_repeated(f, inv):
-    """Remap ``f = inv[f]`` and drop the rows with a repeated index, in place.
+def remap_drop_repeated(f, inv, points):
+    """Remap ``f = inv[f]``, drop the rows with a repeated index, find the flat ones; in place.
 
     Parameters
     ----------
     f : ndarray of shape (F, 3), int64
         Overwritten: its first ``n_kept`` rows are ``inv[f][~repeated]``.
     inv : ndarray of shape (V,), int64
+    points : ndarray of shape (V, 3), int64
+        The corners ``f`` indexes before remapping (grid points; ``points[i]`` is the
+        welded point ``inv[i]``'s coordinates).
 
     Returns
     -------
     n_kept : int
+    flat : ndarray of shape (Z,), int64
+        The rows among the first ``n_kept`` whose corners are collinear (exact integer
+        cross product zero): ``np.nonzero(mesh_check.zero_area_faces(welded, f[:n_kept]))[0]``,
+        read from ``points`` in the order of ``f`` before remapping (near in memory).
     """
     n = 0
+    flat = np.empty(16, dtype=np.int64)
+    n_flat = 0
     for i in range(f.shape[0]):
-        a = inv[f[i, 0]]
-        b = inv[f[i, 1]]
-        c = inv[f[i, 2]]
+        i0, i1, i2 = f[i, 0], f[i, 1], f[i, 2]
+        a = inv[i0]
+        b = inv[i1]
+        c = inv[i2]
         if a == b or b == c or a == c:
             continue
+        ux = points[i1, 0] - points[i0, 0]
+        uy = points[i1, 1] - points[i0, 1]
+        uz = points[i1, 2] - points[i0, 2]
+        vx = points[i2, 0] - points[i0, 0]
+        vy = points[i2, 1] - points[i0, 1]
+        vz = points[i2, 2] - points[i0, 2]
+        if (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (ux * vy - uy * vx == 0):
+            if n_flat == len(flat):
+                flat = np.concatenate((flat, np.empty(n_flat, dtype=np.int64)))
+            flat[n_flat] = n
+            n_flat += 1
         f[n, 0] = a
         f[n, 1] = b
         f[n, 2] = c
         n += 1
+    return n, flat[:n_flat].copy()
+
+
+@njit(cache=True, nogil=True)
+def compress_rows(f, keep):
+    """Move the rows ``f[keep]`` to the front of ``f`` in place: their count.
+
+    Parameters
+    ----------
+    f : ndarray of shape (F, 3), int64
+        Overwritten: its first ``n`` rows are ``f[keep]`` (order kept).
+    keep : ndarray of shape (F,), bool
+
+    Returns
+    -------
+    n : int
+    """
+    n = 0
+    for i in range(f.shape[0]):
+        if keep[i]:
+            if n != i:
+                f[n, 0] = f[i, 0]
+                f[n, 1] = f[i, 1]
+                f[n, 2] = f[i, 2]
+            n += 1
     return n
 
 
@@ -197,17 +244,15 @@ def shared_corner_mask(inv, n_points):
 @njit(cache=True, nogil=True)
 def faces_touching(f, mask):
     """Return the faces with a corner in ``mask``: ``np.nonzero(mask[f].any(axis=1))[0]``."""
+    out = np.empty(16, dtype=np.int64)
     n = 0
     for i in range(f.shape[0]):
         if mask[f[i, 0]] or mask[f[i, 1]] or mask[f[i, 2]]:
-            n += 1
-    out = np.empty(n, dtype=np.int64)
-    n = 0
-    for i in range(f.shape[0]):
-        if mask[f[i, 0]] or mask[f[i, 1]] or mask[f[i, 2]]:
+            if n == len(out):
+                out = np.concatenate((out, np.empty(n, dtype=np.int64)))
             out[n] = i
             n += 1
-    return out
+    return out[:n].copy()
 
 
 @njit(cache=True, nogil=True)

@@ -155,24 +155,13 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
                                np.ascontiguousarray(faces, dtype=np.int64))
 
 
-#: Rows per block of the in-place array operations (a block's temporaries: 6 MB).
-_BLOCK = 1 << 18
-
-
 def _compress_in_place(f, keep):
-    """``f[keep]`` compacted to the front of ``f`` block by block; the first rows of ``f``.
-
-    The rows kept never move back, so a block is read before anything is written over
-    it.
-    """
+    """``f[keep]`` compacted to the front of ``f`` (a kernel, in place); its first rows."""
     if not f.flags.writeable:
         return f[keep]
-    n = 0
-    for i in range(0, len(f), _BLOCK):
-        blk = f[i:i + _BLOCK][keep[i:i + _BLOCK]]
-        f[n:n + len(blk)] = blk
-        n += len(blk)
-    return f[:n]
+    from .._kernels import mesh_grid as _kg
+
+    return f[:_kg.compress_rows(f, keep)]
 
 
 def _weld(ig, lo, hi):
@@ -198,19 +187,20 @@ def _drop_fins(f, merged):
     """Remove pairs of triangles on the same three corners with opposite orientation.
 
     Only triangles with a corner in ``merged`` (vertex mask: several corners welded
-    into it) can have become such a pair, so only those are compared.
+    into it) can have become such a pair, so only those are compared. Returns the faces,
+    the number removed and the mask of the rows kept (None when none was removed).
     """
     from .._kernels import mesh_grid as _kg
 
     cand = _kg.faces_touching(f, merged)
     if len(cand) < 2:
-        return f, 0
+        return f, 0, None
     keep_all = np.ones(len(f), dtype=bool)
     sub, removed = _drop_fins_all(f[cand])
     if removed == 0:
-        return f, 0
+        return f, 0, None
     keep_all[cand[~sub]] = False
-    return _compress_in_place(f, keep_all), removed
+    return _compress_in_place(f, keep_all), removed, keep_all
 
 
 def _drop_fins_all(f):
@@ -240,15 +230,12 @@ def _drop_fins_all(f):
     return keep, removed
 
 
-def _split_collinear(P, f):
+def _split_collinear(P, f, flat):
     """Remove the zero-area triangles of ``f`` (integer corners ``P``) by splitting.
 
-    See the module notes, step 2. Returns the new faces and the number of splits.
+    ``flat``: the rows of ``f`` whose corners are collinear (int64, increasing). See the
+    module notes, step 2. Returns the new faces and the number of splits.
     """
-    from .._kernels import mesh_check as _kc
-
-    flat = np.nonzero(_kc.zero_area_faces(np.ascontiguousarray(P, dtype=np.int64),
-                                          np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
     from .._kernels import mesh_grid as _kg
@@ -407,20 +394,24 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
     del v
     P, inv = _weld(ig, lo, hi)
     welded = len(ig) - len(P)
+    # f = inv[f], the triangles with a repeated corner (an edge collapsed) dropped and
+    # the zero-area ones found (on the corners before welding, in the faces' order)
+    n_kept, flat = _kg.remap_drop_repeated(f, inv, ig)
     del ig
-    # f = inv[f] and the triangles with a repeated corner (an edge collapsed) dropped
-    n_kept = _kg.remap_drop_repeated(f, inv)
     collapsed = len(f) - n_kept
     f = f[:n_kept]
     if collapsed:
         merged = _kg.shared_corner_mask(inv, len(P))
         del inv
-        f, fins = _drop_fins(f, merged)
+        f, fins, kept = _drop_fins(f, merged)
         del merged
+        if kept is not None:  # the zero-area rows' indices after the fins went
+            flat = (np.cumsum(kept) - 1)[flat[kept[flat]]]
+        del kept
     else:
         del inv
         fins = 0
-    f, splits = _split_collinear(P, f)
+    f, splits = _split_collinear(P, f, flat)
     # vertices no face uses any more (welded edges leave none, but a removed fin can)
     f = np.ascontiguousarray(f, dtype=np.int64)
     used, n_used = _kg.compact_vertices(f, len(P))
@@ -429,8 +420,8 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
     # (one after the other: in a second thread the closure check would save about 0.3 s
     # on a 400-pixel lens but raise the 740-pixel command's peak memory by about 0.05 GB)
     code = _kc.edge_check(f, len(verts))
-    bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
-    vol = float(_kc.signed_volume(verts, f))
+    vol, bad = _kc.volume_and_zero_area_f32(verts, 1e3, f)
+    vol, bad = float(vol), int(bad)
     if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
