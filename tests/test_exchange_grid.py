@@ -411,3 +411,21 @@ def test_snap_arrays_in_place_equals_snap_solid_and_leaves_the_mesh_alone():
     assert arrays == [] and stats2 == stats and stats["collinear_split"] >= 1
     np.testing.assert_array_equal(verts, out.vertices)
     np.testing.assert_array_equal(faces, out.faces)
+
+
+def test_nearest_corner_search_gives_the_k_d_trees_answer():
+    """_nearest (a window on x) answers as cKDTree(a).query: snapped corners near their
+    originals, points far from every corner (the tree's fallback) and exact ties."""
+    from scipy.spatial import cKDTree
+
+    from anaglyph_caustics.exchange import grid as grid_mod
+
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0, 1e-3, size=(2000, 2))
+    near = np.rint(a[:300] / GRID) * GRID  # each within a grid cell of its corner
+    far = rng.uniform(0, 1e-3, size=(100, 2))  # mostly no corner within 2 cells
+    ties = np.array([[0.5, 0.5], [2.0, 0.0]])
+    a_t = np.vstack([a, [[0.5 - 1e-6, 0.5], [0.5 + 1e-6, 0.5], [2.0, 1e-6], [2.0, -1e-6]]])
+    for corners, q in ((a, near), (a, far), (a_t, ties), (a_t, np.vstack([near, ties]))):
+        got = grid_mod._nearest(corners, q, 2 * GRID)
+        np.testing.assert_array_equal(got, cKDTree(corners).query(q)[1])

@@ -1,7 +1,9 @@
 """Numba kernels for row outlines on an integer grid: collinear corners, simplicity.
 
-The validated interface is :func:`anaglyph_caustics.exchange.grid.snap_outline`. All
-arithmetic is on int64 grid coordinates, so every orientation test is exact.
+The validated interface is :func:`anaglyph_caustics.exchange.grid.snap_outline` (and
+:func:`~anaglyph_caustics.exchange.grid.snap_geometry` for :func:`nearest_in_window`).
+All arithmetic of the simplicity tests is on int64 grid coordinates, so every
+orientation test is exact.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["drop_collinear", "ring_simple_orientation"]
+__all__ = ["drop_collinear", "ring_simple_orientation", "nearest_in_window"]
 
 
 @njit(cache=True, nogil=True)
@@ -188,3 +190,53 @@ def ring_simple_orientation(g):
     if area2 < 0:
         return -1
     return 0
+
+
+@njit(cache=True, nogil=True)
+def nearest_in_window(a, order, ax, q, radius):
+    """Nearest corner of ``a`` to every point of ``q`` among those within ``radius`` in x.
+
+    Parameters
+    ----------
+    a : ndarray of shape (N, 2), float64
+        Corners.
+    order, ax : ndarray of shape (N,)
+        ``np.argsort(a[:, 0])`` and ``a[order, 0]``.
+    q : ndarray of shape (M, 2), float64
+        Query points.
+    radius : float
+        Window half-width, the unit of ``a``.
+
+    Returns
+    -------
+    best : ndarray of shape (M,), int64
+        Index into ``a`` of the nearest corner in the window (squared Euclidean
+        distance), -1 where the window is empty.
+    sure : ndarray of shape (M,), bool
+        True where that is the nearest corner of all of ``a``: it lies within ``radius``
+        (so every corner outside the window is farther) and every other corner in the
+        window is farther by more than a relative 1e-9 (no near tie).
+    """
+    m = q.shape[0]
+    best = np.full(m, -1, dtype=np.int64)
+    sure = np.zeros(m, dtype=np.bool_)
+    r2 = radius * radius
+    for i in range(m):
+        qx, qz = q[i, 0], q[i, 1]
+        lo = np.searchsorted(ax, qx - radius, side="left")
+        hi = np.searchsorted(ax, qx + radius, side="right")
+        d1 = np.inf
+        d2 = np.inf
+        j1 = -1
+        for p in range(lo, hi):
+            j = order[p]
+            d = (qx - a[j, 0]) ** 2 + (qz - a[j, 1]) ** 2
+            if d < d1:
+                d2 = d1
+                d1 = d
+                j1 = j
+            elif d < d2:
+                d2 = d
+        best[i] = j1
+        sure[i] = j1 >= 0 and d1 * (1 + 1e-9) < r2 and d2 > d1 * (1 + 1e-9)
+    return best, sure

@@ -518,15 +518,33 @@ def snap_geometry(geometry, grid: float):
     return dataclasses.replace(geometry, rows=tuple(out))
 
 
+def _nearest(a, q, radius):
+    """Index of the corner of ``a`` nearest to every point of ``q`` (2-D, Euclidean).
+
+    The answer of ``cKDTree(a).query(q)``: a sort on x and a window of ``radius`` either
+    side (:func:`~anaglyph_caustics._kernels.outline.nearest_in_window`), which holds the
+    nearest corner when one lies within ``radius``; points with none there, or with two
+    nearly equally near, are given to the k-d tree.
+    """
+    from .._kernels import outline as _ko
+
+    order = np.argsort(a[:, 0], kind="stable")
+    best, sure = _ko.nearest_in_window(a, order, np.ascontiguousarray(a[order, 0]),
+                                       np.ascontiguousarray(q), float(radius))
+    if not sure.all():
+        from scipy.spatial import cKDTree
+
+        best[~sure] = cKDTree(a).query(q[~sure])[1]
+    return best
+
+
 def _vertical_steps(ring, orig, grid):
     """Vertical segments of a snapped ring: (index, x, z_lo, z_hi, up, x before snapping)."""
-    from scipy.spatial import cKDTree
-
     nxt = np.roll(ring, -1, axis=0)
     idx = np.nonzero((ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1]))[0]
     if len(idx) == 0:
         return idx, np.zeros((0, 5))
-    _, j = cKDTree(orig).query(np.concatenate([ring[idx], nxt[idx]]))
+    j = _nearest(orig, np.concatenate([ring[idx], nxt[idx]]), 2.0 * grid)
     j0, j1 = j[:len(idx)], j[len(idx):]
     xo = (orig[j0, 0] + orig[j1, 0]) / 2
     z0, z1 = ring[idx, 1], nxt[idx, 1]
