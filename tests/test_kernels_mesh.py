@@ -63,9 +63,9 @@ def test_edge_check_agrees_with_sorted_edge_reference(sphere, seed):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_edge_check_of_a_mesh_over_several_buckets_agrees_with_the_reference(seed):
-    # 40,962 vertices, numbered at random: every triangle's corners in other buckets of
-    # 4,096 vertices; damage anywhere in it is found
+def test_edge_check_of_a_large_randomly_numbered_mesh_agrees_with_the_reference(seed):
+    # 40,962 vertices, numbered at random (a triangle's corners far apart in the lists);
+    # damage anywhere in it is found
     m = trimesh.creation.icosphere(subdivisions=6)
     rng = np.random.default_rng(seed)
     perm = rng.permutation(len(m.vertices))
@@ -83,7 +83,7 @@ def test_edge_check_of_a_mesh_over_several_buckets_agrees_with_the_reference(see
             assert kc.edge_check(g, nv) == kc.CHECK_DEGENERATE
         else:
             assert kc.edge_check(g, nv) == kc.CHECK_OPEN and not _reference_closed(g)
-    assert kc.edge_check(f[:-1], nv) == kc.CHECK_OPEN  # a hole in the last bucket's lists
+    assert kc.edge_check(f[:-1], nv) == kc.CHECK_OPEN  # a hole
 
 
 def test_signed_volume_of_boxes_and_spheres(sphere):
@@ -364,6 +364,20 @@ def test_volume_and_float32_zero_area_in_one_pass_equal_the_two_kernels():
     vol, n_zero = kc.volume_and_zero_area_f32(v, 1e3, f)
     assert vol == kc.signed_volume(v, f)  # to the bit
     assert n_zero == kc.zero_area_faces_f32(v, 1e3, f).sum() > 0
+    # on a grid, the faces indexing grid points in another order than the vertices (some
+    # points unused, outside the vertices' box): the same two numbers to the bit
+    g = 1e-6
+    P = rng.integers(-200, 200, size=(80, 3))
+    P[::7] = P[0]  # some grid points repeated
+    used = np.unique(f)
+    perm = rng.permutation(len(used))
+    verts = P[used[perm]].astype(np.float64) * g
+    where = np.empty(60, dtype=np.int64)
+    where[used[perm]] = np.arange(len(used))
+    P[60:] = 10**6  # never used
+    vol_g, zero_g = kc.volume_and_zero_area_f32_on_grid(P, g, 1e3, f, verts)
+    assert (vol_g, zero_g) == kc.volume_and_zero_area_f32(verts, 1e3, where[f])
+    assert zero_g > 0
 
 
 def test_float32_zero_area_kernel_equals_the_rounded_copy():
@@ -387,6 +401,40 @@ def test_radix_argsort_is_numpys_stable_argsort(n):
         np.testing.assert_array_equal(kg.radix_argsort(k), np.argsort(k, kind="stable"))
 
 
+@pytest.mark.parametrize("nearly", [True, False])
+def test_sort_by_x_then_within_x_is_numpys_stable_argsort(nearly):
+    from anaglyph_caustics._kernels import mesh_grid as kg
+
+    rng = np.random.default_rng(2)
+    x = np.sort(rng.integers(0, 500, size=20000))
+    yz = rng.integers(0, 2**12, size=20000)
+    if nearly:  # sorted within x but for a few swaps: the insertion sort finishes
+        yz = np.sort(yz.reshape(-1, 10), axis=1).reshape(-1)
+        i = rng.integers(0, len(yz) - 1, size=50)
+        yz[i], yz[i + 1] = yz[i + 1], yz[i]
+    else:  # random within x: too many moves, the radix sort of all bits finishes
+        x = rng.permutation(x)
+    yz[::7] = yz[0]  # ties
+    key = (x << 12) | yz
+    order, skey = kg._sort_by_x_then_fix(key.copy(), 12)
+    ref = np.argsort(key, kind="stable")
+    np.testing.assert_array_equal(order, ref)
+    np.testing.assert_array_equal(skey, key[ref])
+
+
+def test_weld_of_points_too_far_apart_for_side_by_side_keys_is_np_unique():
+    from anaglyph_caustics._kernels import mesh_grid as kg
+
+    rng = np.random.default_rng(8)
+    ig = rng.integers(0, 4, size=(500, 3)) * 2**19  # 21 bits each: 63 > 62
+    lo, hi = ig.min(axis=0), ig.max(axis=0)
+    nu, first, inv = kg.weld_sorted(ig, lo, hi - lo + 1)
+    _, first_ref, inv_ref = np.unique(ig, axis=0, return_index=True, return_inverse=True)
+    assert nu == len(first_ref) < len(ig)
+    np.testing.assert_array_equal(first, first_ref)
+    np.testing.assert_array_equal(inv, inv_ref.reshape(-1))
+
+
 def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
     from anaglyph_caustics._kernels import mesh_grid as kg
 
@@ -401,9 +449,10 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
     span = hi - lo + 1
     key = ((ig[:, 0] - lo[0]) * span[1] + (ig[:, 1] - lo[1])) * span[2] + (ig[:, 2] - lo[2])
     uk, first, inv_ref = np.unique(key, return_index=True, return_inverse=True)
-    nu, pts, inv = kg.weld_sorted(ig, lo, span)
+    nu, first_k, inv = kg.weld_sorted(ig, lo, span)
     assert nu == len(uk) < len(ig)  # some points welded
-    np.testing.assert_array_equal(pts, ig[first])
+    np.testing.assert_array_equal(first_k, first)
+    pts = ig[first]
     np.testing.assert_array_equal(inv, inv_ref.reshape(-1))
     np.testing.assert_array_equal(kg.shared_corner_mask(inv, nu),
                                   np.bincount(inv_ref, minlength=nu) > 1)
@@ -426,18 +475,18 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
     mask = rng.random(nu) < 0.01
     np.testing.assert_array_equal(kg.faces_touching(g, mask),
                                   np.nonzero(mask[g].any(axis=1))[0])
-    # compacting: drop the points no face uses
+    # the points some face uses, renumbering, the vertices in metres
     k = g[~rep][:50].copy()
     used_ref = np.zeros(nu, dtype=bool)
     used_ref[k] = True
+    np.testing.assert_array_equal(kg.corner_mask(k, nu), used_ref)
     remap = np.cumsum(used_ref) - 1
     k_ref = remap[k]
-    used, n_used = kg.compact_vertices(k, nu)
-    np.testing.assert_array_equal(used, used_ref)
-    assert n_used == used_ref.sum()
+    kg.renumber(k, remap)
     np.testing.assert_array_equal(k, k_ref)
-    np.testing.assert_array_equal(kg.scale_points(pts, used, n_used, 1e-6),
-                                  pts[used_ref].astype(np.float64) * 1e-6)
+    pick = np.flatnonzero(used_ref)
+    np.testing.assert_array_equal(kg.scale_points(pts, pick, 1e-6),
+                                  pts[pick].astype(np.float64) * 1e-6)
 
 
 def test_scaled_stl_records_equal_the_records_of_the_rounded_corners(sphere):

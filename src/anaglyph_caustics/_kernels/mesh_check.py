@@ -23,16 +23,12 @@ __all__ = [
     "zero_area_faces_f32",
     "volume_and_area",
     "volume_and_zero_area_f32",
+    "volume_and_zero_area_f32_on_grid",
 ]
 
 CHECK_OK = 0
 CHECK_DEGENERATE = 1  # a triangle repeats a vertex index
 CHECK_OPEN = 2  # a directed edge is repeated or has no opposite edge
-
-
-#: Vertices per bucket of :func:`edge_check` (2**12: a bucket's lists, about 200 kB,
-#: stay in the core's cache while they are sorted out).
-_BUCKET_BITS = 12
 
 
 @njit(cache=True, nogil=True)
@@ -44,14 +40,10 @@ def edge_check(faces, n_vertices):
 
     Every corner ``a`` of a triangle ``(.., p, a, n, ..)`` gives ``a`` one outgoing edge
     (to ``n``) and one incoming edge (from ``p``), so both lists of a vertex have as many
-    entries as it has corners. The test is local to each vertex: its outgoing targets
-    have no repeat and are, sorted, its incoming sources (``a -> b`` has its reverse iff
-    ``b`` is among ``a``'s sources; equal counts make the inclusion an equality).
-
-    The corners are first put into buckets of ``2**12`` consecutive vertices (each bucket
-    written in sequence: a triangle's corners are near in index but consecutive
-    triangles are not), then each bucket into its vertices' lists and checked, within
-    the cache.
+    entries as it has corners and share one CSR layout, filled in one pass. The test is
+    then local to each vertex: its outgoing targets have no repeat and are, sorted, its
+    incoming sources (``a -> b`` has its reverse iff ``b`` is among ``a``'s sources; equal
+    counts make the inclusion an equality).
 
     Parameters
     ----------
@@ -64,76 +56,50 @@ def edge_check(faces, n_vertices):
     int
         :data:`CHECK_OK`, :data:`CHECK_DEGENERATE` or :data:`CHECK_OPEN`.
     """
+    if n_vertices >= 2**31:  # pragma: no cover - 50 GB of mesh; int32 lists below
+        return _edge_check_wide(faces, n_vertices)
     nf = faces.shape[0]
-    bits = _BUCKET_BITS
-    nb = (n_vertices >> bits) + 1
-    bcnt = np.zeros(nb + 1, dtype=np.int64)
-    for i in range(nf):
+    cnt = np.zeros(n_vertices + 1, dtype=np.int64)
+    for i in range(nf):  # (repeats, bounds and the corners per vertex in one pass)
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
         if a == b or b == c or a == c:
             return CHECK_DEGENERATE
         if a < 0 or b < 0 or c < 0 or a >= n_vertices or b >= n_vertices or c >= n_vertices:
             return CHECK_OPEN
-        bcnt[(a >> bits) + 1] += 1
-        bcnt[(b >> bits) + 1] += 1
-        bcnt[(c >> bits) + 1] += 1
-    if n_vertices >= 2**31:  # pragma: no cover - 50 GB of mesh; 31-bit halves below
-        return _edge_check_wide(faces, n_vertices)
-    for k in range(nb):
-        bcnt[k + 1] += bcnt[k]
-    fill = bcnt[:-1].copy()
-    # every corner: (target << 32 | source) and its vertex's place in the bucket
-    edge = np.empty(3 * nf, dtype=np.int64)
-    local = np.empty(3 * nf, dtype=np.uint16)
-    low = (1 << bits) - 1
+        cnt[a + 1] += 1
+        cnt[b + 1] += 1
+        cnt[c + 1] += 1
+    for v in range(n_vertices):
+        cnt[v + 1] += cnt[v]
+    fill = cnt[:-1].copy()
+    # (target, source) side by side: one cache line written per corner
+    pair = np.empty((3 * nf, 2), dtype=np.int32)
     for i in range(nf):
         for j in range(3):
             a = faces[i, j]
-            k = a >> bits
-            p = fill[k]
-            edge[p] = (faces[i, (j + 1) % 3] << 32) | faces[i, (j + 2) % 3]
-            local[p] = a & low
-            fill[k] = p + 1
-    largest = 0
-    for k in range(nb):
-        largest = max(largest, bcnt[k + 1] - bcnt[k])
-    # (target, source) of a bucket's corners, vertex by vertex (CSR within the bucket)
-    pair = np.empty((largest, 2), dtype=np.int32)
-    end = np.empty((1 << bits) + 1, dtype=np.int64)
+            p = fill[a]
+            pair[p, 0] = faces[i, (j + 1) % 3]
+            pair[p, 1] = faces[i, (j + 2) % 3]
+            fill[a] = p + 1
     dst = np.empty(64, dtype=np.int32)
     src = np.empty(64, dtype=np.int32)
-    for k in range(nb):
-        b0, b1 = bcnt[k], bcnt[k + 1]
-        end[:] = 0
-        for p in range(b0, b1):
-            end[local[p] + 1] += 1
-        for w in range(1 << bits):
-            end[w + 1] += end[w]
-        for p in range(b0, b1):
-            w = local[p]
-            r = end[w]
-            pair[r, 0] = edge[p] >> 32
-            pair[r, 1] = edge[p] & 0xFFFFFFFF
-            end[w] = r + 1
-        lo = 0
-        for w in range(1 << bits):  # (end[w]: the end of vertex w's list now)
-            hi = end[w]
-            m = hi - lo
-            if m > 64:  # a vertex of many corners (a fan): sorted copies
-                d = np.sort(pair[lo:hi, 0])
-                s = np.sort(pair[lo:hi, 1])
-            else:
-                for q in range(m):
-                    dst[q] = pair[lo + q, 0]
-                    src[q] = pair[lo + q, 1]
-                _sort_small(dst, m)
-                _sort_small(src, m)
-                d = dst
-                s = src
+    for v in range(n_vertices):
+        lo, hi = cnt[v], cnt[v + 1]
+        m = hi - lo
+        if m > 64:  # a vertex of many corners (a fan): sorted copies
+            d = np.sort(pair[lo:hi, 0])
+            s = np.sort(pair[lo:hi, 1])
+        else:
             for q in range(m):
-                if d[q] != s[q] or (q > 0 and d[q] == d[q - 1]):
-                    return CHECK_OPEN
-            lo = hi
+                dst[q] = pair[lo + q, 0]
+                src[q] = pair[lo + q, 1]
+            _sort_small(dst, m)
+            _sort_small(src, m)
+            d = dst
+            s = src
+        for q in range(m):
+            if d[q] != s[q] or (q > 0 and d[q] == d[q - 1]):
+                return CHECK_OPEN
     return CHECK_OK
 
 
@@ -151,8 +117,14 @@ def _sort_small(x, m):
 
 @njit(cache=True, nogil=True)
 def _edge_check_wide(faces, n_vertices):  # pragma: no cover - meshes of 2**31 vertices
-    """:func:`edge_check` with one CSR list per vertex (the faces already checked)."""
+    """:func:`edge_check` with int64 lists."""
     nf = faces.shape[0]
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        if a == b or b == c or a == c:
+            return CHECK_DEGENERATE
+        if a < 0 or b < 0 or c < 0 or a >= n_vertices or b >= n_vertices or c >= n_vertices:
+            return CHECK_OPEN
     cnt = np.zeros(n_vertices + 1, dtype=np.int64)
     for i in range(nf):
         for j in range(3):
@@ -372,6 +344,47 @@ def volume_and_zero_area_f32(vertices, scale, faces):
         Triangles of zero area once ``vertices * scale`` is rounded to float32.
     """
     cx, cy, cz = _box_centre(vertices)
+    return _volume_and_zero_area_f32(vertices, 1.0, scale, faces, cx, cy, cz)
+
+
+@njit(cache=True, nogil=True)
+def volume_and_zero_area_f32_on_grid(points, grid, scale, faces, vertices):
+    """:func:`volume_and_zero_area_f32` of a mesh on a grid, read from other corner indices.
+
+    The triangles ``faces`` index the grid points ``points``; the mesh's own vertices
+    ``vertices`` (whose bounding box centres the volume sum) hold the same corners in
+    another order (``points[j] * grid`` for the points some face uses). The result is
+    that of ``volume_and_zero_area_f32(vertices, scale, faces')``, ``faces'`` the
+    triangles in the vertices' indices, to the bit; reading ``points`` in the order of the
+    faces' construction keeps the reads near in memory.
+
+    Parameters
+    ----------
+    points : ndarray of shape (P, 3), int64
+        Grid points, grid units.
+    grid : float
+        Grid spacing, the vertices' unit (a corner is ``np.float64(point) * grid``).
+    scale : float
+        As :func:`volume_and_zero_area_f32`.
+    faces : ndarray of shape (F, 3), int64
+        Indices into ``points``.
+    vertices : ndarray of shape (V, 3), float64
+
+    Returns
+    -------
+    volume : float
+    n_zero : int
+    """
+    cx, cy, cz = _box_centre(vertices)
+    return _volume_and_zero_area_f32(points, grid, scale, faces, cx, cy, cz)
+
+
+@njit(cache=True, nogil=True)
+def _volume_and_zero_area_f32(points, unit, scale, faces, cx, cy, cz):
+    """Run the pass of :func:`volume_and_zero_area_f32` over corners ``points * unit``.
+
+    The volume terms are :func:`_six_tet_volume`'s to the bit (``x * 1.0`` is ``x``).
+    """
     total = 0.0
     comp = 0.0
     block = 0.0
@@ -379,19 +392,26 @@ def volume_and_zero_area_f32(vertices, scale, faces):
     nf = faces.shape[0]
     for i in range(nf):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz)
+        xa, ya, za = points[a, 0] * unit, points[a, 1] * unit, points[a, 2] * unit
+        xb, yb, zb = points[b, 0] * unit, points[b, 1] * unit, points[b, 2] * unit
+        xc, yc, zc = points[c, 0] * unit, points[c, 1] * unit, points[c, 2] * unit
+        x0, y0, z0 = xa - cx, ya - cy, za - cz
+        x1, y1, z1 = xb - cx, yb - cy, zb - cz
+        x2, y2, z2 = xc - cx, yc - cy, zc - cz
+        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
+                  + z0 * (x1 * y2 - y1 * x2))
         if (i & 1023) == 1023 or i == nf - 1:
             total, comp = _kahan_add(total, comp, block)
             block = 0.0
-        ax = np.float64(np.float32(vertices[a, 0] * scale))
-        ay = np.float64(np.float32(vertices[a, 1] * scale))
-        az = np.float64(np.float32(vertices[a, 2] * scale))
-        ux = np.float64(np.float32(vertices[b, 0] * scale)) - ax
-        uy = np.float64(np.float32(vertices[b, 1] * scale)) - ay
-        uz = np.float64(np.float32(vertices[b, 2] * scale)) - az
-        vx = np.float64(np.float32(vertices[c, 0] * scale)) - ax
-        vy = np.float64(np.float32(vertices[c, 1] * scale)) - ay
-        vz = np.float64(np.float32(vertices[c, 2] * scale)) - az
+        fx = np.float64(np.float32(xa * scale))
+        fy = np.float64(np.float32(ya * scale))
+        fz = np.float64(np.float32(za * scale))
+        ux = np.float64(np.float32(xb * scale)) - fx
+        uy = np.float64(np.float32(yb * scale)) - fy
+        uz = np.float64(np.float32(zb * scale)) - fz
+        vx = np.float64(np.float32(xc * scale)) - fx
+        vy = np.float64(np.float32(yc * scale)) - fy
+        vz = np.float64(np.float32(zc * scale)) - fz
         if (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (ux * vy - uy * vx == 0):
             n_zero += 1
     return total / 6.0, n_zero

@@ -18,7 +18,8 @@ __all__ = [
     "compress_rows",
     "shared_corner_mask",
     "faces_touching",
-    "compact_vertices",
+    "corner_mask",
+    "renumber",
     "scale_points",
     "radix_argsort",
 ]
@@ -82,6 +83,12 @@ def _radix_sort_in_place(keys):
     the sorted keys are the other or it). The keys travel with the order, so every pass
     reads both in sequence.
     """
+    return _radix_sort_from(keys, 0)
+
+
+@njit(cache=True, nogil=True)
+def _radix_sort_from(keys, shift):
+    """:func:`_radix_sort_in_place` on the bits of ``keys`` from ``shift`` up only."""
     n = keys.shape[0]
     order = np.arange(n)
     if n < 2:
@@ -91,7 +98,6 @@ def _radix_sort_in_place(keys):
     k_tmp = np.empty(n, dtype=np.int64)
     o_tmp = np.empty(n, dtype=np.int64)
     cnt = np.empty(2049, dtype=np.int64)
-    shift = 0
     while shift < 63 and (top >> shift) > 0:
         cnt[:] = 0
         for i in range(n):
@@ -112,11 +118,58 @@ def _radix_sort_in_place(keys):
 
 
 @njit(cache=True, nogil=True)
+def _sort_by_x_then_fix(key, shift):
+    """Stable sort of ``key`` (overwritten): ``(order, sorted keys)``.
+
+    A radix sort on the bits from ``shift`` up (x), then an insertion sort of the full
+    keys within each run of equal x: points given plane by plane, each plane sorted by
+    x and z, are then nearly in order. Where the runs need many moves, the rest is a
+    radix sort of all bits (the same order).
+    """
+    n = key.shape[0]
+    order, skey = _radix_sort_from(key, shift)
+    moves = 0
+    budget = 4 * n + 1024
+    i = 0
+    while i < n:
+        x = skey[i] >> shift
+        j = i + 1
+        while j < n and (skey[j] >> shift) == x:
+            j += 1
+        for a in range(i + 1, j):  # (strict comparison: stable)
+            k, o = skey[a], order[a]
+            b = a - 1
+            while b >= i and skey[b] > k:
+                skey[b + 1] = skey[b]
+                order[b + 1] = order[b]
+                b -= 1
+                moves += 1
+            skey[b + 1] = k
+            order[b + 1] = o
+        if moves > budget:  # (equal keys keep their order: a stable sort of this order)
+            o2, skey = _radix_sort_from(skey, 0)
+            return order[o2], skey
+        i = j
+    return order, skey
+
+
+@njit(cache=True, nogil=True)
+def _bits(m):
+    """Bits of the non-negative int ``m``."""
+    b = 0
+    while (m >> b) > 0:
+        b += 1
+    return b
+
+
+@njit(cache=True, nogil=True)
 def weld_sorted(ig, lo, span):
     """Find the unique grid points, in the order of ``np.unique`` on their linear keys.
 
     The key of a point is ``((x - lo_x) * span_y + (y - lo_y)) * span_z + (z - lo_z)``
-    (the caller checks that it fits in int64).
+    (the caller checks that it fits in int64): the points by x, then y, then z. They are
+    sorted by x first and then within each x (:func:`_sort_by_x_then_fix`) when the three
+    offsets fit side by side in 62 bits, else by the keys.
 
     Parameters
     ----------
@@ -127,34 +180,34 @@ def weld_sorted(ig, lo, span):
     Returns
     -------
     n_unique : int
-    points : ndarray of shape (U, 3), int64
-        The distinct points by increasing key (``ig[first]`` of ``np.unique``).
+    first : ndarray of shape (U,), int64
+        For every distinct point, by increasing key, the index of its first occurrence
+        in ``ig`` (``return_index`` of ``np.unique``).
     inverse : ndarray of shape (V,), int64
         Index of every input point's unique point.
     """
     n = ig.shape[0]
     key = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        key[i] = ((ig[i, 0] - lo[0]) * span[1] + (ig[i, 1] - lo[1])) * span[2] + (
-            ig[i, 2] - lo[2])
-    order, skey = _radix_sort_in_place(key)
+    by, bz = _bits(span[1] - 1), _bits(span[2] - 1)
+    if _bits(span[0] - 1) + by + bz <= 62:  # (x, y, z) side by side: the same order
+        for i in range(n):
+            key[i] = ((ig[i, 0] - lo[0]) << (by + bz)) | ((ig[i, 1] - lo[1]) << bz) | (
+                ig[i, 2] - lo[2])
+        order, skey = _sort_by_x_then_fix(key, by + bz)
+    else:
+        for i in range(n):
+            key[i] = ((ig[i, 0] - lo[0]) * span[1] + (ig[i, 1] - lo[1])) * span[2] + (
+                ig[i, 2] - lo[2])
+        order, skey = _radix_sort_in_place(key)
     inv = np.empty(n, dtype=np.int64)
+    first = np.empty(n, dtype=np.int64)
     u = -1
-    for r in range(n):
+    for r in range(n):  # (the sort is stable: a key's first place is its first point)
         if r == 0 or skey[r] != skey[r - 1]:
             u += 1
+            first[u] = order[r]
         inv[order[r]] = u
-    nu = u + 1
-    pts = np.empty((nu, 3), dtype=np.int64)
-    u = -1
-    for r in range(n):
-        o = order[r]
-        if inv[o] != u:
-            u = inv[o]
-            pts[u, 0] = ig[o, 0]
-            pts[u, 1] = ig[o, 1]
-            pts[u, 2] = ig[o, 2]
-    return nu, pts, inv
+    return u + 1, first[:u + 1].copy(), inv
 
 
 @njit(cache=True, nogil=True)
@@ -256,46 +309,30 @@ def faces_touching(f, mask):
 
 
 @njit(cache=True, nogil=True)
-def compact_vertices(f, n_points):
-    """Drop the points no face uses: ``remap = np.cumsum(used) - 1; f = remap[f]`` in place.
-
-    Parameters
-    ----------
-    f : ndarray of shape (F, 3), int64
-        Overwritten with the new indices.
-    n_points : int
-
-    Returns
-    -------
-    used : ndarray of shape (n_points,), bool
-    n_used : int
-    """
+def corner_mask(f, n_points):
+    """Mark the points some face uses: ``np.isin(np.arange(n_points), f)``."""
     used = np.zeros(n_points, dtype=np.bool_)
     for i in range(f.shape[0]):
         for k in range(3):
             used[f[i, k]] = True
-    remap = np.empty(n_points, dtype=np.int64)
-    n = 0
-    for j in range(n_points):
-        remap[j] = n
-        if used[j]:
-            n += 1
-    if n < n_points:
-        for i in range(f.shape[0]):
-            for k in range(3):
-                f[i, k] = remap[f[i, k]]
-    return used, n
+    return used
 
 
 @njit(cache=True, nogil=True)
-def scale_points(p, used, n_used, grid):
-    """Return ``p[used].astype(np.float64) * grid`` (``n_used`` rows)."""
-    out = np.empty((n_used, 3), dtype=np.float64)
-    n = 0
-    for j in range(p.shape[0]):
-        if used[j]:
-            out[n, 0] = np.float64(p[j, 0]) * grid
-            out[n, 1] = np.float64(p[j, 1]) * grid
-            out[n, 2] = np.float64(p[j, 2]) * grid
-            n += 1
+def renumber(f, new_index):
+    """Replace every index of ``f`` by its new one, in place: ``f[:] = new_index[f]``."""
+    for i in range(f.shape[0]):
+        for k in range(3):
+            f[i, k] = new_index[f[i, k]]
+
+
+@njit(cache=True, nogil=True)
+def scale_points(p, pick, grid):
+    """Return ``p[pick].astype(np.float64) * grid``."""
+    out = np.empty((pick.shape[0], 3), dtype=np.float64)
+    for n in range(pick.shape[0]):
+        j = pick[n]
+        out[n, 0] = np.float64(p[j, 0]) * grid
+        out[n, 1] = np.float64(p[j, 1]) * grid
+        out[n, 2] = np.float64(p[j, 2]) * grid
     return out

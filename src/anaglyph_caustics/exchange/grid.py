@@ -165,22 +165,24 @@ def _compress_in_place(f, keep):
 
 
 def _weld(ig, lo, hi):
-    """Find the unique grid points of (V, 3) int64 ``ig``: (points, inverse index).
+    """Find the unique grid points of (V, 3) int64 ``ig``: (first, inverse index).
 
-    ``lo``, ``hi``: per-axis minimum and maximum of ``ig``. The points come in the order
-    of ``np.unique`` on their linear keys (all of ``ig``, unchanged, when no two are
-    equal).
+    ``lo``, ``hi``: per-axis minimum and maximum of ``ig``. ``first`` holds the index
+    in ``ig`` of every distinct point's first occurrence, in the order of ``np.unique``
+    on their linear keys (all of ``ig`` in its order, ``np.arange``, when no two are
+    equal); ``inverse`` the position in ``first`` of every point's distinct point.
     """
     from .._kernels import mesh_grid as _kg
 
     span = hi - lo + 1
     if float(span[0]) * float(span[1]) * float(span[2]) < 2.0**62:
-        nu, pts, inv = _kg.weld_sorted(ig, lo, span)
+        nu, first, inv = _kg.weld_sorted(ig, lo, span)
         if nu == len(ig):
-            return ig, np.arange(len(ig))
-        return pts, inv
-    u, inv = np.unique(ig, axis=0, return_inverse=True)  # pragma: no cover - huge lenses
-    return u, inv.reshape(-1)
+            return np.arange(len(ig)), np.arange(len(ig))
+        return first, inv
+    _, first, inv = np.unique(ig, axis=0, return_index=True,  # pragma: no cover - huge
+                              return_inverse=True)
+    return first, inv.reshape(-1)  # pragma: no cover
 
 
 def _drop_fins(f, merged):
@@ -392,36 +394,43 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
         volume_rtol = grid * float(area0) / abs(vol0)
     ig, lo, hi = _kg.grid_points(v, grid)
     del v
-    P, inv = _weld(ig, lo, hi)
-    welded = len(ig) - len(P)
-    # f = inv[f], the triangles with a repeated corner (an edge collapsed) dropped and
-    # the zero-area ones found (on the corners before welding, in the faces' order)
-    n_kept, flat = _kg.remap_drop_repeated(f, inv, ig)
-    del ig
+    # the faces go on indexing ig (the order in which they were built, so that every
+    # pass reads nearby corners): every welded point by its first occurrence there; the
+    # vertices, in np.unique's order, only at the end
+    first, inv = _weld(ig, lo, hi)
+    welded = len(ig) - len(first)
+    # f = first[inv][f], the triangles with a repeated corner (an edge collapsed) dropped
+    # and the zero-area ones found
+    n_kept, flat = _kg.remap_drop_repeated(f, first[inv], ig)
     collapsed = len(f) - n_kept
     f = f[:n_kept]
     if collapsed:
-        merged = _kg.shared_corner_mask(inv, len(P))
-        del inv
+        merged = np.zeros(len(ig), dtype=bool)
+        merged[first[_kg.shared_corner_mask(inv, len(first))]] = True
         f, fins, kept = _drop_fins(f, merged)
         del merged
         if kept is not None:  # the zero-area rows' indices after the fins went
             flat = (np.cumsum(kept) - 1)[flat[kept[flat]]]
         del kept
     else:
-        del inv
         fins = 0
-    f, splits = _split_collinear(P, f, flat)
-    # vertices no face uses any more (welded edges leave none, but a removed fin can)
+    f, splits = _split_collinear(ig, f, flat)
     f = np.ascontiguousarray(f, dtype=np.int64)
-    used, n_used = _kg.compact_vertices(f, len(P))
-    verts = _kg.scale_points(P, used, n_used, grid)
-    del P, used
+    # the vertices: the distinct points some face uses (welded edges leave none unused,
+    # but a removed fin can), in np.unique's order
+    used = _kg.corner_mask(f, len(ig))[first]
+    verts = _kg.scale_points(ig, first[used], grid)
     # (one after the other: in a second thread the closure check would save about 0.3 s
     # on a 400-pixel lens but raise the 740-pixel command's peak memory by about 0.05 GB)
-    code = _kc.edge_check(f, len(verts))
-    vol, bad = _kc.volume_and_zero_area_f32(verts, 1e3, f)
+    code = _kc.edge_check(f, len(ig))
+    vol, bad = _kc.volume_and_zero_area_f32_on_grid(ig, grid, 1e3, f, verts)
     vol, bad = float(vol), int(bad)
+    del ig, first
+    # the faces in the vertices' indices
+    new_index = (np.cumsum(used) - 1)[inv]
+    del inv, used
+    _kg.renumber(f, new_index)
+    del new_index
     if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
