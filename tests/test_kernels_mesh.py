@@ -487,6 +487,8 @@ def test_grid_weld_and_remap_kernels_equal_their_numpy_expressions():
     pick = np.flatnonzero(used_ref)
     np.testing.assert_array_equal(kg.scale_points(pts, pick, 1e-6),
                                   pts[pick].astype(np.float64) * 1e-6)
+    out = kg.first_index(first_k, used_ref, len(ig))
+    np.testing.assert_array_equal(out[first_k[used_ref]], remap[used_ref])
 
 
 def test_scaled_stl_records_equal_the_records_of_the_rounded_corners(sphere):

@@ -19,6 +19,7 @@ __all__ = [
     "shared_corner_mask",
     "faces_touching",
     "corner_mask",
+    "first_index",
     "renumber",
     "scale_points",
     "radix_argsort",
@@ -316,6 +317,22 @@ def corner_mask(f, n_points):
         for k in range(3):
             used[f[i, k]] = True
     return used
+
+
+@njit(cache=True, nogil=True)
+def first_index(first, used, n_points):
+    """Index of every used distinct point's first occurrence among the used ones.
+
+    ``out[first[u]] = np.cumsum(used)[u] - 1`` for every ``u`` with ``used[u]``; the
+    other entries of ``out`` (shape ``(n_points,)``, int64) are not set.
+    """
+    out = np.empty(n_points, dtype=np.int64)
+    n = 0
+    for u in range(first.shape[0]):
+        if used[u]:
+            out[first[u]] = n
+            n += 1
+    return out
 
 
 @njit(cache=True, nogil=True)

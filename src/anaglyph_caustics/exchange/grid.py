@@ -410,10 +410,13 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
         f, fins, kept = _drop_fins(f, merged)
         del merged
         if kept is not None:  # the zero-area rows' indices after the fins went
-            flat = (np.cumsum(kept) - 1)[flat[kept[flat]]]
+            gone = np.flatnonzero(~kept)
+            flat = flat[kept[flat]]
+            flat = flat - np.searchsorted(gone, flat)
         del kept
     else:
         fins = 0
+    del inv
     f, splits = _split_collinear(ig, f, flat)
     f = np.ascontiguousarray(f, dtype=np.int64)
     # the vertices: the distinct points some face uses (welded edges leave none unused,
@@ -425,10 +428,11 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
     code = _kc.edge_check(f, len(ig))
     vol, bad = _kc.volume_and_zero_area_f32_on_grid(ig, grid, 1e3, f, verts)
     vol, bad = float(vol), int(bad)
-    del ig, first
-    # the faces in the vertices' indices
-    new_index = (np.cumsum(used) - 1)[inv]
-    del inv, used
+    n_points = len(ig)
+    del ig
+    # the faces in the vertices' indices (they hold first occurrences only)
+    new_index = _kg.first_index(first, used, n_points)
+    del first, used
     _kg.renumber(f, new_index)
     del new_index
     if code != _kc.CHECK_OK:
