@@ -22,6 +22,8 @@ __all__ = [
     "zero_area_faces",
     "zero_area_faces_f32",
     "volume_and_area",
+    "volume_and_zero_area_f32",
+    "volume_and_zero_area_f32_on_grid",
 ]
 
 CHECK_OK = 0
@@ -54,19 +56,19 @@ def edge_check(faces, n_vertices):
     int
         :data:`CHECK_OK`, :data:`CHECK_DEGENERATE` or :data:`CHECK_OPEN`.
     """
+    if n_vertices >= 2**31:  # pragma: no cover - 50 GB of mesh; int32 lists below
+        return _edge_check_wide(faces, n_vertices)
     nf = faces.shape[0]
-    for i in range(nf):
+    cnt = np.zeros(n_vertices + 1, dtype=np.int64)
+    for i in range(nf):  # (repeats, bounds and the corners per vertex in one pass)
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
         if a == b or b == c or a == c:
             return CHECK_DEGENERATE
         if a < 0 or b < 0 or c < 0 or a >= n_vertices or b >= n_vertices or c >= n_vertices:
             return CHECK_OPEN
-    if n_vertices >= 2**31:  # pragma: no cover - 50 GB of mesh; int32 lists below
-        return _edge_check_wide(faces, n_vertices)
-    cnt = np.zeros(n_vertices + 1, dtype=np.int64)
-    for i in range(nf):
-        for j in range(3):
-            cnt[faces[i, j] + 1] += 1
+        cnt[a + 1] += 1
+        cnt[b + 1] += 1
+        cnt[c + 1] += 1
     for v in range(n_vertices):
         cnt[v + 1] += cnt[v]
     fill = cnt[:-1].copy()
@@ -115,8 +117,14 @@ def _sort_small(x, m):
 
 @njit(cache=True, nogil=True)
 def _edge_check_wide(faces, n_vertices):  # pragma: no cover - meshes of 2**31 vertices
-    """:func:`edge_check` with int64 lists (the faces already checked for repeats)."""
+    """:func:`edge_check` with int64 lists."""
     nf = faces.shape[0]
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        if a == b or b == c or a == c:
+            return CHECK_DEGENERATE
+        if a < 0 or b < 0 or c < 0 or a >= n_vertices or b >= n_vertices or c >= n_vertices:
+            return CHECK_OPEN
     cnt = np.zeros(n_vertices + 1, dtype=np.int64)
     for i in range(nf):
         for j in range(3):
@@ -312,3 +320,98 @@ def volume_and_area(vertices, faces):
         nz = ux * vy - uy * vx
         area += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
     return total / 6.0, area
+
+
+@njit(cache=True, nogil=True)
+def volume_and_zero_area_f32(vertices, scale, faces):
+    """Compute :func:`signed_volume` and the count of :func:`zero_area_faces_f32` in one pass.
+
+    Each triangle's corners are read once for both; the volume is summed in the same
+    order as by :func:`signed_volume`, so it is the same to the bit.
+
+    Parameters
+    ----------
+    vertices : ndarray of shape (V, 3), float64
+    scale : float
+        E.g. 1e3, metres to the millimetres an STL holds (for the float32 test only).
+    faces : ndarray of shape (F, 3), int64
+
+    Returns
+    -------
+    volume : float
+        In the cube of the vertices' unit.
+    n_zero : int
+        Triangles of zero area once ``vertices * scale`` is rounded to float32.
+    """
+    cx, cy, cz = _box_centre(vertices)
+    return _volume_and_zero_area_f32(vertices, 1.0, scale, faces, cx, cy, cz)
+
+
+@njit(cache=True, nogil=True)
+def volume_and_zero_area_f32_on_grid(points, grid, scale, faces, vertices):
+    """:func:`volume_and_zero_area_f32` of a mesh on a grid, read from other corner indices.
+
+    The triangles ``faces`` index the grid points ``points``; the mesh's own vertices
+    ``vertices`` (whose bounding box centres the volume sum) hold the same corners in
+    another order (``points[j] * grid`` for the points some face uses). The result is
+    that of ``volume_and_zero_area_f32(vertices, scale, faces')``, ``faces'`` the
+    triangles in the vertices' indices, to the bit; reading ``points`` in the order of the
+    faces' construction keeps the reads near in memory.
+
+    Parameters
+    ----------
+    points : ndarray of shape (P, 3), int64
+        Grid points, grid units.
+    grid : float
+        Grid spacing, the vertices' unit (a corner is ``np.float64(point) * grid``).
+    scale : float
+        As :func:`volume_and_zero_area_f32`.
+    faces : ndarray of shape (F, 3), int64
+        Indices into ``points``.
+    vertices : ndarray of shape (V, 3), float64
+
+    Returns
+    -------
+    volume : float
+    n_zero : int
+    """
+    cx, cy, cz = _box_centre(vertices)
+    return _volume_and_zero_area_f32(points, grid, scale, faces, cx, cy, cz)
+
+
+@njit(cache=True, nogil=True)
+def _volume_and_zero_area_f32(points, unit, scale, faces, cx, cy, cz):
+    """Run the pass of :func:`volume_and_zero_area_f32` over corners ``points * unit``.
+
+    The volume terms are :func:`_six_tet_volume`'s to the bit (``x * 1.0`` is ``x``).
+    """
+    total = 0.0
+    comp = 0.0
+    block = 0.0
+    n_zero = 0
+    nf = faces.shape[0]
+    for i in range(nf):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        xa, ya, za = points[a, 0] * unit, points[a, 1] * unit, points[a, 2] * unit
+        xb, yb, zb = points[b, 0] * unit, points[b, 1] * unit, points[b, 2] * unit
+        xc, yc, zc = points[c, 0] * unit, points[c, 1] * unit, points[c, 2] * unit
+        x0, y0, z0 = xa - cx, ya - cy, za - cz
+        x1, y1, z1 = xb - cx, yb - cy, zb - cz
+        x2, y2, z2 = xc - cx, yc - cy, zc - cz
+        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
+                  + z0 * (x1 * y2 - y1 * x2))
+        if (i & 1023) == 1023 or i == nf - 1:
+            total, comp = _kahan_add(total, comp, block)
+            block = 0.0
+        fx = np.float64(np.float32(xa * scale))
+        fy = np.float64(np.float32(ya * scale))
+        fz = np.float64(np.float32(za * scale))
+        ux = np.float64(np.float32(xb * scale)) - fx
+        uy = np.float64(np.float32(yb * scale)) - fy
+        uz = np.float64(np.float32(zb * scale)) - fz
+        vx = np.float64(np.float32(xc * scale)) - fx
+        vy = np.float64(np.float32(yc * scale)) - fy
+        vz = np.float64(np.float32(zc * scale)) - fz
+        if (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (ux * vy - uy * vx == 0):
+            n_zero += 1
+    return total / 6.0, n_zero

@@ -155,62 +155,54 @@ def float32_degenerate(vertices_mm, faces) -> np.ndarray:
                                np.ascontiguousarray(faces, dtype=np.int64))
 
 
-#: Rows per block of the in-place array operations (a block's temporaries: 6 MB).
-_BLOCK = 1 << 18
-
-
 def _compress_in_place(f, keep):
-    """``f[keep]`` compacted to the front of ``f`` block by block; the first rows of ``f``.
-
-    The rows kept never move back, so a block is read before anything is written over
-    it.
-    """
+    """``f[keep]`` compacted to the front of ``f`` (a kernel, in place); its first rows."""
     if not f.flags.writeable:
         return f[keep]
-    n = 0
-    for i in range(0, len(f), _BLOCK):
-        blk = f[i:i + _BLOCK][keep[i:i + _BLOCK]]
-        f[n:n + len(blk)] = blk
-        n += len(blk)
-    return f[:n]
+    from .._kernels import mesh_grid as _kg
+
+    return f[:_kg.compress_rows(f, keep)]
 
 
 def _weld(ig, lo, hi):
-    """Find the unique grid points of (V, 3) int64 ``ig``: (points, inverse index).
+    """Find the unique grid points of (V, 3) int64 ``ig``: (first, inverse index).
 
-    ``lo``, ``hi``: per-axis minimum and maximum of ``ig``. The points come in the order
-    of ``np.unique`` on their linear keys (all of ``ig``, unchanged, when no two are
-    equal).
+    ``lo``, ``hi``: per-axis minimum and maximum of ``ig``. ``first`` holds the index
+    in ``ig`` of every distinct point's first occurrence, in the order of ``np.unique``
+    on their linear keys (all of ``ig`` in its order, ``np.arange``, when no two are
+    equal); ``inverse`` the position in ``first`` of every point's distinct point.
     """
     from .._kernels import mesh_grid as _kg
 
     span = hi - lo + 1
     if float(span[0]) * float(span[1]) * float(span[2]) < 2.0**62:
-        nu, pts, inv = _kg.weld_sorted(ig, lo, span)
+        nu, first, inv = _kg.weld_sorted(ig, lo, span)
         if nu == len(ig):
-            return ig, np.arange(len(ig))
-        return pts, inv
-    u, inv = np.unique(ig, axis=0, return_inverse=True)  # pragma: no cover - huge lenses
-    return u, inv.reshape(-1)
+            return np.arange(len(ig)), np.arange(len(ig))
+        return first, inv
+    _, first, inv = np.unique(ig, axis=0, return_index=True,  # pragma: no cover - huge
+                              return_inverse=True)
+    return first, inv.reshape(-1)  # pragma: no cover
 
 
 def _drop_fins(f, merged):
     """Remove pairs of triangles on the same three corners with opposite orientation.
 
     Only triangles with a corner in ``merged`` (vertex mask: several corners welded
-    into it) can have become such a pair, so only those are compared.
+    into it) can have become such a pair, so only those are compared. Returns the faces,
+    the number removed and the mask of the rows kept (None when none was removed).
     """
     from .._kernels import mesh_grid as _kg
 
     cand = _kg.faces_touching(f, merged)
     if len(cand) < 2:
-        return f, 0
+        return f, 0, None
     keep_all = np.ones(len(f), dtype=bool)
     sub, removed = _drop_fins_all(f[cand])
     if removed == 0:
-        return f, 0
+        return f, 0, None
     keep_all[cand[~sub]] = False
-    return _compress_in_place(f, keep_all), removed
+    return _compress_in_place(f, keep_all), removed, keep_all
 
 
 def _drop_fins_all(f):
@@ -240,15 +232,12 @@ def _drop_fins_all(f):
     return keep, removed
 
 
-def _split_collinear(P, f):
+def _split_collinear(P, f, flat):
     """Remove the zero-area triangles of ``f`` (integer corners ``P``) by splitting.
 
-    See the module notes, step 2. Returns the new faces and the number of splits.
+    ``flat``: the rows of ``f`` whose corners are collinear (int64, increasing). See the
+    module notes, step 2. Returns the new faces and the number of splits.
     """
-    from .._kernels import mesh_check as _kc
-
-    flat = np.nonzero(_kc.zero_area_faces(np.ascontiguousarray(P, dtype=np.int64),
-                                          np.ascontiguousarray(f, dtype=np.int64)))[0]
     if len(flat) == 0:
         return f, 0
     from .._kernels import mesh_grid as _kg
@@ -405,32 +394,47 @@ def snap_arrays(arrays: list, grid: float, *, volume_rtol: float | None = None):
         volume_rtol = grid * float(area0) / abs(vol0)
     ig, lo, hi = _kg.grid_points(v, grid)
     del v
-    P, inv = _weld(ig, lo, hi)
-    welded = len(ig) - len(P)
-    del ig
-    # f = inv[f] and the triangles with a repeated corner (an edge collapsed) dropped
-    n_kept = _kg.remap_drop_repeated(f, inv)
+    # the faces go on indexing ig (the order in which they were built, so that every
+    # pass reads nearby corners): every welded point by its first occurrence there; the
+    # vertices, in np.unique's order, only at the end
+    first, inv = _weld(ig, lo, hi)
+    welded = len(ig) - len(first)
+    # f = first[inv][f], the triangles with a repeated corner (an edge collapsed) dropped
+    # and the zero-area ones found
+    n_kept, flat = _kg.remap_drop_repeated(f, first[inv], ig)
     collapsed = len(f) - n_kept
     f = f[:n_kept]
     if collapsed:
-        merged = _kg.shared_corner_mask(inv, len(P))
-        del inv
-        f, fins = _drop_fins(f, merged)
+        merged = np.zeros(len(ig), dtype=bool)
+        merged[first[_kg.shared_corner_mask(inv, len(first))]] = True
+        f, fins, kept = _drop_fins(f, merged)
         del merged
+        if kept is not None:  # the zero-area rows' indices after the fins went
+            gone = np.flatnonzero(~kept)
+            flat = flat[kept[flat]]
+            flat = flat - np.searchsorted(gone, flat)
+        del kept
     else:
-        del inv
         fins = 0
-    f, splits = _split_collinear(P, f)
-    # vertices no face uses any more (welded edges leave none, but a removed fin can)
+    del inv
+    f, splits = _split_collinear(ig, f, flat)
     f = np.ascontiguousarray(f, dtype=np.int64)
-    used, n_used = _kg.compact_vertices(f, len(P))
-    verts = _kg.scale_points(P, used, n_used, grid)
-    del P, used
+    # the vertices: the distinct points some face uses (welded edges leave none unused,
+    # but a removed fin can), in np.unique's order
+    used = _kg.corner_mask(f, len(ig))[first]
+    verts = _kg.scale_points(ig, first[used], grid)
     # (one after the other: in a second thread the closure check would save about 0.3 s
     # on a 400-pixel lens but raise the 740-pixel command's peak memory by about 0.05 GB)
-    code = _kc.edge_check(f, len(verts))
-    bad = int(_kc.zero_area_faces_f32(verts, 1e3, f).sum())
-    vol = float(_kc.signed_volume(verts, f))
+    code = _kc.edge_check(f, len(ig))
+    vol, bad = _kc.volume_and_zero_area_f32_on_grid(ig, grid, 1e3, f, verts)
+    vol, bad = float(vol), int(bad)
+    n_points = len(ig)
+    del ig
+    # the faces in the vertices' indices (they hold first occurrences only)
+    new_index = _kg.first_index(first, used, n_points)
+    del first, used
+    _kg.renumber(f, new_index)
+    del new_index
     if code != _kc.CHECK_OK:
         raise GeometryError(
             f"the solid does not stay closed on the fabrication grid of {grid * 1e6:g} µm; "
@@ -527,15 +531,33 @@ def snap_geometry(geometry, grid: float):
     return dataclasses.replace(geometry, rows=tuple(out))
 
 
+def _nearest(a, q, radius):
+    """Index of the corner of ``a`` nearest to every point of ``q`` (2-D, Euclidean).
+
+    The answer of ``cKDTree(a).query(q)``: a sort on x and a window of ``radius`` either
+    side (:func:`~anaglyph_caustics._kernels.outline.nearest_in_window`), which holds the
+    nearest corner when one lies within ``radius``; points with none there, or with two
+    nearly equally near, are given to the k-d tree.
+    """
+    from .._kernels import outline as _ko
+
+    order = np.argsort(a[:, 0], kind="stable")
+    best, sure = _ko.nearest_in_window(a, order, np.ascontiguousarray(a[order, 0]),
+                                       np.ascontiguousarray(q), float(radius))
+    if not sure.all():
+        from scipy.spatial import cKDTree
+
+        best[~sure] = cKDTree(a).query(q[~sure])[1]
+    return best
+
+
 def _vertical_steps(ring, orig, grid):
     """Vertical segments of a snapped ring: (index, x, z_lo, z_hi, up, x before snapping)."""
-    from scipy.spatial import cKDTree
-
     nxt = np.roll(ring, -1, axis=0)
     idx = np.nonzero((ring[:, 0] == nxt[:, 0]) & (ring[:, 1] != nxt[:, 1]))[0]
     if len(idx) == 0:
         return idx, np.zeros((0, 5))
-    _, j = cKDTree(orig).query(np.concatenate([ring[idx], nxt[idx]]))
+    j = _nearest(orig, np.concatenate([ring[idx], nxt[idx]]), 2.0 * grid)
     j0, j1 = j[:len(idx)], j[len(idx):]
     xo = (orig[j0, 0] + orig[j1, 0]) / 2
     z0, z1 = ring[idx, 1], nxt[idx, 1]
