@@ -62,6 +62,30 @@ def test_matcher_leaves_a_blank_view_unresolved():
     assert np.all(np.isnan(SC.match_disparity(blank, blank, max_disparity=4)))
 
 
+def test_rows_mix_sums_the_covering_rows_in_their_order():
+    from anaglyph_caustics._kernels.spline import rows_mix
+
+    rng = np.random.default_rng(3)
+    h, hs, w = 9, 31, 17
+    # a banded coverage: each grid row covered by one to three image rows, with the
+    # round-off residues of a real coverage matrix
+    cy = np.zeros((hs, h))
+    for i in range(hs):
+        j = i * h // hs
+        cy[i, j] = rng.random()
+        if j + 1 < h and i % 3:
+            cy[i, j + 1] = 1.0 - cy[i, j]
+        cy[i, (j + 4) % h] = 1e-15 * rng.standard_normal()
+    v = rng.standard_normal((h, w))
+    ref = np.zeros((hs, w))
+    for j in range(h):  # the image rows one after the other, as the kernel sums them
+        m = cy[:, j] != 0
+        ref[m] += cy[m, j, None] * v[j]
+    out = rows_mix(cy, v)
+    np.testing.assert_array_equal(out, ref)
+    np.testing.assert_allclose(out, cy @ v, rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("shape", [(1, 1), (1, 7), (2, 3), (5, 2), (23, 41)])
 def test_row_samples_are_the_bits_of_scipy_map_coordinates(shape):
     # the refinement's spline samples: SciPy's numbers, edges (mirrored coefficients,

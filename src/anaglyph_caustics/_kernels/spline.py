@@ -11,16 +11,49 @@ the same weights, the same mirrored coefficients at the edges, the same 16 produ
 are SciPy's (``tests/test_screen.py`` compares them, so a SciPy whose interpolation
 rounds differently shows up there). :func:`refine_terms` and :func:`refine_step` do the
 rest of each refinement step pixel by pixel, the numbers of the numpy expressions they
-stand for. Compiled without fast-math, so that no step is reordered or fused.
+stand for. :func:`rows_mix` mixes the image rows of the ideal views into the screen
+grid's rows. Compiled without fast-math, so that no step is reordered or fused.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
-__all__ = ["row_samples", "refine_terms", "refine_step"]
+__all__ = ["row_samples", "refine_terms", "refine_step", "rows_mix"]
+
+
+@njit(cache=True, nogil=True)
+def rows_mix(cy, v):
+    """``cy @ v`` summed in the order of ``v``'s rows, over the nonzero entries of ``cy``.
+
+    The ideal views' rows (:func:`anaglyph_caustics.simulation.screen.ideal_views`): each
+    grid row is covered by a few image rows, so the product is a sum of a few weighted
+    image rows. Summed one after the other, without fast-math, its bits depend neither
+    on the machine nor on a BLAS library's number of threads, as a matrix product's do.
+
+    Parameters
+    ----------
+    cy : ndarray of shape (Hs, H)
+        Share of each grid row that each image row covers.
+    v : ndarray of shape (H, W)
+
+    Returns
+    -------
+    ndarray of shape (Hs, W)
+    """
+    hs, h = cy.shape
+    w = v.shape[1]
+    out = np.zeros((hs, w))
+    for i in range(hs):
+        for j in range(h):
+            c = cy[i, j]
+            if c != 0.0:
+                for k in range(w):
+                    out[i, k] += c * v[j, k]
+    return out
 
 
 @njit(cache=True, inline="always")

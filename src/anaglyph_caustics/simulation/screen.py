@@ -250,6 +250,17 @@ class _ViewGrid(NamedTuple):
     shape: tuple  # (Hs, Ws)
 
 
+def _rows_mix(cy, v):
+    """``cy @ v`` of the grid's row coverage ``cy`` (Hs, H) and image rows ``v`` (H, Ws).
+
+    :func:`.._kernels.spline.rows_mix`: summed in a fixed order, so the ideal views (and
+    the screen metrics) have the same bits on every machine, whatever BLAS does.
+    """
+    from .._kernels.spline import rows_mix
+
+    return rows_mix(cy, np.ascontiguousarray(v, dtype=np.float64))
+
+
 def _view_grid(design, extent, grid_shape) -> _ViewGrid:
     """:class:`_ViewGrid` of ``design`` on the grid of ``extent`` (x0, x1, y0, y1) and shape."""
     x0, x1, y0, y1 = (float(v) for v in extent)
@@ -259,8 +270,7 @@ def _view_grid(design, extent, grid_shape) -> _ViewGrid:
     active = np.asarray(design.active, bool)
     ye = np.linspace(y1, y0, hs + 1)  # top to bottom
     # rows: coverage of each grid row by each image row (boxes of height h_row), all
-    # image rows at once; in C order (the rounding of the matrix products with it
-    # depends on the layout)
+    # image rows at once (:func:`_rows_mix` sums with it, row by row)
     py = np.asarray(design.pixel_y, float)[:, None]
     (cov,) = _box_coverage_rows(-ye, -(py + 0.5 * h_row), -(py - 0.5 * h_row),
                                 (np.ones(py.shape),))
@@ -341,7 +351,7 @@ def ideal_views(design, extent, grid_shape, *, blur_diameter: float, spread: boo
             # the disparity-weighted light only of the red view, whose disparity is asked
             weights = ((S * inten, S * inten * disp, S * inten * disp ** 2) if sign < 0
                        else (S * inten,))
-            out.append([g.cy @ v for v in _box_coverage_rows(g.xe, a, b, weights)])
+            out.append([_rows_mix(g.cy, v) for v in _box_coverage_rows(g.xe, a, b, weights)])
         (red, red_d, red_d2), (cyan,) = out
     if blur_diameter > 0:
         k = _disc_kernel(blur_diameter / g.bin_x)
@@ -454,7 +464,7 @@ def _sun_image_views(g, sun_image, sun_diameter, z, disparity=True):
             a_g = float(np.mean(np.abs(alpha[sel]))) * (-1.0 if lab % 2 else 1.0)
             kern = _sun_image_kernel(a_g, float(n), sun_diameter, z, g.bin_x, g.bin_y)
             for q in range(per):
-                acc[q] += fftconvolve(cy @ rows[per * j + q], kern, mode="same")
+                acc[q] += fftconvolve(_rows_mix(cy, rows[per * j + q]), kern, mode="same")
         out.append(acc)
     # FFT rounding leaves ~1e-17 of either sign where there is no light; the weighted
     # disparity red_d has a sign of its own
@@ -957,7 +967,7 @@ def dispersed_ideal_views(design, extent, grid_shape, *, blur_diameter: float, s
         (v,) = _box_coverage_rows(g.xe, (c - 0.5 * p_s).reshape(h, w * k),
                                   (c + 0.5 * p_s).reshape(h, w * k),
                                   ((g.S * inten)[..., None] * weight).reshape(h, w * k)[None])
-        views.append(g.cy @ v)
+        views.append(_rows_mix(g.cy, v))
     red, cyan = views
     if blur_diameter > 0:
         kern = _disc_kernel(blur_diameter / g.bin_x)
