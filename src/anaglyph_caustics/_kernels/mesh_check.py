@@ -17,6 +17,7 @@ __all__ = [
     "CHECK_OK",
     "CHECK_DEGENERATE",
     "CHECK_OPEN",
+    "edge_cross",
     "edge_check",
     "signed_volume",
     "zero_area_faces",
@@ -170,11 +171,21 @@ def _box_centre(vertices):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _six_tet_volume(vertices, a, b, c, cx, cy, cz):
-    """Six times the signed volume of the tetrahedron (centre, a, b, c)."""
-    x0, y0, z0 = vertices[a, 0] - cx, vertices[a, 1] - cy, vertices[a, 2] - cz
-    x1, y1, z1 = vertices[b, 0] - cx, vertices[b, 1] - cy, vertices[b, 2] - cz
-    x2, y2, z2 = vertices[c, 0] - cx, vertices[c, 1] - cy, vertices[c, 2] - cz
+def _six_tet_volume(points, a, b, c, cx, cy, cz, unit):
+    """Six times the signed volume of the tetrahedron (centre, a, b, c).
+
+    The corners are ``points[i] * unit`` (``unit`` 1.0 for vertices: ``x * 1.0`` is
+    ``x``, so the terms are the same to the bit).
+    """
+    x0 = points[a, 0] * unit - cx
+    y0 = points[a, 1] * unit - cy
+    z0 = points[a, 2] * unit - cz
+    x1 = points[b, 0] * unit - cx
+    y1 = points[b, 1] * unit - cy
+    z1 = points[b, 2] * unit - cz
+    x2 = points[c, 0] * unit - cx
+    y2 = points[c, 1] * unit - cy
+    z2 = points[c, 2] * unit - cz
     return (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
             + z0 * (x1 * y2 - y1 * x2))
 
@@ -185,6 +196,21 @@ def _kahan_add(total, comp, value):
     yk = value - comp
     t = total + yk
     return t, (t - total) - yk
+
+
+@njit(cache=True, nogil=True, inline="always")
+def edge_cross(points, a, b, c):
+    """Return ``(p_b − p_a) × (p_c − p_a)`` of the corners ``p_i = points[i]``.
+
+    In the corners' own arithmetic (exact for int64 grid points), as ``(nx, ny, nz)``.
+    """
+    ux = points[b, 0] - points[a, 0]
+    uy = points[b, 1] - points[a, 1]
+    uz = points[b, 2] - points[a, 2]
+    vx = points[c, 0] - points[a, 0]
+    vy = points[c, 1] - points[a, 1]
+    vz = points[c, 2] - points[a, 2]
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
 
 
 @njit(cache=True, nogil=True)
@@ -212,7 +238,7 @@ def signed_volume(vertices, faces):
     nf = faces.shape[0]
     for i in range(nf):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz)
+        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz, 1.0)
         if (i & 1023) == 1023 or i == nf - 1:
             total, comp = _kahan_add(total, comp, block)
             block = 0.0
@@ -242,15 +268,8 @@ def zero_area_faces(points, faces):
     nf = faces.shape[0]
     out = np.zeros(nf, dtype=np.bool_)
     for i in range(nf):
-        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        ux = points[b, 0] - points[a, 0]
-        uy = points[b, 1] - points[a, 1]
-        uz = points[b, 2] - points[a, 2]
-        vx = points[c, 0] - points[a, 0]
-        vy = points[c, 1] - points[a, 1]
-        vz = points[c, 2] - points[a, 2]
-        out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
-            ux * vy - uy * vx == 0)
+        nx, ny, nz = edge_cross(points, faces[i, 0], faces[i, 1], faces[i, 2])
+        out[i] = nx == 0 and ny == 0 and nz == 0
     return out
 
 
@@ -279,14 +298,8 @@ def zero_area_faces_f32(vertices, scale, faces):
         for j in range(3):
             for k in range(3):
                 p[j, k] = np.float64(np.float32(vertices[faces[i, j], k] * scale))
-        ux = p[1, 0] - p[0, 0]
-        uy = p[1, 1] - p[0, 1]
-        uz = p[1, 2] - p[0, 2]
-        vx = p[2, 0] - p[0, 0]
-        vy = p[2, 1] - p[0, 1]
-        vz = p[2, 2] - p[0, 2]
-        out[i] = (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (
-            ux * vy - uy * vx == 0)
+        nx, ny, nz = edge_cross(p, 0, 1, 2)
+        out[i] = nx == 0 and ny == 0 and nz == 0
     return out
 
 
@@ -305,19 +318,11 @@ def volume_and_area(vertices, faces):
     nf = faces.shape[0]
     for i in range(nf):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz)
+        block += _six_tet_volume(vertices, a, b, c, cx, cy, cz, 1.0)
         if (i & 1023) == 1023 or i == nf - 1:
             total, comp = _kahan_add(total, comp, block)
             block = 0.0
-        ux = vertices[b, 0] - vertices[a, 0]
-        uy = vertices[b, 1] - vertices[a, 1]
-        uz = vertices[b, 2] - vertices[a, 2]
-        vx = vertices[c, 0] - vertices[a, 0]
-        vy = vertices[c, 1] - vertices[a, 1]
-        vz = vertices[c, 2] - vertices[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = edge_cross(vertices, a, b, c)
         area += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
     return total / 6.0, area
 
@@ -383,35 +388,25 @@ def volume_and_zero_area_f32_on_grid(points, grid, scale, faces, vertices):
 def _volume_and_zero_area_f32(points, unit, scale, faces, cx, cy, cz):
     """Run the pass of :func:`volume_and_zero_area_f32` over corners ``points * unit``.
 
-    The volume terms are :func:`_six_tet_volume`'s to the bit (``x * 1.0`` is ``x``).
+    The volume terms are :func:`_six_tet_volume`'s; the float32 test is
+    :func:`zero_area_faces_f32`'s.
     """
     total = 0.0
     comp = 0.0
     block = 0.0
     n_zero = 0
     nf = faces.shape[0]
+    p = np.empty((3, 3))
     for i in range(nf):
         a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
-        xa, ya, za = points[a, 0] * unit, points[a, 1] * unit, points[a, 2] * unit
-        xb, yb, zb = points[b, 0] * unit, points[b, 1] * unit, points[b, 2] * unit
-        xc, yc, zc = points[c, 0] * unit, points[c, 1] * unit, points[c, 2] * unit
-        x0, y0, z0 = xa - cx, ya - cy, za - cz
-        x1, y1, z1 = xb - cx, yb - cy, zb - cz
-        x2, y2, z2 = xc - cx, yc - cy, zc - cz
-        block += (x0 * (y1 * z2 - z1 * y2) - y0 * (x1 * z2 - z1 * x2)
-                  + z0 * (x1 * y2 - y1 * x2))
+        block += _six_tet_volume(points, a, b, c, cx, cy, cz, unit)
         if (i & 1023) == 1023 or i == nf - 1:
             total, comp = _kahan_add(total, comp, block)
             block = 0.0
-        fx = np.float64(np.float32(xa * scale))
-        fy = np.float64(np.float32(ya * scale))
-        fz = np.float64(np.float32(za * scale))
-        ux = np.float64(np.float32(xb * scale)) - fx
-        uy = np.float64(np.float32(yb * scale)) - fy
-        uz = np.float64(np.float32(zb * scale)) - fz
-        vx = np.float64(np.float32(xc * scale)) - fx
-        vy = np.float64(np.float32(yc * scale)) - fy
-        vz = np.float64(np.float32(zc * scale)) - fz
-        if (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (ux * vy - uy * vx == 0):
+        for j in range(3):
+            for k in range(3):
+                p[j, k] = np.float64(np.float32(points[faces[i, j], k] * unit * scale))
+        nx, ny, nz = edge_cross(p, 0, 1, 2)
+        if nx == 0 and ny == 0 and nz == 0:
             n_zero += 1
     return total / 6.0, n_zero

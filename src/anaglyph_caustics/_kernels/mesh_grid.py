@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .mesh_check import edge_cross
+
 __all__ = [
     "grid_points",
     "weld_sorted",
@@ -242,13 +244,8 @@ def remap_drop_repeated(f, inv, points):
         c = inv[i2]
         if a == b or b == c or a == c:
             continue
-        ux = points[i1, 0] - points[i0, 0]
-        uy = points[i1, 1] - points[i0, 1]
-        uz = points[i1, 2] - points[i0, 2]
-        vx = points[i2, 0] - points[i0, 0]
-        vy = points[i2, 1] - points[i0, 1]
-        vz = points[i2, 2] - points[i0, 2]
-        if (uy * vz - uz * vy == 0) and (uz * vx - ux * vz == 0) and (ux * vy - uy * vx == 0):
+        nx, ny, nz = edge_cross(points, i0, i1, i2)
+        if nx == 0 and ny == 0 and nz == 0:
             if n_flat == len(flat):
                 flat = np.concatenate((flat, np.empty(n_flat, dtype=np.int64)))
             flat[n_flat] = n

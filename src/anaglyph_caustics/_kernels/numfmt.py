@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .mesh_check import edge_cross
+
 __all__ = [
     "format_fixed",
     "stl_records_f32",
@@ -144,15 +146,7 @@ def stl_records_f32(vertices32, faces):
         for j in range(3):
             for k in range(3):
                 p[j, k] = np.float64(vertices32[faces[i, j], k])
-        ux = p[1, 0] - p[0, 0]
-        uy = p[1, 1] - p[0, 1]
-        uz = p[1, 2] - p[0, 2]
-        vx = p[2, 0] - p[0, 0]
-        vy = p[2, 1] - p[0, 1]
-        vz = p[2, 2] - p[0, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = edge_cross(p, 0, 1, 2)
         ln = math.sqrt(nx * nx + ny * ny + nz * nz)
         if ln > 0:
             nx /= ln
