@@ -15,6 +15,7 @@ from .._atomic import atomic_file
 from ..caustic import ideal_caustic
 from ..design_types import LensDesign
 from ..errors import InputError
+from .figure_text import text_width
 
 __all__ = ["preview_figure", "write_preview"]
 
@@ -25,24 +26,11 @@ def _srgb_encode(x):
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
 
 
-def _text_width(strings, fontsize, family=None):
-    """Width of the widest string in the default font (or ``family``), inches.
-
-    A few per cent above the unhinted metrics, for the hinted rendering.
-    """
-    from matplotlib.font_manager import FontProperties
-    from matplotlib.textpath import text_to_path
-
-    prop = FontProperties(size=fontsize, family=family)
-    return 1.05 * max(text_to_path.get_text_width_height_descent(s, prop, ismath=False)[0]
-                      for s in strings) / 72 + 0.02
-
-
 def _tick_label_width(axis, fontsize=7):
     """Width of an axis's widest major tick label within its view limits, inches."""
     lo, hi = sorted(axis.get_view_interval())
     locs = [v for v in axis.get_major_locator()() if lo <= v <= hi]
-    return _text_width(axis.get_major_formatter().format_ticks(locs) or ["0"], fontsize)
+    return text_width(axis.get_major_formatter().format_ticks(locs) or ["0"], fontsize)
 
 
 def _summary_lines(design):
@@ -106,7 +94,7 @@ def preview_figure(design: LensDesign, *, supersample: int = 2):
     dpi = 100
     panel_w = min(max(W * supersample, 320), 640) / dpi
     fig_w = 3 * panel_w + 1.2
-    bar = 0.08 + 0.15 + 7 / 72 + _text_width(["−0.00"], 7)  # pad, bar, ticks, tick labels
+    bar = 0.08 + 0.15 + 7 / 72 + text_width(["−0.00"], 7)  # pad, bar, ticks, tick labels
     title_h = (2 * 9 * 1.25 + 6) / 72  # two lines of 9 pt and the pad
     x_room = 7 / 72 + 7 * 1.25 / 72 + (8 * 1.25 + 4) / 72 + 0.05  # ticks, labels, x label
     text_h = len(lines) * 9 * 1.2 / 72 + 0.1
@@ -119,8 +107,8 @@ def preview_figure(design: LensDesign, *, supersample: int = 2):
         (1, 1): "cyan view (right eye)",
         (2, 1): "anaglyph: the ideal caustic through red/cyan glasses",
     }
-    last_title_w = _text_width([titles[2, 1]], 9)
-    ylabel_w = _text_width(["y (mm)"], 8)
+    last_title_w = text_width([titles[2, 1]], 9)
+    ylabel_w = text_width(["y (mm)"], 8)
 
     def layout(tick_w, right):
         """Give the figure's height, the panels' rectangles, the titles' lift, the cells.
@@ -207,7 +195,7 @@ def preview_figure(design: LensDesign, *, supersample: int = 2):
     # size where it is too wide for the column)
     _, y0, _, h0 = rect(2, 0)
     left = cell_x(2) - ((8 * 1.25 + 4) / 72 + 7 / 72 + tick_w) + 0.1  # the column's y room
-    fit = 0.95 * 9.0 * (fig_w - 0.05 - left) / _text_width(lines, 9, family="monospace")
+    fit = 0.95 * 9.0 * (fig_w - 0.05 - left) / text_width(lines, 9, family="monospace")
     size = min(9.0, np.floor(2 * fit) / 2)  # half points, a little below the fit (hinting)
     fig.text(left / fig_w, y0 + h0, "\n".join(lines), va="top", ha="left", fontsize=size,
              family="monospace")

@@ -5,7 +5,8 @@ a figure before it draws it, which costs about as much as drawing the figure. Th
 figures have known sizes and fonts, so their axes are placed directly: margins and gaps in
 inches, converted to figure fractions. Where a margin must hold tick labels whose text
 depends on the data (a count of pixels, an error in %), :func:`tick_label_width` measures
-those labels with the font's metrics, which is cheap (no artist is drawn or laid out).
+those labels with the font's metrics (:func:`.text_width`, shared with ``preview.png``),
+which is cheap (no artist is drawn or laid out).
 
 All lengths are inches; font sizes are points.
 """
@@ -13,6 +14,8 @@ All lengths are inches; font sizes are points.
 from __future__ import annotations
 
 import numpy as np
+
+from ..exchange.figure_text import text_width
 
 __all__ = [
     "LABEL",
@@ -86,30 +89,6 @@ def grid_kw(fig, *, left, right, bottom, top, wspace=0.0, hspace=0.0, nrows=1, n
         raise ValueError("the margins leave no room for the axes")
     return {"left": left / w, "right": 1 - right / w, "bottom": bottom / h, "top": 1 - top / h,
             "wspace": wspace / col, "hspace": hspace / row, **kw}
-
-
-def text_width(strings, fontsize=10.0):
-    """Width of the widest of some one-line strings in the default font, inches.
-
-    Parameters
-    ----------
-    strings : iterable of str
-    fontsize : float
-        Points.
-
-    Returns
-    -------
-    float
-        0 for no strings. A few per cent above the unhinted metrics, for the hinted
-        rendering at the figures' resolution.
-    """
-    from matplotlib.font_manager import FontProperties
-    from matplotlib.textpath import text_to_path
-
-    prop = FontProperties(size=fontsize)
-    widths = [text_to_path.get_text_width_height_descent(s, prop, ismath=False)[0]
-              for s in strings if s]
-    return 1.05 * max(widths, default=0.0) / 72 + 0.02
 
 
 def tick_label_width(axis, fontsize=10.0):
