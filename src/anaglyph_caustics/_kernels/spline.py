@@ -113,6 +113,22 @@ def _sample(coef, r0, r1, r2, r3, wr, x):
     return t
 
 
+@njit(cache=True, inline="always")
+def _row_knots(r, h):
+    """Return the 4 coefficient rows around row ``r`` of ``h`` (mirrored at the edges)."""
+    return _mirror(r - 1, h), _mirror(r, h), _mirror(r + 1, h), _mirror(r + 2, h)
+
+
+@njit(cache=True, inline="always")
+def _value_and_slope(coef, rows, wr, x, delta):
+    """Return the spline at column ``x`` of a row and its slope (central, over ±delta)."""
+    r0, r1, r2, r3 = rows
+    v = _sample(coef, r0, r1, r2, r3, wr, x)
+    g = (_sample(coef, r0, r1, r2, r3, wr, x + delta)
+         - _sample(coef, r0, r1, r2, r3, wr, x - delta)) / (2.0 * delta)
+    return v, g
+
+
 @njit(cache=True, nogil=True)
 def row_samples(coef, shift, delta, value, slope):
     """Sample a view's cubic spline at every pixel moved along its row, and its slope.
@@ -133,15 +149,12 @@ def row_samples(coef, shift, delta, value, slope):
         Out: ``(S(r, x + delta) − S(r, x − delta)) / (2 delta)``, per bin.
     """
     h, w = coef.shape
-    two_delta = 2.0 * delta
     wr = _weights(0.0)  # every row is sampled at a knot
     for r in range(h):
-        r0, r1, r2, r3 = _mirror(r - 1, h), _mirror(r, h), _mirror(r + 1, h), _mirror(r + 2, h)
+        rows = _row_knots(r, h)
         for c in range(w):
-            x = float(c) + shift[r, c]
-            value[r, c] = _sample(coef, r0, r1, r2, r3, wr, x)
-            slope[r, c] = (_sample(coef, r0, r1, r2, r3, wr, x + delta)
-                           - _sample(coef, r0, r1, r2, r3, wr, x - delta)) / two_delta
+            value[r, c], slope[r, c] = _value_and_slope(coef, rows, wr, float(c) + shift[r, c],
+                                                        delta)
 
 
 @njit(cache=True, nogil=True)
@@ -166,15 +179,11 @@ def refine_terms(coef, left, shift, delta, num, den):
         Out: ``e · S'`` and ``S'²``.
     """
     h, w = coef.shape
-    two_delta = 2.0 * delta
     wr = _weights(0.0)
     for r in range(h):
-        r0, r1, r2, r3 = _mirror(r - 1, h), _mirror(r, h), _mirror(r + 1, h), _mirror(r + 2, h)
+        rows = _row_knots(r, h)
         for c in range(w):
-            x = float(c) + shift[r, c]
-            v = _sample(coef, r0, r1, r2, r3, wr, x)
-            g = (_sample(coef, r0, r1, r2, r3, wr, x + delta)
-                 - _sample(coef, r0, r1, r2, r3, wr, x - delta)) / two_delta
+            v, g = _value_and_slope(coef, rows, wr, float(c) + shift[r, c], delta)
             e = left[r, c] - v
             num[r, c] = e * g
             den[r, c] = g * g

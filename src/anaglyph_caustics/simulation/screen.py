@@ -253,8 +253,9 @@ class _ViewGrid(NamedTuple):
 def _rows_mix(cy, v):
     """``cy @ v`` of the grid's row coverage ``cy`` (Hs, H) and image rows ``v`` (H, Ws).
 
-    :func:`.._kernels.spline.rows_mix`: summed in a fixed order, so the ideal views (and
-    the screen metrics) have the same bits on every machine, whatever BLAS does.
+    :func:`~anaglyph_caustics._kernels.spline.rows_mix`: summed in a fixed order, so the
+    ideal views (and the screen metrics) have the same bits on every machine, whatever
+    BLAS does.
     """
     from .._kernels.spline import rows_mix
 
