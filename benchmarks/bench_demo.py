@@ -9,6 +9,11 @@ installation (cached on disk afterwards); ``--repeat 2`` shows the cold and warm
     python benchmarks/bench_demo.py [--example motorcycle] [--width 200] [--photons N]
                                     [--fill-weight W]
 
+Stages may overlap: the demo writes the fabrication files in a thread beside the preview
+and the simulation (``api.BESIDE_MAX_VERTICES``), so their times add up to more than the
+total. ``--compare-serial`` runs the demo that way and with every stage one after the
+other (``BESIDE_MAX_VERTICES = 0``), alternately, in one process.
+
 The demo traces with importance-sampled emission (``SimulationParameters.fill_weight``
 ``api.DEMO_FILL_WEIGHT``, 8 M photons): the direct light on the screen has about the noise
 of 60 M uniformly emitted photons (``bench_noise.py``). ``--photons 60000000
@@ -48,17 +53,25 @@ def main(argv=None):
     p.add_argument("--photons", type=int, default=api.DEMO_PHOTONS)
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--fill-weight", type=float, default=api.DEMO_FILL_WEIGHT)
+    p.add_argument("--compare-serial", action="store_true",
+                   help="also run each repeat with the stages one after the other")
     args = p.parse_args(argv)
     print(f"demo benchmark: example {args.example}, width {args.width} px, "
           f"{args.photons:,} photons, fill weight {args.fill_weight:g}; "
           f"{platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
-        for k in range(args.repeat):
+        beside = api.BESIDE_MAX_VERTICES
+        modes = ("beside", "serial") if args.compare_serial else ("beside",)
+        for k in range(args.repeat * len(modes)):
+            mode = modes[k % len(modes)]
+            api.BESIDE_MAX_VERTICES = beside if mode == "beside" else 0
             folder = Path(tmp) / f"demo{k}"
             out, stages, total = run_once(args.example, args.width, args.photons, folder,
                                           args.fill_weight)
-            print(f"\nrun {k + 1}:            wall clock   CPU (all threads)")
+            api.BESIDE_MAX_VERTICES = beside
+            label = f"run {k // len(modes) + 1}" + (f" ({mode})" if args.compare_serial else "")
+            print(f"\n{label + ':':<18} wall clock   CPU (all threads)")
             for name, sec in stages.times.items():
                 print(f"  {name:<24} {sec:8.2f} s {stages.cpu_times[name]:8.2f} s")
             print(f"  {'total':<24} {total[0]:8.2f} s {total[1]:8.2f} s")

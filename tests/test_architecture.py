@@ -45,3 +45,43 @@ def test_the_checker_sees_a_forbidden_import(tmp_path):
 
 def test_there_are_kernels_to_check():
     assert {p.name for p in KERNELS} >= {"prism.py", "relax.py", "photon.py", "hits.py"}
+
+
+EXCHANGE = sorted((PKG / "exchange").glob("*.py"))
+
+
+def _kernel_modules_of(paths):
+    """Names of the ``_kernels`` modules that these source files import."""
+    found = set()
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                if node.module.endswith("_kernels"):
+                    found.update(a.name for a in node.names)
+                elif "_kernels." in node.module:
+                    found.add(node.module.rsplit(".", 1)[1])
+    return found
+
+
+def test_the_fabrication_files_launch_no_parallel_kernel():
+    """The demo writes the fabrication files in a thread beside the tracer's parallel
+    kernels; numba's workqueue threading layer takes one parallel launch at a time, so
+    no kernel the file writers call (nor any kernel those import) may be parallel."""
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    names = _kernel_modules_of(EXCHANGE)
+    assert {"mesh_check", "mesh_grid", "numfmt", "triangulate"} <= names
+    seen = 0
+    for name in sorted(names):
+        mod = importlib.import_module(f"anaglyph_caustics._kernels.{name}")
+        for attr, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher):
+                seen += 1
+                assert not obj.targetoptions.get("parallel"), f"{name}.{attr} is parallel"
+    assert seen > 10
+    # and the check sees a parallel kernel where there is one
+    from anaglyph_caustics._kernels import photon
+
+    assert photon.trace_batch.targetoptions.get("parallel")

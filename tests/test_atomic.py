@@ -295,3 +295,38 @@ def test_older_simulation_and_sweep_folders_inside_a_lens_count_as_this_tools(tm
     loose.mkdir()
     (loose / "metrics.json").write_text('{"photons": {"emitted": 5}}')
     assert not written_by_this_tool(loose)  # not inside a lens folder of this tool
+
+
+def test_an_error_beside_the_files_is_raised_once_they_have_stopped():
+    """``api._beside_thread`` (the demo's fabrication files beside its simulation): an
+    error in this thread is raised only once the worker has stopped, so that nothing
+    writes into the temporary folder that ``atomic_folder`` then removes."""
+    import threading
+    import time
+
+    from anaglyph_caustics import api
+
+    started, finished = threading.Event(), threading.Event()
+
+    def work():
+        started.set()
+        time.sleep(0.2)
+        finished.set()
+        return "files"
+
+    def beside():
+        started.wait(5)
+        raise Boom("beside")
+
+    with pytest.raises(Boom, match="beside"):
+        api._beside_thread(work, beside)
+    assert started.is_set() and finished.is_set()
+
+    def broken():
+        raise InputError("files")
+
+    ran = []
+    with pytest.raises(InputError, match="files"):
+        api._beside_thread(broken, lambda: ran.append(1))
+    assert ran == [1]  # this thread's work ran to its end
+    assert api._beside_thread(lambda: 42, lambda: None) == 42

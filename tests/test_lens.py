@@ -83,6 +83,48 @@ def test_save_and_load_give_back_the_same_lens(small_lens, tmp_path):
         small_lens.save(path)
 
 
+def test_the_demo_writes_the_bytes_design_writes(demo_folder, tmp_path):
+    """The demo writes its fabrication files in a thread beside the simulation, and
+    lens.json twice (before and after them): the folder's lens files are those that
+    design writes in one go."""
+    from anaglyph_caustics.parameters import DesignParameters
+
+    out = api.design_lens(example="motorcycle", width=12, out=tmp_path / "design",
+                          params=DesignParameters(intensity_encoding="srgb"))
+    names = sorted(p.name for p in out.iterdir() if p.is_file() and p.name != "run.json")
+    assert {"lens.json", "lens.npz", "lens.stl", "lens.3mf", "rows.svg", "rows.dxf",
+            "preview.png", "history.json"} <= set(names)
+    for name in names:
+        assert (demo_folder / name).read_bytes() == (out / name).read_bytes(), name
+    run = json.loads((demo_folder / "run.json").read_text())
+    assert run["fabrication"] == json.loads((out / "run.json").read_text())["fabrication"]
+    assert {"fabrication files", "preview", "simulation"} <= set(run["stage_seconds"])
+
+
+def test_a_large_lens_writes_its_files_after_the_simulation_with_the_same_bytes(
+        demo_folder, tmp_path, monkeypatch):
+    monkeypatch.setattr(api, "BESIDE_MAX_VERTICES", 0)  # every lens counts as large
+    out = api.demo(tmp_path / "serial", width=12, simulation=FEW)
+    for name in ("lens.json", "lens.npz", "lens.stl", "rows.dxf", "preview.png"):
+        assert (out / name).read_bytes() == (demo_folder / name).read_bytes(), name
+    assert (out / "report.html").is_file()
+
+
+def test_reread_records_gives_the_document_a_fresh_read_gives(demo_folder):
+    lens = Lens.load(demo_folder)
+    fresh = read_lens_folder(demo_folder)
+    lens._document["fabrication"] = None  # as the demo's lens.json before its files
+    lens.records = {}
+    lens._reread_records()
+    assert list(lens._document) == list(fresh.document)
+    assert lens.records == fresh.records and lens.records["fabrication"]["files"]
+    for k, v in fresh.document.items():
+        if k in fresh.records:
+            assert lens._document[k] == v, k
+        else:  # the design's arrays are the objects read before, not read again
+            assert lens._document[k] is not None
+
+
 def test_export_writes_the_bytes_design_writes(demo_folder, tmp_path):
     lens = Lens.load(demo_folder)
     for suffix, name in ((".stl", "lens.stl"), (".svg", "rows.svg")):

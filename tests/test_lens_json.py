@@ -117,6 +117,34 @@ def test_output_is_deterministic_and_valid_json(lens, tmp_path, sidecar):
     assert all(px["prism_width"][k] == 0.0 for k in inactive)
 
 
+def test_a_reused_sidecar_gives_the_bytes_of_one_write(lens, tmp_path):
+    """The demo writes lens.json twice (before and after the fabrication files): the
+    second write keeps the sidecar and must give the bytes a single write gives."""
+    for name in ("once", "twice"):
+        (tmp_path / name).mkdir()
+    once = lj.write_lens_json(tmp_path / "once" / "lens.json", lens,
+                              extra={"fabrication": {"files": {"lens.stl": 84}}})
+    twice = tmp_path / "twice" / "lens.json"
+    lj.write_lens_json(twice, lens, extra={"fabrication": None})
+    side = lj.sidecar_path(twice)
+    side_mtime = side.stat().st_mtime_ns
+    lj.write_lens_json(twice, lens, extra={"fabrication": {"files": {"lens.stl": 84}}},
+                       reuse_sidecar=True)
+    assert twice.read_bytes() == once.read_bytes()
+    assert side.read_bytes() == lj.sidecar_path(once).read_bytes()
+    assert side.stat().st_mtime_ns == side_mtime  # kept, not written again
+    # a sidecar of other arrays is not reused: it is written anew
+    lj.write_lens_json(twice, lens, extra={"fabrication": None,
+                                           "big": np.arange(100.0)})
+    lj.write_lens_json(twice, lens, extra={"fabrication": {"files": {"lens.stl": 84}}},
+                       reuse_sidecar=True)
+    assert twice.read_bytes() == once.read_bytes()
+    assert side.read_bytes() == lj.sidecar_path(once).read_bytes()
+    back = lj.read_lens_json(twice)
+    assert np.array_equal(back["pixels"]["alpha"], lj.read_lens_json(once)["pixels"]["alpha"],
+                          equal_nan=True)
+
+
 def test_sidecar_holds_every_large_array_and_nothing_else(lens, tmp_path):
     p = lj.write_lens_json(tmp_path / "lens.json", lens)
     d = json.loads(p.read_text())

@@ -161,8 +161,16 @@ def _process_grid(params, inten, cue, process, caustic_width):
 def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, geometry,
                 fabrication, formats, stages, command, example_pixel_size=True,
                 postprocess=None, sources=None, process=None, caustic_width=None,
-                refine=None, refine_simulation=None):
-    """Design a lens and write its files into the existing (temporary) ``folder``."""
+                refine=None, refine_simulation=None, beside_files=None):
+    """Design a lens and write its files into the existing (temporary) ``folder``.
+
+    The fabrication files are written in a worker thread (their kernels and deflating
+    run without the GIL) while this thread draws the preview and, when given, runs
+    ``beside_files(folder)`` on the folder with a ``lens.json`` that has no record of the
+    files yet; the final ``lens.json`` (the same bytes as without the thread) and
+    ``run.json`` follow once both are done. A lens of more than
+    :data:`BESIDE_MAX_VERTICES` outline vertices does the two one after the other.
+    """
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
     with stages.stage("read inputs"):
@@ -220,14 +228,9 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
     if process is not None and not process.is_ideal:
         with stages.stage("as-fabricated outline"):
             as_fab = geometry_mod.as_fabricated(geom, process)
-    with stages.stage("fabrication files"):
-        from .exchange import write_fabrication_files
+    from .exchange import lens_json, preview, write_fabrication_files
 
-        fab = write_fabrication_files(geom, folder, params=fabrication, formats=formats,
-                                      density=des.params.material.density, process=process)
-    with stages.stage("lens.json and preview"):
-        from .exchange import lens_json, preview
-
+    def lens_record(fab):
         extra = {
             "fabrication": _jsonable(fab),
             "fabrication_parameters": _param_dict(fabrication),
@@ -240,12 +243,36 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             extra["process"] = process.to_dict()
             extra["constrained_design"] = _jsonable(constrained_report)
         if refinement is not None:
-            extra["refinement"] = _write_refinement(folder, refinement, refine,
-                                                    refine_simulation)
-        lens_json.write_lens_json(folder / "lens.json", des, geom, extra=extra,
-                                  as_fabricated=as_fab)
-        preview.write_preview(des, folder / "preview.png")
-        lens_json.write_history(des, folder / HISTORY_FILE)
+            extra["refinement"] = refinement_record
+        return extra
+
+    refinement_record = None
+    if refinement is not None:
+        refinement_record = _write_refinement(folder, refinement, refine, refine_simulation)
+
+    def files():
+        with stages.stage("fabrication files"):
+            return write_fabrication_files(geom, folder, params=fabrication, formats=formats,
+                                           density=des.params.material.density,
+                                           process=process)
+
+    def beside():
+        with stages.stage("preview"):
+            preview.write_preview(des, folder / "preview.png")
+            lens_json.write_history(des, folder / HISTORY_FILE)
+        if beside_files is not None:  # it reads the lens folder: lens.json without the files
+            lens_json.write_lens_json(folder / "lens.json", des, geom,
+                                      extra=lens_record(None), as_fabricated=as_fab)
+            beside_files(folder)
+
+    if sum(len(r.vertices) for r in geom.rows) <= BESIDE_MAX_VERTICES:
+        fab = _beside_thread(files, beside)
+    else:  # a large lens: the peak memory of the larger stage, not of both
+        fab = files()
+        beside()
+    with stages.stage("lens.json"):
+        lens_json.write_lens_json(folder / "lens.json", des, geom, extra=lens_record(fab),
+                                  as_fabricated=as_fab, reuse_sidecar=beside_files is not None)
         run = {
             "package": "anaglyph-caustics",
             "version": _version(),
@@ -269,6 +296,34 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
         }
         _write_json(folder / RUN_FILE, run)
     return des, geom, fab
+
+
+#: Outline vertices of the largest lens whose fabrication files are written in a thread
+#: beside the preview and the demo's simulation (the 200-px demo lens has 277,078). The
+#: solid takes 0.5–1 kB of memory per vertex while it is built and written (0.78 GB at
+#: peak for the 400-px motorcycle's 813,218), so a larger lens does one after the other.
+BESIDE_MAX_VERTICES = 500_000
+
+
+def _beside_thread(work, beside):
+    """Run ``work()`` in a worker thread while this thread runs ``beside()``.
+
+    Returns ``work``'s result once both are done. An error of either is raised after
+    both have stopped (``beside``'s first), so that nothing writes into a folder that is
+    being removed. ``work`` must launch no parallel numba kernel: the workqueue threading
+    layer takes one parallel launch at a time.
+    """
+    from concurrent.futures import ThreadPoolExecutor, wait
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="fabrication") as pool:
+        job = pool.submit(work)
+        try:
+            beside()
+        except BaseException:
+            job.cancel()
+            wait([job])  # its own error, if any, is secondary to this one
+            raise
+        return job.result()
 
 
 #: Folder of the traced refinement's records inside a lens folder.
@@ -779,13 +834,20 @@ def demo(out: PathArg = "anaglyph-demo", *, example: str | None = "motorcycle",
         width = DEMO_WIDTH
     with atomic_folder(out, overwrite=overwrite,
                        inputs=(intensity, disparity, *(stereo or ()), scene)) as tmp:
+        from .lens import Lens
+
+        traced = []
+
+        def simulate(folder):  # beside the fabrication files, which it does not read
+            lens = Lens.load(folder)
+            lens.simulate(simulation, stages=stages)
+            traced.append(lens)
+
         _write_lens(tmp, intensity, disparity, example, width, params, cue_kind, geometry,
                     fabrication, formats, stages, command, example_pixel_size, postprocess,
                     sources, process, caustic_width, refine,
-                    simulation if refine is not None else None)
-        from .lens import Lens
-
-        lens = Lens.load(tmp)
-        lens.simulate(simulation, stages=stages)
+                    simulation if refine is not None else None, beside_files=simulate)
+        lens = traced[0]
+        lens._reread_records()  # noqa: SLF001  (lens.json now records the files)
         lens.report(stages=stages)
     return out

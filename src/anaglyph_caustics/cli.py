@@ -1079,7 +1079,7 @@ def _run(args, argv) -> None:
         dp = design_parameters(args)
         proc = process_parameters(args)
         names = _with_postprocess(args, ["read inputs", "design", "geometry",
-                                         "fabrication files", "lens.json and preview"])
+                                         "fabrication files", "preview", "lens.json"])
         stages = _make_stages(args, _with_refine(args, _with_process(proc, names)))
         try:
             folder = api.design_lens(
@@ -1120,7 +1120,7 @@ def _run(args, argv) -> None:
     elif args.command == "refine":
         rp = refine_parameters(args, rounds_name="rounds")
         stages = _make_stages(args, ["read inputs", "design", "geometry", "refinement",
-                                     "fabrication files", "lens.json and preview"])
+                                     "fabrication files", "preview", "lens.json"])
         try:
             folder = api.refine(args.lens_dir, params=rp, simulation=_refine_simulation(args),
                                 stages=stages, command=command_line)
@@ -1195,8 +1195,8 @@ def _run(args, argv) -> None:
         sp = simulation_parameters(args, photons_default=api.DEMO_PHOTONS,
                                    fill_weight_default=api.DEMO_FILL_WEIGHT)
         names = _with_postprocess(args, ["read inputs", "design", "geometry",
-                                         "fabrication files", "lens.json and preview",
-                                         "simulation", "report"])
+                                         "fabrication files", "preview", "simulation",
+                                         "lens.json", "report"])
         stages = _make_stages(args, _with_refine(args, _with_process(proc, names)))
         try:
             folder = api.demo(

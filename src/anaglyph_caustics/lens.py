@@ -223,6 +223,35 @@ class Lens:
         return LensFolder(path=self.folder, design=self.design, geometry=self.geometry,
                           as_fabricated=self.as_fabricated, document=self._document)
 
+    def _reread_records(self) -> None:
+        """Take the record entries of the folder's ``lens.json`` anew.
+
+        For a lens loaded before its ``lens.json`` recorded the fabrication files (the
+        demo traces it while they are written): the design and the geometry are the
+        same, so only the :data:`~.exchange.lens_folder.RECORD_KEYS` entries are read;
+        where one of them keeps an array in the sidecar the whole folder is read again.
+        """
+        import json
+
+        from .exchange.lens_folder import LENS_FILE, RECORD_KEYS
+        from .exchange.lens_json import _REF
+
+        if self.folder is None or self._document is None:
+            return
+        try:
+            d = json.loads((self.folder / LENS_FILE).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{self.folder / LENS_FILE} cannot be read again: {exc}") from exc
+        records = {k: d[k] for k in RECORD_KEYS if k in d}
+        old = self._document
+        if f'"{_REF}"' in json.dumps(records) or not set(d) - set(records) <= set(old):
+            f = read_lens_folder(self.folder)
+            self._document, self.records = f.document, f.records
+            return
+        # the document as read from the folder: its order, the sidecar's arrays kept
+        self._document = {k: records[k] if k in records else old[k] for k in d}
+        self.records = records
+
     # ----------------------------------------------------------------------------------
     # derived data
 

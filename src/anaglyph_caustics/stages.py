@@ -34,6 +34,9 @@ class Stages:
         CPU seconds of this process (all threads) in each stage; on a busy machine this is
         a steadier figure than the wall clock.
 
+    Stages may run in two threads at once (the fabrication files beside the preview and
+    the simulation); their times then overlap, and add up to more than the run's.
+
     Examples
     --------
     >>> from anaglyph_caustics.stages import Stages

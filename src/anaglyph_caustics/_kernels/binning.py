@@ -14,7 +14,7 @@ from .photon import STATUS_DIRECT, STATUS_GHOST
 __all__ = ["landing_lines", "deposit", "screen_moments"]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, weight, chunks,
                   out_line, out_k, out_lab_row, out_lab_col, out_w, tally, tally_w):
     """Compact the photons that reach the screens into their landing lines.
@@ -94,7 +94,7 @@ def landing_lines(pos, dirn, wl_k, status, lab_row, lab_col, weight, chunks,
     return counts[chunks]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def deposit(line, wl_k, lab_row, lab_col, line_w, count, screen_z, x0, y1, inv_bx, inv_by,
             chan_e, label_e, groups, stripes, images, line_moments):
     """Accumulate landing photons on every screen and in the label moments.
@@ -196,7 +196,7 @@ def deposit(line, wl_k, lab_row, lab_col, line_w, count, screen_z, x0, y1, inv_b
                 line_moments[lr, lc, w, 7] += e * bx * bx
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def screen_moments(line_moments, screen_z, out):
     """Label moments on each screen from the screen-independent line moments.
 

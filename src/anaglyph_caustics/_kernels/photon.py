@@ -6,6 +6,9 @@ kernel's inputs come in four named tuples (:class:`GeometryTables`, :class:`Sour
 :class:`Model`, :class:`Outputs`); numba types a named tuple of arrays and scalars like
 separate arguments, so grouping them costs nothing at run time.
 
+The kernel and the set-up and binning kernels around it release the GIL (``nogil``): the
+demo writes the fabrication files in a Python thread beside the tracing.
+
 The geometry tables and the hit queries are described in :mod:`.hits`, the random
 streams in :mod:`.rng`, the surface events in :mod:`.interface`.
 
@@ -328,7 +331,7 @@ class Outputs(NamedTuple):
     weight: np.ndarray
 
 
-@njit(parallel=True, cache=True, fastmath=_FASTMATH)
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, nogil=True)
 def trace_batch(first_index, count, total, seed, geometry, source, model, out):
     """Trace ``count`` photons with global indices ``first_index ...`` of ``total``.
 

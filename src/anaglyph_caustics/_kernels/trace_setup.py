@@ -22,7 +22,7 @@ OUTLINE_NOT_CCW = 2
 OUTLINE_REPEATED_VERTEX = 3
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def outline_segments(verts, kind_in, pix_in, starts, top_kind,
                      seg4, kind, pix, prev, nxt, seg_len, nx, nz, extent, area, n_top, err):
     """Segments of every row outline, each row started at its flat top.
@@ -133,7 +133,7 @@ def _bin_range(seg4, s, x0, bw, nb):
     return lo, hi
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def count_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, counts, row_hf):
     """How many segments each x-bin lists, and which rows are height fields.
 
@@ -160,7 +160,7 @@ def count_bins(seg4, starts, row_top_seg, row_x0, row_bw, row_nb, row_cell0, cou
         row_hf[r] = hf
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def row_tables(seg4, kind, starts, row_top_seg, row_hf, row_x0, row_bw, row_nb, row_cell0,
                cell_ptr, block, tooth_kind, cell_seg, hf_first, blk_z, seg_tooth):
     """Fill the tables that follow from the bins' counts and the height-field rows.
@@ -241,7 +241,7 @@ def row_tables(seg4, kind, starts, row_top_seg, row_hf, row_x0, row_bw, row_nb, 
                 s += 1
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def zero_fill(flat):
     """Set a 1-D float array to zero, in 16 consecutive parts shared by the threads.
 

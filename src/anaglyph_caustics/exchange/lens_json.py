@@ -464,7 +464,8 @@ def sidecar_path(path) -> Path:
 
 
 def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
-                    sidecar: bool = True, as_fabricated=None) -> Path:
+                    sidecar: bool = True, as_fabricated=None,
+                    reuse_sidecar: bool = False) -> Path:
     """Write ``lens.json`` (and its sidecar) atomically (see ``docs/lens-json.md``).
 
     Parameters
@@ -481,6 +482,11 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
         Put the large arrays into ``lens.npz`` next to ``path`` (:func:`split_arrays`), a
         zip of ``.npy`` files deflated at level 1 and dated 1980-01-01, so that the same
         design gives the same bytes. ``False`` writes every array into the JSON as a list.
+    reuse_sidecar : bool
+        The sidecar next to ``path`` was written by an earlier call for this same design
+        and geometry (with another ``extra``): keep it instead of deflating its arrays
+        again. It is written anew if its members are not the arrays this document refers
+        to.
 
     Returns
     -------
@@ -491,25 +497,40 @@ def write_lens_json(path, design: LensDesign, geometry=None, extra=None, *,
     side = sidecar_path(path)
     if sidecar:
         doc, arrays = split_arrays(doc)
-        from .mesh_io import _zip_deflated
+        size = _sidecar_size(side, arrays) if reuse_sidecar else None
+        if size is None:
+            from .mesh_io import _zip_deflated
 
-        parts = _zip_deflated(_npz_members(arrays))
+            parts = _zip_deflated(_npz_members(arrays))
+            size = int(sum(memoryview(p).nbytes for p in parts))
+            with atomic_file(side) as tmp, open(tmp, "wb") as f:
+                for p in parts:
+                    f.write(p)
         doc["sidecar"] = {
             "file": side.name,
             "format": "NumPy .npz: a zip of .npy files, one per array, named by its path "
             "in this document; not-a-number where the JSON would hold null",
             "arrays": len(arrays),
-            "bytes": int(sum(memoryview(p).nbytes for p in parts)),
+            "bytes": size,
         }
-        with atomic_file(side) as tmp, open(tmp, "wb") as f:
-            for p in parts:
-                f.write(p)
     text = dumps(doc)
     with atomic_file(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     if not sidecar and side.exists():
         side.unlink()  # a stale sidecar of an earlier design in this folder
     return path
+
+
+def _sidecar_size(side: Path, arrays: dict) -> int | None:
+    """Bytes of an existing sidecar whose members are exactly ``arrays``' names, else None."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(side) as z:
+            names = z.namelist()
+        return side.stat().st_size if names == [n + ".npy" for n in arrays] else None
+    except (OSError, zipfile.BadZipFile):
+        return None
 
 
 def _read_sidecar(path: Path, d: dict) -> dict:
