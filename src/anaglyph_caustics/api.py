@@ -164,12 +164,13 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
                 refine=None, refine_simulation=None, beside_files=None):
     """Design a lens and write its files into the existing (temporary) ``folder``.
 
-    The fabrication files are written in a worker thread (their kernels and deflating
-    run without the GIL) while this thread draws the preview and, when given, runs
-    ``beside_files(folder)`` on the folder with a ``lens.json`` that has no record of the
-    files yet; the final ``lens.json`` (the same bytes as without the thread) and
-    ``run.json`` follow once both are done. A lens of more than
-    :data:`BESIDE_MAX_VERTICES` outline vertices does the two one after the other.
+    With ``beside_files`` (the demo's simulation), the fabrication files are written in a
+    worker thread (their kernels and deflating run without the GIL) while this thread
+    draws the preview and runs ``beside_files(folder)`` on the folder with a
+    ``lens.json`` that has no record of the files yet; the final ``lens.json`` (the same
+    bytes as without the thread) and ``run.json`` follow once both are done. Without it,
+    or for a lens of more than :data:`BESIDE_MAX_VERTICES` outline vertices, the stages
+    run one after the other.
     """
     folder = Path(folder)
     params = params if params is not None else DesignParameters()
@@ -265,9 +266,10 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
                                       extra=lens_record(None), as_fabricated=as_fab)
             beside_files(folder)
 
-    if sum(len(r.vertices) for r in geom.rows) <= BESIDE_MAX_VERTICES:
+    if (beside_files is not None
+            and sum(len(r.vertices) for r in geom.rows) <= BESIDE_MAX_VERTICES):
         fab = _beside_thread(files, beside)
-    else:  # a large lens: the peak memory of the larger stage, not of both
+    else:  # design (whose mesh writers use both cores already) or a large lens
         fab = files()
         beside()
     with stages.stage("lens.json"):
@@ -298,8 +300,8 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
     return des, geom, fab
 
 
-#: Outline vertices of the largest lens whose fabrication files are written in a thread
-#: beside the preview and the demo's simulation (the 200-px demo lens has 277,078). The
+#: Outline vertices of the largest lens whose fabrication files the demo writes in a
+#: thread beside the preview and the simulation (the 200-px demo lens has 277,078). The
 #: solid takes 0.5–1 kB of memory per vertex while it is built and written (0.78 GB at
 #: peak for the 400-px motorcycle's 813,218), so a larger lens does one after the other.
 BESIDE_MAX_VERTICES = 500_000
