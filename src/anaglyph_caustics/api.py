@@ -262,8 +262,9 @@ def _write_lens(folder, intensity, disparity, example, width, params, cue_kind, 
             preview.write_preview(des, folder / "preview.png")
             lens_json.write_history(des, folder / HISTORY_FILE)
         if beside_files is not None:  # it reads the lens folder: lens.json without the files
-            lens_json.write_lens_json(folder / "lens.json", des, geom,
-                                      extra=lens_record(None), as_fabricated=as_fab)
+            with stages.stage("lens.json"):
+                lens_json.write_lens_json(folder / "lens.json", des, geom,
+                                          extra=lens_record(None), as_fabricated=as_fab)
             beside_files(folder)
 
     if (beside_files is not None
