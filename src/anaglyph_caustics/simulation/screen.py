@@ -76,6 +76,7 @@ __all__ = [
     "view_metrics",
     "match_disparity",
     "screen_metrics",
+    "image_area",
     "depth_figure",
     "spectral_samples",
     "spectral_landing",
@@ -646,6 +647,32 @@ def screen_ideal_views(design, extent, grid_shape, *, sun_diameter: float) -> tu
     return ideal_views(design, extent, tuple(grid_shape), blur_diameter=blur, spread=True)
 
 
+def image_area(design, extent, grid_shape, disparity_range: float, blur: float) -> np.ndarray:
+    """Bins of the grid in the image area, where :func:`screen_metrics` takes its statistics.
+
+    The target's pixel rectangle widened across by half the largest |D|
+    (``disparity_range``, metres) and the sun's blur diameter ``blur`` (metres), and
+    along by the blur.
+
+    Returns
+    -------
+    ndarray of shape (Hs, Ws), bool
+    """
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    hs, ws = (int(v) for v in grid_shape)
+    bin_x = (x1 - x0) / ws
+    sp = design.params.setup
+    px, py = np.asarray(design.pixel_x), np.asarray(design.pixel_y)
+    grow = 0.5 * disparity_range + blur
+    xc = x0 + (np.arange(ws) + 0.5) * bin_x
+    yc = y1 - (np.arange(hs) + 0.5) * (y1 - y0) / hs
+    inx = (xc >= px.min() - 0.5 * sp.pixel_size - grow) & (xc <= px.max() + 0.5 * sp.pixel_size
+                                                           + grow)
+    iny = (yc >= py.min() - 0.5 * sp.pixel_height - blur) & (
+        yc <= py.max() + 0.5 * sp.pixel_height + blur)
+    return iny[:, None] & inx[None, :]
+
+
 def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
                    block_size=None, smoothing: float = 0.25,
                    max_depth_mix: float = MAX_DEPTH_MIX, ideal=None) -> tuple:
@@ -715,17 +742,8 @@ def screen_metrics(view_red, view_cyan, design, extent, *, sun_diameter: float,
     active = np.asarray(design.active, bool)
     d_t = np.asarray(design.target_disparity, float)
     rng = float(np.max(np.abs(d_t[active]))) if active.any() else 0.0
-    # the image area: the pixel rectangle widened by half the largest |D| and the blur
     sp = design.params.setup
-    px, py = np.asarray(design.pixel_x), np.asarray(design.pixel_y)
-    grow = 0.5 * rng + blur
-    xc = x0 + (np.arange(ws) + 0.5) * bin_x
-    yc = y1 - (np.arange(hs) + 0.5) * (y1 - y0) / hs
-    inx = (xc >= px.min() - 0.5 * sp.pixel_size - grow) & (xc <= px.max() + 0.5 * sp.pixel_size
-                                                           + grow)
-    iny = (yc >= py.min() - 0.5 * sp.pixel_height - blur) & (
-        yc <= py.max() + 0.5 * sp.pixel_height + blur)
-    area = iny[:, None] & inx[None, :]
+    area = image_area(design, extent, (hs, ws), rng, blur)
     vm = {"red": view_metrics(m_red, s_red, area), "cyan": view_metrics(m_cyan, s_cyan, area)}
 
     # disparity by the matcher, in bins → metres → fraction of range
