@@ -64,7 +64,10 @@ def test_refinement_corrects_a_lens_of_the_wrong_index():
     best = min(out.rounds, key=lambda r: r["disparity_error"])
     assert best["disparity_error"] < 0.5 * first["disparity_error"]
     assert abs(best["disparity_measured_vs_target_slope"] - 1.0) < 0.02
-    assert best["intensity_error"] < first["intensity_error"]
+    # the intensity is corrected from the views: they correlate better with the ideal
+    # views, and the facet-labelled intensity error is not made much worse by it
+    assert R._view_corr(best) > R._view_corr(first) + 0.05
+    assert best["intensity_error"] < 1.25 * first["intensity_error"]
     # the design's model is still wrong by the same factor: the aims absorb it
     assert last["disparity_measured_vs_designed_slope"] > 1.1
     # every redesign went through the caller's builder, and the design that comes out
@@ -198,3 +201,85 @@ def test_a_process_lens_refines_its_as_fabricated_outline(tmp_path):
                      "--formats", "none", "--quiet"]) == 0
     rec = json.loads((folder / "refinement" / "refinement.json").read_text())
     assert [r["outline"] for r in rec["rounds"]] == ["as-fabricated"] * 2
+
+
+def _grid(des, bins_per_pixel=4):
+    """Extent and shape of a screen grid around the target's pixels (2 pixels margin)."""
+    sp = des.params.setup
+    p = sp.pixel_size
+    x0, x1 = des.pixel_x.min() - 2.5 * p, des.pixel_x.max() + 2.5 * p
+    y0, y1 = des.pixel_y.min() - 2.5 * p, des.pixel_y.max() + 2.5 * p
+    shape = (int(round((y1 - y0) / p * bins_per_pixel)),
+             int(round((x1 - x0) / p * bins_per_pixel)))
+    return (x0, x1, y0, y1), shape
+
+
+def _views(des, ext, shape, sun, scale=None):
+    """Ideal red and cyan views of ``des`` (its target intensity times ``scale``)."""
+    import dataclasses
+
+    from anaglyph_caustics.simulation import screen as scr
+
+    d = des if scale is None else dataclasses.replace(
+        des, target_intensity=des.target_intensity * scale)
+    blur = scr.sun_blur_diameter(des.screen_distance, sun)
+    return scr.ideal_views(d, ext, shape, blur_diameter=blur, views_only=True)
+
+
+def test_screen_light_reads_each_pixels_light_where_its_target_puts_it():
+    des = _circle()
+    sun = math.radians(0.533)
+    ext, shape = _grid(des)
+    w = des.shape[1]
+    left = np.zeros(des.shape, bool)
+    left[:, : w // 2] = True
+    # a lens whose left half puts 30 % too much light on the screen, dimmed and under a
+    # uniform background (what the views' correlation does not see)
+    red, cyan = _views(des, ext, shape, sun, scale=np.where(left, 1.3, 1.0))
+    sl = R.screen_light(0.8 * red + 0.02, 0.8 * cyan + 0.02, des, ext, sun_diameter=sun)
+    ratio = sl["traced"] / np.where(sl["ideal"] > 0, sl["ideal"], np.nan)
+    # away from the circle's edge and the halves' boundary (the sun's blur mixes there)
+    inner = des.active & (des.target_intensity > 0.5)
+    inner &= np.roll(inner, 2, 1) & np.roll(inner, -2, 1) & np.roll(inner, 2, 0) & np.roll(
+        inner, -2, 0)
+    cols = np.arange(w)[None, :]
+    far_l = inner & (cols < w // 2 - 2)
+    far_r = inner & (cols >= w // 2 + 2)
+    assert far_l.sum() > 20 and far_r.sum() > 20
+    assert np.median(ratio[far_l]) / np.median(ratio[far_r]) == pytest.approx(1.3, rel=0.03)
+    # the aims go down where the light is too much, by that factor, and stay within [0, 1]
+    aim = 0.5 * np.array(des.target_intensity, float)  # well below 1: none held there
+    lit = des.active & (des.designed_intensity > 0)
+    new, m = R.screen_aims(aim, sl, np.asarray(des.alpha, float), lit)
+    q = new / np.where(aim > 0, aim, np.nan)
+    assert np.median(q[far_r]) / np.median(q[far_l]) == pytest.approx(1.3, rel=0.03)
+    assert np.all((new[lit] > 0) & (new[lit] <= 1.0))
+    # a traced view that is an affine image of the ideal one needs no correction
+    red, cyan = _views(des, ext, shape, sun)
+    sl = R.screen_light(0.5 * red + 0.1, 0.5 * cyan + 0.1, des, ext, sun_diameter=sun)
+    ok = des.active & (sl["ideal"] > 0.05 * sl["ideal"].max())
+    np.testing.assert_allclose(sl["traced"][ok], sl["ideal"][ok], rtol=1e-6, atol=1e-9)
+    assert sl["slope"]["red"] == pytest.approx(0.5) and sl["offset"]["cyan"] == pytest.approx(0.1)
+
+
+def test_screen_light_photon_noise_matches_poisson_draws():
+    des = _circle(24)
+    sun = math.radians(0.533)
+    ext, shape = _grid(des, bins_per_pixel=3)
+    red, cyan = _views(des, ext, shape, sun)
+    unit = 0.01  # a bin of the direct sun's value holds 100 photons
+    rng = np.random.default_rng(7)
+    draws = []
+    for _ in range(40):
+        vr, vc = (rng.poisson(np.maximum(v, 0.0) / unit) * unit for v in (red, cyan))
+        draws.append(R.screen_light(vr, vc, des, ext, sun_diameter=sun, unit_red=unit,
+                                    unit_cyan=unit))
+    lit = des.active & (draws[0]["ideal"] > 0.2 * draws[0]["ideal"].max())
+    spread = np.std([d["traced"] for d in draws], axis=0)[lit]
+    predicted = np.mean([d["sigma"] for d in draws], axis=0)[lit]
+    assert np.median(spread / predicted) == pytest.approx(1.0, abs=0.2)
+    for name in ("red", "cyan"):
+        c = np.array([d["correlation"][name] for d in draws])
+        n = np.mean([d["correlation_noise"][name] for d in draws])
+        # to first order at the noisy view: on the large side, never below
+        assert 0.5 < np.std(c) / n < 1.05

@@ -13,28 +13,48 @@ Each round:
    only, with seed ``seed + round``;
 2. **measures** each prism's delivered energy and its red and cyan spot centroids
    behind the real filters (:func:`anaglyph_caustics.simulation.measure.measure`, the
-   facet-labelled moments), with their photon noise;
+   facet-labelled moments), with their photon noise, and each prism's light on the
+   screen where its target puts it (:func:`screen_light`);
 3. **corrects the aims** the design works towards, each correction shrunk by the factor
    ``max(0, 1 − σ²/e²)`` of its photon noise σ (positive-part James-Stein), so that
    photon noise is not fed back:
 
-   the traced lens maps each prism's designed values (I_o, D_o) to the traced ones,
-   ``I_meas = M I_o`` and ``D_meas = s D_o + b`` (s the round's traced over designed
-   disparity slope, M and b per prism); the aims are this map inverted at the targets:
-
-   * intensity (the width, Eq. 7): ``I_aim = I / M`` (M within [1/4, 4]); where that
-     passes 1 somewhere (a prism cannot deliver more than S allows) all aims are
-     scaled down together, so the image keeps its shape;
-   * disparity (α, Eqs. 1-4): ``D_aim = (D − b) / s``, held within the reach of the
-     largest angle (in ``parallax`` mode the parallax aim is left, the disparity there
-     being a by-product).
-
-   M and b are estimated by pooling the prisms in 24 bins of the facet angle α (the
-   model's misses, filters, Fresnel, stray light, depend smoothly on α, a prism's photon
-   noise does not); M also takes each prism's own residual, shrunk by its Poisson
-   noise. The map is the *model's* error (traced against designed), not the error
-   against the target: the relaxation's compromise between intensity and disparity
-   (Eqs. 10-11) depends on the aims and is made afresh each round;
+   * intensity (the width, Eq. 7), from what a viewer sees: the traced views on the
+     design screen (units of the direct sun behind each filter) against the ideal views
+     of the target that the screen metrics compare them with
+     (:func:`anaglyph_caustics.simulation.screen.ideal_views`), both smoothed as the
+     metrics smooth them. Each filter's traced view T is fitted by ``a V + c`` of its
+     ideal view V over the image area (least squares); the views' Pearson correlation
+     is blind to a and c (a uniform loss, a uniform background of ghost light), and no
+     prism's width can take a uniform background away, so the traced light is taken
+     relative to the fit, ``(T − c) / a``. Pixel (r, c)'s light is read where the target
+     puts it, the red view at ``x − D/2`` and the cyan view at ``x + D/2`` on its row's
+     centre line, the two filters added: ``L_traced`` and ``L_ideal``. What lands there
+     holds the prism's own light and what else the lens puts there: Fresnel ghosts,
+     the neighbours' spill, the sun's blur. The aim is divided by their ratio,
+     ``I_aim ← I_aim / M`` with ``M = L_traced / L_ideal`` (within [1/4, 4]): the
+     correction accumulates over the rounds (the relaxation's compromise between
+     intensity and disparity, Eqs. 10-11, is part of what the screen shows and is
+     corrected with the rest). M is pooled over 24 bins of the facet angle α and each
+     prism's own residual ``L_traced − M_pool L_ideal`` shrunk by its photon noise (the
+     bins' Poisson variance carried through the smoothing). The correction moves light
+     between the prisms and keeps the aims' sum; the sum is set by the facet-labelled
+     energy (a uniform loss, Fresnel's or the filters', which the views' correlation
+     does not see): multiplied by the targets' energy over the delivered one, but raised
+     only as far as the aims have room below 1 (their 99.9th percentile reaching it),
+     so that few prisms are held at 1 and the image keeps its shape (a uniform loss
+     stays). An aim that passes 1 (a prism cannot deliver more than S allows) is held
+     at 1;
+   * disparity (α, Eqs. 1-4): the traced lens maps each prism's designed disparity
+     ``D_o`` to the traced one, ``D_meas = s D_o + b`` (s the round's traced over
+     designed disparity slope, b per prism); the aim is this map inverted at the
+     target, ``D_aim = (D − b) / s``, held within the reach of the largest angle (in
+     ``parallax`` mode the parallax aim is left, the disparity there being a
+     by-product). b is estimated by pooling the prisms in 24 bins of α (the model's
+     misses, filters, Fresnel, stray light, depend smoothly on α, a prism's photon
+     noise does not). The map is the *model's* error (traced against designed), not the
+     error against the target: the relaxation's compromise between intensity and
+     disparity depends on the aims and is made afresh each round;
    * position (Eq. 5): the design aims each prism's mean centre ray at a point
      ``x_aim`` (the pixel centre at first) and takes the prism's offset
      ``Δx = x_aim − x`` from it, in the relaxation and in the geometry, which solves each
@@ -56,8 +76,9 @@ Each round:
 ``rounds`` corrections are made, and each corrected lens is traced: round k traces the
 lens of k corrections (round 0 the design as given, round ``rounds`` the check of the
 last correction). The loop stops early when a round's traced errors (disparity,
-intensity, landing position) all improve on the previous round's by less than their
-photon noise (twice the standard error of the difference of the two means). Of the
+intensity, landing position) and its views' correlation with the ideal views all improve
+on the previous round's by less than their photon noise (twice the standard error of
+the difference; the correlation's to first order in the bins' Poisson noise). Of the
 traced lenses the one kept is the one whose views correlate best with the ideal views
 of the target (what a viewer sees), among those whose facet-labelled disparity error is
 within its photon noise of the smallest, so the lens that comes out is one that has
@@ -76,7 +97,8 @@ import numpy as np
 from .design import StoredTargets, design_from_targets, disparity_error_reference
 from .errors import InputError
 
-__all__ = ["RefineParameters", "Refinement", "refine", "round_errors", "error_figure"]
+__all__ = ["RefineParameters", "Refinement", "refine", "round_errors", "screen_light",
+           "screen_aims", "error_figure"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -362,7 +384,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         traced = outline(geom)
         res = _trace(cur, traced, sim, mat)
         t_trace = time.perf_counter() - t0
-        summary, m, i_sigma = round_errors(res, cur, traced)
+        summary, m, _ = round_errors(res, cur, traced)
         # where the delivered light lands: the centre of its red and cyan spots against
         # the pixel centre (what the ideal views of the target hold)
         xr, xc = _spot_centroids(res, truth, m)
@@ -375,6 +397,12 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                                      if n_x else float("nan"))
         summary["position_error_noise"] = (float(np.sqrt(np.sum(pos_sigma[ok] ** 2))) / n_x
                                            / pitch if n_x else float("nan"))
+        # each prism's light where it lands in the views, and the views' correlation
+        # noise (for the stopping rule)
+        vr, vc, ur, uc = _traced_views(res, traced, z_h)
+        sl = screen_light(vr, vc, cur, tuple(res.extent),
+                          sun_diameter=float(res.params.sun_diameter), unit_red=ur,
+                          unit_cyan=uc)
         t_measure = time.perf_counter() - t0 - t_trace
         rec = {
             "round": k,
@@ -391,6 +419,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                 summary["metrics"].get("disparity_measured_vs_designed_slope"),
             "intensity_correlation_target":
                 summary["metrics"].get("intensity_correlation_target"),
+            "view_correlation_noise": dict(sl["correlation_noise"]),
             "trace_seconds": t_trace,
             "measure_seconds": t_measure,
         }
@@ -405,10 +434,15 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
             noise_i = 2 * math.hypot(prev["intensity_error_noise"], rec["intensity_error_noise"])
             gain_x = prev["position_error"] - rec["position_error"]
             noise_x = 2 * math.hypot(prev["position_error_noise"], rec["position_error_noise"])
+            gain_v = _view_corr(rec) - _view_corr(prev)
+            noise_v = 2 * math.hypot(_view_corr_noise(prev), _view_corr_noise(rec))
             rec["improvement"] = {"disparity": gain_d, "disparity_noise": noise_d,
                                   "intensity": gain_i, "intensity_noise": noise_i,
-                                  "position": gain_x, "position_noise": noise_x}
-            if not (gain_d > noise_d or gain_i > noise_i or gain_x > noise_x):
+                                  "position": gain_x, "position_noise": noise_x,
+                                  "view_correlation": gain_v,
+                                  "view_correlation_noise": noise_v}
+            if not (gain_d > noise_d or gain_i > noise_i or gain_x > noise_x
+                    or gain_v > noise_v):
                 rec["seconds"] = time.perf_counter() - t0
                 rec["cpu_seconds"] = time.process_time() - c0
                 records.append(rec)
@@ -423,33 +457,21 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
             if echo:
                 echo(_line(rec))
             break
-        # new aims from this round's measurement: the traced lens maps the designed
-        # values to the traced ones, I_meas = M I_o and D_meas = s D_o + b (s the round's
-        # slope, M and b per prism); the aims are that map inverted at the targets,
-        # I_aim = I / M and D_aim = (D - b) / s, so the relaxation's own compromise
-        # between intensity and disparity is made afresh for them
-        i_o = np.asarray(cur.designed_intensity, float)
-        lit = active & (m.intensity > 0) & (i_o > 0)
-        # photon noise of the larger of the traced and the designed energy
-        sigma = i_sigma * np.sqrt(np.where(lit, np.maximum(i_o / np.where(
-            lit, m.intensity, 1.0), 1.0), 1.0))
-        # at most a factor 4 either way: a prism that delivers far less than designed
-        # (shadowed, or its light reflected back) is not made huge
-        m_ratio = np.clip(np.where(lit, m.intensity / np.where(lit, i_o, 1.0), 1.0), 0.25, 4.0)
+        # new intensity aims from the screen (what a viewer sees), see screen_aims and
+        # the module notes
         alpha = np.asarray(cur.alpha, float)
-        w_i = np.where(lit, (i_o / np.where(sigma > 0, sigma, np.inf)) ** 2, 0.0)
-        m_pool = 1.0 + _pooled(alpha, m_ratio - 1.0, w_i, lit)
-        f_i = _shrink(np.where(lit, m.intensity - m_pool * i_o, 0.0), sigma)
-        m_eff = m_pool + f_i * (m_ratio - m_pool)
-        m_eff = 1.0 + p.gain * (m_eff - 1.0)
-        aim_i = np.where(active, truth.target_intensity / m_eff, aim_i)
-        # no prism can deliver more than S allows: where the aims would pass 1, all are
-        # scaled down together (the image keeps its shape; a uniform loss stays), by
-        # their 99.9th percentile so that one noisy prism does not dim the lens
-        top = float(np.percentile(aim_i[active], 99.9)) if active.any() else 1.0
-        if top > 1.0:
-            aim_i = aim_i / top
-        aim_i = np.where(active, np.clip(aim_i, 1e-6, 1.0), aim_i)
+        lit = active & (np.asarray(cur.designed_intensity, float) > 0)
+        # the level: the facet-labelled energy delivered against the targets' (a uniform
+        # loss, which the views do not show), fed back on the aims' sum
+        lit_f = active & (m.intensity > 0)
+        e_meas = float(np.sum(m.intensity[lit_f]))
+        level = float(np.sum(truth.target_intensity[lit_f])) / e_meas if e_meas > 0 else 1.0
+        level = 1.0 + p.gain * (float(np.clip(level, 0.5, 2.0)) - 1.0)
+        aim_i, m_eff = screen_aims(aim_i, sl, alpha, lit, gain=p.gain, level=level)
+        rec["intensity_level"] = level
+        rec["screen_fit"] = {"slope": sl["slope"], "offset": sl["offset"]}
+        rec["intensity_aims_at_1_fraction"] = float(np.mean(aim_i[active] >= 1.0)) \
+            if active.any() else 0.0
         d_o = np.asarray(cur.designed_disparity, float)
         slope = rec["disparity_measured_vs_designed_slope"]
         slope = float(np.clip(slope, 0.5, 2.0)) if slope and np.isfinite(slope) else 1.0
@@ -531,12 +553,241 @@ def _pick(recs):
                + recs[i]["intensity_error"])
 
 
+def _view_corr(rec):
+    """Mean of a round's red and cyan view correlations (NaN without screen metrics)."""
+    v = (rec.get("screen") or {}).get("view_correlation") or {}
+    c = [v.get("red"), v.get("cyan")]
+    return float(np.mean(c)) if all(x is not None for x in c) else float("nan")
+
+
+def _view_corr_noise(rec):
+    """Photon noise of :func:`_view_corr` (the two filters' noise taken as independent)."""
+    n = rec.get("view_correlation_noise") or {}
+    return 0.5 * math.hypot(float(n.get("red", 0.0)), float(n.get("cyan", 0.0)))
+
+
 def _line(rec):
     return (f"refine round {rec['round']}: disparity error {100 * rec['disparity_error']:.3f} "
             f"± {100 * rec['disparity_error_noise']:.3f} % of range, intensity error "
             f"{rec['intensity_error']:.4f} ± {rec['intensity_error_noise']:.4f}, position "
             f"error {rec['position_error']:.4f} ± {rec['position_error_noise']:.4f} px, "
             f"{rec.get('seconds', 0.0):.1f} s")
+
+
+def screen_aims(aim, light, alpha, lit, *, gain=1.0, level=1.0) -> tuple:
+    """Intensity aims corrected by the light each prism puts where its target asks for it.
+
+    Parameters
+    ----------
+    aim : ndarray of shape (H, W)
+        The intensity aims the traced lens was relaxed for.
+    light : dict
+        :func:`screen_light` of the traced lens's views.
+    alpha : ndarray of shape (H, W)
+        The traced lens's facet angles, radians (for the pooling).
+    lit : ndarray of shape (H, W), bool
+        The prisms that were designed to deliver light.
+    gain : float
+        Fraction of the correction applied.
+    level : float
+        Factor on the aims' sum (the targets' energy over the delivered one).
+
+    Returns
+    -------
+    aim : ndarray of shape (H, W)
+        ``κ aim / M`` within [1e-6, 1] at the lit prisms whose light was read, the given
+        aim elsewhere; ``M = traced / ideal`` (:func:`screen_light`'s, relative to the
+        fit), within [1/4, 4], pooled over the facet angle (:func:`_pooled`) and each
+        prism's own residual shrunk by its photon noise (:func:`_shrink`); κ keeps the
+        aims' sum over the lit prisms, times ``level`` (where ``level`` > 1, only as far
+        as the 99.9th percentile of the aims stays within 1).
+    m : ndarray of shape (H, W)
+        The M applied (1 where none was).
+    """
+    t, v = light["traced"], light["ideal"]
+    lit = np.asarray(lit, bool) & (t > 0) & (v > 0)
+    # photon noise of the larger of the traced and the ideal light
+    sigma = light["sigma"] * np.sqrt(np.where(lit, np.maximum(v / np.where(lit, t, 1.0),
+                                                              1.0), 1.0))
+    # at most a factor 4 either way: a prism whose light is mostly elsewhere (shadowed,
+    # or reflected back) is not made huge
+    ratio = np.clip(np.where(lit, t / np.where(lit, v, 1.0), 1.0), 0.25, 4.0)
+    w = np.where(lit, v ** 2 / np.maximum(sigma, 1e-12) ** 2, 0.0)
+    m_pool = np.where(lit, 1.0 + _pooled(alpha, ratio - 1.0, w, lit), 1.0)
+    f = _shrink(np.where(lit, t - m_pool * v, 0.0), np.where(lit, sigma, 0.0))
+    m = 1.0 + gain * (m_pool + f * (ratio - m_pool) - 1.0)
+    m = np.where(lit, m, 1.0)
+    new = np.where(lit, aim / m, aim)
+    if lit.any() and np.sum(new[lit]) > 0:
+        # the correction moves light between the prisms, the aims' sum kept; the sum is
+        # then raised by ``level`` only as far as the aims have room below 1 (their
+        # 99.9th percentile reaching it), so that the prisms held at 1 stay few
+        new = np.where(lit, new * (float(np.sum(aim[lit])) / float(np.sum(new[lit]))), aim)
+        if level > 1.0:
+            level = min(level, max(1.0, 1.0 / float(np.percentile(new[lit], 99.9))))
+        new = np.where(lit, new * level, aim)
+    return np.where(lit, np.clip(new, 1e-6, 1.0), aim), m
+
+
+def _traced_views(result, geometry, screen_distance):
+    """Red and cyan views of the design screen as traced, and the variance of one bin.
+
+    Returns
+    -------
+    red, cyan : ndarray of shape (Hs, Ws)
+        The views in units of the direct sun behind the same filter, as
+        :func:`anaglyph_caustics.simulation.run.analyse` gives them to the screen metrics.
+    unit_red, unit_cyan : float
+        Photon-noise variance of a bin per unit of its value: a bin's value v has
+        variance ``v · unit`` (Poisson counts of photons of the run's mean energy behind
+        the filter, the filter's spread of weights by its Kish fraction).
+    """
+    from .simulation import measure as meas
+    from .simulation import run
+
+    names = tuple(getattr(result, "channel_names", run._CHANNELS))
+    z = np.asarray(result.screen_distances, float)
+    s = int(np.argmin(np.abs(z - float(screen_distance))))
+    x0, x1, y0, y1 = (float(v) for v in result.extent)
+    hs, ws = result.grid_shape
+    bin_area = (x1 - x0) / ws * (y1 - y0) / hs
+    e_per_area = float(result.emitted) * float(result.energy_per_photon) / run._emission_area(
+        result, geometry)
+    ref = run.sun_reference(result.params,
+                            wavelength_grid=getattr(result, "wavelength_grid", None),
+                            channels=getattr(result, "channels", None), names=names)
+    e_photon = float(np.mean(meas.label_photon_energy(result)))
+    img = np.asarray(result.images, float)[s]
+    out, units = [], []
+    for k, name in ((4, "red"), (5, "cyan")):
+        sun_bin = e_per_area * bin_area * float(ref["mean_weight"][k])
+        frac = float(ref["filter_sample_fraction"][k - 4]) or 1.0
+        if not sun_bin > 0:
+            out.append(np.zeros((hs, ws)))
+            units.append(0.0)
+            continue
+        out.append(img[..., names.index(name)] / sun_bin)
+        # a photon of energy e behind the filter carries e T(λ): the bin's energy E has
+        # variance E e E[T²]/E[T] = E e E[T] / k, in units of sun_bin = e_area A E[T]
+        units.append(e_photon / (frac * e_per_area * bin_area))
+    return out[0], out[1], units[0], units[1]
+
+
+def screen_light(view_red, view_cyan, design, extent, *, sun_diameter, unit_red=0.0,
+                 unit_cyan=0.0) -> dict:
+    """Each prism's light where it lands on the screen, traced and ideal.
+
+    The views are smoothed as :func:`anaglyph_caustics.simulation.screen.screen_metrics`
+    smooths them (σ a quarter of the sun's blur diameter) and compared with the same
+    ideal views of the target (:func:`~anaglyph_caustics.simulation.screen.ideal_views`).
+    Each filter's traced view T is fitted by ``a V + c`` of its ideal view V over the
+    image area (least squares); the views' Pearson correlation is blind to a and c, so
+    the traced light is taken relative to that fit, ``(T − c) / a``. Pixel (r, c)'s
+    light is read where its target puts it, the red at ``x − D/2`` and the cyan at
+    ``x + D/2`` on its row's centre line (bilinear), and the two filters are added.
+
+    Parameters
+    ----------
+    view_red, view_cyan : ndarray of shape (Hs, Ws)
+        Traced views on the design screen, units of the direct sun behind each filter.
+    design : LensDesign
+        Supplies the targets (intensity, disparity, active pixels, pixel grid, S).
+    extent : tuple of float
+        ``(x0, x1, y0, y1)`` of the views' grid, metres.
+    sun_diameter : float
+        Angular diameter of the sun, radians.
+    unit_red, unit_cyan : float
+        Photon-noise variance of a bin per unit of its value (0: no noise).
+
+    Returns
+    -------
+    dict
+        ``traced`` and ``ideal`` (H, W): the traced light relative to the fit and the
+        ideal light at each pixel's landing places (units of the direct sun, red plus
+        cyan; 0 at inactive pixels); ``sigma`` (H, W): the photon noise of ``traced``;
+        ``slope``, ``offset``: {red, cyan}, the fit's a and c; ``correlation`` and
+        ``correlation_noise``: {red, cyan}, the views' correlation with the ideal views
+        over the image area (that of the screen metrics) and its photon noise (standard
+        deviation, to first order in the noise about the traced views: on the large
+        side).
+    """
+    from scipy.ndimage import correlate1d, gaussian_filter1d, map_coordinates
+
+    from .simulation import screen as scr
+
+    red = np.asarray(view_red, float)
+    cyan = np.asarray(view_cyan, float)
+    hs, ws = red.shape
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    bin_x, bin_y = (x1 - x0) / ws, (y1 - y0) / hs
+    blur = scr.sun_blur_diameter(float(design.screen_distance), float(sun_diameter))
+    sigma = 0.25 * blur / bin_x
+    active = np.asarray(design.active, bool)
+    d_t = np.where(active, np.asarray(design.target_disparity, float), 0.0)
+    i_red, i_cyan = scr.ideal_views(design, extent, (hs, ws), blur_diameter=blur,
+                                    views_only=True)
+    rng = float(np.max(np.abs(d_t[active]))) if active.any() else 0.0
+    area = scr.image_area(design, extent, (hs, ws), rng, blur)
+    if not area.any():
+        area = np.ones((hs, ws), bool)
+    px = np.asarray(design.pixel_x, float)[None, :]
+    rows = np.broadcast_to((y1 - np.asarray(design.pixel_y, float)[:, None]) / bin_y - 0.5,
+                           d_t.shape)
+    # the squared weights of the smoothing's one-dimensional kernel (an impulse smoothed)
+    half = int(4.0 * sigma + 0.5) + 1
+    k1 = gaussian_filter1d(np.eye(1, 2 * half + 1, half)[0], sigma, mode="constant") \
+        if sigma > 0 else np.ones(1)
+    k2 = k1 ** 2
+    # correlation of neighbouring smoothed bins (their kernels' overlap), for the
+    # variance of a bilinear reading between them
+    rho = float(np.sum(k1[1:] * k1[:-1]) / np.sum(k2)) if k1.size > 1 else 0.0
+
+    def mix(f):
+        return (1.0 - f) ** 2 + f ** 2 + 2.0 * rho * f * (1.0 - f)
+
+    traced = np.zeros(d_t.shape)
+    ideal = np.zeros(d_t.shape)
+    var = np.zeros(d_t.shape)
+    slope, offset, corr, corr_noise = {}, {}, {}, {}
+    for name, t, v, sign, unit in (("red", red, i_red, -1.0, unit_red),
+                                   ("cyan", cyan, i_cyan, 1.0, unit_cyan)):
+        t_s, v_s = scr.smooth(t, sigma), scr.smooth(v, sigma)
+        x, y = v_s[area], t_s[area]
+        dx, dy = x - x.mean(), y - y.mean()
+        sxx, syy = float(np.sum(dx * dx)), float(np.sum(dy * dy))
+        a = float(np.sum(dx * dy) / sxx) if sxx > 0 else 1.0
+        a = a if a > 0 else 1.0
+        c = float(y.mean() - a * x.mean())
+        slope[name], offset[name] = a, c
+        r = float(np.sum(dx * dy) / math.sqrt(sxx * syy)) if sxx > 0 and syy > 0 else 0.0
+        corr[name] = r
+        # the correlation's photon noise: its gradient g with respect to the smoothed
+        # view, carried back through the smoothing onto the bins' own variances. Taken
+        # at the traced view, so that the noise's own square counts as a fluctuation
+        # too: on the large side (by about 1.4 on a view whose error is all photon
+        # noise, 1.2 with a 20 % error on half of it), not below
+        g = np.zeros(t.shape)
+        if sxx > 0 and syy > 0:
+            g[area] = dx / math.sqrt(sxx * syy) - r * dy / syy
+        v_bin = np.maximum(t, 0.0) * unit
+        corr_noise[name] = float(math.sqrt(np.sum(v_bin * scr.smooth(g, sigma) ** 2)))
+        cols = (px + sign * 0.5 * d_t - x0) / bin_x - 0.5
+        at = np.array([rows.ravel(), cols.ravel()])
+        traced += (map_coordinates(t_s, at, order=1, mode="nearest").reshape(d_t.shape)
+                   - c) / a
+        ideal += map_coordinates(v_s, at, order=1, mode="nearest").reshape(d_t.shape)
+        if unit > 0:
+            # variance of the smoothed bin: the bins' variances under the square of the
+            # smoothing's own (separable) kernel
+            v_var = v_bin
+            for axis in (0, 1):
+                v_var = correlate1d(v_var, k2, axis=axis, mode="constant")
+            var += map_coordinates(v_var, at, order=1, mode="nearest").reshape(
+                d_t.shape) * mix(np.mod(rows, 1.0)) * mix(np.mod(cols, 1.0)) / a ** 2
+    out = {k: np.where(active, v, 0.0) for k, v in
+           (("traced", traced), ("ideal", ideal), ("sigma", np.sqrt(var)))}
+    out.update(slope=slope, offset=offset, correlation=corr, correlation_noise=corr_noise)
+    return out
 
 
 def _spot_centroids(result, design, m):
