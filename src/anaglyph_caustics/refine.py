@@ -98,7 +98,7 @@ from .design import StoredTargets, design_from_targets, disparity_error_referenc
 from .errors import InputError
 
 __all__ = ["RefineParameters", "Refinement", "refine", "round_errors", "screen_light",
-           "screen_aims", "error_figure"]
+           "screen_aims", "facet_aims", "LANDING_TOLERANCE", "error_figure"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -384,7 +384,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         traced = outline(geom)
         res = _trace(cur, traced, sim, mat)
         t_trace = time.perf_counter() - t0
-        summary, m, _ = round_errors(res, cur, traced)
+        summary, m, i_sigma = round_errors(res, cur, traced)
         # where the delivered light lands: the centre of its red and cyan spots against
         # the pixel centre (what the ideal views of the target hold)
         xr, xc = _spot_centroids(res, truth, m)
@@ -457,19 +457,27 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
             if echo:
                 echo(_line(rec))
             break
-        # new intensity aims from the screen (what a viewer sees), see screen_aims and
-        # the module notes
         alpha = np.asarray(cur.alpha, float)
-        lit = active & (np.asarray(cur.designed_intensity, float) > 0)
-        # the level: the facet-labelled energy delivered against the targets' (a uniform
-        # loss, which the views do not show), fed back on the aims' sum
-        lit_f = active & (m.intensity > 0)
-        e_meas = float(np.sum(m.intensity[lit_f]))
-        level = float(np.sum(truth.target_intensity[lit_f])) / e_meas if e_meas > 0 else 1.0
-        level = 1.0 + p.gain * (float(np.clip(level, 0.5, 2.0)) - 1.0)
-        aim_i, m_eff = screen_aims(aim_i, sl, alpha, lit, gain=p.gain, level=level)
-        rec["intensity_level"] = level
-        rec["screen_fit"] = {"slope": sl["slope"], "offset": sl["offset"]}
+        if not rec["position_error"] <= LANDING_TOLERANCE:
+            # the light does not land where the target puts it yet: the screen, read
+            # there, would see a neighbour's light; the facet-labelled energy instead
+            aim_i = facet_aims(aim_i, truth.target_intensity, cur.designed_intensity,
+                               m.intensity, i_sigma, alpha, active, gain=p.gain)
+            rec["intensity_correction"] = "facet"
+        else:
+            # from the screen (what a viewer sees), see screen_aims and the module notes
+            lit = active & (np.asarray(cur.designed_intensity, float) > 0)
+            # the level: the facet-labelled energy delivered against the targets' (a
+            # uniform loss, which the views do not show), fed back on the aims' sum
+            lit_f = active & (m.intensity > 0)
+            e_meas = float(np.sum(m.intensity[lit_f]))
+            level = (float(np.sum(truth.target_intensity[lit_f])) / e_meas
+                     if e_meas > 0 else 1.0)
+            level = 1.0 + p.gain * (float(np.clip(level, 0.5, 2.0)) - 1.0)
+            aim_i, _ = screen_aims(aim_i, sl, alpha, lit, gain=p.gain, level=level)
+            rec["intensity_correction"] = "screen"
+            rec["intensity_level"] = level
+            rec["screen_fit"] = {"slope": sl["slope"], "offset": sl["offset"]}
         rec["intensity_aims_at_1_fraction"] = float(np.mean(aim_i[active] >= 1.0)) \
             if active.any() else 0.0
         d_o = np.asarray(cur.designed_disparity, float)
@@ -574,6 +582,65 @@ def _line(rec):
             f"{rec.get('seconds', 0.0):.1f} s")
 
 
+#: Mean landing error of the spots' centre, in pixels, up to which a round corrects the
+#: intensity aims from the screen views: they are read where the target puts each
+#: pixel's light, which holds the prism's own spot only once its light lands there.
+LANDING_TOLERANCE = 0.25
+
+
+#: Largest fraction of the lit prisms whose screen-corrected intensity aim is held at 1.
+HELD_AT_ONE = 0.02
+
+
+def facet_aims(aim, target, designed, delivered, sigma, alpha, active, *, gain=1.0):
+    """Intensity aims from each prism's facet-labelled energy (the model's error).
+
+    The traced lens maps each prism's designed intensity I_o to the delivered one,
+    ``I_meas = M I_o``; the aim is that map inverted at the target, ``I / M``, with M
+    within [1/4, 4], pooled over the facet angle (:func:`_pooled`) and each prism's own
+    residual shrunk by its photon noise (:func:`_shrink`). Where the aims would pass 1
+    (a prism cannot deliver more than S allows) all are scaled down together by their
+    99.9th percentile, so that the image keeps its shape.
+
+    Parameters
+    ----------
+    aim : ndarray of shape (H, W)
+        The aims the traced lens was relaxed for (kept at inactive pixels).
+    target, designed, delivered : ndarray of shape (H, W)
+        Target, designed and traced (facet-labelled) intensity.
+    sigma : ndarray of shape (H, W)
+        Photon noise of ``delivered``.
+    alpha : ndarray of shape (H, W)
+        Facet angles, radians.
+    active : ndarray of shape (H, W), bool
+    gain : float
+        Fraction of the correction applied.
+
+    Returns
+    -------
+    ndarray of shape (H, W)
+        The new aims, within [1e-6, 1] at the active pixels.
+    """
+    i_o = np.asarray(designed, float)
+    delivered = np.asarray(delivered, float)
+    lit = active & (delivered > 0) & (i_o > 0)
+    # photon noise of the larger of the traced and the designed energy
+    sig = sigma * np.sqrt(np.where(lit, np.maximum(i_o / np.where(lit, delivered, 1.0), 1.0),
+                                   1.0))
+    # at most a factor 4 either way: a prism that delivers far less than designed
+    # (shadowed, or its light reflected back) is not made huge
+    ratio = np.clip(np.where(lit, delivered / np.where(lit, i_o, 1.0), 1.0), 0.25, 4.0)
+    w = np.where(lit, (i_o / np.where(sig > 0, sig, np.inf)) ** 2, 0.0)
+    m_pool = 1.0 + _pooled(alpha, ratio - 1.0, w, lit)
+    f = _shrink(np.where(lit, delivered - m_pool * i_o, 0.0), sig)
+    m_eff = 1.0 + gain * (m_pool + f * (ratio - m_pool) - 1.0)
+    new = np.where(active, np.asarray(target, float) / m_eff, aim)
+    top = float(np.percentile(new[active], 99.9)) if active.any() else 1.0
+    if top > 1.0:
+        new = new / top
+    return np.where(active, np.clip(new, 1e-6, 1.0), new)
+
+
 def screen_aims(aim, light, alpha, lit, *, gain=1.0, level=1.0) -> tuple:
     """Intensity aims corrected by the light each prism puts where its target asks for it.
 
@@ -626,6 +693,11 @@ def screen_aims(aim, light, alpha, lit, *, gain=1.0, level=1.0) -> tuple:
         if level > 1.0:
             level = min(level, max(1.0, 1.0 / float(np.percentile(new[lit], 99.9))))
         new = np.where(lit, new * level, aim)
+        # at most HELD_AT_ONE of the prisms are held at 1 (more would flatten the
+        # image's bright parts): beyond that all aims are scaled down together
+        top = float(np.percentile(new[lit], 100.0 * (1.0 - HELD_AT_ONE)))
+        if top > 1.0:
+            new = np.where(lit, new / top, aim)
     return np.where(lit, np.clip(new, 1e-6, 1.0), aim), m
 
 
