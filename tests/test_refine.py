@@ -64,10 +64,14 @@ def test_refinement_corrects_a_lens_of_the_wrong_index():
     best = min(out.rounds, key=lambda r: r["disparity_error"])
     assert best["disparity_error"] < 0.5 * first["disparity_error"]
     assert abs(best["disparity_measured_vs_target_slope"] - 1.0) < 0.02
-    # the intensity is corrected from the views: they correlate better with the ideal
-    # views, and the facet-labelled intensity error is not made much worse by it
+    # the light lands a pixel off at first: that round corrects the intensity from the
+    # facet-labelled energy, the next (its light on its pixels) from the screen views
+    assert first["position_error"] > R.LANDING_TOLERANCE
+    assert first["intensity_correction"] == "facet"
+    assert out.rounds[1]["position_error"] < R.LANDING_TOLERANCE
+    assert out.rounds[1]["intensity_correction"] == "screen"
+    assert best["intensity_error"] < first["intensity_error"]
     assert R._view_corr(best) > R._view_corr(first) + 0.05
-    assert best["intensity_error"] < 1.25 * first["intensity_error"]
     # the design's model is still wrong by the same factor: the aims absorb it
     assert last["disparity_measured_vs_designed_slope"] > 1.1
     # every redesign went through the caller's builder, and the design that comes out

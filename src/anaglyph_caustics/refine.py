@@ -19,7 +19,11 @@ Each round:
    ``max(0, 1 − σ²/e²)`` of its photon noise σ (positive-part James-Stein), so that
    photon noise is not fed back:
 
-   * intensity (the width, Eq. 7), from what a viewer sees: the traced views on the
+   * intensity (the width, Eq. 7), from what a viewer sees once the light lands on its
+     pixels (the spots' mean landing error within :data:`LANDING_TOLERANCE`; before
+     that the views, read where the target puts the light, would show a neighbour's
+     light, and the aims come from each prism's facet-labelled energy instead,
+     :func:`facet_aims`): the traced views on the
      design screen (units of the direct sun behind each filter) against the ideal views
      of the target that the screen metrics compare them with
      (:func:`anaglyph_caustics.simulation.screen.ideal_views`), both smoothed as the
@@ -588,10 +592,6 @@ def _line(rec):
 LANDING_TOLERANCE = 0.25
 
 
-#: Largest fraction of the lit prisms whose screen-corrected intensity aim is held at 1.
-HELD_AT_ONE = 0.02
-
-
 def facet_aims(aim, target, designed, delivered, sigma, alpha, active, *, gain=1.0):
     """Intensity aims from each prism's facet-labelled energy (the model's error).
 
@@ -693,11 +693,6 @@ def screen_aims(aim, light, alpha, lit, *, gain=1.0, level=1.0) -> tuple:
         if level > 1.0:
             level = min(level, max(1.0, 1.0 / float(np.percentile(new[lit], 99.9))))
         new = np.where(lit, new * level, aim)
-        # at most HELD_AT_ONE of the prisms are held at 1 (more would flatten the
-        # image's bright parts): beyond that all aims are scaled down together
-        top = float(np.percentile(new[lit], 100.0 * (1.0 - HELD_AT_ONE)))
-        if top > 1.0:
-            new = np.where(lit, new / top, aim)
     return np.where(lit, np.clip(new, 1e-6, 1.0), aim), m
 
 
