@@ -13,7 +13,12 @@ to show what the light of every other path does to the views. Never passes or fa
     python benchmarks/bench_material_floor.py [--examples circle,planes,motorcycle,shapes]
         [--filters wratten|narrowband] [--photons 20000000] [--refine 3]
         [--refine-photons 20000000] [--supersample 2] [--seed 11] [--passes-nm 2]
-        [--fill-weight 1]
+        [--fill-weight 1] [--max-angle-deg 40]
+
+``--max-angle-deg`` designs with that largest facet angle (``DesignParameters.max_angle``)
+and also prints each example's disparity range and its screen error in millimetres, for
+comparing angles: a smaller one casts less ghost light and a sharper image of the sun,
+over a smaller range.
 """
 
 from __future__ import annotations
@@ -56,6 +61,8 @@ def main(argv=None):
                    help="trace monochromatic passes this many nm apart over the filters' "
                         "bands (where T ≥ 1 %% of its peak) instead of the whole sun's spectrum: "
                         "the photons go where the filters pass light (narrow filters)")
+    p.add_argument("--max-angle-deg", type=float, default=None,
+                   help="largest facet angle of the designs (default: the design default)")
     a = p.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; load {os.getloadavg()}")
@@ -83,6 +90,8 @@ def main(argv=None):
             params = DesignParameters(glasses=spectra.glasses_from_filters("pmma", red, cyan))
             if ex == "motorcycle":  # as the demo: a photograph, decoded from sRGB
                 params = params.replace(intensity_encoding="srgb")
+            if a.max_angle_deg is not None:
+                params = params.replace(max_angle=float(np.radians(a.max_angle_deg)))
             folder = Path(tmp) / ex
             t0 = time.perf_counter()
             rp = R.RefineParameters(rounds=a.refine, photons=a.refine_photons) \
@@ -112,6 +121,10 @@ def main(argv=None):
                   f"{_pct(same['mean'])} %, gap {_pct(s['disparity_error_above_dispersed_floor'])}"
                   f" %; dispersed views resolved {s['dispersed_matched_fraction']:.2f}")
             d = s["dispersion_rms_fraction_of_range"]
+            rng = float(s["disparity_range_m"])
+            print(f"   largest facet angle {np.degrees(params.max_angle):.1f}°: disparity range "
+                  f"{1e3 * rng:.2f} mm, screen error "
+                  f"{1e3 * rng * s['disparity_error_fraction_of_range']['mean']:.2f} mm")
             print(f"   rms spread by dispersion red / cyan: {_pct(d['red'])} / {_pct(d['cyan'])}"
                   " % of the range")
             mag = s["sun_image_magnification"]
