@@ -199,6 +199,11 @@ def round_errors(result, design, geometry) -> tuple:
         those means from photon noise; ``valid_fraction``; the full ``metrics`` of
         :func:`anaglyph_caustics.simulation.run.analyse` (screen metrics included).
     measurement : Measurement
+    intensity_sigma : ndarray of shape (H, W)
+        Photon noise of each prism's facet-labelled intensity.
+    views : dict
+        The traced and ideal views of the design screen and the variance of a bin
+        (:func:`_traced_views`), for :func:`screen_light`.
     """
     from .simulation import measure as meas
     from .simulation import run
@@ -239,7 +244,8 @@ def round_errors(result, design, geometry) -> tuple:
                                                      m.disparity[ok]),
         "metrics": metrics,
     }
-    return summary, m, i_sigma
+    return summary, m, i_sigma, _traced_views(result, metrics, arrays, e_per_area, ref,
+                                              e_photon)
 
 
 #: Bins of the facet angle over which the model's errors are pooled.
@@ -388,7 +394,7 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
         traced = outline(geom)
         res = _trace(cur, traced, sim, mat)
         t_trace = time.perf_counter() - t0
-        summary, m, i_sigma = round_errors(res, cur, traced)
+        summary, m, i_sigma, views = round_errors(res, cur, traced)
         # where the delivered light lands: the centre of its red and cyan spots against
         # the pixel centre (what the ideal views of the target hold)
         xr, xc = _spot_centroids(res, truth, m)
@@ -403,10 +409,10 @@ def refine(design, *, build_geometry, params=None, simulation=None, material=Non
                                            / pitch if n_x else float("nan"))
         # each prism's light where it lands in the views, and the views' correlation
         # noise (for the stopping rule)
-        vr, vc, ur, uc = _traced_views(res, traced, z_h)
-        sl = screen_light(vr, vc, cur, tuple(res.extent),
-                          sun_diameter=float(res.params.sun_diameter), unit_red=ur,
-                          unit_cyan=uc)
+        sl = screen_light(views["red"], views["cyan"], cur, tuple(res.extent),
+                          sun_diameter=float(res.params.sun_diameter),
+                          unit_red=views["unit_red"], unit_cyan=views["unit_cyan"],
+                          ideal=views["ideal"])
         t_measure = time.perf_counter() - t0 - t_trace
         rec = {
             "round": k,
@@ -696,52 +702,50 @@ def screen_aims(aim, light, alpha, lit, *, gain=1.0, level=1.0) -> tuple:
     return np.where(lit, np.clip(new, 1e-6, 1.0), aim), m
 
 
-def _traced_views(result, geometry, screen_distance):
+def _traced_views(result, metrics, arrays, e_per_area, ref, e_photon) -> dict:
     """Red and cyan views of the design screen as traced, and the variance of one bin.
+
+    The views are those :func:`anaglyph_caustics.simulation.run.analyse` gave the screen
+    metrics (its ``sun_bin_channels``, the direct sun's energy in one bin behind each
+    filter); ``e_per_area``, ``ref`` and ``e_photon`` are :func:`round_errors`' (the
+    sun's energy per unit area of the emission, :func:`~.simulation.run.sun_reference`
+    and the labelled photons' energy).
 
     Returns
     -------
-    red, cyan : ndarray of shape (Hs, Ws)
-        The views in units of the direct sun behind the same filter, as
-        :func:`anaglyph_caustics.simulation.run.analyse` gives them to the screen metrics.
-    unit_red, unit_cyan : float
-        Photon-noise variance of a bin per unit of its value: a bin's value v has
-        variance ``v · unit`` (Poisson counts of photons of the run's mean energy behind
-        the filter, the filter's spread of weights by its Kish fraction).
+    dict
+        ``red``, ``cyan`` (Hs, Ws): the views in units of the direct sun behind the same
+        filter; ``unit_red``, ``unit_cyan``: photon-noise variance of a bin per unit of
+        its value (a bin's value v has variance ``v · unit``: Poisson counts of photons
+        of the run's mean energy behind the filter, the filter's spread of weights by its
+        Kish fraction); ``ideal``: the screen metrics' ideal views ``(red, cyan)``, or
+        None where they made none.
     """
-    from .simulation import measure as meas
-    from .simulation import run
-
-    names = tuple(getattr(result, "channel_names", run._CHANNELS))
-    z = np.asarray(result.screen_distances, float)
-    s = int(np.argmin(np.abs(z - float(screen_distance))))
+    names = tuple(metrics["channel_names"])
+    s = int(metrics["screens"]["design_index"])
+    sun_bin = metrics["exposure"]["sun_bin_channels"]
     x0, x1, y0, y1 = (float(v) for v in result.extent)
     hs, ws = result.grid_shape
     bin_area = (x1 - x0) / ws * (y1 - y0) / hs
-    e_per_area = float(result.emitted) * float(result.energy_per_photon) / run._emission_area(
-        result, geometry)
-    ref = run.sun_reference(result.params,
-                            wavelength_grid=getattr(result, "wavelength_grid", None),
-                            channels=getattr(result, "channels", None), names=names)
-    e_photon = float(np.mean(meas.label_photon_energy(result)))
+    e_mean = float(np.mean(e_photon))
     img = np.asarray(result.images, float)[s]
-    out, units = [], []
-    for k, name in ((4, "red"), (5, "cyan")):
-        sun_bin = e_per_area * bin_area * float(ref["mean_weight"][k])
-        frac = float(ref["filter_sample_fraction"][k - 4]) or 1.0
-        if not sun_bin > 0:
-            out.append(np.zeros((hs, ws)))
-            units.append(0.0)
+    out = {"ideal": (arrays["screen_ideal_red"], arrays["screen_ideal_cyan"])
+           if "screen_ideal_red" in arrays else None}
+    for k, name in ((0, "red"), (1, "cyan")):
+        b = float(sun_bin[name])
+        if not b > 0:
+            out[name], out[f"unit_{name}"] = np.zeros((hs, ws)), 0.0
             continue
-        out.append(img[..., names.index(name)] / sun_bin)
+        out[name] = img[..., names.index(name)] / b
+        frac = float(ref["filter_sample_fraction"][k]) or 1.0
         # a photon of energy e behind the filter carries e T(λ): the bin's energy E has
         # variance E e E[T²]/E[T] = E e E[T] / k, in units of sun_bin = e_area A E[T]
-        units.append(e_photon / (frac * e_per_area * bin_area))
-    return out[0], out[1], units[0], units[1]
+        out[f"unit_{name}"] = e_mean / (frac * e_per_area * bin_area)
+    return out
 
 
 def screen_light(view_red, view_cyan, design, extent, *, sun_diameter, unit_red=0.0,
-                 unit_cyan=0.0) -> dict:
+                 unit_cyan=0.0, ideal=None) -> dict:
     """Each prism's light where it lands on the screen, traced and ideal.
 
     The views are smoothed as :func:`anaglyph_caustics.simulation.screen.screen_metrics`
@@ -765,6 +769,9 @@ def screen_light(view_red, view_cyan, design, extent, *, sun_diameter, unit_red=
         Angular diameter of the sun, radians.
     unit_red, unit_cyan : float
         Photon-noise variance of a bin per unit of its value (0: no noise).
+    ideal : tuple of 2 ndarray of shape (Hs, Ws), optional
+        The ideal red and cyan views on this grid, as the screen metrics rendered them
+        (default: rendered here).
 
     Returns
     -------
@@ -791,8 +798,10 @@ def screen_light(view_red, view_cyan, design, extent, *, sun_diameter, unit_red=
     sigma = 0.25 * blur / bin_x
     active = np.asarray(design.active, bool)
     d_t = np.where(active, np.asarray(design.target_disparity, float), 0.0)
-    i_red, i_cyan = scr.ideal_views(design, extent, (hs, ws), blur_diameter=blur,
-                                    views_only=True)
+    if ideal is None:
+        ideal = scr.ideal_views(design, extent, (hs, ws), blur_diameter=blur,
+                                views_only=True)
+    i_red, i_cyan = (np.asarray(v, float) for v in ideal)
     rng = float(np.max(np.abs(d_t[active]))) if active.any() else 0.0
     area = scr.image_area(design, extent, (hs, ws), rng, blur)
     if not area.any():
