@@ -560,9 +560,8 @@ def _pick(recs):
             a["disparity_error_noise"], b["disparity_error_noise"])
 
     def corr(i):
-        v = (recs[i].get("screen") or {}).get("view_correlation") or {}
-        c = [v.get("red"), v.get("cyan")]
-        return float(np.mean(c)) if all(x is not None and np.isfinite(x) for x in c) else None
+        c = _view_corr(recs[i])
+        return c if np.isfinite(c) else None
 
     ok = [i for i in range(len(recs)) if near(i)]
     if all(corr(i) is not None for i in ok):
