@@ -597,6 +597,26 @@ def _line(rec):
 LANDING_TOLERANCE = 0.25
 
 
+def _noise_of_larger(sigma, measured, reference, lit):
+    """Scale the photon noise ``sigma`` of ``measured`` to the larger of it and ``reference``."""
+    return sigma * np.sqrt(np.where(lit, np.maximum(
+        reference / np.where(lit, measured, 1.0), 1.0), 1.0))
+
+
+def _model_ratio(measured, reference, sigma, weight, alpha, lit, gain):
+    """Return the correction factor M of measured over reference light, per prism.
+
+    The ratio (at most a factor 4 either way: a prism whose light is mostly elsewhere,
+    shadowed or reflected back, is not made huge) is pooled over the facet angle with
+    ``weight`` (:func:`_pooled`), and each prism's own residual from the pool is shrunk by
+    its photon noise ``sigma`` (:func:`_shrink`); ``gain`` of the correction is applied.
+    """
+    ratio = np.clip(np.where(lit, measured / np.where(lit, reference, 1.0), 1.0), 0.25, 4.0)
+    m_pool = 1.0 + _pooled(alpha, ratio - 1.0, weight, lit)
+    f = _shrink(np.where(lit, measured - m_pool * reference, 0.0), sigma)
+    return 1.0 + gain * (m_pool + f * (ratio - m_pool) - 1.0)
+
+
 def facet_aims(aim, target, designed, delivered, sigma, alpha, active, *, gain=1.0):
     """Intensity aims from each prism's facet-labelled energy (the model's error).
 
@@ -629,16 +649,9 @@ def facet_aims(aim, target, designed, delivered, sigma, alpha, active, *, gain=1
     i_o = np.asarray(designed, float)
     delivered = np.asarray(delivered, float)
     lit = active & (delivered > 0) & (i_o > 0)
-    # photon noise of the larger of the traced and the designed energy
-    sig = sigma * np.sqrt(np.where(lit, np.maximum(i_o / np.where(lit, delivered, 1.0), 1.0),
-                                   1.0))
-    # at most a factor 4 either way: a prism that delivers far less than designed
-    # (shadowed, or its light reflected back) is not made huge
-    ratio = np.clip(np.where(lit, delivered / np.where(lit, i_o, 1.0), 1.0), 0.25, 4.0)
+    sig = _noise_of_larger(sigma, delivered, i_o, lit)
     w = np.where(lit, (i_o / np.where(sig > 0, sig, np.inf)) ** 2, 0.0)
-    m_pool = 1.0 + _pooled(alpha, ratio - 1.0, w, lit)
-    f = _shrink(np.where(lit, delivered - m_pool * i_o, 0.0), sig)
-    m_eff = 1.0 + gain * (m_pool + f * (ratio - m_pool) - 1.0)
+    m_eff = _model_ratio(delivered, i_o, sig, w, alpha, lit, gain)
     new = np.where(active, np.asarray(target, float) / m_eff, aim)
     top = float(np.percentile(new[active], 99.9)) if active.any() else 1.0
     if top > 1.0:
@@ -678,17 +691,9 @@ def screen_aims(aim, light, alpha, lit, *, gain=1.0, level=1.0) -> tuple:
     """
     t, v = light["traced"], light["ideal"]
     lit = np.asarray(lit, bool) & (t > 0) & (v > 0)
-    # photon noise of the larger of the traced and the ideal light
-    sigma = light["sigma"] * np.sqrt(np.where(lit, np.maximum(v / np.where(lit, t, 1.0),
-                                                              1.0), 1.0))
-    # at most a factor 4 either way: a prism whose light is mostly elsewhere (shadowed,
-    # or reflected back) is not made huge
-    ratio = np.clip(np.where(lit, t / np.where(lit, v, 1.0), 1.0), 0.25, 4.0)
+    sigma = _noise_of_larger(light["sigma"], t, v, lit)
     w = np.where(lit, v ** 2 / np.maximum(sigma, 1e-12) ** 2, 0.0)
-    m_pool = np.where(lit, 1.0 + _pooled(alpha, ratio - 1.0, w, lit), 1.0)
-    f = _shrink(np.where(lit, t - m_pool * v, 0.0), np.where(lit, sigma, 0.0))
-    m = 1.0 + gain * (m_pool + f * (ratio - m_pool) - 1.0)
-    m = np.where(lit, m, 1.0)
+    m = np.where(lit, _model_ratio(t, v, sigma, w, alpha, lit, gain), 1.0)
     new = np.where(lit, aim / m, aim)
     if lit.any() and np.sum(new[lit]) > 0:
         # the correction moves light between the prisms, the aims' sum kept; the sum is
